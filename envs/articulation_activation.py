@@ -1,0 +1,473 @@
+"""ArticulationActivation-v0: one batched QDTraj evaluation per episode."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.agents.robots import FloatingPandaGripper, Panda
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs import Articulation, Link
+from mani_skill.utils.structs.pose import Pose
+from mani_skill.utils.structs.types import SceneConfig, SimConfig
+
+from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD, EvaluationResult
+from qdtraj_maniskill.genotypes import GenotypeError, validate_genotypes
+from qdtraj_maniskill.rendering import resolve_render_backend
+from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
+
+from .contacts import PairwiseContactQuery
+from .object_loading import load_task_object, moving_link_bounds
+from .placement import ArmIKSolver, FloatingRootPlacer
+from .schedule import EvaluationSchedule
+
+DEFAULT_SCHEDULE = EvaluationSchedule()
+
+FINGER_CONTACT_FORCE = 0.5
+"""Newtons: a finger touches the part when their pairwise contact force reaches this."""
+START_COLLISION_FORCE = 1.0
+"""Newtons: a robot link pushing on the object this hard before the gripper closes is a start collision."""
+UNSTABLE_SPEED = 50.0
+"""rad/s or m/s: a robot or object joint faster than this means the simulation blew up."""
+GRIPPER_OPEN = 0.04
+GRIPPER_CLOSED_TARGET = -0.01
+"""ManiSkill's own closed target for the panda fingers: below zero so thin parts are still squeezed (about 19 N)."""
+COMPLIANT_DRIVE = (0.0, 0.1, 100.0)
+"""(stiffness, damping, force limit) of the robot's arm / floating-root joints during the evaluation."""
+OBJECT_DRIVE = (1e5, 1e3, 1e5)
+"""(stiffness, damping, force limit) of the object joints: the task joint's drive and the holds."""
+SUPPORTED_INTERACTIONS = ("adaptive",)
+
+
+@register_env("ArticulationActivation-v0", max_episode_steps=DEFAULT_SCHEDULE.total_steps)
+class ArticulationActivationEnv(BaseEnv):
+    """
+    **Task Description:**
+    Activate one joint of an articulated object: move it from ``s_init`` to ``s_target`` (an
+    ``ActivationTask``, e.g. close the experimental box's door from 90 deg to 0 deg) while the
+    robot holds the part it grasped. This is QDTraj's adaptive evaluation: every episode
+    evaluates one start pose (genotype) per sub-scene. Reset puts the robot's TCP at the
+    genotype (panda: multi-start IK with joint limits; floating gripper: its root at the pose),
+    gripper open, object joint at ``s_init``. The episode then runs one fixed schedule
+    (``EvaluationSchedule``) for all sub-scenes: close the gripper; judge the grasp (both fingers
+    touch the task's moving link); the robot is compliant (stiffness 0, damping 0.1) from the
+    start while a stiff drive moves the object joint from ``s_init`` to ``s_target`` through
+    linear intermediate targets; contact is lost after ``detach_patience`` control steps in a
+    row without any finger on the moving link. The TCP pose in the object frame and the robot's
+    qpos are recorded after reset and after every control step.
+
+    ``step(action)`` advances the schedule by one control step. The action is ignored: in this
+    evaluation the object guides the robot, so there is nothing for a policy to command; the
+    action space is the robot controller's so ManiSkill wrappers and scripts work unchanged.
+    ``run_evaluation()`` runs the rest of the schedule without building observations and
+    returns the ``EvaluationResult``; ``evaluate_genotypes(g)`` is reset plus that.
+
+    **Randomizations:**
+    - ``reset(options={"genotypes": g})`` uses the given start poses: ``g`` is ``[num_envs, 7]``
+      (or ``[len(env_idx), 7]`` with ``options["env_idx"]``), rows (x, y, z, qw, qx, qy, qz) in
+      the object frame.
+    - Without genotypes, each reset sub-scene draws a start pose from the env's seeded episode
+      RNG: position uniform in ``search_region()`` (the moving link's bounding box at s_init,
+      plus a 5 cm margin), orientation uniform on SO(3). ``self.genotypes`` holds the poses in use.
+
+    **Success Conditions:**
+    - The schedule has finished (or contact was lost) and the fitness, the fraction of the
+      joint travel from ``s_init`` to ``s_target`` done while a finger still touched the moving
+      link, is at least 0.65. ``fail`` is the evaluation finished below that.
+    - Start poses the arm cannot reach (``ik_success`` False) or that touch the object before
+      the gripper closes (``start_collision``) score 0 and finish at once, as do sub-scenes
+      whose simulation blew up (``physics_unstable``).
+    """
+
+    SUPPORTED_ROBOTS = ["panda", "floating_panda_gripper"]
+    SUPPORTED_REWARD_MODES = ["normalized_dense", "dense", "sparse", "none"]
+    agent: Panda | FloatingPandaGripper
+
+    def __init__(
+        self,
+        *args,
+        task: str | dict | None = None,
+        robot_uids: str | None = None,
+        interaction: str = "adaptive",
+        schedule: dict | None = None,
+        region_margin: float = 0.05,
+        ik_starts: int = 20,
+        render_backend: str | None = None,
+        **kwargs,
+    ):
+        self.task: ActivationTask = load_task(task if task is not None else DEFAULT_TASK)
+        if robot_uids is None:
+            robot_uids = self.task.robot
+        if robot_uids not in self.SUPPORTED_ROBOTS:
+            raise ValueError(f"ArticulationActivation-v0: robot_uids must be one of {self.SUPPORTED_ROBOTS}, got {robot_uids!r}")
+        if interaction not in SUPPORTED_INTERACTIONS:
+            raise ValueError(f"ArticulationActivation-v0: interaction must be one of {SUPPORTED_INTERACTIONS}, got {interaction!r}")
+        if not region_margin >= 0:
+            raise ValueError(f"ArticulationActivation-v0: region_margin must be >= 0 metres, got {region_margin!r}")
+        if ik_starts < 1:
+            raise ValueError(f"ArticulationActivation-v0: ik_starts must be >= 1, got {ik_starts}")
+        self.interaction = interaction
+        self.schedule = EvaluationSchedule(**(schedule or {}))
+        self.region_margin = float(region_margin)
+        self._ik_starts = int(ik_starts)
+        super().__init__(*args, robot_uids=robot_uids, render_backend=resolve_render_backend(render_backend), **kwargs)
+
+    @property
+    def _default_sim_config(self):
+        # 200 Hz: the prototype found 100 Hz unreliable for finger contacts and 500 Hz no better.
+        return SimConfig(
+            sim_freq=200,
+            control_freq=20,
+            spacing=5,
+            scene_config=SceneConfig(solver_position_iterations=15, solver_velocity_iterations=1),
+        )
+
+    # ------------------------------------------------------------------ loading
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose(p=self.task.robot_pose[:3], q=self.task.robot_pose[3:]))
+
+    def _load_scene(self, options: dict):
+        self.object: Articulation = load_task_object(self.scene, self.task)
+        self.task_joint = self.object.joints_map[self.task.joint]
+        self.moving_link: Link = self.object.links_map[self.task.moving_link]
+        self._ground = _build_ground(self.scene)
+
+    def _after_reconfigure(self, options: dict):
+        robot = self.agent.robot
+        active = robot.get_active_joints()
+        self._gripper_joints = [robot.joints_map[n] for n in self.agent.gripper_joint_names]
+        drive_names = self.agent.arm_joint_names if isinstance(self.agent, Panda) else self.agent.root_joint_names
+        self._compliant_joints = [robot.joints_map[n] for n in drive_names]
+        self._gripper_qpos_index = [active.index(j) for j in self._gripper_joints]
+        self._tcp = self.agent.tcp
+        self._fingers = [self.agent.finger1_link, self.agent.finger2_link]
+        robot_links = [l for l in robot.get_links() if len(l._bodies[0].get_collision_shapes()) > 0]
+        object_links = [l for l in self.object.get_links() if len(l._bodies[0].get_collision_shapes()) > 0]
+        self._contacts = PairwiseContactQuery(
+            self.scene,
+            [([self._fingers[0]], [self.moving_link]), ([self._fingers[1]], [self.moving_link]), (robot_links, object_links)],
+        )
+
+        obj_active = self.object.get_active_joints()
+        self._task_joint_index = obj_active.index(self.task_joint)
+        self._object_start_qpos = torch.zeros(self.object.max_dof, device=self.device)
+        self._object_start_qpos[self._task_joint_index] = self.task.s_init
+        for joint in obj_active:
+            joint.set_drive_properties(*OBJECT_DRIVE)
+        for joint in self._compliant_joints:
+            joint.set_drive_properties(*COMPLIANT_DRIVE)
+        for joint in self._gripper_joints:
+            joint.set_drive_properties(self.agent.gripper_stiffness, self.agent.gripper_damping, self.agent.gripper_force_limit)
+
+        self._object_pose = Pose.create_from_pq(
+            p=torch.tensor(self.task.object_pose[:3], device=self.device, dtype=torch.float32),
+            q=torch.tensor(self.task.object_pose[3:], device=self.device, dtype=torch.float32),
+        )
+        self._set_object_state(torch.arange(self.num_envs, device=self.device))
+        if self.gpu_sim_enabled:
+            self.scene._gpu_apply_all()
+            self.scene.px.gpu_update_articulation_kinematics()
+            self.scene._gpu_fetch_all()
+        low, high = moving_link_bounds(self.moving_link, self._object_pose)
+        self._region = (low - self.region_margin, high + self.region_margin)
+
+        targets, velocities = self.schedule.joint_targets(
+            self.task.s_init, self.task.s_target, self._sim_steps_per_control, self.sim_timestep
+        )
+        self._target_table = targets.to(self.device, torch.float32)
+        self._velocity_table = velocities.to(self.device, torch.float32)
+        self._joint_writer = _JointTargetWriter(self.scene, self.object, self.task_joint)
+        self._gripper_writer = _JointTargetWriter(self.scene, robot, *self._gripper_joints)
+
+        if isinstance(self.agent, Panda):
+            rest = self.agent.keyframes["rest"].qpos.copy()
+            rest[self._gripper_qpos_index] = GRIPPER_OPEN
+            self._rest_qpos = torch.tensor(rest, device=self.device, dtype=torch.float32)
+            self._ik = ArmIKSolver(robot, self._tcp, self.agent.arm_joint_names, rest, num_starts=self._ik_starts)
+            self._root_placer = None
+        else:
+            zero = torch.zeros(robot.max_dof, device=self.device)
+            zero[self._gripper_qpos_index] = GRIPPER_OPEN
+            self._rest_qpos = zero
+            robot.set_qpos(zero)
+            self._root_placer = FloatingRootPlacer(robot, self._tcp)
+            self._ik = None
+        self._allocate_buffers()
+
+    def _allocate_buffers(self):
+        n, t = self.num_envs, self.schedule.total_steps
+        zeros_bool = lambda: torch.zeros(n, dtype=torch.bool, device=self.device)  # noqa: E731
+        self.genotypes = torch.zeros(n, 7, device=self.device)
+        self.genotypes[:, 3] = 1
+        self.ik_success = zeros_bool()
+        self.start_collision = zeros_bool()
+        self.grasp_success = zeros_bool()
+        self.physics_unstable = zeros_bool()
+        self.done = zeros_bool()
+        self.fitness = torch.zeros(n, device=self.device)
+        self.detach_step = torch.zeros(n, dtype=torch.long, device=self.device)
+        self._last_contact_step = torch.zeros(n, dtype=torch.long, device=self.device)
+        self._trajectory = torch.zeros(n, t + 1, 7, device=self.device)
+        self._qpos_path = torch.zeros(n, t + 1, self.agent.robot.max_dof, device=self.device)
+        self._joint_path = torch.zeros(n, t + 1, device=self.device)
+
+    # ------------------------------------------------------------------ episode
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        with torch.device(self.device):
+            genotypes = self._episode_genotypes(env_idx, options)
+            b = len(env_idx)
+            self._set_object_state(env_idx)
+            targets_world = self._object_pose * Pose.create_from_pq(p=genotypes[:, :3], q=genotypes[:, 3:])
+            robot = self.agent.robot
+            if self._ik is not None:
+                base_pose = Pose.create(robot.pose.raw_pose[env_idx])
+                qpos, ik_ok = self._ik.solve(base_pose.inv() * targets_world)
+                qpos[:, self._gripper_qpos_index] = GRIPPER_OPEN
+                qpos = torch.where(ik_ok[:, None], qpos, self._rest_qpos.expand(b, -1))
+            else:
+                robot.set_root_pose(self._root_placer.root_poses(targets_world))
+                qpos = self._rest_qpos.expand(b, -1).clone()
+                ik_ok = torch.ones(b, dtype=torch.bool)
+            robot.set_qpos(qpos)
+            robot.set_qvel(torch.zeros_like(qpos))
+            # Drive targets follow: the controllers' reset sets them to this qpos (gripper open).
+
+            self.genotypes[env_idx] = genotypes
+            self.ik_success[env_idx] = ik_ok
+            self.start_collision[env_idx] = False
+            self.grasp_success[env_idx] = False
+            self.physics_unstable[env_idx] = False
+            self.done[env_idx] = ~ik_ok
+            self.fitness[env_idx] = 0.0
+            self.detach_step[env_idx] = 0
+            self._last_contact_step[env_idx] = 0
+            self._joint_path[env_idx] = self.task.s_init
+            self._trajectory[env_idx] = self._tcp_pose_in_object()[env_idx].unsqueeze(1)
+            self._qpos_path[env_idx] = qpos.unsqueeze(1)
+
+    def _episode_genotypes(self, env_idx: torch.Tensor, options: dict) -> torch.Tensor:
+        if "genotypes" not in options or options["genotypes"] is None:
+            low, high = (x.cpu().numpy() for x in self._region)
+            rng = self._batched_episode_rng[env_idx.cpu().numpy()]
+            pos = rng.uniform(low=0.0, high=1.0, size=(3,)) * (high - low) + low
+            quat = rng.normal(size=(4,))
+            quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+            return torch.as_tensor(np.concatenate([pos, quat], axis=-1), dtype=torch.float32, device=self.device)
+        genotypes = options["genotypes"]
+        if isinstance(genotypes, np.ndarray):
+            genotypes = torch.from_numpy(genotypes)
+        try:
+            return validate_genotypes(genotypes, batch_size=len(env_idx), device=self.device, name='reset options["genotypes"]')
+        except GenotypeError as error:
+            raise GenotypeError(f"ArticulationActivation-v0: {error}") from None
+
+    def _set_object_state(self, env_idx: torch.Tensor):
+        b = len(env_idx)
+        start = self._object_start_qpos.expand(b, -1)
+        self.object.set_qpos(start)
+        self.object.set_qvel(torch.zeros_like(start))
+        joints = self.object.get_active_joints()
+        indices = torch.arange(len(joints), device=self.device)
+        self.object.set_joint_drive_targets(start, joints=joints, joint_indices=indices)
+        self.object.set_joint_drive_velocity_targets(torch.zeros_like(start), joints=joints, joint_indices=indices)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, action: Any):
+        return super().step(None)
+
+    def _before_control_step(self):
+        self._substep = 0
+
+    def _before_simulation_step(self):
+        k = self._elapsed_steps.long().clamp(max=self.schedule.total_steps - 1)
+        index = k * self._sim_steps_per_control + self._substep
+        self._joint_writer.write(self._target_table[index][:, None], velocities=self._velocity_table[index][:, None])
+        if self._substep == 0:
+            # The first sim step of an episode keeps the gripper open so that the contacts it
+            # reports are start collisions, not the closing fingers.
+            first = (k == 0)[:, None]
+            self._gripper_writer.write(torch.where(first, GRIPPER_OPEN, GRIPPER_CLOSED_TARGET))
+        elif self._substep == 1:
+            self._gripper_writer.write(torch.tensor([[GRIPPER_CLOSED_TARGET]]))
+
+    def _after_simulation_step(self):
+        if self._substep == 0:
+            first = (self._elapsed_steps == 0) & ~self.done
+            if first.any():
+                robot_on_object = self._contacts.forces()[:, 2] >= START_COLLISION_FORCE
+                collided = first & robot_on_object
+                self.start_collision |= collided
+                self.done |= collided
+        self._substep += 1
+
+    def _after_control_step(self):
+        k = self._elapsed_steps.long() + 1  # the control step that just ended, 1-based
+        s = self.schedule
+        active = ~self.done
+        forces = self._contacts.forces()
+        touching = forces[:, :2] >= FINGER_CONTACT_FORCE
+        tcp = self._tcp_pose_in_object()
+        qpos = self.agent.robot.get_qpos()
+        joint_pos = self.object.get_qpos()[:, self._task_joint_index]
+
+        speeds = torch.cat([self.agent.robot.get_qvel().abs(), self.object.get_qvel().abs()], dim=1).amax(dim=1)
+        unstable = active & (~torch.isfinite(tcp).all(dim=1) | ~torch.isfinite(qpos).all(dim=1) | (speeds > UNSTABLE_SPEED))
+        self.physics_unstable |= unstable
+
+        at_close_end = k == s.close_steps
+        grasped_now = touching.all(dim=1)
+        self.grasp_success = torch.where(active & at_close_end, grasped_now, self.grasp_success)
+        self._last_contact_step = torch.where(active & at_close_end & grasped_now, k, self._last_contact_step)
+        no_grasp = active & at_close_end & ~grasped_now
+
+        moving = active & (k > s.close_steps) & self.grasp_success
+        in_contact = moving & touching.any(dim=1)
+        self._last_contact_step = torch.where(in_contact, k, self._last_contact_step)
+        progress = ((joint_pos - self.task.s_init) / self.task.travel).clamp(0.0, 1.0)
+        self.fitness = torch.where(in_contact, progress, self.fitness)
+        detached = moving & (k - self._last_contact_step >= s.detach_patience)
+        finished = active & (k >= s.total_steps)
+
+        rows = active.nonzero().squeeze(1)
+        steps = k.clamp(max=s.total_steps)[rows]
+        self._trajectory[rows, steps] = tcp[rows]
+        self._qpos_path[rows, steps] = qpos[rows]
+        self._joint_path[rows, steps] = joint_pos[rows]
+
+        ended = no_grasp | detached | finished | unstable
+        self.detach_step = torch.where(ended, torch.where(self.grasp_success & ~unstable, self._last_contact_step, torch.zeros_like(k)), self.detach_step)
+        self.fitness = torch.where(unstable | no_grasp, torch.zeros_like(self.fitness), self.fitness)
+        self.done |= ended
+
+    def _tcp_pose_in_object(self) -> torch.Tensor:
+        return (self._object_pose.inv() * self._tcp.pose).raw_pose
+
+    # ------------------------------------------------------------------ results
+    def evaluate(self) -> dict:
+        success = self.done & (self.fitness >= SUCCESS_THRESHOLD)
+        return dict(
+            success=success,
+            fail=self.done & ~success,
+            fitness=self.fitness.clone(),
+            ik_success=self.ik_success.clone(),
+            start_collision=self.start_collision.clone(),
+            grasp_success=self.grasp_success.clone(),
+            physics_unstable=self.physics_unstable.clone(),
+            detach_step=self.detach_step.clone(),
+        )
+
+    def _get_obs_extra(self, info: dict):
+        return dict(
+            tcp_pose_in_object=self._tcp_pose_in_object(),
+            joint_pos=self.object.get_qpos()[:, self._task_joint_index : self._task_joint_index + 1],
+            joint_target=torch.full((self.num_envs, 1), self.task.s_target, device=self.device),
+        )
+
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return self.fitness.clone()
+
+    def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return self.fitness.clone()
+
+    @property
+    def trajectories(self) -> torch.Tensor:
+        """``[num_envs, T + 1, 7]`` TCP poses in the object frame; entries after ``detach_step`` repeat the pose there."""
+        return self._freeze_after_detach(self._trajectory)
+
+    def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(low, high)``, ``[3]`` each: the moving link's bounding box at s_init in the object frame, plus the margin."""
+        return self._region[0].clone(), self._region[1].clone()
+
+    def result(self) -> EvaluationResult:
+        """The evaluation of the current episode, one row per sub-scene."""
+        return EvaluationResult(
+            genotypes=self.genotypes.clone(),
+            ik_success=self.ik_success.clone(),
+            start_collision=self.start_collision.clone(),
+            grasp_success=self.grasp_success.clone(),
+            fitness=self.fitness.clone(),
+            success=self.done & (self.fitness >= SUCCESS_THRESHOLD),
+            detach_step=self.detach_step.clone(),
+            physics_unstable=self.physics_unstable.clone(),
+            trajectory=self._freeze_after_detach(self._trajectory),
+            qpos=self._freeze_after_detach(self._qpos_path),
+            joint_pos=self._freeze_after_detach(self._joint_path),
+        )
+
+    def run_evaluation(self) -> EvaluationResult:
+        """Runs the rest of the schedule (no observations, rewards or infos) and returns the result.
+
+        Stops early once every sub-scene is done; the evaluation outcome is the same as stepping.
+        """
+        while not bool(self.done.all()) and int(self._elapsed_steps.max()) < self.schedule.total_steps:
+            self._step_action(None)
+            self._elapsed_steps += 1
+        return self.result()
+
+    def evaluate_genotypes(self, genotypes: torch.Tensor, seed: int | None = None) -> EvaluationResult:
+        """``reset(options={"genotypes": genotypes})`` then ``run_evaluation()``."""
+        self.reset(seed=seed, options={"genotypes": genotypes})
+        return self.run_evaluation()
+
+    def _freeze_after_detach(self, path: torch.Tensor) -> torch.Tensor:
+        t = torch.arange(path.shape[1], device=self.device)
+        last = torch.where(self.done, self.detach_step, self._elapsed_steps.long()).clamp(max=path.shape[1] - 1)
+        last = torch.where(self.done & ~self.grasp_success, torch.zeros_like(last), last)
+        index = torch.minimum(t[None, :], last[:, None])
+        gather_index = index.view(*index.shape, *([1] * (path.ndim - 2))).expand(-1, -1, *path.shape[2:])
+        return torch.gather(path, 1, gather_index)
+
+
+class _JointTargetWriter:
+    """Writes drive targets of a few joints of one articulation in every sub-scene.
+
+    On the CPU backend it calls the PhysX joints directly: ManiSkill's batched setters build
+    tensors and loop in Python, which cost more than the physics when called every sim step.
+    """
+
+    def __init__(self, scene, articulation: Articulation, *joints):
+        self.scene = scene
+        self.articulation = articulation
+        self.joints = list(joints)
+        if scene.gpu_sim_enabled:
+            self._gx, self._gy = articulation.get_joint_target_indices(self.joints)
+        else:
+            self._px_joints = [j._objs[0] for j in self.joints]
+
+    def write(self, positions: torch.Tensor, env_idx: torch.Tensor | None = None, velocities: torch.Tensor | None = None):
+        """``positions`` (and ``velocities``): ``[B, len(joints)]`` or broadcastable, for sub-scenes ``env_idx`` (all if None)."""
+        positions = torch.as_tensor(positions, dtype=torch.float32)
+        if self.scene.gpu_sim_enabled:
+            rows = slice(None) if env_idx is None else env_idx
+            px = self.scene.px
+            target = px.cuda_articulation_target_qpos.torch()
+            target[self._gx[rows], self._gy[rows]] = positions.to(target.device).expand(target[self._gx[rows], self._gy[rows]].shape)
+            px.gpu_apply_articulation_target_position()
+            if velocities is not None:
+                vtarget = px.cuda_articulation_target_qvel.torch()
+                vtarget[self._gx[rows], self._gy[rows]] = velocities.to(vtarget.device).expand(vtarget[self._gx[rows], self._gy[rows]].shape)
+                px.gpu_apply_articulation_target_velocity()
+            return
+        values = positions.reshape(-1, positions.shape[-1])[0].tolist() if positions.ndim else [float(positions)]
+        if len(values) == 1 and len(self._px_joints) > 1:
+            values = values * len(self._px_joints)
+        for joint, value in zip(self._px_joints, values):
+            joint.set_drive_target(value)
+        if velocities is not None:
+            vels = velocities.reshape(-1, velocities.shape[-1])[0].tolist()
+            if len(vels) == 1 and len(self._px_joints) > 1:
+                vels = vels * len(self._px_joints)
+            for joint, value in zip(self._px_joints, vels):
+                joint.set_drive_velocity_target(value)
+
+
+def _build_ground(scene):
+    """A collision-only ground plane (ManiSkill's ground builder needs a render material)."""
+    builder = scene.create_actor_builder()
+    builder.add_plane_collision(sapien.Pose(q=[0.7071068, 0, -0.7071068, 0]))
+    builder.initial_pose = sapien.Pose()
+    return builder.build_static(name="ground")

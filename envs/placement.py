@@ -1,0 +1,126 @@
+"""Putting the robot's TCP at a genotype pose: multi-start IK for the arm, root placement for the floating gripper."""
+
+from __future__ import annotations
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.utils.structs import Articulation, Link
+from mani_skill.utils.structs.pose import Pose
+
+
+class ArmIKSolver:
+    """Multi-start damped least-squares IK (SAPIEN's pinocchio model) with joint-limit checks.
+
+    Starts are tried in a fixed order: the robot's rest configuration first, then
+    ``num_starts - 1`` configurations drawn once, uniformly within the joint limits, from a
+    generator seeded with ``seed``. The first start that converges inside the joint limits
+    wins, so the solution depends only on the target pose: never on what was solved before.
+
+    Args:
+        robot: the arm articulation (its first sub-scene's kinematic chain is used).
+        tcp_link: the link to place.
+        arm_joint_names: the joints IK may move (the fingers stay where they are).
+        rest_qpos: ``[dof]`` first start.
+        num_starts: starts tried per target (the prototype: 54 % success with 1, 94 % with 20).
+        seed: seed of the random starts.
+        position_tolerance: metres; rotation_tolerance: radians. A converged solution whose
+            forward kinematics misses the target by more is rejected.
+    """
+
+    def __init__(
+        self,
+        robot: Articulation,
+        tcp_link: Link,
+        arm_joint_names: list[str],
+        rest_qpos: np.ndarray,
+        *,
+        num_starts: int = 20,
+        seed: int = 0,
+        max_iterations: int = 200,
+        position_tolerance: float = 2e-3,
+        rotation_tolerance: float = 2e-2,
+    ):
+        # ManiSkill refuses create_pinocchio_model() under GPU simulation, but the model only needs
+        # the kinematic chain, which SAPIEN builds from the articulation's structure.
+        self._model = robot._objs[0].create_pinocchio_model()
+        links = robot._objs[0].get_links()
+        self._tcp_index = [l.name for l in links].index(tcp_link._objs[0].name)  # both PhysX names
+        joints = robot._objs[0].get_active_joints()
+        # ManiSkill's joint names (PhysX names carry a per-scene prefix), in the same order.
+        names = [j.name for j in robot.get_active_joints()]
+        self._arm_mask = np.array([1 if n in arm_joint_names else 0 for n in names], dtype=np.int32)
+        limits = np.concatenate([j.limit for j in joints], axis=0)  # [dof, 2]
+        self._lower = limits[:, 0]
+        self._upper = limits[:, 1]
+        rng = np.random.default_rng(seed)
+        random_starts = rng.uniform(self._lower, self._upper, size=(num_starts - 1, len(names)))
+        rest = np.asarray(rest_qpos, dtype=np.float64)
+        random_starts[:, self._arm_mask == 0] = rest[self._arm_mask == 0]
+        self._starts = np.concatenate([rest[None], random_starts], axis=0)
+        self._max_iterations = max_iterations
+        self._position_tolerance = position_tolerance
+        self._rotation_tolerance = rotation_tolerance
+
+    def solve(self, targets_in_base: Pose) -> tuple[torch.Tensor, torch.Tensor]:
+        """Solves IK for a batch of TCP poses expressed in the robot base frame.
+
+        Args:
+            targets_in_base: batched ManiSkill Pose, ``[B]``.
+
+        Returns:
+            ``(qpos [B, dof] float32, success [B] bool)`` on the pose's device. Failed rows hold
+            the rest configuration.
+        """
+        p = targets_in_base.p.detach().cpu().numpy().astype(np.float64)
+        q = targets_in_base.q.detach().cpu().numpy().astype(np.float64)
+        out = np.repeat(self._starts[:1], len(p), axis=0)
+        ok = np.zeros(len(p), dtype=bool)
+        for i in range(len(p)):
+            target = sapien.Pose(p[i], q[i])
+            for start in self._starts:
+                qpos, converged, _ = self._model.compute_inverse_kinematics(
+                    self._tcp_index, target, initial_qpos=start, active_qmask=self._arm_mask,
+                    max_iterations=self._max_iterations,
+                )
+                if not converged:
+                    continue
+                if np.any(qpos < self._lower - 1e-4) or np.any(qpos > self._upper + 1e-4):
+                    continue
+                if not self._reaches(qpos, target):
+                    continue
+                out[i] = qpos
+                ok[i] = True
+                break
+        device = targets_in_base.p.device
+        return torch.from_numpy(out).float().to(device), torch.from_numpy(ok).to(device)
+
+    def _reaches(self, qpos: np.ndarray, target: sapien.Pose) -> bool:
+        self._model.compute_forward_kinematics(qpos)
+        reached = self._model.get_link_pose(self._tcp_index)
+        position_error = np.linalg.norm(reached.p - target.p)
+        rotation_error = 2 * np.arccos(min(1.0, abs(float(np.dot(reached.q, target.q)))))
+        return position_error <= self._position_tolerance and rotation_error <= self._rotation_tolerance
+
+
+class FloatingRootPlacer:
+    """Places a floating gripper so that its TCP is at the target with its root joints at zero.
+
+    The floating gripper's root is x/y/z slides then XYZ Euler hinges; putting the root frame
+    itself at the start pose keeps those hinges near zero, away from the gimbal lock a front
+    approach hits with the root at the world origin (``FEASIBILITY.md``).
+    """
+
+    def __init__(self, robot: Articulation, tcp_link: Link):
+        # TCP pose relative to the root at the current (zero) root joint values, from sub-scene 0.
+        root_pose = robot._objs[0].get_root_pose()
+        tcp_pose = tcp_link._objs[0].entity_pose
+        self._root_from_tcp = (root_pose.inv() * tcp_pose).inv()  # tcp -> root transform
+
+    def root_poses(self, tcp_targets_world: Pose) -> Pose:
+        """Root poses (world) that put the TCP at ``tcp_targets_world`` with zero root joints."""
+        offset = Pose.create_from_pq(
+            p=torch.tensor(self._root_from_tcp.p, dtype=torch.float32, device=tcp_targets_world.device),
+            q=torch.tensor(self._root_from_tcp.q, dtype=torch.float32, device=tcp_targets_world.device),
+        )
+        return tcp_targets_world * offset

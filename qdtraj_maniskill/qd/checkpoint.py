@@ -1,0 +1,110 @@
+"""Checkpoints of a MAP-Elites run: one atomically replaced ``.pt`` file that survives SIGKILL.
+
+A checkpoint holds the whole :meth:`MapElites.state_dict` (archive, generator state, generation
+and evaluation counters, metrics history) and the run's configuration. Because every random draw
+comes from the checkpointed generator and the evaluator is deterministic, a run killed at any
+point and resumed from its last checkpoint ends with exactly the archive of an uninterrupted run
+with the same seed; the generations done after the checkpoint are simply redone.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from qdtraj_maniskill.qd.atomic import atomic_torch_save
+from qdtraj_maniskill.qd.map_elites import MapElites
+from qdtraj_maniskill.qd.metrics import GenerationMetrics
+from qdtraj_maniskill.qd.validation import QDInputError, check_positive
+
+CHECKPOINT_FORMAT = "qdtraj_maniskill.checkpoint"
+CHECKPOINT_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A loaded checkpoint.
+
+    Attributes:
+        state: ``MapElites.state_dict()`` at the time of saving.
+        config: the run's configuration as plain data (``RunConfig.to_dict()`` for ``run_qd``).
+    """
+
+    state: dict
+    config: dict
+
+    @property
+    def generation(self) -> int:
+        """Generations done when the checkpoint was written."""
+        return int(self.state["generation"])
+
+
+def save_checkpoint(path: str | os.PathLike, *, algorithm: MapElites, config: Mapping) -> Path:
+    """Writes the state of ``algorithm`` and ``config`` to ``path`` atomically.
+
+    File format: ``torch.save`` of ``{"format": CHECKPOINT_FORMAT, "version":
+    CHECKPOINT_FORMAT_VERSION, "state": algorithm.state_dict(), "config": dict(config)}``;
+    ``config`` must hold only plain data (str, numbers, bools, None, lists, dicts).
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
+    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_FORMAT_VERSION, "state": algorithm.state_dict(), "config": dict(config)}
+    return atomic_torch_save(payload, path)
+
+
+def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
+    """Reads a checkpoint written by :func:`save_checkpoint` (``weights_only`` loading).
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        QDInputError: the file is not a checkpoint of a supported version.
+    """
+    payload = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(payload, Mapping) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise QDInputError(f"{path} is not a {CHECKPOINT_FORMAT} file")
+    if payload.get("version") != CHECKPOINT_FORMAT_VERSION:
+        raise QDInputError(f"{path}: unsupported checkpoint version {payload.get('version')!r}")
+    return Checkpoint(state=payload["state"], config=payload["config"])
+
+
+def resume(algorithm: MapElites, checkpoint: Checkpoint | str | os.PathLike) -> Checkpoint:
+    """Restores ``algorithm`` to the state of ``checkpoint`` (a loaded one or a path).
+
+    Returns:
+        The checkpoint used.
+
+    Raises:
+        QDInputError: see :func:`load_checkpoint` and :meth:`MapElites.load_state_dict`.
+    """
+    if not isinstance(checkpoint, Checkpoint):
+        checkpoint = load_checkpoint(checkpoint)
+    algorithm.load_state_dict(checkpoint.state)
+    return checkpoint
+
+
+class PeriodicCheckpoint:
+    """A ``MapElites.run`` callback that saves a checkpoint every ``every`` generations.
+
+    Args:
+        path: the checkpoint file (replaced each time).
+        every: save after generations ``every, 2 * every, ...`` (counted from the run's start,
+            so a resumed run keeps the same schedule), ``>= 1``.
+        config: the run's configuration, stored with each checkpoint.
+
+    Raises:
+        QDInputError: ``every < 1``.
+    """
+
+    def __init__(self, *, path: str | os.PathLike, every: int, config: Mapping) -> None:
+        self.path = Path(path)
+        self.every = int(check_positive(every, name="every", integer=True))
+        self.config = dict(config)
+
+    def __call__(self, algorithm: MapElites, metrics: GenerationMetrics) -> None:
+        if algorithm.generation % self.every == 0:
+            save_checkpoint(self.path, algorithm=algorithm, config=self.config)

@@ -1,0 +1,58 @@
+"""Fresh random genotypes: the first population, and the random part of every later one."""
+
+from __future__ import annotations
+
+import torch
+
+from qdtraj_maniskill.genotypes import random_genotypes
+from qdtraj_maniskill.qd.validation import QDInputError, check_region
+
+ORIENTATIONS = ("uniform", "box")
+"""``uniform``: uniform on SO(3). ``box``: the paper's genotype, uniform in [-1, 1]^4 then normalised
+(not uniform on SO(3): it over-samples orientations near the cube's diagonals)."""
+
+
+def check_orientation(orientation: object) -> str:
+    """Returns ``orientation`` if it names a sampling of :data:`ORIENTATIONS`.
+
+    Raises:
+        QDInputError: any other value.
+    """
+    if orientation not in ORIENTATIONS:
+        raise QDInputError(f"orientation must be one of {ORIENTATIONS}, got {orientation!r}")
+    return orientation  # type: ignore[return-value]
+
+
+def initial_population(
+    n: int,
+    *,
+    low: torch.Tensor,
+    high: torch.Tensor,
+    generator: torch.Generator,
+    orientation: str = "uniform",
+) -> torch.Tensor:
+    """``n`` genotypes with positions uniform in the region and random orientations.
+
+    Positions are drawn in ``[low, high)``, so every one of them falls inside a ``GridArchive``
+    built on the same region.
+
+    Args:
+        n: number of genotypes, ``>= 0``.
+        low, high: ``[3]`` corners of the search region (object frame, metres).
+        generator: the source of randomness (CPU generator for CPU corners).
+        orientation: one of :data:`ORIENTATIONS`.
+
+    Returns:
+        ``[n, 7]`` float32 genotypes (x, y, z, qw, qx, qy, qz), unit quaternions with ``qw >= 0``
+        for ``"uniform"``.
+
+    Raises:
+        QDInputError: ``n < 0``, invalid region or orientation.
+    """
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise QDInputError(f"n must be an int >= 0, got {n!r}")
+    low, high = check_region(low, high, device=generator.device)
+    genotypes = random_genotypes(n, low, high, generator=generator, orientation=check_orientation(orientation))
+    # torch.rand is in [0, 1), but low + (high - low) * u can round up to high in float32.
+    genotypes[:, :3] = torch.minimum(genotypes[:, :3], torch.nextafter(high, low))
+    return genotypes

@@ -1,0 +1,260 @@
+"""The QDTraj loop: select -> mutate -> evaluate -> add to the archive, one generation per ``step``."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import fields
+from typing import Protocol
+
+import torch
+
+from qdtraj_maniskill.evaluation.result import EvaluationResult
+from qdtraj_maniskill.qd.archive import GridArchive
+from qdtraj_maniskill.qd.metrics import GenerationMetrics, generation_metrics
+from qdtraj_maniskill.qd.mutation import Mutation
+from qdtraj_maniskill.qd.selection import SelectionStrategy
+from qdtraj_maniskill.qd.validation import QDInputError
+
+DEFAULT_EXTRA_FIELDS = ("detach_step", "joint_pos", "qpos")
+"""``EvaluationResult`` fields kept with each elite besides its trajectory (what replay needs)."""
+STATE_FORMAT = "qdtraj_maniskill.MapElites"
+STATE_FORMAT_VERSION = 1
+
+
+class TaskLike(Protocol):
+    """What the loop's callers read of the evaluator's task (an ``ActivationTask``)."""
+
+    @property
+    def ref(self) -> str: ...
+
+    @property
+    def name(self) -> str: ...
+
+    def to_dict(self) -> dict: ...
+
+
+class EvaluatorLike(Protocol):
+    """What the loop needs from an evaluator (``qdtraj_maniskill.evaluation.evaluator.Evaluator``).
+
+    ``evaluate`` must be deterministic per genotype (the same row gives the same result whatever
+    was evaluated before) and return rows in the order of its input: resuming a run from a
+    checkpoint reproduces the uninterrupted run only then.
+    """
+
+    @property
+    def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(low, high)``, two ``[3]`` float tensors: the object-frame box to search."""
+        ...
+
+    @property
+    def device(self) -> torch.device: ...
+
+    @property
+    def task(self) -> TaskLike: ...
+
+    def evaluate(self, genotypes: torch.Tensor) -> EvaluationResult:
+        """Evaluates ``[N, 7]`` genotypes on :attr:`device`; one result row per genotype."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class EvaluatorContractError(RuntimeError):
+    """The evaluator returned a result that does not match the genotypes it was given."""
+
+
+class MapElites:
+    """MAP-Elites over gripper start poses with an explicit, checkpointable state.
+
+    The state is the archive, the generator (the only source of randomness: selection then
+    mutation draw from it, in that order, once per generation), the generation counter, the
+    evaluation counter and the metrics history. :meth:`state_dict` captures all of it; with a
+    deterministic evaluator, a run restored by :meth:`load_state_dict` continues exactly as the
+    original would have.
+
+    Args:
+        evaluator: see :class:`EvaluatorLike`.
+        archive: where elites go; genotypes stay on its device between generations.
+        selection: how each population is formed (``make_selection``).
+        mutation: how parents are varied.
+        batch_size: genotypes per generation, ``>= 1``.
+        seed: seeds a new CPU generator; give exactly one of ``seed`` and ``generator``.
+        generator: an existing generator, used (and advanced) in place.
+        store_trajectories: keep each elite's ``trajectory`` in the archive.
+        extra_fields: other ``EvaluationResult`` fields kept per elite.
+
+    Raises:
+        QDInputError: invalid batch size, seed/generator combination or extra field name.
+    """
+
+    def __init__(
+        self,
+        *,
+        evaluator: EvaluatorLike,
+        archive: GridArchive,
+        selection: SelectionStrategy,
+        mutation: Mutation,
+        batch_size: int,
+        seed: int | None = None,
+        generator: torch.Generator | None = None,
+        store_trajectories: bool = True,
+        extra_fields: Sequence[str] = DEFAULT_EXTRA_FIELDS,
+    ) -> None:
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise QDInputError(f"batch_size must be an int >= 1, got {batch_size!r}")
+        if (seed is None) == (generator is None):
+            raise QDInputError("give exactly one of seed and generator")
+        if generator is None:
+            if isinstance(seed, bool) or not isinstance(seed, int):
+                raise QDInputError(f"seed must be an int, got {seed!r}")
+            generator = torch.Generator().manual_seed(seed)
+        known = {f.name for f in fields(EvaluationResult)}
+        unknown = [name for name in extra_fields if name not in known or name in ("genotypes", "trajectory")]
+        if unknown:
+            raise QDInputError(f"extra_fields must be EvaluationResult fields other than genotypes/trajectory, got {unknown}")
+        self.evaluator = evaluator
+        self.archive = archive
+        self.selection = selection
+        self.mutation = mutation
+        self.batch_size = batch_size
+        self.generator = generator
+        self.store_trajectories = bool(store_trajectories)
+        self.extra_fields = tuple(extra_fields)
+        self.generation = 0
+        """Generations done so far (the index of the next one)."""
+        self.evaluations = 0
+        self.history: list[GenerationMetrics] = []
+
+    def ask(self) -> tuple[torch.Tensor, int]:
+        """The next population: selection, then mutation of the parent rows.
+
+        Returns:
+            ``([batch_size, 7] genotypes, number of mutated parent rows)``, genotypes on the
+            generator's device.
+        """
+        selection = self.selection.select(self.archive, self.batch_size, generator=self.generator)
+        genotypes = selection.genotypes.clone()
+        if selection.num_parents:
+            genotypes[selection.is_parent] = self.mutation.mutate(genotypes[selection.is_parent], generator=self.generator)
+        return genotypes, selection.num_parents
+
+    def tell(self, genotypes: torch.Tensor, result: EvaluationResult) -> torch.Tensor:
+        """Adds an evaluated population to the archive as generation :attr:`generation`.
+
+        Returns:
+            ``[N]`` int8 :class:`AddStatus` values.
+
+        Raises:
+            EvaluatorContractError: ``result`` has the wrong length or other genotypes.
+        """
+        result = result.to(self.archive.device)
+        _check_result(result, genotypes.to(self.archive.device))
+        return self.archive.add_batch(
+            genotypes.to(self.archive.device),
+            result.fitness,
+            result.grasp_success,
+            trajectories=result.trajectory if self.store_trajectories else None,
+            generation=self.generation,
+            extra={name: getattr(result, name) for name in self.extra_fields},
+        )
+
+    def step(self) -> GenerationMetrics:
+        """Runs one generation and appends its metrics to :attr:`history`."""
+        start = time.perf_counter()
+        genotypes, num_parents = self.ask()
+        result = self.evaluator.evaluate(genotypes.to(self.evaluator.device))
+        status = self.tell(genotypes, result)
+        self.evaluations += genotypes.shape[0]
+        elapsed = time.perf_counter() - start
+        metrics = generation_metrics(
+            generation=self.generation,
+            evaluations=self.evaluations,
+            archive_stats=self.archive.stats(),
+            result=result,
+            status=status,
+            num_parents=num_parents,
+            generation_time_s=elapsed,
+            wall_time_s=(self.history[-1].wall_time_s if self.history else 0.0) + elapsed,
+        )
+        self.history.append(metrics)
+        self.generation += 1
+        return metrics
+
+    def run(
+        self, generations: int, *, callback: Callable[[MapElites, GenerationMetrics], None] | None = None
+    ) -> list[GenerationMetrics]:
+        """Runs ``generations`` more generations, calling ``callback(self, metrics)`` after each.
+
+        Returns:
+            The metrics of the generations run by this call.
+
+        Raises:
+            QDInputError: ``generations < 0``.
+        """
+        if isinstance(generations, bool) or not isinstance(generations, int) or generations < 0:
+            raise QDInputError(f"generations must be an int >= 0, got {generations!r}")
+        done = []
+        for _ in range(generations):
+            metrics = self.step()
+            done.append(metrics)
+            if callback is not None:
+                callback(self, metrics)
+        return done
+
+    def state_dict(self) -> dict:
+        """The run's state as plain tensors, numbers and lists (``torch.load(weights_only=True)`` reads it).
+
+        Keys: ``format``, ``version``, ``archive`` (``GridArchive.state_dict()``),
+        ``generator_state`` (``torch.Generator.get_state()``, uint8 tensor), ``generation``,
+        ``evaluations``, ``history`` (list of ``GenerationMetrics.to_dict()``).
+        """
+        return {
+            "format": STATE_FORMAT,
+            "version": STATE_FORMAT_VERSION,
+            "archive": self.archive.state_dict(),
+            "generator_state": self.generator.get_state(),
+            "generation": self.generation,
+            "evaluations": self.evaluations,
+            "history": [m.to_dict() for m in self.history],
+        }
+
+    def load_state_dict(self, state: Mapping) -> None:
+        """Restores a :meth:`state_dict`; the archive must cover the same grid as the current one.
+
+        Raises:
+            QDInputError: not a MapElites state of a supported version, or a different grid.
+        """
+        if not isinstance(state, Mapping) or state.get("format") != STATE_FORMAT:
+            raise QDInputError(f"not a {STATE_FORMAT} state")
+        if state.get("version") != STATE_FORMAT_VERSION:
+            raise QDInputError(f"unsupported MapElites state version {state.get('version')!r}")
+        archive = GridArchive.from_state_dict(state["archive"], device=self.archive.device)
+        same_grid = (
+            archive.dims == self.archive.dims
+            and archive.cell_size == self.archive.cell_size
+            and torch.equal(archive.low, self.archive.low)
+            and torch.equal(archive.high, self.archive.high)
+        )
+        if not same_grid:
+            raise QDInputError(
+                f"the saved archive covers [{archive.low.tolist()}, {archive.high.tolist()}) in {archive.cell_size} m cells, "
+                f"this run [{self.archive.low.tolist()}, {self.archive.high.tolist()}) in {self.archive.cell_size} m cells"
+            )
+        self.archive = archive
+        self.generator.set_state(state["generator_state"])
+        self.generation = int(state["generation"])
+        self.evaluations = int(state["evaluations"])
+        self.history = [GenerationMetrics.from_dict(row) for row in state["history"]]
+
+
+def _check_result(result: EvaluationResult, genotypes: torch.Tensor) -> None:
+    if len(result) != genotypes.shape[0]:
+        raise EvaluatorContractError(f"the evaluator returned {len(result)} rows for {genotypes.shape[0]} genotypes")
+    same_position = (result.genotypes[:, :3] - genotypes[:, :3]).abs().amax(dim=1) <= 1e-5
+    # q and -q are one rotation: compare up to sign.
+    same_rotation = (result.genotypes[:, 3:] * genotypes[:, 3:]).sum(dim=1).abs() >= 1 - 1e-5
+    mismatch = ~(same_position & same_rotation)
+    if bool(mismatch.any()):
+        rows = mismatch.nonzero().flatten()[:5].tolist()
+        raise EvaluatorContractError(f"result.genotypes differ from the genotypes sent in rows {rows}: rows out of order?")

@@ -1,0 +1,121 @@
+"""Per-generation metrics of a MAP-Elites run (the rows of ``history.csv``)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, fields
+
+import pandas as pd
+import torch
+
+from qdtraj_maniskill.evaluation.result import EvaluationResult
+from qdtraj_maniskill.qd.archive import AddStatus, ArchiveStats
+
+
+@dataclass(frozen=True)
+class GenerationMetrics:
+    """The state of a run after one generation.
+
+    Archive columns follow :class:`ArchiveStats` (grasping elites only, except ``num_elites``).
+
+    Attributes:
+        generation: index of the generation just done, from 0.
+        evaluations: genotypes evaluated since the start of the run, this generation included.
+        num_elites: filled cells, grasping or not.
+        num_grasps: grasping elites (the paper's "nbr grasps").
+        num_successes: successful elites (the paper's "nbr traj", the filling curve).
+        coverage: fraction of the grid's cells holding a grasping elite.
+        coverage_percent: ``100 * coverage``.
+        qd_score: sum of the fitness of grasping elites.
+        max_fitness, mean_fitness: over grasping elites (0.0 when none).
+        batch_size: genotypes evaluated in this generation.
+        batch_parents: of which mutated copies of elites (the rest are fresh random samples).
+        batch_grasp_rate: fraction of this batch that grasped.
+        batch_success_rate: fraction of this batch with ``success`` (fitness >= threshold).
+        batch_new_cells: individuals of this batch that filled an empty cell.
+        batch_improved_cells: individuals of this batch that replaced a cell's elite.
+        generation_time_s: wall time of this generation (selection to metrics), seconds.
+        wall_time_s: summed ``generation_time_s`` of the run so far (time spent killed, or
+            starting the evaluator, is not counted).
+    """
+
+    generation: int
+    evaluations: int
+    num_elites: int
+    num_grasps: int
+    num_successes: int
+    coverage: float
+    coverage_percent: float
+    qd_score: float
+    max_fitness: float
+    mean_fitness: float
+    batch_size: int
+    batch_parents: int
+    batch_grasp_rate: float
+    batch_success_rate: float
+    batch_new_cells: int
+    batch_improved_cells: int
+    generation_time_s: float
+    wall_time_s: float
+
+    def to_dict(self) -> dict[str, int | float]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, int | float]) -> GenerationMetrics:
+        """Inverse of :meth:`to_dict`; raises ``KeyError`` on a missing column."""
+        return cls(**{f.name: values[f.name] for f in fields(cls)})
+
+
+HISTORY_COLUMNS = tuple(f.name for f in fields(GenerationMetrics))
+
+
+def generation_metrics(
+    *,
+    generation: int,
+    evaluations: int,
+    archive_stats: ArchiveStats,
+    result: EvaluationResult,
+    status: torch.Tensor,
+    num_parents: int,
+    generation_time_s: float,
+    wall_time_s: float,
+) -> GenerationMetrics:
+    """Builds the metrics of one generation.
+
+    Args:
+        generation: index of the generation, from 0.
+        evaluations: evaluations so far, this batch included.
+        archive_stats: ``archive.stats()`` after adding the batch.
+        result: the batch's evaluation (``grasp_success`` and ``success`` are read).
+        status: ``[N]`` :class:`AddStatus` values returned by ``add_batch``.
+        num_parents: rows of the batch that were mutated elites.
+        generation_time_s: wall time of this generation.
+        wall_time_s: cumulative wall time, this generation included.
+    """
+    n = len(result)
+    return GenerationMetrics(
+        generation=generation,
+        evaluations=evaluations,
+        num_elites=archive_stats.num_elites,
+        num_grasps=archive_stats.num_grasps,
+        num_successes=archive_stats.num_successes,
+        coverage=archive_stats.coverage,
+        coverage_percent=archive_stats.coverage_percent,
+        qd_score=archive_stats.qd_score,
+        max_fitness=archive_stats.obj_max,
+        mean_fitness=archive_stats.obj_mean,
+        batch_size=n,
+        batch_parents=num_parents,
+        batch_grasp_rate=float(result.grasp_success.float().mean()) if n else 0.0,
+        batch_success_rate=float(result.success.float().mean()) if n else 0.0,
+        batch_new_cells=int((status == AddStatus.NEW).sum()),
+        batch_improved_cells=int((status == AddStatus.IMPROVED).sum()),
+        generation_time_s=generation_time_s,
+        wall_time_s=wall_time_s,
+    )
+
+
+def history_dataframe(history: Sequence[GenerationMetrics]) -> pd.DataFrame:
+    """One row per generation, columns :data:`HISTORY_COLUMNS` (also for an empty history)."""
+    return pd.DataFrame([m.to_dict() for m in history], columns=list(HISTORY_COLUMNS))

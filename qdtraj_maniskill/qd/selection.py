@@ -1,0 +1,206 @@
+"""How each generation's population is formed from the archive: the paper's three grasp strategies.
+
+The paper (Sec. III-B step 3, Sec. IV-B) and how each strategy here reads it:
+
+* ``explore`` (QDTraj, "MAP-Elites Explore"): "we fill the new population of individuals by
+  selecting half of the genotypes from the highest performing MAP-Elites cells, and half
+  randomly", and the ablation credits its lead to "cloning and evolving successful individuals
+  across multiple parallel environments". Parents are the grasping elites ranked by fitness
+  (so successful elites come first), the best ``n_parents`` of them; when the archive holds
+  fewer grasping elites than ``n_parents``, the ranked list is cycled, so each elite is cloned
+  about ``n_parents / n_grasping`` times and the best ones get the extra copies. With the
+  paper's 10,000 environments per generation the archive never holds 5,000 grasps, so cloning
+  is the regime the paper ran in.
+* ``success`` ("MAP-Elites Success": "similar to MAP-Elites Explore, but without cloning
+  successful individuals"): each successful elite (``fitness >= SUCCESS_THRESHOLD``) is a
+  parent at most once, best first, up to ``n_parents``; the rest of the population is random.
+  Grasping elites that are not successes are not parents (QD-Grasp's "ME-scs").
+* ``random`` ("Random Search": "individuals are randomly sampled at each generation, without
+  selection or mutation"): the whole population is random; the archive is not read.
+
+``n_parents = floor(batch_size * parent_fraction)`` (half by default). Elites of equal fitness
+(many successes reach 1.0) are ranked in a random order drawn from the generator, so that ties
+do not always favour the same region of the grid. An empty archive, or one with no grasping
+(``explore``) or successful (``success``) elite, gives an all-random population: the first
+generation is the paper's uniform initialisation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar, Protocol
+
+import torch
+
+from qdtraj_maniskill.qd.archive import GridArchive
+from qdtraj_maniskill.qd.initialisation import check_orientation, initial_population
+from qdtraj_maniskill.qd.validation import QDInputError, check_region
+
+SELECTIONS = ("explore", "success", "random")
+DEFAULT_PARENT_FRACTION = 0.5
+
+
+@dataclass(frozen=True)
+class Selection:
+    """A new population before mutation, parents first.
+
+    Attributes:
+        genotypes: ``[B, 7]`` float32; parent rows are copies of elites, the others fresh samples.
+        is_parent: ``[B]`` bool, rows to mutate (copies of elites).
+        parent_cell_id: ``[B]`` int64 flat cell id of each row's parent, ``-1`` for fresh rows.
+    """
+
+    genotypes: torch.Tensor
+    is_parent: torch.Tensor
+    parent_cell_id: torch.Tensor
+
+    @property
+    def num_parents(self) -> int:
+        return int(self.is_parent.sum())
+
+
+class SelectionStrategy(Protocol):
+    """Forms a population of ``batch_size`` genotypes from an archive."""
+
+    name: str
+
+    def select(self, archive: GridArchive, batch_size: int, *, generator: torch.Generator) -> Selection:
+        """Returns the new population; randomness only from ``generator``."""
+        ...
+
+
+@dataclass(frozen=True, kw_only=True)
+class _RegionSampling:
+    """Shared settings: where fresh genotypes are drawn and how their orientations are sampled."""
+
+    low: torch.Tensor
+    high: torch.Tensor
+    orientation: str = "uniform"
+
+    def __post_init__(self) -> None:
+        low, high = check_region(self.low, self.high)
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "high", high)
+        check_orientation(self.orientation)
+
+    def _compose(self, parents: torch.Tensor, parent_cell_id: torch.Tensor, batch_size: int, generator: torch.Generator) -> Selection:
+        device = generator.device
+        fresh = initial_population(
+            batch_size - parents.shape[0], low=self.low, high=self.high, generator=generator, orientation=self.orientation
+        )
+        is_parent = torch.zeros(batch_size, dtype=torch.bool, device=device)
+        is_parent[: parents.shape[0]] = True
+        cell_id = torch.full((batch_size,), -1, dtype=torch.int64, device=device)
+        cell_id[: parents.shape[0]] = parent_cell_id.to(device)
+        return Selection(genotypes=torch.cat([parents.to(device), fresh]), is_parent=is_parent, parent_cell_id=cell_id)
+
+
+@dataclass(frozen=True, kw_only=True)
+class _ArchiveSampling(_RegionSampling):
+    parent_fraction: float = DEFAULT_PARENT_FRACTION
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        value = self.parent_fraction
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+            raise QDInputError(f"parent_fraction must be a number in [0, 1], got {value!r}")
+        object.__setattr__(self, "parent_fraction", float(value))
+
+    def _num_parents(self, batch_size: int) -> int:
+        return math.floor(batch_size * self.parent_fraction)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExploreSelection(_ArchiveSampling):
+    """QDTraj's selection: the best grasping elites, cloned as often as needed (module docstring)."""
+
+    name: ClassVar[str] = "explore"
+
+    def select(self, archive: GridArchive, batch_size: int, *, generator: torch.Generator) -> Selection:
+        """See :class:`SelectionStrategy`; the module docstring says how parents are chosen.
+
+        Raises:
+            QDInputError: ``batch_size < 1``.
+        """
+        _check_batch_size(batch_size)
+        elites = archive.elites
+        pool = _ranked(elites.fitness, elites.grasp, generator)
+        num_parents = self._num_parents(batch_size) if pool.numel() else 0
+        rows = pool[torch.arange(num_parents, device=pool.device) % max(pool.numel(), 1)]
+        return self._compose(elites.genotype[rows], elites.cell_id[rows], batch_size, generator)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuccessSelection(_ArchiveSampling):
+    """The "MAP-Elites Success" ablation: each successful elite at most once (module docstring)."""
+
+    name: ClassVar[str] = "success"
+
+    def select(self, archive: GridArchive, batch_size: int, *, generator: torch.Generator) -> Selection:
+        """See :class:`SelectionStrategy`; the module docstring says how parents are chosen.
+
+        Raises:
+            QDInputError: ``batch_size < 1``.
+        """
+        _check_batch_size(batch_size)
+        elites = archive.elites
+        rows = _ranked(elites.fitness, elites.success, generator)[: self._num_parents(batch_size)]
+        return self._compose(elites.genotype[rows], elites.cell_id[rows], batch_size, generator)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RandomSelection(_RegionSampling):
+    """The "Random Search" baseline: fresh genotypes only; the archive is ignored."""
+
+    name: ClassVar[str] = "random"
+
+    def select(self, archive: GridArchive, batch_size: int, *, generator: torch.Generator) -> Selection:
+        """See :class:`SelectionStrategy`; ``archive`` is not read.
+
+        Raises:
+            QDInputError: ``batch_size < 1``.
+        """
+        _check_batch_size(batch_size)
+        device = generator.device
+        return self._compose(torch.empty(0, 7, device=device), torch.empty(0, dtype=torch.int64, device=device), batch_size, generator)
+
+
+def make_selection(
+    name: str,
+    *,
+    low: torch.Tensor,
+    high: torch.Tensor,
+    orientation: str = "uniform",
+    parent_fraction: float = DEFAULT_PARENT_FRACTION,
+) -> SelectionStrategy:
+    """The strategy called ``name`` (one of :data:`SELECTIONS`).
+
+    Args:
+        name: ``"explore"``, ``"success"`` or ``"random"``.
+        low, high: ``[3]`` corners of the search region, for fresh samples.
+        orientation: how fresh orientations are drawn (``"uniform"`` or ``"box"``).
+        parent_fraction: share of the population taken from the archive (ignored by ``random``).
+
+    Raises:
+        QDInputError: unknown name or invalid settings.
+    """
+    if name == "explore":
+        return ExploreSelection(low=low, high=high, orientation=orientation, parent_fraction=parent_fraction)
+    if name == "success":
+        return SuccessSelection(low=low, high=high, orientation=orientation, parent_fraction=parent_fraction)
+    if name == "random":
+        return RandomSelection(low=low, high=high, orientation=orientation)
+    raise QDInputError(f"selection must be one of {SELECTIONS}, got {name!r}")
+
+
+def _ranked(fitness: torch.Tensor, eligible: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Rows where ``eligible``, by descending fitness, equal fitness in random order."""
+    shuffle = torch.randperm(fitness.shape[0], generator=generator, device=generator.device).to(fitness.device)
+    order = shuffle[torch.argsort(-fitness[shuffle], stable=True)]
+    return order[eligible[order]]
+
+
+def _check_batch_size(batch_size: object) -> None:
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise QDInputError(f"batch_size must be an int >= 1, got {batch_size!r}")

@@ -1,0 +1,106 @@
+"""The one validation helper of the QD package: every public entry point checks its inputs here."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+
+class QDInputError(ValueError):
+    """An argument of a QD function has the wrong type, shape, dtype, device or value."""
+
+
+_KINDS = ("float", "bool", "int")
+
+
+def check_tensor(
+    value: object,
+    *,
+    name: str,
+    shape: Sequence[int | None],
+    kind: str,
+    device: torch.device | str | None = None,
+    finite: bool = True,
+) -> torch.Tensor:
+    """Checks a tensor argument and returns it on ``device``.
+
+    Args:
+        value: the argument.
+        name: how errors refer to it.
+        shape: the required shape; ``None`` entries accept any size. An empty sequence means a
+            scalar (0-d) tensor.
+        kind: ``"float"`` (any floating dtype), ``"bool"`` or ``"int"`` (any integer dtype, bool
+            excluded).
+        device: where to move the tensor; ``None`` keeps it where it is.
+        finite: for floats, reject NaN and infinite entries.
+
+    Returns:
+        ``value`` (moved to ``device`` if given), dtype unchanged.
+
+    Raises:
+        QDInputError: not a tensor, wrong number of dimensions or size, wrong dtype kind, or
+            (``finite``) non-finite float entries.
+    """
+    if kind not in _KINDS:
+        raise ValueError(f"kind must be one of {_KINDS}, got {kind!r}")
+    if not isinstance(value, torch.Tensor):
+        raise QDInputError(f"{name} must be a torch.Tensor of shape {_shape_text(shape)}, got {type(value).__name__}")
+    if value.ndim != len(shape) or any(want is not None and got != want for got, want in zip(value.shape, shape)):
+        raise QDInputError(f"{name} must have shape {_shape_text(shape)}, got {list(value.shape)}")
+    if kind == "float" and not torch.is_floating_point(value):
+        raise QDInputError(f"{name} must be a floating point tensor, got dtype {value.dtype}")
+    if kind == "bool" and value.dtype != torch.bool:
+        raise QDInputError(f"{name} must be a bool tensor, got dtype {value.dtype}")
+    if kind == "int" and (torch.is_floating_point(value) or value.is_complex() or value.dtype == torch.bool):
+        raise QDInputError(f"{name} must be an integer tensor, got dtype {value.dtype}")
+    if device is not None:
+        value = value.to(device)
+    if kind == "float" and finite and not bool(torch.isfinite(value).all()):
+        raise QDInputError(f"{name} contains NaN or infinite values")
+    return value
+
+
+def check_region(low: object, high: object, *, device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
+    """Checks a 3-D box ``[low, high]`` and returns its corners as float32 tensors.
+
+    Args:
+        low, high: ``[3]`` tensors or sequences of 3 numbers (object frame, metres).
+        device: where the returned corners live.
+
+    Returns:
+        ``(low, high)``, two ``[3]`` float32 tensors on ``device``.
+
+    Raises:
+        QDInputError: not 3 finite numbers each, or ``low >= high`` on some axis.
+    """
+    corners = []
+    for name, corner in (("low", low), ("high", high)):
+        if not isinstance(corner, torch.Tensor):
+            try:
+                corner = torch.as_tensor(corner, dtype=torch.float32)
+            except (TypeError, ValueError, RuntimeError) as error:
+                raise QDInputError(f"{name} must be 3 numbers, got {corner!r}") from error
+        corners.append(check_tensor(corner, name=name, shape=(3,), kind="float", device=device).to(torch.float32))
+    low_t, high_t = corners
+    if not bool((low_t < high_t).all()):
+        raise QDInputError(f"low must be below high on every axis, got low={low_t.tolist()} high={high_t.tolist()}")
+    return low_t, high_t
+
+
+def check_positive(value: object, *, name: str, integer: bool = False) -> int | float:
+    """Checks a strictly positive Python number (an ``int`` when ``integer``) and returns it.
+
+    Raises:
+        QDInputError: wrong type (bools are rejected), not finite, or not ``> 0``.
+    """
+    allowed = (int,) if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, allowed):
+        raise QDInputError(f"{name} must be {'an int' if integer else 'a number'}, got {value!r}")
+    if not 0 < value < float("inf"):
+        raise QDInputError(f"{name} must be positive and finite, got {value!r}")
+    return value
+
+
+def _shape_text(shape: Sequence[int | None]) -> str:
+    return "[" + ", ".join("*" if size is None else str(size) for size in shape) + "]"

@@ -114,7 +114,20 @@ class ArticulationActivationEnv(BaseEnv):
         self.schedule = EvaluationSchedule(**(schedule or {}))
         self.region_margin = float(region_margin)
         self._ik_starts = int(ik_starts)
+        kwargs.setdefault("reconfiguration_freq", 1)
         super().__init__(*args, robot_uids=robot_uids, render_backend=resolve_render_backend(render_backend), **kwargs)
+
+    def _clear(self):
+        # BaseEnv._clear ends with gc.collect() to release GPU memory: 117 of the 140 ms a CPU
+        # reconfigure costs. A CPU scene is freed by reference counting, so skip it there.
+        if self._sim_device.is_cuda():
+            return super()._clear()
+        self._close_viewer()
+        self.agent = None
+        self._sensors = dict()
+        self._human_render_cameras = dict()
+        self.scene = None
+        self._hidden_objects = []
 
     @property
     def _default_sim_config(self):
@@ -167,6 +180,10 @@ class ArticulationActivationEnv(BaseEnv):
             p=torch.tensor(self.task.object_pose[:3], device=self.device, dtype=torch.float32),
             q=torch.tensor(self.task.object_pose[3:], device=self.device, dtype=torch.float32),
         )
+        self._robot_base_pose = Pose.create_from_pq(
+            p=torch.tensor(self.task.robot_pose[:3], device=self.device, dtype=torch.float32),
+            q=torch.tensor(self.task.robot_pose[3:], device=self.device, dtype=torch.float32),
+        )
         self._set_object_state(torch.arange(self.num_envs, device=self.device))
         if self.gpu_sim_enabled:
             self.scene._gpu_apply_all()
@@ -187,7 +204,9 @@ class ArticulationActivationEnv(BaseEnv):
             rest = self.agent.keyframes["rest"].qpos.copy()
             rest[self._gripper_qpos_index] = GRIPPER_OPEN
             self._rest_qpos = torch.tensor(rest, device=self.device, dtype=torch.float32)
-            self._ik = ArmIKSolver(robot, self._tcp, self.agent.arm_joint_names, rest, num_starts=self._ik_starts)
+            if getattr(self, "_ik", None) is None:
+                # The solver only holds the kinematic chain: it survives reconfigurations.
+                self._ik = ArmIKSolver(robot, self._tcp, self.agent.arm_joint_names, rest, num_starts=self._ik_starts)
             self._root_placer = None
         else:
             zero = torch.zeros(robot.max_dof, device=self.device)
@@ -220,34 +239,92 @@ class ArticulationActivationEnv(BaseEnv):
         with torch.device(self.device):
             genotypes = self._episode_genotypes(env_idx, options)
             b = len(env_idx)
-            self._set_object_state(env_idx)
             targets_world = self._object_pose * Pose.create_from_pq(p=genotypes[:, :3], q=genotypes[:, 3:])
             robot = self.agent.robot
+            can_step = not self.gpu_sim_enabled or b == self.num_envs
+            self._set_object_state(env_idx)
             if self._ik is not None:
-                base_pose = Pose.create(robot.pose.raw_pose[env_idx])
-                qpos, ik_ok = self._ik.solve(base_pose.inv() * targets_world)
-                qpos[:, self._gripper_qpos_index] = GRIPPER_OPEN
-                qpos = torch.where(ik_ok[:, None], qpos, self._rest_qpos.expand(b, -1))
+                # Always the nominal base pose: a fixed root read back from PhysX drifts by ~1e-8
+                # per step, and carrying that drift over made evaluations depend on history.
+                base_pose = self._robot_base_pose
+                robot.set_root_pose(base_pose)
+                candidates = self._ik.candidates(base_pose.inv() * targets_world, self.MAX_IK_CANDIDATES)
+                ik_ok = torch.tensor([len(c) > 0 for c in candidates], dtype=torch.bool)
             else:
                 robot.set_root_pose(self._root_placer.root_poses(targets_world))
-                qpos = self._rest_qpos.expand(b, -1).clone()
+                candidates = [[self._rest_qpos.cpu().numpy()] for _ in range(b)]
                 ik_ok = torch.ones(b, dtype=torch.bool)
+            qpos, collided = self._choose_collision_free(env_idx, candidates, probe=can_step)
+            self._set_object_state(env_idx)
             robot.set_qpos(qpos)
             robot.set_qvel(torch.zeros_like(qpos))
             # Drive targets follow: the controllers' reset sets them to this qpos (gripper open).
 
             self.genotypes[env_idx] = genotypes
             self.ik_success[env_idx] = ik_ok
-            self.start_collision[env_idx] = False
+            self.start_collision[env_idx] = collided & ik_ok
             self.grasp_success[env_idx] = False
             self.physics_unstable[env_idx] = False
-            self.done[env_idx] = ~ik_ok
+            self.done[env_idx] = ~ik_ok | collided
             self.fitness[env_idx] = 0.0
             self.detach_step[env_idx] = 0
             self._last_contact_step[env_idx] = 0
             self._joint_path[env_idx] = self.task.s_init
             self._trajectory[env_idx] = self._tcp_pose_in_object()[env_idx].unsqueeze(1)
             self._qpos_path[env_idx] = qpos.unsqueeze(1)
+
+    MAX_IK_CANDIDATES = 4
+    """Distinct IK solutions tried per start pose before declaring a start collision."""
+
+    def _choose_collision_free(self, env_idx: torch.Tensor, candidates: list[list[np.ndarray]], probe: bool):
+        """Per sub-scene, the first candidate qpos whose robot does not touch the object.
+
+        Each probe round sets every undecided sub-scene to its next candidate and simulates one
+        step with the object held at s_init; a robot link pressing on any object link with at
+        least ``START_COLLISION_FORCE`` rejects the candidate. Sub-scenes with no candidate get
+        the rest pose. Returns ``(qpos [B, dof], collided [B])``; ``collided`` is True when every
+        candidate touched the object (the first one is kept).
+        """
+        robot = self.agent.robot
+        b = len(env_idx)
+        qpos = self._rest_qpos.expand(b, -1).clone()
+        for i, cands in enumerate(candidates):
+            if cands:
+                qpos[i] = torch.as_tensor(cands[0], dtype=torch.float32)
+        collided = torch.zeros(b, dtype=torch.bool)
+        if not probe:
+            return qpos, collided
+        undecided = torch.tensor([len(c) > 0 for c in candidates], dtype=torch.bool)
+        rounds = max((len(c) for c in candidates), default=0)
+        chosen = qpos.clone()
+        for r in range(rounds):
+            trial = chosen.clone()
+            has = torch.tensor([len(c) > r for c in candidates], dtype=torch.bool) & undecided
+            if not bool(has.any()):
+                break
+            for i in has.nonzero().flatten().tolist():
+                trial[i] = torch.as_tensor(candidates[i][r], dtype=torch.float32)
+            trial[:, self._gripper_qpos_index] = GRIPPER_OPEN
+            robot.set_qpos(trial)
+            robot.set_qvel(torch.zeros_like(trial))
+            # The previous episode left the fingers' targets closed; a probe must not squeeze.
+            self._gripper_writer.write(torch.tensor([[GRIPPER_OPEN]]), env_idx)
+            self._set_object_state(env_idx)
+            self._physics_step_in_reset()
+            touching = self._contacts.forces()[env_idx, 2] >= START_COLLISION_FORCE
+            free = has & ~touching
+            chosen[free] = trial[free]
+            undecided &= ~free
+        collided = undecided
+        return chosen, collided
+
+    def _physics_step_in_reset(self):
+        if self.gpu_sim_enabled:
+            self.scene._gpu_apply_all()
+            self.scene.px.step()
+            self.scene._gpu_fetch_all()
+        else:
+            self.scene.px.step()
 
     def _episode_genotypes(self, env_idx: torch.Tensor, options: dict) -> torch.Tensor:
         if "genotypes" not in options or options["genotypes"] is None:
@@ -267,6 +344,7 @@ class ArticulationActivationEnv(BaseEnv):
 
     def _set_object_state(self, env_idx: torch.Tensor):
         b = len(env_idx)
+        self.object.set_root_pose(self._object_pose)
         start = self._object_start_qpos.expand(b, -1)
         self.object.set_qpos(start)
         self.object.set_qvel(torch.zeros_like(start))
@@ -287,21 +365,9 @@ class ArticulationActivationEnv(BaseEnv):
         index = k * self._sim_steps_per_control + self._substep
         self._joint_writer.write(self._target_table[index][:, None], velocities=self._velocity_table[index][:, None])
         if self._substep == 0:
-            # The first sim step of an episode keeps the gripper open so that the contacts it
-            # reports are start collisions, not the closing fingers.
-            first = (k == 0)[:, None]
-            self._gripper_writer.write(torch.where(first, GRIPPER_OPEN, GRIPPER_CLOSED_TARGET))
-        elif self._substep == 1:
             self._gripper_writer.write(torch.tensor([[GRIPPER_CLOSED_TARGET]]))
 
     def _after_simulation_step(self):
-        if self._substep == 0:
-            first = (self._elapsed_steps == 0) & ~self.done
-            if first.any():
-                robot_on_object = self._contacts.forces()[:, 2] >= START_COLLISION_FORCE
-                collided = first & robot_on_object
-                self.start_collision |= collided
-                self.done |= collided
         self._substep += 1
 
     def _after_control_step(self):

@@ -14,8 +14,9 @@ class ArmIKSolver:
 
     Starts are tried in a fixed order: the robot's rest configuration first, then
     ``num_starts - 1`` configurations drawn once, uniformly within the joint limits, from a
-    generator seeded with ``seed``. The first start that converges inside the joint limits
-    wins, so the solution depends only on the target pose: never on what was solved before.
+    generator seeded with ``seed``. Solutions that converge inside the joint limits are
+    returned in start order, so they depend only on the target pose, never on what was solved
+    before; the environment keeps the first one that does not touch the object.
 
     Args:
         robot: the arm articulation (its first sub-scene's kinematic chain is used).
@@ -62,22 +63,23 @@ class ArmIKSolver:
         self._position_tolerance = position_tolerance
         self._rotation_tolerance = rotation_tolerance
 
-    def solve(self, targets_in_base: Pose) -> tuple[torch.Tensor, torch.Tensor]:
-        """Solves IK for a batch of TCP poses expressed in the robot base frame.
+    def candidates(self, targets_in_base: Pose, max_candidates: int) -> list[list[np.ndarray]]:
+        """Distinct IK solutions for a batch of TCP poses expressed in the robot base frame.
 
         Args:
             targets_in_base: batched ManiSkill Pose, ``[B]``.
+            max_candidates: stop after this many solutions per target.
 
         Returns:
-            ``(qpos [B, dof] float32, success [B] bool)`` on the pose's device. Failed rows hold
-            the rest configuration.
+            For each target, up to ``max_candidates`` ``[dof]`` float64 solutions inside the
+            joint limits, in the order of the starts that produced them; empty when unreachable.
         """
         p = targets_in_base.p.detach().cpu().numpy().astype(np.float64)
         q = targets_in_base.q.detach().cpu().numpy().astype(np.float64)
-        out = np.repeat(self._starts[:1], len(p), axis=0)
-        ok = np.zeros(len(p), dtype=bool)
+        out: list[list[np.ndarray]] = []
         for i in range(len(p)):
             target = sapien.Pose(p[i], q[i])
+            found: list[np.ndarray] = []
             for start in self._starts:
                 qpos, converged, _ = self._model.compute_inverse_kinematics(
                     self._tcp_index, target, initial_qpos=start, active_qmask=self._arm_mask,
@@ -89,11 +91,13 @@ class ArmIKSolver:
                     continue
                 if not self._reaches(qpos, target):
                     continue
-                out[i] = qpos
-                ok[i] = True
-                break
-        device = targets_in_base.p.device
-        return torch.from_numpy(out).float().to(device), torch.from_numpy(ok).to(device)
+                if any(np.abs(qpos - other).max() < 1e-2 for other in found):
+                    continue
+                found.append(np.clip(qpos, self._lower, self._upper))
+                if len(found) >= max_candidates:
+                    break
+            out.append(found)
+        return out
 
     def _reaches(self, qpos: np.ndarray, target: sapien.Pose) -> bool:
         self._model.compute_forward_kinematics(qpos)

@@ -90,6 +90,8 @@ class Mutation:
 
 
 def rotation_angle_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``[N]`` angle in degrees of the rotation between ``[N, 4]`` unit quaternions ``a`` and ``b``."""
-    dot = (a * b).sum(dim=-1).abs().clamp(max=1.0)
-    return torch.rad2deg(2 * torch.acos(dot))
+    """``[N]`` angle in degrees of the rotation between ``[N, 4]`` unit wxyz quaternions ``a`` and ``b``."""
+    conjugate = a * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=a.dtype, device=a.device)
+    relative = quaternion_multiply(conjugate, b)
+    # atan2 stays accurate near 0 degrees, where acos of a float32 dot product is off by ~0.05 deg.
+    return torch.rad2deg(2 * torch.atan2(relative[..., 1:].norm(dim=-1), relative[..., 0].abs()))

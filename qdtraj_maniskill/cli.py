@@ -1,0 +1,140 @@
+"""The ``qdtraj`` command line.
+
+Subcommands live in :data:`SUBCOMMANDS`: each entry is a function that adds one subparser and
+sets its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a
+command (``bench``, ``replay``, ``export``, ``study``), write ``_add_<name>_command`` and list it
+there. Heavy modules (torch, ManiSkill) are imported inside handlers or, for defaults shown in
+``--help``, inside the registration of the command that needs them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class CommandContext:
+    """What ``main``'s caller injects into handlers.
+
+    Attributes:
+        evaluator_factory: ``RunConfig -> evaluator``; ``None`` builds the simulation evaluator
+            (``qdtraj_maniskill.qd.run.make_evaluator``). Tests pass a fake one.
+    """
+
+    evaluator_factory: Callable[[Any], Any] | None = None
+
+
+Handler = Callable[[argparse.Namespace, CommandContext], int]
+
+
+def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.qd.initialisation import ORIENTATIONS
+    from qdtraj_maniskill.qd.run import RunConfig
+    from qdtraj_maniskill.qd.selection import SELECTIONS
+
+    defaults = RunConfig()
+    parser = subparsers.add_parser(
+        "run",
+        help="run QDTraj (MAP-Elites over gripper start poses) on one activation task",
+        description=(
+            "Run QDTraj and write archive.pt, history.csv, summary.json, config.yaml, checkpoint.pt and "
+            "plots to --out. Settings come from the defaults, then --config, then the flags given."
+        ),
+    )
+    # SUPPRESS: only flags given on the command line reach the namespace, so they can override
+    # a --config file or be checked against a resumed run's settings.
+    option = dict(default=argparse.SUPPRESS)
+    parser.add_argument("--task", **option, help=f"activation task reference (default: {defaults.task})")
+    parser.add_argument("--generations", type=int, **option, help=f"total generations (default: {defaults.generations})")
+    parser.add_argument("--batch-size", type=int, **option, help=f"genotypes per generation (default: {defaults.batch_size})")
+    parser.add_argument("--selection", choices=SELECTIONS, **option, help=f"grasp strategy (default: {defaults.selection})")
+    parser.add_argument("--robot", **option, help=f"robot (default: {defaults.robot})")
+    parser.add_argument("--seed", type=int, **option, help=f"random seed (default: {defaults.seed})")
+    parser.add_argument("--out", **option, help=f"output folder (default: {defaults.out})")
+    parser.add_argument("--checkpoint-every", type=int, **option, help=f"generations between checkpoints (default: {defaults.checkpoint_every})")
+    parser.add_argument("--num-workers", type=int, **option, help="evaluator worker processes (default: the evaluator's)")
+    parser.add_argument("--sim-backend", **option, help=f"simulation backend (default: {defaults.sim_backend})")
+    parser.add_argument("--interaction", **option, help=f"interaction policy (default: {defaults.interaction})")
+    parser.add_argument("--orientation", choices=ORIENTATIONS, **option, help=f"fresh orientation sampling (default: {defaults.orientation})")
+    parser.add_argument("--position-step", type=float, **option, help=f"position mutation half-width, metres (default: {defaults.position_step})")
+    parser.add_argument("--max-rotation-deg", type=float, **option, help=f"largest orientation mutation, degrees (default: {defaults.max_rotation_deg})")
+    parser.add_argument("--parent-fraction", type=float, **option, help=f"share of each population from the archive (default: {defaults.parent_fraction})")
+    parser.add_argument("--cell-size", type=float, **option, help=f"archive cell side, metres (default: {defaults.cell_size})")
+    parser.add_argument("--config", metavar="YAML", help="start from this run config (a config.yaml of an earlier run)")
+    parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_run_command)
+
+
+def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from pathlib import Path
+
+    from qdtraj_maniskill.qd.run import ConfigError, RunConfig, load_run_config, make_evaluator, run_qd
+
+    names = {name for name in RunConfig.__dataclass_fields__}
+    overrides = {name: value for name, value in vars(args).items() if name in names}
+    try:
+        if args.resume:
+            if args.config:
+                raise ConfigError("--resume takes the run's settings from its checkpoint: drop --config")
+            if "out" in overrides and Path(overrides["out"]).resolve() != Path(args.resume).resolve():
+                raise ConfigError("--out and --resume name different folders")
+            config = load_run_config(args.resume).replace(**{**overrides, "out": args.resume})
+        else:
+            base = RunConfig.load_yaml(args.config) if args.config else RunConfig()
+            config = base.replace(**overrides)
+        result = run_qd(
+            config,
+            evaluator_factory=context.evaluator_factory or make_evaluator,
+            resume_run=bool(args.resume),
+            progress=not args.no_progress,
+        )
+    except (ConfigError, FileExistsError, FileNotFoundError) as error:
+        print(f"qdtraj run: error: {error}", file=sys.stderr)
+        return 2
+    stats = result.stats
+    print(
+        f"{config.task}: {result.summary['generations']} generations, {result.summary['evaluations']} evaluations; "
+        f"{stats.num_grasps} grasps, {stats.num_successes} successes, coverage {stats.coverage_percent:.2f}% "
+        f"-> {result.out_dir}"
+    )
+    return 0
+
+
+SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_run_command,)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``qdtraj`` parser with every command of :data:`SUBCOMMANDS`."""
+    parser = argparse.ArgumentParser(prog="qdtraj", description="QDTraj for ManiSkill3: diverse articulated-object manipulation trajectories.")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for add_command in SUBCOMMANDS:
+        add_command(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None, *, evaluator_factory: Callable[[Any], Any] | None = None) -> int:
+    """Runs ``qdtraj`` with ``argv`` (default: ``sys.argv[1:]``).
+
+    Args:
+        argv: the arguments, without the program name.
+        evaluator_factory: see :class:`CommandContext`.
+
+    Returns:
+        The exit status: 0 on success, 2 on a usage or configuration error.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler: Handler | None = getattr(args, "handler", None)
+    if handler is None:
+        parser.print_help()
+        return 2
+    return handler(args, CommandContext(evaluator_factory=evaluator_factory))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,336 @@
+"""One QDTraj run from a configuration to an output folder (what ``qdtraj run`` does).
+
+Output folder layout (every file written atomically):
+
+* ``config.yaml``: the :class:`RunConfig` used (``RunConfig.load_yaml`` reads it back).
+* ``checkpoint.pt``: the run's state every ``checkpoint_every`` generations and at the end
+  (``qdtraj_maniskill.qd.checkpoint``); ``run_qd(..., resume=True)`` continues from it.
+* ``history.csv``: one row of :class:`GenerationMetrics` per generation, rewritten after each.
+* ``archive.pt``: the final archive (``GridArchive.load``).
+* ``summary.json``: final archive statistics, counts, timings, grid, task and configuration.
+* ``archive_3d.png``, ``filling_curve.png``: see ``qdtraj_maniskill.qd.plots``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+from tqdm import tqdm
+
+from qdtraj_maniskill.qd.archive import ArchiveStats, GridArchive
+from qdtraj_maniskill.qd.atomic import atomic_write_text
+from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
+from qdtraj_maniskill.qd.initialisation import ORIENTATIONS
+from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites
+from qdtraj_maniskill.qd.metrics import GenerationMetrics, history_dataframe
+from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
+from qdtraj_maniskill.qd.plots import plot_archive_3d, plot_filling_curve
+from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
+
+DEFAULT_TASK = "experimental_box:hinge_close"
+DEFAULT_GENERATIONS = 20
+DEFAULT_BATCH_SIZE = 64
+"""With ``DEFAULT_GENERATIONS``: 1,280 evaluations, about 5 minutes with 2 CPU workers (to tune)."""
+DEFAULT_CHECKPOINT_EVERY = 5
+DEFAULT_OUT = "runs/qdtraj"
+
+CONFIG_FILE = "config.yaml"
+CHECKPOINT_FILE = "checkpoint.pt"
+HISTORY_FILE = "history.csv"
+ARCHIVE_FILE = "archive.pt"
+SUMMARY_FILE = "summary.json"
+ARCHIVE_PLOT_FILE = "archive_3d.png"
+FILLING_PLOT_FILE = "filling_curve.png"
+
+RESUME_MUTABLE_FIELDS = ("generations", "num_workers", "out")
+"""Settings a resumed run may change: they do not change what the generations already done compute."""
+
+
+class ConfigError(ValueError):
+    """A run configuration is invalid, or does not match the checkpoint it should resume."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunConfig:
+    """Everything that defines a run; ``to_dict``/``from_dict`` and YAML round-trip exactly.
+
+    Attributes:
+        task: the activation task reference passed to the evaluator (e.g. ``experimental_box:hinge_close``).
+        generations: total generations of the run (a resumed run continues up to it).
+        batch_size: genotypes evaluated per generation.
+        selection: ``explore`` (QDTraj), ``success`` or ``random`` (``qd.selection``).
+        robot: robot passed to the evaluator (``panda``, ``floating_panda_gripper``, ...).
+        seed: seeds the QD generator and the evaluator.
+        out: output folder.
+        checkpoint_every: generations between checkpoints.
+        position_step: metres, half-width of the uniform position mutation.
+        max_rotation_deg: degrees, largest orientation mutation.
+        orientation: ``uniform`` (on SO(3)) or ``box`` (the paper's [-1, 1]^4) for fresh samples.
+        parent_fraction: share of each population taken from the archive (paper: half).
+        cell_size: metres, side of an archive cell (paper: 1 cm).
+        num_workers: evaluator worker processes, ``None`` for its default.
+        sim_backend: evaluator simulation backend (``physx_cpu`` or ``physx_cuda``).
+        interaction: evaluator interaction policy (``adaptive`` is QDTraj's).
+
+    Raises:
+        ConfigError: a field has the wrong type or value.
+    """
+
+    task: str = DEFAULT_TASK
+    generations: int = DEFAULT_GENERATIONS
+    batch_size: int = DEFAULT_BATCH_SIZE
+    selection: str = "explore"
+    robot: str = "panda"
+    seed: int = 0
+    out: str = DEFAULT_OUT
+    checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
+    position_step: float = DEFAULT_POSITION_STEP
+    max_rotation_deg: float = DEFAULT_MAX_ROTATION_DEG
+    orientation: str = "uniform"
+    parent_fraction: float = DEFAULT_PARENT_FRACTION
+    cell_size: float = 0.01
+    num_workers: int | None = None
+    sim_backend: str = "physx_cpu"
+    interaction: str = "adaptive"
+
+    def __post_init__(self) -> None:
+        for name in ("task", "robot", "out", "sim_backend", "interaction"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value:
+                raise ConfigError(f"{name} must be a non-empty string, got {value!r}")
+        for name, minimum in (("generations", 1), ("batch_size", 1), ("seed", 0), ("checkpoint_every", 1)):
+            _check_int(name, getattr(self, name), minimum)
+        if self.num_workers is not None:
+            _check_int("num_workers", self.num_workers, 1)
+        if self.selection not in SELECTIONS:
+            raise ConfigError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
+        if self.orientation not in ORIENTATIONS:
+            raise ConfigError(f"orientation must be one of {ORIENTATIONS}, got {self.orientation!r}")
+        for name, low, high, low_open in (
+            ("position_step", 0.0, float("inf"), False),
+            ("max_rotation_deg", 0.0, 180.0, False),
+            ("parent_fraction", 0.0, 1.0, False),
+            ("cell_size", 0.0, float("inf"), True),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (low < value if low_open else low <= value) or not value <= high:
+                raise ConfigError(f"{name} must be a number in {'(' if low_open else '['}{low}, {high}], got {value!r}")
+            # YAML writes 1.0 and 1 differently; keep floats floats so round trips compare equal.
+            object.__setattr__(self, name, float(value))
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping) -> RunConfig:
+        """Builds a config from plain data; missing keys take their defaults.
+
+        Raises:
+            ConfigError: unknown keys or invalid values.
+        """
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ConfigError(f"unknown run settings {unknown}; known: {sorted(names)}")
+        return cls(**dict(values))
+
+    def replace(self, **changes: object) -> RunConfig:
+        """A copy with ``changes`` applied (validated)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+    @classmethod
+    def from_yaml(cls, text: str) -> RunConfig:
+        """Parses :meth:`to_yaml` output (or any mapping of settings).
+
+        Raises:
+            ConfigError: not a mapping, unknown keys or invalid values.
+        """
+        values = yaml.safe_load(text)
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"a run config must be a YAML mapping, got {type(values).__name__}")
+        return cls.from_dict(values)
+
+    @classmethod
+    def load_yaml(cls, path: str | os.PathLike) -> RunConfig:
+        return cls.from_yaml(Path(path).read_text(encoding="utf-8"))
+
+
+EvaluatorFactory = Callable[[RunConfig], EvaluatorLike]
+
+
+def make_evaluator(config: RunConfig) -> EvaluatorLike:
+    """The simulation evaluator for ``config`` (imported here: loading ManiSkill is slow)."""
+    from qdtraj_maniskill.evaluation.evaluator import Evaluator
+
+    return Evaluator(
+        config.task,
+        robot=config.robot,
+        num_workers=config.num_workers,
+        sim_backend=config.sim_backend,
+        seed=config.seed,
+        interaction=config.interaction,
+    )
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What :func:`run_qd` produced.
+
+    Attributes:
+        out_dir: the output folder.
+        archive: the final archive.
+        history: metrics of every generation of the run (resumed ones included).
+        stats: ``archive.stats()``.
+        summary: the content of ``summary.json``.
+        resumed_from: generations done by the checkpoint the run resumed from, ``None`` if fresh.
+    """
+
+    out_dir: Path
+    archive: GridArchive
+    history: list[GenerationMetrics]
+    stats: ArchiveStats
+    summary: dict
+    resumed_from: int | None
+
+
+def load_run_config(out_dir: str | os.PathLike) -> RunConfig:
+    """The configuration stored in the checkpoint of the run in ``out_dir``.
+
+    Raises:
+        FileNotFoundError: ``out_dir`` holds no checkpoint.
+        ConfigError: the stored configuration is invalid.
+    """
+    path = Path(out_dir) / CHECKPOINT_FILE
+    if not path.exists():
+        raise FileNotFoundError(f"{out_dir} holds no {CHECKPOINT_FILE}: nothing to resume")
+    return RunConfig.from_dict(load_checkpoint(path).config)
+
+
+def run_qd(
+    config: RunConfig,
+    *,
+    evaluator_factory: EvaluatorFactory = make_evaluator,
+    resume_run: bool = False,
+    progress: bool = True,
+) -> RunResult:
+    """Runs (or resumes) QDTraj with ``config`` and writes the output folder (module docstring).
+
+    Args:
+        config: the run's settings; ``config.out`` is the output folder.
+        evaluator_factory: builds the evaluator from ``config`` (tests inject a fake one); it is
+            closed when the run ends, also on error.
+        resume_run: continue the run whose checkpoint is in ``config.out``; ``config`` may differ
+            from the stored one only in :data:`RESUME_MUTABLE_FIELDS`.
+        progress: show a tqdm bar (stderr) with live grasp, success and coverage counts.
+
+    Returns:
+        A :class:`RunResult`.
+
+    Raises:
+        FileExistsError: a fresh run in a folder that already holds a run.
+        FileNotFoundError: ``resume_run`` without a checkpoint in ``config.out``.
+        ConfigError: the config does not match the checkpoint, or asks for fewer generations
+            than it already holds.
+    """
+    session_start = time.perf_counter()
+    out = Path(config.out)
+    checkpoint_path = out / CHECKPOINT_FILE
+    checkpoint = None
+    if resume_run:
+        saved = load_run_config(out)
+        differ = [f.name for f in dataclasses.fields(RunConfig) if f.name not in RESUME_MUTABLE_FIELDS and getattr(saved, f.name) != getattr(config, f.name)]
+        if differ:
+            raise ConfigError(f"cannot resume {out} with different {', '.join(f'{n} ({getattr(saved, n)!r} -> {getattr(config, n)!r})' for n in differ)}")
+        checkpoint = load_checkpoint(checkpoint_path)
+        if checkpoint.generation > config.generations:
+            raise ConfigError(f"{out} already holds {checkpoint.generation} generations, more than generations={config.generations}")
+    elif any((out / name).exists() for name in (CHECKPOINT_FILE, ARCHIVE_FILE)):
+        raise FileExistsError(f"{out} already holds a run: resume it or choose another output folder")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / CONFIG_FILE, config.to_yaml())
+
+    evaluator = evaluator_factory(config)
+    try:
+        algorithm = _build_algorithm(config, evaluator)
+        if checkpoint is not None:
+            resume(algorithm, checkpoint)
+        checkpointer = PeriodicCheckpoint(path=checkpoint_path, every=config.checkpoint_every, config=config.to_dict())
+        with tqdm(total=config.generations, initial=algorithm.generation, disable=not progress, desc=config.task, unit="gen") as bar:
+
+            def after_generation(algo: MapElites, metrics: GenerationMetrics) -> None:
+                # history.csv may run ahead of the last checkpoint; a resumed run rewrites it.
+                checkpointer(algo, metrics)
+                atomic_write_text(out / HISTORY_FILE, history_dataframe(algo.history).to_csv(index=False))
+                bar.update(1)
+                bar.set_postfix(grasps=metrics.num_grasps, successes=metrics.num_successes, coverage=f"{metrics.coverage_percent:.2f}%")
+
+            algorithm.run(config.generations - algorithm.generation, callback=after_generation)
+        save_checkpoint(checkpoint_path, algorithm=algorithm, config=config.to_dict())
+        summary = _write_outputs(out, config, algorithm, evaluator, checkpoint, session_start)
+    finally:
+        evaluator.close()
+    return RunResult(
+        out_dir=out,
+        archive=algorithm.archive,
+        history=list(algorithm.history),
+        stats=algorithm.archive.stats(),
+        summary=summary,
+        resumed_from=checkpoint.generation if checkpoint is not None else None,
+    )
+
+
+def _build_algorithm(config: RunConfig, evaluator: EvaluatorLike) -> MapElites:
+    low, high = (corner.detach().to("cpu") for corner in evaluator.search_region)
+    return MapElites(
+        evaluator=evaluator,
+        archive=GridArchive(low=low, high=high, cell_size=config.cell_size),
+        selection=make_selection(config.selection, low=low, high=high, orientation=config.orientation, parent_fraction=config.parent_fraction),
+        mutation=Mutation(low=low, high=high, position_step=config.position_step, max_rotation_deg=config.max_rotation_deg),
+        batch_size=config.batch_size,
+        seed=config.seed,
+    )
+
+
+def _write_outputs(
+    out: Path, config: RunConfig, algorithm: MapElites, evaluator: EvaluatorLike, checkpoint: Checkpoint | None, session_start: float
+) -> dict:
+    archive = algorithm.archive
+    archive.save(out / ARCHIVE_FILE)
+    atomic_write_text(out / HISTORY_FILE, history_dataframe(algorithm.history).to_csv(index=False))
+    title = f"{config.task} ({config.robot}, {config.selection}, seed {config.seed})"
+    plot_archive_3d(archive, out / ARCHIVE_PLOT_FILE, title=title)
+    plot_filling_curve(algorithm.history, out / FILLING_PLOT_FILE, title=title)
+    wall_time = algorithm.history[-1].wall_time_s if algorithm.history else 0.0
+    summary = {
+        "task": config.task,
+        "task_info": evaluator.task.to_dict(),
+        "robot": config.robot,
+        "selection": config.selection,
+        "seed": config.seed,
+        "generations": algorithm.generation,
+        "evaluations": algorithm.evaluations,
+        "wall_time_s": wall_time,
+        "evaluations_per_second": algorithm.evaluations / wall_time if wall_time > 0 else None,
+        "session_wall_time_s": time.perf_counter() - session_start,
+        "resumed_from_generation": checkpoint.generation if checkpoint is not None else None,
+        "final": archive.stats().to_dict(),
+        "grid": {"low": archive.low.tolist(), "high": archive.high.tolist(), "cell_size": archive.cell_size, "dims": list(archive.dims)},
+        "config": config.to_dict(),
+    }
+    atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
+    return summary
+
+
+def _check_int(name: str, value: object, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f"{name} must be an int >= {minimum}, got {value!r}")

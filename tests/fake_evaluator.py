@@ -1,0 +1,100 @@
+"""A deterministic stand-in for the simulation evaluator, for the QD tests (no simulator).
+
+A vertical "handle" bar stands at x = HANDLE_X, y = 0, z in [-HANDLE_HALF_LENGTH,
+HANDLE_HALF_LENGTH]. A genotype grasps when its position is within GRASP_RADIUS of the bar, the
+gripper's approach axis (the rotation's z axis) points towards +x (cosine > MIN_ALIGNMENT) and it
+is "reachable" (z below UNREACHABLE_Z). Fitness falls smoothly with distance and misalignment.
+Each row depends only on its own genotype, as the real evaluator promises.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import torch
+
+from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD, EvaluationResult
+
+REGION_LOW = (-0.06, -0.06, -0.06)
+REGION_HIGH = (0.06, 0.06, 0.06)
+HANDLE_X = 0.02
+HANDLE_HALF_LENGTH = 0.04
+GRASP_RADIUS = 0.05
+MIN_ALIGNMENT = 0.3
+UNREACHABLE_Z = 0.055
+NUM_STEPS = 6
+NUM_ROBOT_JOINTS = 9
+
+
+@dataclass(frozen=True)
+class FakeTask:
+    ref: str = "fake:handle"
+    name: str = "handle"
+
+    def to_dict(self) -> dict:
+        return {"ref": self.ref, "name": self.name, "s_init": 0.0, "s_target": 1.57}
+
+
+class FakeEvaluator:
+    """Evaluator protocol over a closed-form fitness; ``step_delay_s`` slows each batch down."""
+
+    def __init__(self, *, task_ref: str = "fake:handle", step_delay_s: float = 0.0) -> None:
+        self.task = FakeTask(ref=task_ref)
+        self.step_delay_s = step_delay_s
+        self.calls = 0
+        self.closed = False
+
+    @property
+    def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
+        return torch.tensor(REGION_LOW), torch.tensor(REGION_HIGH)
+
+    @property
+    def device(self) -> torch.device:
+        return torch.device("cpu")
+
+    def evaluate(self, genotypes: torch.Tensor) -> EvaluationResult:
+        self.calls += 1
+        if self.step_delay_s:
+            time.sleep(self.step_delay_s)
+        genotypes = genotypes.float()
+        n = genotypes.shape[0]
+        pos, quat = genotypes[:, :3], genotypes[:, 3:] / genotypes[:, 3:].norm(dim=1, keepdim=True)
+        nearest = torch.stack(
+            [torch.full((n,), HANDLE_X), torch.zeros(n), pos[:, 2].clamp(-HANDLE_HALF_LENGTH, HANDLE_HALF_LENGTH)], dim=1
+        )
+        distance = (pos - nearest).norm(dim=1)
+        w, x, y, z = quat.unbind(1)
+        approach_x = 2 * (x * z + w * y)  # x component of the rotation's z axis
+        reachable = pos[:, 2] < UNREACHABLE_Z
+        grasp = reachable & (distance < GRASP_RADIUS) & (approach_x > MIN_ALIGNMENT)
+        quality = (1 - distance / GRASP_RADIUS) * (approach_x - MIN_ALIGNMENT) / (1 - MIN_ALIGNMENT)
+        fitness = torch.where(grasp, (1.6 * quality).clamp(0, 1), torch.zeros(n))
+
+        progress = torch.linspace(0, 1, NUM_STEPS + 1)
+        motion = torch.tensor([-0.05, 0.02, 0.0])
+        trajectory = genotypes[:, None, :].repeat(1, NUM_STEPS + 1, 1)
+        trajectory[:, :, :3] += fitness[:, None, None] * progress[None, :, None] * motion
+        joint_pos = fitness[:, None] * progress[None, :] * 1.57
+        qpos = torch.sin(genotypes[:, None, :1] * 10 + torch.arange(NUM_ROBOT_JOINTS)[None, None, :] + progress[None, :, None])
+        return EvaluationResult(
+            genotypes=genotypes.clone(),
+            ik_success=reachable,
+            start_collision=torch.zeros(n, dtype=torch.bool),
+            grasp_success=grasp,
+            fitness=fitness,
+            success=fitness >= SUCCESS_THRESHOLD,
+            detach_step=torch.where(grasp, (fitness * NUM_STEPS).round().long(), torch.zeros(n, dtype=torch.long)),
+            physics_unstable=torch.zeros(n, dtype=torch.bool),
+            trajectory=trajectory,
+            qpos=qpos,
+            joint_pos=joint_pos,
+        )
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def fake_factory(config) -> FakeEvaluator:
+    """``run_qd``'s evaluator factory for tests."""
+    return FakeEvaluator(task_ref=config.task)

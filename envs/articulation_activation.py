@@ -197,6 +197,8 @@ class ArticulationActivationEnv(BaseEnv):
         )
         self._target_table = targets.to(self.device, torch.float32)
         self._velocity_table = velocities.to(self.device, torch.float32)
+        self._target_list = targets.tolist()
+        self._velocity_list = velocities.tolist()
         self._joint_writer = _JointTargetWriter(self.scene, self.object, self.task_joint)
         self._gripper_writer = _JointTargetWriter(self.scene, robot, *self._gripper_joints)
 
@@ -230,7 +232,8 @@ class ArticulationActivationEnv(BaseEnv):
         self.fitness = torch.zeros(n, device=self.device)
         self.detach_step = torch.zeros(n, dtype=torch.long, device=self.device)
         self._last_contact_step = torch.zeros(n, dtype=torch.long, device=self.device)
-        self._trajectory = torch.zeros(n, t + 1, 7, device=self.device)
+        # World-frame TCP poses; converted to the object frame once, when results are read.
+        self._tcp_world_path = torch.zeros(n, t + 1, 7, device=self.device)
         self._qpos_path = torch.zeros(n, t + 1, self.agent.robot.max_dof, device=self.device)
         self._joint_path = torch.zeros(n, t + 1, device=self.device)
 
@@ -270,7 +273,7 @@ class ArticulationActivationEnv(BaseEnv):
             self.detach_step[env_idx] = 0
             self._last_contact_step[env_idx] = 0
             self._joint_path[env_idx] = self.task.s_init
-            self._trajectory[env_idx] = self._tcp_pose_in_object()[env_idx].unsqueeze(1)
+            self._tcp_world_path[env_idx] = self._tcp.pose.raw_pose[env_idx].unsqueeze(1)
             self._qpos_path[env_idx] = qpos.unsqueeze(1)
 
     MAX_IK_CANDIDATES = 4
@@ -359,8 +362,18 @@ class ArticulationActivationEnv(BaseEnv):
 
     def _before_control_step(self):
         self._substep = 0
+        if not self.gpu_sim_enabled:
+            self._cpu_table_offset = min(int(self._elapsed_steps[0]), self.schedule.total_steps - 1) * self._sim_steps_per_control
 
     def _before_simulation_step(self):
+        if not self.gpu_sim_enabled:
+            # One sub-scene: plain floats straight to PhysX, as tensor indexing here cost more
+            # than the physics step itself.
+            i = self._cpu_table_offset + self._substep
+            self._joint_writer.write_scalar(self._target_list[i], self._velocity_list[i])
+            if self._substep == 0:
+                self._gripper_writer.write_scalar(GRIPPER_CLOSED_TARGET)
+            return
         k = self._elapsed_steps.long().clamp(max=self.schedule.total_steps - 1)
         index = k * self._sim_steps_per_control + self._substep
         self._joint_writer.write(self._target_table[index][:, None], velocities=self._velocity_table[index][:, None])
@@ -376,7 +389,7 @@ class ArticulationActivationEnv(BaseEnv):
         active = ~self.done
         forces = self._contacts.forces()
         touching = forces[:, :2] >= FINGER_CONTACT_FORCE
-        tcp = self._tcp_pose_in_object()
+        tcp = self._tcp.pose.raw_pose
         qpos = self.agent.robot.get_qpos()
         joint_pos = self.object.get_qpos()[:, self._task_joint_index]
 
@@ -400,7 +413,7 @@ class ArticulationActivationEnv(BaseEnv):
 
         rows = active.nonzero().squeeze(1)
         steps = k.clamp(max=s.total_steps)[rows]
-        self._trajectory[rows, steps] = tcp[rows]
+        self._tcp_world_path[rows, steps] = tcp[rows]
         self._qpos_path[rows, steps] = qpos[rows]
         self._joint_path[rows, steps] = joint_pos[rows]
 
@@ -411,6 +424,10 @@ class ArticulationActivationEnv(BaseEnv):
 
     def _tcp_pose_in_object(self) -> torch.Tensor:
         return (self._object_pose.inv() * self._tcp.pose).raw_pose
+
+    def _to_object_frame(self, world_poses: torch.Tensor) -> torch.Tensor:
+        flat = Pose.create(world_poses.reshape(-1, 7))
+        return (self._object_pose.inv() * flat).raw_pose.reshape(world_poses.shape)
 
     # ------------------------------------------------------------------ results
     def evaluate(self) -> dict:
@@ -442,7 +459,7 @@ class ArticulationActivationEnv(BaseEnv):
     @property
     def trajectories(self) -> torch.Tensor:
         """``[num_envs, T + 1, 7]`` TCP poses in the object frame; entries after ``detach_step`` repeat the pose there."""
-        return self._freeze_after_detach(self._trajectory)
+        return self._to_object_frame(self._freeze_after_detach(self._tcp_world_path))
 
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(low, high)``, ``[3]`` each: the moving link's bounding box at s_init in the object frame, plus the margin."""
@@ -459,7 +476,7 @@ class ArticulationActivationEnv(BaseEnv):
             success=self.done & (self.fitness >= SUCCESS_THRESHOLD),
             detach_step=self.detach_step.clone(),
             physics_unstable=self.physics_unstable.clone(),
-            trajectory=self._freeze_after_detach(self._trajectory),
+            trajectory=self._to_object_frame(self._freeze_after_detach(self._tcp_world_path)),
             qpos=self._freeze_after_detach(self._qpos_path),
             joint_pos=self._freeze_after_detach(self._joint_path),
         )
@@ -503,6 +520,13 @@ class _JointTargetWriter:
             self._gx, self._gy = articulation.get_joint_target_indices(self.joints)
         else:
             self._px_joints = [j._objs[0] for j in self.joints]
+
+    def write_scalar(self, position: float, velocity: float | None = None):
+        """CPU backend: the same target for every joint of the writer."""
+        for joint in self._px_joints:
+            joint.set_drive_target(position)
+            if velocity is not None:
+                joint.set_drive_velocity_target(velocity)
 
     def write(self, positions: torch.Tensor, env_idx: torch.Tensor | None = None, velocities: torch.Tensor | None = None):
         """``positions`` (and ``velocities``): ``[B, len(joints)]`` or broadcastable, for sub-scenes ``env_idx`` (all if None)."""

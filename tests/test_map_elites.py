@@ -165,6 +165,15 @@ def test_cli_run_writes_every_output(tmp_path, capsys):
     check_outputs(out, 4, 16)
 
 
+def test_cli_flags_override_a_config_file(tmp_path):
+    base = tmp_path / "base.yaml"
+    base.write_text(RunConfig(task="fake:handle", batch_size=8, selection="success", out=str(tmp_path / "ignored")).to_yaml())
+    out = tmp_path / "run"
+    assert main(["run", "--config", str(base), "--generations", "2", "--out", str(out), "--no-progress"], evaluator_factory=fake_factory) == 0
+    used = RunConfig.load_yaml(out / "config.yaml")
+    assert (used.batch_size, used.selection, used.generations, used.out) == (8, "success", 2, str(out))
+
+
 def test_run_qd_closes_the_evaluator(tmp_path):
     evaluators = []
 

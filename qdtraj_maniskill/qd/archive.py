@@ -384,7 +384,7 @@ class GridArchive:
             if trajectories is not None:
                 shape = tuple(trajectories.shape[1:])
                 if self._trajectory_shape is not None and shape != self._trajectory_shape:
-                    raise QDInputError(f"trajectories must have shape [N, {', '.join(map(str, self._trajectory_shape))}], got {list(trajectories.shape)}")
+                    raise self._trajectory_shape_error(trajectories)
                 self._trajectory_shape = shape
             elif self._trajectory_shape is not None:
                 raise QDInputError(f"this archive stores trajectories of shape {list(self._trajectory_shape)}: pass them")
@@ -398,11 +398,15 @@ class GridArchive:
             want = f"trajectories of shape {list(self._trajectory_shape or ())}" if self._has_trajectory else "no trajectories"
             raise QDInputError(f"this archive stores {want}; every add_batch must do the same")
         if trajectories is not None and tuple(trajectories.shape[1:]) != self._trajectory_shape:
-            raise QDInputError(f"trajectories must have shape [N, {', '.join(map(str, self._trajectory_shape or ()))}], got {list(trajectories.shape)}")
+            raise self._trajectory_shape_error(trajectories)
         got = {name: (tuple(v.shape[1:]), v.dtype) for name, v in extra.items()}
         if got != self._extra_schema:
             raise QDInputError(f"extra must match the first batch's (name: (shape, dtype)) {self._extra_schema}, got {got}")
         return trajectories, extra
+
+    def _trajectory_shape_error(self, trajectories: torch.Tensor) -> QDInputError:
+        want = ", ".join(map(str, self._trajectory_shape or ()))
+        return QDInputError(f"trajectories must have shape [N, {want}], got {list(trajectories.shape)}")
 
     def _check_rows(self, value: object, *, name: str, n: int, kind: str | None = None) -> torch.Tensor:
         """Checks a ``[n, ...]`` per-individual tensor (NaN allowed) and moves it to the archive's device."""
@@ -435,7 +439,8 @@ class GridArchive:
         self._capacity = capacity
 
     def _grown(self, old: torch.Tensor | None, shape: tuple[int, ...], dtype: torch.dtype, capacity: int) -> torch.Tensor:
-        new = torch.zeros((capacity, *shape), dtype=dtype, device=self._device)
+        # Rows past num_elites are never read, so they need no initialisation.
+        new = torch.empty((capacity, *shape), dtype=dtype, device=self._device)
         if old is not None and self._size:
             new[: self._size] = old[: self._size]
         return new

@@ -52,8 +52,8 @@ class Mutation:
         object.__setattr__(self, "low", low)
         object.__setattr__(self, "high", high)
         for name, value, upper in (("position_step", self.position_step, math.inf), ("max_rotation_deg", self.max_rotation_deg, 180.0)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= upper:
-                raise QDInputError(f"{name} must be a number in [0, {upper}], got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 <= value <= upper and math.isfinite(value)):
+                raise QDInputError(f"{name} must be a finite number in [0, {upper}], got {value!r}")
             object.__setattr__(self, name, float(value))
 
     def mutate(self, parents: torch.Tensor, *, generator: torch.Generator) -> torch.Tensor:

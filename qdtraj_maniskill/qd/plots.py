@@ -64,9 +64,12 @@ def plot_archive_3d(
 
     best = archive.best(num_trajectories)
     if best.trajectory is not None:
-        for trajectory, value, grasped in zip(best.trajectory.cpu().numpy(), best.fitness.cpu().numpy(), best.grasp.cpu().numpy()):
-            if grasped:
-                axes.plot(trajectory[:, 0], trajectory[:, 1], trajectory[:, 2], color=cmap(colour(value)), linewidth=1.4)
+        drawn = best.grasp.cpu().numpy()
+        for trajectory, value in zip(best.trajectory.cpu().numpy()[drawn], best.fitness.cpu().numpy()[drawn]):
+            axes.plot(trajectory[:, 0], trajectory[:, 1], trajectory[:, 2], color=cmap(colour(value)), linewidth=1.4)
+        starts = best.genotype[best.grasp, :3].cpu().numpy()
+        # Black-rimmed start points show where each drawn trajectory begins.
+        axes.scatter(starts[:, 0], starts[:, 1], starts[:, 2], facecolors="none", edgecolors="black", s=18, linewidths=0.8, depthshade=False)
 
     low, high = archive.low.tolist(), archive.high.tolist()
     axes.set_xlim(low[0], high[0])

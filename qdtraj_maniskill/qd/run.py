@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -120,8 +121,9 @@ class RunConfig:
             ("cell_size", 0.0, float("inf"), True),
         ):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (low < value if low_open else low <= value) or not value <= high:
-                raise ConfigError(f"{name} must be a number in {'(' if low_open else '['}{low}, {high}], got {value!r}")
+            is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not is_number or not math.isfinite(value) or not ((low < value) if low_open else (low <= value)) or not value <= high:
+                raise ConfigError(f"{name} must be a finite number in {'(' if low_open else '['}{low}, {high}], got {value!r}")
             # YAML writes 1.0 and 1 differently; keep floats floats so round trips compare equal.
             object.__setattr__(self, name, float(value))
 
@@ -248,9 +250,13 @@ def run_qd(
     checkpoint = None
     if resume_run:
         saved = load_run_config(out)
-        differ = [f.name for f in dataclasses.fields(RunConfig) if f.name not in RESUME_MUTABLE_FIELDS and getattr(saved, f.name) != getattr(config, f.name)]
+        differ = [
+            f"{f.name} ({getattr(saved, f.name)!r} -> {getattr(config, f.name)!r})"
+            for f in dataclasses.fields(RunConfig)
+            if f.name not in RESUME_MUTABLE_FIELDS and getattr(saved, f.name) != getattr(config, f.name)
+        ]
         if differ:
-            raise ConfigError(f"cannot resume {out} with different {', '.join(f'{n} ({getattr(saved, n)!r} -> {getattr(config, n)!r})' for n in differ)}")
+            raise ConfigError(f"cannot resume {out} with different {', '.join(differ)}")
         checkpoint = load_checkpoint(checkpoint_path)
         if checkpoint.generation > config.generations:
             raise ConfigError(f"{out} already holds {checkpoint.generation} generations, more than generations={config.generations}")
@@ -275,7 +281,9 @@ def run_qd(
                 bar.set_postfix(grasps=metrics.num_grasps, successes=metrics.num_successes, coverage=f"{metrics.coverage_percent:.2f}%")
 
             algorithm.run(config.generations - algorithm.generation, callback=after_generation)
-        save_checkpoint(checkpoint_path, algorithm=algorithm, config=config.to_dict())
+        if algorithm.generation % config.checkpoint_every:
+            # The schedule missed the last generations: checkpoint the final state too.
+            save_checkpoint(checkpoint_path, algorithm=algorithm, config=config.to_dict())
         summary = _write_outputs(out, config, algorithm, evaluator, checkpoint, session_start)
     finally:
         evaluator.close()

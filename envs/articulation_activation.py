@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -111,6 +112,8 @@ class ArticulationActivationEnv(BaseEnv):
         if ik_starts < 1:
             raise ValueError(f"ArticulationActivation-v0: ik_starts must be >= 1, got {ik_starts}")
         self.interaction = interaction
+        self.physics_seconds = 0.0
+        """Wall time spent inside PhysX steps since the env was made (benchmarks read it)."""
         self.schedule = EvaluationSchedule(**(schedule or {}))
         self.region_margin = float(region_margin)
         self._ik_starts = int(ik_starts)
@@ -322,12 +325,14 @@ class ArticulationActivationEnv(BaseEnv):
         return chosen, collided
 
     def _physics_step_in_reset(self):
+        started = time.perf_counter()
         if self.gpu_sim_enabled:
             self.scene._gpu_apply_all()
             self.scene.px.step()
             self.scene._gpu_fetch_all()
         else:
             self.scene.px.step()
+        self.physics_seconds += time.perf_counter() - started
 
     def _episode_genotypes(self, env_idx: torch.Tensor, options: dict) -> torch.Tensor:
         if "genotypes" not in options or options["genotypes"] is None:
@@ -366,6 +371,10 @@ class ArticulationActivationEnv(BaseEnv):
             self._cpu_table_offset = min(int(self._elapsed_steps[0]), self.schedule.total_steps - 1) * self._sim_steps_per_control
 
     def _before_simulation_step(self):
+        self._write_simulation_targets()
+        self._sim_step_started = time.perf_counter()
+
+    def _write_simulation_targets(self):
         if not self.gpu_sim_enabled:
             # One sub-scene: plain floats straight to PhysX, as tensor indexing here cost more
             # than the physics step itself.
@@ -381,6 +390,7 @@ class ArticulationActivationEnv(BaseEnv):
             self._gripper_writer.write(torch.tensor([[GRIPPER_CLOSED_TARGET]]))
 
     def _after_simulation_step(self):
+        self.physics_seconds += time.perf_counter() - self._sim_step_started
         self._substep += 1
 
     def _after_control_step(self):

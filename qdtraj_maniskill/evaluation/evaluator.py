@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 import traceback
 from typing import Any
 
@@ -42,13 +43,19 @@ def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, se
     except Exception:  # noqa: BLE001  (reported to the parent, which raises it)
         connection.send(("error", traceback.format_exc()))
         return
+    busy_seconds = 0.0
     while True:
         message, payload = connection.recv()
         if message == "close":
             env.close()
             return
+        if message == "timing":
+            connection.send(("timing", {"busy_s": busy_seconds, "physics_s": env.physics_seconds}))
+            continue
         try:
+            started = time.perf_counter()
             result = _evaluate_rows(env, torch.from_numpy(payload), seed)
+            busy_seconds += time.perf_counter() - started
             connection.send(("result", result.as_numpy_dict()))
         except Exception:  # noqa: BLE001
             connection.send(("error", traceback.format_exc()))
@@ -172,6 +179,17 @@ class Evaluator:
             result = self._env.evaluate_genotypes(chunk, seed=self.seed)
             parts.append(result.index(slice(0, rows)))
         return EvaluationResult.concatenate(parts)
+
+    def timing(self) -> dict[str, float]:
+        """Seconds spent evaluating (``busy_s``) and inside PhysX steps (``physics_s``), summed over workers."""
+        if not self._workers:
+            return {"busy_s": float("nan"), "physics_s": self._env.physics_seconds}
+        totals = {"busy_s": 0.0, "physics_s": 0.0}
+        for parent, _ in self._workers:
+            parent.send(("timing", None))
+            for key, value in self._receive(parent).items():
+                totals[key] += value
+        return totals
 
     def close(self):
         for parent, process in self._workers:

@@ -174,13 +174,17 @@ def make_evaluator(config: RunConfig) -> EvaluatorLike:
     """The simulation evaluator for ``config`` (imported here: loading ManiSkill is slow)."""
     from qdtraj_maniskill.evaluation.evaluator import Evaluator
 
+    options = {}
+    if config.interaction != "adaptive":
+        # "adaptive" is the Evaluator's own default; only the baselines need it to take the option.
+        options["interaction"] = config.interaction
     return Evaluator(
         config.task,
         robot=config.robot,
         num_workers=config.num_workers,
         sim_backend=config.sim_backend,
         seed=config.seed,
-        interaction=config.interaction,
+        **options,
     )
 
 

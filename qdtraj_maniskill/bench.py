@@ -1,0 +1,85 @@
+"""Evaluation throughput on the built-in box: ``python -m qdtraj_maniskill.bench`` or ``qdtraj bench``.
+
+For the box hinge (Gamma_1, hinge_close) and slider (Gamma_2, slider_open) with both robots,
+using every core, it prints: evaluations per second of random genotypes around the handle
+(+-5 cm, orientation uniform on SO(3)), milliseconds per evaluation per core, the share of the
+workers' busy time spent inside PhysX steps, the batch's grasp and success rates, and the cost of
+one full-length evaluation (the handle genotype, grasp held for the whole schedule) on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import torch
+
+from qdtraj_maniskill.assets.box_handles import handle_genotype
+from qdtraj_maniskill.evaluation.evaluator import Evaluator
+from qdtraj_maniskill.genotypes import random_unit_quaternions
+
+CASES = [("hinge_close", "panda"), ("slider_open", "panda"), ("hinge_close", "floating_panda_gripper"), ("slider_open", "floating_panda_gripper")]
+
+
+def genotypes_around_handle(task_name: str, n: int, seed: int, half_width: float = 0.05) -> torch.Tensor:
+    """``[n, 7]``: positions uniform within +-``half_width`` of the handle centre, uniform orientations."""
+    generator = torch.Generator().manual_seed(seed)
+    centre = handle_genotype(task_name)[0, :3]
+    positions = centre + (torch.rand(n, 3, generator=generator) * 2 - 1) * half_width
+    return torch.cat([positions, random_unit_quaternions(n, generator)], dim=1)
+
+
+def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full_repeats: int) -> dict:
+    task = f"experimental_box:{task_name}"
+    genotypes = genotypes_around_handle(task_name, n, seed)
+    with Evaluator(task, robot=robot, num_workers=workers, seed=seed) as evaluator:
+        evaluator.evaluate(genotypes[:workers])  # warm-up: first scene builds, imports
+        before = evaluator.timing()
+        started = time.perf_counter()
+        result = evaluator.evaluate(genotypes)
+        wall = time.perf_counter() - started
+        after = evaluator.timing()
+    busy = after["busy_s"] - before["busy_s"]
+    physics = after["physics_s"] - before["physics_s"]
+    with Evaluator(task, robot=robot, num_workers=0, seed=seed) as single:
+        handle = handle_genotype(task_name)
+        single.evaluate(handle)
+        started = time.perf_counter()
+        for _ in range(full_repeats):
+            full = single.evaluate(handle)
+        full_ms = (time.perf_counter() - started) / full_repeats * 1000
+    return {
+        "task": task_name,
+        "robot": robot,
+        "evals_per_s": n / wall,
+        "ms_per_eval_per_core": wall * workers / n * 1000,
+        "physics_share": physics / busy if busy > 0 else float("nan"),
+        "grasp_rate": result.grasp_success.float().mean().item(),
+        "success_rate": result.success.float().mean().item(),
+        "full_eval_ms": full_ms,
+        "full_eval_fitness": full.fitness.item(),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="qdtraj bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--evaluations", type=int, default=400, help="random genotypes per case")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--full-repeats", type=int, default=5)
+    args = parser.parse_args(argv)
+    header = f"{'task':12s} {'robot':22s} {'eval/s':>7s} {'ms/eval/core':>12s} {'physics':>8s} {'grasp':>6s} {'success':>7s} {'full eval ms/core':>17s} {'handle fit':>10s}"
+    print(f"{args.evaluations} random genotypes per case around the handle, {args.workers} worker processes")
+    print(header)
+    for task_name, robot in CASES:
+        row = bench_case(task_name, robot, args.evaluations, args.workers, args.seed, args.full_repeats)
+        print(
+            f"{row['task']:12s} {row['robot']:22s} {row['evals_per_s']:7.1f} {row['ms_per_eval_per_core']:12.1f} "
+            f"{row['physics_share']:8.2f} {row['grasp_rate']:6.2f} {row['success_rate']:7.2f} {row['full_eval_ms']:17.1f} {row['full_eval_fitness']:10.2f}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()

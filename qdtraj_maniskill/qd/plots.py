@@ -11,11 +11,13 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.archive import GridArchive
@@ -38,7 +40,8 @@ def plot_archive_3d(
     Elites that did not grasp are not drawn (they are not trajectories). Each of the
     ``num_trajectories`` best grasping elites (``archive.best`` order) is drawn as the line of
     its trajectory's TCP positions (``trajectory[:, :3]``), coloured by its fitness, if the
-    archive stores trajectories. Axes span the archive's region, in metres, object frame.
+    archive stores trajectories. Axes (metres, object frame, equal scale) span the archive's
+    region and the drawn trajectories.
 
     Args:
         archive: the archive to draw.
@@ -63,19 +66,26 @@ def plot_archive_3d(
     axes.scatter(positions[:, 0], positions[:, 1], positions[:, 2], c=fitness, cmap=cmap, norm=colour, s=6, alpha=0.6, depthshade=False)
 
     best = archive.best(num_trajectories)
+    # The axes span the region and every drawn trajectory (a door swing leaves the region), at
+    # equal scale, so arcs look like arcs.
+    extent = [archive.low.cpu().numpy(), archive.high.cpu().numpy()]
     if best.trajectory is not None:
         drawn = best.grasp.cpu().numpy()
-        for trajectory, value in zip(best.trajectory.cpu().numpy()[drawn], best.fitness.cpu().numpy()[drawn]):
-            axes.plot(trajectory[:, 0], trajectory[:, 1], trajectory[:, 2], color=cmap(colour(value)), linewidth=1.4)
+        paths = best.trajectory.cpu().numpy()[drawn][:, :, :3]
+        for path, value in zip(paths, best.fitness.cpu().numpy()[drawn]):
+            axes.plot(path[:, 0], path[:, 1], path[:, 2], color=cmap(colour(value)), linewidth=1.4)
         starts = best.genotype[best.grasp, :3].cpu().numpy()
         # Black-rimmed start points show where each drawn trajectory begins.
         axes.scatter(starts[:, 0], starts[:, 1], starts[:, 2], facecolors="none", edgecolors="black", s=18, linewidths=0.8, depthshade=False)
-
-    low, high = archive.low.tolist(), archive.high.tolist()
-    axes.set_xlim(low[0], high[0])
-    axes.set_ylim(low[1], high[1])
-    axes.set_zlim(low[2], high[2])
-    axes.set_box_aspect([h - lo for lo, h in zip(low, high)])
+        points = paths.reshape(-1, 3)
+        points = points[np.isfinite(points).all(axis=1)]
+        if len(points):
+            extent += [points.min(axis=0), points.max(axis=0)]
+    low, high = np.min(extent, axis=0), np.max(extent, axis=0)
+    for set_limits, axis, lo, hi in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), (axes.xaxis, axes.yaxis, axes.zaxis), low, high):
+        set_limits(lo, hi)
+        axis.set_major_locator(MaxNLocator(5))
+    axes.set_box_aspect(high - low)
     axes.set_xlabel("x (m)")
     axes.set_ylabel("y (m)")
     axes.set_zlabel("z (m)")

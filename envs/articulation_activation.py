@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from typing import Any
@@ -11,6 +12,7 @@ import sapien
 import torch
 from mani_skill.agents.robots import FloatingPandaGripper, Panda
 from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.utils.logging_utils import logger as maniskill_logger
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Articulation, Link
 from mani_skill.utils.structs.pose import Pose
@@ -27,6 +29,26 @@ from .placement import ArmIKSolver, FloatingRootPlacer
 from .schedule import EvaluationSchedule
 
 DEFAULT_SCHEDULE = EvaluationSchedule()
+
+
+class _DropRepeatedMimicWarning(logging.Filter):
+    """ManiSkill warns about the floating gripper's mimic config each time its controllers are
+    built; with a fresh scene per evaluation that is one line per evaluation, so keep only the first."""
+
+    MESSAGE = "Mimic targets dictionary is missing"
+
+    def __init__(self):
+        super().__init__()
+        self.seen = False
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if self.MESSAGE not in record.getMessage():
+            return True
+        first, self.seen = not self.seen, True
+        return first
+
+
+maniskill_logger.addFilter(_DropRepeatedMimicWarning())
 
 FINGER_CONTACT_FORCE = 0.5
 """Newtons: a finger touches the part when their pairwise contact force reaches this."""
@@ -135,11 +157,14 @@ class ArticulationActivationEnv(BaseEnv):
     @property
     def _default_sim_config(self):
         # 200 Hz: the prototype found 100 Hz unreliable for finger contacts and 500 Hz no better.
+        # A 5 mm contact offset (ManiSkill: 2 cm) cut a full evaluation from ~123 to ~75-90 ms with
+        # the same handle outcomes and random-search grasp/success rates (README); fewer solver
+        # iterations did change outcomes, so ManiSkill's 15 stay.
         return SimConfig(
             sim_freq=200,
             control_freq=20,
             spacing=5,
-            scene_config=SceneConfig(solver_position_iterations=15, solver_velocity_iterations=1),
+            scene_config=SceneConfig(solver_position_iterations=15, solver_velocity_iterations=1, contact_offset=0.005),
         )
 
     # ------------------------------------------------------------------ loading

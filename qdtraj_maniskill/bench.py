@@ -16,7 +16,6 @@ import time
 import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
-from qdtraj_maniskill.evaluation.evaluator import Evaluator
 from qdtraj_maniskill.genotypes import random_unit_quaternions
 
 CASES = [("hinge_close", "panda"), ("slider_open", "panda"), ("hinge_close", "floating_panda_gripper"), ("slider_open", "floating_panda_gripper")]
@@ -31,6 +30,9 @@ def genotypes_around_handle(task_name: str, n: int, seed: int, half_width: float
 
 
 def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full_repeats: int) -> dict:
+    # Imported here so that building the CLI parser does not load the simulator.
+    from qdtraj_maniskill.evaluation.evaluator import Evaluator
+
     task = f"experimental_box:{task_name}"
     genotypes = genotypes_around_handle(task_name, n, seed)
     with Evaluator(task, robot=robot, num_workers=workers, seed=seed) as evaluator:
@@ -62,13 +64,22 @@ def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full
     }
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="qdtraj bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--evaluations", type=int, default=400, help="random genotypes per case")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's options, shared by ``python -m qdtraj_maniskill.bench`` and ``qdtraj bench``."""
+    parser.add_argument("--evaluations", type=int, default=400, help="random genotypes per case (default: 400)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--full-repeats", type=int, default=5)
-    args = parser.parse_args(argv)
+    parser.add_argument("--full-repeats", type=int, default=5, help="repeats of the full-length evaluation (default: 5)")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m qdtraj_maniskill.bench", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    run(parser.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> None:
+    """Prints the benchmark table for parsed ``args`` (see :func:`add_arguments`)."""
     header = f"{'task':12s} {'robot':22s} {'eval/s':>7s} {'ms/eval/core':>12s} {'physics':>8s} {'grasp':>6s} {'success':>7s} {'full eval ms/core':>17s} {'handle fit':>10s}"
     print(f"{args.evaluations} random genotypes per case around the handle, {args.workers} worker processes")
     print(header)

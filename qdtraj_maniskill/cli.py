@@ -56,7 +56,7 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, **option, help=f"random seed (default: {defaults.seed})")
     parser.add_argument("--out", **option, help=f"output folder (default: {defaults.out})")
     parser.add_argument("--checkpoint-every", type=int, **option, help=f"generations between checkpoints (default: {defaults.checkpoint_every})")
-    parser.add_argument("--num-workers", type=int, **option, help="evaluator worker processes (default: the evaluator's)")
+    parser.add_argument("--num-workers", type=int, **option, help="evaluator worker processes, 0: in this process (default: one per core)")
     parser.add_argument("--sim-backend", **option, help=f"simulation backend (default: {defaults.sim_backend})")
     parser.add_argument("--interaction", **option, help=f"interaction policy (default: {defaults.interaction})")
     parser.add_argument("--orientation", choices=ORIENTATIONS, **option, help=f"fresh orientation sampling (default: {defaults.orientation})")
@@ -105,7 +105,22 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
-SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_run_command,)
+def _add_bench_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill import bench
+
+    parser = subparsers.add_parser("bench", help="evaluation throughput on the built-in box", description=bench.__doc__)
+    bench.add_arguments(parser)
+    parser.set_defaults(handler=_bench_command)
+
+
+def _bench_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill import bench
+
+    bench.run(args)
+    return 0
+
+
+SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_run_command, _add_bench_command)
 
 
 def build_parser() -> argparse.ArgumentParser:

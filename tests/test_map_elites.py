@@ -229,3 +229,12 @@ def test_building_the_cli_parser_does_not_load_the_simulation_evaluator():
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.slow
+def test_run_qd_with_the_simulation_evaluator(tmp_path):
+    out = tmp_path / "sim"
+    config = RunConfig(task="experimental_box:hinge_close", generations=2, batch_size=8, num_workers=0, checkpoint_every=1, out=str(out))
+    result = run_qd(config, progress=False)
+    check_outputs(out, 2, 8)
+    assert result.archive.trajectory_shape is not None and set(result.archive.elites.extra) == {"detach_step", "joint_pos", "qpos"}

@@ -85,6 +85,7 @@ class Evaluator:
         sim_backend: ``"physx_cpu"`` or ``"physx_cuda"``.
         num_envs: sub-scenes of the GPU env.
         seed: passed to every reset, for the (seeded) parts of an evaluation.
+        interaction: the env's interaction mode (``"adaptive"``: QDTraj's compliant evaluation).
         env_kwargs: extra ``gym.make`` kwargs for ``ArticulationActivation-v0``.
     """
 
@@ -97,13 +98,15 @@ class Evaluator:
         sim_backend: str = "physx_cpu",
         num_envs: int = 1024,
         seed: int = 0,
+        interaction: str = "adaptive",
         env_kwargs: dict[str, Any] | None = None,
     ):
         self.task = load_task(task)
         self.robot = robot or self.task.robot
         self.seed = int(seed)
         self.sim_backend = sim_backend
-        self._env_kwargs = dict(env_kwargs or {})
+        self.interaction = interaction
+        self._env_kwargs = {"interaction": interaction, **(env_kwargs or {})}
         self._workers: list[tuple[Any, Any]] = []
         self._env = None
         task_dict = self.task.to_dict()

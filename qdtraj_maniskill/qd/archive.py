@@ -20,7 +20,7 @@ import torch
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.genotypes import GENOTYPE_DIM, validate_genotypes
 from qdtraj_maniskill.qd.atomic import atomic_torch_save
-from qdtraj_maniskill.qd.validation import QDInputError, check_positive, check_region, check_tensor
+from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number, check_region, check_tensor
 
 ARCHIVE_FORMAT = "qdtraj_maniskill.GridArchive"
 ARCHIVE_FORMAT_VERSION = 1
@@ -152,12 +152,12 @@ class GridArchive:
     ) -> None:
         self._device = torch.device(device)
         self._low, self._high = check_region(low, high, device=self._device)
-        self._cell_size = float(check_positive(cell_size, name="cell_size"))
+        self._cell_size = check_number(cell_size, name="cell_size", minimum=0.0, open_minimum=True)
         widths = (self._high.double() - self._low.double()) / self._cell_size
         self._dims = tuple(max(1, math.ceil(float(w) - _SLIVER)) for w in widths)
         self._dims_tensor = torch.tensor(self._dims, dtype=torch.int64, device=self._device)
         if trajectory_shape is not None:
-            trajectory_shape = tuple(int(check_positive(s, name="trajectory_shape entries", integer=True)) for s in trajectory_shape)
+            trajectory_shape = tuple(check_int(size, name="trajectory_shape entries", minimum=1) for size in trajectory_shape)
         self._trajectory_shape: tuple[int, ...] | None = trajectory_shape
         self._require_grasp = bool(require_grasp)
         self._schema_fixed = False
@@ -306,8 +306,7 @@ class GridArchive:
         n = genotypes.shape[0]
         fitness = check_tensor(fitness, name="fitness", shape=(n,), kind="float", device=self._device).float()
         grasp = check_tensor(grasp_success, name="grasp_success", shape=(n,), kind="bool", device=self._device)
-        if isinstance(generation, bool) or not isinstance(generation, int) or generation < 0:
-            raise QDInputError(f"generation must be an int >= 0, got {generation!r}")
+        check_int(generation, name="generation", minimum=0)
         trajectories, extra = self._check_payload(n, trajectories, extra)
 
         status = torch.zeros(n, dtype=torch.int8, device=self._device)
@@ -490,8 +489,7 @@ class GridArchive:
         Raises:
             QDInputError: ``n < 0`` or the archive is empty.
         """
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise QDInputError(f"n must be an int >= 0, got {n!r}")
+        check_int(n, name="n", minimum=0)
         if self._size == 0:
             raise QDInputError("cannot sample elites from an empty archive")
         rows = torch.randint(self._size, (n,), generator=generator, device=generator.device).to(self._device)
@@ -513,8 +511,7 @@ class GridArchive:
         Raises:
             QDInputError: ``k < 0``.
         """
-        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
-            raise QDInputError(f"k must be an int >= 0, got {k!r}")
+        check_int(k, name="k", minimum=0)
         return self._gather(self._sorted_slots[self.ranking()[:k]])
 
     def stats(self) -> ArchiveStats:

@@ -19,7 +19,7 @@ import torch
 from qdtraj_maniskill.qd.atomic import atomic_torch_save
 from qdtraj_maniskill.qd.map_elites import MapElites
 from qdtraj_maniskill.qd.metrics import GenerationMetrics
-from qdtraj_maniskill.qd.validation import QDInputError, check_positive
+from qdtraj_maniskill.qd.validation import QDInputError, check_int
 
 CHECKPOINT_FORMAT = "qdtraj_maniskill.checkpoint"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -102,7 +102,7 @@ class PeriodicCheckpoint:
 
     def __init__(self, *, path: str | os.PathLike, every: int, config: Mapping) -> None:
         self.path = Path(path)
-        self.every = int(check_positive(every, name="every", integer=True))
+        self.every = check_int(every, name="every", minimum=1)
         self.config = dict(config)
 
     def __call__(self, algorithm: MapElites, metrics: GenerationMetrics) -> None:

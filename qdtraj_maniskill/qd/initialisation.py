@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from qdtraj_maniskill.genotypes import random_genotypes
-from qdtraj_maniskill.qd.validation import QDInputError, check_region
+from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_region
 
 ORIENTATIONS = ("uniform", "box")
 """``uniform``: uniform on SO(3). ``box``: the paper's genotype, uniform in [-1, 1]^4 then normalised
@@ -49,8 +49,7 @@ def initial_population(
     Raises:
         QDInputError: ``n < 0``, invalid region or orientation.
     """
-    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-        raise QDInputError(f"n must be an int >= 0, got {n!r}")
+    check_int(n, name="n", minimum=0)
     low, high = check_region(low, high, device=generator.device)
     genotypes = random_genotypes(n, low, high, generator=generator, orientation=check_orientation(orientation))
     # torch.rand is in [0, 1), but low + (high - low) * u can round up to high in float32.

@@ -14,7 +14,7 @@ from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, generation_metrics
 from qdtraj_maniskill.qd.mutation import Mutation
 from qdtraj_maniskill.qd.selection import SelectionStrategy
-from qdtraj_maniskill.qd.validation import QDInputError
+from qdtraj_maniskill.qd.validation import QDInputError, check_int
 
 DEFAULT_EXTRA_FIELDS = ("detach_step", "joint_pos", "qpos")
 """``EvaluationResult`` fields kept with each elite besides its trajectory (what replay needs)."""
@@ -101,14 +101,11 @@ class MapElites:
         store_trajectories: bool = True,
         extra_fields: Sequence[str] = DEFAULT_EXTRA_FIELDS,
     ) -> None:
-        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
-            raise QDInputError(f"batch_size must be an int >= 1, got {batch_size!r}")
+        check_int(batch_size, name="batch_size", minimum=1)
         if (seed is None) == (generator is None):
             raise QDInputError("give exactly one of seed and generator")
         if generator is None:
-            if isinstance(seed, bool) or not isinstance(seed, int):
-                raise QDInputError(f"seed must be an int, got {seed!r}")
-            generator = torch.Generator().manual_seed(seed)
+            generator = torch.Generator().manual_seed(check_int(seed, name="seed"))
         known = {f.name for f in fields(EvaluationResult)}
         unknown = [name for name in extra_fields if name not in known or name in ("genotypes", "trajectory")]
         if unknown:
@@ -192,8 +189,7 @@ class MapElites:
         Raises:
             QDInputError: ``generations < 0``.
         """
-        if isinstance(generations, bool) or not isinstance(generations, int) or generations < 0:
-            raise QDInputError(f"generations must be an int >= 0, got {generations!r}")
+        check_int(generations, name="generations", minimum=0)
         done = []
         for _ in range(generations):
             metrics = self.step()

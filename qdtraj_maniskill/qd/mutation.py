@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import torch
 
 from qdtraj_maniskill.genotypes import axis_angle_to_quaternion, quaternion_multiply, validate_genotypes
-from qdtraj_maniskill.qd.validation import QDInputError, check_region
+from qdtraj_maniskill.qd.validation import check_number, check_region
 
 DEFAULT_POSITION_STEP = 0.01
 """Metres; half-width of the per-axis uniform position noise (one 1 cm cell)."""
@@ -51,10 +51,9 @@ class Mutation:
         low, high = check_region(self.low, self.high)
         object.__setattr__(self, "low", low)
         object.__setattr__(self, "high", high)
-        for name, value, upper in (("position_step", self.position_step, math.inf), ("max_rotation_deg", self.max_rotation_deg, 180.0)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 <= value <= upper and math.isfinite(value)):
-                raise QDInputError(f"{name} must be a finite number in [0, {upper}], got {value!r}")
-            object.__setattr__(self, name, float(value))
+        object.__setattr__(self, "position_step", check_number(self.position_step, name="position_step", minimum=0.0))
+        max_rotation = check_number(self.max_rotation_deg, name="max_rotation_deg", minimum=0.0, maximum=180.0)
+        object.__setattr__(self, "max_rotation_deg", max_rotation)
 
     def mutate(self, parents: torch.Tensor, *, generator: torch.Generator) -> torch.Tensor:
         """One child per parent.

@@ -72,8 +72,8 @@ def plot_archive_3d(
     if best.trajectory is not None:
         drawn = best.grasp.cpu().numpy()
         paths = best.trajectory.cpu().numpy()[drawn][:, :, :3]
-        for path, value in zip(paths, best.fitness.cpu().numpy()[drawn]):
-            axes.plot(path[:, 0], path[:, 1], path[:, 2], color=cmap(colour(value)), linewidth=1.4)
+        for line, value in zip(paths, best.fitness.cpu().numpy()[drawn]):
+            axes.plot(line[:, 0], line[:, 1], line[:, 2], color=cmap(colour(value)), linewidth=1.4)
         starts = best.genotype[best.grasp, :3].cpu().numpy()
         # Black-rimmed start points show where each drawn trajectory begins.
         axes.scatter(starts[:, 0], starts[:, 1], starts[:, 2], facecolors="none", edgecolors="black", s=18, linewidths=0.8, depthshade=False)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -28,17 +27,20 @@ from tqdm import tqdm
 from qdtraj_maniskill.qd.archive import ArchiveStats, GridArchive
 from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
-from qdtraj_maniskill.qd.initialisation import ORIENTATIONS
+from qdtraj_maniskill.qd.initialisation import check_orientation
 from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, history_dataframe
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
 from qdtraj_maniskill.qd.plots import plot_archive_3d, plot_filling_curve
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
+from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number
 
 DEFAULT_TASK = "experimental_box:hinge_close"
-DEFAULT_GENERATIONS = 20
+DEFAULT_GENERATIONS = 60
 DEFAULT_BATCH_SIZE = 64
-"""With ``DEFAULT_GENERATIONS``: 1,280 evaluations, about 5 minutes with 2 CPU workers (to tune)."""
+"""60 x 64 = 3,840 evaluations: about 5 minutes with 2 CPU workers. Measured on the 2-core dev
+machine (hinge_close, panda, explore): 12 generations took 40 s, 2 s for the all-random first
+one and 3.5-4.5 s for later ones as the grasp rate (full-length evaluations) rises to ~40 %."""
 DEFAULT_CHECKPOINT_EVERY = 5
 DEFAULT_OUT = "runs/qdtraj"
 
@@ -76,7 +78,8 @@ class RunConfig:
         orientation: ``uniform`` (on SO(3)) or ``box`` (the paper's [-1, 1]^4) for fresh samples.
         parent_fraction: share of each population taken from the archive (paper: half).
         cell_size: metres, side of an archive cell (paper: 1 cm).
-        num_workers: evaluator worker processes, ``None`` for its default.
+        num_workers: evaluator worker processes, ``None`` for its default (one per core), ``0``
+            to evaluate in this process.
         sim_backend: evaluator simulation backend (``physx_cpu`` or ``physx_cuda``).
         interaction: evaluator interaction policy (``adaptive`` is QDTraj's).
 
@@ -102,30 +105,29 @@ class RunConfig:
     interaction: str = "adaptive"
 
     def __post_init__(self) -> None:
-        for name in ("task", "robot", "out", "sim_backend", "interaction"):
-            value = getattr(self, name)
-            if not isinstance(value, str) or not value:
-                raise ConfigError(f"{name} must be a non-empty string, got {value!r}")
-        for name, minimum in (("generations", 1), ("batch_size", 1), ("seed", 0), ("checkpoint_every", 1)):
-            _check_int(name, getattr(self, name), minimum)
-        if self.num_workers is not None:
-            _check_int("num_workers", self.num_workers, 1)
-        if self.selection not in SELECTIONS:
-            raise ConfigError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
-        if self.orientation not in ORIENTATIONS:
-            raise ConfigError(f"orientation must be one of {ORIENTATIONS}, got {self.orientation!r}")
-        for name, low, high, low_open in (
-            ("position_step", 0.0, float("inf"), False),
-            ("max_rotation_deg", 0.0, 180.0, False),
-            ("parent_fraction", 0.0, 1.0, False),
-            ("cell_size", 0.0, float("inf"), True),
-        ):
-            value = getattr(self, name)
-            is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
-            if not is_number or not math.isfinite(value) or not ((low < value) if low_open else (low <= value)) or not value <= high:
-                raise ConfigError(f"{name} must be a finite number in {'(' if low_open else '['}{low}, {high}], got {value!r}")
-            # YAML writes 1.0 and 1 differently; keep floats floats so round trips compare equal.
-            object.__setattr__(self, name, float(value))
+        try:
+            for name in ("task", "robot", "out", "sim_backend", "interaction"):
+                value = getattr(self, name)
+                if not isinstance(value, str) or not value:
+                    raise QDInputError(f"{name} must be a non-empty string, got {value!r}")
+            for name, minimum in (("generations", 1), ("batch_size", 1), ("seed", 0), ("checkpoint_every", 1)):
+                check_int(getattr(self, name), name=name, minimum=minimum)
+            if self.num_workers is not None:
+                check_int(self.num_workers, name="num_workers", minimum=0)
+            if self.selection not in SELECTIONS:
+                raise QDInputError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
+            check_orientation(self.orientation)
+            # float(): YAML writes 1 and 1.0 differently, and round trips must compare equal.
+            numbers = {
+                "position_step": check_number(self.position_step, name="position_step", minimum=0.0),
+                "max_rotation_deg": check_number(self.max_rotation_deg, name="max_rotation_deg", minimum=0.0, maximum=180.0),
+                "parent_fraction": check_number(self.parent_fraction, name="parent_fraction", minimum=0.0, maximum=1.0),
+                "cell_size": check_number(self.cell_size, name="cell_size", minimum=0.0, open_minimum=True),
+            }
+        except QDInputError as error:
+            raise ConfigError(str(error)) from None
+        for name, value in numbers.items():
+            object.__setattr__(self, name, value)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -174,17 +176,13 @@ def make_evaluator(config: RunConfig) -> EvaluatorLike:
     """The simulation evaluator for ``config`` (imported here: loading ManiSkill is slow)."""
     from qdtraj_maniskill.evaluation.evaluator import Evaluator
 
-    options = {}
-    if config.interaction != "adaptive":
-        # "adaptive" is the Evaluator's own default; only the baselines need it to take the option.
-        options["interaction"] = config.interaction
     return Evaluator(
         config.task,
         robot=config.robot,
         num_workers=config.num_workers,
         sim_backend=config.sim_backend,
         seed=config.seed,
-        **options,
+        interaction=config.interaction,
     )
 
 
@@ -342,7 +340,3 @@ def _write_outputs(
     atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
     return summary
 
-
-def _check_int(name: str, value: object, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ConfigError(f"{name} must be an int >= {minimum}, got {value!r}")

@@ -35,7 +35,7 @@ import torch
 
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import check_orientation, initial_population
-from qdtraj_maniskill.qd.validation import QDInputError, check_region
+from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number, check_region
 
 SELECTIONS = ("explore", "success", "random")
 DEFAULT_PARENT_FRACTION = 0.5
@@ -102,10 +102,8 @@ class _ArchiveSampling(_RegionSampling):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        value = self.parent_fraction
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
-            raise QDInputError(f"parent_fraction must be a number in [0, 1], got {value!r}")
-        object.__setattr__(self, "parent_fraction", float(value))
+        fraction = check_number(self.parent_fraction, name="parent_fraction", minimum=0.0, maximum=1.0)
+        object.__setattr__(self, "parent_fraction", fraction)
 
     def _num_parents(self, batch_size: int) -> int:
         return math.floor(batch_size * self.parent_fraction)
@@ -202,5 +200,4 @@ def _ranked(fitness: torch.Tensor, eligible: torch.Tensor, generator: torch.Gene
 
 
 def _check_batch_size(batch_size: object) -> None:
-    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
-        raise QDInputError(f"batch_size must be an int >= 1, got {batch_size!r}")
+    check_int(batch_size, name="batch_size", minimum=1)

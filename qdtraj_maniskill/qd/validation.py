@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -88,18 +89,36 @@ def check_region(low: object, high: object, *, device: torch.device | str = "cpu
     return low_t, high_t
 
 
-def check_positive(value: object, *, name: str, integer: bool = False) -> int | float:
-    """Checks a strictly positive Python number (an ``int`` when ``integer``) and returns it.
+def check_int(value: object, *, name: str, minimum: int | None = None) -> int:
+    """Checks a Python ``int`` (bools rejected), at least ``minimum`` if given, and returns it.
 
     Raises:
-        QDInputError: wrong type (bools are rejected), not finite, or not ``> 0``.
+        QDInputError: not an int, or below ``minimum``.
     """
-    allowed = (int,) if integer else (int, float)
-    if isinstance(value, bool) or not isinstance(value, allowed):
-        raise QDInputError(f"{name} must be {'an int' if integer else 'a number'}, got {value!r}")
-    if not 0 < value < float("inf"):
-        raise QDInputError(f"{name} must be positive and finite, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise QDInputError(f"{name} must be an int, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise QDInputError(f"{name} must be an int >= {minimum}, got {value!r}")
     return value
+
+
+def check_number(
+    value: object, *, name: str, minimum: float, maximum: float = math.inf, open_minimum: bool = False
+) -> float:
+    """Checks a finite Python number in ``[minimum, maximum]`` (``(minimum, maximum]`` if
+    ``open_minimum``) and returns it as a float.
+
+    Raises:
+        QDInputError: not an int or float (bools rejected), not finite, or out of range.
+    """
+    is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not is_number or not math.isfinite(value) or not (minimum < value if open_minimum else minimum <= value) or value > maximum:
+        if maximum == math.inf:
+            allowed = f"{'>' if open_minimum else '>='} {minimum}"
+        else:
+            allowed = f"in {'(' if open_minimum else '['}{minimum}, {maximum}]"
+        raise QDInputError(f"{name} must be a finite number {allowed}, got {value!r}")
+    return float(value)
 
 
 def _shape_text(shape: Sequence[int | None]) -> str:

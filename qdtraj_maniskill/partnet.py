@@ -1,0 +1,641 @@
+"""Articulated objects on disk: PartNet-Mobility folders and any other URDF, without a simulator.
+
+A PartNet-Mobility object is a folder ``<id>/`` holding ``mobility.urdf``, ``semantics.txt``
+(one line per part, ``link_i <kind> <label>``: kind ``hinge``/``slider``/``free``/``heavy``/
+``static``, label ``rotation_door``, ``drawer``, ``lid``...) and ``meta.json`` (``model_cat``: the
+category). :func:`describe_object` reads such a folder, or a bare URDF whose labels and category
+are then empty, into an :class:`ObjectDescription`: its joints by URDF name, the semantic label of
+each joint's child link, and the bounds of its collision geometry at any joint configuration,
+from which :meth:`ObjectDescription.default_scale` and :meth:`ObjectDescription.placement_pose`
+give the metric scale and a pose on the ground in front of the robot.
+
+Frames: the *object frame* is the URDF root link's frame, which SAPIEN puts at the articulation's
+root pose. PartNet meshes are Y-up, normalised so that the largest dimension is 1.3 to 2 units;
+the fixed root joint ``base -> body`` (rpy ``pi/2 0 -pi/2``) turns them Z-up with the front
+(doors, drawer fronts, the control panel) facing -x. Geometry is read as SAPIEN builds it: one
+convex hull per collision mesh file, whose bounds are those of the file's vertices; a joint axis
+is normalised (45213's ``joint_1`` has ``axis="0 0 0.1"``); a prismatic joint moves by its value
+along that unit axis, and a URDF scale multiplies meshes, origins and prismatic values but never
+angles.
+
+Masses: SAPIEN gives a link without ``<inertial>`` the mass of its hulls at 1000 kg/m^3, so an
+unscaled PartNet link weighs up to tonnes (KitchenPot 100032's body: 1893 kg) and a button a few
+grams or less. Scaled to metric size, doors, drawers and lids weigh 1-7 kg; the task loader caps
+and floors link masses for PartNet objects (:data:`PARTNET_MASS_CAP`, :data:`PARTNET_MASS_FLOOR`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+PARTNET_DIR_ENV = "QDTRAJ_PARTNET_DIR"
+"""Environment variable naming the PartNet-Mobility dataset folder (the one holding ``<id>/``)."""
+PARTNET_URDF = "mobility.urdf"
+FRONT_X = -0.30
+"""Metres: :meth:`ObjectDescription.placement_pose` puts the object's front (its -x face) on the
+plane x = FRONT_X, 0.5 m in front of the default robot base (x = -0.80, facing +x)."""
+PARTNET_MASS_CAP = 3.0
+"""kg: default upper bound on a PartNet link's mass, so a door or lid stays movable by a gripper."""
+PARTNET_MASS_FLOOR = 0.02
+"""kg: default lower bound on a PartNet link's mass; buttons come out at 1e-5 kg, too light for
+stable contacts against a stiff joint drive."""
+PARTNET_PASSIVE_DAMPING = 1.0
+"""Default damping (N m s/rad, or N s/m) of every PartNet joint, so that joints nothing drives do
+not drift under gravity (a toaster slider falls 5 cm in 10 steps undamped)."""
+
+MOVABLE_JOINT_TYPES = ("revolute", "continuous", "prismatic")
+_URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+
+
+@dataclass(frozen=True)
+class CategoryDefaults:
+    """Metric defaults of one PartNet-Mobility category.
+
+    Attributes:
+        largest_dimension: metres: the object's largest bounding-box side at its rest
+            configuration once scaled.
+        pedestal_height: metres: the height of the object's lowest point above the ground; small
+            objects stand on a pedestal so that the panda reaches them from the side.
+    """
+
+    largest_dimension: float
+    pedestal_height: float
+
+
+CATEGORY_DEFAULTS: dict[str, CategoryDefaults] = {
+    # Checked on the shared sample objects (scale = largest_dimension / unit size at q = 0):
+    "StorageFurniture": CategoryDefaults(0.80, 0.0),  # a base cabinet; 45213 comes out 0.64 x 0.44 x 0.80 m
+    "Microwave": CategoryDefaults(0.50, 0.30),
+    "Faucet": CategoryDefaults(0.25, 0.30),
+    "KitchenPot": CategoryDefaults(0.30, 0.30),
+    # A house door (2 m) is out of the panda's reach: a 1 m door, like a tall cupboard's.
+    "Door": CategoryDefaults(1.00, 0.0),
+    "Box": CategoryDefaults(0.30, 0.30),
+    "CoffeeMachine": CategoryDefaults(0.35, 0.30),
+    "Toaster": CategoryDefaults(0.30, 0.30),
+    "Laptop": CategoryDefaults(0.35, 0.30),
+    # The other PartNet-Mobility categories, typical real sizes (not checked on data here):
+    "Bottle": CategoryDefaults(0.25, 0.30),
+    "Bucket": CategoryDefaults(0.35, 0.20),
+    "Camera": CategoryDefaults(0.15, 0.35),
+    "Cart": CategoryDefaults(0.90, 0.0),
+    "Chair": CategoryDefaults(0.90, 0.0),
+    "Clock": CategoryDefaults(0.30, 0.30),
+    "Dishwasher": CategoryDefaults(0.85, 0.0),
+    "Dispenser": CategoryDefaults(0.20, 0.30),
+    "Display": CategoryDefaults(0.60, 0.30),
+    "Eyeglasses": CategoryDefaults(0.15, 0.35),
+    "Fan": CategoryDefaults(0.40, 0.30),
+    "FoldingChair": CategoryDefaults(0.85, 0.0),
+    "Globe": CategoryDefaults(0.35, 0.30),
+    "Kettle": CategoryDefaults(0.25, 0.30),
+    "Keyboard": CategoryDefaults(0.45, 0.35),
+    "Knife": CategoryDefaults(0.20, 0.35),
+    "Lamp": CategoryDefaults(0.50, 0.30),
+    "Lighter": CategoryDefaults(0.08, 0.35),
+    "Mouse": CategoryDefaults(0.12, 0.35),
+    "Oven": CategoryDefaults(0.60, 0.10),
+    "Pen": CategoryDefaults(0.15, 0.35),
+    "Phone": CategoryDefaults(0.15, 0.35),
+    "Pliers": CategoryDefaults(0.20, 0.35),
+    "Printer": CategoryDefaults(0.45, 0.30),
+    "Refrigerator": CategoryDefaults(1.20, 0.0),
+    "Remote": CategoryDefaults(0.20, 0.35),
+    "Safe": CategoryDefaults(0.50, 0.20),
+    "Scissors": CategoryDefaults(0.20, 0.35),
+    "Stapler": CategoryDefaults(0.18, 0.35),
+    "Suitcase": CategoryDefaults(0.60, 0.20),
+    "Switch": CategoryDefaults(0.12, 0.35),
+    "Table": CategoryDefaults(0.90, 0.0),
+    "Toilet": CategoryDefaults(0.75, 0.0),
+    "TrashCan": CategoryDefaults(0.60, 0.0),
+    "USB": CategoryDefaults(0.06, 0.35),
+    "WashingMachine": CategoryDefaults(0.85, 0.0),
+    "Window": CategoryDefaults(1.00, 0.0),
+}
+"""PartNet-Mobility category (``meta.json`` ``model_cat``) -> metric defaults."""
+
+
+class URDFError(ValueError):
+    """A URDF is missing or malformed (not XML, no joints, a joint naming an undefined link, a
+    missing mesh file...), or a PartNet-Mobility folder is missing or has a malformed side file."""
+
+
+@dataclass(frozen=True)
+class URDFJoint:
+    """One ``<joint>`` of a URDF, as written in the file (limits and origin not scaled).
+
+    ``lower`` / ``upper`` are None when the joint has no ``<limit>`` element; a missing attribute
+    of a present ``<limit>`` is 0, the URDF default. ``axis`` is normalised (the URDF default
+    ``1 0 0`` when absent or degenerate, as SAPIEN does); ``xyz`` / ``rpy`` are the ``<origin>``.
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    lower: float | None
+    upper: float | None
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class CollisionGeometry:
+    """One ``<collision>`` element of a link.
+
+    Attributes:
+        link: the link's name.
+        kind: ``"mesh"``, ``"box"``, ``"sphere"`` or ``"cylinder"``.
+        xyz, rpy: its ``<origin>`` in the link frame (not scaled).
+        mesh: the mesh file, absolute (``kind == "mesh"`` only).
+        size: the mesh's ``scale`` (1 1 1 if absent), the box's ``size``, ``(r, r, r)`` for a
+            sphere, ``(r, r, length)`` for a cylinder.
+    """
+
+    link: str
+    kind: str
+    xyz: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+    mesh: Path | None
+    size: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class PartLabel:
+    """A ``semantics.txt`` line: the part's kind (``hinge``, ``slider``, ``free``, ``heavy``,
+    ``static``) and label (``rotation_door``, ``drawer``, ``button``...)."""
+
+    kind: str
+    label: str
+
+
+def _floats(text: str | None, count: int, default: tuple[float, ...], what: str, path: Path) -> tuple[float, ...]:
+    if text is None:
+        return default
+    try:
+        values = tuple(float(v) for v in text.split())
+    except ValueError as e:
+        raise URDFError(f"{path}: {what} {text!r} is not {count} numbers") from e
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise URDFError(f"{path}: {what} {text!r} is not {count} finite numbers")
+    return values
+
+
+def _origin(element: ET.Element, what: str, path: Path) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    origin = element.find("origin")
+    if origin is None:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    return (
+        _floats(origin.get("xyz"), 3, (0.0, 0.0, 0.0), f"{what} <origin xyz>", path),
+        _floats(origin.get("rpy"), 3, (0.0, 0.0, 0.0), f"{what} <origin rpy>", path),
+    )
+
+
+def _parse_urdf(path: Path) -> ET.Element:
+    if not path.is_file():
+        raise URDFError(f"{path}: URDF file not found")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise URDFError(f"{path}: not valid XML: {e}") from e
+    if root.tag != "robot":
+        raise URDFError(f"{path}: the root element is <{root.tag}>, a URDF's is <robot>")
+    return root
+
+
+def read_urdf_joints(path: str | os.PathLike) -> dict[str, URDFJoint]:
+    """Reads the joints of a URDF file.
+
+    Args:
+        path: the URDF file.
+
+    Returns:
+        The joints by name, in file order.
+
+    Raises:
+        URDFError: the file is missing, is not XML, its root is not ``<robot>``, it has no joint, or
+            a link or joint lacks a name, a joint has an unknown type, lacks its parent or child or
+            names a link the file does not define, or has a non-numeric limit, origin or axis.
+    """
+    path = Path(path)
+    root = _parse_urdf(path)
+    links = set()
+    for link in root.findall("link"):
+        if not link.get("name"):
+            raise URDFError(f"{path}: a <link> has no name")
+        links.add(link.get("name"))
+    joints: dict[str, URDFJoint] = {}
+    for element in root.findall("joint"):
+        name = element.get("name")
+        if not name:
+            raise URDFError(f"{path}: a <joint> has no name")
+        if name in joints:
+            raise URDFError(f"{path}: joint '{name}' is defined twice")
+        joint_type = element.get("type")
+        if joint_type not in _URDF_JOINT_TYPES:
+            raise URDFError(f"{path}: joint '{name}' has type {joint_type!r}, expected one of {list(_URDF_JOINT_TYPES)}")
+        ends = {}
+        for end in ("parent", "child"):
+            end_element = element.find(end)
+            link_name = end_element.get("link") if end_element is not None else None
+            if not link_name:
+                raise URDFError(f"{path}: joint '{name}' has no <{end} link=...>")
+            if link_name not in links:
+                raise URDFError(f"{path}: joint '{name}' has {end} link '{link_name}', which the file does not define")
+            ends[end] = link_name
+        lower = upper = None
+        limit = element.find("limit")
+        if limit is not None:
+            try:
+                lower = float(limit.get("lower", 0.0))
+                upper = float(limit.get("upper", 0.0))
+            except ValueError as e:
+                raise URDFError(f"{path}: joint '{name}' has a non-numeric <limit>: {e}") from e
+        xyz, rpy = _origin(element, f"joint '{name}'", path)
+        axis_element = element.find("axis")
+        axis = _floats(axis_element.get("xyz") if axis_element is not None else None, 3, (1.0, 0.0, 0.0), f"joint '{name}' <axis xyz>", path)
+        norm = math.sqrt(sum(a * a for a in axis))
+        # SAPIEN's loader: an axis shorter than 1e-3 becomes x.
+        axis = tuple(a / norm for a in axis) if norm >= 1e-3 else (1.0, 0.0, 0.0)
+        joints[name] = URDFJoint(name, joint_type, ends["parent"], ends["child"], lower, upper, xyz, rpy, axis)
+    if not joints:
+        raise URDFError(f"{path}: the URDF has no <joint>, so nothing can be activated")
+    return joints
+
+
+def _find_mesh(filename: str, urdf_dir: Path) -> Path | None:
+    """The mesh file a URDF names, resolved as SAPIEN's loader does; None when it is missing."""
+    if filename.startswith("package://"):
+        # SAPIEN strips the scheme and searches the URDF's folder and each folder above it.
+        relative = filename[len("package://") :]
+        for folder in (urdf_dir, *urdf_dir.parents):
+            if (folder / relative).is_file():
+                return (folder / relative).resolve()
+        return None
+    path = urdf_dir / filename
+    return path.resolve() if path.is_file() else None
+
+
+def _read_geometry(path: Path, root: ET.Element) -> tuple[CollisionGeometry, ...]:
+    """Every link's collision geometry; checks that every visual and collision mesh file exists."""
+    geometry = []
+    for link in root.findall("link"):
+        link_name = link.get("name")
+        for tag in ("visual", "collision"):
+            for element in link.findall(tag):
+                what = f"link '{link_name}' <{tag}>"
+                shape = element.find("geometry")
+                if shape is None or len(shape) == 0:
+                    raise URDFError(f"{path}: {what} has no <geometry>")
+                shape = shape[0]
+                mesh = None
+                if shape.tag == "mesh":
+                    filename = shape.get("filename")
+                    if not filename:
+                        raise URDFError(f"{path}: {what} <mesh> has no filename")
+                    mesh = _find_mesh(filename, path.parent)
+                    if mesh is None:
+                        raise URDFError(f"{path}: {what} mesh file '{filename}' not found (looked in {path.parent})")
+                    size = _floats(shape.get("scale"), 3, (1.0, 1.0, 1.0), f"{what} <mesh scale>", path)
+                elif shape.tag == "box":
+                    size = _floats(shape.get("size"), 3, (0.0, 0.0, 0.0), f"{what} <box size>", path)
+                elif shape.tag in ("sphere", "cylinder"):
+                    radius = _floats(shape.get("radius"), 1, (0.0,), f"{what} <{shape.tag} radius>", path)[0]
+                    length = _floats(shape.get("length"), 1, (0.0,), f"{what} <{shape.tag} length>", path)[0]
+                    size = (radius, radius, radius if shape.tag == "sphere" else length)
+                else:
+                    raise URDFError(f"{path}: {what} has unsupported geometry <{shape.tag}>")
+                if tag == "collision":
+                    xyz, rpy = _origin(element, what, path)
+                    geometry.append(CollisionGeometry(link_name, shape.tag, xyz, rpy, mesh, size))
+    return tuple(geometry)
+
+
+def _read_semantics(path: Path) -> dict[str, PartLabel]:
+    labels = {}
+    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        words = line.split()
+        if not words:
+            continue
+        if len(words) != 3:
+            raise URDFError(f"{path}: line {number}: expected '<link> <kind> <label>', got {line!r}")
+        labels[words[0]] = PartLabel(words[1], words[2])
+    return labels
+
+
+def _read_category(path: Path) -> str:
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise URDFError(f"{path}: not valid JSON: {e}") from e
+    category = meta.get("model_cat", "") if isinstance(meta, dict) else ""
+    return category if isinstance(category, str) else ""
+
+
+def _rotation(rpy: tuple[float, ...]) -> np.ndarray:
+    """URDF fixed-axis roll, pitch, yaw: ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _transform(xyz: tuple[float, ...], rpy: tuple[float, ...], scale: float) -> np.ndarray:
+    matrix = np.eye(4)
+    matrix[:3, :3] = _rotation(rpy)
+    matrix[:3, 3] = np.asarray(xyz) * scale
+    return matrix
+
+
+def _joint_motion(joint: URDFJoint, value: float) -> np.ndarray:
+    """The child's motion in the joint frame at ``value`` (rad, or metres already scaled)."""
+    motion = np.eye(4)
+    axis = np.asarray(joint.axis)
+    if joint.type == "prismatic":
+        motion[:3, 3] = axis * value
+    elif joint.type in ("revolute", "continuous"):
+        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        motion[:3, :3] = np.eye(3) + math.sin(value) * k + (1 - math.cos(value)) * (k @ k)
+    return motion
+
+
+_MESH_CACHE: dict[tuple[Path, int], np.ndarray] = {}
+
+
+def _mesh_vertices(path: Path) -> np.ndarray:
+    """A mesh file's vertices, ``[N, 3]``, read once per file version."""
+    key = (path, path.stat().st_mtime_ns)
+    if key not in _MESH_CACHE:
+        import trimesh
+
+        try:
+            # Only the vertices matter (SAPIEN hulls them); materials would load textures.
+            mesh = trimesh.load(path, force="mesh", process=False, skip_materials=True)
+        except Exception as e:  # trimesh raises many types on a broken file
+            raise URDFError(f"{path}: cannot read the mesh: {e}") from e
+        vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+        if len(vertices) == 0:
+            raise URDFError(f"{path}: the mesh has no vertices")
+        _MESH_CACHE[key] = vertices
+    return _MESH_CACHE[key]
+
+
+def _geometry_points(geometry: CollisionGeometry) -> np.ndarray:
+    """Points, in the geometry's own frame at unit scale, whose bounds are the shape's."""
+    size = np.asarray(geometry.size)
+    if geometry.kind == "mesh":
+        return _mesh_vertices(geometry.mesh) * size
+    half = size / 2 if geometry.kind == "box" else np.array([size[0], size[1], size[2] / 2 if geometry.kind == "cylinder" else size[2]])
+    return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectDescription:
+    """An articulated object read from disk (see the module docstring for frames and units).
+
+    Attributes:
+        urdf_path: the URDF, absolute.
+        object_id: the PartNet id (the folder's name) for a ``mobility.urdf``, else the URDF's stem.
+        category: ``meta.json``'s ``model_cat``; ``""`` without ``meta.json``.
+        root_link: the link no joint moves: the object frame.
+        joints: every joint by URDF name, in file order.
+        labels: ``semantics.txt`` by link name; empty without ``semantics.txt``.
+        geometry: every collision element.
+    """
+
+    urdf_path: Path
+    object_id: str
+    category: str
+    root_link: str
+    joints: Mapping[str, URDFJoint]
+    labels: Mapping[str, PartLabel]
+    geometry: tuple[CollisionGeometry, ...] = field(repr=False)
+
+    @property
+    def movable_joints(self) -> dict[str, URDFJoint]:
+        """The revolute, continuous and prismatic joints by name, in file order."""
+        return {name: j for name, j in self.joints.items() if j.type in MOVABLE_JOINT_TYPES}
+
+    def joint_label(self, joint: str) -> str:
+        """The semantic label of the joint's child link (``"drawer"``), ``""`` if unlabelled.
+
+        Raises:
+            KeyError: ``joint`` is not a joint of the object.
+        """
+        return self.labels.get(self.joints[joint].child, PartLabel("", "")).label
+
+    def rest_qpos(self, scale: float = 1.0) -> dict[str, float]:
+        """Each movable joint's start position when none is given: 0, clamped into its limits.
+
+        Args:
+            scale: the object's scale (prismatic limits scale with it).
+
+        Returns:
+            Joint name -> value (rad, or world metres), in file order.
+        """
+        rest = {}
+        for name, joint in self.movable_joints.items():
+            if joint.type == "continuous" or joint.lower is None or joint.upper is None:
+                rest[name] = 0.0
+            else:
+                factor = scale if joint.type == "prismatic" else 1.0
+                rest[name] = min(max(0.0, joint.lower * factor), joint.upper * factor)
+        return rest
+
+    def link_poses(self, qpos: Mapping[str, float] | None = None, scale: float = 1.0) -> dict[str, np.ndarray]:
+        """Forward kinematics: every link's 4x4 pose in the object frame.
+
+        Args:
+            qpos: joint name -> value (rad, or world metres); joints not given are at
+                :meth:`rest_qpos`.
+            scale: the object's scale.
+
+        Returns:
+            Link name -> 4x4 matrix, the root first.
+
+        Raises:
+            KeyError: ``qpos`` names a joint that is not movable.
+        """
+        values = self.rest_qpos(scale)
+        for name, value in (qpos or {}).items():
+            if name not in values:
+                raise KeyError(f"{name!r} is not a movable joint of {self.urdf_path.name}; movable joints: {list(values)}")
+            values[name] = float(value)
+        children: dict[str, list[URDFJoint]] = {}
+        for joint in self.joints.values():
+            children.setdefault(joint.parent, []).append(joint)
+        poses = {self.root_link: np.eye(4)}
+        stack = [self.root_link]
+        while stack:
+            parent = stack.pop()
+            for joint in children.get(parent, []):
+                motion = _joint_motion(joint, values.get(joint.name, 0.0))
+                poses[joint.child] = poses[parent] @ _transform(joint.xyz, joint.rpy, scale) @ motion
+                stack.append(joint.child)
+        return poses
+
+    def bounds(
+        self, qpos: Mapping[str, float] | None = None, scale: float = 1.0, links: list[str] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounds of the collision geometry in the object frame.
+
+        Args:
+            qpos: joint values (see :meth:`link_poses`); rest configuration by default.
+            scale: the object's scale.
+            links: only these links' geometry; every link by default.
+
+        Returns:
+            ``(low, high)``, ``[3]`` each, metres at ``scale``.
+
+        Raises:
+            URDFError: the selected links have no collision geometry, or a mesh cannot be read.
+        """
+        poses = self.link_poses(qpos, scale)
+        points = []
+        for geometry in self.geometry:
+            if links is not None and geometry.link not in links:
+                continue
+            local = _geometry_points(geometry) * scale
+            matrix = poses[geometry.link] @ _transform(geometry.xyz, geometry.rpy, scale)
+            points.append(local @ matrix[:3, :3].T + matrix[:3, 3])
+        if not points:
+            which = "the object" if links is None else f"links {links}"
+            raise URDFError(f"{self.urdf_path}: {which} have no collision geometry")
+        stacked = np.concatenate(points)
+        return stacked.min(axis=0), stacked.max(axis=0)
+
+    def unit_size(self) -> np.ndarray:
+        """``[3]`` bounding-box sides at scale 1 and the rest configuration (URDF units)."""
+        low, high = self.bounds()
+        return high - low
+
+    def default_scale(self) -> float | None:
+        """The scale that gives the object its category's largest dimension.
+
+        Returns:
+            ``CATEGORY_DEFAULTS[category].largest_dimension / max(unit_size())``, or None when the
+            category has no entry (a bare URDF, or a category not in the table).
+        """
+        defaults = CATEGORY_DEFAULTS.get(self.category)
+        return None if defaults is None else defaults.largest_dimension / float(self.unit_size().max())
+
+    def default_pedestal_height(self) -> float:
+        """The category's pedestal height in metres; 0 (on the ground) without a table entry."""
+        defaults = CATEGORY_DEFAULTS.get(self.category)
+        return 0.0 if defaults is None else defaults.pedestal_height
+
+    def placement_pose(self, scale: float, pedestal_height: float = 0.0) -> tuple[float, ...]:
+        """The root pose that stands the object, front towards -x, in front of the robot.
+
+        At the rest configuration and ``scale`` the collision geometry's lowest point is at
+        ``z = pedestal_height``, its front face at ``x = FRONT_X`` and its bounding box centred
+        on ``y = 0``; the object is not rotated.
+
+        Args:
+            scale: the object's scale.
+            pedestal_height: metres above the ground.
+
+        Returns:
+            ``(x, y, z, qw, qx, qy, qz)`` in the world.
+        """
+        low, high = self.bounds(scale=scale)
+        return (float(FRONT_X - low[0]), float(-(low[1] + high[1]) / 2), float(pedestal_height - low[2]), 1.0, 0.0, 0.0, 0.0)
+
+
+def _root_link(path: Path, root: ET.Element, joints: Mapping[str, URDFJoint]) -> str:
+    links = [link.get("name") for link in root.findall("link")]
+    children = [j.child for j in joints.values()]
+    twice = sorted({c for c in children if children.count(c) > 1})
+    if twice:
+        raise URDFError(f"{path}: links {twice} are the child of more than one joint")
+    roots = [name for name in links if name not in children]
+    if len(roots) != 1:
+        raise URDFError(f"{path}: expected one root link (a link no joint moves), found {roots}: the object must be one articulation")
+    reached, stack = {roots[0]}, [roots[0]]
+    while stack:
+        parent = stack.pop()
+        for joint in joints.values():
+            if joint.parent == parent and joint.child not in reached:
+                reached.add(joint.child)
+                stack.append(joint.child)
+    if len(reached) != len(links):
+        raise URDFError(f"{path}: links {sorted(set(links) - reached)} form a loop not attached to the root link '{roots[0]}'")
+    return roots[0]
+
+
+_DESCRIPTION_CACHE: dict[tuple, ObjectDescription] = {}
+
+
+def describe_object(path: str | os.PathLike) -> ObjectDescription:
+    """Reads an articulated object: a PartNet-Mobility folder or any URDF file.
+
+    ``semantics.txt`` and ``meta.json`` are read from the URDF's folder when present. Meshes are
+    only checked to exist here; :meth:`ObjectDescription.bounds` reads them (once per file).
+
+    Args:
+        path: a folder holding ``mobility.urdf``, or a URDF file.
+
+    Returns:
+        The description (cached while the files are unchanged).
+
+    Raises:
+        URDFError: the URDF is missing or malformed (see :func:`read_urdf_joints`), is not one
+            tree of links, names a mesh file that does not exist, or ``semantics.txt`` /
+            ``meta.json`` is malformed.
+    """
+    path = Path(path).expanduser().resolve()
+    urdf_path = path / PARTNET_URDF if path.is_dir() else path
+    semantics, meta = urdf_path.parent / "semantics.txt", urdf_path.parent / "meta.json"
+    key = tuple((p, p.stat().st_mtime_ns if p.is_file() else None) for p in (urdf_path, semantics, meta))
+    if key not in _DESCRIPTION_CACHE:
+        joints = read_urdf_joints(urdf_path)
+        root = _parse_urdf(urdf_path)
+        _DESCRIPTION_CACHE[key] = ObjectDescription(
+            urdf_path=urdf_path,
+            object_id=urdf_path.parent.name if urdf_path.name == PARTNET_URDF else urdf_path.stem,
+            category=_read_category(meta) if meta.is_file() else "",
+            root_link=_root_link(urdf_path, root, joints),
+            joints=joints,
+            labels=_read_semantics(semantics) if semantics.is_file() else {},
+            geometry=_read_geometry(urdf_path, root),
+        )
+    return _DESCRIPTION_CACHE[key]
+
+
+def partnet_urdf(object_id: str | int, partnet_dir: str | os.PathLike) -> Path:
+    """The ``mobility.urdf`` of a PartNet-Mobility object.
+
+    Args:
+        object_id: the object's id, its folder's name (``45213``).
+        partnet_dir: the dataset folder holding ``<id>/`` folders.
+
+    Returns:
+        ``partnet_dir/<id>/mobility.urdf``, absolute.
+
+    Raises:
+        URDFError: ``partnet_dir`` is not a folder, or it has no ``<id>/mobility.urdf``.
+    """
+    directory = Path(partnet_dir).expanduser().resolve()
+    if not directory.is_dir():
+        raise URDFError(f"{directory}: PartNet-Mobility folder not found")
+    urdf_path = directory / str(object_id) / PARTNET_URDF
+    if not urdf_path.is_file():
+        present = sorted(p.name for p in directory.iterdir() if (p / PARTNET_URDF).is_file())
+        shown = present[:20] + (["..."] if len(present) > 20 else [])
+        raise URDFError(f"{directory}: no PartNet-Mobility object '{object_id}' (no {object_id}/{PARTNET_URDF}); objects there: {shown}")
+    return urdf_path

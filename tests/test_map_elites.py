@@ -219,7 +219,7 @@ def test_sigkilled_run_resumes_to_the_uninterrupted_archive(tmp_path):
     assert main(["run", *common, "--out", str(straight)], evaluator_factory=fake_factory) == 0
     assert_same_archive(GridArchive.load(killed / "archive.pt"), GridArchive.load(straight / "archive.pt"))
     resumed_history, straight_history = pd.read_csv(killed / "history.csv"), pd.read_csv(straight / "history.csv")
-    timing = ["generation_time_s", "wall_time_s"]
+    timing = ["generation_time_s", "evaluation_time_s", "wall_time_s"]
     pd.testing.assert_frame_equal(resumed_history.drop(columns=timing), straight_history.drop(columns=timing))
     assert json.loads((killed / "summary.json").read_text())["resumed_from_generation"] == done_when_killed
 

@@ -160,7 +160,9 @@ class MapElites:
         """Runs one generation and appends its metrics to :attr:`history`."""
         start = time.perf_counter()
         genotypes, num_parents = self.ask()
+        evaluation_start = time.perf_counter()
         result = self.evaluator.evaluate(genotypes.to(self.evaluator.device))
+        evaluation_time = time.perf_counter() - evaluation_start
         status = self.tell(genotypes, result)
         self.evaluations += genotypes.shape[0]
         elapsed = time.perf_counter() - start
@@ -172,6 +174,7 @@ class MapElites:
             status=status,
             num_parents=num_parents,
             generation_time_s=elapsed,
+            evaluation_time_s=evaluation_time,
             wall_time_s=(self.history[-1].wall_time_s if self.history else 0.0) + elapsed,
         )
         self.history.append(metrics)

@@ -35,6 +35,7 @@ class GenerationMetrics:
         batch_new_cells: individuals of this batch that filled an empty cell.
         batch_improved_cells: individuals of this batch that replaced a cell's elite.
         generation_time_s: wall time of this generation (selection to metrics), seconds.
+        evaluation_time_s: of which inside ``evaluator.evaluate`` (the rest is the driver's own).
         wall_time_s: summed ``generation_time_s`` of the run so far (time spent killed, or
             starting the evaluator, is not counted).
     """
@@ -56,6 +57,7 @@ class GenerationMetrics:
     batch_new_cells: int
     batch_improved_cells: int
     generation_time_s: float
+    evaluation_time_s: float
     wall_time_s: float
 
     def to_dict(self) -> dict[str, int | float]:
@@ -79,6 +81,7 @@ def generation_metrics(
     status: torch.Tensor,
     num_parents: int,
     generation_time_s: float,
+    evaluation_time_s: float,
     wall_time_s: float,
 ) -> GenerationMetrics:
     """Builds the metrics of one generation.
@@ -91,6 +94,7 @@ def generation_metrics(
         status: ``[N]`` :class:`AddStatus` values returned by ``add_batch``.
         num_parents: rows of the batch that were mutated elites.
         generation_time_s: wall time of this generation.
+        evaluation_time_s: of which inside the evaluator.
         wall_time_s: cumulative wall time, this generation included.
     """
     n = len(result)
@@ -112,6 +116,7 @@ def generation_metrics(
         batch_new_cells=int((status == AddStatus.NEW).sum()),
         batch_improved_cells=int((status == AddStatus.IMPROVED).sum()),
         generation_time_s=generation_time_s,
+        evaluation_time_s=evaluation_time_s,
         wall_time_s=wall_time_s,
     )
 

@@ -272,6 +272,7 @@ def run_qd(
         algorithm = _build_algorithm(config, evaluator)
         if checkpoint is not None:
             resume(algorithm, checkpoint)
+        search_start = time.perf_counter()
         checkpointer = PeriodicCheckpoint(path=checkpoint_path, every=config.checkpoint_every, config=config.to_dict())
         with tqdm(total=config.generations, initial=algorithm.generation, disable=not progress, desc=config.task, unit="gen") as bar:
 
@@ -286,7 +287,7 @@ def run_qd(
         if algorithm.generation % config.checkpoint_every:
             # The schedule missed the last generations: checkpoint the final state too.
             save_checkpoint(checkpoint_path, algorithm=algorithm, config=config.to_dict())
-        summary = _write_outputs(out, config, algorithm, evaluator, checkpoint, session_start)
+        summary = _write_outputs(out, config, algorithm, evaluator, checkpoint, session_start, search_start)
     finally:
         evaluator.close()
     return RunResult(
@@ -312,7 +313,13 @@ def _build_algorithm(config: RunConfig, evaluator: EvaluatorLike) -> MapElites:
 
 
 def _write_outputs(
-    out: Path, config: RunConfig, algorithm: MapElites, evaluator: EvaluatorLike, checkpoint: Checkpoint | None, session_start: float
+    out: Path,
+    config: RunConfig,
+    algorithm: MapElites,
+    evaluator: EvaluatorLike,
+    checkpoint: Checkpoint | None,
+    session_start: float,
+    search_start: float,
 ) -> dict:
     archive = algorithm.archive
     archive.save(out / ARCHIVE_FILE)
@@ -321,6 +328,10 @@ def _write_outputs(
     plot_archive_3d(archive, out / ARCHIVE_PLOT_FILE, title=title)
     plot_filling_curve(algorithm.history, out / FILLING_PLOT_FILE, title=title)
     wall_time = algorithm.history[-1].wall_time_s if algorithm.history else 0.0
+    first_generation = checkpoint.generation if checkpoint is not None else 0
+    session_evaluation_time = sum(m.evaluation_time_s for m in algorithm.history[first_generation:])
+    search_wall_time = time.perf_counter() - search_start  # this session, evaluator start-up excluded
+    session_wall_time = time.perf_counter() - session_start
     summary = {
         "task": config.task,
         "task_info": evaluator.task.to_dict(),
@@ -331,7 +342,11 @@ def _write_outputs(
         "evaluations": algorithm.evaluations,
         "wall_time_s": wall_time,
         "evaluations_per_second": algorithm.evaluations / wall_time if wall_time > 0 else None,
-        "session_wall_time_s": time.perf_counter() - session_start,
+        "session_wall_time_s": session_wall_time,
+        "evaluation_time_s": sum(m.evaluation_time_s for m in algorithm.history),
+        # Everything but evaluation (selection, mutation, archive, checkpoints, CSV, plots) as a
+        # share of this session's search time (evaluator start-up excluded).
+        "driver_share": 1.0 - session_evaluation_time / search_wall_time if search_wall_time > 0 else None,
         "resumed_from_generation": checkpoint.generation if checkpoint is not None else None,
         "final": archive.stats().to_dict(),
         "grid": {"low": archive.low.tolist(), "high": archive.high.tolist(), "cell_size": archive.cell_size, "dims": list(archive.dims)},

@@ -23,6 +23,7 @@ from qdtraj_maniskill.genotypes import GenotypeError, validate_genotypes
 from qdtraj_maniskill.rendering import resolve_render_backend
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
+from . import baseline_motions
 from .contacts import PairwiseContactQuery
 from .object_loading import load_task_object, moving_link_bounds
 from .placement import ArmIKSolver, FloatingRootPlacer
@@ -63,7 +64,11 @@ COMPLIANT_DRIVE = (0.0, 0.1, 100.0)
 """(stiffness, damping, force limit) of the robot's arm / floating-root joints during the evaluation."""
 OBJECT_DRIVE = (1e5, 1e3, 1e5)
 """(stiffness, damping, force limit) of the object joints: the task joint's drive and the holds."""
-SUPPORTED_INTERACTIONS = ("adaptive",)
+SUPPORTED_INTERACTIONS = ("adaptive", "where2act", "vatmart")
+"""``adaptive``: QDTraj's object-guided evaluation. The others are the paper's robot-driven
+baselines (``baseline_motions.py``): the robot is stiff and moves its end effector while the
+object joint is passive."""
+ROBOT_DRIVEN_INTERACTIONS = ("where2act", "vatmart")
 
 
 @register_env("ArticulationActivation-v0", max_episode_steps=DEFAULT_SCHEDULE.total_steps)
@@ -119,6 +124,11 @@ class ArticulationActivationEnv(BaseEnv):
         schedule: dict | None = None,
         region_margin: float = 0.05,
         ik_starts: int = 20,
+        passive_damping: float = 1.0,
+        primitive_length: float = 0.3,
+        vatmart_waypoints: int = 5,
+        vatmart_position_step: float = 0.06,
+        vatmart_rotation_step_deg: float = 15.0,
         render_backend: str | None = None,
         **kwargs,
     ):
@@ -134,6 +144,18 @@ class ArticulationActivationEnv(BaseEnv):
         if ik_starts < 1:
             raise ValueError(f"ArticulationActivation-v0: ik_starts must be >= 1, got {ik_starts}")
         self.interaction = interaction
+        self.robot_driven = interaction in ROBOT_DRIVEN_INTERACTIONS
+        if not passive_damping >= 0:
+            raise ValueError(f"ArticulationActivation-v0: passive_damping must be >= 0, got {passive_damping!r}")
+        if vatmart_waypoints < 1:
+            raise ValueError(f"ArticulationActivation-v0: vatmart_waypoints must be >= 1, got {vatmart_waypoints}")
+        self.passive_damping = float(passive_damping)
+        self.primitive_length = float(primitive_length)
+        self.vatmart_options = dict(
+            num_waypoints=int(vatmart_waypoints),
+            position_step=float(vatmart_position_step),
+            rotation_step_deg=float(vatmart_rotation_step_deg),
+        )
         self.physics_seconds = 0.0
         """Wall time spent inside PhysX steps since the env was made (benchmarks read it)."""
         self.schedule = EvaluationSchedule(**(schedule or {}))
@@ -199,8 +221,13 @@ class ArticulationActivationEnv(BaseEnv):
         self._object_start_qpos[self._task_joint_index] = self.task.s_init
         for joint in obj_active:
             joint.set_drive_properties(*OBJECT_DRIVE)
-        for joint in self._compliant_joints:
-            joint.set_drive_properties(*COMPLIANT_DRIVE)
+        if self.robot_driven:
+            # The task joint is passive: no stiffness, only damping. The robot keeps its
+            # controllers' stiff gains.
+            self.task_joint.set_drive_properties(0.0, self.passive_damping, OBJECT_DRIVE[2])
+        else:
+            for joint in self._compliant_joints:
+                joint.set_drive_properties(*COMPLIANT_DRIVE)
         for joint in self._gripper_joints:
             joint.set_drive_properties(self.agent.gripper_stiffness, self.agent.gripper_damping, self.agent.gripper_force_limit)
 
@@ -229,6 +256,8 @@ class ArticulationActivationEnv(BaseEnv):
         self._velocity_list = velocities.tolist()
         self._joint_writer = _JointTargetWriter(self.scene, self.object, self.task_joint)
         self._gripper_writer = _JointTargetWriter(self.scene, robot, *self._gripper_joints)
+        self._drive_writer = _JointTargetWriter(self.scene, robot, *self._compliant_joints)
+        self._drive_qpos_index = [active.index(j) for j in self._compliant_joints]
 
         if isinstance(self.agent, Panda):
             rest = self.agent.keyframes["rest"].qpos.copy()
@@ -245,6 +274,10 @@ class ArticulationActivationEnv(BaseEnv):
             robot.set_qpos(zero)
             self._root_placer = FloatingRootPlacer(robot, self._tcp)
             self._ik = None
+        if self.robot_driven and getattr(self, "_tracker", None) is None:
+            self._tracker = ArmIKSolver(
+                robot, self._tcp, [j.name for j in self._compliant_joints], self._rest_qpos.cpu().numpy(), num_starts=1, max_iterations=100
+            )
         self._allocate_buffers()
 
     def _allocate_buffers(self):
@@ -264,6 +297,7 @@ class ArticulationActivationEnv(BaseEnv):
         self._tcp_world_path = torch.zeros(n, t + 1, 7, device=self.device)
         self._qpos_path = torch.zeros(n, t + 1, self.agent.robot.max_dof, device=self.device)
         self._joint_path = torch.zeros(n, t + 1, device=self.device)
+        self._ee_paths = torch.zeros(n, self.schedule.move_steps, 7, device=self.device)
 
     # ------------------------------------------------------------------ episode
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
@@ -289,7 +323,10 @@ class ArticulationActivationEnv(BaseEnv):
             self._set_object_state(env_idx)
             robot.set_qpos(qpos)
             robot.set_qvel(torch.zeros_like(qpos))
-            # Drive targets follow: the controllers' reset sets them to this qpos (gripper open).
+            # ManiSkill's controller reset only records targets; a fresh scene's drives aim at 0,
+            # which a stiff (robot-driven) arm would chase while the gripper closes.
+            self._drive_writer.write(qpos[:, self._drive_qpos_index], env_idx)
+            self._gripper_writer.write(torch.tensor([[GRIPPER_OPEN]]), env_idx)
 
             self.genotypes[env_idx] = genotypes
             self.ik_success[env_idx] = ik_ok
@@ -301,6 +338,8 @@ class ArticulationActivationEnv(BaseEnv):
             self.detach_step[env_idx] = 0
             self._last_contact_step[env_idx] = 0
             self._joint_path[env_idx] = self.task.s_init
+            if self.robot_driven:
+                self._ee_paths[env_idx] = self._baseline_paths(genotypes, targets_world.raw_pose, options)
             self._tcp_world_path[env_idx] = self._tcp.pose.raw_pose[env_idx].unsqueeze(1)
             self._qpos_path[env_idx] = qpos.unsqueeze(1)
 
@@ -390,8 +429,43 @@ class ArticulationActivationEnv(BaseEnv):
     def step(self, action: Any):
         return super().step(None)
 
+    def _baseline_paths(self, genotypes: torch.Tensor, start_world: torch.Tensor, options: dict) -> torch.Tensor:
+        """Per-individual TCP targets of the move phase; ``options["where2act_primitives"]``
+        (``[B]`` indices into ``WHERE2ACT_PRIMITIVES``) overrides the drawn primitives."""
+        seed = int(self._episode_seed[0]) if self._episode_seed is not None else 0
+        steps = self.schedule.move_steps
+        if self.interaction == "where2act":
+            primitives = options.get("where2act_primitives")
+            if primitives is None:
+                primitives = baseline_motions.where2act_primitives(genotypes, seed)
+            primitives = torch.as_tensor(primitives, dtype=torch.long, device=self.device).reshape(-1)
+            if primitives.shape[0] != genotypes.shape[0] or bool(((primitives < 0) | (primitives > 5)).any()):
+                raise ValueError(f'reset options["where2act_primitives"] must be {genotypes.shape[0]} indices in 0..5, got {primitives.tolist()}')
+            return baseline_motions.where2act_paths(start_world, primitives, self.primitive_length, steps)
+        generators = baseline_motions.individual_generators(genotypes, seed)
+        return baseline_motions.vatmart_paths(start_world, generators, steps=steps, **self.vatmart_options)
+
+    def _command_robot_path(self):
+        """Robot-driven modes: joint targets that put the TCP on this control step's path target."""
+        k = self._elapsed_steps.long() - self.schedule.close_steps
+        moving = (k >= 0) & ~self.done
+        if not bool(moving.any()):
+            return
+        rows = moving.nonzero().squeeze(1)
+        step = k[rows].clamp(max=self.schedule.move_steps - 1)
+        targets = Pose.create(self._ee_paths[rows, step])
+        robot = self.agent.robot
+        base = Pose.create(robot.pose.raw_pose[rows])
+        qpos = robot.get_qpos()[rows]
+        solved = self._tracker.track(base.inv() * targets, qpos)
+        commands = robot.get_qpos().clone()
+        commands[rows] = solved
+        self._drive_writer.write(commands[:, self._drive_qpos_index])
+
     def _before_control_step(self):
         self._substep = 0
+        if self.robot_driven:
+            self._command_robot_path()
         if not self.gpu_sim_enabled:
             self._cpu_table_offset = min(int(self._elapsed_steps[0]), self.schedule.total_steps - 1) * self._sim_steps_per_control
 
@@ -404,13 +478,15 @@ class ArticulationActivationEnv(BaseEnv):
             # One sub-scene: plain floats straight to PhysX, as tensor indexing here cost more
             # than the physics step itself.
             i = self._cpu_table_offset + self._substep
-            self._joint_writer.write_scalar(self._target_list[i], self._velocity_list[i])
+            if not self.robot_driven:
+                self._joint_writer.write_scalar(self._target_list[i], self._velocity_list[i])
             if self._substep == 0:
                 self._gripper_writer.write_scalar(GRIPPER_CLOSED_TARGET)
             return
         k = self._elapsed_steps.long().clamp(max=self.schedule.total_steps - 1)
         index = k * self._sim_steps_per_control + self._substep
-        self._joint_writer.write(self._target_table[index][:, None], velocities=self._velocity_table[index][:, None])
+        if not self.robot_driven:
+            self._joint_writer.write(self._target_table[index][:, None], velocities=self._velocity_table[index][:, None])
         if self._substep == 0:
             self._gripper_writer.write(torch.tensor([[GRIPPER_CLOSED_TARGET]]))
 

@@ -55,7 +55,8 @@ class ArmIKSolver:
         self._lower = limits[:, 0]
         self._upper = limits[:, 1]
         rng = np.random.default_rng(seed)
-        random_starts = rng.uniform(self._lower, self._upper, size=(num_starts - 1, len(names)))
+        # A path tracker (num_starts=1) may have unbounded joints, e.g. a floating root's slides.
+        random_starts = rng.uniform(self._lower, self._upper, size=(num_starts - 1, len(names))) if num_starts > 1 else np.empty((0, len(names)))
         rest = np.asarray(rest_qpos, dtype=np.float64)
         random_starts[:, self._arm_mask == 0] = rest[self._arm_mask == 0]
         self._starts = np.concatenate([rest[None], random_starts], axis=0)
@@ -98,6 +99,25 @@ class ArmIKSolver:
                     break
             out.append(found)
         return out
+
+    def track(self, targets_in_base: Pose, current_qpos: torch.Tensor) -> torch.Tensor:
+        """One IK solve per row, warm-started at the current joints, for following a path.
+
+        Returns:
+            ``[B, dof]`` float32 joint targets within the limits; a row whose solve does not
+            converge keeps the best iterate, so the robot lags rather than jumps.
+        """
+        p = targets_in_base.p.detach().cpu().numpy().astype(np.float64)
+        q = targets_in_base.q.detach().cpu().numpy().astype(np.float64)
+        start = current_qpos.detach().cpu().numpy().astype(np.float64)
+        out = np.empty_like(start)
+        for i in range(len(p)):
+            qpos, _, _ = self._model.compute_inverse_kinematics(
+                self._tcp_index, sapien.Pose(p[i], q[i]), initial_qpos=start[i], active_qmask=self._arm_mask,
+                max_iterations=self._max_iterations,
+            )
+            out[i] = np.clip(qpos, self._lower, self._upper)
+        return torch.from_numpy(out).float().to(current_qpos.device)
 
     def _reaches(self, qpos: np.ndarray, target: sapien.Pose) -> bool:
         self._model.compute_forward_kinematics(qpos)

@@ -8,7 +8,6 @@ import time
 import traceback
 from typing import Any
 
-import numpy as np
 import torch
 
 from qdtraj_maniskill.genotypes import validate_genotypes
@@ -68,7 +67,7 @@ class EvaluatorError(RuntimeError):
 class Evaluator:
     """Evaluates batches of genotypes of one activation task.
 
-    On the CPU backend (``sim_backend="physx_cpu"``) the batch is split into contiguous shards,
+    On the CPU backend (``sim_backend="physx_cpu"``) the batch is dealt round-robin into shards,
     one per worker process; each worker keeps one single-scene env alive across batches. Every
     evaluation starts from a freshly built PhysX scene (the env's ``reconfiguration_freq=1``,
     about 20 ms), so a genotype's result does not depend on the shard it lands in or on what
@@ -160,13 +159,15 @@ class Evaluator:
         """Evaluates ``[N, 7]`` genotypes (any ``N >= 1``) and returns their results in order."""
         genotypes = validate_genotypes(genotypes.detach().cpu() if self._env is None or self.device.type == "cpu" else genotypes)
         if self._workers:
-            shards = [s for s in np.array_split(genotypes.numpy(), len(self._workers)) if len(s)]
-            for (parent, _), shard in zip(self._workers, shards):
-                parent.send(("evaluate", shard))
-            parts = [
-                EvaluationResult.from_numpy_dict(self._receive(parent)) for (parent, _), _ in zip(self._workers, shards)
-            ]
-            return EvaluationResult.concatenate(parts)
+            # Round-robin shards: selection puts cloned elites (long, grasping evaluations) first,
+            # so contiguous shards would load one worker with all the expensive rows.
+            n, w = genotypes.shape[0], min(len(self._workers), genotypes.shape[0])
+            rows = [torch.arange(i, n, w) for i in range(w)]
+            for (parent, _), index in zip(self._workers, rows):
+                parent.send(("evaluate", genotypes[index].numpy()))
+            parts = [EvaluationResult.from_numpy_dict(self._receive(parent)) for (parent, _), _ in zip(self._workers, rows)]
+            order = torch.argsort(torch.cat(rows))
+            return EvaluationResult.concatenate(parts).index(order)
         if self._env.num_envs == 1:
             return _evaluate_rows(self._env, genotypes.to(self.device), self.seed)
         return self._evaluate_gpu(genotypes.to(self.device))

@@ -88,6 +88,13 @@ class ArticulationActivationEnv(BaseEnv):
     row without any finger on the moving link. The TCP pose in the object frame and the robot's
     qpos are recorded after reset and after every control step.
 
+    ``interaction="where2act"`` or ``"vatmart"`` swaps in the paper's robot-driven baselines
+    after the same reach, close and grasp check: the robot keeps its controllers' stiff gains and
+    its TCP follows a path (one of Where2Act's six straight primitives of ``primitive_length``
+    metres, or ``vatmart_waypoints`` random residual waypoints; ``baseline_motions.py``) by IK
+    every control step, while the task joint is passive (no stiffness, ``passive_damping``).
+    The fitness is the same joint-travel fraction, clipped to [0, 1].
+
     ``step(action)`` advances the schedule by one control step. The action is ignored: in this
     evaluation the object guides the robot, so there is nothing for a policy to command; the
     action space is the robot controller's so ManiSkill wrappers and scripts work unchanged.

@@ -120,7 +120,62 @@ def _bench_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
-SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_run_command, _add_bench_command)
+def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.qd import study
+
+    parser = subparsers.add_parser(
+        "study",
+        help="the paper's comparison study: every selection x interaction x task x seed, then Table I and filling curves",
+        description=study.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--tasks", default=",".join(study.DEFAULT_STUDY_TASKS), help="comma list of task references (default: %(default)s)")
+    parser.add_argument("--selections", default=",".join(study.SELECTIONS), help="comma list of grasp selections (default: %(default)s)")
+    parser.add_argument("--interactions", default=",".join(study.SUPPORTED_INTERACTIONS), help="comma list of interaction action spaces (default: %(default)s)")
+    parser.add_argument("--seeds", default=",".join(map(str, study.DEFAULT_STUDY_SEEDS)), help="comma list of seeds, ranges allowed: 0-9 (default: %(default)s)")
+    parser.add_argument("--generations", type=int, default=study.DEFAULT_STUDY_GENERATIONS, help="generations per run (default: %(default)s)")
+    parser.add_argument("--batch-size", type=int, default=study.DEFAULT_STUDY_BATCH_SIZE, help="genotypes per generation (default: %(default)s)")
+    parser.add_argument("--robot", default="panda", help="robot of every run (default: %(default)s)")
+    parser.add_argument("--jobs", type=int, default=None, help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)")
+    parser.add_argument("--checkpoint-every", type=int, default=study.DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
+    parser.add_argument("--sim-backend", choices=study.SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
+    parser.add_argument("--out", default=study.DEFAULT_STUDY_OUT, help="study folder (default: %(default)s)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
+    parser.set_defaults(handler=_study_command)
+
+
+def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.qd.run import ConfigError
+    from qdtraj_maniskill.qd.study import TABLE_MD_FILE, StudyConfig, StudyError, StudyRunError, parse_names, parse_seeds, run_study
+
+    try:
+        config = StudyConfig(
+            tasks=parse_names(args.tasks),
+            selections=parse_names(args.selections),
+            interactions=parse_names(args.interactions),
+            seeds=parse_seeds(args.seeds),
+            generations=args.generations,
+            batch_size=args.batch_size,
+            robot=args.robot,
+            out=args.out,
+            jobs=args.jobs,
+            checkpoint_every=args.checkpoint_every,
+            sim_backend=args.sim_backend,
+        )
+        result = run_study(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress)
+    except (StudyError, ConfigError) as error:
+        print(f"qdtraj study: error: {error}", file=sys.stderr)
+        return 2
+    except StudyRunError as error:
+        print(f"qdtraj study: {error}", file=sys.stderr)
+        return 1
+    table = result.out_dir / TABLE_MD_FILE
+    print(table.read_text(encoding="utf-8"))
+    print(f"{len(result.runs)} runs ({len(result.executed)} run now) -> {result.out_dir}")
+    return 0
+
+
+SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_run_command, _add_bench_command, _add_study_command)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -140,7 +195,8 @@ def main(argv: Sequence[str] | None = None, *, evaluator_factory: Callable[[Any]
         evaluator_factory: see :class:`CommandContext`.
 
     Returns:
-        The exit status: 0 on success, 2 on a usage or configuration error.
+        The exit status: 0 on success, 1 when runs of a study failed, 2 on a usage or
+        configuration error.
     """
     parser = build_parser()
     args = parser.parse_args(argv)

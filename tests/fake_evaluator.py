@@ -3,7 +3,8 @@
 A vertical "handle" bar stands at x = HANDLE_X, y = 0, z in [-HANDLE_HALF_LENGTH,
 HANDLE_HALF_LENGTH]. A genotype grasps when its position is within GRASP_RADIUS of the bar, the
 gripper's approach axis (the rotation's z axis) points towards +x (cosine > MIN_ALIGNMENT) and it
-is "reachable" (z below UNREACHABLE_Z). Fitness falls smoothly with distance and misalignment.
+is "reachable" (z below UNREACHABLE_Z). Fitness falls smoothly with distance and misalignment,
+scaled by the interaction's FITNESS_GAIN (so a study's interactions give different numbers).
 Each row depends only on its own genotype, as the real evaluator promises.
 """
 
@@ -25,6 +26,8 @@ MIN_ALIGNMENT = 0.3
 UNREACHABLE_Z = 0.055
 NUM_STEPS = 6
 NUM_ROBOT_JOINTS = 9
+FITNESS_GAIN = {"adaptive": 1.6, "where2act": 1.2, "vatmart": 1.0}
+"""Per interaction: fitness = clamp(gain * grasp quality, 0, 1); a lower gain, fewer successes."""
 
 
 @dataclass(frozen=True)
@@ -39,9 +42,10 @@ class FakeTask:
 class FakeEvaluator:
     """Evaluator protocol over a closed-form fitness; ``step_delay_s`` slows each batch down."""
 
-    def __init__(self, *, task_ref: str = "fake:handle", step_delay_s: float = 0.0) -> None:
+    def __init__(self, *, task_ref: str = "fake:handle", step_delay_s: float = 0.0, interaction: str = "adaptive") -> None:
         self.task = FakeTask(ref=task_ref)
         self.step_delay_s = step_delay_s
+        self.gain = FITNESS_GAIN[interaction]
         self.calls = 0
         self.closed = False
 
@@ -69,7 +73,7 @@ class FakeEvaluator:
         reachable = pos[:, 2] < UNREACHABLE_Z
         grasp = reachable & (distance < GRASP_RADIUS) & (approach_x > MIN_ALIGNMENT)
         quality = (1 - distance / GRASP_RADIUS) * (approach_x - MIN_ALIGNMENT) / (1 - MIN_ALIGNMENT)
-        fitness = torch.where(grasp, (1.6 * quality).clamp(0, 1), torch.zeros(n))
+        fitness = torch.where(grasp, (self.gain * quality).clamp(0, 1), torch.zeros(n))
 
         progress = torch.linspace(0, 1, NUM_STEPS + 1)
         motion = torch.tensor([-0.05, 0.02, 0.0])
@@ -97,4 +101,4 @@ class FakeEvaluator:
 
 def fake_factory(config) -> FakeEvaluator:
     """``run_qd``'s evaluator factory for tests."""
-    return FakeEvaluator(task_ref=config.task)
+    return FakeEvaluator(task_ref=config.task, interaction=config.interaction)

@@ -1,0 +1,684 @@
+"""The paper's comparison study (Table I) in one call: every grasp selection x interaction action
+space x task x seed, each a resumable :func:`~qdtraj_maniskill.qd.run.run_qd` run (what ``qdtraj
+study`` does).
+
+The protocol (paper Sec. IV-A): tasks Gamma_1 (``experimental_box:hinge_close``, the front door
+from 90 deg to 0 deg) and Gamma_2 (``experimental_box:slider_open``, the upper drawer from 0 to
+20 cm); selections ``explore`` (QDTraj), ``success`` and ``random`` (:mod:`.selection`);
+interactions ``adaptive`` (QDTraj), ``where2act`` and ``vatmart``
+(``envs/articulation_activation.py``); 175 generations; 10 seeds. The defaults here are a CPU
+budget (:data:`DEFAULT_STUDY_GENERATIONS` x :data:`DEFAULT_STUDY_BATCH_SIZE`, 3 seeds, 54 runs)
+meant to finish in about an hour on a 2-core machine::
+
+    qdtraj study --out runs/study
+
+The full paper protocol, on one GPU (batch 10,000 as the paper's parallel environments; the GPU
+env of each run holds one batch, so runs go one after the other)::
+
+    qdtraj study --generations 175 --seeds 0,1,2,3,4,5,6,7,8,9 --batch-size 10000 \\
+        --sim-backend physx_cuda --jobs 1 --out runs/study_paper
+
+Execution: runs are started in the order task, selection, interaction, seed. On ``physx_cpu``,
+up to ``jobs`` runs go at once, each in its own (spawned) process that evaluates in-process
+(``num_workers=0``), so ``jobs`` processes keep ``jobs`` cores busy; ``jobs=1``, or an injected
+``evaluator_factory`` (a factory cannot reliably cross a process boundary), runs them one after
+the other in this process. ``physx_cuda`` always uses one process: several runs' PhysX GPU
+scenes on one device would compete for its memory and would not run faster. Each run is
+resumable, so an interrupted study is continued by running the same command again:
+
+* a run whose ``summary.json`` reports the requested generations is finished and skipped;
+* a run with a ``checkpoint.pt`` (killed mid-way, or finished with fewer generations than now
+  requested) is resumed from it (``run_qd(..., resume_run=True)``);
+* any other run is started.
+
+Before anything runs, every existing run is checked against the requested settings (all of
+:class:`~qdtraj_maniskill.qd.run.RunConfig` but ``generations``, ``num_workers`` and ``out``):
+a study never mixes runs made with different settings in one table. A run that fails does not
+stop the others; the study then raises :class:`StudyRunError` and writes no tables, and running
+it again retries only what is not finished.
+
+Layout of ``out/`` (every file written atomically)::
+
+    out/
+      study.yaml                      the StudyConfig of the last invocation
+      results.csv                     one row per run (RESULT_COLUMNS), final archive numbers
+      table.md                        Table I as markdown
+      table.tex                       Table I as a LaTeX tabular (needs booktabs)
+      filling_curves.png              successful trajectories per generation, per task
+      <task>/<selection>-<interaction>/seed<k>/
+                                      one run_qd output folder (qdtraj_maniskill.qd.run):
+                                      config.yaml, checkpoint.pt, history.csv, archive.pt,
+                                      summary.json, archive_3d.png, filling_curve.png
+
+where ``<task>`` is the task reference with every character outside ``[A-Za-z0-9._-]`` replaced
+by ``_`` (``experimental_box:hinge_close`` -> ``experimental_box_hinge_close``).
+
+The tables: for each task, selection (row) and interaction (column pair), the mean +- std over
+seeds of the final archive's number of grasping elites ("nbr grasps") and of successful ones,
+fitness >= ``SUCCESS_THRESHOLD`` ("nbr traj"). std is the population standard deviation (ddof
+0, so one seed gives 0). The marginals are computed as the paper's Table I's are (its column
+means reproduce this way to the unit): a row mean (per task and selection, over interactions)
+and a column mean (per interaction, over tasks and selections) are the means of the cells'
+means +- the means of the cells' stds; the bottom-right cell is the mean over all cells. In each
+task block the largest "nbr traj" cell and row mean are bold, and so is the largest "nbr traj"
+column mean.
+
+The figure: one subplot per task, the number of successful elites after each generation (from
+each run's ``history.csv``), mean over seeds with a +- std band, one line per interaction, for
+the ``explore`` selection (the paper's filling-curve figure; the study's first selection if it
+does not include ``explore``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import multiprocessing
+import os
+import re
+import sys
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from tqdm import tqdm
+
+from qdtraj_maniskill.envs.articulation_activation import SUPPORTED_INTERACTIONS
+from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
+from qdtraj_maniskill.qd.checkpoint import load_checkpoint
+from qdtraj_maniskill.qd.run import (
+    CHECKPOINT_FILE,
+    DEFAULT_CHECKPOINT_EVERY,
+    HISTORY_FILE,
+    RESUME_MUTABLE_FIELDS,
+    SUMMARY_FILE,
+    EvaluatorFactory,
+    RunConfig,
+    make_evaluator,
+    run_qd,
+)
+from qdtraj_maniskill.qd.selection import SELECTIONS
+from qdtraj_maniskill.qd.validation import QDInputError, check_int
+
+DEFAULT_STUDY_TASKS = ("experimental_box:hinge_close", "experimental_box:slider_open")
+DEFAULT_STUDY_SEEDS = (0, 1, 2)
+DEFAULT_STUDY_GENERATIONS = 30
+DEFAULT_STUDY_BATCH_SIZE = 64
+"""The default CPU budget: 2 tasks x 9 combinations x 3 seeds = 54 runs of 30 x 64 = 1,920
+evaluations each, to finish in about 60 minutes with 2 jobs on the 2-core dev machine. A run's
+cost grows with its grasp rate (grasping evaluations run the whole interaction), so explore runs
+cost the most and random ones the least; ``results.csv``'s ``wall_time_s`` says what each took."""
+DEFAULT_STUDY_OUT = "runs/study"
+SIM_BACKENDS = ("physx_cpu", "physx_cuda")
+
+STUDY_FILE = "study.yaml"
+RESULTS_FILE = "results.csv"
+TABLE_MD_FILE = "table.md"
+TABLE_TEX_FILE = "table.tex"
+FILLING_CURVES_FILE = "filling_curves.png"
+
+RESULT_COLUMNS = (
+    "task",
+    "selection",
+    "interaction",
+    "seed",
+    "generations",
+    "evaluations",
+    "num_grasps",
+    "num_successes",
+    "coverage_percent",
+    "qd_score",
+    "obj_max",
+    "wall_time_s",
+    "run_dir",
+)
+"""Columns of ``results.csv``; ``run_dir`` is relative to the study folder, the archive numbers
+are ``summary.json``'s ``final`` and ``wall_time_s`` is the run's summed generation time."""
+
+FIGURE_SELECTION = "explore"
+
+SELECTION_LABELS = {"explore": "MAP-Elites-Explore", "success": "MAP-Elites-Success", "random": "Random"}
+INTERACTION_LABELS = {"adaptive": "Adaptive-AS (ours)", "where2act": "Where2Act-AS", "vatmart": "VAT-Mart-AS"}
+PAPER_TASK_LABELS = {"experimental_box:hinge_close": r"Hinge ($\Gamma_1$)", "experimental_box:slider_open": r"Slider ($\Gamma_2$)"}
+"""LaTeX block titles of the paper's two tasks (other tasks are titled by their reference)."""
+
+RUN_ACTIONS = ("skip", "resume", "start")
+
+
+class StudyError(ValueError):
+    """A study configuration is invalid, or does not match the runs already in its folder."""
+
+
+class StudyRunError(RuntimeError):
+    """Some runs of a study failed (the others finished); no tables were written.
+
+    Attributes:
+        failures: ``(run, error message)`` of each failed run.
+    """
+
+    def __init__(self, failures: Sequence[tuple[StudyRun, str]]) -> None:
+        self.failures = tuple(failures)
+        lines = [f"  {run.label}: {message}" for run, message in self.failures]
+        super().__init__(f"{len(self.failures)} run(s) failed; run the study again to retry them:\n" + "\n".join(lines))
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyConfig:
+    """Everything that defines a study; lists are stored as tuples.
+
+    Attributes:
+        tasks: activation task references (distinct after folder-name sanitising).
+        selections: grasp selections, from :data:`~qdtraj_maniskill.qd.selection.SELECTIONS`.
+        interactions: interaction action spaces, from ``SUPPORTED_INTERACTIONS``.
+        seeds: run seeds, ``>= 0``; every combination is run with each.
+        generations: generations of every run.
+        batch_size: genotypes per generation of every run.
+        robot: the robot of every run.
+        out: the study folder (module docstring).
+        jobs: runs at once (``physx_cpu``); ``None``: one per core on ``physx_cpu``, 1 on
+            ``physx_cuda`` (which allows no other value).
+        checkpoint_every: generations between a run's checkpoints.
+        sim_backend: ``physx_cpu`` or ``physx_cuda``.
+
+    Raises:
+        StudyError: an empty or repeated list entry, an unknown name, or an invalid number.
+    """
+
+    tasks: tuple[str, ...] = DEFAULT_STUDY_TASKS
+    selections: tuple[str, ...] = SELECTIONS
+    interactions: tuple[str, ...] = SUPPORTED_INTERACTIONS
+    seeds: tuple[int, ...] = DEFAULT_STUDY_SEEDS
+    generations: int = DEFAULT_STUDY_GENERATIONS
+    batch_size: int = DEFAULT_STUDY_BATCH_SIZE
+    robot: str = "panda"
+    out: str = DEFAULT_STUDY_OUT
+    jobs: int | None = None
+    checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
+    sim_backend: str = "physx_cpu"
+
+    def __post_init__(self) -> None:
+        for name, known in (("tasks", None), ("selections", SELECTIONS), ("interactions", SUPPORTED_INTERACTIONS), ("seeds", None)):
+            values = getattr(self, name)
+            if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+                raise StudyError(f"{name} must be a list, got {values!r}")
+            values = tuple(values)
+            if not values:
+                raise StudyError(f"{name} must not be empty")
+            if len(set(values)) != len(values):
+                raise StudyError(f"{name} has repeated entries: {list(values)}")
+            unknown = [v for v in values if known is not None and v not in known]
+            if unknown:
+                raise StudyError(f"unknown {name} {unknown}; known: {list(known)}")
+            object.__setattr__(self, name, values)
+        try:
+            for task in self.tasks:
+                if not isinstance(task, str) or not task:
+                    raise QDInputError(f"a task must be a non-empty string, got {task!r}")
+            for seed in self.seeds:
+                check_int(seed, name="a seed", minimum=0)
+            for name in ("generations", "batch_size", "checkpoint_every"):
+                check_int(getattr(self, name), name=name, minimum=1)
+            if self.jobs is not None:
+                check_int(self.jobs, name="jobs", minimum=1)
+        except QDInputError as error:
+            raise StudyError(str(error)) from None
+        folders = [task_folder_name(task) for task in self.tasks]
+        if len(set(folders)) != len(folders):
+            raise StudyError(f"tasks {list(self.tasks)} share a folder name ({folders}): rename one")
+        for name in ("robot", "out"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise StudyError(f"{name} must be a non-empty string, got {getattr(self, name)!r}")
+        if self.sim_backend not in SIM_BACKENDS:
+            raise StudyError(f"sim_backend must be one of {SIM_BACKENDS}, got {self.sim_backend!r}")
+        if self.sim_backend == "physx_cuda" and self.jobs not in (None, 1):
+            raise StudyError(f"physx_cuda runs share one GPU and go one at a time: jobs must be 1, got {self.jobs}")
+
+    @property
+    def resolved_jobs(self) -> int:
+        """``jobs``, with ``None`` resolved (see the attribute)."""
+        if self.jobs is not None:
+            return self.jobs
+        return 1 if self.sim_backend == "physx_cuda" else os.cpu_count() or 1
+
+    def run_config(self, task: str, selection: str, interaction: str, seed: int) -> RunConfig:
+        """The :class:`RunConfig` of one run of the study, in its folder under ``out``."""
+        out = Path(self.out) / task_folder_name(task) / f"{selection}-{interaction}" / f"seed{seed}"
+        return RunConfig(
+            task=task,
+            generations=self.generations,
+            batch_size=self.batch_size,
+            selection=selection,
+            robot=self.robot,
+            seed=seed,
+            out=str(out),
+            checkpoint_every=self.checkpoint_every,
+            num_workers=0,
+            sim_backend=self.sim_backend,
+            interaction=interaction,
+        )
+
+    def to_dict(self) -> dict:
+        return {name: list(value) if isinstance(value, tuple) else value for name, value in dataclasses.asdict(self).items()}
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """One run of a study and what the study does with it.
+
+    Attributes:
+        config: the run's settings; ``config.out`` is its folder.
+        action: ``skip`` (finished), ``resume`` (from its checkpoint) or ``start``.
+    """
+
+    config: RunConfig
+    action: str
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.config.out)
+
+    @property
+    def label(self) -> str:
+        c = self.config
+        return f"{c.task} {c.selection}-{c.interaction} seed{c.seed}"
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """What :func:`run_study` produced.
+
+    Attributes:
+        out_dir: the study folder.
+        runs: every run, in the order runs are started, with the action the study took.
+        results: the content of ``results.csv`` (:data:`RESULT_COLUMNS`).
+        cells: one row per task, selection and interaction: ``num_seeds``, ``grasps_mean``,
+            ``grasps_std``, ``successes_mean``, ``successes_std`` (Table I's cells).
+    """
+
+    out_dir: Path
+    runs: tuple[StudyRun, ...]
+    results: pd.DataFrame
+    cells: pd.DataFrame
+
+    @property
+    def executed(self) -> tuple[StudyRun, ...]:
+        """The runs this call resumed or started."""
+        return tuple(run for run in self.runs if run.action != "skip")
+
+
+def task_folder_name(task: str) -> str:
+    """The folder of ``task``'s runs: the reference with characters outside ``[A-Za-z0-9._-]`` as ``_``."""
+    return re.sub(r"[^A-Za-z0-9._-]", "_", task)
+
+
+def plan_study(config: StudyConfig) -> tuple[StudyRun, ...]:
+    """Every run of ``config`` and whether it is skipped, resumed or started (module docstring).
+
+    Raises:
+        StudyError: an existing run was made with other settings, holds more generations than
+            requested, or holds a result without a checkpoint to extend.
+    """
+    runs = []
+    for task in config.tasks:
+        for selection in config.selections:
+            for interaction in config.interactions:
+                for seed in config.seeds:
+                    run = config.run_config(task, selection, interaction, seed)
+                    runs.append(StudyRun(config=run, action=_action(run)))
+    return tuple(runs)
+
+
+def run_study(config: StudyConfig, *, evaluator_factory: EvaluatorFactory | None = None, progress: bool = True) -> StudyResult:
+    """Runs (or continues) the study and writes its tables and figure (module docstring).
+
+    Args:
+        config: the study's settings.
+        evaluator_factory: builds each run's evaluator; ``None``: the simulation evaluator
+            (``run.make_evaluator``), in ``jobs`` parallel processes. A factory given here runs
+            every run in this process (tests inject a fake one).
+        progress: a tqdm bar over the runs (and, when runs go one at a time, each run's own),
+            one line per finished run, on stderr.
+
+    Returns:
+        A :class:`StudyResult`.
+
+    Raises:
+        StudyError: see :func:`plan_study`.
+        StudyRunError: some runs failed; the others are finished, no tables were written.
+    """
+    out = Path(config.out)
+    runs = plan_study(config)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / STUDY_FILE, config.to_yaml())
+    todo = [run for run in runs if run.action != "skip"]
+    jobs = 1 if evaluator_factory is not None else min(config.resolved_jobs, max(len(todo), 1))
+    if progress:
+        counts = ", ".join(f"{sum(r.action == action for r in runs)} to {action}" for action in RUN_ACTIONS)
+        print(f"study {out}: {len(runs)} runs ({counts}), {jobs} at a time", file=sys.stderr)
+    if jobs == 1:
+        failures = _run_in_process(todo, evaluator_factory or make_evaluator, progress)
+    else:
+        failures = _run_in_processes(todo, jobs, progress)
+    if failures:
+        raise StudyRunError(failures)
+
+    results = _collect_results(runs, out)
+    cells = aggregate_cells(results, config)
+    atomic_write_text(out / RESULTS_FILE, results.to_csv(index=False))
+    atomic_write_text(out / TABLE_MD_FILE, markdown_table(cells, config))
+    atomic_write_text(out / TABLE_TEX_FILE, latex_table(cells, config))
+    plot_filling_curves(runs, config, out / FILLING_CURVES_FILE)
+    return StudyResult(out_dir=out, runs=runs, results=results, cells=cells)
+
+
+def _action(run: RunConfig) -> str:
+    out = Path(run.out)
+    summary_path, checkpoint_path = out / SUMMARY_FILE, out / CHECKPOINT_FILE
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        _check_same_settings(RunConfig.from_dict(summary["config"]), run)
+        done = summary["generations"]
+        if done == run.generations:
+            return "skip"
+        if done > run.generations:
+            raise StudyError(f"{out} holds {done} generations, more than the requested {run.generations}: ask for {done} or use another study folder")
+        if not checkpoint_path.exists():
+            raise StudyError(f"{out} holds a finished run of {done} generations but no {CHECKPOINT_FILE} to extend it")
+    if checkpoint_path.exists():
+        checkpoint = load_checkpoint(checkpoint_path)
+        _check_same_settings(RunConfig.from_dict(checkpoint.config), run)
+        if checkpoint.generation > run.generations:
+            raise StudyError(
+                f"{out} holds {checkpoint.generation} generations, more than the requested {run.generations}: "
+                "ask for more or use another study folder"
+            )
+        return "resume"
+    return "start"
+
+
+def _check_same_settings(saved: RunConfig, wanted: RunConfig) -> None:
+    differ = [
+        f"{f.name} {getattr(saved, f.name)!r} (study: {getattr(wanted, f.name)!r})"
+        for f in dataclasses.fields(RunConfig)
+        if f.name not in RESUME_MUTABLE_FIELDS and getattr(saved, f.name) != getattr(wanted, f.name)
+    ]
+    if differ:
+        raise StudyError(f"{wanted.out} holds a run with other settings: {', '.join(differ)}; use another study folder")
+
+
+def _run_in_process(todo: Sequence[StudyRun], factory: EvaluatorFactory, progress: bool) -> list[tuple[StudyRun, str]]:
+    failures = []
+    with tqdm(total=len(todo), disable=not progress, desc="study", unit="run") as bar:
+        for run in todo:
+            try:
+                run_qd(run.config, evaluator_factory=factory, resume_run=run.action == "resume", progress=progress)
+            except Exception as error:  # noqa: BLE001  (reported with the other failures at the end)
+                failures.append((run, f"{type(error).__name__}: {error}"))
+            _report(bar, run, failures)
+    return failures
+
+
+def _run_in_processes(todo: Sequence[StudyRun], jobs: int, progress: bool) -> list[tuple[StudyRun, str]]:
+    # spawn: forking a process that has loaded torch/PhysX is unsafe (the evaluator does the same).
+    context = multiprocessing.get_context("spawn")
+    failures = []
+    with (
+        ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker) as pool,
+        tqdm(total=len(todo), disable=not progress, desc="study", unit="run") as bar,
+    ):
+        futures = {pool.submit(_run_worker, run.config.to_dict(), run.action == "resume"): run for run in todo}
+        for future in as_completed(futures):
+            run = futures[future]
+            try:
+                future.result()
+            except Exception as error:  # noqa: BLE001  (a crashed worker breaks the pool: every pending run lands here)
+                failures.append((run, f"{type(error).__name__}: {error}"))
+            _report(bar, run, failures)
+    return failures
+
+
+def _init_worker() -> None:
+    import torch
+
+    # One run per core: torch's intra-op threads would otherwise compete with the other jobs.
+    torch.set_num_threads(1)
+
+
+def _run_worker(config: dict, resume_run: bool) -> None:
+    run_qd(RunConfig.from_dict(config), resume_run=resume_run, progress=False)
+
+
+def _report(bar: tqdm, run: StudyRun, failures: Sequence[tuple[StudyRun, str]]) -> None:
+    bar.update(1)
+    if bar.disable:
+        return
+    if failures and failures[-1][0] is run:
+        bar.write(f"{run.label}: FAILED ({failures[-1][1]})", file=sys.stderr)
+        return
+    final = json.loads((run.run_dir / SUMMARY_FILE).read_text(encoding="utf-8"))["final"]
+    bar.write(f"{run.label}: {final['num_grasps']} grasps, {final['num_successes']} successes", file=sys.stderr)
+
+
+def _collect_results(runs: Sequence[StudyRun], out: Path) -> pd.DataFrame:
+    rows = []
+    for run in runs:
+        summary = json.loads((run.run_dir / SUMMARY_FILE).read_text(encoding="utf-8"))
+        final, c = summary["final"], run.config
+        rows.append(
+            {
+                "task": c.task,
+                "selection": c.selection,
+                "interaction": c.interaction,
+                "seed": c.seed,
+                "generations": summary["generations"],
+                "evaluations": summary["evaluations"],
+                "num_grasps": final["num_grasps"],
+                "num_successes": final["num_successes"],
+                "coverage_percent": final["coverage_percent"],
+                "qd_score": final["qd_score"],
+                "obj_max": final["obj_max"],
+                "wall_time_s": summary["wall_time_s"],
+                "run_dir": run.run_dir.relative_to(out).as_posix(),
+            }
+        )
+    return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
+
+
+def aggregate_cells(results: pd.DataFrame, config: StudyConfig) -> pd.DataFrame:
+    """Table I's cells from ``results.csv`` rows: mean and std (ddof 0) over seeds, per task,
+    selection and interaction, in ``config``'s order (columns: see :attr:`StudyResult.cells`)."""
+    rows = []
+    for task in config.tasks:
+        for selection in config.selections:
+            for interaction in config.interactions:
+                runs = results[(results.task == task) & (results.selection == selection) & (results.interaction == interaction)]
+                grasps, successes = runs.num_grasps.to_numpy(float), runs.num_successes.to_numpy(float)
+                rows.append(
+                    {
+                        "task": task,
+                        "selection": selection,
+                        "interaction": interaction,
+                        "num_seeds": len(runs),
+                        "grasps_mean": grasps.mean(),
+                        "grasps_std": grasps.std(),
+                        "successes_mean": successes.mean(),
+                        "successes_std": successes.std(),
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+_STATS = ("grasps_mean", "grasps_std", "successes_mean", "successes_std")
+
+
+@dataclass(frozen=True)
+class _Entry:
+    """One grasps / traj pair of cells of a table row, and whether its traj is bold."""
+
+    grasps: tuple[float, float]
+    successes: tuple[float, float]
+    bold: bool = False
+
+
+def _table_rows(cells: pd.DataFrame, config: StudyConfig) -> tuple[dict[str, list[tuple[str, list[_Entry]]]], list[_Entry]]:
+    """Per task, ``(selection, [entry per interaction..., row mean])``; then the column-mean row
+    (one entry per interaction, then the grand mean). Marginals: module docstring."""
+
+    def entry(frame: pd.DataFrame) -> _Entry:
+        means = frame[list(_STATS)].mean()
+        return _Entry((means.grasps_mean, means.grasps_std), (means.successes_mean, means.successes_std))
+
+    def bolded(entries: list[_Entry], best: float) -> list[_Entry]:
+        return [dataclasses.replace(e, bold=np.isclose(e.successes[0], best)) for e in entries]
+
+    blocks = {}
+    for task in config.tasks:
+        in_task = cells[cells.task == task]
+        rows = []
+        for selection in config.selections:
+            in_row = in_task[in_task.selection == selection]
+            rows.append((selection, [entry(in_row[in_row.interaction == i]) for i in config.interactions] + [entry(in_row)]))
+        best_cell = max(e.successes[0] for _, entries in rows for e in entries[:-1])
+        best_row = max(entries[-1].successes[0] for _, entries in rows)
+        blocks[task] = [(s, bolded(entries[:-1], best_cell) + bolded(entries[-1:], best_row)) for s, entries in rows]
+    columns = [entry(cells[cells.interaction == i]) for i in config.interactions]
+    columns = bolded(columns, max(e.successes[0] for e in columns)) + [entry(cells)]
+    return blocks, columns
+
+
+def _caption(config: StudyConfig) -> str:
+    seeds = ",".join(str(s) for s in config.seeds)
+    return (
+        f"{config.generations} generations x {config.batch_size} evaluations per run, robot {config.robot}, "
+        f"{config.sim_backend}, seeds {seeds} ({len(config.seeds)}). Each cell: mean ± std over seeds of the final "
+        f"archive's grasping elites (grasps) and successful ones, fitness >= {SUCCESS_THRESHOLD} (traj); "
+        "row and column means: mean of the cells' means ± mean of their stds."
+    )
+
+
+def markdown_table(cells: pd.DataFrame, config: StudyConfig) -> str:
+    """Table I as a markdown document: one table, a row per task and selection, then the column means."""
+
+    def value(pair: tuple[float, float], bold: bool = False) -> str:
+        text = f"{pair[0]:.1f} ± {pair[1]:.1f}"
+        return f"**{text}**" if bold else text
+
+    def cells_of(entries: list[_Entry]) -> list[str]:
+        return [text for e in entries for text in (value(e.grasps), value(e.successes, e.bold))]
+
+    blocks, columns = _table_rows(cells, config)
+    header = ["task", "selection"] + [f"{i} {kind}" for i in (*config.interactions, "row mean") for kind in ("grasps", "traj")]
+    lines = [
+        "# QDTraj comparison study (the paper's Table I)",
+        "",
+        _caption(config),
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join([":---", ":---"] + ["---:"] * (len(header) - 2)) + "|",
+    ]
+    for task, rows in blocks.items():
+        lines += ["| " + " | ".join([task, selection, *cells_of(entries)]) + " |" for selection, entries in rows]
+    lines.append("| " + " | ".join(["**column mean**", "", *cells_of(columns)]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def latex_table(cells: pd.DataFrame, config: StudyConfig) -> str:
+    """Table I as a LaTeX ``tabular`` in the paper's layout (booktabs; no cell colours)."""
+
+    def value(pair: tuple[float, float], bold: bool = False) -> str:
+        mean = rf"\mathbf{{{pair[0]:.1f}}}" if bold else f"{pair[0]:.1f}"
+        return rf"${mean}\,{{\scriptstyle\pm {pair[1]:.1f}}}$"
+
+    def row(label: str, entries: list[_Entry]) -> str:
+        return " & ".join([label] + [text for e in entries for text in (value(e.grasps), value(e.successes, e.bold))]) + r" \\"
+
+    def escape(text: str) -> str:
+        return re.sub(r"([_&%$#{}])", r"\\\1", text)
+
+    blocks, columns = _table_rows(cells, config)
+    width = 1 + 2 * (len(config.interactions) + 1)
+    names = [INTERACTION_LABELS.get(i, i) for i in config.interactions] + ["Row Mean"]
+    lines = [
+        f"% qdtraj study: {_caption(config)}",
+        r"\begin{tabular}{l" + "cc" * (len(names)) + "}",
+        r"\toprule",
+        r"\textbf{Method} & " + " & ".join(rf"\multicolumn{{2}}{{c}}{{\textbf{{{name}}}}}" for name in names) + r" \\",
+        " ".join(rf"\cmidrule(lr){{{2 + 2 * k}-{3 + 2 * k}}}" for k in range(len(names))),
+        " & " + " & ".join([r"\textbf{nbr grasps} & \textbf{nbr traj}"] * len(names)) + r" \\",
+    ]
+    for task, rows in blocks.items():
+        title = PAPER_TASK_LABELS.get(task, "")
+        title = f"{title}: {escape(task)}" if title else escape(task)
+        lines += [r"\midrule", rf"\multicolumn{{{width}}}{{c}}{{\textbf{{{title}}}}} \\"]
+        lines += [row(SELECTION_LABELS.get(selection, selection), entries) for selection, entries in rows]
+    lines += [r"\midrule", row(r"\textbf{Column Mean}", columns), r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(lines) + "\n"
+
+
+def plot_filling_curves(runs: Sequence[StudyRun], config: StudyConfig, path: str | os.PathLike) -> Path:
+    """The filling-curve figure (module docstring) from the runs' ``history.csv``; written atomically.
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
+    selection = FIGURE_SELECTION if FIGURE_SELECTION in config.selections else config.selections[0]
+    figure = Figure(figsize=(5.0 * len(config.tasks), 4.0), dpi=110)
+    FigureCanvasAgg(figure)
+    axes_row = figure.subplots(1, len(config.tasks), squeeze=False)[0]
+    for axes, task in zip(axes_row, config.tasks):
+        for interaction in config.interactions:
+            histories = [
+                pd.read_csv(run.run_dir / HISTORY_FILE)
+                for run in runs
+                if (run.config.task, run.config.selection, run.config.interaction) == (task, selection, interaction)
+            ]
+            generations = histories[0].generation.to_numpy()
+            successes = np.stack([h.num_successes.to_numpy(float) for h in histories])
+            mean, std = successes.mean(axis=0), successes.std(axis=0)
+            (line,) = axes.plot(generations, mean, label=INTERACTION_LABELS.get(interaction, interaction))
+            # Clipped at 0: the band shows spread, and a count below zero is not one.
+            axes.fill_between(generations, np.maximum(mean - std, 0.0), mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+        label = PAPER_TASK_LABELS.get(task)
+        axes.set_title(f"{label}: {task} ({selection})" if label else f"{task} ({selection})", fontsize=9)
+        axes.set_xlabel("generation")
+        axes.set_ylabel(f"successful trajectories (f >= {SUCCESS_THRESHOLD})")
+        axes.grid(alpha=0.3)
+        axes.legend(loc="upper left", fontsize=8)
+    figure.suptitle(f"Archive filling, mean ± std over {len(config.seeds)} seeds", fontsize=10)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"0,1,2"`` or ranges ``"0-9"`` (inclusive), mixed: ``"0-2,5"`` -> ``(0, 1, 2, 5)``.
+
+    Raises:
+        StudyError: an item is not a non-negative int or an ``a-b`` range with ``a <= b``.
+    """
+    seeds: list[int] = []
+    for item in text.split(","):
+        match = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", item)
+        if match is None or (match[2] is not None and int(match[2]) < int(match[1])):
+            raise StudyError(f"seeds must be comma-separated ints or ranges like 0-9, got {text!r}")
+        first = int(match[1])
+        seeds.extend(range(first, int(match[2] or first) + 1))
+    return tuple(seeds)
+
+
+def parse_names(text: str) -> tuple[str, ...]:
+    """A comma list, surrounding spaces and empty items dropped: ``"a, b,"`` -> ``("a", "b")``."""
+    return tuple(item.strip() for item in text.split(",") if item.strip())
+

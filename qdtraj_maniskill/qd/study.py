@@ -110,9 +110,9 @@ from qdtraj_maniskill.qd.validation import QDInputError, check_int
 
 DEFAULT_STUDY_TASKS = ("experimental_box:hinge_close", "experimental_box:slider_open")
 DEFAULT_STUDY_SEEDS = (0, 1, 2)
-DEFAULT_STUDY_GENERATIONS = 30
+DEFAULT_STUDY_GENERATIONS = 20
 DEFAULT_STUDY_BATCH_SIZE = 64
-"""The default CPU budget: 2 tasks x 9 combinations x 3 seeds = 54 runs of 30 x 64 = 1,920
+"""The default CPU budget: 2 tasks x 9 combinations x 3 seeds = 54 runs of 20 x 64 = 1,280
 evaluations each, to finish in about 60 minutes with 2 jobs on the 2-core dev machine. A run's
 cost grows with its grasp rate (grasping evaluations run the whole interaction), so explore runs
 cost the most and random ones the least; ``results.csv``'s ``wall_time_s`` says what each took."""

@@ -25,7 +25,7 @@ from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 from . import baseline_motions
 from .contacts import PairwiseContactQuery
-from .object_loading import load_task_object, moving_link_bounds
+from .object_loading import load_task_object, moving_link_bounds, object_hold_qpos
 from .placement import ArmIKSolver, FloatingRootPlacer
 from .schedule import EvaluationSchedule
 
@@ -224,8 +224,7 @@ class ArticulationActivationEnv(BaseEnv):
 
         obj_active = self.object.get_active_joints()
         self._task_joint_index = obj_active.index(self.task_joint)
-        self._object_start_qpos = torch.zeros(self.object.max_dof, device=self.device)
-        self._object_start_qpos[self._task_joint_index] = self.task.s_init
+        self._object_start_qpos = object_hold_qpos(self.task, self.object).to(self.device)
         for joint in obj_active:
             joint.set_drive_properties(*OBJECT_DRIVE)
         if self.robot_driven:

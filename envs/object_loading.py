@@ -7,7 +7,8 @@ gives the joint configuration the object starts in and is held at.
 Collision: with ``collision="hull"`` SAPIEN builds one convex hull per collision mesh file, which
 fills concave pieces (a handle's grip, a recessed panel). ``"coacd"`` / ``"coacd_moving_link"``
 split each mesh file of every link / of the moving link into convex parts with CoACD (the
-optional ``coacd`` package). CoACD takes seconds to tens of seconds per piece, so its parts are
+optional ``coacd`` package). CoACD takes seconds to a minute and more per piece (148's two switch
+pieces: 92 s and 39 s on one core; minutes for a whole object), so its parts are
 cached by mesh content in :func:`decomposition_cache_dir`, never next to the dataset's meshes
 (often read-only). It runs in this process, not through SAPIEN's ``do_coacd``: that one starts a
 ``spawn`` child, which re-imports the caller's ``__main__`` (unguarded scripts run twice) and
@@ -33,6 +34,7 @@ from mani_skill.envs.scene import ManiSkillScene
 from mani_skill.utils.building.articulation_builder import ArticulationBuilder
 from mani_skill.utils.structs import Articulation, Link
 from mani_skill.utils.structs.pose import Pose
+from scipy.spatial import ConvexHull, QhullError
 
 from qdtraj_maniskill.partnet import describe_object
 from qdtraj_maniskill.tasks import ActivationTask
@@ -208,20 +210,16 @@ def _write_parts(coacd, mesh_path: Path, folder: Path) -> None:
     import trimesh
 
     mesh = trimesh.load(mesh_path, force="mesh", process=False, skip_materials=True)
+    coacd.set_log_level("warn")  # its "info" level prints about a hundred progress lines per piece
     parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)), **COACD_PARAMS)
     staging = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}-"))
     try:
         names = []
         for vertices, faces in parts:
-            part = trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False)
-            try:
-                volume = part.convex_hull.volume if len(part.vertices) >= 4 else 0.0
-            except Exception:  # qhull raises on flat or degenerate point sets
-                volume = 0.0
-            if volume < _MIN_PART_VOLUME:
+            if _hull_volume(np.asarray(vertices, dtype=np.float64)) < _MIN_PART_VOLUME:
                 continue
             name = f"part_{len(names)}.obj"
-            part.export(staging / name)
+            trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False).export(staging / name)
             names.append(name)
         (staging / "parts.json").write_text(json.dumps(names))
         if folder.exists():
@@ -231,6 +229,16 @@ def _write_parts(coacd, mesh_path: Path, folder: Path) -> None:
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
+
+
+def _hull_volume(points: np.ndarray) -> float:
+    """The volume of the points' convex hull; 0 for fewer than 4 points or a flat set."""
+    if len(points) < 4:
+        return 0.0
+    try:
+        return float(ConvexHull(points).volume)
+    except QhullError:
+        return 0.0
 
 
 def moving_link_bounds(link: Link, object_pose: Pose) -> tuple[torch.Tensor, torch.Tensor]:

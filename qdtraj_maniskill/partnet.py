@@ -20,12 +20,14 @@ angles.
 
 Masses: SAPIEN gives a link without ``<inertial>`` the mass of its hulls at 1000 kg/m^3, so an
 unscaled PartNet link weighs up to tonnes (KitchenPot 100032's body: 1893 kg) and a button a few
-grams or less. Scaled to metric size, doors, drawers and lids weigh 1-7 kg; the task loader caps
-and floors link masses for PartNet objects (:data:`PARTNET_MASS_CAP`, :data:`PARTNET_MASS_FLOOR`).
+grams or less. Scaled to metric size, doors, drawers and lids weigh 0.9-6.7 kg and buttons,
+levers and switches 0.00001-0.05 kg; the tasks of PartNet objects clamp link masses into
+[:data:`PARTNET_MASS_FLOOR`, :data:`PARTNET_MASS_CAP`] by default.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -39,17 +41,20 @@ import numpy as np
 PARTNET_DIR_ENV = "QDTRAJ_PARTNET_DIR"
 """Environment variable naming the PartNet-Mobility dataset folder (the one holding ``<id>/``)."""
 PARTNET_URDF = "mobility.urdf"
-FRONT_X = -0.30
+FRONT_X = -0.22
 """Metres: :meth:`ObjectDescription.placement_pose` puts the object's front (its -x face) on the
-plane x = FRONT_X, 0.5 m in front of the default robot base (x = -0.80, facing +x)."""
+plane x = FRONT_X, 0.58 m in front of the default robot base (x = -0.80, facing +x)."""
 PARTNET_MASS_CAP = 3.0
 """kg: default upper bound on a PartNet link's mass, so a door or lid stays movable by a gripper."""
 PARTNET_MASS_FLOOR = 0.02
 """kg: default lower bound on a PartNet link's mass; buttons come out at 1e-5 kg, too light for
 stable contacts against a stiff joint drive."""
 PARTNET_PASSIVE_DAMPING = 1.0
-"""Default damping (N m s/rad, or N s/m) of every PartNet joint, so that joints nothing drives do
-not drift under gravity (a toaster slider falls 5 cm in 10 steps undamped)."""
+"""Default damping (N m s/rad, or N s/m) of every PartNet joint's drive at build time. Undamped,
+a joint nothing drives swings or falls freely (103498's toaster lever drops 5 cm in 10 steps); at
+1 the lever (38 g) sinks at most m g / d = 0.37 m/s, and a cabinet door turned at 1 rad/s resists
+with 1 N m. It slows joints, it does not hold them: ArticulationActivation-v0 holds every joint
+with a stiff drive."""
 
 MOVABLE_JOINT_TYPES = ("revolute", "continuous", "prismatic")
 _URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
@@ -286,9 +291,11 @@ def _find_mesh(filename: str, urdf_dir: Path) -> Path | None:
     return path.resolve() if path.is_file() else None
 
 
-def _read_geometry(path: Path, root: ET.Element) -> tuple[CollisionGeometry, ...]:
-    """Every link's collision geometry; checks that every visual and collision mesh file exists."""
+def _read_geometry(path: Path, root: ET.Element) -> tuple[tuple[CollisionGeometry, ...], tuple[tuple[str, str, Path], ...]]:
+    """Every link's collision geometry, and every mesh file named as ``(what, filename, path)``;
+    checks that each visual and collision mesh file exists."""
     geometry = []
+    meshes = []
     for link in root.findall("link"):
         link_name = link.get("name")
         for tag in ("visual", "collision"):
@@ -306,6 +313,7 @@ def _read_geometry(path: Path, root: ET.Element) -> tuple[CollisionGeometry, ...
                     mesh = _find_mesh(filename, path.parent)
                     if mesh is None:
                         raise URDFError(f"{path}: {what} mesh file '{filename}' not found (looked in {path.parent})")
+                    meshes.append((what, filename, mesh))
                     size = _floats(shape.get("scale"), 3, (1.0, 1.0, 1.0), f"{what} <mesh scale>", path)
                 elif shape.tag == "box":
                     size = _floats(shape.get("size"), 3, (0.0, 0.0, 0.0), f"{what} <box size>", path)
@@ -318,7 +326,7 @@ def _read_geometry(path: Path, root: ET.Element) -> tuple[CollisionGeometry, ...
                 if tag == "collision":
                     xyz, rpy = _origin(element, what, path)
                     geometry.append(CollisionGeometry(link_name, shape.tag, xyz, rpy, mesh, size))
-    return tuple(geometry)
+    return tuple(geometry), tuple(meshes)
 
 
 def _read_semantics(path: Path) -> dict[str, PartLabel]:
@@ -374,12 +382,13 @@ def _joint_motion(joint: URDFJoint, value: float) -> np.ndarray:
     return motion
 
 
-_MESH_CACHE: dict[tuple[Path, int], np.ndarray] = {}
+_MESH_CACHE: dict[tuple[Path, int, int], np.ndarray] = {}
 
 
 def _mesh_vertices(path: Path) -> np.ndarray:
     """A mesh file's vertices, ``[N, 3]``, read once per file version."""
-    key = (path, path.stat().st_mtime_ns)
+    stat = path.stat()
+    key = (path, stat.st_mtime_ns, stat.st_size)
     if key not in _MESH_CACHE:
         import trimesh
 
@@ -400,7 +409,12 @@ def _geometry_points(geometry: CollisionGeometry) -> np.ndarray:
     size = np.asarray(geometry.size)
     if geometry.kind == "mesh":
         return _mesh_vertices(geometry.mesh) * size
-    half = size / 2 if geometry.kind == "box" else np.array([size[0], size[1], size[2] / 2 if geometry.kind == "cylinder" else size[2]])
+    if geometry.kind == "box":
+        half = size / 2
+    elif geometry.kind == "cylinder":  # (r, r, length), along z
+        half = np.array([size[0], size[1], size[2] / 2])
+    else:  # sphere: (r, r, r)
+        half = size
     return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
 
 
@@ -416,6 +430,7 @@ class ObjectDescription:
         joints: every joint by URDF name, in file order.
         labels: ``semantics.txt`` by link name; empty without ``semantics.txt``.
         geometry: every collision element.
+        mesh_files: every visual and collision mesh as ``(element, filename as written, path)``.
     """
 
     urdf_path: Path
@@ -425,6 +440,17 @@ class ObjectDescription:
     joints: Mapping[str, URDFJoint]
     labels: Mapping[str, PartLabel]
     geometry: tuple[CollisionGeometry, ...] = field(repr=False)
+    mesh_files: tuple[tuple[str, str, Path], ...] = field(repr=False)
+
+    def check_mesh_files(self) -> None:
+        """Checks that every mesh file the URDF names still exists.
+
+        Raises:
+            URDFError: naming the URDF, the link and element, and the file as written.
+        """
+        for what, filename, path in self.mesh_files:
+            if not path.is_file():
+                raise URDFError(f"{self.urdf_path}: {what} mesh file '{filename}' not found (looked in {self.urdf_path.parent})")
 
     @property
     def movable_joints(self) -> dict[str, URDFJoint]:
@@ -519,13 +545,46 @@ class ObjectDescription:
         stacked = np.concatenate(points)
         return stacked.min(axis=0), stacked.max(axis=0)
 
+    @property
+    def static_links(self) -> list[str]:
+        """The object's body: the root link and every link fixed to it through fixed joints only."""
+        static, stack = [self.root_link], [self.root_link]
+        while stack:
+            parent = stack.pop()
+            for joint in self.joints.values():
+                if joint.parent == parent and joint.type == "fixed":
+                    static.append(joint.child)
+                    stack.append(joint.child)
+        return static
+
+    def body_bounds(self, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the body's collision geometry (:attr:`static_links`), which no joint moves.
+
+        Sizes and placement use the body, not the whole object at some configuration: q = 0 is
+        not "closed" on every object (8867's door is 47 deg open there, 100189's lid 40 deg).
+        An object without a body with geometry falls back to the whole object at rest.
+
+        Args:
+            scale: the object's scale.
+
+        Returns:
+            ``(low, high)``, ``[3]`` each, metres at ``scale``, in the object frame.
+
+        Raises:
+            URDFError: the object has no collision geometry, or a mesh cannot be read.
+        """
+        static = set(self.static_links)
+        if any(g.link in static for g in self.geometry):
+            return self.bounds(scale=scale, links=sorted(static))
+        return self.bounds(scale=scale)
+
     def unit_size(self) -> np.ndarray:
-        """``[3]`` bounding-box sides at scale 1 and the rest configuration (URDF units)."""
-        low, high = self.bounds()
+        """``[3]`` sides of the body's bounding box at scale 1 (URDF units)."""
+        low, high = self.body_bounds()
         return high - low
 
     def default_scale(self) -> float | None:
-        """The scale that gives the object its category's largest dimension.
+        """The scale that gives the object's body its category's largest dimension.
 
         Returns:
             ``CATEGORY_DEFAULTS[category].largest_dimension / max(unit_size())``, or None when the
@@ -542,9 +601,9 @@ class ObjectDescription:
     def placement_pose(self, scale: float, pedestal_height: float = 0.0) -> tuple[float, ...]:
         """The root pose that stands the object, front towards -x, in front of the robot.
 
-        At the rest configuration and ``scale`` the collision geometry's lowest point is at
-        ``z = pedestal_height``, its front face at ``x = FRONT_X`` and its bounding box centred
-        on ``y = 0``; the object is not rotated.
+        At ``scale`` the body's (:meth:`body_bounds`) lowest point is at ``z = pedestal_height``,
+        its front face at ``x = FRONT_X`` and its bounding box centred on ``y = 0``; the object
+        is not rotated. Parts may stand proud of the body (handles, an open door).
 
         Args:
             scale: the object's scale.
@@ -553,7 +612,7 @@ class ObjectDescription:
         Returns:
             ``(x, y, z, qw, qx, qy, qz)`` in the world.
         """
-        low, high = self.bounds(scale=scale)
+        low, high = self.body_bounds(scale)
         return (float(FRONT_X - low[0]), float(-(low[1] + high[1]) / 2), float(pedestal_height - low[2]), 1.0, 0.0, 0.0, 0.0)
 
 
@@ -585,13 +644,14 @@ def describe_object(path: str | os.PathLike) -> ObjectDescription:
     """Reads an articulated object: a PartNet-Mobility folder or any URDF file.
 
     ``semantics.txt`` and ``meta.json`` are read from the URDF's folder when present. Meshes are
-    only checked to exist here; :meth:`ObjectDescription.bounds` reads them (once per file).
+    only checked to exist here (on every call); :meth:`ObjectDescription.bounds` reads them
+    (once per file version).
 
     Args:
         path: a folder holding ``mobility.urdf``, or a URDF file.
 
     Returns:
-        The description (cached while the files are unchanged).
+        The description (cached while the URDF, ``semantics.txt`` and ``meta.json`` keep their content).
 
     Raises:
         URDFError: the URDF is missing or malformed (see :func:`read_urdf_joints`), is not one
@@ -601,10 +661,14 @@ def describe_object(path: str | os.PathLike) -> ObjectDescription:
     path = Path(path).expanduser().resolve()
     urdf_path = path / PARTNET_URDF if path.is_dir() else path
     semantics, meta = urdf_path.parent / "semantics.txt", urdf_path.parent / "meta.json"
-    key = tuple((p, p.stat().st_mtime_ns if p.is_file() else None) for p in (urdf_path, semantics, meta))
+    if not urdf_path.is_file():
+        raise URDFError(f"{urdf_path}: URDF file not found")
+    # Content, not modification times: rewriting a file within one timer tick keeps its mtime.
+    key = tuple((p, hashlib.sha256(p.read_bytes()).digest() if p.is_file() else None) for p in (urdf_path, semantics, meta))
     if key not in _DESCRIPTION_CACHE:
         joints = read_urdf_joints(urdf_path)
         root = _parse_urdf(urdf_path)
+        geometry, mesh_files = _read_geometry(urdf_path, root)
         _DESCRIPTION_CACHE[key] = ObjectDescription(
             urdf_path=urdf_path,
             object_id=urdf_path.parent.name if urdf_path.name == PARTNET_URDF else urdf_path.stem,
@@ -612,9 +676,12 @@ def describe_object(path: str | os.PathLike) -> ObjectDescription:
             root_link=_root_link(urdf_path, root, joints),
             joints=joints,
             labels=_read_semantics(semantics) if semantics.is_file() else {},
-            geometry=_read_geometry(urdf_path, root),
+            geometry=geometry,
+            mesh_files=mesh_files,
         )
-    return _DESCRIPTION_CACHE[key]
+    description = _DESCRIPTION_CACHE[key]
+    description.check_mesh_files()
+    return description
 
 
 def partnet_urdf(object_id: str | int, partnet_dir: str | os.PathLike) -> Path:

@@ -1,37 +1,69 @@
 """Activation tasks: move one joint of an articulated object from ``s_init`` to ``s_target``.
 
-A task names a URDF, one of its revolute or prismatic joints, the start and target joint positions,
-the robot and where the object and the robot stand in the world. Tasks are grouped in YAML
-*suites* (``partnet_tasks/<suite>.yaml``, shipped as package data) and referred to as
-``"suite:task"`` (e.g. ``"experimental_box:hinge_close"``) or ``"path/to/file.yaml:task"``.
+A task names an object (a URDF, or a PartNet-Mobility object by id), one of its revolute or
+prismatic joints, the start and target joint positions, the robot, where the object and the
+robot stand in the world, and how the object is normalised (scale, masses, damping, where the
+other joints are held). Tasks are grouped in YAML *suites* (``partnet_tasks/<suite>.yaml``,
+shipped as package data) and referred to as ``"suite:task"`` (e.g.
+``"experimental_box:hinge_close"``) or ``"path/to/file.yaml:task"``.
 
 Suite layout::
 
     suite: experimental_box             # optional; must equal the file name stem if given
-    object:
+    object:                             # the object of every task that names none
       urdf: builtin:experimental_box    # or a path, relative to the YAML file
       scale: 1.0                        # optional, default 1.0
       pose: [0, 0, 0, 1, 0, 0, 0]       # optional, x y z qw qx qy qz in the world
     defaults:                           # optional, for every task
       robot: panda
       robot_pose: [-0.80, 0, 0, 1, 0, 0, 0]
+      partnet_dir: /data/partnet-mobility   # optional, relative to the YAML file
     tasks:
       hinge_close: {joint: door_hinge, s_init: 90deg, s_target: 0deg, description: "..."}
+      lid_open:                         # a task may bring its own object (YAML anchors share one)
+        object: {partnet: 100189}
+        joint: joint_0
+        s_init: 0%
+        s_target: 50%
 
-Joint values (``s_init``, ``s_target``) are either
+An object mapping has exactly one of
+
+* ``urdf:`` a URDF path or ``builtin:<name>``; defaults: ``scale`` 1, ``pose`` the identity (the
+  URDF is taken as metric and placed), no mass bounds or damping change;
+* ``partnet: <id>``: ``<partnet_dir>/<id>/mobility.urdf``. The dataset folder is, first found:
+  the ``partnet_dir`` argument of :func:`load_suite` / :func:`load_task` (the CLI's
+  ``--partnet-dir``), the suite's ``defaults.partnet_dir`` (an inline task's ``partnet_dir``),
+  the environment variable ``QDTRAJ_PARTNET_DIR``. Defaults: ``scale`` from the category table
+  (:data:`qdtraj_maniskill.partnet.CATEGORY_DEFAULTS`), ``pose`` on the ground or the category's
+  pedestal in front of the robot (:meth:`~qdtraj_maniskill.partnet.ObjectDescription.placement_pose`),
+  ``mass_cap`` / ``mass_floor`` / ``passive_damping`` from :mod:`qdtraj_maniskill.partnet`;
+
+and optionally ``name`` (for reports; default the PartNet id or the URDF's stem), ``scale``,
+``pose``, ``pedestal_height`` (metres: stand the object's body that high, front towards the
+robot; not with ``pose``), ``density`` (kg/m^3 for links without ``<inertial>``; SAPIEN's default
+1000), ``mass_cap`` / ``mass_floor`` (kg: every link's mass is clamped into them, its inertia
+scaled alike; ``null`` for none), ``passive_damping`` (joint damping, N m s/rad or N s/m),
+``hold`` (joint -> value for the joints outside the task; a task's own ``hold`` overrides it
+joint by joint), ``collision`` (``hull``: one convex hull per mesh file; ``coacd``: convex
+decomposition of every link's meshes; ``coacd_moving_link``: only the task's moving link).
+
+Joint values (``s_init``, ``s_target``, ``hold`` values) are either
 
 * a plain number, in the URDF's own units (rad, or URDF metres): like the URDF limits, it is
   multiplied by ``scale`` for a prismatic joint, so ``0.2`` on a drawer of a model loaded at scale
   0.5 is 0.1 m in the world;
 * a number with a unit, a physical quantity in the world, never scaled: ``90deg``, ``1.2rad``
   (revolute joints), ``20cm``, ``200mm``, ``0.2m`` (prismatic joints);
-* a fraction of the joint's range, ``0%`` to ``100%``: ``lower + f * (upper - lower)``.
+* a fraction of the joint's range, ``0%`` to ``100%``: ``lower + f * (upper - lower)`` (not for
+  continuous joints, which have none).
 
 A value may exceed the limits by at most ``LIMIT_TOLERANCE`` (rounding in a URDF, e.g. ``90deg``
 against ``upper="1.5707963"``) and is then clamped onto them. Every stored value is in joint
-units after scaling: rad for revolute joints, world metres for prismatic ones.
+units after scaling: rad for revolute joints, world metres for prismatic ones. A joint that no
+``hold`` names is held at its rest position: 0 clamped into its limits.
 
-Everything here reads the URDF with :mod:`xml.etree.ElementTree`: no simulator is needed.
+Everything here reads files only (the URDF with :mod:`xml.etree.ElementTree`, meshes with
+trimesh for PartNet sizes): no simulator is needed.
 """
 
 from __future__ import annotations
@@ -39,13 +71,39 @@ from __future__ import annotations
 import math
 import os
 import re
-import xml.etree.ElementTree as ET
 from collections.abc import Hashable, Mapping
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from qdtraj_maniskill.partnet import (
+    MOVABLE_JOINT_TYPES,
+    PARTNET_DIR_ENV,
+    PARTNET_MASS_CAP,
+    PARTNET_MASS_FLOOR,
+    PARTNET_PASSIVE_DAMPING,
+    ObjectDescription,
+    URDFError,
+    URDFJoint,
+    describe_object,
+    partnet_urdf,
+    read_urdf_joints,
+)
+
+__all__ = [
+    "COLLISION_MODES",
+    "DEFAULT_TASK",
+    "ActivationTask",
+    "TaskError",
+    "URDFError",
+    "URDFJoint",
+    "available_suites",
+    "load_suite",
+    "load_task",
+    "read_urdf_joints",
+]
 
 DEFAULT_TASK = "experimental_box:hinge_close"
 DEFAULT_ROBOT = "panda"
@@ -58,15 +116,38 @@ QUATERNION_NORM_TOLERANCE = 1e-3
 BUILTIN_PREFIX = "builtin:"
 INLINE_SOURCE = "<inline>"
 TASK_JOINT_TYPES = ("revolute", "prismatic")
+COLLISION_MODES = ("hull", "coacd", "coacd_moving_link")
+"""``hull``: one convex hull per collision mesh file (SAPIEN's default); ``coacd``: CoACD convex
+decomposition of every link's meshes; ``coacd_moving_link``: of the task's moving link only."""
 
-_URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
-_MOVABLE_JOINT_TYPES = ("revolute", "continuous", "prismatic")
-
-_SUITE_KEYS = {"suite": False, "object": True, "defaults": False, "tasks": True}
-_OBJECT_KEYS = {"urdf": True, "scale": False, "pose": False}
-_DEFAULTS_KEYS = {"robot": False, "robot_pose": False}
-_TASK_KEYS = {"joint": True, "s_init": True, "s_target": True, "description": False, "robot": False, "robot_pose": False}
-_INLINE_KEYS = {**_TASK_KEYS, "urdf": True, "name": False, "scale": False, "object_pose": False}
+_SUITE_KEYS = {"suite": False, "object": False, "defaults": False, "tasks": True}
+_OBJECT_KEYS = {
+    "urdf": False,
+    "partnet": False,
+    "name": False,
+    "scale": False,
+    "pose": False,
+    "pedestal_height": False,
+    "density": False,
+    "mass_cap": False,
+    "mass_floor": False,
+    "passive_damping": False,
+    "hold": False,
+    "collision": False,
+}
+_DEFAULTS_KEYS = {"robot": False, "robot_pose": False, "partnet_dir": False}
+_TASK_KEYS = {
+    "joint": True,
+    "s_init": True,
+    "s_target": True,
+    "description": False,
+    "robot": False,
+    "robot_pose": False,
+    "object": False,
+    "hold": False,
+}
+_INLINE_OBJECT_KEYS = {"object_pose" if k == "pose" else k: v for k, v in _OBJECT_KEYS.items() if k not in ("name", "hold")}
+_INLINE_KEYS = {**{k: v for k, v in _TASK_KEYS.items() if k != "object"}, **_INLINE_OBJECT_KEYS, "name": False, "partnet_dir": False}
 """Required (True) and optional (False) keys of each YAML mapping and of an inline task dict."""
 
 _TASK_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_\-]*")
@@ -77,87 +158,6 @@ _LENGTH_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 
 class TaskError(ValueError):
     """A task or suite is invalid; the message names the file, the task and the field at fault."""
-
-
-class URDFError(ValueError):
-    """A URDF is missing or malformed (not XML, no joints, a joint naming an undefined link...)."""
-
-
-@dataclass(frozen=True)
-class URDFJoint:
-    """One ``<joint>`` of a URDF, as written in the file (limits not scaled).
-
-    ``lower`` / ``upper`` are None when the joint has no ``<limit>`` element; a missing attribute
-    of a present ``<limit>`` is 0, the URDF default.
-    """
-
-    name: str
-    type: str
-    parent: str
-    child: str
-    lower: float | None
-    upper: float | None
-
-
-def read_urdf_joints(path: str | os.PathLike) -> dict[str, URDFJoint]:
-    """Reads the joints of a URDF file.
-
-    Args:
-        path: the URDF file.
-
-    Returns:
-        The joints by name, in file order.
-
-    Raises:
-        URDFError: the file is missing, is not XML, its root is not ``<robot>``, it has no joint, or
-            a link or joint lacks a name, a joint has an unknown type, lacks its parent or child or
-            names a link the file does not define, or has a non-numeric limit.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise URDFError(f"{path}: URDF file not found")
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as e:
-        raise URDFError(f"{path}: not valid XML: {e}") from e
-    if root.tag != "robot":
-        raise URDFError(f"{path}: the root element is <{root.tag}>, a URDF's is <robot>")
-    links = set()
-    for link in root.findall("link"):
-        if not link.get("name"):
-            raise URDFError(f"{path}: a <link> has no name")
-        links.add(link.get("name"))
-    joints: dict[str, URDFJoint] = {}
-    for element in root.findall("joint"):
-        name = element.get("name")
-        if not name:
-            raise URDFError(f"{path}: a <joint> has no name")
-        if name in joints:
-            raise URDFError(f"{path}: joint '{name}' is defined twice")
-        joint_type = element.get("type")
-        if joint_type not in _URDF_JOINT_TYPES:
-            raise URDFError(f"{path}: joint '{name}' has type {joint_type!r}, expected one of {list(_URDF_JOINT_TYPES)}")
-        ends = {}
-        for end in ("parent", "child"):
-            end_element = element.find(end)
-            link_name = end_element.get("link") if end_element is not None else None
-            if not link_name:
-                raise URDFError(f"{path}: joint '{name}' has no <{end} link=...>")
-            if link_name not in links:
-                raise URDFError(f"{path}: joint '{name}' has {end} link '{link_name}', which the file does not define")
-            ends[end] = link_name
-        lower = upper = None
-        limit = element.find("limit")
-        if limit is not None:
-            try:
-                lower = float(limit.get("lower", 0.0))
-                upper = float(limit.get("upper", 0.0))
-            except ValueError as e:
-                raise URDFError(f"{path}: joint '{name}' has a non-numeric <limit>: {e}") from e
-        joints[name] = URDFJoint(name, joint_type, ends["parent"], ends["child"], lower, upper)
-    if not joints:
-        raise URDFError(f"{path}: the URDF has no <joint>, so nothing can be activated")
-    return joints
 
 
 class _Where:
@@ -177,6 +177,9 @@ class _Where:
 
     def error(self, field: str | None, message: str) -> TaskError:
         return TaskError(self.prefix(field) + message)
+
+    def urdf_error(self, field: str | None, error: URDFError) -> URDFError:
+        return URDFError(self.prefix(field) + str(error))
 
 
 def _is_number(value: Any) -> bool:
@@ -222,6 +225,16 @@ def _parse_scale(raw: Any, where: _Where, field: str) -> float:
     return float(raw)
 
 
+def _parse_optional_quantity(raw: Any, where: _Where, field: str, *, allow_zero: bool = False) -> float | None:
+    """None, or a finite number > 0 (>= 0 with ``allow_zero``), as a float."""
+    if raw is None:
+        return None
+    if not (_is_number(raw) and math.isfinite(raw) and (raw >= 0 if allow_zero else raw > 0)):
+        kind = "non-negative" if allow_zero else "positive"
+        raise where.error(field, f"must be a {kind} number or null, got {raw!r}")
+    return float(raw)
+
+
 def _parse_string(raw: Any, where: _Where, field: str, *, allow_empty: bool = False) -> str:
     if not isinstance(raw, str) or (not allow_empty and not raw.strip()):
         raise where.error(field, f"must be a {'' if allow_empty else 'non-empty '}string, got {raw!r}")
@@ -235,6 +248,15 @@ def _parse_task_name(raw: Any, where: _Where) -> str:
     return raw
 
 
+def _check_mass_bounds(mass_floor: float | None, mass_cap: float | None, where: _Where, field: str) -> None:
+    if mass_floor is not None and mass_cap is not None and mass_floor > mass_cap:
+        raise where.error(field, f"mass_floor {mass_floor:g} kg exceeds mass_cap {mass_cap:g} kg")
+
+
+def _movable_names(joints: Mapping[str, URDFJoint]) -> list[str]:
+    return [f"{j.name} ({j.type})" for j in joints.values() if j.type in MOVABLE_JOINT_TYPES]
+
+
 def _task_joint(
     joints: Mapping[str, URDFJoint], raw: Any, urdf_path: Path, scale: float, where: _Where
 ) -> tuple[URDFJoint, tuple[float, float]]:
@@ -243,7 +265,7 @@ def _task_joint(
     Returns:
         ``(joint, (lower, upper))``.
     """
-    movable = [f"{j.name} ({j.type})" for j in joints.values() if j.type in _MOVABLE_JOINT_TYPES]
+    movable = _movable_names(joints)
     if not isinstance(raw, str) or raw not in joints:
         raise where.error("joint", f"{raw!r} is not a joint of {urdf_path.name}; its movable joints: {movable}")
     joint = joints[raw]
@@ -255,19 +277,34 @@ def _task_joint(
         raise where.error("joint", f"'{raw}' is a {joint.type} joint, not movable by a task; movable joints: {movable}")
     if joint.lower is None or joint.upper is None:
         raise where.error("joint", f"'{raw}' ({joint.type}) has no <limit lower upper> in {urdf_path.name}")
-    factor = scale if joint.type == "prismatic" else 1.0
-    lower, upper = joint.lower * factor, joint.upper * factor
+    lower, upper = _scaled_limits(joint, scale)
     if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
         raise where.error("joint", f"'{raw}' has no usable range: limits [{lower:.6g}, {upper:.6g}] in {urdf_path.name}")
     return joint, (lower, upper)
 
 
+def _scaled_limits(joint: URDFJoint, scale: float) -> tuple[float, float]:
+    """A limited joint's ``(lower, upper)`` in joint units after scaling."""
+    factor = scale if joint.type == "prismatic" else 1.0
+    return joint.lower * factor, joint.upper * factor
+
+
 def _parse_joint_value(
     raw: Any, joint_type: str, limits: tuple[float, float], scale: float, where: _Where, field: str
 ) -> float:
-    """Converts a joint value (plain number, number with unit or percentage) to joint units after scaling."""
-    unit_name = "rad" if joint_type == "revolute" else "m"
-    forms = "a number, '90deg', '1.2rad' or '50%'" if joint_type == "revolute" else "a number, '20cm', '200mm', '0.2m' or '50%'"
+    """Converts a joint value (plain number, number with unit or percentage) to joint units after scaling.
+
+    ``joint_type`` is ``"revolute"``, ``"prismatic"`` or ``"continuous"`` (limits ``(-inf, inf)``,
+    no percentages).
+    """
+    angular = joint_type in ("revolute", "continuous")
+    unit_name = "rad" if angular else "m"
+    if joint_type == "continuous":
+        forms = "a number, '90deg' or '1.2rad'"
+    elif angular:
+        forms = "a number, '90deg', '1.2rad' or '50%'"
+    else:
+        forms = "a number, '20cm', '200mm', '0.2m' or '50%'"
     lower, upper = limits
     if _is_number(raw):
         number, unit = float(raw), None
@@ -278,8 +315,10 @@ def _parse_joint_value(
     if unit is None:
         value = number * (scale if joint_type == "prismatic" else 1.0)
     elif unit == "%":
+        if joint_type == "continuous":
+            raise where.error(field, f"{raw!r} is a fraction of the range, but a continuous joint has none; use {forms}")
         value = lower + number / 100.0 * (upper - lower)
-    elif joint_type == "revolute" and unit in _ANGLE_UNITS:
+    elif angular and unit in _ANGLE_UNITS:
         value = number * _ANGLE_UNITS[unit]
     elif joint_type == "prismatic" and unit in _LENGTH_UNITS:
         value = number * _LENGTH_UNITS[unit]
@@ -293,6 +332,27 @@ def _parse_joint_value(
         scaled = f" (scaled by {scale:g})" if joint_type == "prismatic" and scale != 1.0 else ""
         raise where.error(field, f"{shown} is outside the joint's limits [{lower:.6g}, {upper:.6g}]{scaled}")
     return min(max(value, lower), upper)
+
+
+def _normalise_hold(raw: Any, task_joint: str, where: _Where) -> tuple[tuple[str, float], ...]:
+    """``hold`` as a tuple of ``(joint, value)`` pairs, from a mapping or a sequence of pairs."""
+    items = raw.items() if isinstance(raw, Mapping) else raw
+    try:
+        pairs = [(name, value) for name, value in items]
+    except (TypeError, ValueError):
+        raise where.error("hold", f"must map joint names to values, got {raw!r}") from None
+    seen = set()
+    for name, value in pairs:
+        if not isinstance(name, str) or not name:
+            raise where.error("hold", f"joint names must be non-empty strings, got {name!r}")
+        if name in seen:
+            raise where.error("hold", f"joint '{name}' appears twice")
+        seen.add(name)
+        if name == task_joint:
+            raise where.error("hold", f"'{name}' is the task's own joint, which starts at s_init: it cannot be held")
+        if not (_is_number(value) and math.isfinite(value)):
+            raise where.error("hold", f"'{name}': {value!r} is not a finite number")
+    return tuple((name, float(value)) for name, value in pairs)
 
 
 @dataclass(frozen=True)
@@ -315,11 +375,26 @@ class ActivationTask:
         robot_pose: the robot base's pose in the world (x, y, z, qw, qx, qy, qz).
         scale: the object's scale factor.
         description: free text.
+        object_name: the object's name in reports (the PartNet id, or the URDF's stem, unless
+            the suite names it).
+        category: the PartNet-Mobility category (``meta.json``), ``""`` for other URDFs.
+        moving_link_label: the moving link's ``semantics.txt`` label (``"drawer"``), or ``""``.
+        hold: ``(joint, value)`` pairs: where each other movable joint is held, in joint units
+            after scaling; a dict in :meth:`to_dict`. Joints it omits are held at their rest
+            position (:func:`qdtraj_maniskill.envs.object_loading.object_hold_qpos`).
+        density: kg/m^3 for the links whose mass comes from their collision hulls; None keeps
+            SAPIEN's 1000.
+        mass_cap: kg: links heavier than this are scaled down to it (mass and inertia); None: no cap.
+        mass_floor: kg: links lighter than this are scaled up to it; None: no floor.
+        passive_damping: damping of every object joint's drive at build time (N m s/rad or
+            N s/m); None keeps the URDF's ``<dynamics damping>``.
+        collision: one of :data:`COLLISION_MODES`.
 
     Raises:
         TaskError: on construction, when a field is inconsistent (unknown joint type, empty range,
             values outside the limits or equal, a pose that is not 7 numbers with a unit
-            quaternion, a non-positive scale).
+            quaternion, a non-positive scale, a malformed hold, non-positive mass bounds or a
+            floor above the cap, negative damping, an unknown collision mode).
     """
 
     name: str
@@ -337,13 +412,23 @@ class ActivationTask:
     robot_pose: tuple[float, ...] = DEFAULT_ROBOT_POSE
     scale: float = 1.0
     description: str = ""
+    object_name: str = ""
+    category: str = ""
+    moving_link_label: str = ""
+    hold: tuple[tuple[str, float], ...] = ()
+    density: float | None = None
+    mass_cap: float | None = None
+    mass_floor: float | None = None
+    passive_damping: float | None = None
+    collision: str = "hull"
 
     def __post_init__(self) -> None:
         # Also runs for from_dict(), so a task received by a worker process is checked too.
         where = _Where(Path(self.source).name if self.source != INLINE_SOURCE else INLINE_SOURCE, self.name)
         for field in ("name", "suite", "source", "urdf_path", "joint", "moving_link", "robot"):
             _parse_string(getattr(self, field), where, field)
-        _parse_string(self.description, where, "description", allow_empty=True)
+        for field in ("description", "object_name", "category", "moving_link_label"):
+            _parse_string(getattr(self, field), where, field, allow_empty=True)
         if self.joint_type not in TASK_JOINT_TYPES:
             raise where.error("joint_type", f"{self.joint_type!r} is not one of {list(TASK_JOINT_TYPES)}")
         limits = self.joint_limits
@@ -366,6 +451,13 @@ class ActivationTask:
         object.__setattr__(self, "object_pose", _parse_pose(self.object_pose, where, "object_pose"))
         object.__setattr__(self, "robot_pose", _parse_pose(self.robot_pose, where, "robot_pose"))
         object.__setattr__(self, "scale", _parse_scale(self.scale, where, "scale"))
+        object.__setattr__(self, "hold", _normalise_hold(self.hold, self.joint, where))
+        for field in ("density", "mass_cap", "mass_floor"):
+            object.__setattr__(self, field, _parse_optional_quantity(getattr(self, field), where, field))
+        _check_mass_bounds(self.mass_floor, self.mass_cap, where, "mass_floor")
+        object.__setattr__(self, "passive_damping", _parse_optional_quantity(self.passive_damping, where, "passive_damping", allow_zero=True))
+        if self.collision not in COLLISION_MODES:
+            raise where.error("collision", f"{self.collision!r} is not one of {list(COLLISION_MODES)}")
 
     @property
     def travel(self) -> float:
@@ -378,8 +470,10 @@ class ActivationTask:
         return f"{self.suite}:{self.name}"
 
     def to_dict(self) -> dict[str, Any]:
-        """The task as a JSON-serialisable dict (tuples become lists); inverse of :meth:`from_dict`."""
-        return {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v for f in fields(self)}
+        """The task as a JSON-serialisable dict (tuples become lists, ``hold`` a dict); inverse of :meth:`from_dict`."""
+        d = {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v for f in fields(self)}
+        d["hold"] = dict(self.hold)
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ActivationTask:
@@ -419,32 +513,176 @@ def _resolve_urdf(raw: Any, base_dir: Path, where: _Where, field: str) -> Path:
     return (path if path.is_absolute() else base_dir / path).resolve()
 
 
-def _read_joints_for(urdf_path: Path, where: _Where, field: str) -> dict[str, URDFJoint]:
+@dataclass(frozen=True)
+class _PartNetDir:
+    """Where a PartNet dataset folder setting came from, to resolve it and to say so in errors."""
+
+    explicit: str | os.PathLike | None = None
+    """The ``partnet_dir`` argument (CLI ``--partnet-dir``): relative to the working directory."""
+    configured: Any = None
+    """The suite's ``defaults.partnet_dir`` or an inline task's ``partnet_dir``, unparsed."""
+    configured_base: Path | None = None
+    """What a relative ``configured`` is relative to (the YAML file's folder, or the working directory)."""
+    configured_field: str = "partnet_dir"
+
+    def resolve(self, where: _Where, field: str) -> Path:
+        if self.explicit is not None:
+            return Path(self.explicit).expanduser().resolve()
+        if self.configured is not None:
+            raw = Path(_parse_string(self.configured, where, self.configured_field)).expanduser()
+            return (raw if raw.is_absolute() else self.configured_base / raw).resolve()
+        if os.environ.get(PARTNET_DIR_ENV):
+            return Path(os.environ[PARTNET_DIR_ENV]).expanduser().resolve()
+        raise where.error(
+            field,
+            f"a PartNet-Mobility object needs the dataset folder: pass partnet_dir (CLI --partnet-dir), "
+            f"set 'partnet_dir:' (a suite's defaults, or the inline task), or set {PARTNET_DIR_ENV}",
+        )
+
+
+@dataclass(frozen=True)
+class _Object:
+    """An object mapping, resolved: everything but the per-task hold values."""
+
+    name: str
+    urdf_path: Path
+    description: ObjectDescription
+    scale: float
+    pose: tuple[float, ...]
+    density: float | None
+    mass_cap: float | None
+    mass_floor: float | None
+    passive_damping: float | None
+    collision: str
+    hold: Mapping[str, Any]
+    hold_field: str
+
+
+def _parse_partnet_id(raw: Any, where: _Where, field: str) -> str:
+    if _is_number(raw) and isinstance(raw, int) and raw >= 0:
+        return str(raw)
+    if isinstance(raw, str) and raw.strip() and raw not in (".", "..") and "/" not in raw and os.sep not in raw:
+        return raw.strip()
+    raise where.error(field, f"must be a PartNet-Mobility id (a folder name such as 45213), got {raw!r}")
+
+
+def _resolve_object(
+    spec: Mapping[str, Any], names: Mapping[str, str], base_dir: Path, partnet_dir: _PartNetDir, where: _Where
+) -> _Object:
+    """Resolves an object mapping (already key-checked).
+
+    Args:
+        spec: the object's keys under their canonical names (``urdf``, ``partnet``, ``pose``...).
+        names: canonical name -> the field name errors show (``object.pose``, ``object_pose``).
+        base_dir: what a relative ``urdf`` is relative to.
+        partnet_dir: the dataset folder settings.
+        where: the file and task, for errors.
+    """
+    if "urdf" in spec and "partnet" in spec:
+        raise where.error(names["partnet"], f"give either '{names['urdf']}' or '{names['partnet']}', not both")
+    if "urdf" not in spec and "partnet" not in spec:
+        raise where.error(names["urdf"], f"is required but missing (or give '{names['partnet']}: <id>' for a PartNet-Mobility object)")
+    is_partnet = "partnet" in spec
+    if is_partnet:
+        object_id = _parse_partnet_id(spec["partnet"], where, names["partnet"])
+        try:
+            urdf_path = partnet_urdf(object_id, partnet_dir.resolve(where, names["partnet"]))
+        except URDFError as e:
+            raise where.urdf_error(names["partnet"], e) from e
+        source_field = names["partnet"]
+    else:
+        urdf_path = _resolve_urdf(spec["urdf"], base_dir, where, names["urdf"])
+        source_field = names["urdf"]
     try:
-        return read_urdf_joints(urdf_path)
+        description = describe_object(urdf_path)
+        if "scale" in spec:
+            scale = _parse_scale(spec["scale"], where, names["scale"])
+        elif is_partnet:
+            default = description.default_scale()
+            if default is None:
+                raise where.error(
+                    names["scale"],
+                    f"PartNet-Mobility category {description.category!r} of object {description.object_id} has no default size "
+                    "(qdtraj_maniskill.partnet.CATEGORY_DEFAULTS): give the scale",
+                )
+            scale = default
+        else:
+            scale = 1.0
+        pedestal = _parse_optional_quantity(spec.get("pedestal_height"), where, names["pedestal_height"], allow_zero=True)
+        if "pose" in spec:
+            if pedestal is not None:
+                raise where.error(names["pedestal_height"], f"give either '{names['pose']}' or '{names['pedestal_height']}', not both")
+            pose = _parse_pose(spec["pose"], where, names["pose"])
+        elif is_partnet or pedestal is not None:
+            pose = description.placement_pose(scale, description.default_pedestal_height() if pedestal is None else pedestal)
+        else:
+            pose = DEFAULT_OBJECT_POSE
     except URDFError as e:
-        raise URDFError(where.prefix(field) + str(e)) from e
+        raise where.urdf_error(source_field, e) from e
+    mass_cap = _parse_optional_quantity(spec.get("mass_cap", PARTNET_MASS_CAP if is_partnet else None), where, names["mass_cap"])
+    mass_floor = _parse_optional_quantity(spec.get("mass_floor", PARTNET_MASS_FLOOR if is_partnet else None), where, names["mass_floor"])
+    _check_mass_bounds(mass_floor, mass_cap, where, names["mass_floor"])
+    collision = spec.get("collision", "hull")
+    if collision not in COLLISION_MODES:
+        raise where.error(names["collision"], f"{collision!r} is not one of {list(COLLISION_MODES)}")
+    hold = spec.get("hold", {})
+    if not isinstance(hold, Mapping):
+        raise where.error(names["hold"], f"must map joint names to values, got {type(hold).__name__}")
+    return _Object(
+        name=_parse_string(spec.get("name", description.object_id), where, names["name"]),
+        urdf_path=urdf_path,
+        description=description,
+        scale=scale,
+        pose=pose,
+        density=_parse_optional_quantity(spec.get("density"), where, names["density"]),
+        mass_cap=mass_cap,
+        mass_floor=mass_floor,
+        passive_damping=_parse_optional_quantity(
+            spec.get("passive_damping", PARTNET_PASSIVE_DAMPING if is_partnet else None), where, names["passive_damping"], allow_zero=True
+        ),
+        collision=collision,
+        hold=hold,
+        hold_field=names["hold"],
+    )
+
+
+def _parse_hold(obj: _Object, task_hold: Mapping[str, Any], task_joint: str, where: _Where) -> tuple[tuple[str, float], ...]:
+    """Every movable joint but the task's, with its hold value: the task's ``hold``, else the
+    object's, else the rest position."""
+    joints = obj.description.joints
+    values = obj.description.rest_qpos(obj.scale)
+    del values[task_joint]
+    movable = _movable_names(joints)
+    given = [(obj.hold_field, name, value) for name, value in obj.hold.items() if name != task_joint]
+    given += [("hold", name, value) for name, value in task_hold.items()]
+    for field, name, value in given:
+        if not isinstance(name, str) or name not in joints or joints[name].type not in MOVABLE_JOINT_TYPES:
+            raise where.error(f"{field}.{name}", f"is not a movable joint of {obj.urdf_path.name}; its movable joints: {movable}")
+        if name == task_joint:
+            raise where.error(f"{field}.{name}", "is the task's own joint, which starts at s_init: it cannot be held")
+        joint = joints[name]
+        if joint.type == "continuous":
+            values[name] = _parse_joint_value(value, "continuous", (-math.inf, math.inf), obj.scale, where, f"{field}.{name}")
+        elif joint.lower is None or joint.upper is None:
+            raise where.error(f"{field}.{name}", f"'{name}' ({joint.type}) has no <limit lower upper> in {obj.urdf_path.name}")
+        else:
+            values[name] = _parse_joint_value(value, joint.type, _scaled_limits(joint, obj.scale), obj.scale, where, f"{field}.{name}")
+    return tuple(values.items())
 
 
 def _build_task(
-    spec: Mapping[str, Any],
-    *,
-    name: str,
-    suite: str,
-    source: str,
-    urdf_path: Path,
-    joints: Mapping[str, URDFJoint],
-    scale: float,
-    object_pose: tuple[float, ...],
-    defaults: Mapping[str, Any],
-    where: _Where,
+    spec: Mapping[str, Any], *, name: str, suite: str, source: str, obj: _Object, defaults: Mapping[str, Any], where: _Where
 ) -> ActivationTask:
-    """Resolves one task's fields (already key-checked) against its URDF joints."""
-    joint, limits = _task_joint(joints, spec["joint"], urdf_path, scale, where)
-    s_init = _parse_joint_value(spec["s_init"], joint.type, limits, scale, where, "s_init")
-    s_target = _parse_joint_value(spec["s_target"], joint.type, limits, scale, where, "s_target")
+    """Resolves one task's fields (already key-checked) against its object."""
+    joints = obj.description.joints
+    joint, limits = _task_joint(joints, spec["joint"], obj.urdf_path, obj.scale, where)
+    s_init = _parse_joint_value(spec["s_init"], joint.type, limits, obj.scale, where, "s_init")
+    s_target = _parse_joint_value(spec["s_target"], joint.type, limits, obj.scale, where, "s_target")
     if abs(s_target - s_init) <= LIMIT_TOLERANCE:
         raise where.error("s_target", f"{spec['s_target']!r} equals s_init {spec['s_init']!r}: the task has no travel")
+    task_hold = spec.get("hold", {})
+    if not isinstance(task_hold, Mapping):
+        raise where.error("hold", f"must map joint names to values, got {type(task_hold).__name__}")
     robot = _parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
     robot_pose = _parse_pose(spec.get("robot_pose", defaults.get("robot_pose", DEFAULT_ROBOT_POSE)), where, "robot_pose")
     description = _parse_string(spec.get("description", ""), where, "description", allow_empty=True)
@@ -452,7 +690,7 @@ def _build_task(
         name=name,
         suite=suite,
         source=source,
-        urdf_path=str(urdf_path),
+        urdf_path=str(obj.urdf_path),
         joint=joint.name,
         joint_type=joint.type,
         joint_limits=limits,
@@ -460,10 +698,19 @@ def _build_task(
         s_init=s_init,
         s_target=s_target,
         robot=robot,
-        object_pose=object_pose,
+        object_pose=obj.pose,
         robot_pose=robot_pose,
-        scale=scale,
+        scale=obj.scale,
         description=description,
+        object_name=obj.name,
+        category=obj.description.category,
+        moving_link_label=obj.description.joint_label(joint.name),
+        hold=_parse_hold(obj, task_hold, joint.name, where),
+        density=obj.density,
+        mass_cap=obj.mass_cap,
+        mass_floor=obj.mass_floor,
+        passive_damping=obj.passive_damping,
+        collision=obj.collision,
     )
 
 
@@ -513,88 +760,104 @@ def _suite_path(path_or_name: str | os.PathLike) -> Path:
     return path
 
 
-def load_suite(path_or_name: str | os.PathLike) -> dict[str, ActivationTask]:
+def _object_names(prefix: str) -> dict[str, str]:
+    return {key: f"{prefix}.{key}" for key in _OBJECT_KEYS}
+
+
+class _Suite:
+    """A suite file, checked at the top level; its tasks are built on demand."""
+
+    def __init__(self, path_or_name: str | os.PathLike, partnet_dir: str | os.PathLike | None):
+        path = _suite_path(path_or_name)
+        self.path = path
+        self.where = _Where(path.name)
+        try:
+            with open(path, encoding="utf-8") as f:
+                document = yaml.load(f, Loader=_UniqueKeyLoader)
+        except yaml.YAMLError as e:
+            raise TaskError(f"{path.name}: invalid YAML: {e}") from e
+        if document is None:
+            raise TaskError(f"{path.name}: the file is empty")
+        _check_keys(document, _SUITE_KEYS, self.where, None)
+        if "suite" in document and document["suite"] != path.stem:
+            raise self.where.error(
+                "suite", f"{document['suite']!r} differs from the file name stem {path.stem!r} (references 'suite:task' name the file)"
+            )
+        self.object_spec = None
+        if "object" in document:
+            self.object_spec = _check_keys(document["object"], _OBJECT_KEYS, self.where, "object")
+        self.defaults = _check_keys(document.get("defaults", {}), _DEFAULTS_KEYS, self.where, "defaults")
+        if "robot" in self.defaults:
+            _parse_string(self.defaults["robot"], self.where, "defaults.robot")
+        if "robot_pose" in self.defaults:
+            _parse_pose(self.defaults["robot_pose"], self.where, "defaults.robot_pose")
+        self.partnet_dir = _PartNetDir(
+            explicit=partnet_dir,
+            configured=self.defaults.get("partnet_dir"),
+            configured_base=path.parent,
+            configured_field="defaults.partnet_dir",
+        )
+        self.task_specs = document["tasks"]
+        if not isinstance(self.task_specs, Mapping) or not self.task_specs:
+            raise self.where.error("tasks", "must be a non-empty mapping of task name to task")
+        self._shared_object: _Object | None = None
+        if self.object_spec is not None:
+            # The suite's object is resolved once, and up front so that its errors name no task.
+            self._shared_object = _resolve_object(self.object_spec, _object_names("object"), path.parent, self.partnet_dir, self.where)
+
+    def names(self) -> list[str]:
+        return [_parse_task_name(name, self.where) for name in self.task_specs]
+
+    def task(self, name: str) -> ActivationTask:
+        where = _Where(self.path.name, name)
+        spec = _check_keys(self.task_specs[name], _TASK_KEYS, where, None)
+        if "object" in spec:
+            obj_spec = _check_keys(spec["object"], _OBJECT_KEYS, where, "object")
+            obj = _resolve_object(obj_spec, _object_names("object"), self.path.parent, self.partnet_dir, where)
+        elif self._shared_object is not None:
+            obj = self._shared_object
+        else:
+            raise where.error("object", "is required: the suite has no top-level 'object:' for its tasks")
+        return _build_task(spec, name=name, suite=self.path.stem, source=str(self.path), obj=obj, defaults=self.defaults, where=where)
+
+
+def load_suite(path_or_name: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None) -> dict[str, ActivationTask]:
     """Loads and validates every task of a YAML suite.
 
     Args:
         path_or_name: a path to a ``.yaml`` file, or the name of a packaged suite
             (``"experimental_box"`` is ``partnet_tasks/experimental_box.yaml``).
+        partnet_dir: the PartNet-Mobility dataset folder for ``partnet:`` objects; overrides the
+            suite's ``defaults.partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
 
     Returns:
         The tasks by name, in file order.
 
     Raises:
         TaskError: the suite is unknown or not valid YAML, or a key is unknown or missing, or a
-            value is invalid (the message names the file, the task and the field).
-        URDFError: the object's URDF is missing or malformed.
+            value is invalid, or a PartNet object has no dataset folder to come from (the message
+            names the file, the task and the field).
+        URDFError: an object's URDF, PartNet folder or mesh is missing or malformed.
     """
-    path = _suite_path(path_or_name)
-    where = _Where(path.name)
-    try:
-        with open(path, encoding="utf-8") as f:
-            document = yaml.load(f, Loader=_UniqueKeyLoader)
-    except yaml.YAMLError as e:
-        raise TaskError(f"{path.name}: invalid YAML: {e}") from e
-    if document is None:
-        raise TaskError(f"{path.name}: the file is empty")
-    _check_keys(document, _SUITE_KEYS, where, None)
-    if "suite" in document and document["suite"] != path.stem:
-        raise where.error(
-            "suite", f"{document['suite']!r} differs from the file name stem {path.stem!r} (references 'suite:task' name the file)"
-        )
-    obj = _check_keys(document["object"], _OBJECT_KEYS, where, "object")
-    defaults = _check_keys(document.get("defaults", {}), _DEFAULTS_KEYS, where, "defaults")
-    if "robot" in defaults:
-        _parse_string(defaults["robot"], where, "defaults.robot")
-    if "robot_pose" in defaults:
-        _parse_pose(defaults["robot_pose"], where, "defaults.robot_pose")
-    urdf_path = _resolve_urdf(obj["urdf"], path.parent, where, "object.urdf")
-    joints = _read_joints_for(urdf_path, where, "object.urdf")
-    scale = _parse_scale(obj.get("scale", 1.0), where, "object.scale")
-    object_pose = _parse_pose(obj.get("pose", DEFAULT_OBJECT_POSE), where, "object.pose")
-    task_specs = document["tasks"]
-    if not isinstance(task_specs, Mapping) or not task_specs:
-        raise where.error("tasks", "must be a non-empty mapping of task name to task")
-    tasks = {}
-    for raw_name, spec in task_specs.items():
-        name = _parse_task_name(raw_name, where)
-        task_where = _Where(path.name, name)
-        tasks[name] = _build_task(
-            _check_keys(spec, _TASK_KEYS, task_where, None),
-            name=name,
-            suite=path.stem,
-            source=str(path),
-            urdf_path=urdf_path,
-            joints=joints,
-            scale=scale,
-            object_pose=object_pose,
-            defaults=defaults,
-            where=task_where,
-        )
-    return tasks
+    suite = _Suite(path_or_name, partnet_dir)
+    return {name: suite.task(name) for name in suite.names()}
 
 
-def _inline_task(spec: Mapping[str, Any]) -> ActivationTask:
+def _inline_task(spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None) -> ActivationTask:
     name = spec.get("name", "inline")
     where = _Where(INLINE_SOURCE, name if isinstance(name, str) else None)
     _check_keys(spec, _INLINE_KEYS, where, None)
     name = _parse_task_name(name, where)
-    urdf_path = _resolve_urdf(spec["urdf"], Path.cwd(), where, "urdf")
-    return _build_task(
-        spec,
-        name=name,
-        suite="inline",
-        source=INLINE_SOURCE,
-        urdf_path=urdf_path,
-        joints=_read_joints_for(urdf_path, where, "urdf"),
-        scale=_parse_scale(spec.get("scale", 1.0), where, "scale"),
-        object_pose=_parse_pose(spec.get("object_pose", DEFAULT_OBJECT_POSE), where, "object_pose"),
-        defaults={},
-        where=where,
-    )
+    canonical = {"pose" if key == "object_pose" else key: key for key in _INLINE_OBJECT_KEYS}
+    obj_spec = {canon: spec[key] for canon, key in canonical.items() if key in spec}
+    names = {**canonical, "name": "name", "hold": "hold"}
+    settings = _PartNetDir(explicit=partnet_dir, configured=spec.get("partnet_dir"), configured_base=Path.cwd())
+    obj = _resolve_object(obj_spec, names, Path.cwd(), settings, where)
+    task_spec = {key: spec[key] for key in _TASK_KEYS if key in spec}
+    return _build_task(task_spec, name=name, suite="inline", source=INLINE_SOURCE, obj=obj, defaults={}, where=where)
 
 
-def load_task(ref: ActivationTask | Mapping[str, Any] | str) -> ActivationTask:
+def load_task(ref: ActivationTask | Mapping[str, Any] | str, *, partnet_dir: str | os.PathLike | None = None) -> ActivationTask:
     """Resolves a task reference.
 
     Args:
@@ -604,10 +867,15 @@ def load_task(ref: ActivationTask | Mapping[str, Any] | str) -> ActivationTask:
             * a dict from :meth:`ActivationTask.to_dict` (recognised by its ``urdf_path`` key),
               rebuilt without reading the URDF again;
             * an inline task dict: the keys of one YAML task (``joint``, ``s_init``, ``s_target``,
-              optional ``description``, ``robot``, ``robot_pose``) plus ``urdf`` (a path, relative
-              to the working directory, or ``builtin:<name>``) and optional ``name``, ``scale``,
-              ``object_pose``, validated like a YAML task;
-            * a string ``"suite:task"`` (packaged suite) or ``"path/to/file.yaml:task"``.
+              optional ``description``, ``robot``, ``robot_pose``, ``hold``) plus the object's:
+              ``urdf`` (a path, relative to the working directory, or ``builtin:<name>``) or
+              ``partnet`` (an id, with optional ``partnet_dir``), and optional ``name`` (the
+              task's), ``scale``, ``object_pose``, ``pedestal_height``, ``density``, ``mass_cap``,
+              ``mass_floor``, ``passive_damping``, ``collision``; validated like a YAML task;
+            * a string ``"suite:task"`` (packaged suite) or ``"path/to/file.yaml:task"``: only
+              that task of the suite is built.
+        partnet_dir: the PartNet-Mobility dataset folder for a ``partnet`` object; overrides
+            the suite's or the inline dict's ``partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
 
     Returns:
         The task.
@@ -615,18 +883,19 @@ def load_task(ref: ActivationTask | Mapping[str, Any] | str) -> ActivationTask:
     Raises:
         TaskError: the reference is malformed, the suite or task is unknown (the message lists
             those that exist), or the task is invalid.
-        URDFError: the object's URDF is missing or malformed.
+        URDFError: the object's URDF, PartNet folder or mesh is missing or malformed.
     """
     if isinstance(ref, ActivationTask):
         return ref
     if isinstance(ref, Mapping):
-        return ActivationTask.from_dict(ref) if "urdf_path" in ref else _inline_task(ref)
+        return ActivationTask.from_dict(ref) if "urdf_path" in ref else _inline_task(ref, partnet_dir)
     if not isinstance(ref, str):
         raise TaskError(f"a task reference must be an ActivationTask, a dict or a 'suite:task' string, got {type(ref).__name__}")
-    suite, sep, name = ref.rpartition(":")
-    if not sep or not suite or not name:
+    suite_ref, sep, name = ref.rpartition(":")
+    if not sep or not suite_ref or not name:
         raise TaskError(f"task reference {ref!r} must be 'suite:task' or 'path/to/file.yaml:task' (default {DEFAULT_TASK!r})")
-    tasks = load_suite(suite)
-    if name not in tasks:
-        raise TaskError(f"{_suite_path(suite).name}: unknown task '{name}'; tasks in this suite: {list(tasks)}")
-    return tasks[name]
+    suite = _Suite(suite_ref, partnet_dir)
+    names = suite.names()
+    if name not in names:
+        raise TaskError(f"{suite.path.name}: unknown task '{name}'; tasks in this suite: {names}")
+    return suite.task(name)

@@ -36,11 +36,11 @@ from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, m
 from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number
 
 DEFAULT_TASK = "experimental_box:hinge_close"
-DEFAULT_GENERATIONS = 60
+DEFAULT_GENERATIONS = 100
 DEFAULT_BATCH_SIZE = 64
-"""60 x 64 = 3,840 evaluations: about 5 minutes with 2 CPU workers. Measured on the 2-core dev
-machine (hinge_close, panda, explore): 12 generations took 40 s, 2 s for the all-random first
-one and 3.5-4.5 s for later ones as the grasp rate (full-length evaluations) rises to ~40 %."""
+"""100 x 64 = 6,400 evaluations: about 5 minutes with 2 CPU workers. Measured on the 2-core dev
+machine (hinge_close, panda, explore): 60 generations took 2 min 27 s, 2.5-3.2 s a generation
+as the grasp rate (full-length evaluations) rises."""
 DEFAULT_CHECKPOINT_EVERY = 5
 DEFAULT_OUT = "runs/qdtraj"
 

@@ -2,7 +2,7 @@
 
 Subcommands live in :data:`SUBCOMMANDS`: each entry is a function that adds one subparser and
 sets its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a
-command (``bench``, ``replay``, ``export``, ``study``), write ``_add_<name>_command`` and list it
+command (``bench``, ``replay``, ``export``, ``study``, ``suite``), write ``_add_<name>_command`` and list it
 there. Heavy modules (torch, ManiSkill) are imported inside handlers or, for defaults shown in
 ``--help``, inside the registration of the command that needs them.
 """
@@ -59,6 +59,7 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--num-workers", type=int, **option, help="evaluator worker processes, 0: in this process (default: one per core)")
     parser.add_argument("--sim-backend", **option, help=f"simulation backend (default: {defaults.sim_backend})")
     parser.add_argument("--interaction", **option, help=f"interaction policy (default: {defaults.interaction})")
+    parser.add_argument("--partnet-dir", **option, help="PartNet-Mobility dataset folder for a task on a PartNet object (default: the suite's, else $QDTRAJ_PARTNET_DIR)")
     parser.add_argument("--orientation", choices=ORIENTATIONS, **option, help=f"fresh orientation sampling (default: {defaults.orientation})")
     parser.add_argument("--position-step", type=float, **option, help=f"position mutation half-width, metres (default: {defaults.position_step})")
     parser.add_argument("--max-rotation-deg", type=float, **option, help=f"largest orientation mutation, degrees (default: {defaults.max_rotation_deg})")
@@ -121,7 +122,7 @@ def _bench_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.qd import study
+    from qdtraj_maniskill.qd import batch, study
 
     parser = subparsers.add_parser(
         "study",
@@ -138,15 +139,16 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--robot", default="panda", help="robot of every run (default: %(default)s)")
     parser.add_argument("--jobs", type=int, default=None, help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)")
     parser.add_argument("--checkpoint-every", type=int, default=study.DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
-    parser.add_argument("--sim-backend", choices=study.SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
+    parser.add_argument("--sim-backend", choices=batch.SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
     parser.add_argument("--out", default=study.DEFAULT_STUDY_OUT, help="study folder (default: %(default)s)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
     parser.set_defaults(handler=_study_command)
 
 
 def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.qd.batch import parse_names
     from qdtraj_maniskill.qd.run import ConfigError
-    from qdtraj_maniskill.qd.study import TABLE_MD_FILE, StudyConfig, StudyError, StudyRunError, parse_names, parse_seeds, run_study
+    from qdtraj_maniskill.qd.study import TABLE_MD_FILE, StudyConfig, StudyError, StudyRunError, parse_seeds, run_study
 
     try:
         config = StudyConfig(
@@ -175,7 +177,63 @@ def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
-SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_run_command, _add_bench_command, _add_study_command)
+def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.qd import batch, suite
+
+    parser = subparsers.add_parser(
+        "suite",
+        help="QDTraj on every task of a task suite (e.g. the PartNet-Mobility sample), then a per-task table and bar chart",
+        description=suite.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("suite", metavar="SUITE", help="task suite: a .yaml file or the name of a packaged suite")
+    parser.add_argument("--partnet-dir", default=None, help="PartNet-Mobility dataset folder (default: the suite's defaults.partnet_dir, else $QDTRAJ_PARTNET_DIR)")
+    parser.add_argument("--tasks", default=None, help="comma list of the suite's tasks to run (default: all)")
+    parser.add_argument("--generations", type=int, default=suite.DEFAULT_SUITE_GENERATIONS, help="generations per task (default: %(default)s)")
+    parser.add_argument("--batch-size", type=int, default=suite.DEFAULT_SUITE_BATCH_SIZE, help="genotypes per generation (default: %(default)s)")
+    parser.add_argument("--robot", default=None, help="robot of every run (default: each task's own)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every run (default: %(default)s)")
+    parser.add_argument("--jobs", type=int, default=None, help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)")
+    parser.add_argument("--checkpoint-every", type=int, default=suite.DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
+    parser.add_argument("--sim-backend", choices=batch.SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
+    parser.add_argument("--out", default=None, help="output folder (default: runs/suite_<suite file stem>)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
+    parser.set_defaults(handler=_suite_command)
+
+
+def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.qd.batch import parse_names
+    from qdtraj_maniskill.qd.run import ConfigError
+    from qdtraj_maniskill.qd.suite import SUITE_TABLE_FILE, SuiteConfig, SuiteError, run_suite
+
+    try:
+        config = SuiteConfig(
+            suite=args.suite,
+            partnet_dir=args.partnet_dir,
+            tasks=parse_names(args.tasks) if args.tasks is not None else None,
+            generations=args.generations,
+            batch_size=args.batch_size,
+            robot=args.robot,
+            seed=args.seed,
+            out=args.out,
+            jobs=args.jobs,
+            checkpoint_every=args.checkpoint_every,
+            sim_backend=args.sim_backend,
+        )
+        result = run_suite(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress)
+    except (SuiteError, ConfigError) as error:
+        print(f"qdtraj suite: error: {error}", file=sys.stderr)
+        return 2
+    print((result.out_dir / SUITE_TABLE_FILE).read_text(encoding="utf-8"))
+    print(f"{len(result.entries)} tasks ({len(result.executed)} run now) -> {result.out_dir}")
+    errors = result.errors
+    if not errors.empty:
+        print(f"qdtraj suite: {len(errors)} task(s) with errors (see the table); run the suite again to retry them", file=sys.stderr)
+        return 1
+    return 0
+
+
+SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_run_command, _add_bench_command, _add_study_command, _add_suite_command)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -195,8 +253,8 @@ def main(argv: Sequence[str] | None = None, *, evaluator_factory: Callable[[Any]
         evaluator_factory: see :class:`CommandContext`.
 
     Returns:
-        The exit status: 0 on success, 1 when runs of a study failed, 2 on a usage or
-        configuration error.
+        The exit status: 0 on success, 1 when runs of a study failed or tasks of a suite failed
+        to build or run (its table is written all the same), 2 on a usage or configuration error.
     """
     parser = build_parser()
     args = parser.parse_args(argv)

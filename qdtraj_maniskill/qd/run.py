@@ -82,6 +82,11 @@ class RunConfig:
             to evaluate in this process.
         sim_backend: evaluator simulation backend (``physx_cpu`` or ``physx_cuda``).
         interaction: evaluator interaction policy (``adaptive`` is QDTraj's).
+        partnet_dir: the PartNet-Mobility dataset folder for a task whose object is
+            ``partnet: <id>`` (``tasks.load_task``'s ``partnet_dir``); ``None``: the suite's
+            ``defaults.partnet_dir``, else the ``QDTRAJ_PARTNET_DIR`` environment variable. A
+            field rather than that variable, so the run records it and a run in a spawned
+            process gets it with its config.
 
     Raises:
         ConfigError: a field has the wrong type or value.
@@ -103,6 +108,7 @@ class RunConfig:
     num_workers: int | None = None
     sim_backend: str = "physx_cpu"
     interaction: str = "adaptive"
+    partnet_dir: str | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -114,6 +120,8 @@ class RunConfig:
                 check_int(getattr(self, name), name=name, minimum=minimum)
             if self.num_workers is not None:
                 check_int(self.num_workers, name="num_workers", minimum=0)
+            if self.partnet_dir is not None and (not isinstance(self.partnet_dir, str) or not self.partnet_dir):
+                raise QDInputError(f"partnet_dir must be a non-empty string or None, got {self.partnet_dir!r}")
             if self.selection not in SELECTIONS:
                 raise QDInputError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
             check_orientation(self.orientation)
@@ -173,11 +181,17 @@ EvaluatorFactory = Callable[[RunConfig], EvaluatorLike]
 
 
 def make_evaluator(config: RunConfig) -> EvaluatorLike:
-    """The simulation evaluator for ``config`` (imported here: loading ManiSkill is slow)."""
+    """The simulation evaluator for ``config`` (imported here: loading ManiSkill is slow).
+
+    Raises:
+        TaskError, URDFError: the task (with ``config.partnet_dir``) does not resolve
+            (``tasks.load_task``).
+    """
     from qdtraj_maniskill.evaluation.evaluator import Evaluator
+    from qdtraj_maniskill.tasks import load_task
 
     return Evaluator(
-        config.task,
+        load_task(config.task, partnet_dir=config.partnet_dir),
         robot=config.robot,
         num_workers=config.num_workers,
         sim_backend=config.sim_backend,

@@ -18,13 +18,14 @@ env of each run holds one batch, so runs go one after the other)::
     qdtraj study --generations 175 --seeds 0,1,2,3,4,5,6,7,8,9 --batch-size 10000 \\
         --sim-backend physx_cuda --jobs 1 --out runs/study_paper
 
-Execution: runs are started in the order task, selection, interaction, seed. On ``physx_cpu``,
-up to ``jobs`` runs go at once, each in its own (spawned) process that evaluates in-process
-(``num_workers=0``), so ``jobs`` processes keep ``jobs`` cores busy; ``jobs=1``, or an injected
-``evaluator_factory`` (a factory cannot reliably cross a process boundary), runs them one after
-the other in this process. ``physx_cuda`` always uses one process: several runs' PhysX GPU
-scenes on one device would compete for its memory and would not run faster. Each run is
-resumable, so an interrupted study is continued by running the same command again:
+Execution (:mod:`.batch`): runs are started in the order task, selection, interaction, seed.
+On ``physx_cpu``, up to ``jobs`` runs go at once, each in its own (spawned) process that
+evaluates in-process (``num_workers=0``), so ``jobs`` processes keep ``jobs`` cores busy;
+``jobs=1``, or an injected ``evaluator_factory`` (a factory cannot reliably cross a process
+boundary), runs them one after the other in this process. ``physx_cuda`` always uses one
+process: several runs' PhysX GPU scenes on one device would compete for its memory and would
+not run faster. Each run is resumable, so an interrupted study is continued by running the same
+command again:
 
 * a run whose ``summary.json`` reports the requested generations is finished and skipped;
 * a run with a ``checkpoint.pt`` (killed mid-way, or finished with fewer generations than now
@@ -73,13 +74,9 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
-import multiprocessing
 import os
 import re
-import sys
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,23 +85,20 @@ import pandas as pd
 import yaml
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from tqdm import tqdm
 
 from qdtraj_maniskill.envs.articulation_activation import SUPPORTED_INTERACTIONS
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
-from qdtraj_maniskill.qd.checkpoint import load_checkpoint
-from qdtraj_maniskill.qd.run import (
-    CHECKPOINT_FILE,
-    DEFAULT_CHECKPOINT_EVERY,
-    HISTORY_FILE,
-    RESUME_MUTABLE_FIELDS,
-    SUMMARY_FILE,
-    EvaluatorFactory,
-    RunConfig,
-    make_evaluator,
-    run_qd,
+from qdtraj_maniskill.qd.batch import (
+    PlannedRun,
+    RunPlanError,
+    check_jobs,
+    execute_runs,
+    plan_action,
+    read_summary,
+    resolve_jobs,
 )
+from qdtraj_maniskill.qd.run import DEFAULT_CHECKPOINT_EVERY, HISTORY_FILE, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.selection import SELECTIONS
 from qdtraj_maniskill.qd.validation import QDInputError, check_int
 
@@ -117,7 +111,6 @@ evaluations each, to finish in about 60 minutes with 2 jobs on the 2-core dev ma
 cost grows with its grasp rate (grasping evaluations run the whole interaction), so explore runs
 cost the most and random ones the least; ``results.csv``'s ``wall_time_s`` says what each took."""
 DEFAULT_STUDY_OUT = "runs/study"
-SIM_BACKENDS = ("physx_cpu", "physx_cuda")
 
 STUDY_FILE = "study.yaml"
 RESULTS_FILE = "results.csv"
@@ -150,8 +143,6 @@ INTERACTION_LABELS = {"adaptive": "Adaptive-AS (ours)", "where2act": "Where2Act-
 PAPER_TASK_LABELS = {"experimental_box:hinge_close": r"Hinge ($\Gamma_1$)", "experimental_box:slider_open": r"Slider ($\Gamma_2$)"}
 """LaTeX block titles of the paper's two tasks (other tasks are titled by their reference)."""
 
-RUN_ACTIONS = ("skip", "resume", "start")
-
 
 class StudyError(ValueError):
     """A study configuration is invalid, or does not match the runs already in its folder."""
@@ -164,7 +155,7 @@ class StudyRunError(RuntimeError):
         failures: ``(run, error message)`` of each failed run.
     """
 
-    def __init__(self, failures: Sequence[tuple[StudyRun, str]]) -> None:
+    def __init__(self, failures: Sequence[tuple[PlannedRun, str]]) -> None:
         self.failures = tuple(failures)
         lines = [f"  {run.label}: {message}" for run, message in self.failures]
         super().__init__(f"{len(self.failures)} run(s) failed; run the study again to retry them:\n" + "\n".join(lines))
@@ -226,8 +217,7 @@ class StudyConfig:
                 check_int(seed, name="a seed", minimum=0)
             for name in ("generations", "batch_size", "checkpoint_every"):
                 check_int(getattr(self, name), name=name, minimum=1)
-            if self.jobs is not None:
-                check_int(self.jobs, name="jobs", minimum=1)
+            check_jobs(self.jobs, self.sim_backend)
         except QDInputError as error:
             raise StudyError(str(error)) from None
         folders = [task_folder_name(task) for task in self.tasks]
@@ -236,17 +226,11 @@ class StudyConfig:
         for name in ("robot", "out"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 raise StudyError(f"{name} must be a non-empty string, got {getattr(self, name)!r}")
-        if self.sim_backend not in SIM_BACKENDS:
-            raise StudyError(f"sim_backend must be one of {SIM_BACKENDS}, got {self.sim_backend!r}")
-        if self.sim_backend == "physx_cuda" and self.jobs not in (None, 1):
-            raise StudyError(f"physx_cuda runs share one GPU and go one at a time: jobs must be 1, got {self.jobs}")
 
     @property
     def resolved_jobs(self) -> int:
         """``jobs``, with ``None`` resolved (see the attribute)."""
-        if self.jobs is not None:
-            return self.jobs
-        return 1 if self.sim_backend == "physx_cuda" else os.cpu_count() or 1
+        return resolve_jobs(self.jobs, self.sim_backend)
 
     def run_config(self, task: str, selection: str, interaction: str, seed: int) -> RunConfig:
         """The :class:`RunConfig` of one run of the study, in its folder under ``out``."""
@@ -273,28 +257,6 @@ class StudyConfig:
 
 
 @dataclass(frozen=True)
-class StudyRun:
-    """One run of a study and what the study does with it.
-
-    Attributes:
-        config: the run's settings; ``config.out`` is its folder.
-        action: ``skip`` (finished), ``resume`` (from its checkpoint) or ``start``.
-    """
-
-    config: RunConfig
-    action: str
-
-    @property
-    def run_dir(self) -> Path:
-        return Path(self.config.out)
-
-    @property
-    def label(self) -> str:
-        c = self.config
-        return f"{c.task} {c.selection}-{c.interaction} seed{c.seed}"
-
-
-@dataclass(frozen=True)
 class StudyResult:
     """What :func:`run_study` produced.
 
@@ -307,12 +269,12 @@ class StudyResult:
     """
 
     out_dir: Path
-    runs: tuple[StudyRun, ...]
+    runs: tuple[PlannedRun, ...]
     results: pd.DataFrame
     cells: pd.DataFrame
 
     @property
-    def executed(self) -> tuple[StudyRun, ...]:
+    def executed(self) -> tuple[PlannedRun, ...]:
         """The runs this call resumed or started."""
         return tuple(run for run in self.runs if run.action != "skip")
 
@@ -322,7 +284,7 @@ def task_folder_name(task: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]", "_", task)
 
 
-def plan_study(config: StudyConfig) -> tuple[StudyRun, ...]:
+def plan_study(config: StudyConfig) -> tuple[PlannedRun, ...]:
     """Every run of ``config`` and whether it is skipped, resumed or started (module docstring).
 
     Raises:
@@ -335,7 +297,11 @@ def plan_study(config: StudyConfig) -> tuple[StudyRun, ...]:
             for interaction in config.interactions:
                 for seed in config.seeds:
                     run = config.run_config(task, selection, interaction, seed)
-                    runs.append(StudyRun(config=run, action=_action(run)))
+                    try:
+                        action = plan_action(run, owner="study")
+                    except RunPlanError as error:
+                        raise StudyError(str(error)) from None
+                    runs.append(PlannedRun(config=run, action=action, label=f"{task} {selection}-{interaction} seed{seed}"))
     return tuple(runs)
 
 
@@ -361,15 +327,7 @@ def run_study(config: StudyConfig, *, evaluator_factory: EvaluatorFactory | None
     runs = plan_study(config)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / STUDY_FILE, config.to_yaml())
-    todo = [run for run in runs if run.action != "skip"]
-    jobs = 1 if evaluator_factory is not None else min(config.resolved_jobs, max(len(todo), 1))
-    if progress:
-        counts = ", ".join(f"{sum(r.action == action for r in runs)} to {action}" for action in RUN_ACTIONS)
-        print(f"study {out}: {len(runs)} runs ({counts}), {jobs} at a time", file=sys.stderr)
-    if jobs == 1:
-        failures = _run_in_process(todo, evaluator_factory or make_evaluator, progress)
-    else:
-        failures = _run_in_processes(todo, jobs, progress)
+    failures = execute_runs(runs, jobs=config.resolved_jobs, evaluator_factory=evaluator_factory, progress=progress, name=f"study {out}")
     if failures:
         raise StudyRunError(failures)
 
@@ -382,98 +340,10 @@ def run_study(config: StudyConfig, *, evaluator_factory: EvaluatorFactory | None
     return StudyResult(out_dir=out, runs=runs, results=results, cells=cells)
 
 
-def _action(run: RunConfig) -> str:
-    out = Path(run.out)
-    summary_path, checkpoint_path = out / SUMMARY_FILE, out / CHECKPOINT_FILE
-    if summary_path.exists():
-        summary = json.loads(summary_path.read_text(encoding="utf-8"))
-        _check_same_settings(RunConfig.from_dict(summary["config"]), run)
-        done = summary["generations"]
-        if done == run.generations:
-            return "skip"
-        if done > run.generations:
-            raise StudyError(f"{out} holds {done} generations, more than the requested {run.generations}: ask for {done} or use another study folder")
-        if not checkpoint_path.exists():
-            raise StudyError(f"{out} holds a finished run of {done} generations but no {CHECKPOINT_FILE} to extend it")
-    if checkpoint_path.exists():
-        checkpoint = load_checkpoint(checkpoint_path)
-        _check_same_settings(RunConfig.from_dict(checkpoint.config), run)
-        if checkpoint.generation > run.generations:
-            raise StudyError(
-                f"{out} holds {checkpoint.generation} generations, more than the requested {run.generations}: "
-                "ask for more or use another study folder"
-            )
-        return "resume"
-    return "start"
-
-
-def _check_same_settings(saved: RunConfig, wanted: RunConfig) -> None:
-    differ = [
-        f"{f.name} {getattr(saved, f.name)!r} (study: {getattr(wanted, f.name)!r})"
-        for f in dataclasses.fields(RunConfig)
-        if f.name not in RESUME_MUTABLE_FIELDS and getattr(saved, f.name) != getattr(wanted, f.name)
-    ]
-    if differ:
-        raise StudyError(f"{wanted.out} holds a run with other settings: {', '.join(differ)}; use another study folder")
-
-
-def _run_in_process(todo: Sequence[StudyRun], factory: EvaluatorFactory, progress: bool) -> list[tuple[StudyRun, str]]:
-    failures = []
-    with tqdm(total=len(todo), disable=not progress, desc="study", unit="run") as bar:
-        for run in todo:
-            try:
-                run_qd(run.config, evaluator_factory=factory, resume_run=run.action == "resume", progress=progress)
-            except Exception as error:  # noqa: BLE001  (reported with the other failures at the end)
-                failures.append((run, f"{type(error).__name__}: {error}"))
-            _report(bar, run, failures)
-    return failures
-
-
-def _run_in_processes(todo: Sequence[StudyRun], jobs: int, progress: bool) -> list[tuple[StudyRun, str]]:
-    # spawn: forking a process that has loaded torch/PhysX is unsafe (the evaluator does the same).
-    context = multiprocessing.get_context("spawn")
-    failures = []
-    with (
-        ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker) as pool,
-        tqdm(total=len(todo), disable=not progress, desc="study", unit="run") as bar,
-    ):
-        futures = {pool.submit(_run_worker, run.config.to_dict(), run.action == "resume"): run for run in todo}
-        for future in as_completed(futures):
-            run = futures[future]
-            try:
-                future.result()
-            except Exception as error:  # noqa: BLE001  (a crashed worker breaks the pool: every pending run lands here)
-                failures.append((run, f"{type(error).__name__}: {error}"))
-            _report(bar, run, failures)
-    return failures
-
-
-def _init_worker() -> None:
-    import torch
-
-    # One run per core: torch's intra-op threads would otherwise compete with the other jobs.
-    torch.set_num_threads(1)
-
-
-def _run_worker(config: dict, resume_run: bool) -> None:
-    run_qd(RunConfig.from_dict(config), resume_run=resume_run, progress=False)
-
-
-def _report(bar: tqdm, run: StudyRun, failures: Sequence[tuple[StudyRun, str]]) -> None:
-    bar.update(1)
-    if bar.disable:
-        return
-    if failures and failures[-1][0] is run:
-        bar.write(f"{run.label}: FAILED ({failures[-1][1]})", file=sys.stderr)
-        return
-    final = json.loads((run.run_dir / SUMMARY_FILE).read_text(encoding="utf-8"))["final"]
-    bar.write(f"{run.label}: {final['num_grasps']} grasps, {final['num_successes']} successes", file=sys.stderr)
-
-
-def _collect_results(runs: Sequence[StudyRun], out: Path) -> pd.DataFrame:
+def _collect_results(runs: Sequence[PlannedRun], out: Path) -> pd.DataFrame:
     rows = []
     for run in runs:
-        summary = json.loads((run.run_dir / SUMMARY_FILE).read_text(encoding="utf-8"))
+        summary = read_summary(run.run_dir)
         final, c = summary["final"], run.config
         rows.append(
             {
@@ -626,7 +496,7 @@ def latex_table(cells: pd.DataFrame, config: StudyConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_filling_curves(runs: Sequence[StudyRun], config: StudyConfig, path: str | os.PathLike) -> Path:
+def plot_filling_curves(runs: Sequence[PlannedRun], config: StudyConfig, path: str | os.PathLike) -> Path:
     """The filling-curve figure (module docstring) from the runs' ``history.csv``; written atomically.
 
     Returns:
@@ -676,9 +546,3 @@ def parse_seeds(text: str) -> tuple[int, ...]:
         first = int(match[1])
         seeds.extend(range(first, int(match[2] or first) + 1))
     return tuple(seeds)
-
-
-def parse_names(text: str) -> tuple[str, ...]:
-    """A comma list, surrounding spaces and empty items dropped: ``"a, b,"`` -> ``("a", "b")``."""
-    return tuple(item.strip() for item in text.split(",") if item.strip())
-

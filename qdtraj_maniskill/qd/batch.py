@@ -1,0 +1,229 @@
+"""Many resumable :func:`~qdtraj_maniskill.qd.run.run_qd` runs in one call: what ``qdtraj
+study`` (:mod:`.study`) and ``qdtraj suite`` (:mod:`.suite`) share.
+
+Planning (:func:`plan_action`): a run whose ``summary.json`` reports the requested generations is
+finished and skipped; a run with a ``checkpoint.pt`` (killed mid-way, or finished with fewer
+generations than now requested) is resumed from it; any other run is started. An existing run
+must have been made with the requested settings (all of
+:class:`~qdtraj_maniskill.qd.run.RunConfig` but :data:`~qdtraj_maniskill.qd.run.RESUME_MUTABLE_FIELDS`),
+so one table never mixes runs made with different settings.
+
+Execution (:func:`execute_runs`): on ``physx_cpu``, up to ``jobs`` runs go at once, each in its
+own (spawned) process that evaluates in-process (``num_workers=0``), so ``jobs`` processes keep
+``jobs`` cores busy; ``jobs=1``, or an injected ``evaluator_factory`` (a factory cannot reliably
+cross a process boundary), runs them one after the other in this process. ``physx_cuda`` allows
+one job only (:func:`check_jobs`): several runs' PhysX GPU scenes on one device would compete
+for its memory and would not run faster. A run that fails does not stop the others.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing
+import os
+import sys
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from qdtraj_maniskill.qd.checkpoint import load_checkpoint
+from qdtraj_maniskill.qd.run import (
+    CHECKPOINT_FILE,
+    RESUME_MUTABLE_FIELDS,
+    SUMMARY_FILE,
+    EvaluatorFactory,
+    RunConfig,
+    make_evaluator,
+    run_qd,
+)
+from qdtraj_maniskill.qd.validation import QDInputError, check_int
+
+SIM_BACKENDS = ("physx_cpu", "physx_cuda")
+RUN_ACTIONS = ("skip", "resume", "start")
+
+
+class RunPlanError(ValueError):
+    """An existing run cannot be continued with the requested settings."""
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """One run of a batch and what the batch does with it.
+
+    Attributes:
+        config: the run's settings; ``config.out`` is its folder.
+        action: ``skip`` (finished), ``resume`` (from its checkpoint) or ``start``.
+        label: how progress lines and failure messages name the run.
+    """
+
+    config: RunConfig
+    action: str
+    label: str
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.config.out)
+
+
+def check_jobs(jobs: int | None, sim_backend: str) -> None:
+    """Checks a batch's ``jobs`` (``None`` or ``>= 1``) against its ``sim_backend``.
+
+    Raises:
+        QDInputError: an unknown backend, ``jobs < 1``, or ``jobs > 1`` on ``physx_cuda``.
+    """
+    if jobs is not None:
+        check_int(jobs, name="jobs", minimum=1)
+    if sim_backend not in SIM_BACKENDS:
+        raise QDInputError(f"sim_backend must be one of {SIM_BACKENDS}, got {sim_backend!r}")
+    if sim_backend == "physx_cuda" and jobs not in (None, 1):
+        raise QDInputError(f"physx_cuda runs share one GPU and go one at a time: jobs must be 1, got {jobs}")
+
+
+def resolve_jobs(jobs: int | None, sim_backend: str) -> int:
+    """``jobs``, or for ``None``: one per core on ``physx_cpu``, 1 on ``physx_cuda``."""
+    if jobs is not None:
+        return jobs
+    return 1 if sim_backend == "physx_cuda" else os.cpu_count() or 1
+
+
+def plan_action(run: RunConfig, *, owner: str) -> str:
+    """What to do with the run in ``run.out`` (module docstring): ``skip``, ``resume`` or ``start``.
+
+    Args:
+        run: the requested settings of the run.
+        owner: the batch's kind (``"study"``, ``"suite"``), for error messages.
+
+    Raises:
+        RunPlanError: the existing run was made with other settings, holds more generations than
+            requested, or holds a result without a checkpoint to extend.
+    """
+    out = Path(run.out)
+    summary_path, checkpoint_path = out / SUMMARY_FILE, out / CHECKPOINT_FILE
+    if summary_path.exists():
+        summary = read_summary(out)
+        _check_same_settings(RunConfig.from_dict(summary["config"]), run, owner)
+        done = summary["generations"]
+        if done == run.generations:
+            return "skip"
+        if done > run.generations:
+            raise RunPlanError(f"{out} holds {done} generations, more than the requested {run.generations}: ask for {done} or use another {owner} folder")
+        if not checkpoint_path.exists():
+            raise RunPlanError(f"{out} holds a finished run of {done} generations but no {CHECKPOINT_FILE} to extend it")
+    if checkpoint_path.exists():
+        checkpoint = load_checkpoint(checkpoint_path)
+        _check_same_settings(RunConfig.from_dict(checkpoint.config), run, owner)
+        if checkpoint.generation > run.generations:
+            raise RunPlanError(
+                f"{out} holds {checkpoint.generation} generations, more than the requested {run.generations}: "
+                f"ask for more or use another {owner} folder"
+            )
+        return "resume"
+    return "start"
+
+
+def _check_same_settings(saved: RunConfig, wanted: RunConfig, owner: str) -> None:
+    differ = [
+        f"{f.name} {getattr(saved, f.name)!r} ({owner}: {getattr(wanted, f.name)!r})"
+        for f in dataclasses.fields(RunConfig)
+        if f.name not in RESUME_MUTABLE_FIELDS and getattr(saved, f.name) != getattr(wanted, f.name)
+    ]
+    if differ:
+        raise RunPlanError(f"{wanted.out} holds a run with other settings: {', '.join(differ)}; use another {owner} folder")
+
+
+def read_summary(run_dir: str | os.PathLike) -> dict:
+    """The ``summary.json`` of the finished run in ``run_dir``."""
+    return json.loads((Path(run_dir) / SUMMARY_FILE).read_text(encoding="utf-8"))
+
+
+def execute_runs(
+    runs: Sequence[PlannedRun],
+    *,
+    jobs: int,
+    evaluator_factory: EvaluatorFactory | None,
+    progress: bool,
+    name: str,
+) -> list[tuple[PlannedRun, str]]:
+    """Resumes or starts every run of ``runs`` that is not skipped (module docstring).
+
+    Args:
+        runs: the planned runs, in the order they are started; ``skip`` ones are left alone.
+        jobs: runs at once, at most; one when ``evaluator_factory`` is given.
+        evaluator_factory: builds each run's evaluator in this process; ``None``: the simulation
+            evaluator (``run.make_evaluator``), in up to ``jobs`` spawned processes.
+        progress: a header line, a tqdm bar over the runs (and, when runs go one at a time, each
+            run's own) and one line per finished run, on stderr.
+        name: what the header and the bar call the batch (``"study runs/study"``).
+
+    Returns:
+        ``(run, "ErrorType: message")`` of every run that failed.
+    """
+    todo = [run for run in runs if run.action != "skip"]
+    jobs = 1 if evaluator_factory is not None else min(jobs, max(len(todo), 1))
+    if progress:
+        counts = ", ".join(f"{sum(r.action == action for r in runs)} to {action}" for action in RUN_ACTIONS)
+        print(f"{name}: {len(runs)} runs ({counts}), {jobs} at a time", file=sys.stderr)
+    with tqdm(total=len(todo), disable=not progress, desc=name, unit="run") as bar:
+        if jobs == 1:
+            return _run_in_process(todo, evaluator_factory or make_evaluator, progress, bar)
+        return _run_in_processes(todo, jobs, bar)
+
+
+def _run_in_process(todo: Sequence[PlannedRun], factory: EvaluatorFactory, progress: bool, bar: tqdm) -> list[tuple[PlannedRun, str]]:
+    failures = []
+    for run in todo:
+        try:
+            run_qd(run.config, evaluator_factory=factory, resume_run=run.action == "resume", progress=progress)
+        except Exception as error:  # noqa: BLE001  (reported with the other failures at the end)
+            failures.append((run, f"{type(error).__name__}: {error}"))
+        _report(bar, run, failures)
+    return failures
+
+
+def _run_in_processes(todo: Sequence[PlannedRun], jobs: int, bar: tqdm) -> list[tuple[PlannedRun, str]]:
+    # spawn: forking a process that has loaded torch/PhysX is unsafe (the evaluator does the same).
+    context = multiprocessing.get_context("spawn")
+    failures = []
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker) as pool:
+        # The whole RunConfig crosses as a dict, so a worker sees every setting (partnet_dir
+        # included) without relying on this process's environment.
+        futures = {pool.submit(_run_worker, run.config.to_dict(), run.action == "resume"): run for run in todo}
+        for future in as_completed(futures):
+            run = futures[future]
+            try:
+                future.result()
+            except Exception as error:  # noqa: BLE001  (a crashed worker breaks the pool: every pending run lands here)
+                failures.append((run, f"{type(error).__name__}: {error}"))
+            _report(bar, run, failures)
+    return failures
+
+
+def _init_worker() -> None:
+    import torch
+
+    # One run per core: torch's intra-op threads would otherwise compete with the other jobs.
+    torch.set_num_threads(1)
+
+
+def _run_worker(config: dict, resume_run: bool) -> None:
+    run_qd(RunConfig.from_dict(config), resume_run=resume_run, progress=False)
+
+
+def _report(bar: tqdm, run: PlannedRun, failures: Sequence[tuple[PlannedRun, str]]) -> None:
+    bar.update(1)
+    if bar.disable:
+        return
+    if failures and failures[-1][0] is run:
+        bar.write(f"{run.label}: FAILED ({failures[-1][1]})", file=sys.stderr)
+        return
+    final = read_summary(run.run_dir)["final"]
+    bar.write(f"{run.label}: {final['num_grasps']} grasps, {final['num_successes']} successes", file=sys.stderr)
+
+
+def parse_names(text: str) -> tuple[str, ...]:
+    """A comma list, surrounding spaces and empty items dropped: ``"a, b,"`` -> ``("a", "b")``."""
+    return tuple(item.strip() for item in text.split(",") if item.strip())

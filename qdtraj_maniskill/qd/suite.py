@@ -1,0 +1,463 @@
+"""QDTraj on every task of a task suite, then a per-task table and a bar chart per object (what
+``qdtraj suite`` does): the paper's second protocol (its PartNet-Mobility bar chart of the
+successful trajectories per task, about 704 per task after 50 generations), on any suite::
+
+    qdtraj suite partnet_tasks/partnet_sample.yaml --partnet-dir ../shared/partnet-mobility \\
+        --generations 10 --out runs/suite_partnet_sample
+
+Each task of the suite (or of ``--tasks``) is one QDTraj run (:func:`~qdtraj_maniskill.qd.run.run_qd`,
+selection ``explore``, interaction ``adaptive``), all with the same generations, batch size and
+seed; the robot is each task's own unless one is given. The defaults
+(:data:`DEFAULT_SUITE_GENERATIONS` x :data:`DEFAULT_SUITE_BATCH_SIZE`) are a CPU budget, not the
+paper's 50 generations of 10,000.
+
+Tasks are built (URDF read, values checked) before anything runs. A task that fails to build, for
+example because its object is missing from the dataset folder, is reported in the table as an
+error and the others run; so is a run that fails. Runs go as in ``qdtraj study``
+(:mod:`.batch`): up to ``jobs`` at once on ``physx_cpu``, each in its own spawned process that
+evaluates in-process, and resumable, so an interrupted suite is continued by running the same
+command again (finished runs are skipped, interrupted ones resumed from their checkpoint, failed
+or missing ones started; an existing run made with other settings stops the suite before
+anything runs). The PartNet dataset folder reaches every run, in this process or a spawned one,
+as its config's ``partnet_dir`` (absolute).
+
+Layout of ``out/`` (every file written atomically)::
+
+    out/
+      suite_config.yaml      the SuiteConfig of the last invocation
+      suite_results.csv      one row per task (SUITE_RESULT_COLUMNS)
+      suite_table.md         the per-task table, with the summary lines
+      suite_bars.png         per object a group of bars, one per task: grasps and successes
+      <task>/                one run_qd output folder (qdtraj_maniskill.qd.run)
+
+The summary (:func:`summary_lines`): the number of tasks with at least one successful
+trajectory (fitness >= ``SUCCESS_THRESHOLD``) and the mean number of successful trajectories
+per task, both over the tasks that ran; tasks with errors are counted apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import yaml
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.transforms import blended_transform_factory
+
+from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
+from qdtraj_maniskill.qd.batch import PlannedRun, RunPlanError, check_jobs, execute_runs, plan_action, read_summary, resolve_jobs
+from qdtraj_maniskill.qd.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.qd.validation import QDInputError, check_int
+from qdtraj_maniskill.tasks import ActivationTask, TaskError, URDFError, _Suite
+
+DEFAULT_SUITE_GENERATIONS = 10
+DEFAULT_SUITE_BATCH_SIZE = 32
+"""The default CPU budget: 10 x 32 = 320 evaluations per task."""
+SUITE_SELECTION = "explore"
+SUITE_INTERACTION = "adaptive"
+"""QDTraj's own selection and interaction: the suite measures the method, not the baselines."""
+
+SUITE_CONFIG_FILE = "suite_config.yaml"
+SUITE_RESULTS_FILE = "suite_results.csv"
+SUITE_TABLE_FILE = "suite_table.md"
+SUITE_BARS_FILE = "suite_bars.png"
+
+STATUS_OK = "ok"
+STATUS_BUILD_ERROR = "build_error"
+STATUS_RUN_ERROR = "run_error"
+
+SUITE_RESULT_COLUMNS = (
+    "task",
+    "object",
+    "category",
+    "joint",
+    "joint_type",
+    "moving_link",
+    "moving_link_label",
+    "robot",
+    "status",
+    "generations",
+    "evaluations",
+    "num_grasps",
+    "num_successes",
+    "coverage_percent",
+    "qd_score",
+    "wall_time_s",
+    "run_dir",
+    "error",
+)
+"""Columns of ``suite_results.csv``. ``object`` is the task's ``object_name`` (a PartNet object's
+id unless the suite names it), ``category`` and ``moving_link_label`` come from ``meta.json`` and
+``semantics.txt`` (empty for other URDFs); ``status`` is ``ok``, ``build_error`` (the task did not
+build: no run, no task fields) or ``run_error`` (its run failed), ``error`` the message. The
+archive numbers are the run's ``summary.json`` ``final`` (empty unless ``ok``), ``wall_time_s`` its
+summed generation time and ``run_dir`` its folder relative to ``out``."""
+
+
+class SuiteError(ValueError):
+    """A suite configuration is invalid, its file does not load, or it does not match the runs
+    already in its folder."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuiteConfig:
+    """Everything that defines a suite run; lists are stored as tuples.
+
+    Attributes:
+        suite: the suite: a ``.yaml`` path or the name of a packaged suite (``tasks.load_suite``).
+        partnet_dir: the PartNet-Mobility dataset folder; ``None``: the suite's
+            ``defaults.partnet_dir``, else ``QDTRAJ_PARTNET_DIR``.
+        tasks: the tasks to run, by name; ``None``: every task of the suite. They run, and are
+            tabled, in the suite's order.
+        generations: generations of every run.
+        batch_size: genotypes per generation of every run.
+        robot: the robot of every run; ``None``: each task's own.
+        seed: the seed of every run, ``>= 0``.
+        out: the output folder (module docstring); ``None``: ``runs/suite_<suite file stem>``.
+        jobs: runs at once (``physx_cpu``); ``None``: one per core on ``physx_cpu``, 1 on
+            ``physx_cuda`` (which allows no other value).
+        checkpoint_every: generations between a run's checkpoints.
+        sim_backend: ``physx_cpu`` or ``physx_cuda``.
+
+    Raises:
+        SuiteError: an empty string or task list, a repeated task, or an invalid number.
+    """
+
+    suite: str
+    partnet_dir: str | None = None
+    tasks: tuple[str, ...] | None = None
+    generations: int = DEFAULT_SUITE_GENERATIONS
+    batch_size: int = DEFAULT_SUITE_BATCH_SIZE
+    robot: str | None = None
+    seed: int = 0
+    out: str | None = None
+    jobs: int | None = None
+    checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
+    sim_backend: str = "physx_cpu"
+
+    def __post_init__(self) -> None:
+        for name in ("suite", "partnet_dir", "robot", "out"):
+            value = getattr(self, name)
+            if value is None and name != "suite":
+                continue
+            if not isinstance(value, str) or not value:
+                raise SuiteError(f"{name} must be a non-empty string, got {value!r}")
+        if self.tasks is not None:
+            if isinstance(self.tasks, (str, bytes)) or not isinstance(self.tasks, Iterable):
+                raise SuiteError(f"tasks must be a list of task names, got {self.tasks!r}")
+            tasks = tuple(self.tasks)
+            if not tasks:
+                raise SuiteError("tasks must not be empty (None runs every task of the suite)")
+            if len(set(tasks)) != len(tasks):
+                raise SuiteError(f"tasks has repeated entries: {list(tasks)}")
+            object.__setattr__(self, "tasks", tasks)
+        try:
+            for name, minimum in (("generations", 1), ("batch_size", 1), ("seed", 0), ("checkpoint_every", 1)):
+                check_int(getattr(self, name), name=name, minimum=minimum)
+            check_jobs(self.jobs, self.sim_backend)
+        except QDInputError as error:
+            raise SuiteError(str(error)) from None
+
+    @property
+    def out_dir(self) -> Path:
+        """``out``, with ``None`` resolved (see the attribute)."""
+        return Path(self.out) if self.out is not None else Path("runs") / f"suite_{Path(self.suite).stem}"
+
+    @property
+    def resolved_jobs(self) -> int:
+        """``jobs``, with ``None`` resolved (see the attribute)."""
+        return resolve_jobs(self.jobs, self.sim_backend)
+
+    def run_config(self, suite_path: Path, task: ActivationTask) -> RunConfig:
+        """The :class:`RunConfig` of ``task``'s run, in ``out/<task name>``.
+
+        Its task reference is ``<absolute suite path>:<name>`` and its ``partnet_dir`` absolute,
+        so the run resolves the same task from any working directory and process.
+        """
+        partnet_dir = None if self.partnet_dir is None else str(Path(self.partnet_dir).expanduser().resolve())
+        return RunConfig(
+            task=f"{suite_path}:{task.name}",
+            generations=self.generations,
+            batch_size=self.batch_size,
+            selection=SUITE_SELECTION,
+            robot=self.robot or task.robot,
+            seed=self.seed,
+            # Task names are letters, digits, '_' and '-' (tasks.py), so each is a folder name.
+            out=str(self.out_dir / task.name),
+            checkpoint_every=self.checkpoint_every,
+            num_workers=0,
+            sim_backend=self.sim_backend,
+            interaction=SUITE_INTERACTION,
+            partnet_dir=partnet_dir,
+        )
+
+    def to_dict(self) -> dict:
+        return {name: list(value) if isinstance(value, tuple) else value for name, value in dataclasses.asdict(self).items()}
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+@dataclass(frozen=True)
+class SuiteEntry:
+    """One task of a suite run.
+
+    Attributes:
+        name: the task's name in the suite.
+        task: the built task; ``None`` when it failed to build.
+        run: its run and what the suite does with it; ``None`` when the task failed to build.
+        build_error: ``"ErrorType: message"`` when the task failed to build, else ``""``.
+    """
+
+    name: str
+    task: ActivationTask | None
+    run: PlannedRun | None
+    build_error: str = ""
+
+
+@dataclass(frozen=True)
+class SuiteResult:
+    """What :func:`run_suite` produced.
+
+    Attributes:
+        out_dir: the output folder.
+        entries: every task, in the suite's order.
+        results: the content of ``suite_results.csv`` (:data:`SUITE_RESULT_COLUMNS`).
+    """
+
+    out_dir: Path
+    entries: tuple[SuiteEntry, ...]
+    results: pd.DataFrame
+
+    @property
+    def executed(self) -> tuple[PlannedRun, ...]:
+        """The runs this call resumed or started (failed ones included)."""
+        return tuple(e.run for e in self.entries if e.run is not None and e.run.action != "skip")
+
+    @property
+    def errors(self) -> pd.DataFrame:
+        """The rows of the tasks that failed to build or whose run failed."""
+        return self.results[self.results.status != STATUS_OK]
+
+
+def plan_suite(config: SuiteConfig) -> tuple[SuiteEntry, ...]:
+    """Builds every task of ``config`` and decides, for each that builds, whether its run is
+    skipped, resumed or started (module docstring).
+
+    Raises:
+        SuiteError: the suite file does not load, ``config.tasks`` names a task it lacks, or an
+            existing run was made with other settings (``batch.plan_action``).
+    """
+    try:
+        # The loader behind tasks.load_suite, kept open: load_suite raises at the first task that
+        # does not build, and one broken task (an object missing from the dataset) must not hide
+        # the others. Each task is built once here; its run resolves "<suite path>:<name>" again.
+        suite = _Suite(config.suite, config.partnet_dir)
+        names = suite.names()
+    except (TaskError, URDFError) as error:
+        raise SuiteError(str(error)) from None
+    unknown = [name for name in config.tasks or () if name not in names]
+    if unknown:
+        raise SuiteError(f"{suite.path.name} has no task {unknown}; its tasks: {names}")
+    entries = []
+    for name in names:
+        if config.tasks is not None and name not in config.tasks:
+            continue
+        try:
+            task = suite.task(name)
+        except (TaskError, URDFError) as error:
+            entries.append(SuiteEntry(name=name, task=None, run=None, build_error=f"{type(error).__name__}: {error}"))
+            continue
+        run = config.run_config(suite.path, task)
+        try:
+            action = plan_action(run, owner="suite")
+        except RunPlanError as error:
+            raise SuiteError(str(error)) from None
+        entries.append(SuiteEntry(name=name, task=task, run=PlannedRun(config=run, action=action, label=name)))
+    return tuple(entries)
+
+
+def run_suite(config: SuiteConfig, *, evaluator_factory: EvaluatorFactory | None = None, progress: bool = True) -> SuiteResult:
+    """Runs (or continues) every task of the suite and writes the table, the CSV and the chart.
+
+    Args:
+        config: the suite run's settings.
+        evaluator_factory: builds each run's evaluator; ``None``: the simulation evaluator
+            (``run.make_evaluator``), in ``jobs`` parallel processes. A factory given here runs
+            every run in this process (tests inject a fake one).
+        progress: a tqdm bar over the runs (and, when runs go one at a time, each run's own),
+            one line per finished run, on stderr.
+
+    Returns:
+        A :class:`SuiteResult`; tasks that failed to build or run are rows with an error status.
+
+    Raises:
+        SuiteError: see :func:`plan_suite`.
+    """
+    out = config.out_dir
+    entries = plan_suite(config)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / SUITE_CONFIG_FILE, config.to_yaml())
+    runs = [entry.run for entry in entries if entry.run is not None]
+    failures = execute_runs(runs, jobs=config.resolved_jobs, evaluator_factory=evaluator_factory, progress=progress, name=f"suite {out}")
+    run_errors = {run.label: message for run, message in failures}
+    results = _collect_results(entries, run_errors, out)
+    atomic_write_text(out / SUITE_RESULTS_FILE, results.to_csv(index=False))
+    atomic_write_text(out / SUITE_TABLE_FILE, markdown_table(results, config, Path(config.suite).stem))
+    plot_suite_bars(results, out / SUITE_BARS_FILE, title=f"{Path(config.suite).stem}: {_budget(config)}")
+    return SuiteResult(out_dir=out, entries=entries, results=results)
+
+
+def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], out: Path) -> pd.DataFrame:
+    rows = []
+    for entry in entries:
+        row: dict = {"task": entry.name}
+        if entry.task is None:
+            rows.append({**row, "status": STATUS_BUILD_ERROR, "error": entry.build_error})
+            continue
+        task, run = entry.task, entry.run
+        row.update(
+            object=task.object_name,
+            category=task.category,
+            joint=task.joint,
+            joint_type=task.joint_type,
+            moving_link=task.moving_link,
+            moving_link_label=task.moving_link_label,
+            robot=run.config.robot,
+            run_dir=run.run_dir.relative_to(out).as_posix(),
+        )
+        if entry.name in run_errors:
+            rows.append({**row, "status": STATUS_RUN_ERROR, "error": run_errors[entry.name]})
+            continue
+        summary = read_summary(run.run_dir)
+        final = summary["final"]
+        row.update(
+            status=STATUS_OK,
+            generations=summary["generations"],
+            evaluations=summary["evaluations"],
+            num_grasps=final["num_grasps"],
+            num_successes=final["num_successes"],
+            coverage_percent=final["coverage_percent"],
+            qd_score=final["qd_score"],
+            wall_time_s=summary["wall_time_s"],
+            error="",
+        )
+        rows.append(row)
+    frame = pd.DataFrame(rows, columns=list(SUITE_RESULT_COLUMNS))
+    # Text columns of error rows are "" rather than NaN, so the CSV and the table show them empty.
+    text = [c for c in SUITE_RESULT_COLUMNS if c not in ("generations", "evaluations", "num_grasps", "num_successes", "coverage_percent", "qd_score", "wall_time_s")]
+    frame[text] = frame[text].fillna("")
+    # Counts stay integers where known (pandas would make the column float once one is missing).
+    for column in ("generations", "evaluations", "num_grasps", "num_successes"):
+        frame[column] = frame[column].astype("Int64")
+    return frame
+
+
+def summary_lines(results: pd.DataFrame) -> list[str]:
+    """The suite's summary (module docstring) as sentences, from ``suite_results.csv`` rows."""
+    ran = results[results.status == STATUS_OK]
+    errors = len(results) - len(ran)
+    error_note = f"; {errors} task(s) with errors, not counted" if errors else ""
+    if ran.empty:
+        return [f"No task ran to the end ({errors} task(s) with errors)."]
+    with_success = int((ran.num_successes > 0).sum())
+    mean = float(ran.num_successes.astype(float).mean())
+    return [
+        f"Tasks with at least one successful trajectory: {with_success} of {len(ran)}{error_note}.",
+        f"Mean successful trajectories per task: {mean:.1f} (over {len(ran)} task(s)).",
+    ]
+
+
+def _budget(config: SuiteConfig) -> str:
+    return f"{config.generations} generations x {config.batch_size} evaluations per task, seed {config.seed}"
+
+
+def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) -> str:
+    """The per-task table as a markdown document: caption, summary lines, one row per task."""
+
+    def cell(text: object) -> str:
+        return str(text).replace("|", "\\|").replace("\n", " ")
+
+    robots = ", ".join(sorted({r for r in results.robot if r}))
+    header = ["task", "object", "category", "joint", "moving link", "traj", "grasps", "evaluations", "wall time (s)", "error"]
+    lines = [
+        f"# QDTraj on the task suite `{suite_name}`",
+        "",
+        f"{_budget(config)}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot {robots or '-'}, "
+        f"{config.sim_backend}. traj: the final archive's successful elites (fitness >= {SUCCESS_THRESHOLD}); "
+        "grasps: its grasping elites; wall time: the run's summed generation time.",
+        "",
+        *(f"**{line}**" for line in summary_lines(results)),
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join([":---"] * 5 + ["---:"] * 4 + [":---"]) + "|",
+    ]
+    for row in results.itertuples(index=False):
+        joint = f"{row.joint} ({row.joint_type})" if row.joint else ""
+        link = f"{row.moving_link_label} ({row.moving_link})" if row.moving_link_label else row.moving_link
+        if row.status == STATUS_OK:
+            numbers = [str(row.num_successes), str(row.num_grasps), str(row.evaluations), f"{row.wall_time_s:.1f}"]
+        else:
+            numbers = ["-"] * 4
+        error = f"{row.status}: {row.error}" if row.status != STATUS_OK else ""
+        lines.append("| " + " | ".join(cell(v) for v in [row.task, row.object, row.category, joint, link, *numbers, error]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_suite_bars(results: pd.DataFrame, path: str | os.PathLike, *, title: str) -> Path:
+    """Per object a group of bars, one per task that ran: its grasping elites (light) with its
+    successful trajectories over them (dark); written atomically. Tasks with errors are left
+    out and counted in the title.
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
+    ran = results[results.status == STATUS_OK]
+    objects = list(dict.fromkeys(ran.object))  # first appearance: the suite's order
+    # One slot per task, one empty slot between objects.
+    positions, group_spans = [], []
+    x = 0
+    for name in objects:
+        count = int((ran.object == name).sum())
+        positions += range(x, x + count)
+        group_spans.append((name, x, x + count - 1))
+        x += count + 1
+    ordered = pd.concat([ran[ran.object == name] for name in objects]) if objects else ran
+    figure = Figure(figsize=(max(6.0, 0.32 * max(x, 1) + 2.0), 5.0), dpi=110)
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot()
+    if objects:
+        axes.bar(positions, ordered.num_grasps.astype(float), width=0.8, color="#9ecae1", label="grasps")
+        successes = axes.bar(positions, ordered.num_successes.astype(float), width=0.8, color="#08519c", label=f"successful trajectories (f >= {SUCCESS_THRESHOLD})")
+        axes.bar_label(successes, fontsize=6, padding=1)
+        axes.set_xticks(positions)
+        axes.set_xticklabels(ordered.task, rotation=60, ha="right", fontsize=7)
+        labels = dict(zip(ordered.object, ordered.category))
+        top = blended_transform_factory(axes.transData, axes.transAxes)
+        for k, (name, first, last) in enumerate(group_spans):
+            if k % 2:
+                axes.axvspan(first - 0.5, last + 0.5, color="0.93", zorder=0)
+            label = f"{name}\n{labels[name]}" if labels[name] else name
+            axes.text((first + last) / 2, 0.98, label, transform=top, ha="center", va="top", fontsize=7)
+        axes.set_xlim(-0.7, x - 1.3)
+        # Headroom for the object labels above the tallest bar.
+        axes.set_ylim(0, max(1.0, float(ordered.num_grasps.max())) * 1.25)
+        axes.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=2, frameon=False)
+    else:
+        axes.text(0.5, 0.5, "no task ran", transform=axes.transAxes, ha="center", va="center")
+        axes.set_xticks([])
+    axes.set_ylabel("final archive elites")
+    axes.grid(axis="y", alpha=0.3)
+    errors = len(results) - len(ran)
+    figure.suptitle(title + (f" ({errors} task(s) with errors not shown)" if errors else ""), fontsize=9)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    return atomic_write_bytes(path, buffer.getvalue())

@@ -1,0 +1,211 @@
+"""``qdtraj suite``: per-task table, CSV and bar chart, build errors as rows, resuming.
+
+The fake-evaluator tests use a suite of their own on the built-in experimental box (two objects
+named apart, so the chart has two groups) plus a task whose PartNet object is missing. The
+simulator test reads the shared PartNet-Mobility sample (``QDTRAJ_PARTNET_DIR`` or
+``../shared/partnet-mobility`` beside the repository) and is skipped when it is absent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+from fake_evaluator import fake_factory
+from matplotlib.image import imread
+
+from qdtraj_maniskill.cli import main
+from qdtraj_maniskill.partnet import PARTNET_DIR_ENV
+from qdtraj_maniskill.qd.batch import read_summary
+from qdtraj_maniskill.qd.suite import (
+    STATUS_BUILD_ERROR,
+    STATUS_OK,
+    STATUS_RUN_ERROR,
+    SUITE_BARS_FILE,
+    SUITE_CONFIG_FILE,
+    SUITE_RESULT_COLUMNS,
+    SUITE_RESULTS_FILE,
+    SUITE_TABLE_FILE,
+    SuiteConfig,
+    SuiteError,
+    plan_suite,
+    run_suite,
+    summary_lines,
+)
+
+SAMPLE_DIR = Path(os.environ.get(PARTNET_DIR_ENV) or Path(__file__).resolve().parents[2] / "shared" / "partnet-mobility")
+SUITE_FILES = (SUITE_CONFIG_FILE, SUITE_RESULTS_FILE, SUITE_TABLE_FILE, SUITE_BARS_FILE)
+BOX = {"urdf": "builtin:experimental_box", "pose": [0, 0, 0, 1, 0, 0, 0]}
+TASKS = {
+    "box_a_hinge_close": {"object": {**BOX, "name": "box_a"}, "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg"},
+    "box_a_slider_open": {"object": {**BOX, "name": "box_a"}, "joint": "drawer_slider", "s_init": "0cm", "s_target": "20cm"},
+    "box_b_hinge_open": {"object": {**BOX, "name": "box_b"}, "joint": "door_hinge", "s_init": "0deg", "s_target": "90deg"},
+    "missing_lid_open": {"object": {"partnet": 424242}, "joint": "joint_0", "s_init": "0%", "s_target": "50%"},
+}
+RAN = ("box_a_hinge_close", "box_a_slider_open", "box_b_hinge_open")
+
+
+def write_suite(tmp_path: Path) -> tuple[Path, Path]:
+    """The test suite's YAML and an empty PartNet folder (so the PartNet task fails to build)."""
+    path = tmp_path / "tiny_suite.yaml"
+    path.write_text(yaml.safe_dump({"tasks": TASKS}, sort_keys=False))
+    partnet_dir = tmp_path / "partnet"
+    partnet_dir.mkdir()
+    return path, partnet_dir
+
+
+def tiny_config(tmp_path: Path, **changes) -> SuiteConfig:
+    path, partnet_dir = write_suite(tmp_path)
+    settings = dict(suite=str(path), partnet_dir=str(partnet_dir), generations=2, batch_size=16, out=str(tmp_path / "out"))
+    return SuiteConfig(**{**settings, **changes})
+
+
+def table_rows(out: Path) -> dict[str, dict[str, str]]:
+    """``task -> {header: cell}`` of suite_table.md."""
+    lines = [line for line in (out / SUITE_TABLE_FILE).read_text().splitlines() if line.startswith("|")]
+    split = [[cell.strip() for cell in line.strip("|").split(" | ")] for line in lines]
+    header, rows = split[0], split[2:]
+    return {row[0]: dict(zip(header, row)) for row in rows}
+
+
+def test_tiny_suite_writes_table_csv_and_chart_with_build_errors_as_rows(tmp_path):
+    config = tiny_config(tmp_path)
+    out = Path(config.out)
+    result = run_suite(config, evaluator_factory=fake_factory, progress=False)
+    for name in SUITE_FILES:
+        assert (out / name).is_file(), name
+    assert not list(out.rglob("*.tmp"))
+    assert [run.label for run in result.executed] == list(RAN)
+
+    # As text, so that an error row's empty cells and the counts read back as written.
+    results = pd.read_csv(out / SUITE_RESULTS_FILE, dtype=str, keep_default_na=False)
+    assert list(results.columns) == list(SUITE_RESULT_COLUMNS)
+    assert list(results.task) == list(TASKS)  # the suite's order, errors included
+    by_task = results.set_index("task")
+    missing = by_task.loc["missing_lid_open"]
+    assert missing.status == STATUS_BUILD_ERROR and "424242" in missing.error
+    assert (missing.run_dir, missing.object, missing.num_successes) == ("", "", "")
+    for name in RAN:
+        row = by_task.loc[name]
+        summary = read_summary(out / row.run_dir)
+        assert row.status == STATUS_OK and row.error == ""
+        assert (row.generations, row.evaluations) == ("2", "32")
+        assert (row.num_grasps, row.num_successes) == (str(summary["final"]["num_grasps"]), str(summary["final"]["num_successes"]))
+        assert float(row.wall_time_s) == pytest.approx(summary["wall_time_s"])
+        assert summary["config"]["partnet_dir"] == str((tmp_path / "partnet").resolve())
+        assert summary["config"]["task"] == f"{(tmp_path / 'tiny_suite.yaml').resolve()}:{name}"
+    slider = by_task.loc["box_a_slider_open"]
+    assert (slider.object, slider.category, slider.joint, slider.joint_type, slider.robot) == ("box_a", "", "drawer_slider", "prismatic", "panda")
+    assert by_task.loc["box_b_hinge_open"].joint_type == "revolute"
+
+    successes = [int(by_task.loc[name].num_successes) for name in RAN]
+    assert max(successes) > 0  # the fake's handle is found in 2 x 16 evaluations
+    lines = summary_lines(result.results)
+    assert lines == [
+        f"Tasks with at least one successful trajectory: {sum(s > 0 for s in successes)} of 3; 1 task(s) with errors, not counted.",
+        f"Mean successful trajectories per task: {sum(successes) / 3:.1f} (over 3 task(s)).",
+    ]
+    text = (out / SUITE_TABLE_FILE).read_text()
+    assert all(f"**{line}**" in text for line in lines)
+    table = table_rows(out)
+    assert set(table) == set(TASKS)
+    assert table["box_a_hinge_close"]["traj"] == str(successes[0]) and table["box_a_hinge_close"]["joint"] == "door_hinge (revolute)"
+    assert table["box_a_hinge_close"]["grasps"] == str(by_task.loc["box_a_hinge_close"].num_grasps)
+    assert table["missing_lid_open"]["traj"] == "-" and table["missing_lid_open"]["error"].startswith("build_error: URDFError")
+
+    image = imread(out / SUITE_BARS_FILE)
+    assert image.ndim == 3 and image.shape[1] >= image.shape[0] > 100
+
+
+def test_suite_resumes_skips_and_retries_a_failed_run(tmp_path):
+    config = tiny_config(tmp_path, checkpoint_every=1, tasks=("box_a_hinge_close", "box_a_slider_open", "box_b_hinge_open"))
+    out = Path(config.out)
+
+    def failing_factory(run_config):
+        if run_config.task.endswith(":box_b_hinge_open"):
+            raise RuntimeError("simulator exploded")
+        return fake_factory(run_config)
+
+    result = run_suite(config, evaluator_factory=failing_factory, progress=False)
+    failed = result.results.set_index("task").loc["box_b_hinge_open"]
+    assert failed.status == STATUS_RUN_ERROR and failed.error == "RuntimeError: simulator exploded"
+    assert "run_error: RuntimeError: simulator exploded" in (out / SUITE_TABLE_FILE).read_text()
+    assert len(result.errors) == 1
+
+    interrupted, untouched = out / "box_a_hinge_close", out / "box_a_slider_open"
+    (interrupted / "summary.json").unlink()
+    untouched_mtime = (untouched / "summary.json").stat().st_mtime_ns
+    started: list[str] = []
+
+    def counting_factory(run_config):
+        started.append(Path(run_config.out).name)
+        return fake_factory(run_config)
+
+    result = run_suite(config, evaluator_factory=counting_factory, progress=False)
+    assert sorted(started) == ["box_a_hinge_close", "box_b_hinge_open"]
+    assert {run.label: run.action for run in result.executed} == {"box_a_hinge_close": "resume", "box_b_hinge_open": "start"}
+    assert read_summary(interrupted)["resumed_from_generation"] == 2
+    assert (untouched / "summary.json").stat().st_mtime_ns == untouched_mtime
+    assert (result.results.status == STATUS_OK).all() and result.errors.empty
+
+    # Other settings than the runs in the folder stop the suite before anything runs.
+    with pytest.raises(SuiteError, match="batch_size 16 .suite: 8."):
+        plan_suite(dataclasses.replace(config, batch_size=8))
+    with pytest.raises(SuiteError, match="partnet_dir"):
+        plan_suite(dataclasses.replace(config, partnet_dir=str(tmp_path)))
+    with pytest.raises(SuiteError, match="no task \\['nope'\\]"):
+        plan_suite(dataclasses.replace(config, tasks=("nope",)))
+    shutil.rmtree(out / "box_b_hinge_open")
+    assert [e.run.action for e in plan_suite(config)] == ["skip", "skip", "start"]
+
+
+def test_suite_config_validation(tmp_path):
+    with pytest.raises(SuiteError, match="repeated"):
+        SuiteConfig(suite="s.yaml", tasks=("a", "a"))
+    with pytest.raises(SuiteError, match="jobs must be 1"):
+        SuiteConfig(suite="s.yaml", sim_backend="physx_cuda", jobs=2)
+    with pytest.raises(SuiteError, match="generations"):
+        SuiteConfig(suite="s.yaml", generations=0)
+    assert SuiteConfig(suite="partnet_tasks/partnet_sample.yaml").out_dir == Path("runs/suite_partnet_sample")
+    with pytest.raises(SuiteError, match="task suite file not found"):
+        plan_suite(SuiteConfig(suite=str(tmp_path / "absent.yaml")))
+
+
+def test_cli_suite(tmp_path, capsys):
+    path, partnet_dir = write_suite(tmp_path)
+    out = tmp_path / "out"
+    argv = ["suite", str(path), "--partnet-dir", str(partnet_dir), "--generations", "1", "--batch-size", "8", "--out", str(out), "--no-progress"]
+    assert main([*argv, "--tasks", "box_a_hinge_close"], evaluator_factory=fake_factory) == 0
+    printed = capsys.readouterr().out
+    assert "| box_a_hinge_close | box_a |" in printed and "1 tasks (1 run now)" in printed
+    assert main(argv, evaluator_factory=fake_factory) == 1  # the missing object is an error row
+    captured = capsys.readouterr()
+    assert "4 tasks (2 run now)" in captured.out and "Tasks with at least one successful trajectory" in captured.out
+    assert "1 task(s) with errors" in captured.err
+    assert main([*argv, "--tasks", "nope"], evaluator_factory=fake_factory) == 2
+
+
+needs_sample = pytest.mark.skipif(
+    not (SAMPLE_DIR / "45213" / "mobility.urdf").is_file(),
+    reason=f"PartNet-Mobility sample objects not found in {SAMPLE_DIR} (set {PARTNET_DIR_ENV} to the dataset folder)",
+)
+
+
+@needs_sample
+def test_suite_on_a_partnet_task_with_the_simulator(tmp_path, monkeypatch):
+    # One generation of 4 on the sample's cabinet door, in this process (jobs 1): the dataset
+    # folder reaches the evaluator through the run config's partnet_dir, not the environment.
+    monkeypatch.delenv(PARTNET_DIR_ENV, raising=False)
+    config = SuiteConfig(
+        suite="partnet_sample", partnet_dir=str(SAMPLE_DIR), tasks=("cabinet_45213_door_open",),
+        generations=1, batch_size=4, jobs=1, out=str(tmp_path / "out"),
+    )  # fmt: skip
+    result = run_suite(config, progress=False)
+    row = result.results.iloc[0]
+    assert (row.status, row.object, row.category, row.joint_type, row.evaluations) == (STATUS_OK, "45213", "StorageFurniture", "revolute", 4)
+    assert row.moving_link_label and (tmp_path / "out" / SUITE_BARS_FILE).is_file()

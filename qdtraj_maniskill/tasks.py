@@ -764,8 +764,14 @@ def _object_names(prefix: str) -> dict[str, str]:
     return {key: f"{prefix}.{key}" for key in _OBJECT_KEYS}
 
 
-class _Suite:
-    """A suite file, checked at the top level; its tasks are built on demand."""
+class TaskSuite:
+    """A suite file, checked at the top level, whose tasks are built one by one on demand.
+
+    ``load_suite`` builds every task and stops at the first that fails; ``TaskSuite`` lets a
+    caller (``qdtraj suite``) report a broken task and go on with the others.
+    ``names()`` lists the tasks in file order; ``task(name)`` builds one (raising ``TaskError``
+    or ``URDFError`` like ``load_suite``).
+    """
 
     def __init__(self, path_or_name: str | os.PathLike, partnet_dir: str | os.PathLike | None):
         path = _suite_path(path_or_name)
@@ -839,7 +845,7 @@ def load_suite(path_or_name: str | os.PathLike, *, partnet_dir: str | os.PathLik
             names the file, the task and the field).
         URDFError: an object's URDF, PartNet folder or mesh is missing or malformed.
     """
-    suite = _Suite(path_or_name, partnet_dir)
+    suite = TaskSuite(path_or_name, partnet_dir)
     return {name: suite.task(name) for name in suite.names()}
 
 
@@ -894,7 +900,7 @@ def load_task(ref: ActivationTask | Mapping[str, Any] | str, *, partnet_dir: str
     suite_ref, sep, name = ref.rpartition(":")
     if not sep or not suite_ref or not name:
         raise TaskError(f"task reference {ref!r} must be 'suite:task' or 'path/to/file.yaml:task' (default {DEFAULT_TASK!r})")
-    suite = _Suite(suite_ref, partnet_dir)
+    suite = TaskSuite(suite_ref, partnet_dir)
     names = suite.names()
     if name not in names:
         raise TaskError(f"{suite.path.name}: unknown task '{name}'; tasks in this suite: {names}")

@@ -55,7 +55,7 @@ from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.qd.batch import PlannedRun, RunPlanError, check_jobs, execute_runs, plan_action, read_summary, resolve_jobs
 from qdtraj_maniskill.qd.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.validation import QDInputError, check_int
-from qdtraj_maniskill.tasks import ActivationTask, TaskError, URDFError, _Suite
+from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
 
 DEFAULT_SUITE_GENERATIONS = 10
 DEFAULT_SUITE_BATCH_SIZE = 32
@@ -256,10 +256,9 @@ def plan_suite(config: SuiteConfig) -> tuple[SuiteEntry, ...]:
             existing run was made with other settings (``batch.plan_action``).
     """
     try:
-        # The loader behind tasks.load_suite, kept open: load_suite raises at the first task that
-        # does not build, and one broken task (an object missing from the dataset) must not hide
-        # the others. Each task is built once here; its run resolves "<suite path>:<name>" again.
-        suite = _Suite(config.suite, config.partnet_dir)
+        # One broken task (an object missing from the dataset) must not hide the others. Each
+        # task is built once here; its run resolves "<suite path>:<name>" again.
+        suite = TaskSuite(config.suite, config.partnet_dir)
         names = suite.names()
     except (TaskError, URDFError) as error:
         raise SuiteError(str(error)) from None

@@ -28,12 +28,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
+import yaml
 from tqdm import tqdm
 
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
 from qdtraj_maniskill.qd.run import (
     CHECKPOINT_FILE,
-    RESUME_MUTABLE_FIELDS,
     SUMMARY_FILE,
     EvaluatorFactory,
     RunConfig,
@@ -43,6 +43,16 @@ from qdtraj_maniskill.qd.run import (
 from qdtraj_maniskill.qd.validation import QDInputError, check_int
 
 SIM_BACKENDS = ("physx_cpu", "physx_cuda")
+
+
+class YamlConfigMixin:
+    """``to_dict``/``to_yaml`` of a frozen dataclass of plain values (tuples written as lists)."""
+
+    def to_dict(self) -> dict:
+        return {name: list(value) if isinstance(value, tuple) else value for name, value in dataclasses.asdict(self).items()}
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
 RUN_ACTIONS = ("skip", "resume", "start")
 
 
@@ -126,11 +136,7 @@ def plan_action(run: RunConfig, *, owner: str) -> str:
 
 
 def _check_same_settings(saved: RunConfig, wanted: RunConfig, owner: str) -> None:
-    differ = [
-        f"{f.name} {getattr(saved, f.name)!r} ({owner}: {getattr(wanted, f.name)!r})"
-        for f in dataclasses.fields(RunConfig)
-        if f.name not in RESUME_MUTABLE_FIELDS and getattr(saved, f.name) != getattr(wanted, f.name)
-    ]
+    differ = [f"{name} {before!r} ({owner}: {after!r})" for name, before, after in saved.fixed_settings_differing_from(wanted)]
     if differ:
         raise RunPlanError(f"{wanted.out} holds a run with other settings: {', '.join(differ)}; use another {owner} folder")
 

@@ -137,6 +137,15 @@ class RunConfig:
         for name, value in numbers.items():
             object.__setattr__(self, name, value)
 
+    def fixed_settings_differing_from(self, other: RunConfig) -> list[tuple[str, object, object]]:
+        """``(field, self's value, other's value)`` for each field a resumed run may not change
+        (all but :data:`RESUME_MUTABLE_FIELDS`) whose values differ."""
+        return [
+            (f.name, getattr(self, f.name), getattr(other, f.name))
+            for f in dataclasses.fields(RunConfig)
+            if f.name not in RESUME_MUTABLE_FIELDS and getattr(self, f.name) != getattr(other, f.name)
+        ]
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -266,11 +275,7 @@ def run_qd(
     checkpoint = None
     if resume_run:
         saved = load_run_config(out)
-        differ = [
-            f"{f.name} ({getattr(saved, f.name)!r} -> {getattr(config, f.name)!r})"
-            for f in dataclasses.fields(RunConfig)
-            if f.name not in RESUME_MUTABLE_FIELDS and getattr(saved, f.name) != getattr(config, f.name)
-        ]
+        differ = [f"{name} ({before!r} -> {after!r})" for name, before, after in saved.fixed_settings_differing_from(config)]
         if differ:
             raise ConfigError(f"cannot resume {out} with different {', '.join(differ)}")
         checkpoint = load_checkpoint(checkpoint_path)

@@ -82,7 +82,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import yaml
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -92,6 +91,7 @@ from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.qd.batch import (
     PlannedRun,
     RunPlanError,
+    YamlConfigMixin,
     check_jobs,
     execute_runs,
     plan_action,
@@ -162,7 +162,7 @@ class StudyRunError(RuntimeError):
 
 
 @dataclass(frozen=True, kw_only=True)
-class StudyConfig:
+class StudyConfig(YamlConfigMixin):
     """Everything that defines a study; lists are stored as tuples.
 
     Attributes:
@@ -249,11 +249,6 @@ class StudyConfig:
             interaction=interaction,
         )
 
-    def to_dict(self) -> dict:
-        return {name: list(value) if isinstance(value, tuple) else value for name, value in dataclasses.asdict(self).items()}
-
-    def to_yaml(self) -> str:
-        return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,6 @@ per task, both over the tasks that ran; tasks with errors are counted apart.
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import os
 from collections.abc import Iterable, Sequence
@@ -45,14 +44,22 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
-import yaml
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.transforms import blended_transform_factory
 
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
-from qdtraj_maniskill.qd.batch import PlannedRun, RunPlanError, check_jobs, execute_runs, plan_action, read_summary, resolve_jobs
+from qdtraj_maniskill.qd.batch import (
+    PlannedRun,
+    RunPlanError,
+    YamlConfigMixin,
+    check_jobs,
+    execute_runs,
+    plan_action,
+    read_summary,
+    resolve_jobs,
+)
 from qdtraj_maniskill.qd.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.validation import QDInputError, check_int
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
@@ -107,7 +114,7 @@ class SuiteError(ValueError):
 
 
 @dataclass(frozen=True, kw_only=True)
-class SuiteConfig:
+class SuiteConfig(YamlConfigMixin):
     """Everything that defines a suite run; lists are stored as tuples.
 
     Attributes:
@@ -198,11 +205,6 @@ class SuiteConfig:
             partnet_dir=partnet_dir,
         )
 
-    def to_dict(self) -> dict:
-        return {name: list(value) if isinstance(value, tuple) else value for name, value in dataclasses.asdict(self).items()}
-
-    def to_yaml(self) -> str:
-        return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import math
 import time
 from typing import Any
 
@@ -12,6 +11,8 @@ import sapien
 import torch
 from mani_skill.agents.robots import FloatingPandaGripper, Panda
 from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
 from mani_skill.utils.logging_utils import logger as maniskill_logger
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Articulation, Link
@@ -25,7 +26,7 @@ from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 from . import baseline_motions
 from .contacts import PairwiseContactQuery
-from .object_loading import load_task_object, moving_link_bounds, object_hold_qpos
+from .object_loading import _shape_points, load_task_object, moving_link_bounds, object_hold_qpos
 from .placement import ArmIKSolver, FloatingRootPlacer
 from .schedule import EvaluationSchedule
 
@@ -65,10 +66,22 @@ COMPLIANT_DRIVE = (0.0, 0.1, 100.0)
 OBJECT_DRIVE = (1e5, 1e3, 1e5)
 """(stiffness, damping, force limit) of the object joints: the task joint's drive and the holds."""
 SUPPORTED_INTERACTIONS = ("adaptive", "where2act", "vatmart")
-"""``adaptive``: QDTraj's object-guided evaluation. The others are the paper's robot-driven
-baselines (``baseline_motions.py``): the robot is stiff and moves its end effector while the
-object joint is passive."""
+"""The interactions a QD search evaluates genotypes with. ``adaptive``: QDTraj's object-guided
+evaluation. The others are the paper's robot-driven baselines (``baseline_motions.py``): the
+robot is stiff and moves its end effector while the object joint is passive."""
 ROBOT_DRIVEN_INTERACTIONS = ("where2act", "vatmart")
+REPLAY_INTERACTION = "replay"
+"""The env as an ordinary ManiSkill task: ``step(action)`` drives the stiff robot in its control
+mode, the object joint is passive. Replays of archive elites and policies run in it; a QD search
+does not (there is no action to evaluate a genotype with), so it is not in ``SUPPORTED_INTERACTIONS``."""
+ENV_INTERACTIONS = (*SUPPORTED_INTERACTIONS, REPLAY_INTERACTION)
+"""Every value the env's ``interaction`` kwarg takes."""
+MAX_DENSE_REWARD = 5.0
+"""``interaction="replay"``: the dense reward of a successful state; the normalised reward divides by it."""
+RENDER_CAMERA_EYE = (-1.4, -1.0, 1.3)
+RENDER_CAMERA_TARGET = (0.0, 0.0, 0.45)
+"""Replay mode's human render camera, object frame (metres): in front of the object (its front
+faces -x), to one side and above, looking at the box's handle height."""
 
 
 @register_env("ArticulationActivation-v0", max_episode_steps=DEFAULT_SCHEDULE.total_steps)
@@ -95,22 +108,44 @@ class ArticulationActivationEnv(BaseEnv):
     every control step, while the task joint is passive (no stiffness, ``passive_damping``).
     The fitness is the same joint-travel fraction, clipped to [0, 1].
 
-    ``step(action)`` advances the schedule by one control step. The action is ignored: in this
-    evaluation the object guides the robot, so there is nothing for a policy to command; the
-    action space is the robot controller's so ManiSkill wrappers and scripts work unchanged.
-    ``run_evaluation()`` runs the rest of the schedule without building observations and
-    returns the ``EvaluationResult``; ``evaluate_genotypes(g)`` is reset plus that.
+    ``step(action)`` advances the schedule by one control step. In the modes above the action
+    is ignored: the object (or the baseline's path) guides the robot, so there is nothing for a
+    policy to command; the action space is the robot controller's so ManiSkill wrappers and
+    scripts work unchanged. ``run_evaluation()`` runs the rest of the schedule without building
+    observations and returns the ``EvaluationResult``; ``evaluate_genotypes(g)`` is reset plus that.
+
+    ``interaction="replay"`` makes it an ordinary ManiSkill task for policies and replays: the
+    same reset (robot at the genotype, gripper open), then ``step(action)`` applies the action in
+    the env's ``control_mode`` (``pd_joint_pos``, ``pd_ee_delta_pose``, ...) to the robot with its
+    controllers' stiff gains, gripper included; nothing else moves the robot or the object. The
+    task joint is passive (no stiffness, ``passive_damping``, the object's joint friction unless
+    ``passive_friction`` is given); other joints are held as in every mode. ``evaluate()`` and the
+    rewards depend on the physical state only, so ``set_state_dict`` (ManiSkill's replay tool)
+    reproduces them. ``result()`` still reports the QDTraj fitness of an episode started by a
+    reset (grasp at the end of the close phase, joint travel at the last contact), which is the
+    replay fitness of ``qdtraj_maniskill.replay``. A human render camera exists only in this mode.
 
     **Randomizations:**
     - ``reset(options={"genotypes": g})`` uses the given start poses: ``g`` is ``[num_envs, 7]``
       (or ``[len(env_idx), 7]`` with ``options["env_idx"]``), rows (x, y, z, qw, qx, qy, qz) in
-      the object frame.
+      the object frame; a tensor or numpy array, and in replay mode also nested lists, which is
+      what ManiSkill's replay tool passes back from a recorded episode's JSON ``reset_kwargs``.
     - Without genotypes, each reset sub-scene draws a start pose from the env's seeded episode
       RNG: position uniform in ``search_region()`` (the moving link's bounding box at s_init,
       plus a 5 cm margin), orientation uniform on SO(3). ``self.genotypes`` holds the poses in use.
 
+    In every mode ``get_state_dict()`` adds ``"genotype"`` (``[num_envs, 7]``) to ManiSkill's
+    state and ``set_state_dict`` restores it, so a recorded episode names its start pose even
+    where ``RecordEpisode`` writes no reset kwargs (``num_envs > 1``).
+
     **Success Conditions:**
-    - The schedule has finished (or contact was lost) and the fitness, the fraction of the
+    - ``interaction="replay"``: the task joint has travelled at least 0.65 of the way from
+      ``s_init`` to ``s_target`` (``progress``, from the current joint position); ``fail`` is a
+      non-finite or exploding state. The dense reward (at most ``MAX_DENSE_REWARD``) is
+      ``1 - tanh(5 d)`` for the distance ``d`` from the TCP to the grasp point (the genotype's
+      position, moving with the part), plus 1 while both fingers touch the moving link, plus
+      ``3 * progress``; a success scores ``MAX_DENSE_REWARD``.
+    - Other modes: the schedule has finished (or contact was lost) and the fitness, the fraction of the
       joint travel from ``s_init`` to ``s_target`` done while a finger still touched the moving
       link, is at least 0.65. ``fail`` is the evaluation finished below that.
     - Start poses the arm cannot reach (``ik_success`` False) or that touch the object before
@@ -132,6 +167,7 @@ class ArticulationActivationEnv(BaseEnv):
         region_margin: float = 0.05,
         ik_starts: int = 20,
         passive_damping: float = 1.0,
+        passive_friction: float | None = None,
         primitive_length: float = 0.3,
         vatmart_waypoints: int = 5,
         vatmart_position_step: float = 0.06,
@@ -144,19 +180,26 @@ class ArticulationActivationEnv(BaseEnv):
             robot_uids = self.task.robot
         if robot_uids not in self.SUPPORTED_ROBOTS:
             raise ValueError(f"ArticulationActivation-v0: robot_uids must be one of {self.SUPPORTED_ROBOTS}, got {robot_uids!r}")
-        if interaction not in SUPPORTED_INTERACTIONS:
-            raise ValueError(f"ArticulationActivation-v0: interaction must be one of {SUPPORTED_INTERACTIONS}, got {interaction!r}")
+        if interaction not in ENV_INTERACTIONS:
+            raise ValueError(f"ArticulationActivation-v0: interaction must be one of {ENV_INTERACTIONS}, got {interaction!r}")
         if not region_margin >= 0:
             raise ValueError(f"ArticulationActivation-v0: region_margin must be >= 0 metres, got {region_margin!r}")
         if ik_starts < 1:
             raise ValueError(f"ArticulationActivation-v0: ik_starts must be >= 1, got {ik_starts}")
         self.interaction = interaction
         self.robot_driven = interaction in ROBOT_DRIVEN_INTERACTIONS
+        """The env moves the stiff robot along a baseline path (where2act, vatmart)."""
+        self.replay = interaction == REPLAY_INTERACTION
+        """The caller's actions move the stiff robot."""
+        self.object_passive = self.robot_driven or self.replay
         if not passive_damping >= 0:
             raise ValueError(f"ArticulationActivation-v0: passive_damping must be >= 0, got {passive_damping!r}")
+        if passive_friction is not None and not passive_friction >= 0:
+            raise ValueError(f"ArticulationActivation-v0: passive_friction must be >= 0 or None, got {passive_friction!r}")
         if vatmart_waypoints < 1:
             raise ValueError(f"ArticulationActivation-v0: vatmart_waypoints must be >= 1, got {vatmart_waypoints}")
         self.passive_damping = float(passive_damping)
+        self.passive_friction = None if passive_friction is None else float(passive_friction)
         self.primitive_length = float(primitive_length)
         self.vatmart_options = dict(
             num_waypoints=int(vatmart_waypoints),
@@ -227,10 +270,12 @@ class ArticulationActivationEnv(BaseEnv):
         self._object_start_qpos = object_hold_qpos(self.task, self.object).to(self.device)
         for joint in obj_active:
             joint.set_drive_properties(*OBJECT_DRIVE)
-        if self.robot_driven:
-            # The task joint is passive: no stiffness, only damping. The robot keeps its
-            # controllers' stiff gains.
+        if self.object_passive:
+            # The task joint is passive: no stiffness, only damping (and its friction). The
+            # robot keeps its controllers' stiff gains.
             self.task_joint.set_drive_properties(0.0, self.passive_damping, OBJECT_DRIVE[2])
+            if self.passive_friction is not None:
+                self.task_joint.set_friction(self.passive_friction)
         else:
             for joint in self._compliant_joints:
                 joint.set_drive_properties(*COMPLIANT_DRIVE)
@@ -252,6 +297,7 @@ class ArticulationActivationEnv(BaseEnv):
             self.scene._gpu_fetch_all()
         low, high = moving_link_bounds(self.moving_link, self._object_pose)
         self._region = (low - self.region_margin, high + self.region_margin)
+        self._moving_link_start = self._object_pose.inv() * self.moving_link.pose
 
         targets, velocities = self.schedule.joint_targets(
             self.task.s_init, self.task.s_target, self._sim_steps_per_control, self.sim_timestep
@@ -304,11 +350,13 @@ class ArticulationActivationEnv(BaseEnv):
         self._qpos_path = torch.zeros(n, t + 1, self.agent.robot.max_dof, device=self.device)
         self._joint_path = torch.zeros(n, t + 1, device=self.device)
         self._ee_paths = torch.zeros(n, self.schedule.move_steps, 7, device=self.device)
+        self._touching = torch.zeros(n, 2, dtype=torch.bool, device=self.device)
 
     # ------------------------------------------------------------------ episode
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         with torch.device(self.device):
             genotypes = self._episode_genotypes(env_idx, options)
+            start_qpos = self._episode_start_qpos(env_idx, options)
             b = len(env_idx)
             targets_world = self._object_pose * Pose.create_from_pq(p=genotypes[:, :3], q=genotypes[:, 3:])
             robot = self.agent.robot
@@ -319,13 +367,20 @@ class ArticulationActivationEnv(BaseEnv):
                 # per step, and carrying that drift over made evaluations depend on history.
                 base_pose = self._robot_base_pose
                 robot.set_root_pose(base_pose)
-                candidates = self._ik.candidates(base_pose.inv() * targets_world, self.MAX_IK_CANDIDATES)
-                ik_ok = torch.tensor([len(c) > 0 for c in candidates], dtype=torch.bool)
             else:
                 robot.set_root_pose(self._root_placer.root_poses(targets_world))
-                candidates = [[self._rest_qpos.cpu().numpy()] for _ in range(b)]
+            if start_qpos is not None:
+                qpos = start_qpos
                 ik_ok = torch.ones(b, dtype=torch.bool)
-            qpos, collided = self._choose_collision_free(env_idx, candidates, probe=can_step)
+                collided = torch.zeros(b, dtype=torch.bool)
+            else:
+                if self._ik is not None:
+                    candidates = self._ik.candidates(base_pose.inv() * targets_world, self.MAX_IK_CANDIDATES)
+                    ik_ok = torch.tensor([len(c) > 0 for c in candidates], dtype=torch.bool)
+                else:
+                    candidates = [[self._rest_qpos.cpu().numpy()] for _ in range(b)]
+                    ik_ok = torch.ones(b, dtype=torch.bool)
+                qpos, collided = self._choose_collision_free(env_idx, candidates, probe=can_step)
             self._set_object_state(env_idx)
             robot.set_qpos(qpos)
             robot.set_qvel(torch.zeros_like(qpos))
@@ -343,6 +398,7 @@ class ArticulationActivationEnv(BaseEnv):
             self.fitness[env_idx] = 0.0
             self.detach_step[env_idx] = 0
             self._last_contact_step[env_idx] = 0
+            self._touching[env_idx] = False
             self._joint_path[env_idx] = self.task.s_init
             if self.robot_driven:
                 self._ee_paths[env_idx] = self._baseline_paths(genotypes, targets_world.raw_pose, options)
@@ -351,6 +407,27 @@ class ArticulationActivationEnv(BaseEnv):
 
     MAX_IK_CANDIDATES = 4
     """Distinct IK solutions tried per start pose before declaring a start collision."""
+
+    def _episode_start_qpos(self, env_idx: torch.Tensor, options: dict) -> torch.Tensor | None:
+        """Replay mode's ``options["start_qpos"]``: ``[len(env_idx), dof]`` robot joint positions
+        to start from instead of IK and the collision probe, or ``None``.
+
+        A replay starts from its recording's first configuration: placing the robot afresh may
+        pick another IK solution (the probe's contact forces differ between a compliant and a
+        stiff arm), and the first action would then swing the arm across.
+        """
+        start_qpos = options.get("start_qpos")
+        if start_qpos is None:
+            return None
+        if not self.replay:
+            raise ValueError('ArticulationActivation-v0: reset options["start_qpos"] needs interaction="replay"')
+        if not isinstance(start_qpos, torch.Tensor):
+            start_qpos = torch.from_numpy(np.asarray(start_qpos, dtype=np.float32))
+        values = start_qpos.to(device=self.device, dtype=torch.float32)
+        shape = (len(env_idx), self.agent.robot.max_dof)
+        if tuple(values.shape) != shape or not bool(torch.isfinite(values).all()):
+            raise ValueError(f'ArticulationActivation-v0: reset options["start_qpos"] must be finite with shape {list(shape)}, got {list(values.shape)}')
+        return values
 
     def _choose_collision_free(self, env_idx: torch.Tensor, candidates: list[list[np.ndarray]], probe: bool):
         """Per sub-scene, the first candidate qpos whose robot does not touch the object.
@@ -383,6 +460,10 @@ class ArticulationActivationEnv(BaseEnv):
             trial[:, self._gripper_qpos_index] = GRIPPER_OPEN
             robot.set_qpos(trial)
             robot.set_qvel(torch.zeros_like(trial))
+            if self.replay:
+                # The stiff arm would chase the fresh scene's zero targets during the probe step.
+                # (The baselines keep the behaviour their published numbers were measured with.)
+                self._drive_writer.write(trial[:, self._drive_qpos_index], env_idx)
             # The previous episode left the fingers' targets closed; a probe must not squeeze.
             self._gripper_writer.write(torch.tensor([[GRIPPER_OPEN]]), env_idx)
             self._set_object_state(env_idx)
@@ -415,6 +496,9 @@ class ArticulationActivationEnv(BaseEnv):
         genotypes = options["genotypes"]
         if isinstance(genotypes, np.ndarray):
             genotypes = torch.from_numpy(genotypes)
+        elif self.replay and isinstance(genotypes, (list, tuple)):
+            # ManiSkill's replay tool resets with the reset kwargs of the episode's JSON entry.
+            genotypes = torch.tensor(genotypes, dtype=torch.float32)
         try:
             return validate_genotypes(genotypes, batch_size=len(env_idx), device=self.device, name='reset options["genotypes"]')
         except GenotypeError as error:
@@ -433,7 +517,7 @@ class ArticulationActivationEnv(BaseEnv):
 
     # ------------------------------------------------------------------ stepping
     def step(self, action: Any):
-        return super().step(None)
+        return super().step(action if self.replay else None)
 
     def _baseline_paths(self, genotypes: torch.Tensor, start_world: torch.Tensor, options: dict) -> torch.Tensor:
         """Per-individual TCP targets of the move phase; ``options["where2act_primitives"]``
@@ -476,7 +560,8 @@ class ArticulationActivationEnv(BaseEnv):
             self._cpu_table_offset = min(int(self._elapsed_steps[0]), self.schedule.total_steps - 1) * self._sim_steps_per_control
 
     def _before_simulation_step(self):
-        self._write_simulation_targets()
+        if not self.replay:
+            self._write_simulation_targets()
         self._sim_step_started = time.perf_counter()
 
     def _write_simulation_targets(self):
@@ -506,6 +591,7 @@ class ArticulationActivationEnv(BaseEnv):
         active = ~self.done
         forces = self._contacts.forces()
         touching = forces[:, :2] >= FINGER_CONTACT_FORCE
+        self._touching = touching
         tcp = self._tcp.pose.raw_pose
         qpos = self.agent.robot.get_qpos()
         joint_pos = self.object.get_qpos()[:, self._task_joint_index]
@@ -548,10 +634,7 @@ class ArticulationActivationEnv(BaseEnv):
 
     # ------------------------------------------------------------------ results
     def evaluate(self) -> dict:
-        success = self.done & (self.fitness >= SUCCESS_THRESHOLD)
-        return dict(
-            success=success,
-            fail=self.done & ~success,
+        evaluation = dict(
             fitness=self.fitness.clone(),
             ik_success=self.ik_success.clone(),
             start_collision=self.start_collision.clone(),
@@ -559,6 +642,21 @@ class ArticulationActivationEnv(BaseEnv):
             physics_unstable=self.physics_unstable.clone(),
             detach_step=self.detach_step.clone(),
         )
+        if self.replay:
+            progress, unstable = self._physical_progress()
+            success = (progress >= SUCCESS_THRESHOLD) & ~unstable
+            return dict(success=success, fail=unstable, progress=progress, grasping=self._touching.all(dim=1), **evaluation)
+        success = self.done & (self.fitness >= SUCCESS_THRESHOLD)
+        return dict(success=success, fail=self.done & ~success, **evaluation)
+
+    def _physical_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(progress, unstable)``, ``[num_envs]`` each, from the current state alone: the task
+        joint's travel fraction clipped to [0, 1], and a non-finite or exploding state."""
+        joint_pos = self.object.get_qpos()[:, self._task_joint_index]
+        progress = ((joint_pos - self.task.s_init) / self.task.travel).clamp(0.0, 1.0)
+        speeds = torch.cat([self.agent.robot.get_qvel().abs(), self.object.get_qvel().abs()], dim=1).amax(dim=1)
+        finite = torch.isfinite(self._tcp.pose.raw_pose).all(dim=1) & torch.isfinite(joint_pos)
+        return progress, ~finite | (speeds > UNSTABLE_SPEED)
 
     def _get_obs_extra(self, info: dict):
         return dict(
@@ -568,10 +666,71 @@ class ArticulationActivationEnv(BaseEnv):
         )
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
-        return self.fitness.clone()
+        if not self.replay:
+            return self.fitness.clone()
+        # The grasp point is the genotype's position, carried along by the moving link.
+        start = Pose.create_from_pq(p=self.genotypes[:, :3], q=self.genotypes[:, 3:])
+        grasp_in_link = (self._moving_link_start.inv() * start).p
+        grasp_world = (self.moving_link.pose * Pose.create_from_pq(p=grasp_in_link)).p
+        reach = 1 - torch.tanh(5 * torch.linalg.norm(self._tcp.pose.p - grasp_world, dim=1))
+        reward = reach + self._touching.all(dim=1).float() + 3 * info["progress"]
+        return torch.where(info["success"], torch.full_like(reward, MAX_DENSE_REWARD), reward)
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
-        return self.fitness.clone()
+        if not self.replay:
+            return self.fitness.clone()
+        return self.compute_dense_reward(obs=obs, action=action, info=info) / MAX_DENSE_REWARD
+
+    def get_state_dict(self) -> dict:
+        """ManiSkill's state plus ``"genotype"``: the ``[num_envs, 7]`` start poses of the episodes."""
+        state = super().get_state_dict()
+        state["genotype"] = self.genotypes.clone()
+        return state
+
+    def set_state_dict(self, state: dict, env_idx: torch.Tensor | None = None):
+        """Sets ManiSkill's state; a ``"genotype"`` entry (``[7]`` or ``[B, 7]``, as recorded by
+        :meth:`get_state_dict`) becomes the start pose of those sub-scenes."""
+        state = dict(state)
+        genotype = state.pop("genotype", None)
+        super().set_state_dict(state, env_idx)
+        if genotype is not None:
+            rows = slice(None) if env_idx is None else env_idx
+            self.genotypes[rows] = torch.as_tensor(genotype, dtype=torch.float32, device=self.device).reshape(-1, 7)
+
+    @property
+    def _default_human_render_camera_configs(self):
+        # Only replays are filmed: a camera in the search modes would be rebuilt at every
+        # reset (reconfiguration) on machines that can render, for nothing.
+        if not self.replay:
+            return []
+        to_world = sapien.Pose(p=self.task.object_pose[:3], q=self.task.object_pose[3:])
+        eye = (to_world * sapien.Pose(p=RENDER_CAMERA_EYE)).p
+        target = (to_world * sapien.Pose(p=RENDER_CAMERA_TARGET)).p
+        return CameraConfig("render_camera", sapien_utils.look_at(eye, target), 512, 512, 1.0, 0.01, 100)
+
+    def moving_part_geometry(self, joint_position: float) -> list[np.ndarray]:
+        """The moving link's collision shapes with the task joint at ``joint_position``.
+
+        The other object joints are at their held values. Read from the first sub-scene; the
+        object stays in that configuration until the next reset.
+
+        Returns:
+            One ``[K, 3]`` float64 array per collision shape: points in the object frame whose
+            convex hull is the shape (box corners, mesh vertices).
+        """
+        qpos = self._object_start_qpos.clone()
+        qpos[self._task_joint_index] = joint_position
+        self.object.set_qpos(qpos.expand(self.num_envs, -1))
+        if self.gpu_sim_enabled:
+            self.scene._gpu_apply_all()
+            self.scene.px.gpu_update_articulation_kinematics()
+            self.scene._gpu_fetch_all()
+        link_pose = self._object_pose.sp.inv() * self.moving_link.pose.sp
+        shapes = []
+        for shape in self.moving_link._bodies[0].get_collision_shapes():
+            to_object = (link_pose * shape.local_pose).to_transformation_matrix()
+            shapes.append(_shape_points(shape) @ to_object[:3, :3].T + to_object[:3, 3])
+        return shapes
 
     @property
     def trajectories(self) -> torch.Tensor:
@@ -602,7 +761,15 @@ class ArticulationActivationEnv(BaseEnv):
         """Runs the rest of the schedule (no observations, rewards or infos) and returns the result.
 
         Stops early once every sub-scene is done; the evaluation outcome is the same as stepping.
+
+        Raises:
+            RuntimeError: in replay mode, whose episodes are driven by ``step(action)``.
         """
+        if self.replay:
+            raise RuntimeError(
+                "ArticulationActivation-v0: interaction='replay' is driven by step(action); "
+                "qdtraj_maniskill.replay replays recorded elites"
+            )
         while not bool(self.done.all()) and int(self._elapsed_steps.max()) < self.schedule.total_steps:
             self._step_action(None)
             self._elapsed_steps += 1

@@ -233,7 +233,108 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
-SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_run_command, _add_bench_command, _add_study_command, _add_suite_command)
+def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill import replay
+
+    parser = subparsers.add_parser(
+        "replay",
+        help="replay a run's successful elites robot-driven with the object passive; the replay success rate",
+        description=replay.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
+    parser.add_argument(
+        "--variant",
+        choices=tuple(replay.REPLAY_VARIANTS),
+        default="joint",
+        help="joint: the recorded joint path in pd_joint_pos; ee: the recorded TCP poses in pd_ee_delta_pose (default: %(default)s)",
+    )
+    parser.add_argument("--limit", type=int, default=None, metavar="K", help="replay only the K best successful elites (default: all)")
+    parser.add_argument(
+        "--video",
+        action="store_true",
+        help=f"also film the first {replay.DEFAULT_SHOWN_EPISODES} replays (render device) or draw them (matplotlib figure, without one)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_replay_command)
+
+
+def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.partnet import URDFError
+    from qdtraj_maniskill.qd.run import ConfigError
+    from qdtraj_maniskill.replay import ReplayInputError, replay_run
+    from qdtraj_maniskill.tasks import TaskError
+
+    try:
+        report = replay_run(args.run_dir, variant=args.variant, limit=args.limit, video=args.video, progress=not args.no_progress)
+    except (ReplayInputError, ConfigError, TaskError, URDFError, FileNotFoundError) as error:
+        print(f"qdtraj replay: error: {error}", file=sys.stderr)
+        return 2
+    print(
+        f"{report.task} ({report.robot}, {report.variant} replay in {report.control_mode}): {report.replay_successes}/{report.replayed} "
+        f"successful trajectories replay to fitness >= 0.65 ({100 * report.replay_success_rate:.1f}%), "
+        f"mean replay fitness {report.mean_replay_fitness:.3f} -> {args.run_dir}/summary.json"
+    )
+    if report.shown is not None:
+        print(f"replays shown in {report.shown}")
+    return 0
+
+
+def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill import export
+    from qdtraj_maniskill.replay import SUPPORTED_CONTROL_MODES
+
+    parser = subparsers.add_parser(
+        "export",
+        help="write a run's successful elites as a ManiSkill demonstration dataset (trajectory.h5 + trajectory.json)",
+        description=export.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="the dataset folder to create (absent or empty)")
+    parser.add_argument("--control-mode", choices=SUPPORTED_CONTROL_MODES, default=export.DEFAULT_CONTROL_MODE, help="control mode of the actions (default: %(default)s)")
+    parser.add_argument("--obs-mode", choices=export.SUPPORTED_OBS_MODES, default=export.DEFAULT_OBS_MODE, help="observations recorded (default: %(default)s, which convert_to_lerobot reads)")
+    parser.add_argument("--only-replay-successes", action="store_true", help="export only the elites whose replay reaches fitness >= 0.65")
+    parser.add_argument("--limit", type=int, default=None, metavar="K", help="export only the K best successful elites (default: all)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_export_command)
+
+
+def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.export import export_run
+    from qdtraj_maniskill.partnet import URDFError
+    from qdtraj_maniskill.qd.run import ConfigError
+    from qdtraj_maniskill.replay import ReplayInputError
+    from qdtraj_maniskill.tasks import TaskError
+
+    try:
+        report = export_run(
+            args.run_dir,
+            args.out,
+            control_mode=args.control_mode,
+            obs_mode=args.obs_mode,
+            only_replay_successes=args.only_replay_successes,
+            limit=args.limit,
+            progress=not args.no_progress,
+        )
+    except (ReplayInputError, ConfigError, TaskError, URDFError, FileNotFoundError, FileExistsError) as error:
+        print(f"qdtraj export: error: {error}", file=sys.stderr)
+        return 2
+    print(
+        f"{report.exported} episodes ({report.replay_successes}/{report.replayed} replays reach fitness >= 0.65), "
+        f"{report.control_mode} actions, {report.obs_mode} observations -> {report.trajectory_path}"
+    )
+    return 0
+
+
+SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
+    _add_run_command,
+    _add_bench_command,
+    _add_study_command,
+    _add_suite_command,
+    _add_replay_command,
+    _add_export_command,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -38,9 +38,8 @@ from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number
 DEFAULT_TASK = "experimental_box:hinge_close"
 DEFAULT_GENERATIONS = 100
 DEFAULT_BATCH_SIZE = 64
-"""100 x 64 = 6,400 evaluations: about 5 minutes with 2 CPU workers. Measured on the 2-core dev
-machine (hinge_close, panda, explore): 60 generations took 2 min 27 s, 2.5-3.2 s a generation
-as the grasp rate (full-length evaluations) rises."""
+"""100 x 64 = 6,400 evaluations. Measured on the 2-core dev machine (hinge_close, panda, explore,
+2 workers): 3 min 0 s in all, 358 grasping cells and 290 successful trajectories."""
 DEFAULT_CHECKPOINT_EVERY = 5
 DEFAULT_OUT = "runs/qdtraj"
 

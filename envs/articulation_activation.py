@@ -586,6 +586,9 @@ class ArticulationActivationEnv(BaseEnv):
         self._substep += 1
 
     def _after_control_step(self):
+        if self.gpu_sim_enabled:
+            # BaseEnv fetches GPU buffers only after this hook; the poses read below must be this step's.
+            self.scene._gpu_fetch_all()
         k = self._elapsed_steps.long() + 1  # the control step that just ended, 1-based
         s = self.schedule
         active = ~self.done

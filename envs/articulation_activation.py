@@ -402,6 +402,11 @@ class ArticulationActivationEnv(BaseEnv):
             self._joint_path[env_idx] = self.task.s_init
             if self.robot_driven:
                 self._ee_paths[env_idx] = self._baseline_paths(genotypes, targets_world.raw_pose, options)
+            if self.gpu_sim_enabled:
+                # Link poses on the GPU follow set_qpos only after a kinematics update and a fetch.
+                self.scene._gpu_apply_all()
+                self.scene.px.gpu_update_articulation_kinematics()
+                self.scene._gpu_fetch_all()
             self._tcp_world_path[env_idx] = self._tcp.pose.raw_pose[env_idx].unsqueeze(1)
             self._qpos_path[env_idx] = qpos.unsqueeze(1)
 

@@ -136,10 +136,13 @@ class FloatingRootPlacer:
     """
 
     def __init__(self, robot: Articulation, tcp_link: Link):
-        # TCP pose relative to the root at the current (zero) root joint values, from sub-scene 0.
-        root_pose = robot._objs[0].get_root_pose()
-        tcp_pose = tcp_link._objs[0].entity_pose
-        self._root_from_tcp = (root_pose.inv() * tcp_pose).inv()  # tcp -> root transform
+        # The TCP pose in the root frame with every joint at zero, from the kinematic chain alone
+        # (PhysX link poses are not readable on the GPU backend before a fetch).
+        model = robot._objs[0].create_pinocchio_model()
+        links = robot._objs[0].get_links()
+        model.compute_forward_kinematics(np.zeros(robot._objs[0].dof))
+        tcp_in_root = model.get_link_pose([l.name for l in links].index(tcp_link._objs[0].name))
+        self._root_from_tcp = tcp_in_root.inv()  # tcp -> root transform
 
     def root_poses(self, tcp_targets_world: Pose) -> Pose:
         """Root poses (world) that put the TCP at ``tcp_targets_world`` with zero root joints."""

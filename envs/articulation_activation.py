@@ -602,10 +602,8 @@ class ArticulationActivationEnv(BaseEnv):
         self._touching = touching
         tcp = self._tcp.pose.raw_pose
         qpos = self.agent.robot.get_qpos()
-        joint_pos = self.object.get_qpos()[:, self._task_joint_index]
-
-        speeds = torch.cat([self.agent.robot.get_qvel().abs(), self.object.get_qvel().abs()], dim=1).amax(dim=1)
-        unstable = active & (~torch.isfinite(tcp).all(dim=1) | ~torch.isfinite(qpos).all(dim=1) | (speeds > UNSTABLE_SPEED))
+        joint_pos, progress, blown_up = self._physical_state()
+        unstable = active & blown_up
         self.physics_unstable |= unstable
 
         at_close_end = k == s.close_steps
@@ -617,7 +615,6 @@ class ArticulationActivationEnv(BaseEnv):
         moving = active & (k > s.close_steps) & self.grasp_success
         in_contact = moving & touching.any(dim=1)
         self._last_contact_step = torch.where(in_contact, k, self._last_contact_step)
-        progress = ((joint_pos - self.task.s_init) / self.task.travel).clamp(0.0, 1.0)
         self.fitness = torch.where(in_contact, progress, self.fitness)
         detached = moving & (k - self._last_contact_step >= s.detach_patience)
         finished = active & (k >= s.total_steps)
@@ -651,20 +648,25 @@ class ArticulationActivationEnv(BaseEnv):
             detach_step=self.detach_step.clone(),
         )
         if self.replay:
-            progress, unstable = self._physical_progress()
+            _, progress, unstable = self._physical_state()
             success = (progress >= SUCCESS_THRESHOLD) & ~unstable
             return dict(success=success, fail=unstable, progress=progress, grasping=self._touching.all(dim=1), **evaluation)
         success = self.done & (self.fitness >= SUCCESS_THRESHOLD)
         return dict(success=success, fail=self.done & ~success, **evaluation)
 
-    def _physical_progress(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(progress, unstable)``, ``[num_envs]`` each, from the current state alone: the task
-        joint's travel fraction clipped to [0, 1], and a non-finite or exploding state."""
+    def _physical_state(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(joint_pos, progress, unstable)``, ``[num_envs]`` each, from the current state alone:
+        the task joint's position, its travel fraction clipped to [0, 1], and a blown-up state
+        (a non-finite TCP pose, robot qpos or joint position, or a joint faster than ``UNSTABLE_SPEED``)."""
         joint_pos = self.object.get_qpos()[:, self._task_joint_index]
         progress = ((joint_pos - self.task.s_init) / self.task.travel).clamp(0.0, 1.0)
         speeds = torch.cat([self.agent.robot.get_qvel().abs(), self.object.get_qvel().abs()], dim=1).amax(dim=1)
-        finite = torch.isfinite(self._tcp.pose.raw_pose).all(dim=1) & torch.isfinite(joint_pos)
-        return progress, ~finite | (speeds > UNSTABLE_SPEED)
+        finite = (
+            torch.isfinite(self._tcp.pose.raw_pose).all(dim=1)
+            & torch.isfinite(self.agent.robot.get_qpos()).all(dim=1)
+            & torch.isfinite(joint_pos)
+        )
+        return joint_pos, progress, ~finite | (speeds > UNSTABLE_SPEED)
 
     def _get_obs_extra(self, info: dict):
         return dict(

@@ -282,14 +282,8 @@ class ArticulationActivationEnv(BaseEnv):
         for joint in self._gripper_joints:
             joint.set_drive_properties(self.agent.gripper_stiffness, self.agent.gripper_damping, self.agent.gripper_force_limit)
 
-        self._object_pose = Pose.create_from_pq(
-            p=torch.tensor(self.task.object_pose[:3], device=self.device, dtype=torch.float32),
-            q=torch.tensor(self.task.object_pose[3:], device=self.device, dtype=torch.float32),
-        )
-        self._robot_base_pose = Pose.create_from_pq(
-            p=torch.tensor(self.task.robot_pose[:3], device=self.device, dtype=torch.float32),
-            q=torch.tensor(self.task.robot_pose[3:], device=self.device, dtype=torch.float32),
-        )
+        self._object_pose = _batched_pose(self.task.object_pose, self.device)
+        self._robot_base_pose = _batched_pose(self.task.robot_pose, self.device)
         self._set_object_state(torch.arange(self.num_envs, device=self.device))
         if self.gpu_sim_enabled:
             self.scene._gpu_apply_all()
@@ -630,6 +624,11 @@ class ArticulationActivationEnv(BaseEnv):
         self.fitness = torch.where(unstable | no_grasp, torch.zeros_like(self.fitness), self.fitness)
         self.done |= ended
 
+    @property
+    def object_pose(self) -> Pose:
+        """The object's root pose in the world (``task.object_pose``), batch size 1."""
+        return self._object_pose
+
     def _tcp_pose_in_object(self) -> torch.Tensor:
         return (self._object_pose.inv() * self._tcp.pose).raw_pose
 
@@ -847,6 +846,12 @@ class _JointTargetWriter:
                 vels = vels * len(self._px_joints)
             for joint, value in zip(self._px_joints, vels):
                 joint.set_drive_velocity_target(value)
+
+
+def _batched_pose(pose: tuple[float, ...], device: torch.device) -> Pose:
+    """A ManiSkill Pose of batch size 1 from (x, y, z, qw, qx, qy, qz)."""
+    values = torch.tensor(pose, device=device, dtype=torch.float32)
+    return Pose.create_from_pq(p=values[:3], q=values[3:])
 
 
 def _build_ground(scene):

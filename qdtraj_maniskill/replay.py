@@ -285,11 +285,7 @@ class PathFollower:
             self._pos_mid, self._pos_half = (high + low) / 2, (high - low) / 2
             # The controller turns a rotation action a (norm clipped to 1) into Euler XYZ angles a * rot_lower.
             self._rot_scale = _vector3(config.rot_lower, device)
-            object_pose = Pose.create_from_pq(
-                p=torch.tensor(env.task.object_pose[:3], dtype=torch.float32, device=device),
-                q=torch.tensor(env.task.object_pose[3:], dtype=torch.float32, device=device),
-            )
-            self._tcp_targets = (object_pose * Pose.create(trajectory.to(device, torch.float32))).raw_pose
+            self._tcp_targets = (env.object_pose * Pose.create(trajectory.to(device, torch.float32))).raw_pose
         else:
             raise ReplayInputError(f"cannot follow a path in control mode {self._mode!r}: one of {list(SUPPORTED_CONTROL_MODES)}")
 

@@ -26,6 +26,7 @@ from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 from . import baseline_motions
 from .contacts import PairwiseContactQuery
+from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
 from .object_loading import _shape_points, load_task_object, moving_link_bounds, object_hold_qpos
 from .placement import ArmIKSolver, FloatingRootPlacer
 from .schedule import EvaluationSchedule
@@ -35,7 +36,7 @@ DEFAULT_SCHEDULE = EvaluationSchedule()
 
 class _DropRepeatedMimicWarning(logging.Filter):
     """ManiSkill warns about the floating gripper's mimic config each time its controllers are
-    built; with a fresh scene per evaluation that is one line per evaluation, so keep only the first."""
+    built, once per env (and per reset where the scene is rebuilt), so keep only the first."""
 
     MESSAGE = "Mimic targets dictionary is missing"
 
@@ -211,12 +212,34 @@ class ArticulationActivationEnv(BaseEnv):
         self.schedule = EvaluationSchedule(**(schedule or {}))
         self.region_margin = float(region_margin)
         self._ik_starts = int(ik_starts)
-        kwargs.setdefault("reconfiguration_freq", 1)
-        super().__init__(*args, robot_uids=robot_uids, render_backend=resolve_render_backend(render_backend), **kwargs)
+        # Every evaluation must depend only on its genotype, and a PhysX scene remembers what it
+        # simulated (fresh_physx.py): the first scene is built with ManiSkill's reconfiguration
+        # at every reset, then a CPU scene without rendering moves its bodies into a new PhysX
+        # system at each reset instead (~0.1 ms, bit-identical results) unless the caller chose
+        # a reconfiguration_freq. GPU and rendering scenes are rebuilt at every reset.
+        requested_freq = kwargs.pop("reconfiguration_freq", None)
+        super().__init__(
+            *args,
+            robot_uids=robot_uids,
+            render_backend=resolve_render_backend(render_backend),
+            reconfiguration_freq=1 if requested_freq is None else requested_freq,
+            **kwargs,
+        )
+        self._fresh_physx_each_reset = can_move_to_fresh_physx_system(self.scene)
+        """Each reset moves the scene's bodies into a new PhysX system (CPU, no rendering)."""
+        if requested_freq is None and self._fresh_physx_each_reset:
+            self.reconfiguration_freq = 0
+
+    def _clear_sim_state(self):
+        if getattr(self, "_fresh_physx_each_reset", False):  # unset during __init__'s first reset
+            self._set_scene_config()
+            move_to_fresh_physx_system(self.scene)
+        super()._clear_sim_state()
 
     def _clear(self):
         # BaseEnv._clear ends with gc.collect() to release GPU memory: 117 of the 140 ms a CPU
-        # reconfigure costs. A CPU scene is freed by reference counting, so skip it there.
+        # reconfigure costs (rendering CPU scenes reconfigure at every reset). A CPU scene is
+        # freed by reference counting, so skip it there.
         if self._sim_device.is_cuda():
             return super()._clear()
         self._close_viewer()

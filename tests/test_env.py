@@ -141,6 +141,32 @@ def test_history_independence(robot):
         assert torch.equal(again.detach_step, reference.detach_step)
 
 
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("interaction", ["adaptive", "where2act", "vatmart"])
+def test_fresh_physx_system_equals_rebuilt_scene(robot, interaction):
+    """A CPU reset moves the bodies into a new PhysX system instead of rebuilding the scene
+    (envs/fresh_physx.py); after other evaluations, it gives what a scene rebuilt by ManiSkill
+    at every reset gives, bit for bit."""
+    kwargs = dict(task="experimental_box:slider_open", robot_uids=robot, interaction=interaction)
+    fast = gym.make("ArticulationActivation-v0", **kwargs).unwrapped
+    rebuilt = gym.make("ArticulationActivation-v0", reconfiguration_freq=1, **kwargs).unwrapped
+    assert fast.reconfiguration_freq == 0 and rebuilt.reconfiguration_freq == 1
+    handle = handle_genotype("slider_open")
+    nearby = handle.clone()
+    nearby[0, :3] += torch.tensor([0.01, 0.02, -0.01])
+    try:
+        for g in (handle, nearby):
+            for predecessor in (nearby, handle):
+                fast.evaluate_genotypes(predecessor, seed=1)
+            # Seeded: the baselines draw their primitive / waypoints from the episode seed.
+            a, b = fast.evaluate_genotypes(g, seed=0), rebuilt.evaluate_genotypes(g, seed=0)
+            assert torch.equal(a.fitness, b.fitness) and torch.equal(a.detach_step, b.detach_step)
+            assert torch.equal(a.trajectory, b.trajectory) and torch.equal(a.qpos, b.qpos)
+    finally:
+        fast.close()
+        rebuilt.close()
+
+
 def test_step_api_matches_run_evaluation():
     env = make_env("slider_open", "floating_panda_gripper")
     g = handle_genotype("slider_open")

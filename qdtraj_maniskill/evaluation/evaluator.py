@@ -69,9 +69,12 @@ class Evaluator:
 
     On the CPU backend (``sim_backend="physx_cpu"``) the batch is dealt round-robin into shards,
     one per worker process; each worker keeps one single-scene env alive across batches. Every
-    evaluation starts from a freshly built PhysX scene (the env's ``reconfiguration_freq=1``,
-    about 20 ms), so a genotype's result does not depend on the shard it lands in or on what
-    was evaluated before. ``num_workers=0`` evaluates in this process (debugging, tests).
+    evaluation starts in a fresh PhysX system (the env moves its bodies into a new one at each
+    reset, ~0.1 ms; ``envs/fresh_physx.py``), so a genotype's result does not depend on the
+    shard it lands in or on what was evaluated before. Workers build their envs with
+    ``render_backend="none"`` unless ``env_kwargs`` names one: a search renders nothing, and a
+    scene with a render system is rebuilt at every reset instead. ``num_workers=0`` evaluates
+    in this process (debugging, tests).
 
     On the GPU backend (``"physx_cuda"``) one env holds ``num_envs`` sub-scenes; batches are cut
     into chunks of ``num_envs`` rows, the last chunk padded with copies of its last row.
@@ -105,7 +108,7 @@ class Evaluator:
         self.seed = int(seed)
         self.sim_backend = sim_backend
         self.interaction = interaction
-        self._env_kwargs = {"interaction": interaction, **(env_kwargs or {})}
+        self._env_kwargs = {"interaction": interaction, "render_backend": "none", **(env_kwargs or {})}
         self._workers: list[tuple[Any, Any]] = []
         self._env = None
         task_dict = self.task.to_dict()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from typing import Any
@@ -28,7 +29,7 @@ from . import baseline_motions
 from .contacts import PairwiseContactQuery
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
 from .object_loading import _shape_points, load_task_object, moving_link_bounds, object_hold_qpos
-from .placement import ArmIKSolver, FloatingRootPlacer
+from .placement import ArmIKSolver, FloatingRootPlacer, IKSolutions
 from .schedule import EvaluationSchedule
 
 DEFAULT_SCHEDULE = EvaluationSchedule()
@@ -371,7 +372,9 @@ class ArticulationActivationEnv(BaseEnv):
 
     # ------------------------------------------------------------------ episode
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
-        with torch.device(self.device):
+        # The device mode intercepts every torch call (~3 us each, ~2 ms per reset); on the CPU
+        # backend the default device already is the env's.
+        with torch.device(self.device) if self.gpu_sim_enabled else contextlib.nullcontext():
             genotypes = self._episode_genotypes(env_idx, options)
             start_qpos = self._episode_start_qpos(env_idx, options)
             b = len(env_idx)
@@ -393,9 +396,9 @@ class ArticulationActivationEnv(BaseEnv):
             else:
                 if self._ik is not None:
                     candidates = self._ik.candidates(base_pose.inv() * targets_world, self.MAX_IK_CANDIDATES)
-                    ik_ok = torch.tensor([len(c) > 0 for c in candidates], dtype=torch.bool)
+                    ik_ok = torch.tensor([bool(c) for c in candidates], dtype=torch.bool)
                 else:
-                    candidates = [[self._rest_qpos.cpu().numpy()] for _ in range(b)]
+                    candidates = [IKSolutions.given([self._rest_qpos.cpu().numpy()]) for _ in range(b)]
                     ik_ok = torch.ones(b, dtype=torch.bool)
                 qpos, collided = self._choose_collision_free(env_idx, candidates, probe=can_step)
             self._set_object_state(env_idx)
@@ -451,7 +454,7 @@ class ArticulationActivationEnv(BaseEnv):
             raise ValueError(f'ArticulationActivation-v0: reset options["start_qpos"] must be finite with shape {list(shape)}, got {list(values.shape)}')
         return values
 
-    def _choose_collision_free(self, env_idx: torch.Tensor, candidates: list[list[np.ndarray]], probe: bool):
+    def _choose_collision_free(self, env_idx: torch.Tensor, candidates: list[IKSolutions], probe: bool):
         """Per sub-scene, the first candidate qpos whose robot does not touch the object.
 
         Each probe round sets every undecided sub-scene to its next candidate and simulates one
@@ -464,21 +467,25 @@ class ArticulationActivationEnv(BaseEnv):
         b = len(env_idx)
         qpos = self._rest_qpos.expand(b, -1).clone()
         for i, cands in enumerate(candidates):
-            if cands:
+            if cands[0] is not None:
                 qpos[i] = torch.as_tensor(cands[0], dtype=torch.float32)
         collided = torch.zeros(b, dtype=torch.bool)
         if not probe:
             return qpos, collided
-        undecided = torch.tensor([len(c) > 0 for c in candidates], dtype=torch.bool)
-        rounds = max((len(c) for c in candidates), default=0)
+        undecided = torch.tensor([c[0] is not None for c in candidates], dtype=torch.bool)
         chosen = qpos.clone()
-        for r in range(rounds):
+        for r in range(self.MAX_IK_CANDIDATES):
             trial = chosen.clone()
-            has = torch.tensor([len(c) > r for c in candidates], dtype=torch.bool) & undecided
+            # Only undecided rows ask for their next candidate: IKSolutions solves on demand.
+            rows = undecided.nonzero().flatten().tolist()
+            nexts = {i: candidates[i][r] for i in rows}
+            has = torch.zeros(b, dtype=torch.bool)
+            for i, candidate in nexts.items():
+                if candidate is not None:
+                    has[i] = True
+                    trial[i] = torch.as_tensor(candidate, dtype=torch.float32)
             if not bool(has.any()):
                 break
-            for i in has.nonzero().flatten().tolist():
-                trial[i] = torch.as_tensor(candidates[i][r], dtype=torch.float32)
             trial[:, self._gripper_qpos_index] = GRIPPER_OPEN
             robot.set_qpos(trial)
             robot.set_qvel(torch.zeros_like(trial))
@@ -619,7 +626,7 @@ class ArticulationActivationEnv(BaseEnv):
         self._touching = touching
         tcp = self._tcp.pose.raw_pose
         qpos = self.agent.robot.get_qpos()
-        joint_pos, progress, blown_up = self._physical_state()
+        joint_pos, progress, blown_up = self._physical_state(tcp, qpos)
         unstable = active & blown_up
         self.physics_unstable |= unstable
 
@@ -676,18 +683,17 @@ class ArticulationActivationEnv(BaseEnv):
         success = self.done & (self.fitness >= SUCCESS_THRESHOLD)
         return dict(success=success, fail=self.done & ~success, **evaluation)
 
-    def _physical_state(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _physical_state(self, tcp: torch.Tensor | None = None, qpos: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(joint_pos, progress, unstable)``, ``[num_envs]`` each, from the current state alone:
         the task joint's position, its travel fraction clipped to [0, 1], and a blown-up state
-        (a non-finite TCP pose, robot qpos or joint position, or a joint faster than ``UNSTABLE_SPEED``)."""
+        (a non-finite TCP pose, robot qpos or joint position, or a joint faster than ``UNSTABLE_SPEED``).
+        ``tcp`` (``[num_envs, 7]`` raw TCP poses) and ``qpos`` (the robot's) are read if not given."""
+        tcp = self._tcp.pose.raw_pose if tcp is None else tcp
+        qpos = self.agent.robot.get_qpos() if qpos is None else qpos
         joint_pos = self.object.get_qpos()[:, self._task_joint_index]
         progress = ((joint_pos - self.task.s_init) / self.task.travel).clamp(0.0, 1.0)
-        speeds = torch.cat([self.agent.robot.get_qvel().abs(), self.object.get_qvel().abs()], dim=1).amax(dim=1)
-        finite = (
-            torch.isfinite(self._tcp.pose.raw_pose).all(dim=1)
-            & torch.isfinite(self.agent.robot.get_qpos()).all(dim=1)
-            & torch.isfinite(joint_pos)
-        )
+        speeds = torch.cat([self.agent.robot.get_qvel(), self.object.get_qvel()], dim=1).abs().amax(dim=1)
+        finite = torch.isfinite(torch.cat([tcp, qpos, joint_pos[:, None]], dim=1)).all(dim=1)
         return joint_pos, progress, ~finite | (speeds > UNSTABLE_SPEED)
 
     def _get_obs_extra(self, info: dict):

@@ -76,7 +76,7 @@ class PairwiseContactQuery:
             impulse = sum(point.impulse for point in contact.points)
             for entry, sign in hits:
                 impulses[entry] += sign * impulse
-        magnitudes = torch.from_numpy(np.linalg.norm(impulses, axis=1) / dt).float()
+        magnitudes = (torch.from_numpy(impulses).norm(dim=1) / dt).float()  # torch: numpy's norm costs ~40 us here
         out = torch.zeros(self.num_pairs)
         out = out.scatter_reduce(0, self._pair_of_entry.cpu(), magnitudes, reduce="amax")
         return out[None].to(self.scene.device)

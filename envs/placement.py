@@ -64,41 +64,35 @@ class ArmIKSolver:
         self._position_tolerance = position_tolerance
         self._rotation_tolerance = rotation_tolerance
 
-    def candidates(self, targets_in_base: Pose, max_candidates: int) -> list[list[np.ndarray]]:
+    def candidates(self, targets_in_base: Pose, max_candidates: int) -> list[IKSolutions]:
         """Distinct IK solutions for a batch of TCP poses expressed in the robot base frame.
 
         Args:
             targets_in_base: batched ManiSkill Pose, ``[B]``.
-            max_candidates: stop after this many solutions per target.
+            max_candidates: at most this many solutions per target.
 
         Returns:
-            For each target, up to ``max_candidates`` ``[dof]`` float64 solutions inside the
-            joint limits, in the order of the starts that produced them; empty when unreachable.
+            For each target, its :class:`IKSolutions`: up to ``max_candidates`` ``[dof]``
+            float64 solutions inside the joint limits, in the order of the starts that produced
+            them, solved only as far as they are asked for.
         """
         p = targets_in_base.p.detach().cpu().numpy().astype(np.float64)
         q = targets_in_base.q.detach().cpu().numpy().astype(np.float64)
-        out: list[list[np.ndarray]] = []
-        for i in range(len(p)):
-            target = sapien.Pose(p[i], q[i])
-            found: list[np.ndarray] = []
-            for start in self._starts:
-                qpos, converged, _ = self._model.compute_inverse_kinematics(
-                    self._tcp_index, target, initial_qpos=start, active_qmask=self._arm_mask,
-                    max_iterations=self._max_iterations,
-                )
-                if not converged:
-                    continue
-                if np.any(qpos < self._lower - 1e-4) or np.any(qpos > self._upper + 1e-4):
-                    continue
-                if not self._reaches(qpos, target):
-                    continue
-                if any(np.abs(qpos - other).max() < 1e-2 for other in found):
-                    continue
-                found.append(np.clip(qpos, self._lower, self._upper))
-                if len(found) >= max_candidates:
-                    break
-            out.append(found)
-        return out
+        return [IKSolutions(self, sapien.Pose(p[i], q[i]), max_candidates) for i in range(len(p))]
+
+    def _solve_from(self, start: np.ndarray, target: sapien.Pose) -> np.ndarray | None:
+        """The solution from one start, or None (no convergence, more than 1e-4 outside the
+        limits, or missing the target by more than the tolerances)."""
+        qpos, converged, _ = self._model.compute_inverse_kinematics(
+            self._tcp_index, target, initial_qpos=start, active_qmask=self._arm_mask, max_iterations=self._max_iterations
+        )
+        if not converged:
+            return None
+        if np.any(qpos < self._lower - 1e-4) or np.any(qpos > self._upper + 1e-4):
+            return None
+        if not self._reaches(qpos, target):
+            return None
+        return qpos
 
     def track(self, targets_in_base: Pose, current_qpos: torch.Tensor) -> torch.Tensor:
         """One IK solve per row, warm-started at the current joints, for following a path.
@@ -151,3 +145,45 @@ class FloatingRootPlacer:
             q=torch.tensor(self._root_from_tcp.q, dtype=torch.float32, device=tcp_targets_world.device),
         )
         return tcp_targets_world * offset
+
+
+class IKSolutions:
+    """The distinct IK solutions of one target, in start order, solved on demand.
+
+    ``solutions[r]`` is the ``r``-th distinct solution (``[dof]`` float64, clipped to the joint
+    limits) or ``None`` when the target has fewer. Starts are solved only until the asked-for
+    solution is found: a reset usually keeps the first solution, and solving every start up
+    front spent most of the IK time on candidates nobody looked at. The sequence is the one
+    solving all starts at once gives (a solution within 1e-2 rad of an earlier one is skipped),
+    so the chosen start pose is unchanged.
+    """
+
+    def __init__(self, solver: ArmIKSolver | None, target: sapien.Pose | None, max_candidates: int):
+        self._solver = solver
+        self._target = target
+        self._max = max_candidates
+        self._raw: list[np.ndarray] = []  # unclipped, for the distinctness test
+        self._found: list[np.ndarray] = []
+        self._next_start = 0
+
+    @classmethod
+    def given(cls, solutions: list[np.ndarray]) -> IKSolutions:
+        """A fixed list of candidates (the floating gripper's single configuration)."""
+        out = cls(None, None, len(solutions))
+        out._raw = out._found = [np.asarray(x, dtype=np.float64) for x in solutions]
+        return out
+
+    def __getitem__(self, r: int) -> np.ndarray | None:
+        if self._solver is not None:
+            starts = self._solver._starts
+            while len(self._found) <= r < self._max and self._next_start < len(starts):
+                qpos = self._solver._solve_from(starts[self._next_start], self._target)
+                self._next_start += 1
+                if qpos is not None and not any(np.abs(qpos - other).max() < 1e-2 for other in self._raw):
+                    self._raw.append(qpos)
+                    self._found.append(np.clip(qpos, self._solver._lower, self._solver._upper))
+        return self._found[r] if 0 <= r < len(self._found) else None
+
+    def __bool__(self) -> bool:
+        """True when the target has at least one solution."""
+        return self[0] is not None

@@ -71,9 +71,10 @@ class Evaluator:
     one per worker process; each worker keeps one single-scene env alive across batches. Every
     evaluation starts in a fresh PhysX system (the env moves its bodies into a new one at each
     reset, ~0.1 ms; ``envs/fresh_physx.py``), so a genotype's result does not depend on the
-    shard it lands in or on what was evaluated before. Workers build their envs with
-    ``render_backend="none"`` unless ``env_kwargs`` names one: a search renders nothing, and a
-    scene with a render system is rebuilt at every reset instead. ``num_workers=0`` evaluates
+    shard it lands in or on what was evaluated before. Envs are built with
+    ``render_backend="none"`` and ``obs_mode="none"`` unless ``env_kwargs`` names others: a
+    search reads results, not observations, and a scene with a render system is rebuilt at
+    every reset instead. ``num_workers=0`` evaluates
     in this process (debugging, tests).
 
     On the GPU backend (``"physx_cuda"``) one env holds ``num_envs`` sub-scenes; batches are cut
@@ -108,7 +109,7 @@ class Evaluator:
         self.seed = int(seed)
         self.sim_backend = sim_backend
         self.interaction = interaction
-        self._env_kwargs = {"interaction": interaction, "render_backend": "none", **(env_kwargs or {})}
+        self._env_kwargs = {"interaction": interaction, "render_backend": "none", "obs_mode": "none", **(env_kwargs or {})}
         self._workers: list[tuple[Any, Any]] = []
         self._env = None
         task_dict = self.task.to_dict()

@@ -427,7 +427,7 @@ class ArticulationActivationEnv(BaseEnv):
                 self.scene._gpu_apply_all()
                 self.scene.px.gpu_update_articulation_kinematics()
                 self.scene._gpu_fetch_all()
-            self._tcp_world_path[env_idx] = self._tcp.pose.raw_pose[env_idx].unsqueeze(1)
+            self._tcp_world_path[env_idx] = self._tcp_raw_pose()[env_idx].unsqueeze(1)
             self._qpos_path[env_idx] = qpos.unsqueeze(1)
 
     MAX_IK_CANDIDATES = 4
@@ -624,7 +624,7 @@ class ArticulationActivationEnv(BaseEnv):
         forces = self._contacts.forces()
         touching = forces[:, :2] >= FINGER_CONTACT_FORCE
         self._touching = touching
-        tcp = self._tcp.pose.raw_pose
+        tcp = self._tcp_raw_pose()
         qpos = self.agent.robot.get_qpos()
         joint_pos, progress, blown_up = self._physical_state(tcp, qpos)
         unstable = active & blown_up
@@ -659,6 +659,17 @@ class ArticulationActivationEnv(BaseEnv):
         """The object's root pose in the world (``task.object_pose``), batch size 1."""
         return self._object_pose
 
+    def _tcp_raw_pose(self) -> torch.Tensor:
+        """``[num_envs, 7]`` world TCP poses (x, y, z, qw, qx, qy, qz), the values of ``self._tcp.pose``.
+
+        On the CPU backend they are read from the PhysX link itself: ManiSkill's batched Pose
+        costs ~25 us per read there, and the evaluation reads it every control step.
+        """
+        if self.gpu_sim_enabled:
+            return self._tcp.pose.raw_pose
+        pose = self._tcp._objs[0].entity_pose
+        return torch.from_numpy(np.concatenate([pose.p, pose.q]))[None]
+
     def _tcp_pose_in_object(self) -> torch.Tensor:
         return (self._object_pose.inv() * self._tcp.pose).raw_pose
 
@@ -688,7 +699,7 @@ class ArticulationActivationEnv(BaseEnv):
         the task joint's position, its travel fraction clipped to [0, 1], and a blown-up state
         (a non-finite TCP pose, robot qpos or joint position, or a joint faster than ``UNSTABLE_SPEED``).
         ``tcp`` (``[num_envs, 7]`` raw TCP poses) and ``qpos`` (the robot's) are read if not given."""
-        tcp = self._tcp.pose.raw_pose if tcp is None else tcp
+        tcp = self._tcp_raw_pose() if tcp is None else tcp
         qpos = self.agent.robot.get_qpos() if qpos is None else qpos
         joint_pos = self.object.get_qpos()[:, self._task_joint_index]
         progress = ((joint_pos - self.task.s_init) / self.task.travel).clamp(0.0, 1.0)

@@ -54,6 +54,7 @@ class PairwiseContactQuery:
                 self._entry_of.setdefault((body_a, body_b), []).append((entry, 1.0))
                 self._entry_of.setdefault((body_b, body_a), []).append((entry, -1.0))
             self._num_entries = len(body_pairs)
+            self._pair_of_entry_np = np.asarray(pair_of_entry, dtype=np.int64)
 
     def forces(self) -> torch.Tensor:
         """``[num_envs, num_pairs]`` contact force magnitudes (N) of the last simulation step."""
@@ -76,7 +77,8 @@ class PairwiseContactQuery:
             impulse = sum(point.impulse for point in contact.points)
             for entry, sign in hits:
                 impulses[entry] += sign * impulse
-        magnitudes = (torch.from_numpy(impulses).norm(dim=1) / dt).float()  # torch: numpy's norm costs ~40 us here
-        out = torch.zeros(self.num_pairs)
-        out = out.scatter_reduce(0, self._pair_of_entry.cpu(), magnitudes, reduce="amax")
-        return out[None].to(self.scene.device)
+        # numpy throughout: on a few rows, torch's and numpy's norm and scatter cost ~50 us a call.
+        magnitudes = np.sqrt(np.einsum("ij,ij->i", impulses, impulses)) / dt
+        out = np.zeros(self.num_pairs)
+        np.maximum.at(out, self._pair_of_entry_np, magnitudes)
+        return torch.from_numpy(out).float()[None].to(self.scene.device)

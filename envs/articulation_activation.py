@@ -101,7 +101,9 @@ class ArticulationActivationEnv(BaseEnv):
     start while a stiff drive moves the object joint from ``s_init`` to ``s_target`` through
     linear intermediate targets; contact is lost after ``detach_patience`` control steps in a
     row without any finger on the moving link. The TCP pose in the object frame and the robot's
-    qpos are recorded after reset and after every control step.
+    qpos are recorded after reset and after every control step. An evaluation depends only on
+    its genotype and seed: on the CPU backend every reset moves the scene's bodies into a new
+    PhysX system (``fresh_physx.py``); GPU scenes and scenes with rendering are rebuilt.
 
     ``interaction="where2act"`` or ``"vatmart"`` swaps in the paper's robot-driven baselines
     after the same reach, close and grasp check: the robot keeps its controllers' stiff gains and
@@ -210,6 +212,7 @@ class ArticulationActivationEnv(BaseEnv):
         )
         self.physics_seconds = 0.0
         """Wall time spent inside PhysX steps since the env was made (benchmarks read it)."""
+        self._ik = self._tracker = None
         self.schedule = EvaluationSchedule(**(schedule or {}))
         self.region_margin = float(region_margin)
         self._ik_starts = int(ik_starts)
@@ -333,7 +336,7 @@ class ArticulationActivationEnv(BaseEnv):
             rest = self.agent.keyframes["rest"].qpos.copy()
             rest[self._gripper_qpos_index] = GRIPPER_OPEN
             self._rest_qpos = torch.tensor(rest, device=self.device, dtype=torch.float32)
-            if getattr(self, "_ik", None) is None:
+            if self._ik is None:
                 # The solver only holds the kinematic chain: it survives reconfigurations.
                 self._ik = ArmIKSolver(robot, self._tcp, self.agent.arm_joint_names, rest, num_starts=self._ik_starts)
             self._root_placer = None
@@ -344,7 +347,7 @@ class ArticulationActivationEnv(BaseEnv):
             robot.set_qpos(zero)
             self._root_placer = FloatingRootPlacer(robot, self._tcp)
             self._ik = None
-        if self.robot_driven and getattr(self, "_tracker", None) is None:
+        if self.robot_driven and self._tracker is None:
             self._tracker = ArmIKSolver(
                 robot, self._tcp, [j.name for j in self._compliant_joints], self._rest_qpos.cpu().numpy(), num_starts=1, max_iterations=100
             )
@@ -780,6 +783,11 @@ class ArticulationActivationEnv(BaseEnv):
             to_object = (link_pose * shape.local_pose).to_transformation_matrix()
             shapes.append(_shape_points(shape) @ to_object[:3, :3].T + to_object[:3, 3])
         return shapes
+
+    @property
+    def ik_seconds(self) -> float:
+        """Wall time spent in the arm's IK solves (start poses, baseline path tracking) since the env was made."""
+        return sum(solver.solve_seconds for solver in (self._ik, self._tracker) if solver is not None)
 
     @property
     def trajectories(self) -> torch.Tensor:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import sapien
 import torch
@@ -61,6 +63,8 @@ class ArmIKSolver:
         random_starts[:, self._arm_mask == 0] = rest[self._arm_mask == 0]
         self._starts = np.concatenate([rest[None], random_starts], axis=0)
         self._max_iterations = max_iterations
+        self.solve_seconds = 0.0
+        """Wall time spent in IK solves (start poses and path tracking) since construction."""
         self._position_tolerance = position_tolerance
         self._rotation_tolerance = rotation_tolerance
 
@@ -83,9 +87,11 @@ class ArmIKSolver:
     def _solve_from(self, start: np.ndarray, target: sapien.Pose) -> np.ndarray | None:
         """The solution from one start, or None (no convergence, more than 1e-4 outside the
         limits, or missing the target by more than the tolerances)."""
+        started = time.perf_counter()
         qpos, converged, _ = self._model.compute_inverse_kinematics(
             self._tcp_index, target, initial_qpos=start, active_qmask=self._arm_mask, max_iterations=self._max_iterations
         )
+        self.solve_seconds += time.perf_counter() - started
         if not converged:
             return None
         if np.any(qpos < self._lower - 1e-4) or np.any(qpos > self._upper + 1e-4):
@@ -105,12 +111,14 @@ class ArmIKSolver:
         q = targets_in_base.q.detach().cpu().numpy().astype(np.float64)
         start = current_qpos.detach().cpu().numpy().astype(np.float64)
         out = np.empty_like(start)
+        started = time.perf_counter()
         for i in range(len(p)):
             qpos, _, _ = self._model.compute_inverse_kinematics(
                 self._tcp_index, sapien.Pose(p[i], q[i]), initial_qpos=start[i], active_qmask=self._arm_mask,
                 max_iterations=self._max_iterations,
             )
             out[i] = np.clip(qpos, self._lower, self._upper)
+        self.solve_seconds += time.perf_counter() - started
         return torch.from_numpy(out).float().to(current_qpos.device)
 
     def _reaches(self, qpos: np.ndarray, target: sapien.Pose) -> bool:

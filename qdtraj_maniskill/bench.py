@@ -2,9 +2,14 @@
 
 For the box hinge (Gamma_1, hinge_close) and slider (Gamma_2, slider_open) with both robots,
 using every core, it prints: evaluations per second of random genotypes around the handle
-(+-5 cm, orientation uniform on SO(3)), milliseconds per evaluation per core, the share of the
-workers' busy time spent inside PhysX steps, the batch's grasp and success rates, and the cost of
-one full-length evaluation (the handle genotype, grasp held for the whole schedule) on one core.
+(+-5 cm, orientation uniform on SO(3)), milliseconds per evaluation per core, the shares of the
+workers' busy time spent inside PhysX steps and in the arm's IK solves, the batch's start
+collision, grasp and success rates, and the cost of one full-length evaluation (the handle
+genotype, grasp held for the whole schedule) on one core with its PhysX share (median repeat).
+
+Most random genotypes end at reset (start collisions, unreachable poses): their cost is the
+placement (IK, one probe step per candidate), not the schedule, so the batch's PhysX share is
+far lower than a full-length evaluation's.
 """
 
 from __future__ import annotations
@@ -44,22 +49,33 @@ def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full
         after = evaluator.timing()
     busy = after["busy_s"] - before["busy_s"]
     physics = after["physics_s"] - before["physics_s"]
+    ik = after["ik_s"] - before["ik_s"]
     with Evaluator(task, robot=robot, num_workers=0, seed=seed) as single:
         handle = handle_genotype(task_name)
         single.evaluate(handle)
-        started = time.perf_counter()
+        walls, physics_parts = [], []
         for _ in range(full_repeats):
+            physics_before = single.timing()["physics_s"]
+            started = time.perf_counter()
             full = single.evaluate(handle)
-        full_ms = (time.perf_counter() - started) / full_repeats * 1000
+            walls.append(time.perf_counter() - started)
+            physics_parts.append(single.timing()["physics_s"] - physics_before)
+        # The median repeat: one slow repeat (another process waking up) would skew a mean.
+        middle = sorted(range(full_repeats), key=walls.__getitem__)[full_repeats // 2]
+        full_wall, full_physics = walls[middle], physics_parts[middle]
+    share = (lambda part: part / busy) if busy > 0 else (lambda part: float("nan"))
     return {
         "task": task_name,
         "robot": robot,
         "evals_per_s": n / wall,
         "ms_per_eval_per_core": wall * workers / n * 1000,
-        "physics_share": physics / busy if busy > 0 else float("nan"),
+        "physics_share": share(physics),
+        "ik_share": share(ik),
+        "start_collision_rate": result.start_collision.float().mean().item(),
         "grasp_rate": result.grasp_success.float().mean().item(),
         "success_rate": result.success.float().mean().item(),
-        "full_eval_ms": full_ms,
+        "full_eval_ms": full_wall * 1000,
+        "full_eval_physics_share": full_physics / full_wall,
         "full_eval_fitness": full.fitness.item(),
     }
 
@@ -69,7 +85,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--evaluations", type=int, default=400, help="random genotypes per case (default: 400)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--full-repeats", type=int, default=5, help="repeats of the full-length evaluation (default: 5)")
+    parser.add_argument("--full-repeats", type=int, default=11, help="repeats of the full-length evaluation, the median is printed (default: 11)")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -80,14 +96,17 @@ def main(argv: list[str] | None = None) -> None:
 
 def run(args: argparse.Namespace) -> None:
     """Prints the benchmark table for parsed ``args`` (see :func:`add_arguments`)."""
-    header = f"{'task':12s} {'robot':22s} {'eval/s':>7s} {'ms/eval/core':>12s} {'physics':>8s} {'grasp':>6s} {'success':>7s} {'full eval ms/core':>17s} {'handle fit':>10s}"
     print(f"{args.evaluations} random genotypes per case around the handle, {args.workers} worker processes")
-    print(header)
+    print(
+        f"{'task':12s} {'robot':22s} {'eval/s':>7s} {'ms/eval/core':>12s} {'physics':>8s} {'ik':>5s} {'start coll':>10s} "
+        f"{'grasp':>6s} {'success':>7s} {'full eval ms/core':>17s} {'full physics':>12s} {'handle fit':>10s}"
+    )
     for task_name, robot in CASES:
         row = bench_case(task_name, robot, args.evaluations, args.workers, args.seed, args.full_repeats)
         print(
             f"{row['task']:12s} {row['robot']:22s} {row['evals_per_s']:7.1f} {row['ms_per_eval_per_core']:12.1f} "
-            f"{row['physics_share']:8.2f} {row['grasp_rate']:6.2f} {row['success_rate']:7.2f} {row['full_eval_ms']:17.1f} {row['full_eval_fitness']:10.2f}",
+            f"{row['physics_share']:8.2f} {row['ik_share']:5.2f} {row['start_collision_rate']:10.2f} {row['grasp_rate']:6.2f} "
+            f"{row['success_rate']:7.2f} {row['full_eval_ms']:17.1f} {row['full_eval_physics_share']:12.2f} {row['full_eval_fitness']:10.2f}",
             flush=True,
         )
 

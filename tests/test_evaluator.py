@@ -48,3 +48,13 @@ def test_evaluator_rejects_bad_batches():
 def test_unknown_backend():
     with pytest.raises(ValueError, match="sim_backend"):
         Evaluator("experimental_box:slider_open", sim_backend="mujoco")
+
+
+def test_timing_splits_busy_time_into_physics_and_ik():
+    with Evaluator("experimental_box:hinge_close", robot="panda", num_workers=1) as pool:
+        before = pool.timing()
+        pool.evaluate(_batch())
+        after = pool.timing()
+    busy, physics, ik = (after[k] - before[k] for k in ("busy_s", "physics_s", "ik_s"))
+    assert physics > 0 and ik > 0
+    assert physics + ik < busy

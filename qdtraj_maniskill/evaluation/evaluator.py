@@ -49,7 +49,7 @@ def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, se
             env.close()
             return
         if message == "timing":
-            connection.send(("timing", {"busy_s": busy_seconds, "physics_s": env.physics_seconds}))
+            connection.send(("timing", {"busy_s": busy_seconds, "physics_s": env.physics_seconds, "ik_s": env.ik_seconds}))
             continue
         try:
             started = time.perf_counter()
@@ -189,10 +189,11 @@ class Evaluator:
         return EvaluationResult.concatenate(parts)
 
     def timing(self) -> dict[str, float]:
-        """Seconds spent evaluating (``busy_s``) and inside PhysX steps (``physics_s``), summed over workers."""
+        """Seconds spent evaluating (``busy_s``), inside PhysX steps (``physics_s``) and in the
+        arm's IK solves (``ik_s``), summed over workers; ``busy_s`` is NaN without workers."""
         if not self._workers:
-            return {"busy_s": float("nan"), "physics_s": self._env.physics_seconds}
-        totals = {"busy_s": 0.0, "physics_s": 0.0}
+            return {"busy_s": float("nan"), "physics_s": self._env.physics_seconds, "ik_s": self._env.ik_seconds}
+        totals = {"busy_s": 0.0, "physics_s": 0.0, "ik_s": 0.0}
         for parent, _ in self._workers:
             parent.send(("timing", None))
             for key, value in self._receive(parent).items():

@@ -21,7 +21,7 @@ from qdtraj_maniskill.evaluation.result import EvaluationResult
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.checkpoint import PeriodicCheckpoint, load_checkpoint, resume
 from qdtraj_maniskill.qd.map_elites import EvaluatorContractError, MapElites
-from qdtraj_maniskill.qd.metrics import HISTORY_COLUMNS
+from qdtraj_maniskill.qd.metrics import HISTORY_COLUMNS, HistoryCsv, history_dataframe
 from qdtraj_maniskill.qd.mutation import Mutation
 from qdtraj_maniskill.qd.run import ConfigError, RunConfig, run_qd
 from qdtraj_maniskill.qd.selection import make_selection
@@ -114,6 +114,20 @@ def test_periodic_checkpoint_and_resume(tmp_path):
     assert restored.generation == 4 and len(restored.history) == 4
     restored.run(1)
     assert_same_archive(restored.archive, algorithm.archive)
+
+
+def test_history_csv_appends_what_a_whole_rewrite_writes(tmp_path):
+    algorithm = make_algorithm()
+    for _ in range(4):
+        algorithm.step()
+    path = tmp_path / "history.csv"
+    path.write_text("stale rows of an interrupted session\n")
+    csv = HistoryCsv(path, algorithm.history[:2])  # a resumed run: rewritten from its checkpoint
+    assert path.read_text() == history_dataframe(algorithm.history[:2]).to_csv(index=False)
+    for metrics in algorithm.history[2:]:
+        csv.append(metrics)
+    assert path.read_text() == history_dataframe(algorithm.history).to_csv(index=False)
+    pd.testing.assert_frame_equal(pd.read_csv(path), history_dataframe(algorithm.history), check_dtype=False)
 
 
 def test_run_config_yaml_round_trip(tmp_path):

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
+from pathlib import Path
 
 import pandas as pd
 import torch
 
 from qdtraj_maniskill.evaluation.result import EvaluationResult
 from qdtraj_maniskill.qd.archive import AddStatus, ArchiveStats
+from qdtraj_maniskill.qd.atomic import atomic_write_text
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,9 @@ class GenerationMetrics:
     wall_time_s: float
 
     def to_dict(self) -> dict[str, int | float]:
-        return asdict(self)
+        # Every field is a number: a flat copy (dataclasses.asdict deep-copies recursively, and
+        # the history CSV converts the whole history after every generation).
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
     def from_dict(cls, values: Mapping[str, int | float]) -> GenerationMetrics:
@@ -124,3 +129,26 @@ def generation_metrics(
 def history_dataframe(history: Sequence[GenerationMetrics]) -> pd.DataFrame:
     """One row per generation, columns :data:`HISTORY_COLUMNS` (also for an empty history)."""
     return pd.DataFrame([m.to_dict() for m in history], columns=list(HISTORY_COLUMNS))
+
+
+class HistoryCsv:
+    """A run's ``history.csv``, one row per generation, kept current during the run.
+
+    Opening writes the given history whole (atomically: a resumed run's file is replaced by its
+    checkpoint's history); :meth:`append` then adds one row per generation, flushed, so a
+    crash loses at most the row being written, and a resume rewrites the file anyway.
+    Rewriting the whole file after every generation instead cost O(generations) each time.
+
+    Args:
+        path: the CSV file; its directory must exist.
+        history: the generations already run.
+    """
+
+    def __init__(self, path: str | os.PathLike, history: Sequence[GenerationMetrics]) -> None:
+        self.path = Path(path)
+        atomic_write_text(self.path, history_dataframe(history).to_csv(index=False))
+
+    def append(self, metrics: GenerationMetrics) -> None:
+        """Adds ``metrics`` as the last row (the same formatting as :func:`history_dataframe`'s CSV)."""
+        with open(self.path, "a", encoding="utf-8") as handle:
+            handle.write(history_dataframe([metrics]).to_csv(index=False, header=False))

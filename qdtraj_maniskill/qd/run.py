@@ -29,7 +29,7 @@ from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
 from qdtraj_maniskill.qd.initialisation import check_orientation
 from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites
-from qdtraj_maniskill.qd.metrics import GenerationMetrics, history_dataframe
+from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv, history_dataframe
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
 from qdtraj_maniskill.qd.plots import plot_archive_3d, plot_filling_curve
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
@@ -292,12 +292,13 @@ def run_qd(
             resume(algorithm, checkpoint)
         search_start = time.perf_counter()
         checkpointer = PeriodicCheckpoint(path=checkpoint_path, every=config.checkpoint_every, config=config.to_dict())
+        # history.csv may run ahead of the last checkpoint; a resumed run rewrites it here.
+        history_csv = HistoryCsv(out / HISTORY_FILE, algorithm.history)
         with tqdm(total=config.generations, initial=algorithm.generation, disable=not progress, desc=config.task, unit="gen") as bar:
 
             def after_generation(algo: MapElites, metrics: GenerationMetrics) -> None:
-                # history.csv may run ahead of the last checkpoint; a resumed run rewrites it.
                 checkpointer(algo, metrics)
-                atomic_write_text(out / HISTORY_FILE, history_dataframe(algo.history).to_csv(index=False))
+                history_csv.append(metrics)
                 bar.update(1)
                 bar.set_postfix(grasps=metrics.num_grasps, successes=metrics.num_successes, coverage=f"{metrics.coverage_percent:.2f}%")
 

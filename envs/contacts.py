@@ -71,7 +71,8 @@ class PairwiseContactQuery:
         impulses = np.zeros((self._num_entries, 3))
         entry_of = self._entry_of
         for contact in self.scene.px.get_contacts():
-            hits = entry_of.get((contact.bodies[0], contact.bodies[1]))
+            body_a, body_b = contact.bodies  # each .bodies access builds new wrappers
+            hits = entry_of.get((body_a, body_b))
             if hits is None:
                 continue
             impulse = sum(point.impulse for point in contact.points)

@@ -28,6 +28,7 @@ from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 from . import baseline_motions
 from .contacts import PairwiseContactQuery
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
+from .joint_targets import JointTargetWriter
 from .object_loading import _shape_points, load_task_object, moving_link_bounds, object_hold_qpos
 from .placement import ArmIKSolver, FloatingRootPlacer, IKSolutions
 from .schedule import EvaluationSchedule
@@ -327,9 +328,9 @@ class ArticulationActivationEnv(BaseEnv):
         self._velocity_table = velocities.to(self.device, torch.float32)
         self._target_list = targets.tolist()
         self._velocity_list = velocities.tolist()
-        self._joint_writer = _JointTargetWriter(self.scene, self.object, self.task_joint)
-        self._gripper_writer = _JointTargetWriter(self.scene, robot, *self._gripper_joints)
-        self._drive_writer = _JointTargetWriter(self.scene, robot, *self._compliant_joints)
+        self._joint_writer = JointTargetWriter(self.scene, self.object, self.task_joint)
+        self._gripper_writer = JointTargetWriter(self.scene, robot, *self._gripper_joints)
+        self._drive_writer = JointTargetWriter(self.scene, robot, *self._compliant_joints)
         self._drive_qpos_index = [active.index(j) for j in self._compliant_joints]
 
         if isinstance(self.agent, Panda):
@@ -844,56 +845,6 @@ class ArticulationActivationEnv(BaseEnv):
         index = torch.minimum(t[None, :], last[:, None])
         gather_index = index.view(*index.shape, *([1] * (path.ndim - 2))).expand(-1, -1, *path.shape[2:])
         return torch.gather(path, 1, gather_index)
-
-
-class _JointTargetWriter:
-    """Writes drive targets of a few joints of one articulation in every sub-scene.
-
-    On the CPU backend it calls the PhysX joints directly: ManiSkill's batched setters build
-    tensors and loop in Python, which cost more than the physics when called every sim step.
-    """
-
-    def __init__(self, scene, articulation: Articulation, *joints):
-        self.scene = scene
-        self.articulation = articulation
-        self.joints = list(joints)
-        if scene.gpu_sim_enabled:
-            self._gx, self._gy = articulation.get_joint_target_indices(self.joints)
-        else:
-            self._px_joints = [j._objs[0] for j in self.joints]
-
-    def write_scalar(self, position: float, velocity: float | None = None):
-        """CPU backend: the same target for every joint of the writer."""
-        for joint in self._px_joints:
-            joint.set_drive_target(position)
-            if velocity is not None:
-                joint.set_drive_velocity_target(velocity)
-
-    def write(self, positions: torch.Tensor, env_idx: torch.Tensor | None = None, velocities: torch.Tensor | None = None):
-        """``positions`` (and ``velocities``): ``[B, len(joints)]`` or broadcastable, for sub-scenes ``env_idx`` (all if None)."""
-        positions = torch.as_tensor(positions, dtype=torch.float32)
-        if self.scene.gpu_sim_enabled:
-            rows = slice(None) if env_idx is None else env_idx
-            px = self.scene.px
-            target = px.cuda_articulation_target_qpos.torch()
-            target[self._gx[rows], self._gy[rows]] = positions.to(target.device).expand(target[self._gx[rows], self._gy[rows]].shape)
-            px.gpu_apply_articulation_target_position()
-            if velocities is not None:
-                vtarget = px.cuda_articulation_target_qvel.torch()
-                vtarget[self._gx[rows], self._gy[rows]] = velocities.to(vtarget.device).expand(vtarget[self._gx[rows], self._gy[rows]].shape)
-                px.gpu_apply_articulation_target_velocity()
-            return
-        values = positions.reshape(-1, positions.shape[-1])[0].tolist() if positions.ndim else [float(positions)]
-        if len(values) == 1 and len(self._px_joints) > 1:
-            values = values * len(self._px_joints)
-        for joint, value in zip(self._px_joints, values):
-            joint.set_drive_target(value)
-        if velocities is not None:
-            vels = velocities.reshape(-1, velocities.shape[-1])[0].tolist()
-            if len(vels) == 1 and len(self._px_joints) > 1:
-                vels = vels * len(self._px_joints)
-            for joint, value in zip(self._px_joints, vels):
-                joint.set_drive_velocity_target(value)
 
 
 def _batched_pose(pose: tuple[float, ...], device: torch.device) -> Pose:

@@ -84,21 +84,31 @@ class ArmIKSolver:
         q = targets_in_base.q.detach().cpu().numpy().astype(np.float64)
         return [IKSolutions(self, sapien.Pose(p[i], q[i]), max_candidates) for i in range(len(p))]
 
-    def _solve_from(self, start: np.ndarray, target: sapien.Pose) -> np.ndarray | None:
-        """The solution from one start, or None (no convergence, more than 1e-4 outside the
-        limits, or missing the target by more than the tolerances)."""
+    @property
+    def num_starts(self) -> int:
+        """Starts tried per target, the rest configuration first."""
+        return len(self._starts)
+
+    def solve_start(self, index: int, target: sapien.Pose) -> np.ndarray | None:
+        """The solution from start ``index`` (``[dof]`` float64, not yet clipped), or None: no
+        convergence, more than 1e-4 outside the limits, or missing the target by more than the
+        tolerances."""
         started = time.perf_counter()
         qpos, converged, _ = self._model.compute_inverse_kinematics(
-            self._tcp_index, target, initial_qpos=start, active_qmask=self._arm_mask, max_iterations=self._max_iterations
+            self._tcp_index, target, initial_qpos=self._starts[index], active_qmask=self._arm_mask, max_iterations=self._max_iterations
         )
         self.solve_seconds += time.perf_counter() - started
         if not converged:
             return None
         if np.any(qpos < self._lower - 1e-4) or np.any(qpos > self._upper + 1e-4):
             return None
-        if not self._reaches(qpos, target):
+        if not self.reaches(qpos, target):
             return None
         return qpos
+
+    def clip(self, qpos: np.ndarray) -> np.ndarray:
+        """``qpos`` clipped to the joint limits."""
+        return np.clip(qpos, self._lower, self._upper)
 
     def track(self, targets_in_base: Pose, current_qpos: torch.Tensor) -> torch.Tensor:
         """One IK solve per row, warm-started at the current joints, for following a path.
@@ -121,7 +131,8 @@ class ArmIKSolver:
         self.solve_seconds += time.perf_counter() - started
         return torch.from_numpy(out).float().to(current_qpos.device)
 
-    def _reaches(self, qpos: np.ndarray, target: sapien.Pose) -> bool:
+    def reaches(self, qpos: np.ndarray, target: sapien.Pose) -> bool:
+        """True when the TCP at ``qpos`` is within the position and rotation tolerances of ``target``."""
         self._model.compute_forward_kinematics(qpos)
         reached = self._model.get_link_pose(self._tcp_index)
         position_error = np.linalg.norm(reached.p - target.p)
@@ -182,14 +193,14 @@ class IKSolutions:
         return out
 
     def __getitem__(self, r: int) -> np.ndarray | None:
-        if self._solver is not None:
-            starts = self._solver._starts
-            while len(self._found) <= r < self._max and self._next_start < len(starts):
-                qpos = self._solver._solve_from(starts[self._next_start], self._target)
+        solver = self._solver
+        if solver is not None:
+            while len(self._found) <= r < self._max and self._next_start < solver.num_starts:
+                qpos = solver.solve_start(self._next_start, self._target)
                 self._next_start += 1
                 if qpos is not None and not any(np.abs(qpos - other).max() < 1e-2 for other in self._raw):
                     self._raw.append(qpos)
-                    self._found.append(np.clip(qpos, self._solver._lower, self._solver._upper))
+                    self._found.append(solver.clip(qpos))
         return self._found[r] if 0 <= r < len(self._found) else None
 
     def __bool__(self) -> bool:

@@ -27,13 +27,13 @@ def _targets_in_base(env, genotypes: torch.Tensor) -> Pose:
 
 def _counting(solver, monkeypatch) -> list[int]:
     calls = [0]
-    original = type(solver)._solve_from
+    original = type(solver).solve_start
 
-    def counted(self, start, target):
+    def counted(self, index, target):
         calls[0] += 1
-        return original(self, start, target)
+        return original(self, index, target)
 
-    monkeypatch.setattr(type(solver), "_solve_from", counted)
+    monkeypatch.setattr(type(solver), "solve_start", counted)
     return calls
 
 
@@ -43,7 +43,7 @@ def test_first_solution_does_not_solve_every_start(env, monkeypatch):
     solutions = solver.candidates(_targets_in_base(env, handle_genotype("hinge_close")), 4)[0]
     assert solutions[0] is not None
     first_cost = calls[0]
-    assert first_cost < len(solver._starts)
+    assert first_cost < solver.num_starts
     solutions[0]
     assert calls[0] == first_cost  # cached, not solved again
 
@@ -58,11 +58,10 @@ def test_solutions_do_not_depend_on_the_order_they_are_asked_for(env):
     for a, b in zip(forward, backward):
         assert (a is None and b is None) or np.array_equal(a, b)
     found = [x for x in forward if x is not None]
-    lower, upper = env._ik._lower, env._ik._upper
     target_pose = sapien.Pose(target.p[0].numpy().astype(np.float64), target.q[0].numpy().astype(np.float64))
     for i, qpos in enumerate(found):
-        assert np.all(qpos >= lower) and np.all(qpos <= upper)
-        assert env._ik._reaches(qpos, target_pose)
+        assert np.array_equal(env._ik.clip(qpos), qpos)  # inside the joint limits
+        assert env._ik.reaches(qpos, target_pose)
         for other in found[:i]:
             assert np.abs(qpos - other).max() >= 1e-2
 

@@ -480,11 +480,10 @@ class ArticulationActivationEnv(BaseEnv):
         chosen = qpos.clone()
         for r in range(self.MAX_IK_CANDIDATES):
             trial = chosen.clone()
-            # Only undecided rows ask for their next candidate: IKSolutions solves on demand.
-            rows = undecided.nonzero().flatten().tolist()
-            nexts = {i: candidates[i][r] for i in rows}
             has = torch.zeros(b, dtype=torch.bool)
-            for i, candidate in nexts.items():
+            # Only undecided rows ask for their next candidate: IKSolutions solves on demand.
+            for i in undecided.nonzero().flatten().tolist():
+                candidate = candidates[i][r]
                 if candidate is not None:
                     has[i] = True
                     trial[i] = torch.as_tensor(candidate, dtype=torch.float32)

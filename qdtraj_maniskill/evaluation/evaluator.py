@@ -74,8 +74,7 @@ class Evaluator:
     shard it lands in or on what was evaluated before. Envs are built with
     ``render_backend="none"`` and ``obs_mode="none"`` unless ``env_kwargs`` names others: a
     search reads results, not observations, and a scene with a render system is rebuilt at
-    every reset instead. ``num_workers=0`` evaluates
-    in this process (debugging, tests).
+    every reset instead. ``num_workers=0`` evaluates in this process (debugging, tests).
 
     On the GPU backend (``"physx_cuda"``) one env holds ``num_envs`` sub-scenes; batches are cut
     into chunks of ``num_envs`` rows, the last chunk padded with copies of its last row.

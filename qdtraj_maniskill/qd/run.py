@@ -29,7 +29,7 @@ from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
 from qdtraj_maniskill.qd.initialisation import check_orientation
 from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites
-from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv, history_dataframe
+from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
 from qdtraj_maniskill.qd.plots import plot_archive_3d, plot_filling_curve
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
@@ -342,7 +342,6 @@ def _write_outputs(
 ) -> dict:
     archive = algorithm.archive
     archive.save(out / ARCHIVE_FILE)
-    atomic_write_text(out / HISTORY_FILE, history_dataframe(algorithm.history).to_csv(index=False))
     title = f"{config.task} ({config.robot}, {config.selection}, seed {config.seed})"
     plot_archive_3d(archive, out / ARCHIVE_PLOT_FILE, title=title)
     plot_filling_curve(algorithm.history, out / FILLING_PLOT_FILE, title=title)

@@ -22,7 +22,7 @@ class CommandContext:
 
     Attributes:
         evaluator_factory: ``RunConfig -> evaluator``; ``None`` builds the simulation evaluator
-            (``qdtraj_maniskill.qd.run.make_evaluator``). Tests pass a fake one.
+            (``qdtraj_maniskill.experiments.run.make_evaluator``). Tests pass a fake one.
     """
 
     evaluator_factory: Callable[[Any], Any] | None = None
@@ -33,7 +33,7 @@ Handler = Callable[[argparse.Namespace, CommandContext], int]
 
 def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.qd.initialisation import ORIENTATIONS
-    from qdtraj_maniskill.qd.run import RunConfig
+    from qdtraj_maniskill.experiments.run import RunConfig
     from qdtraj_maniskill.qd.selection import SELECTIONS
 
     defaults = RunConfig()
@@ -74,7 +74,7 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     from pathlib import Path
 
-    from qdtraj_maniskill.qd.run import ConfigError, RunConfig, load_run_config, make_evaluator, run_qd
+    from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, make_evaluator, run_qd
 
     names = {name for name in RunConfig.__dataclass_fields__}
     overrides = {name: value for name, value in vars(args).items() if name in names}
@@ -107,7 +107,7 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_bench_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill import bench
+    from qdtraj_maniskill.experiments import bench
 
     parser = subparsers.add_parser("bench", help="evaluation throughput on the built-in box", description=bench.__doc__)
     bench.add_arguments(parser)
@@ -115,14 +115,14 @@ def _add_bench_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _bench_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill import bench
+    from qdtraj_maniskill.experiments import bench
 
     bench.run(args)
     return 0
 
 
 def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.qd import batch, study
+    from qdtraj_maniskill.experiments import batch, study
 
     parser = subparsers.add_parser(
         "study",
@@ -146,9 +146,9 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill.qd.batch import parse_names
-    from qdtraj_maniskill.qd.run import ConfigError
-    from qdtraj_maniskill.qd.study import TABLE_MD_FILE, StudyConfig, StudyError, StudyRunError, parse_seeds, run_study
+    from qdtraj_maniskill.experiments.batch import parse_names
+    from qdtraj_maniskill.experiments.run import ConfigError
+    from qdtraj_maniskill.experiments.study import TABLE_MD_FILE, StudyConfig, StudyError, StudyRunError, parse_seeds, run_study
 
     try:
         config = StudyConfig(
@@ -178,7 +178,7 @@ def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.qd import batch, suite
+    from qdtraj_maniskill.experiments import batch, suite
 
     parser = subparsers.add_parser(
         "suite",
@@ -202,9 +202,9 @@ def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill.qd.batch import parse_names
-    from qdtraj_maniskill.qd.run import ConfigError
-    from qdtraj_maniskill.qd.suite import SUITE_TABLE_FILE, SuiteConfig, SuiteError, run_suite
+    from qdtraj_maniskill.experiments.batch import parse_names
+    from qdtraj_maniskill.experiments.run import ConfigError
+    from qdtraj_maniskill.experiments.suite import SUITE_TABLE_FILE, SuiteConfig, SuiteError, run_suite
 
     try:
         config = SuiteConfig(
@@ -261,7 +261,7 @@ def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
 
 def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
     from qdtraj_maniskill.partnet import URDFError
-    from qdtraj_maniskill.qd.run import ConfigError
+    from qdtraj_maniskill.experiments.run import ConfigError
     from qdtraj_maniskill.replay import ReplayInputError, replay_run
     from qdtraj_maniskill.tasks import TaskError
 
@@ -303,7 +303,7 @@ def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
 def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
     from qdtraj_maniskill.export import export_run
     from qdtraj_maniskill.partnet import URDFError
-    from qdtraj_maniskill.qd.run import ConfigError
+    from qdtraj_maniskill.experiments.run import ConfigError
     from qdtraj_maniskill.replay import ReplayInputError
     from qdtraj_maniskill.tasks import TaskError
 

@@ -54,7 +54,7 @@ from qdtraj_maniskill.envs.articulation_activation import REPLAY_INTERACTION, Ar
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
-from qdtraj_maniskill.qd.run import ARCHIVE_FILE, CONFIG_FILE, SUMMARY_FILE, RunConfig
+from qdtraj_maniskill.experiments.run import ARCHIVE_FILE, CONFIG_FILE, SUMMARY_FILE, RunConfig
 from qdtraj_maniskill.rendering import available_render_backend
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 

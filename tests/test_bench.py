@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from qdtraj_maniskill.bench import bench_case
+from qdtraj_maniskill.experiments.bench import bench_case
 
 
 def test_bench_case_reports_consistent_figures():

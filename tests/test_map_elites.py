@@ -23,7 +23,7 @@ from qdtraj_maniskill.qd.checkpoint import PeriodicCheckpoint, load_checkpoint, 
 from qdtraj_maniskill.qd.map_elites import EvaluatorContractError, MapElites
 from qdtraj_maniskill.qd.metrics import HISTORY_COLUMNS, HistoryCsv, history_dataframe
 from qdtraj_maniskill.qd.mutation import Mutation
-from qdtraj_maniskill.qd.run import ConfigError, RunConfig, run_qd
+from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, run_qd
 from qdtraj_maniskill.qd.selection import make_selection
 
 REPO = Path(__file__).resolve().parents[1]

@@ -30,7 +30,7 @@ from qdtraj_maniskill.evaluation.result import EvaluationResult
 from qdtraj_maniskill.export import export_run
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.map_elites import DEFAULT_EXTRA_FIELDS
-from qdtraj_maniskill.qd.run import RunConfig
+from qdtraj_maniskill.experiments.run import RunConfig
 from qdtraj_maniskill.rendering import available_render_backend
 from qdtraj_maniskill.replay import GYM_ENV_ID, ReplayInputError, replay_run
 

@@ -15,7 +15,7 @@ from fake_evaluator import fake_factory
 from matplotlib.image import imread
 
 from qdtraj_maniskill.cli import main
-from qdtraj_maniskill.qd.study import (
+from qdtraj_maniskill.experiments.study import (
     FILLING_CURVES_FILE,
     RESULT_COLUMNS,
     RESULTS_FILE,

@@ -21,8 +21,8 @@ from matplotlib.image import imread
 
 from qdtraj_maniskill.cli import main
 from qdtraj_maniskill.partnet import PARTNET_DIR_ENV
-from qdtraj_maniskill.qd.batch import read_summary
-from qdtraj_maniskill.qd.suite import (
+from qdtraj_maniskill.experiments.batch import read_summary
+from qdtraj_maniskill.experiments.suite import (
     STATUS_BUILD_ERROR,
     STATUS_OK,
     STATUS_RUN_ERROR,

@@ -735,7 +735,7 @@ def _packaged_suite_dir() -> Path:
         return Path(str(files("qdtraj_maniskill.partnet_tasks")))
     except ModuleNotFoundError:
         # A source checkout that is not installed: partnet_tasks/ sits at the repository root.
-        return Path(__file__).resolve().parent.parent / "partnet_tasks"
+        return Path(__file__).resolve().parents[2] / "partnet_tasks"
 
 
 def available_suites() -> list[str]:

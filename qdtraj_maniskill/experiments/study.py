@@ -1,5 +1,5 @@
 """The paper's comparison study (Table I) in one call: every grasp selection x interaction action
-space x task x seed, each a resumable :func:`~qdtraj_maniskill.qd.run.run_qd` run (what ``qdtraj
+space x task x seed, each a resumable :func:`~qdtraj_maniskill.experiments.run.run_qd` run (what ``qdtraj
 study`` does).
 
 The protocol (paper Sec. IV-A): tasks Gamma_1 (``experimental_box:hinge_close``, the front door
@@ -33,7 +33,7 @@ command again:
 * any other run is started.
 
 Before anything runs, every existing run is checked against the requested settings (all of
-:class:`~qdtraj_maniskill.qd.run.RunConfig` but ``generations``, ``num_workers`` and ``out``):
+:class:`~qdtraj_maniskill.experiments.run.RunConfig` but ``generations``, ``num_workers`` and ``out``):
 a study never mixes runs made with different settings in one table. A run that fails does not
 stop the others; the study then raises :class:`StudyRunError` and writes no tables, and running
 it again retries only what is not finished.
@@ -47,7 +47,7 @@ Layout of ``out/`` (every file written atomically)::
       table.tex                       Table I as a LaTeX tabular (needs booktabs)
       filling_curves.png              successful trajectories per generation, per task
       <task>/<selection>-<interaction>/seed<k>/
-                                      one run_qd output folder (qdtraj_maniskill.qd.run):
+                                      one run_qd output folder (qdtraj_maniskill.experiments.run):
                                       config.yaml, checkpoint.pt, history.csv, archive.pt,
                                       summary.json, archive_3d.png, filling_curve.png
 
@@ -88,7 +88,7 @@ from matplotlib.figure import Figure
 from qdtraj_maniskill.envs.articulation_activation import SUPPORTED_INTERACTIONS
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
-from qdtraj_maniskill.qd.batch import (
+from qdtraj_maniskill.experiments.batch import (
     PlannedRun,
     RunPlanError,
     YamlConfigMixin,
@@ -98,7 +98,7 @@ from qdtraj_maniskill.qd.batch import (
     read_summary,
     resolve_jobs,
 )
-from qdtraj_maniskill.qd.run import DEFAULT_CHECKPOINT_EVERY, HISTORY_FILE, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, HISTORY_FILE, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.selection import SELECTIONS
 from qdtraj_maniskill.qd.validation import QDInputError, check_int
 

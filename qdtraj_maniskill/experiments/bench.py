@@ -1,4 +1,4 @@
-"""Evaluation throughput on the built-in box: ``python -m qdtraj_maniskill.bench`` or ``qdtraj bench``.
+"""Evaluation throughput on the built-in box: ``python -m qdtraj_maniskill.experiments.bench`` or ``qdtraj bench``.
 
 For the box hinge (Gamma_1, hinge_close) and slider (Gamma_2, slider_open) with both robots,
 using every core, it prints: evaluations per second of random genotypes around the handle
@@ -81,7 +81,7 @@ def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The benchmark's options, shared by ``python -m qdtraj_maniskill.bench`` and ``qdtraj bench``."""
+    """The benchmark's options, shared by ``python -m qdtraj_maniskill.experiments.bench`` and ``qdtraj bench``."""
     parser.add_argument("--evaluations", type=int, default=400, help="random genotypes per case (default: 400)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
     parser.add_argument("--seed", type=int, default=0)
@@ -89,7 +89,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m qdtraj_maniskill.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m qdtraj_maniskill.experiments.bench", description=__doc__.splitlines()[0])
     add_arguments(parser)
     run(parser.parse_args(argv))
 

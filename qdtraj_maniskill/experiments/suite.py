@@ -5,7 +5,7 @@ successful trajectories per task, about 704 per task after 50 generations), on a
     qdtraj suite partnet_tasks/partnet_sample.yaml --partnet-dir ../shared/partnet-mobility \\
         --generations 10 --out runs/suite_partnet_sample
 
-Each task of the suite (or of ``--tasks``) is one QDTraj run (:func:`~qdtraj_maniskill.qd.run.run_qd`,
+Each task of the suite (or of ``--tasks``) is one QDTraj run (:func:`~qdtraj_maniskill.experiments.run.run_qd`,
 selection ``explore``, interaction ``adaptive``), all with the same generations, batch size and
 seed; the robot is each task's own unless one is given. The defaults
 (:data:`DEFAULT_SUITE_GENERATIONS` x :data:`DEFAULT_SUITE_BATCH_SIZE`) are a CPU budget, not the
@@ -28,7 +28,7 @@ Layout of ``out/`` (every file written atomically)::
       suite_results.csv      one row per task (SUITE_RESULT_COLUMNS)
       suite_table.md         the per-task table, with the summary lines
       suite_bars.png         per object a group of bars, one per task: grasps and successes
-      <task>/                one run_qd output folder (qdtraj_maniskill.qd.run)
+      <task>/                one run_qd output folder (qdtraj_maniskill.experiments.run)
 
 The summary (:func:`summary_lines`): the number of tasks with at least one successful
 trajectory (fitness >= ``SUCCESS_THRESHOLD``) and the mean number of successful trajectories
@@ -50,7 +50,7 @@ from matplotlib.transforms import blended_transform_factory
 
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
-from qdtraj_maniskill.qd.batch import (
+from qdtraj_maniskill.experiments.batch import (
     PlannedRun,
     RunPlanError,
     YamlConfigMixin,
@@ -60,7 +60,7 @@ from qdtraj_maniskill.qd.batch import (
     read_summary,
     resolve_jobs,
 )
-from qdtraj_maniskill.qd.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.validation import QDInputError, check_int
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
 

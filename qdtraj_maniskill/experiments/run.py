@@ -8,7 +8,7 @@ Output folder layout (every file written atomically):
 * ``history.csv``: one row of :class:`GenerationMetrics` per generation, rewritten after each.
 * ``archive.pt``: the final archive (``GridArchive.load``).
 * ``summary.json``: final archive statistics, counts, timings, grid, task and configuration.
-* ``archive_3d.png``, ``filling_curve.png``: see ``qdtraj_maniskill.qd.plots``.
+* ``archive_3d.png``, ``filling_curve.png``: see ``qdtraj_maniskill.experiments.plots``.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from qdtraj_maniskill.qd.initialisation import check_orientation
 from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
-from qdtraj_maniskill.qd.plots import plot_archive_3d, plot_filling_curve
+from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_curve
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
 from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number
 

@@ -1,11 +1,11 @@
-"""Many resumable :func:`~qdtraj_maniskill.qd.run.run_qd` runs in one call: what ``qdtraj
+"""Many resumable :func:`~qdtraj_maniskill.experiments.run.run_qd` runs in one call: what ``qdtraj
 study`` (:mod:`.study`) and ``qdtraj suite`` (:mod:`.suite`) share.
 
 Planning (:func:`plan_action`): a run whose ``summary.json`` reports the requested generations is
 finished and skipped; a run with a ``checkpoint.pt`` (killed mid-way, or finished with fewer
 generations than now requested) is resumed from it; any other run is started. An existing run
 must have been made with the requested settings (all of
-:class:`~qdtraj_maniskill.qd.run.RunConfig` but :data:`~qdtraj_maniskill.qd.run.RESUME_MUTABLE_FIELDS`),
+:class:`~qdtraj_maniskill.experiments.run.RunConfig` but :data:`~qdtraj_maniskill.experiments.run.RESUME_MUTABLE_FIELDS`),
 so one table never mixes runs made with different settings.
 
 Execution (:func:`execute_runs`): on ``physx_cpu``, up to ``jobs`` runs go at once, each in its
@@ -32,7 +32,7 @@ import yaml
 from tqdm import tqdm
 
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
-from qdtraj_maniskill.qd.run import (
+from qdtraj_maniskill.experiments.run import (
     CHECKPOINT_FILE,
     SUMMARY_FILE,
     EvaluatorFactory,

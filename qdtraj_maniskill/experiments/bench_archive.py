@@ -1,4 +1,4 @@
-"""Benchmark of ``GridArchive.add_batch``: ``python -m qdtraj_maniskill.qd.bench_archive``.
+"""Benchmark of ``GridArchive.add_batch``: ``python -m qdtraj_maniskill.experiments.bench_archive``.
 
 Times the insertion of batches of 10,000 random individuals (30 % grasping, uniform fitness)
 into a 60 cm cube archive with 1 cm cells (216,000 cells), with and without per-elite

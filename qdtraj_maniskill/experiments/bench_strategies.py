@@ -1,4 +1,4 @@
-"""Selection strategies head to head: ``python -m qdtraj_maniskill.qd.bench_strategies``.
+"""Selection strategies head to head: ``python -m qdtraj_maniskill.experiments.bench_strategies``.
 
 Runs ``explore``, ``success`` and ``random`` with the same seed and evaluation budget (6,400
 evaluations by default: 100 generations of 64) on one task, and prints for each the archive's
@@ -13,12 +13,12 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from qdtraj_maniskill.qd.run import RunConfig, run_qd
+from qdtraj_maniskill.experiments.run import RunConfig, run_qd
 from qdtraj_maniskill.qd.selection import SELECTIONS
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m qdtraj_maniskill.qd.bench_strategies", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m qdtraj_maniskill.experiments.bench_strategies", description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="experimental_box:hinge_close")
     parser.add_argument("--robot", default="panda")
     parser.add_argument("--generations", type=int, default=100)

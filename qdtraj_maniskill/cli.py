@@ -327,6 +327,50 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
+def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill import diagnosis
+
+    parser = subparsers.add_parser(
+        "inspect",
+        help="diagnose one activation task in seconds, no search: free motion, overlap, reach, random outcomes, verdict",
+        description=diagnosis.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("task", metavar="TASK", help="activation task reference (suite:name or file.yaml:name)")
+    parser.add_argument("--partnet-dir", default=None, help="PartNet-Mobility dataset folder (default: the suite's, else $QDTRAJ_PARTNET_DIR)")
+    parser.add_argument("--robot", default=None, help="robot (default: the task's)")
+    parser.add_argument("--evaluations", type=int, default=diagnosis.DEFAULT_EVALUATIONS, help="random evaluations (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    parser.add_argument("--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)")
+    parser.add_argument("--json", default=None, metavar="PATH", help="also write the diagnosis as JSON")
+    parser.set_defaults(handler=_inspect_command)
+
+
+def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
+    import json
+    from pathlib import Path
+
+    from qdtraj_maniskill.diagnosis import diagnose_task
+    from qdtraj_maniskill.errors import QDTrajError
+    from qdtraj_maniskill.tasks import TaskError, URDFError
+
+    picture = args.picture
+    if picture is None:
+        picture = str(Path("runs") / "inspect" / (args.task.replace(":", "__").replace("/", "_") + ".png"))
+    elif picture.lower() == "none":
+        picture = None
+    try:
+        result = diagnose_task(args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed, picture=picture)
+    except (TaskError, URDFError, QDTrajError, ValueError) as error:
+        print(f"qdtraj inspect: error: {error}", file=sys.stderr)
+        return 2
+    print(result.report())
+    print(f"({result.seconds:.1f} s)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result.to_dict(), indent=2))
+    return 0
+
+
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_run_command,
     _add_bench_command,
@@ -334,6 +378,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_suite_command,
     _add_replay_command,
     _add_export_command,
+    _add_inspect_command,
 )
 
 

@@ -1,0 +1,181 @@
+"""Probes of a task's object in a built ``ArticulationActivation-v0`` (CPU backend): what the
+diagnosis (:mod:`qdtraj_maniskill.diagnosis`) measures without a search.
+
+* :func:`object_shapes`: every object link's collision shapes at a task-joint position, as
+  world-frame point sets whose convex hulls are the shapes PhysX collides.
+* :func:`hull_overlap`: how much of the moving link lies inside the other links' shapes (the
+  "hull swallows the part" case: a button or a recessed handle inside a body piece's hull is
+  out of every finger's reach).
+* :func:`free_motion`: the object drive alone, the robot moved far away, follows the task's
+  schedule from ``s_init`` towards ``s_target``; how far the joint gets and what touches.
+
+They read the env's own state (its held configuration, schedule tables and joint writer), so
+they live next to the env; each leaves the scene for the next ``reset`` to restore.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+import torch
+from scipy.spatial import ConvexHull, QhullError
+
+from .object_loading import _shape_points
+
+ROBOT_AWAY_OFFSET = (0.0, 100.0, 0.0)
+"""Metres: where :func:`free_motion` parks the robot, relative to its base, so nothing of it touches the object."""
+INSIDE_TOLERANCE = 1e-3
+"""Metres: a point counts as inside a convex shape when it is at least this deep."""
+
+
+def _first_env(env):
+    env = getattr(env, "unwrapped", env)
+    if env.gpu_sim_enabled:
+        raise ValueError("the probes run on the CPU backend (sim_backend='physx_cpu')")
+    return env
+
+
+def _set_task_joint(env, joint_position: float) -> None:
+    qpos = env._object_start_qpos.clone()
+    qpos[env._task_joint_index] = joint_position
+    env.object.set_root_pose(env._object_pose)
+    env.object.set_qpos(qpos[None])
+
+
+def object_shapes(env, joint_position: float) -> dict[str, list[np.ndarray]]:
+    """Every object link's collision shapes with the task joint at ``joint_position``.
+
+    The other joints are at their held values (``task.hold``, else rest).
+
+    Args:
+        env: an ``ArticulationActivation-v0`` (CPU backend).
+        joint_position: the task joint's value (rad or metres).
+
+    Returns:
+        Link name -> one ``[K, 3]`` float64 array per collision shape: world-frame points whose
+        convex hull is the shape; links without shapes are left out.
+    """
+    env = _first_env(env)
+    _set_task_joint(env, joint_position)
+    shapes: dict[str, list[np.ndarray]] = {}
+    for link in env.object.get_links():
+        body = link._bodies[0]
+        pose = body.entity_pose
+        for shape in body.get_collision_shapes():
+            matrix = (pose * shape.local_pose).to_transformation_matrix()
+            shapes.setdefault(link.name, []).append(_shape_points(shape) @ matrix[:3, :3].T + matrix[:3, 3])
+    return shapes
+
+
+def _hull_equations(points: np.ndarray) -> np.ndarray | None:
+    """``[F, 4]`` outward facet planes ``n . x + d <= 0`` inside; None for a flat or tiny set."""
+    if len(points) < 4:
+        return None
+    try:
+        return ConvexHull(points).equations
+    except QhullError:
+        return None
+
+
+@dataclass(frozen=True)
+class HullOverlap:
+    """How much of the moving link lies inside other links' collision shapes.
+
+    Attributes:
+        inside_fraction: share of the moving link's shape vertices at least
+            :data:`INSIDE_TOLERANCE` deep inside some other link's shape.
+        by_link: other link -> the share of the moving link's vertices inside that link's shapes,
+            largest first, links with none left out.
+    """
+
+    inside_fraction: float
+    by_link: dict[str, float]
+
+
+def hull_overlap(shapes: dict[str, list[np.ndarray]], moving_link: str) -> HullOverlap:
+    """The moving link's overlap with the other links in ``shapes`` (:func:`object_shapes`)."""
+    points = np.concatenate(shapes.get(moving_link, [np.zeros((0, 3))]))
+    if len(points) == 0:
+        return HullOverlap(0.0, {})
+    inside_any = np.zeros(len(points), dtype=bool)
+    by_link = {}
+    for link, link_shapes in shapes.items():
+        if link == moving_link:
+            continue
+        inside = np.zeros(len(points), dtype=bool)
+        for shape in link_shapes:
+            equations = _hull_equations(shape)
+            if equations is None:
+                continue
+            depth = points @ equations[:, :3].T + equations[:, 3]
+            inside |= (depth <= -INSIDE_TOLERANCE).all(axis=1)
+        if inside.any():
+            by_link[link] = float(inside.mean())
+        inside_any |= inside
+    return HullOverlap(float(inside_any.mean()), dict(sorted(by_link.items(), key=lambda kv: -kv[1])))
+
+
+@dataclass(frozen=True)
+class FreeMotion:
+    """The object drive alone moving the task joint along the task's schedule.
+
+    Attributes:
+        fraction: the joint travel reached at the end of the schedule, as a fraction of
+            ``s_target - s_init`` (clipped to [0, 1]).
+        best_fraction: the largest fraction reached at any step.
+        final_position: the joint's value at the end (rad or metres).
+        contacts: ``(body a, body b)`` -> the largest contact impulse between them over the
+            motion (N s), for every pair in touch that involves an object link; the object's own
+            links do not collide with each other (``load_task_object``), so these are the ground,
+            a pedestal or other actors.
+    """
+
+    fraction: float
+    best_fraction: float
+    final_position: float
+    contacts: dict[tuple[str, str], float]
+
+
+def free_motion(env) -> FreeMotion:
+    """Runs the task's joint schedule with the robot parked :data:`ROBOT_AWAY_OFFSET` away.
+
+    Call it after a ``reset``; the next ``reset`` puts the robot and the object back.
+
+    Args:
+        env: an ``ArticulationActivation-v0`` (CPU backend, adaptive interaction).
+
+    Returns:
+        A :class:`FreeMotion`.
+    """
+    env = _first_env(env)
+    task = env.task
+    robot = env.agent.robot
+    away = sapien.Pose(p=np.asarray(env.task.robot_pose[:3]) + np.asarray(ROBOT_AWAY_OFFSET), q=env.task.robot_pose[3:])
+    robot.set_root_pose(away)
+    robot.set_qpos(env._rest_qpos[None])
+    robot.set_qvel(torch.zeros_like(env._rest_qpos)[None])
+    env._set_object_state(torch.arange(1))
+    object_bodies = {link._bodies[0].entity.name for link in env.object.get_links()}
+    contacts: dict[tuple[str, str], float] = {}
+    best = 0.0
+    for target, velocity in zip(env._target_list, env._velocity_list):
+        env._joint_writer.write_scalar(target, velocity)
+        env.scene.px.step()
+        for contact in env.scene.px.get_contacts():
+            names = tuple(sorted(b.entity.name for b in contact.bodies))
+            if not object_bodies.intersection(names):
+                continue
+            impulse = float(sum(np.linalg.norm(point.impulse) for point in contact.points))
+            if impulse > 0:
+                contacts[names] = max(contacts.get(names, 0.0), impulse)
+        position = float(env.object.get_qpos()[0, env._task_joint_index])
+        best = max(best, _progress(position, task.s_init, task.travel))
+    return FreeMotion(_progress(position, task.s_init, task.travel), best, position, contacts)
+
+
+def _progress(position: float, s_init: float, travel: float) -> float:
+    if not np.isfinite(position):
+        return 0.0
+    return float(min(max((position - s_init) / travel, 0.0), 1.0))

@@ -1,0 +1,411 @@
+"""``qdtraj inspect TASK``: why a task does or does not yield trajectories, in seconds, no search.
+
+:func:`diagnose_task` builds the task's env once (CPU, in this process) and measures
+
+* **free motion**: the object drive alone, robot parked away, from ``s_init`` towards
+  ``s_target`` (:func:`~qdtraj_maniskill.envs.probes.free_motion`): the travel fraction reached
+  and the contacts that block it;
+* **overlap**: the share of the moving link's collision vertices inside other links' shapes at
+  ``s_init`` (:func:`~qdtraj_maniskill.envs.probes.hull_overlap`), the part a convex hull swallowed;
+* **random evaluations** (default 256) drawn like a search's first population (positions
+  uniform in ``search_region()``, orientations uniform on SO(3)), split into unreachable, start
+  collision, no grasp, grasp with fitness 0, partial and success, with the detach-step
+  histogram of the grasps; **reach** is the share of them the arm's IK places, and of those the
+  share that start touching the object;
+
+and condenses them into one :attr:`Diagnosis.verdict` line: the most likely cause and its
+remedy (a task setting, a collision option, a robot placement). :func:`plot_diagnosis` draws the
+collision geometry at ``s_init`` and ``s_target`` (moving link highlighted), the search region,
+the robot base and its reach (matplotlib Agg, no render device).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+
+DEFAULT_EVALUATIONS = 256
+PANDA_REACH = 0.855
+"""Metres: the panda's reach from its shoulder (joint 2, 0.333 m above the base), for the picture."""
+PANDA_SHOULDER_HEIGHT = 0.333
+BLOCKED_FRACTION = 0.05
+"""Free motion below this share of the travel: the drive cannot move the joint at all."""
+SWALLOWED_FRACTION = 0.3
+"""An overlap at least this large (moving link's vertices inside other links' shapes) hides the part."""
+LOW_REACH = 0.1
+"""Below this share of reachable region samples the placement, not the search, is at fault."""
+OUTCOMES = ("unreachable", "start_collision", "no_grasp", "grasp_fitness_0", "partial", "success")
+
+
+class JointBlockedError(QDTrajError):
+    """The object drive alone cannot move the task joint: no search can succeed."""
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """What :func:`diagnose_task` measured on one task.
+
+    Attributes:
+        task: the task reference (``suite:name``).
+        robot: the robot uid.
+        evaluations: random evaluations run.
+        outcomes: :data:`OUTCOMES` -> count (they sum to ``evaluations``).
+        detach_steps: detach step -> count, over the grasps.
+        best_fitness: the largest fitness among the random evaluations.
+        reach: share of the evaluations whose start pose the robot reaches.
+        start_collision_share: of the reached ones, the share that touch the object at the start.
+        free_motion: joint travel fraction the drive alone reaches.
+        free_motion_contacts: ``"a <-> b"`` -> largest contact impulse (N s) during the free motion.
+        overlap: share of the moving link's vertices inside other links' shapes at ``s_init``.
+        overlap_by_link: other link -> its share.
+        region_size: ``[3]`` metres, the search region's sides.
+        moving_link_size: ``[3]`` metres, the moving link's box at ``s_init``.
+        cause: a short key for the verdict (``ok``, ``joint_blocked``, ``out_of_reach``, ...).
+        verdict: one line: the most likely cause and the remedy.
+        seconds: wall time of the diagnosis (build included).
+    """
+
+    task: str
+    robot: str
+    evaluations: int
+    outcomes: dict[str, int]
+    detach_steps: dict[int, int]
+    best_fitness: float
+    reach: float
+    start_collision_share: float
+    free_motion: float
+    free_motion_contacts: dict[str, float]
+    overlap: float
+    overlap_by_link: dict[str, float]
+    region_size: tuple[float, float, float]
+    moving_link_size: tuple[float, float, float]
+    cause: str = ""
+    verdict: str = ""
+    seconds: float = 0.0
+    picture: str | None = field(default=None)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable (detach-step keys become strings)."""
+        d = asdict(self)
+        d["detach_steps"] = {str(k): v for k, v in self.detach_steps.items()}
+        return d
+
+    def report(self) -> str:
+        """The multi-line text ``qdtraj inspect`` prints."""
+        n = max(self.evaluations, 1)
+        shares = ", ".join(f"{name.replace('_', ' ')} {count} ({100 * count / n:.0f}%)" for name, count in self.outcomes.items())
+        contacts = "; ".join(f"{pair} {impulse:.2g} N s" for pair, impulse in list(self.free_motion_contacts.items())[:4]) or "none"
+        overlap = ", ".join(f"{link} {100 * share:.0f}%" for link, share in list(self.overlap_by_link.items())[:3]) or "none"
+        detach = ", ".join(f"{step}: {count}" for step, count in sorted(self.detach_steps.items())) or "no grasp"
+        cm = lambda v: " x ".join(f"{100 * x:.0f}" for x in v) + " cm"  # noqa: E731
+        lines = [
+            f"task {self.task} ({self.robot}); region {cm(self.region_size)}, moving link {cm(self.moving_link_size)}",
+            f"free motion: the drive alone reaches {100 * self.free_motion:.0f}% of the travel; contacts: {contacts}",
+            f"overlap: {100 * self.overlap:.0f}% of the moving link's collision vertices lie inside other links' shapes ({overlap})",
+            f"reach: {100 * self.reach:.0f}% of {self.evaluations} region samples reachable; of those {100 * self.start_collision_share:.0f}% start in collision",
+            f"outcomes: {shares}; best fitness {self.best_fitness:.2f}",
+            f"detach steps of the grasps: {detach}",
+            f"verdict: {self.verdict}",
+        ]
+        if self.picture:
+            lines.append(f"picture: {self.picture}")
+        return "\n".join(lines)
+
+
+def classify(result) -> list[str]:
+    """One :data:`OUTCOMES` name per row of an ``EvaluationResult``."""
+    names = []
+    for i in range(len(result)):
+        if not bool(result.ik_success[i]):
+            names.append("unreachable")
+        elif bool(result.start_collision[i]):
+            names.append("start_collision")
+        elif not bool(result.grasp_success[i]):
+            names.append("no_grasp")
+        elif float(result.fitness[i]) <= 0.0:
+            names.append("grasp_fitness_0")
+        elif float(result.fitness[i]) < SUCCESS_THRESHOLD:
+            names.append("partial")
+        else:
+            names.append("success")
+    return names
+
+
+def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
+    """``(cause, line)``: the most likely reason the task yields no (or few) successes, and the remedy."""
+    o = d.outcomes
+    grasps = o["grasp_fitness_0"] + o["partial"] + o["success"]
+    blockers = ", ".join(list(d.free_motion_contacts)[:2]) or "no contact: the drive or a joint limit"
+    if d.free_motion < BLOCKED_FRACTION:
+        return "joint_blocked", (
+            f"joint blocked: the object drive alone moves it {100 * d.free_motion:.0f}% of the way (touching: {blockers}); "
+            "remedy: hold the blocking joints elsewhere (hold:), another s_init/s_target, or lighter parts (mass_cap)"
+        )
+    if d.free_motion < SUCCESS_THRESHOLD:
+        return "joint_blocked_partway", (
+            f"joint stops at {100 * d.free_motion:.0f}% of the travel under the drive alone (touching: {blockers}), "
+            f"below the {100 * SUCCESS_THRESHOLD:.0f}% a success needs; remedy: a nearer s_target or free the blocking part (hold:)"
+        )
+    if o["success"] > 0:
+        return "ok", f"ok: {o['success']} of {d.evaluations} random evaluations succeed; the search will find more"
+    if d.reach < LOW_REACH:
+        return "out_of_reach", (
+            f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region; "
+            "remedy: place the robot from the geometry (robot_pose: auto) or set the object's pedestal_height"
+        )
+    if grasps == 0 and d.overlap >= SWALLOWED_FRACTION:
+        inside = next(iter(d.overlap_by_link), "the body")
+        return "hull_swallows_part", (
+            f"the moving link lies {100 * d.overlap:.0f}% inside the collision hull of {inside}, so no finger reaches it; "
+            "remedy: collision: coacd (convex decomposition) on the object"
+        )
+    if grasps > 0 and o["partial"] == 0:
+        early = sum(c for s, c in d.detach_steps.items() if s <= close_steps + 1)
+        if early >= 0.5 * grasps:
+            return "lost_at_first_move", (
+                f"{grasps} grasps, all fitness 0, {early} lost at the first moving step: the part slips out of the "
+                "fingers as it starts (a flush or thin part); remedy: start further from the closed end (s_init), "
+                "or collision: coacd for the moving link"
+            )
+        return "zero_fitness_grasps", (
+            f"{grasps} grasps, all fitness 0: the fingers touch the part but do not move with it; "
+            "remedy: more budget, or collision: coacd for the moving link"
+        )
+    if grasps > 0:
+        return "partial_only", (
+            f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet: the search should climb from them; "
+            "remedy: more generations"
+        )
+    if d.start_collision_share > 0.95:
+        return "start_collisions", (
+            f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object: the part is crowded by the body; "
+            "remedy: sample near the moving link's surface (sampler: surface) or collision: coacd"
+        )
+    return "no_grasp", (
+        f"no grasp in {d.evaluations} random evaluations (moving link {100 * max(d.moving_link_size):.0f} cm in a "
+        f"{100 * max(d.region_size):.0f} cm region): a small target; remedy: sample near its surface (sampler: surface) or more budget"
+    )
+
+
+def _make_env(task, robot: str | None):
+    import gymnasium as gym
+
+    import qdtraj_maniskill  # noqa: F401  (registers the env)
+
+    return gym.make(
+        "ArticulationActivation-v0", task=task, robot_uids=robot, sim_backend="physx_cpu", render_backend="none", obs_mode="none"
+    ).unwrapped
+
+
+def diagnose_task(
+    task,
+    *,
+    robot: str | None = None,
+    partnet_dir: str | None = None,
+    evaluations: int = DEFAULT_EVALUATIONS,
+    seed: int = 0,
+    picture: str | Path | None = None,
+    genotype_sampler=None,
+) -> Diagnosis:
+    """Diagnoses one task (module docstring); no search.
+
+    Args:
+        task: a task reference, inline dict or ``ActivationTask``.
+        robot: the robot uid; ``None`` takes the task's.
+        partnet_dir: the PartNet-Mobility folder for a task on a PartNet object.
+        evaluations: random evaluations, ``>= 1``.
+        seed: seeds the random start poses and every evaluation.
+        picture: write :func:`plot_diagnosis`'s figure there (a ``.png``); None: no picture.
+        genotype_sampler: ``(env, n, generator) -> [n, 7]`` start poses; ``None``: uniform in
+            the search region with orientations uniform on SO(3), as a search's random half.
+
+    Returns:
+        The :class:`Diagnosis`.
+
+    Raises:
+        TaskError, URDFError: the task does not load (the errors ``qdtraj run`` gives).
+        ValueError: ``evaluations < 1``.
+    """
+    from qdtraj_maniskill.envs.probes import free_motion, hull_overlap, object_shapes
+    from qdtraj_maniskill.qd.initialisation import initial_population
+    from qdtraj_maniskill.tasks import load_task
+
+    if int(evaluations) < 1:
+        raise ValueError(f"evaluations must be >= 1, got {evaluations}")
+    started = time.perf_counter()
+    task = load_task(task, partnet_dir=partnet_dir)
+    env = _make_env(task, robot)
+    try:
+        env.reset(seed=seed)
+        motion = free_motion(env)
+        shapes_init = object_shapes(env, task.s_init)
+        overlap = hull_overlap(shapes_init, task.moving_link)
+        low, high = env.search_region()
+        moving = np.concatenate(shapes_init[task.moving_link])
+        generator = torch.Generator().manual_seed(seed)
+        if genotype_sampler is None:
+            genotypes = initial_population(int(evaluations), low=low, high=high, generator=generator)
+        else:
+            genotypes = genotype_sampler(env, int(evaluations), generator)
+        results = [env.evaluate_genotypes(genotypes[i : i + 1], seed=seed) for i in range(len(genotypes))]
+        shapes_target = object_shapes(env, task.s_target) if picture is not None else None
+        robot_uid = env.agent.uid
+        close_steps = env.schedule.close_steps
+    finally:
+        env.close()
+    names = sum((classify(r) for r in results), [])
+    outcomes = {name: names.count(name) for name in OUTCOMES}
+    detach = collections.Counter(int(r.detach_step[0]) for r, n in zip(results, names) if n in ("grasp_fitness_0", "partial", "success"))
+    reached = [n for n in names if n != "unreachable"]
+    diagnosis = Diagnosis(
+        task=task.ref,
+        robot=robot_uid,
+        evaluations=len(names),
+        outcomes=outcomes,
+        detach_steps=dict(sorted(detach.items())),
+        best_fitness=max(float(r.fitness[0]) for r in results),
+        reach=len(reached) / len(names),
+        start_collision_share=(reached.count("start_collision") / len(reached)) if reached else 0.0,
+        free_motion=motion.fraction,
+        free_motion_contacts={f"{a} <-> {b}": v for (a, b), v in sorted(motion.contacts.items(), key=lambda kv: -kv[1])},
+        overlap=overlap.inside_fraction,
+        overlap_by_link=overlap.by_link,
+        region_size=tuple(float(v) for v in (high - low)),
+        moving_link_size=tuple(float(v) for v in moving.max(axis=0) - moving.min(axis=0)),
+    )
+    cause, line = verdict(diagnosis, close_steps=close_steps)
+    figure_path = None
+    if picture is not None:
+        figure_path = str(plot_diagnosis(task, shapes_init, shapes_target, (low.numpy(), high.numpy()), picture, title=f"{task.ref}: {cause}"))
+    return _replace(diagnosis, cause=cause, verdict=line, seconds=time.perf_counter() - started, picture=figure_path)
+
+
+def _replace(d: Diagnosis, **changes) -> Diagnosis:
+    from dataclasses import replace
+
+    return replace(d, **changes)
+
+
+def check_joint_moves(task, *, robot: str | None = None, partnet_dir: str | None = None) -> float:
+    """The free-motion fraction of the task's joint; raises when the drive cannot move it at all.
+
+    ``qdtraj run`` calls this before any search: with the joint blocked every evaluation scores 0.
+
+    Returns:
+        The fraction of the travel the drive alone reaches.
+
+    Raises:
+        JointBlockedError: below :data:`BLOCKED_FRACTION`, naming what touches.
+    """
+    from qdtraj_maniskill.envs.probes import free_motion
+    from qdtraj_maniskill.tasks import load_task
+
+    task = load_task(task, partnet_dir=partnet_dir)
+    env = _make_env(task, robot)
+    try:
+        env.reset(seed=0)
+        motion = free_motion(env)
+    finally:
+        env.close()
+    if motion.fraction < BLOCKED_FRACTION:
+        touching = ", ".join(f"{a} <-> {b}" for a, b in motion.contacts) or "nothing (the drive or a joint limit holds it)"
+        raise JointBlockedError(
+            f"{task.ref}: the object drive alone moves joint '{task.joint}' only {100 * motion.fraction:.1f}% of the way from "
+            f"s_init to s_target (touching: {touching}); no search can succeed. Check s_init/s_target and the held joints (hold:)."
+        )
+    return motion.fraction
+
+
+def _box_edges(low: np.ndarray, high: np.ndarray) -> list[np.ndarray]:
+    corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
+    edges = []
+    for i in range(8):
+        for j in range(i + 1, 8):
+            if np.count_nonzero(corners[i] != corners[j]) == 1:
+                edges.append(corners[[i, j]])
+    return edges
+
+
+def _hull_faces(points: np.ndarray) -> list[np.ndarray]:
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(points)
+    except QhullError:
+        return []
+    return [points[simplex] for simplex in hull.simplices]
+
+
+def plot_diagnosis(task, shapes_init: dict, shapes_target: dict | None, region_object: tuple[np.ndarray, np.ndarray], path, *, title: str = "") -> Path:
+    """Draws the object's collision geometry at ``s_init`` and ``s_target`` (moving link in red),
+    the search region (blue box), the robot base (black) and its reach (grey circle at shoulder
+    height), world frame; written atomically as PNG. Returns the path."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
+    from qdtraj_maniskill.qd.atomic import atomic_write_bytes
+
+    rotation = _quat_matrix(task.object_pose[3:])
+    offset = np.asarray(task.object_pose[:3])
+    region_edges = [e @ rotation.T + offset for e in _box_edges(*region_object)]
+    base = np.asarray(task.robot_pose[:3])
+    figure = Figure(figsize=(12, 6))
+    FigureCanvasAgg(figure)
+    states = [("s_init", task.s_init, shapes_init), ("s_target", task.s_target, shapes_target or {})]
+    everything = [base[None]] + [np.concatenate(v) for v in shapes_init.values()]
+    points = np.concatenate(everything)
+    center = (points.min(axis=0) + points.max(axis=0)) / 2
+    half = float((points.max(axis=0) - points.min(axis=0)).max()) / 2 + 0.05
+    for k, (label, value, shapes) in enumerate(states):
+        axes = figure.add_subplot(1, 2, k + 1, projection="3d")
+        for link, link_shapes in shapes.items():
+            moving = link == task.moving_link
+            faces = [f for shape in link_shapes for f in _hull_faces(shape)]
+            if faces:
+                axes.add_collection3d(
+                    Poly3DCollection(faces, facecolor="#d62728" if moving else "#bbbbbb", edgecolor="none", alpha=0.9 if moving else 0.25)
+                )
+        axes.add_collection3d(Line3DCollection(region_edges, colors="#1f77b4", linewidths=1.0))
+        axes.scatter(*base, color="black", s=40, marker="s")
+        angle = np.linspace(0, 2 * math.pi, 100)
+        shoulder_z = base[2] + PANDA_SHOULDER_HEIGHT
+        axes.plot(base[0] + PANDA_REACH * np.cos(angle), base[1] + PANDA_REACH * np.sin(angle), np.full_like(angle, shoulder_z), color="#777777", lw=0.8)
+        axes.plot(base[0] + PANDA_REACH * np.cos(angle), np.full_like(angle, base[1]), shoulder_z + PANDA_REACH * np.sin(angle), color="#777777", lw=0.8)
+        axes.set_xlim(center[0] - half, center[0] + half)
+        axes.set_ylim(center[1] - half, center[1] + half)
+        axes.set_zlim(max(center[2] - half, -0.05), max(center[2] - half, -0.05) + 2 * half)
+        axes.set_box_aspect((1, 1, 1))
+        axes.view_init(elev=20, azim=-150)
+        axes.set_xlabel("x (m)")
+        axes.set_ylabel("y (m)")
+        axes.set_zlabel("z (m)")
+        unit = "m" if task.joint_type == "prismatic" else "rad"
+        axes.set_title(f"{label} = {value:.3f} {unit}", fontsize=9)
+    figure.suptitle(title + "  (red: moving link, blue: search region, black: robot base, grey: reach)", fontsize=9)
+    buffer = __import__("io").BytesIO()
+    figure.savefig(buffer, format="png", dpi=90)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, buffer.getvalue())
+    return path
+
+
+def _quat_matrix(q) -> np.ndarray:
+    w, x, y, z = (float(v) for v in q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )

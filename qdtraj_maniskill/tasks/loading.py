@@ -120,6 +120,9 @@ from qdtraj_maniskill.tasks.model import (
 
 __all__ = ["TaskSuite", "available_suites", "load_suite", "load_task"]
 
+AUTO_ROBOT_POSE = "auto"
+"""``robot_pose: auto``: the base placed from the moving part's geometry (:mod:`qdtraj_maniskill.robot_placement`)."""
+
 _SUITE_KEYS = {"suite": False, "object": False, "defaults": False, "tasks": True}
 _OBJECT_KEYS = {
     "urdf": False,
@@ -135,7 +138,7 @@ _OBJECT_KEYS = {
     "hold": False,
     "collision": False,
 }
-_DEFAULTS_KEYS = {"robot": False, "robot_pose": False, "partnet_dir": False}
+_DEFAULTS_KEYS = {"robot": False, "robot_pose": False, "robot_base_height": False, "partnet_dir": False}
 _TASK_KEYS = {
     "joint": True,
     "s_init": True,
@@ -143,6 +146,7 @@ _TASK_KEYS = {
     "description": False,
     "robot": False,
     "robot_pose": False,
+    "robot_base_height": False,
     "object": False,
     "hold": False,
 }
@@ -341,7 +345,8 @@ def _build_task(
     if not isinstance(task_hold, Mapping):
         raise where.error("hold", f"must map joint names to values, got {type(task_hold).__name__}")
     robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
-    robot_pose = parse_pose(spec.get("robot_pose", defaults.get("robot_pose", DEFAULT_ROBOT_POSE)), where, "robot_pose")
+    hold = _parse_hold(obj, task_hold, joint.name, where)
+    robot_pose = _resolve_robot_pose(spec, defaults, obj, joint.name, s_init, s_target, hold, where)
     description = parse_string(spec.get("description", ""), where, "description", allow_empty=True)
     return ActivationTask(
         name=name,
@@ -362,13 +367,45 @@ def _build_task(
         object_name=obj.name,
         category=obj.description.category,
         moving_link_label=obj.description.joint_label(joint.name),
-        hold=_parse_hold(obj, task_hold, joint.name, where),
+        hold=hold,
         density=obj.density,
         mass_cap=obj.mass_cap,
         mass_floor=obj.mass_floor,
         passive_damping=obj.passive_damping,
         collision=obj.collision,
     )
+
+
+def _resolve_robot_pose(
+    spec: Mapping[str, Any],
+    defaults: Mapping[str, Any],
+    obj: _Object,
+    joint: str,
+    s_init: float,
+    s_target: float,
+    hold: tuple[tuple[str, float], ...],
+    where: Where,
+) -> tuple[float, ...]:
+    """The task's ``robot_pose`` (its own, else the defaults'): seven numbers, or ``auto``
+    (:func:`qdtraj_maniskill.robot_placement.auto_robot_pose`, on a pedestal of
+    ``robot_base_height`` metres when given)."""
+    raw = spec.get("robot_pose", defaults.get("robot_pose", DEFAULT_ROBOT_POSE))
+    field = "robot_pose" if "robot_pose" in spec else "defaults.robot_pose" if "robot_pose" in defaults else "robot_pose"
+    height_field = "robot_base_height" if "robot_base_height" in spec else "defaults.robot_base_height"
+    height = parse_optional_quantity(spec.get("robot_base_height", defaults.get("robot_base_height")), where, height_field, allow_zero=True)
+    if raw != AUTO_ROBOT_POSE:
+        if height is not None:
+            raise where.error(height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} (a given robot_pose already sets the base height)")
+        return parse_pose(raw, where, field)
+    from qdtraj_maniskill.robot_placement import auto_robot_pose
+
+    try:
+        return auto_robot_pose(
+            obj.description, scale=obj.scale, object_pose=obj.pose, joint=joint, s_init=s_init, s_target=s_target,
+            hold=dict(hold), base_height=height,
+        )
+    except URDFError as e:
+        raise where.urdf_error(field, e) from e
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -452,7 +489,7 @@ class TaskSuite:
         self.defaults = check_keys(document.get("defaults", {}), _DEFAULTS_KEYS, self.where, "defaults")
         if "robot" in self.defaults:
             parse_string(self.defaults["robot"], self.where, "defaults.robot")
-        if "robot_pose" in self.defaults:
+        if "robot_pose" in self.defaults and self.defaults["robot_pose"] != AUTO_ROBOT_POSE:
             parse_pose(self.defaults["robot_pose"], self.where, "defaults.robot_pose")
         self.partnet_dir = _PartNetDir(
             explicit=partnet_dir,

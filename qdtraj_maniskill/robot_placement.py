@@ -1,0 +1,94 @@
+"""Where the robot stands for a task, from the task's geometry (``robot_pose: auto``).
+
+A fixed base (x = -0.80 m, on the ground) suits a cabinet door at waist height, but a tall
+refrigerator's door, a part at the far side of a wide object or a lid on a tall body can then lie
+outside the panda's comfortable workspace. :func:`auto_robot_pose` places the base from the moving
+link's collision box (read from the URDF, no simulator):
+
+* facing the part: the base looks along +x (objects stand front towards -x) and sits at the
+  part's mean lateral centre (y) over its motion from ``s_init`` to ``s_target``;
+* at a distance: :data:`REACH_DISTANCE` behind the part's front face (its -x side) averaged
+  over the motion, and at least :data:`SWEEP_CLEARANCE` behind the nearest point the part sweeps
+  through (a door opening towards the robot), whichever is farther; opening and closing the same
+  range thus place the robot alike;
+* at a height: the base stands on a pedestal so that the part's centre is
+  :data:`GRASP_HEIGHT_ABOVE_BASE` above it (never below the ground); a task may set the pedestal
+  height itself (``robot_base_height``).
+
+The numbers are the panda's: its best-conditioned horizontal approaches are 0.4-0.6 m from the
+base at 0.2-0.5 m above it (reach 0.855 m from the shoulder, 0.333 m up).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from qdtraj_maniskill.partnet import ObjectDescription
+
+REACH_DISTANCE = 0.50
+"""Metres from the base to the moving part's front face (its -x side), averaged over the motion."""
+SWEEP_CLEARANCE = 0.25
+"""Metres: the base stays at least this far behind every point the part sweeps through."""
+GRASP_HEIGHT_ABOVE_BASE = 0.40
+"""Metres: the part's centre at s_init is this far above the base (when the ground allows)."""
+SWEEP_SAMPLES = 9
+"""Joint positions from s_init to s_target at which the part's box is read."""
+
+
+def _world(points: np.ndarray, object_pose: tuple[float, ...]) -> np.ndarray:
+    w, x, y, z = object_pose[3:]
+    rotation = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    return points @ rotation.T + np.asarray(object_pose[:3])
+
+
+def _box_corners(low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    return np.array([[a, b, c] for a in (low[0], high[0]) for b in (low[1], high[1]) for c in (low[2], high[2])])
+
+
+def auto_robot_pose(
+    description: ObjectDescription,
+    *,
+    scale: float,
+    object_pose: tuple[float, ...],
+    joint: str,
+    s_init: float,
+    s_target: float,
+    hold: Mapping[str, float],
+    base_height: float | None = None,
+) -> tuple[float, ...]:
+    """The robot base pose for a task (module docstring).
+
+    Args:
+        description: the object.
+        scale: its scale.
+        object_pose: its root pose in the world.
+        joint: the task joint; its child is the moving part.
+        s_init, s_target: the task's joint values (rad or world metres).
+        hold: the other joints' values.
+        base_height: metres, the pedestal under the robot; None: from the part's height.
+
+    Returns:
+        ``(x, y, z, qw, qx, qy, qz)``, the base facing +x.
+    """
+    link = description.joints[joint].child
+    qpos = dict(hold)
+    swept = []
+    for value in np.linspace(s_init, s_target, SWEEP_SAMPLES):
+        qpos[joint] = float(value)
+        low, high = description.bounds(qpos, scale, links=[link])
+        swept.append(_world(_box_corners(low, high), object_pose))
+    fronts = np.array([points[:, 0].min() for points in swept])
+    centres = np.array([(points.min(axis=0) + points.max(axis=0)) / 2 for points in swept])
+    x = min(float(fronts.mean()) - REACH_DISTANCE, float(fronts.min()) - SWEEP_CLEARANCE)
+    y = float(centres[:, 1].mean())
+    if base_height is None:
+        base_height = max(0.0, float(centres[0, 2]) - GRASP_HEIGHT_ABOVE_BASE)
+    return (x, y, float(base_height), 1.0, 0.0, 0.0, 0.0)

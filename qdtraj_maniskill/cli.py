@@ -74,7 +74,9 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     from pathlib import Path
 
+    from qdtraj_maniskill.errors import QDTrajError
     from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, make_evaluator, run_qd
+    from qdtraj_maniskill.tasks import TaskError, URDFError
 
     names = {name for name in RunConfig.__dataclass_fields__}
     overrides = {name: value for name, value in vars(args).items() if name in names}
@@ -94,7 +96,7 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
             resume_run=bool(args.resume),
             progress=not args.no_progress,
         )
-    except (ConfigError, FileExistsError, FileNotFoundError) as error:
+    except (ConfigError, FileExistsError, FileNotFoundError, TaskError, URDFError, QDTrajError) as error:
         print(f"qdtraj run: error: {error}", file=sys.stderr)
         return 2
     stats = result.stats
@@ -103,6 +105,8 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
         f"{stats.num_grasps} grasps, {stats.num_successes} successes, coverage {stats.coverage_percent:.2f}% "
         f"-> {result.out_dir}"
     )
+    if result.summary.get("verdict"):
+        print(f"verdict: {result.summary['verdict']}")
     return 0
 
 

@@ -208,6 +208,39 @@ def make_evaluator(config: RunConfig) -> EvaluatorLike:
     )
 
 
+DIAGNOSIS_EVALUATIONS = 128
+"""Random evaluations of the diagnosis a run without useful grasps ends with."""
+
+
+def _check_task_moves(config: RunConfig) -> None:
+    """:func:`make_evaluator`'s preflight: the task loads and its joint moves under the drive alone.
+
+    Raises:
+        TaskError, URDFError: the task does not resolve.
+        JointBlockedError: the object drive cannot move the joint (no search could succeed).
+    """
+    from qdtraj_maniskill.diagnosis import check_joint_moves
+    from qdtraj_maniskill.tasks import load_task
+
+    check_joint_moves(load_task(config.task, partnet_dir=config.partnet_dir), robot=config.robot)
+
+
+def _diagnose_run(config: RunConfig) -> str:
+    """:func:`make_evaluator`'s diagnosis of a run that ended with no useful grasp: the verdict line."""
+    from qdtraj_maniskill.diagnosis import diagnose_task
+
+    return diagnose_task(
+        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS, seed=config.seed
+    ).verdict
+
+
+# run_qd calls a factory's optional ``preflight(config)`` before writing anything and its optional
+# ``diagnose(config) -> str`` after a run with no grasp or only zero-fitness grasps (the verdict
+# goes into summary.json); only the simulation factory has them, injected test factories do not.
+make_evaluator.preflight = _check_task_moves
+make_evaluator.diagnose = _diagnose_run
+
+
 @dataclass(frozen=True)
 class RunResult:
     """What :func:`run_qd` produced.
@@ -282,6 +315,9 @@ def run_qd(
             raise ConfigError(f"{out} already holds {checkpoint.generation} generations, more than generations={config.generations}")
     elif any((out / name).exists() for name in (CHECKPOINT_FILE, ARCHIVE_FILE)):
         raise FileExistsError(f"{out} already holds a run: resume it or choose another output folder")
+    preflight = getattr(evaluator_factory, "preflight", None)
+    if preflight is not None and not resume_run:
+        preflight(config)  # before anything is written: a task that cannot load, or whose joint cannot move
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / CONFIG_FILE, config.to_yaml())
 
@@ -309,6 +345,12 @@ def run_qd(
         summary = _write_outputs(out, config, algorithm, evaluator, checkpoint, session_start, search_start)
     finally:
         evaluator.close()
+    diagnose = getattr(evaluator_factory, "diagnose", None)
+    stats = algorithm.archive.stats()
+    if diagnose is not None and config.interaction == "adaptive" and (stats.num_grasps == 0 or stats.obj_max <= 0.0):
+        # No grasp, or only zero-fitness ones: say why (qdtraj_maniskill.diagnosis), once.
+        summary["verdict"] = diagnose(config)
+        atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
     return RunResult(
         out_dir=out,
         archive=algorithm.archive,

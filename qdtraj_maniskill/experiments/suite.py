@@ -99,13 +99,16 @@ SUITE_RESULT_COLUMNS = (
     "wall_time_s",
     "run_dir",
     "error",
+    "verdict",
 )
 """Columns of ``suite_results.csv``. ``object`` is the task's ``object_name`` (a PartNet object's
 id unless the suite names it), ``category`` and ``moving_link_label`` come from ``meta.json`` and
 ``semantics.txt`` (empty for other URDFs); ``status`` is ``ok``, ``build_error`` (the task did not
 build: no run, no task fields) or ``run_error`` (its run failed), ``error`` the message. The
 archive numbers are the run's ``summary.json`` ``final`` (empty unless ``ok``), ``wall_time_s`` its
-summed generation time and ``run_dir`` its folder relative to ``out``."""
+summed generation time and ``run_dir`` its folder relative to ``out``. ``verdict`` is the
+``qdtraj inspect`` verdict line (:mod:`qdtraj_maniskill.diagnosis`) of a run that ended with no
+grasp or only zero-fitness grasps (its ``summary.json`` ``verdict``), empty otherwise."""
 
 
 class SuiteError(ValueError):
@@ -349,6 +352,7 @@ def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], 
             qd_score=final["qd_score"],
             wall_time_s=summary["wall_time_s"],
             error="",
+            verdict=summary.get("verdict", ""),
         )
         rows.append(row)
     frame = pd.DataFrame(rows, columns=list(SUITE_RESULT_COLUMNS))
@@ -387,7 +391,7 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         return str(text).replace("|", "\\|").replace("\n", " ")
 
     robots = ", ".join(sorted({r for r in results.robot if r}))
-    header = ["task", "object", "category", "joint", "moving link", "traj", "grasps", "evaluations", "wall time (s)", "error"]
+    header = ["task", "object", "category", "joint", "moving link", "traj", "grasps", "evaluations", "wall time (s)", "error", "verdict"]
     lines = [
         f"# QDTraj on the task suite `{suite_name}`",
         "",
@@ -398,7 +402,7 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         *(f"**{line}**" for line in summary_lines(results)),
         "",
         "| " + " | ".join(header) + " |",
-        "|" + "|".join([":---"] * 5 + ["---:"] * 4 + [":---"]) + "|",
+        "|" + "|".join([":---"] * 5 + ["---:"] * 4 + [":---"] * 2) + "|",
     ]
     for row in results.itertuples(index=False):
         joint = f"{row.joint} ({row.joint_type})" if row.joint else ""
@@ -408,7 +412,7 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         else:
             numbers = ["-"] * 4
         error = f"{row.status}: {row.error}" if row.status != STATUS_OK else ""
-        lines.append("| " + " | ".join(cell(v) for v in [row.task, row.object, row.category, joint, link, *numbers, error]) + " |")
+        lines.append("| " + " | ".join(cell(v) for v in [row.task, row.object, row.category, joint, link, *numbers, error, row.verdict]) + " |")
     return "\n".join(lines) + "\n"
 
 

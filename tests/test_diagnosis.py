@@ -1,0 +1,190 @@
+"""qdtraj inspect: the verdict rules, the hull overlap, auto robot placement, the run preflight
+and an end-to-end diagnosis of the box's door."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qdtraj_maniskill import diagnosis
+from qdtraj_maniskill.cli import main
+from qdtraj_maniskill.diagnosis import Diagnosis, JointBlockedError, verdict
+from qdtraj_maniskill.envs.probes import FreeMotion, hull_overlap
+from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.partnet import PARTNET_DIR_ENV
+from qdtraj_maniskill.tasks import TaskError, load_suite, load_task
+
+SAMPLE_DIR = Path(os.environ.get(PARTNET_DIR_ENV) or Path(__file__).resolve().parents[2] / "shared" / "partnet-mobility")
+needs_dev = pytest.mark.skipif(
+    not (SAMPLE_DIR / "11178" / "mobility.urdf").is_file(),
+    reason=f"the 24 PartNet-Mobility development objects not found in {SAMPLE_DIR} (set {PARTNET_DIR_ENV})",
+)
+
+
+def _diagnosis(**changes) -> Diagnosis:
+    outcomes = dict.fromkeys(diagnosis.OUTCOMES, 0)
+    outcomes.update(changes.pop("outcomes", {}))
+    base = Diagnosis(
+        task="s:t", robot="panda", evaluations=sum(outcomes.values()) or 1, outcomes=outcomes, detach_steps={},
+        best_fitness=0.0, reach=0.7, start_collision_share=0.5, free_motion=1.0, free_motion_contacts={},
+        overlap=0.0, overlap_by_link={}, region_size=(0.3, 0.3, 0.3), moving_link_size=(0.2, 0.2, 0.2),
+    )
+    return replace(base, **changes)
+
+
+@pytest.mark.parametrize(
+    "changes, cause",
+    [
+        (dict(free_motion=0.0, free_motion_contacts={"ground <-> link_0": 3.0}), "joint_blocked"),
+        (dict(free_motion=0.4), "joint_blocked_partway"),
+        (dict(outcomes={"success": 2, "no_grasp": 10}), "ok"),
+        (dict(reach=0.02, outcomes={"unreachable": 100}), "out_of_reach"),
+        (dict(overlap=0.5, overlap_by_link={"link_5": 0.5}, outcomes={"start_collision": 50}), "hull_swallows_part"),
+        (dict(outcomes={"grasp_fitness_0": 6, "no_grasp": 10}, detach_steps={4: 6}), "lost_at_first_move"),
+        (dict(outcomes={"grasp_fitness_0": 6, "no_grasp": 10}, detach_steps={20: 6}), "zero_fitness_grasps"),
+        (dict(outcomes={"partial": 3, "no_grasp": 10}, best_fitness=0.4), "partial_only"),
+        (dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1}), "start_collisions"),
+        (dict(outcomes={"no_grasp": 50}), "no_grasp"),
+    ],
+)
+def test_verdict_names_the_cause_and_a_remedy(changes, cause):
+    found, line = verdict(_diagnosis(**changes))
+    assert found == cause
+    assert "remedy" in line or cause == "ok"
+
+
+def test_a_blocked_joint_outranks_everything_else():
+    found, _ = verdict(_diagnosis(free_motion=0.01, reach=0.0, overlap=0.9, outcomes={"success": 3}))
+    assert found == "joint_blocked"
+
+
+def _cube(centre, half):
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+    return np.asarray(centre, dtype=float) + half * signs
+
+
+def test_hull_overlap_counts_vertices_inside_other_links():
+    shapes = {"button": [_cube((0, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)], "far": [_cube((1, 0, 0), 0.1)]}
+    overlap = hull_overlap(shapes, "button")
+    assert overlap.inside_fraction == 1.0
+    assert overlap.by_link == {"body": 1.0}
+    touching = {"button": [_cube((0.11, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)]}
+    assert hull_overlap(touching, "button").inside_fraction == 0.0  # on the face: not 1 mm deep
+    assert hull_overlap({"button": [_cube((0.095, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)]}, "button").inside_fraction == 0.5
+
+
+def _auto_inline(**overrides) -> dict:
+    return {"urdf": "builtin:experimental_box", "name": "t", "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg", "robot_pose": "auto", **overrides}
+
+
+def test_auto_robot_pose_faces_the_part_and_clears_its_sweep():
+    task = load_task(_auto_inline())
+    x, y, z, *q = task.robot_pose
+    assert q == [1.0, 0.0, 0.0, 0.0]
+    from qdtraj_maniskill.robot_placement import SWEEP_CLEARANCE, _box_corners, _world
+    from qdtraj_maniskill.partnet import describe_object
+
+    description = describe_object(task.urdf_path)
+    for value in np.linspace(task.s_init, task.s_target, 5):
+        low, high = description.bounds({task.joint: float(value)}, task.scale, links=[task.moving_link])
+        assert _world(_box_corners(low, high), task.object_pose)[:, 0].min() - x >= SWEEP_CLEARANCE - 1e-9
+    assert z >= 0.0
+    opened = load_task(_auto_inline(s_init="0deg", s_target="90deg"))
+    assert opened.robot_pose == pytest.approx(task.robot_pose)  # the same range in both directions
+    raised = load_task(_auto_inline(robot_base_height=0.3))
+    assert raised.robot_pose[2] == 0.3 and raised.robot_pose[:2] == task.robot_pose[:2]
+
+
+def test_robot_base_height_needs_auto_placement():
+    with pytest.raises(TaskError, match="robot_base_height.*needs robot_pose: auto"):
+        load_task(_auto_inline(robot_pose=[-0.8, 0, 0, 1, 0, 0, 0], robot_base_height=0.2))
+    with pytest.raises(TaskError, match="robot_pose"):
+        load_task(_auto_inline(robot_pose="automatic"))
+
+
+def test_check_joint_moves_raises_before_a_search(monkeypatch):
+    from qdtraj_maniskill.envs import probes
+
+    monkeypatch.setattr(probes, "free_motion", lambda env: FreeMotion(0.0, 0.01, 1.57, {("ground", "door"): 2.0}))
+    with pytest.raises(JointBlockedError, match="only 0.0% of the way.*ground <-> door") as error:
+        diagnosis.check_joint_moves("experimental_box:hinge_close")
+    assert isinstance(error.value, QDTrajError)
+
+
+def test_run_reports_a_blocked_joint_before_writing_anything(monkeypatch, tmp_path, capsys):
+    from qdtraj_maniskill.envs import probes
+
+    monkeypatch.setattr(probes, "free_motion", lambda env: FreeMotion(0.0, 0.0, 1.57, {}))
+    out = tmp_path / "run"
+    assert main(["run", "--generations", "1", "--batch-size", "2", "--out", str(out), "--no-progress"]) == 2
+    assert "no search can succeed" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_inspect_gives_the_errors_of_run(capsys):
+    assert main(["inspect", "experimental_box:no_such_task"]) == 2
+    inspect_error = capsys.readouterr().err
+    assert "qdtraj inspect: error:" in inspect_error and "no_such_task" in inspect_error
+    assert main(["run", "--task", "experimental_box:no_such_task", "--no-progress"]) == 2
+    run_error = capsys.readouterr().err
+    assert inspect_error.split("error: ", 1)[1] == run_error.split("error: ", 1)[1]
+
+
+def test_inspect_the_box_door(tmp_path, capsys):
+    picture, report = tmp_path / "door.png", tmp_path / "door.json"
+    assert main(["inspect", "experimental_box:hinge_close", "--evaluations", "24", "--picture", str(picture), "--json", str(report)]) == 0
+    printed = capsys.readouterr().out
+    assert "free motion: the drive alone reaches 100% of the travel" in printed
+    assert "verdict:" in printed
+    data = json.loads(report.read_text())
+    assert sum(data["outcomes"].values()) == 24
+    assert data["free_motion"] == pytest.approx(1.0, abs=1e-3)
+    assert 0.0 < data["reach"] <= 1.0
+    assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@needs_dev
+def test_dev_suite_covers_every_object():
+    tasks = load_suite("partnet_dev", partnet_dir=SAMPLE_DIR)
+    objects = {task.object_name for task in tasks.values()}
+    assert len(objects) == 24 == len([p for p in SAMPLE_DIR.iterdir() if (p / "mobility.urdf").is_file()])
+    assert all(task.description for task in tasks.values())
+    sample = load_suite("partnet_sample", partnet_dir=SAMPLE_DIR)
+    assert set(sample) <= set(tasks)
+
+
+def test_runs_without_grasps_carry_the_verdict_into_summary_and_suite_table(tmp_path):
+    from fake_evaluator import FakeEvaluator
+    from test_suite import table_rows, tiny_config
+
+    from qdtraj_maniskill.experiments.suite import SUITE_RESULTS_FILE, run_suite
+
+    class NoGraspEvaluator(FakeEvaluator):
+        def evaluate(self, genotypes):
+            result = super().evaluate(genotypes)
+            result.grasp_success[:] = False
+            result.fitness[:] = 0.0
+            result.success[:] = False
+            result.detach_step[:] = 0
+            return result
+
+    checked = []
+
+    def factory(config):
+        return NoGraspEvaluator(task_ref=config.task)
+
+    factory.preflight = lambda config: checked.append(config.task)
+    factory.diagnose = lambda config: f"no grasp on {config.task}; remedy: more budget"
+    config = tiny_config(tmp_path)
+    result = run_suite(config, evaluator_factory=factory, progress=False)
+    ran = result.results[result.results.status == "ok"]
+    assert len(ran) > 0 and len(checked) == len(ran)
+    assert all(v.startswith("no grasp on") for v in ran.verdict)
+    rows = table_rows(Path(config.out))
+    assert all(rows[name]["verdict"].startswith("no grasp on") for name in ran.task)
+    assert "verdict" in (Path(config.out) / SUITE_RESULTS_FILE).read_text().splitlines()[0]

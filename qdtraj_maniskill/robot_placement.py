@@ -1,4 +1,4 @@
-"""Where the robot stands for a task, from the task's geometry (``robot_pose: auto``).
+"""Where the robot (``robot_pose: auto``) and a placed object stand for a task, from the task's geometry.
 
 A fixed base (x = -0.80 m, on the ground) suits a cabinet door at waist height, but a tall
 refrigerator's door, a part at the far side of a wide object or a lid on a tall body can then lie
@@ -14,6 +14,9 @@ link's collision box (read from the URDF, no simulator):
 * at a height: the base stands on a pedestal so that the part's centre is
   :data:`GRASP_HEIGHT_ABOVE_BASE` above it (never below the ground); a task may set the pedestal
   height itself (``robot_base_height``).
+
+:func:`ground_lift` raises a placed object whose parts would pass through the ground on
+their way from ``s_init`` to ``s_target``.
 
 The numbers are the panda's: its best-conditioned horizontal approaches are 0.4-0.6 m from the
 base at 0.2-0.5 m above it (reach 0.855 m from the shoulder, 0.333 m up).
@@ -33,6 +36,8 @@ SWEEP_CLEARANCE = 0.25
 """Metres: the base stays at least this far behind every point the part sweeps through."""
 GRASP_HEIGHT_ABOVE_BASE = 0.40
 """Metres: the part's centre at s_init is this far above the base (when the ground allows)."""
+GROUND_CLEARANCE = 0.01
+"""Metres: :func:`ground_lift` keeps every object link this far above the ground over the motion."""
 SWEEP_SAMPLES = 9
 """Joint positions from s_init to s_target at which the part's box is read."""
 
@@ -92,3 +97,32 @@ def auto_robot_pose(
     if base_height is None:
         base_height = max(0.0, float(centres[0, 2]) - GRASP_HEIGHT_ABOVE_BASE)
     return (x, y, float(base_height), 1.0, 0.0, 0.0, 0.0)
+
+
+def ground_lift(
+    description: ObjectDescription,
+    *,
+    scale: float,
+    object_pose: tuple[float, ...],
+    joint: str,
+    s_init: float,
+    s_target: float,
+    hold: Mapping[str, float],
+) -> float:
+    """Metres to raise a placed object so that no link goes below the ground during the task.
+
+    A part hinged at its bottom edge (a flap door low on a cabinet, an oven door) can sweep
+    through the floor: the drive then stops at the ground contact, or the part starts inside the
+    ground. Every link's collision box is read at :data:`SWEEP_SAMPLES` joint positions from
+    ``s_init`` to ``s_target`` (the other joints at ``hold``).
+
+    Returns:
+        ``max(0, GROUND_CLEARANCE - lowest z)``: 0 when the object already clears the ground.
+    """
+    qpos = dict(hold)
+    lowest = np.inf
+    for value in np.linspace(s_init, s_target, SWEEP_SAMPLES):
+        qpos[joint] = float(value)
+        low, high = description.bounds(qpos, scale)
+        lowest = min(lowest, float(_world(_box_corners(low, high), object_pose)[:, 2].min()))
+    return max(0.0, GROUND_CLEARANCE - lowest) if lowest < 0.0 else 0.0

@@ -188,3 +188,18 @@ def test_runs_without_grasps_carry_the_verdict_into_summary_and_suite_table(tmp_
     rows = table_rows(Path(config.out))
     assert all(rows[name]["verdict"].startswith("no grasp on") for name in ran.task)
     assert "verdict" in (Path(config.out) / SUITE_RESULTS_FILE).read_text().splitlines()[0]
+
+
+@needs_dev
+def test_a_flap_that_would_sweep_through_the_floor_lifts_its_placed_object():
+    from qdtraj_maniskill.partnet import describe_object
+    from qdtraj_maniskill.robot_placement import GROUND_CLEARANCE, _box_corners, _world
+
+    tasks = load_suite("partnet_dev", partnet_dir=SAMPLE_DIR)
+    flap, upper = tasks["cabinet_46108_lower_door0_open"], tasks["cabinet_46108_upper_door2_open"]
+    assert flap.object_pose[2] > upper.object_pose[2]  # only the task whose part dips is lifted
+    description = describe_object(flap.urdf_path)
+    low, high = description.bounds({flap.joint: flap.s_target}, flap.scale)
+    assert _world(_box_corners(low, high), flap.object_pose)[:, 2].min() >= GROUND_CLEARANCE - 1e-9
+    given = load_task({**_auto_inline(), "robot_pose": [-0.8, 0, 0, 1, 0, 0, 0]})
+    assert given.object_pose == (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)  # a given pose is never moved

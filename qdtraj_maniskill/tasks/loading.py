@@ -68,6 +68,7 @@ trimesh for PartNet sizes): no simulator is needed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Hashable, Mapping
@@ -217,6 +218,9 @@ class _Object:
     collision: str
     hold: Mapping[str, Any]
     hold_field: str
+    placed: bool = False
+    """The pose comes from :meth:`ObjectDescription.placement_pose` (not given): a task may lift it
+    so that its parts clear the ground (:func:`qdtraj_maniskill.robot_placement.ground_lift`)."""
 
 
 def _parse_partnet_id(raw: Any, where: Where, field: str) -> str:
@@ -304,6 +308,7 @@ def _resolve_object(
         collision=collision,
         hold=hold,
         hold_field=names["hold"],
+        placed="pose" not in spec and (is_partnet or pedestal is not None),
     )
 
 
@@ -346,6 +351,15 @@ def _build_task(
         raise where.error("hold", f"must map joint names to values, got {type(task_hold).__name__}")
     robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
     hold = _parse_hold(obj, task_hold, joint.name, where)
+    if obj.placed:
+        from qdtraj_maniskill.robot_placement import ground_lift
+
+        try:
+            lift = ground_lift(obj.description, scale=obj.scale, object_pose=obj.pose, joint=joint.name, s_init=s_init, s_target=s_target, hold=dict(hold))
+        except URDFError as e:
+            raise where.urdf_error("object", e) from e
+        if lift > 0:
+            obj = dataclasses.replace(obj, pose=(*obj.pose[:2], obj.pose[2] + lift, *obj.pose[3:]))
     robot_pose = _resolve_robot_pose(spec, defaults, obj, joint.name, s_init, s_target, hold, where)
     description = parse_string(spec.get("description", ""), where, "description", allow_empty=True)
     return ActivationTask(

@@ -9,7 +9,14 @@ import torch
 
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import initial_population
-from qdtraj_maniskill.qd.selection import ExploreSelection, RandomSelection, SuccessSelection, make_selection
+from qdtraj_maniskill.qd.selection import (
+    SELECTIONS,
+    ExploreSelection,
+    RandomSelection,
+    SuccessSelection,
+    SuccessUnsolvedSelection,
+    make_selection,
+)
 from qdtraj_maniskill.qd.validation import QDInputError
 
 LOW, HIGH = torch.zeros(3), torch.full((3,), 0.1)
@@ -36,7 +43,7 @@ def check_fresh_rows(selection) -> None:
     assert (selection.parent_cell_id[~selection.is_parent] == -1).all()
 
 
-@pytest.mark.parametrize("strategy", [ExploreSelection, SuccessSelection, RandomSelection])
+@pytest.mark.parametrize("strategy", [ExploreSelection, SuccessSelection, SuccessUnsolvedSelection, RandomSelection])
 def test_an_empty_archive_gives_a_random_population(strategy):
     selection = strategy(low=LOW, high=HIGH).select(GridArchive(low=LOW, high=HIGH), 16, generator=torch.Generator().manual_seed(0))
     assert selection.genotypes.shape == (16, 7) and selection.num_parents == 0
@@ -92,6 +99,46 @@ def test_success_with_more_successes_than_half_takes_the_best_once_each():
     assert cells(selection) == [ids[9], ids[8], ids[7], ids[6]]
 
 
+def test_success_unsolved_clones_the_best_grasps_that_are_not_successes():
+    # cells 0..5: two successes, three grasps below the threshold, one non-grasp.
+    archive = archive_with([1.0, 0.8, 0.6, 0.4, 0.2, 0.0], [True, True, True, True, True, False])
+    ids = archive.elites.cell_id.tolist()
+    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(archive, 16, generator=torch.Generator().manual_seed(0))
+    assert selection.num_parents == 8 and selection.is_parent[:8].all()
+    # Ranked best first and cycled as explore's, but the two successes are never parents.
+    assert cells(selection) == [ids[2], ids[3], ids[4]] * 2 + [ids[2], ids[3]]
+    elites = archive.elites
+    assert torch.equal(selection.genotypes[0], elites.genotype[2]) and torch.equal(selection.genotypes[3], elites.genotype[2])
+    check_fresh_rows(selection)
+
+
+def test_success_unsolved_with_enough_unsolved_grasps_takes_the_best_once_each():
+    fitness = [0.05 * i for i in range(10)] + [0.9, 0.95]  # 0.0 .. 0.45, then two successes
+    archive = archive_with(fitness, [True] * 12)
+    ids = archive.elites.cell_id.tolist()
+    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(archive, 8, generator=torch.Generator().manual_seed(0))
+    assert cells(selection) == [ids[9], ids[8], ids[7], ids[6]]
+
+
+def test_success_unsolved_with_only_successes_is_random():
+    archive = archive_with([0.7, 0.8, 1.0], [True, True, True])
+    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(archive, 16, generator=torch.Generator().manual_seed(3))
+    assert selection.num_parents == 0
+    check_fresh_rows(selection)
+
+
+def test_the_two_success_readings_take_disjoint_parents():
+    archive = archive_with([1.0, 0.9, 0.7, 0.5, 0.3, 0.1, 0.0], [True] * 6 + [False])
+    success, unsolved = (
+        set(cells(cls(low=LOW, high=HIGH).select(archive, 32, generator=torch.Generator().manual_seed(1))))
+        for cls in (SuccessSelection, SuccessUnsolvedSelection)
+    )
+    ids = archive.elites.cell_id.tolist()
+    assert success == set(ids[:3]) and unsolved == set(ids[3:6])
+    explore = set(cells(ExploreSelection(low=LOW, high=HIGH).select(archive, 32, generator=torch.Generator().manual_seed(1))))
+    assert explore == success | unsolved
+
+
 def test_random_ignores_the_archive():
     random = RandomSelection(low=LOW, high=HIGH)
     empty = random.select(GridArchive(low=LOW, high=HIGH), 32, generator=torch.Generator().manual_seed(4))
@@ -117,9 +164,11 @@ def test_box_orientation_sampling():
 
 
 def test_make_selection_and_invalid_settings():
-    for name, cls in (("explore", ExploreSelection), ("success", SuccessSelection), ("random", RandomSelection)):
-        strategy = make_selection(name, low=LOW, high=HIGH)
-        assert isinstance(strategy, cls) and strategy.name == name
+    classes = (ExploreSelection, SuccessSelection, SuccessUnsolvedSelection, RandomSelection)
+    assert tuple(cls.name for cls in classes) == SELECTIONS
+    for cls in classes:
+        strategy = make_selection(cls.name, low=LOW, high=HIGH)
+        assert isinstance(strategy, cls) and strategy.name == cls.name
     with pytest.raises(QDInputError, match="selection"):
         make_selection("greedy", low=LOW, high=HIGH)
     with pytest.raises(QDInputError, match="orientation"):

@@ -142,6 +142,30 @@ def test_study_resumes_an_interrupted_run_and_starts_a_missing_one(tmp_path):
     assert (pd.read_csv(out / RESULTS_FILE).generations == 4).all()
 
 
+def test_finished_runs_are_tabulated_again_from_their_small_files_alone(tmp_path):
+    # What a commit keeps of a study (summary.json, history.csv, config.yaml per run) is enough
+    # for a fresh copy to recognise every run as finished and rewrite the same tables.
+    out, copy = tmp_path / "study", tmp_path / "copy"
+    config = tiny_config(out, tasks=("fake:hinge",), selections=("explore", "success_unsolved"), interactions=("adaptive",))
+    run_study(config, evaluator_factory=fake_factory, progress=False)
+    kept = ("summary.json", "history.csv", "config.yaml")
+    for path in out.rglob("*"):
+        if path.is_file() and path.name in kept and path.parent != out:
+            target = copy / path.relative_to(out)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(path, target)
+    assert not list(copy.rglob("checkpoint.pt")) and not list(copy.rglob("archive.pt"))
+
+    def no_evaluations(run_config):
+        raise AssertionError(f"{run_config.out} was run again")
+
+    result = run_study(dataclasses.replace(config, out=str(copy)), evaluator_factory=no_evaluations, progress=False)
+    assert {run.action for run in result.runs} == {"skip"}
+    for name in (RESULTS_FILE, TABLE_MD_FILE, TABLE_TEX_FILE):
+        assert (copy / name).read_text() == (out / name).read_text(), name
+    assert (copy / FILLING_CURVES_FILE).is_file()
+
+
 def test_a_study_refuses_runs_made_with_other_settings(tmp_path):
     out = tmp_path / "study"
     config = tiny_config(out, tasks=("fake:hinge",), selections=("explore",), interactions=("adaptive",), seeds=(0,))

@@ -67,7 +67,8 @@ class RunConfig:
         task: the activation task reference passed to the evaluator (e.g. ``experimental_box:hinge_close``).
         generations: total generations of the run (a resumed run continues up to it).
         batch_size: genotypes evaluated per generation.
-        selection: ``explore`` (QDTraj), ``success`` or ``random`` (``qd.selection``).
+        selection: ``explore`` (QDTraj), ``success``, ``success_unsolved`` or ``random``
+            (``qd.selection``).
         robot: robot passed to the evaluator (``panda``, ``floating_panda_gripper``, ...).
         seed: seeds the QD generator and the evaluator.
         out: output folder.

@@ -4,7 +4,8 @@ study`` does).
 
 The protocol (paper Sec. IV-A): tasks Gamma_1 (``experimental_box:hinge_close``, the front door
 from 90 deg to 0 deg) and Gamma_2 (``experimental_box:slider_open``, the upper drawer from 0 to
-20 cm); selections ``explore`` (QDTraj), ``success`` and ``random`` (:mod:`.selection`);
+20 cm); selections ``explore`` (QDTraj), ``success`` and ``random`` (:mod:`.selection`, which
+also has ``success_unsolved``, the other reading of the paper's "MAP-Elites Success");
 interactions ``adaptive`` (QDTraj), ``where2act`` and ``vatmart``
 (``envs/articulation_activation.py``); 175 generations; 10 seeds. The defaults here are a CPU
 budget (:data:`DEFAULT_STUDY_GENERATIONS` x :data:`DEFAULT_STUDY_BATCH_SIZE`, 3 seeds, 54 runs)
@@ -102,6 +103,9 @@ from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, HISTORY_F
 from qdtraj_maniskill.qd.selection import SELECTIONS
 from qdtraj_maniskill.qd.validation import QDInputError, check_int
 
+DEFAULT_STUDY_SELECTIONS = ("explore", "success", "random")
+"""The paper's three grasp strategies, "MAP-Elites Success" in its ``success`` reading
+(:mod:`.selection` has both readings; ``--selections`` picks any of :data:`SELECTIONS`)."""
 DEFAULT_STUDY_TASKS = ("experimental_box:hinge_close", "experimental_box:slider_open")
 DEFAULT_STUDY_SEEDS = (0, 1, 2)
 DEFAULT_STUDY_GENERATIONS = 20
@@ -138,7 +142,12 @@ are ``summary.json``'s ``final`` and ``wall_time_s`` is the run's summed generat
 
 FIGURE_SELECTION = "explore"
 
-SELECTION_LABELS = {"explore": "MAP-Elites-Explore", "success": "MAP-Elites-Success", "random": "Random"}
+SELECTION_LABELS = {
+    "explore": "MAP-Elites-Explore",
+    "success": "MAP-Elites-Success",
+    "success_unsolved": "MAP-Elites-Success (unsolved parents)",
+    "random": "Random",
+}
 INTERACTION_LABELS = {"adaptive": "Adaptive-AS (ours)", "where2act": "Where2Act-AS", "vatmart": "VAT-Mart-AS"}
 PAPER_TASK_LABELS = {"experimental_box:hinge_close": r"Hinge ($\Gamma_1$)", "experimental_box:slider_open": r"Slider ($\Gamma_2$)"}
 """LaTeX block titles of the paper's two tasks (other tasks are titled by their reference)."""
@@ -184,7 +193,7 @@ class StudyConfig(YamlConfigMixin):
     """
 
     tasks: tuple[str, ...] = DEFAULT_STUDY_TASKS
-    selections: tuple[str, ...] = SELECTIONS
+    selections: tuple[str, ...] = DEFAULT_STUDY_SELECTIONS
     interactions: tuple[str, ...] = SUPPORTED_INTERACTIONS
     seeds: tuple[int, ...] = DEFAULT_STUDY_SEEDS
     generations: int = DEFAULT_STUDY_GENERATIONS

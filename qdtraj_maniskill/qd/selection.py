@@ -1,4 +1,5 @@
-"""How each generation's population is formed from the archive: the paper's three grasp strategies.
+"""How each generation's population is formed from the archive: the paper's grasp strategies
+(its three, with two readings of one).
 
 The paper (Sec. III-B step 3, Sec. IV-B) and how each strategy here reads it:
 
@@ -11,18 +12,28 @@ The paper (Sec. III-B step 3, Sec. IV-B) and how each strategy here reads it:
   about ``n_parents / n_grasping`` times and the best ones get the extra copies. With the
   paper's 10,000 environments per generation the archive never holds 5,000 grasps, so cloning
   is the regime the paper ran in.
-* ``success`` ("MAP-Elites Success": "similar to MAP-Elites Explore, but without cloning
-  successful individuals"): each successful elite (``fitness >= SUCCESS_THRESHOLD``) is a
-  parent at most once, best first, up to ``n_parents``; the rest of the population is random.
-  Grasping elites that are not successes are not parents (QD-Grasp's "ME-scs").
+* ``success`` and ``success_unsolved`` are two readings of "MAP-Elites Success": "similar to
+  MAP-Elites Explore, but without cloning successful individuals". The sentence does not say
+  which parents replace the cloned successes, so both readings are here, each selectable:
+
+  - ``success`` (reading "no success is cloned more than once"): each successful elite
+    (``fitness >= SUCCESS_THRESHOLD``) is a parent at most once, best first, up to
+    ``n_parents``; the rest of the population is random. Grasping elites that are not
+    successes are not parents (QD-Grasp's "ME-scs").
+  - ``success_unsolved`` (reading "successful individuals are not cloned at all"): parents are
+    the grasping elites that are *not* successes, ranked by fitness and cycled to
+    ``n_parents`` exactly as ``explore``'s; successful elites are never parents. The strategy
+    keeps trying to turn partial grasps into successes and never exploits the successful
+    region, which the paper's ablation credits for Explore's lead.
 * ``random`` ("Random Search": "individuals are randomly sampled at each generation, without
   selection or mutation"): the whole population is random; the archive is not read.
 
 ``n_parents = floor(batch_size * parent_fraction)`` (half by default). Elites of equal fitness
 (many successes reach 1.0) are ranked in a random order drawn from the generator, so that ties
-do not always favour the same region of the grid. An empty archive, or one with no grasping
-(``explore``) or successful (``success``) elite, gives an all-random population: the first
-generation is the paper's uniform initialisation.
+do not always favour the same region of the grid. An empty archive, or one with no eligible
+elite (grasping for ``explore``, successful for ``success``, grasping but not successful for
+``success_unsolved``), gives an all-random population: the first generation is the paper's
+uniform initialisation.
 """
 
 from __future__ import annotations
@@ -37,7 +48,7 @@ from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import check_orientation, initial_population
 from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number, check_region
 
-SELECTIONS = ("explore", "success", "random")
+SELECTIONS = ("explore", "success", "success_unsolved", "random")
 DEFAULT_PARENT_FRACTION = 0.5
 
 
@@ -123,9 +134,7 @@ class ExploreSelection(_ArchiveSampling):
         """
         _check_batch_size(batch_size)
         elites = archive.elites
-        pool = _ranked(elites.fitness, elites.grasp, generator)
-        num_parents = self._num_parents(batch_size) if pool.numel() else 0
-        rows = pool[torch.arange(num_parents, device=pool.device) % max(pool.numel(), 1)]
+        rows = _cycled(_ranked(elites.fitness, elites.grasp, generator), self._num_parents(batch_size))
         return self._compose(elites.genotype[rows], elites.cell_id[rows], batch_size, generator)
 
 
@@ -144,6 +153,25 @@ class SuccessSelection(_ArchiveSampling):
         _check_batch_size(batch_size)
         elites = archive.elites
         rows = _ranked(elites.fitness, elites.success, generator)[: self._num_parents(batch_size)]
+        return self._compose(elites.genotype[rows], elites.cell_id[rows], batch_size, generator)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuccessUnsolvedSelection(_ArchiveSampling):
+    """"MAP-Elites Success" read as "successful individuals are never parents": the best grasping
+    elites that are not successes, cycled like explore's (module docstring)."""
+
+    name: ClassVar[str] = "success_unsolved"
+
+    def select(self, archive: GridArchive, batch_size: int, *, generator: torch.Generator) -> Selection:
+        """See :class:`SelectionStrategy`; the module docstring says how parents are chosen.
+
+        Raises:
+            QDInputError: ``batch_size < 1``.
+        """
+        _check_batch_size(batch_size)
+        elites = archive.elites
+        rows = _cycled(_ranked(elites.fitness, elites.grasp & ~elites.success, generator), self._num_parents(batch_size))
         return self._compose(elites.genotype[rows], elites.cell_id[rows], batch_size, generator)
 
 
@@ -175,7 +203,7 @@ def make_selection(
     """The strategy called ``name`` (one of :data:`SELECTIONS`).
 
     Args:
-        name: ``"explore"``, ``"success"`` or ``"random"``.
+        name: ``"explore"``, ``"success"``, ``"success_unsolved"`` or ``"random"``.
         low, high: ``[3]`` corners of the search region, for fresh samples.
         orientation: how fresh orientations are drawn (``"uniform"`` or ``"box"``).
         parent_fraction: share of the population taken from the archive (ignored by ``random``).
@@ -187,6 +215,8 @@ def make_selection(
         return ExploreSelection(low=low, high=high, orientation=orientation, parent_fraction=parent_fraction)
     if name == "success":
         return SuccessSelection(low=low, high=high, orientation=orientation, parent_fraction=parent_fraction)
+    if name == "success_unsolved":
+        return SuccessUnsolvedSelection(low=low, high=high, orientation=orientation, parent_fraction=parent_fraction)
     if name == "random":
         return RandomSelection(low=low, high=high, orientation=orientation)
     raise QDInputError(f"selection must be one of {SELECTIONS}, got {name!r}")
@@ -197,6 +227,13 @@ def _ranked(fitness: torch.Tensor, eligible: torch.Tensor, generator: torch.Gene
     shuffle = torch.randperm(fitness.shape[0], generator=generator, device=generator.device).to(fitness.device)
     order = shuffle[torch.argsort(-fitness[shuffle], stable=True)]
     return order[eligible[order]]
+
+
+def _cycled(pool: torch.Tensor, num_parents: int) -> torch.Tensor:
+    """``num_parents`` rows of ``pool`` in its order, repeated from the start as often as needed;
+    none when ``pool`` is empty."""
+    count = num_parents if pool.numel() else 0
+    return pool[torch.arange(count, device=pool.device) % max(pool.numel(), 1)]
 
 
 def _check_batch_size(batch_size: object) -> None:

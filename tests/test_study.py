@@ -25,6 +25,7 @@ from qdtraj_maniskill.experiments.study import (
     StudyConfig,
     StudyError,
     StudyRunError,
+    filling_curve_lines,
     parse_seeds,
     plan_study,
     run_study,
@@ -192,6 +193,17 @@ def test_a_failed_run_does_not_stop_the_others(tmp_path):
     assert not (out / TABLE_MD_FILE).exists()
     result = run_study(config, evaluator_factory=fake_factory, progress=False)
     assert [run.action for run in result.runs] == ["start", "skip"]
+
+
+def test_the_filling_curves_compare_interactions_or_with_one_interaction_selections():
+    fixed, lines = filling_curve_lines(tiny_config(Path("unused"), selections=("random", "explore")))
+    assert fixed == "explore" and [key for _, key in lines] == [("explore", "adaptive"), ("explore", "vatmart")]
+    fixed, lines = filling_curve_lines(tiny_config(Path("unused"), selections=("random", "success")))
+    assert fixed == "random" and [key for _, key in lines] == [("random", "adaptive"), ("random", "vatmart")]
+    one = tiny_config(Path("unused"), selections=("explore", "success", "success_unsolved", "random"), interactions=("adaptive",))
+    fixed, lines = filling_curve_lines(one)
+    assert fixed == "adaptive" and [key for _, key in lines] == [(s, "adaptive") for s in one.selections]
+    assert len({label for label, _ in lines}) == 4  # the two success readings are told apart
 
 
 def test_study_config_validation():

@@ -68,7 +68,8 @@ column mean.
 The figure: one subplot per task, the number of successful elites after each generation (from
 each run's ``history.csv``), mean over seeds with a +- std band, one line per interaction, for
 the ``explore`` selection (the paper's filling-curve figure; the study's first selection if it
-does not include ``explore``).
+does not include ``explore``). A study of one interaction draws one line per selection instead
+(the selection ablation's curves).
 """
 
 from __future__ import annotations
@@ -500,18 +501,28 @@ def latex_table(cells: pd.DataFrame, config: StudyConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
+def filling_curve_lines(config: StudyConfig) -> tuple[str, list[tuple[str, tuple[str, str]]]]:
+    """What the filling-curve figure draws (module docstring): the setting all its lines share,
+    and per line its legend label and ``(selection, interaction)``."""
+    if len(config.interactions) == 1:
+        interaction = config.interactions[0]
+        return interaction, [(SELECTION_LABELS.get(s, s), (s, interaction)) for s in config.selections]
+    selection = FIGURE_SELECTION if FIGURE_SELECTION in config.selections else config.selections[0]
+    return selection, [(INTERACTION_LABELS.get(i, i), (selection, i)) for i in config.interactions]
+
+
 def plot_filling_curves(runs: Sequence[PlannedRun], config: StudyConfig, path: str | os.PathLike) -> Path:
     """The filling-curve figure (module docstring) from the runs' ``history.csv``; written atomically.
 
     Returns:
         ``path`` as a ``Path``.
     """
-    selection = FIGURE_SELECTION if FIGURE_SELECTION in config.selections else config.selections[0]
     figure = Figure(figsize=(5.0 * len(config.tasks), 4.0), dpi=110)
     FigureCanvasAgg(figure)
     axes_row = figure.subplots(1, len(config.tasks), squeeze=False)[0]
+    fixed, lines = filling_curve_lines(config)
     for axes, task in zip(axes_row, config.tasks):
-        for interaction in config.interactions:
+        for line_label, (selection, interaction) in lines:
             histories = [
                 pd.read_csv(run.run_dir / HISTORY_FILE)
                 for run in runs
@@ -520,11 +531,11 @@ def plot_filling_curves(runs: Sequence[PlannedRun], config: StudyConfig, path: s
             generations = histories[0].generation.to_numpy()
             successes = np.stack([h.num_successes.to_numpy(float) for h in histories])
             mean, std = successes.mean(axis=0), successes.std(axis=0)
-            (line,) = axes.plot(generations, mean, label=INTERACTION_LABELS.get(interaction, interaction))
+            (line,) = axes.plot(generations, mean, label=line_label)
             # Clipped at 0: the band shows spread, and a count below zero is not one.
             axes.fill_between(generations, np.maximum(mean - std, 0.0), mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
         label = PAPER_TASK_LABELS.get(task)
-        axes.set_title(f"{label}: {task} ({selection})" if label else f"{task} ({selection})", fontsize=9)
+        axes.set_title(f"{label}: {task} ({fixed})" if label else f"{task} ({fixed})", fontsize=9)
         axes.set_xlabel("generation")
         axes.set_ylabel(f"successful trajectories (f >= {SUCCESS_THRESHOLD})")
         axes.grid(alpha=0.3)

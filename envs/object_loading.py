@@ -7,7 +7,8 @@ gives the joint configuration the object starts in and is held at.
 Collision: with ``collision="hull"`` SAPIEN builds one convex hull per collision mesh file, which
 fills concave pieces (a handle's grip, a recessed panel). ``"coacd"`` / ``"coacd_moving_link"``
 split each mesh file of every link / of the moving link into convex parts with CoACD (the
-optional ``coacd`` package). CoACD takes seconds to a minute and more per piece (148's two switch
+optional ``coacd`` package); ``"coacd_overlap"`` splits only the other links' pieces whose hulls
+swallow part of the moving link (``collision_overlap.py``). CoACD takes seconds to a minute and more per piece (148's two switch
 pieces: 92 s and 39 s on one core; minutes for a whole object), so its parts are
 cached by mesh content in :func:`decomposition_cache_dir`, never next to the dataset's meshes
 (often read-only). It runs in this process, not through SAPIEN's ``do_coacd``: that one starts a
@@ -85,7 +86,11 @@ def load_task_object(scene: ManiSkillScene, task: ActivationTask) -> Articulatio
     if task.passive_damping is not None:
         for link_builder in builder.link_builders:
             link_builder.joint_record.damping = task.passive_damping
-    if task.collision != "hull":
+    if task.collision == "coacd_overlap":
+        from .collision_overlap import overlapping_mesh_files
+
+        _decompose_collisions(builder, None, files=overlapping_mesh_files(task))
+    elif task.collision != "hull":
         _decompose_collisions(builder, None if task.collision == "coacd" else {task.moving_link})
     builder.initial_pose = sapien.Pose(p=task.object_pose[:3], q=task.object_pose[3:])
     builder.set_name(OBJECT_NAME)
@@ -155,14 +160,15 @@ def decomposition_cache_dir() -> Path:
     return root / "qdtraj_maniskill" / "coacd"
 
 
-def _decompose_collisions(builder: ArticulationBuilder, links: set[str] | None) -> None:
-    """Replaces each convex-mesh collision record of ``links`` (every link if None) by one record per CoACD part."""
+def _decompose_collisions(builder: ArticulationBuilder, links: set[str] | None, files: set[Path] | None = None) -> None:
+    """Replaces each convex-mesh collision record of ``links`` (every link if None), and only of
+    the mesh ``files`` when given, by one record per CoACD part."""
     for link_builder in builder.link_builders:
         if links is not None and link_builder.name not in links:
             continue
         records = []
         for record in link_builder.collision_records:
-            if record.type != "convex_mesh":
+            if record.type != "convex_mesh" or (files is not None and Path(record.filename).resolve() not in files):
                 records.append(record)
                 continue
             records.extend(dataclasses.replace(record, filename=str(part)) for part in convex_parts(Path(record.filename)))

@@ -203,3 +203,14 @@ def test_a_flap_that_would_sweep_through_the_floor_lifts_its_placed_object():
     assert _world(_box_corners(low, high), flap.object_pose)[:, 2].min() >= GROUND_CLEARANCE - 1e-9
     given = load_task({**_auto_inline(), "robot_pose": [-0.8, 0, 0, 1, 0, 0, 0]})
     assert given.object_pose == (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)  # a given pose is never moved
+
+
+@needs_dev
+def test_coacd_overlap_picks_the_body_piece_that_swallows_a_button():
+    from qdtraj_maniskill.envs.collision_overlap import overlapping_mesh_files
+
+    button = load_task("partnet_dev:microwave_7128_button_press", partnet_dir=SAMPLE_DIR)
+    assert [p.name for p in overlapping_mesh_files(button)] == ["original-36.obj"]  # README: the button's hull
+    assert load_task({**_auto_inline(), "collision": "coacd_overlap"}).collision == "coacd_overlap"
+    door = load_task("experimental_box:hinge_close")
+    assert overlapping_mesh_files(door) == set()  # the box's door is in no other piece's hull

@@ -45,7 +45,8 @@ robot; not with ``pose``), ``density`` (kg/m^3 for links without ``<inertial>``;
 scaled alike; ``null`` for none), ``passive_damping`` (joint damping, N m s/rad or N s/m),
 ``hold`` (joint -> value for the joints outside the task; a task's own ``hold`` overrides it
 joint by joint), ``collision`` (``hull``: one convex hull per mesh file; ``coacd``: convex
-decomposition of every link's meshes; ``coacd_moving_link``: only the task's moving link).
+decomposition of every link's meshes; ``coacd_moving_link``: only the task's moving link;
+``coacd_overlap``: only the other links' pieces whose hulls swallow part of the moving link).
 
 Joint values (``s_init``, ``s_target``, ``hold`` values) are either
 

@@ -26,9 +26,10 @@ DEFAULT_OBJECT_POSE = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 DEFAULT_ROBOT_POSE = (-0.80, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 BUILTIN_PREFIX = "builtin:"
 INLINE_SOURCE = "<inline>"
-COLLISION_MODES = ("hull", "coacd", "coacd_moving_link")
+COLLISION_MODES = ("hull", "coacd", "coacd_moving_link", "coacd_overlap")
 """``hull``: one convex hull per collision mesh file (SAPIEN's default); ``coacd``: CoACD convex
-decomposition of every link's meshes; ``coacd_moving_link``: of the task's moving link only."""
+decomposition of every link's meshes; ``coacd_moving_link``: of the task's moving link only;
+``coacd_overlap``: of the other links' pieces whose hulls swallow part of the moving link at s_init."""
 
 
 def _normalise_hold(raw: Any, task_joint: str, where: Where) -> tuple[tuple[str, float], ...]:

@@ -1,0 +1,64 @@
+"""Which collision pieces hide a task's moving link: the meshes ``collision: coacd_overlap`` decomposes.
+
+SAPIEN makes one convex hull per collision mesh file. A concave body piece (a control panel
+around its buttons, a frame around a recessed handle) then fills its concavity, and a moving
+part lying in it is inside a hull no finger can enter (``qdtraj inspect``'s overlap). Decomposing
+every mesh of an object with CoACD fixes that but costs minutes per object; the pieces that
+matter are the few whose hull swallows part of the moving link. :func:`overlapping_mesh_files`
+finds them from the URDF alone (vertices, forward kinematics at ``s_init``, hull containment).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from qdtraj_maniskill.partnet import describe_object
+from qdtraj_maniskill.partnet.urdf import geometry_points, urdf_transform
+from qdtraj_maniskill.tasks import ActivationTask
+
+SWALLOW_DEPTH = 1e-3
+"""Metres: a moving-link vertex at least this deep inside another piece's hull is hidden by it."""
+
+
+def _piece_points(task: ActivationTask) -> list[tuple[str, Path | None, np.ndarray]]:
+    """``(link, mesh file, [K, 3] object-frame points)`` of every collision element at s_init."""
+    description = describe_object(task.urdf_path)
+    qpos = dict(task.hold)
+    qpos[task.joint] = task.s_init
+    poses = description.link_poses(qpos, task.scale)
+    pieces = []
+    for geometry in description.geometry:
+        matrix = poses[geometry.link] @ urdf_transform(geometry.xyz, geometry.rpy, task.scale)
+        local = geometry_points(geometry) * task.scale
+        pieces.append((geometry.link, geometry.mesh, local @ matrix[:3, :3].T + matrix[:3, 3]))
+    return pieces
+
+
+def overlapping_mesh_files(task: ActivationTask) -> set[Path]:
+    """The mesh files to decompose: every other link's piece whose convex hull holds at least one
+    of the moving link's vertices :data:`SWALLOW_DEPTH` deep at s_init (the moving link keeps its
+    hulls: ``coacd_moving_link`` decomposes those).
+
+    Returns:
+        Resolved mesh paths (a file used by several links counts once).
+    """
+    pieces = _piece_points(task)
+    moving = [points for link, _, points in pieces if link == task.moving_link]
+    files: set[Path] = set()
+    if not moving:
+        return files
+    targets = np.concatenate(moving)
+    for link, mesh, points in pieces:
+        if link == task.moving_link or mesh is None or len(points) < 4:
+            continue
+        try:
+            equations = ConvexHull(points).equations
+        except QhullError:
+            continue
+        depth = targets @ equations[:, :3].T + equations[:, 3]
+        if bool((depth <= -SWALLOW_DEPTH).all(axis=1).any()):
+            files.add(mesh.resolve())
+    return files

@@ -4,7 +4,8 @@
 # the 14 objects added for development. Every usable joint, in both directions where the physics
 # allows; each task's description says what it asks.
 #
-# Same loader defaults as partnet_sample.yaml (metric scale per category, ground or pedestal,
+# Same loader defaults as partnet_sample.yaml (metric scale per category, ground or pedestal
+# (raised where a part would sweep through the floor),
 # masses clamped into [0.02, 3] kg, joint damping 1, one convex hull per mesh unless a task's
 # object says otherwise). Joint values are fractions of each joint's range (0% = lower limit);
 # which end is "closed" was read off the geometry (the moving link's box inside the body's box).
@@ -18,9 +19,12 @@
 #
 # Reference a task as "partnet_dev:<name>" (with the dataset folder set) or by file path.
 suite: partnet_dev
+# The robot is placed from each task's geometry (robot_pose: auto, qdtraj_maniskill/robot_placement.py):
+# at 8 x 32 evaluations it turned 0 successes into 6-9 on the tasks compared (README); the
+# sample suite keeps the fixed base at x = -0.80 it was measured with.
 defaults:
   robot: panda
-  robot_pose: [-0.80, 0, 0, 1, 0, 0, 0]
+  robot_pose: auto
 tasks:
   # --- 45213 StorageFurniture (kitchen base cabinet, 0.64 x 0.44 x 0.80 m): one door
   # (joint_0, 0..130 deg, handle: vertical bar) in front of two shallow drawers (joint_1 top,

@@ -188,11 +188,13 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
     if d.start_collision_share > 0.95:
         return "start_collisions", (
             f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object: the part is crowded by the body; "
-            "remedy: sample near the moving link's surface (sampler: surface) or collision: coacd"
+            "remedy: collision: coacd_overlap (or coacd), or a task state with the part further out (s_init)"
         )
+    part, region = 100 * max(d.moving_link_size), 100 * max(d.region_size)
+    target = "a small target" if part < 0.5 * region else "few start poses pinch the part (an edge or a handle)"
     return "no_grasp", (
-        f"no grasp in {d.evaluations} random evaluations (moving link {100 * max(d.moving_link_size):.0f} cm in a "
-        f"{100 * max(d.region_size):.0f} cm region): a small target; remedy: sample near its surface (sampler: surface) or more budget"
+        f"no grasp in {d.evaluations} random evaluations (moving link {part:.0f} cm in a {region:.0f} cm region): {target}; "
+        "remedy: more budget, or robot_pose: auto if the reach is low"
     )
 
 

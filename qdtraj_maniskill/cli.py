@@ -31,6 +31,25 @@ class CommandContext:
 Handler = Callable[[argparse.Namespace, CommandContext], int]
 
 
+def _add_ray_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help=f"{what} on a Ray cluster: ADDRESS 'auto' (the cluster `ray start` runs here) or HOST:PORT of its head; "
+        "without ADDRESS, Ray starts on this machine (needs the [ray] extra)",
+    )
+
+
+def _ray_options(args: argparse.Namespace) -> dict:
+    """``backend``/``ray_address`` keywords from ``--ray`` (``Evaluator``, ``run_study``, ``run_suite``)."""
+    if args.ray is None:
+        return {"backend": "local", "ray_address": None}
+    return {"backend": "ray", "ray_address": args.ray or None}
+
+
 def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.qd.initialisation import ORIENTATIONS
     from qdtraj_maniskill.experiments.run import RunConfig
@@ -68,10 +87,12 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--config", metavar="YAML", help="start from this run config (a config.yaml of an earlier run)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_ray_argument(parser, "evaluate through --num-workers Ray actors (default: one per CPU of the cluster)")
     parser.set_defaults(handler=_run_command)
 
 
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from functools import partial
     from pathlib import Path
 
     from qdtraj_maniskill.errors import QDTrajError
@@ -92,7 +113,7 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
             config = base.replace(**overrides)
         result = run_qd(
             config,
-            evaluator_factory=context.evaluator_factory or make_evaluator,
+            evaluator_factory=context.evaluator_factory or partial(make_evaluator, **_ray_options(args)),
             resume_run=bool(args.resume),
             progress=not args.no_progress,
         )
@@ -146,10 +167,12 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--sim-backend", choices=batch.SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
     parser.add_argument("--out", default=study.DEFAULT_STUDY_OUT, help="study folder (default: %(default)s)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
+    _add_ray_argument(parser, "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,")
     parser.set_defaults(handler=_study_command)
 
 
 def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.evaluation.ray_backend import RayBackendError
     from qdtraj_maniskill.experiments.batch import parse_names
     from qdtraj_maniskill.experiments.run import ConfigError
     from qdtraj_maniskill.experiments.study import TABLE_MD_FILE, StudyConfig, StudyError, StudyRunError, parse_seeds, run_study
@@ -168,8 +191,8 @@ def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
             checkpoint_every=args.checkpoint_every,
             sim_backend=args.sim_backend,
         )
-        result = run_study(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress)
-    except (StudyError, ConfigError) as error:
+        result = run_study(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress, **_ray_options(args))
+    except (StudyError, ConfigError, RayBackendError) as error:
         print(f"qdtraj study: error: {error}", file=sys.stderr)
         return 2
     except StudyRunError as error:
@@ -202,10 +225,12 @@ def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--sim-backend", choices=batch.SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
     parser.add_argument("--out", default=None, help="output folder (default: runs/suite_<suite file stem>)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
+    _add_ray_argument(parser, "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,")
     parser.set_defaults(handler=_suite_command)
 
 
 def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.evaluation.ray_backend import RayBackendError
     from qdtraj_maniskill.experiments.batch import parse_names
     from qdtraj_maniskill.experiments.run import ConfigError
     from qdtraj_maniskill.experiments.suite import SUITE_TABLE_FILE, SuiteConfig, SuiteError, run_suite
@@ -224,8 +249,8 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
             checkpoint_every=args.checkpoint_every,
             sim_backend=args.sim_backend,
         )
-        result = run_suite(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress)
-    except (SuiteError, ConfigError) as error:
+        result = run_suite(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress, **_ray_options(args))
+    except (SuiteError, ConfigError, RayBackendError) as error:
         print(f"qdtraj suite: error: {error}", file=sys.stderr)
         return 2
     print((result.out_dir / SUITE_TABLE_FILE).read_text(encoding="utf-8"))

@@ -102,3 +102,14 @@ class FakeEvaluator:
 def fake_factory(config) -> FakeEvaluator:
     """``run_qd``'s evaluator factory for tests."""
     return FakeEvaluator(task_ref=config.task, interaction=config.interaction)
+
+
+@dataclass(frozen=True)
+class SlowFakeFactory:
+    """``run_qd``'s evaluator factory whose evaluators take ``step_delay_s`` per batch (a run
+    that lasts long enough to be interrupted); picklable, so it can travel to Ray workers."""
+
+    step_delay_s: float
+
+    def __call__(self, config) -> FakeEvaluator:
+        return FakeEvaluator(task_ref=config.task, interaction=config.interaction, step_delay_s=self.step_delay_s)

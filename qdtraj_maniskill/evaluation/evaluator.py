@@ -10,12 +10,14 @@ from typing import Any
 
 import torch
 
+from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.genotypes import validate_genotypes
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 
 from .result import EvaluationResult
 
 ENV_ID = "ArticulationActivation-v0"
+BACKENDS = ("local", "ray")
 
 
 def _make_env(task: dict, robot: str | None, sim_backend: str, num_envs: int, env_kwargs: dict):
@@ -31,6 +33,28 @@ def _evaluate_rows(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult:
     """Evaluates rows one by one in a single-sub-scene env (the CPU backend)."""
     parts = [env.evaluate_genotypes(genotypes[i : i + 1], seed=seed) for i in range(genotypes.shape[0])]
     return EvaluationResult.concatenate(parts)
+
+
+def _evaluate_chunks(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult:
+    """Evaluates ``num_envs`` rows at a time in a GPU env, the last chunk padded with copies of its last row."""
+    n, size = genotypes.shape[0], env.num_envs
+    parts = []
+    for start in range(0, n, size):
+        chunk = genotypes[start : start + size]
+        rows = chunk.shape[0]
+        if rows < size:
+            chunk = torch.cat([chunk, chunk[-1:].expand(size - rows, -1)])
+        result = env.evaluate_genotypes(chunk, seed=seed)
+        parts.append(result.index(slice(0, rows)))
+    return EvaluationResult.concatenate(parts)
+
+
+def evaluate_in_env(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult:
+    """Evaluates validated ``[N, 7]`` genotypes (on ``env.device``) in one env: row by row in a
+    single-scene env, in chunks of ``num_envs`` sub-scenes otherwise."""
+    if env.num_envs == 1:
+        return _evaluate_rows(env, genotypes, seed)
+    return _evaluate_chunks(env, genotypes, seed)
 
 
 def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, seed: int):
@@ -64,6 +88,10 @@ class EvaluatorError(RuntimeError):
     """A worker process failed; the message holds its traceback."""
 
 
+class EvaluatorSettingsError(QDTrajError, ValueError):
+    """An Evaluator setting names no backend it has."""
+
+
 class Evaluator:
     """Evaluates batches of genotypes of one activation task.
 
@@ -79,6 +107,11 @@ class Evaluator:
     On the GPU backend (``"physx_cuda"``) one env holds ``num_envs`` sub-scenes; batches are cut
     into chunks of ``num_envs`` rows, the last chunk padded with copies of its last row.
 
+    With ``backend="ray"`` the workers are Ray actors on any node of a Ray cluster, one env each
+    (one CPU, or one GPU with ``num_envs`` sub-scenes), fed the same round-robin shards: results
+    are bit-identical to the local backend's, and a shard whose actor dies is evaluated again on
+    another one (``ray_backend.py``; :attr:`recoveries` lists them).
+
     Args:
         task: an ``ActivationTask``, a task reference such as ``"experimental_box:hinge_close"``,
             or an inline task dict.
@@ -89,6 +122,15 @@ class Evaluator:
         seed: passed to every reset, for the (seeded) parts of an evaluation.
         interaction: the env's interaction mode (``"adaptive"``: QDTraj's compliant evaluation).
         env_kwargs: extra ``gym.make`` kwargs for ``ArticulationActivation-v0``.
+        backend: ``"local"`` (worker processes of this machine) or ``"ray"`` (Ray actors;
+            ``num_workers=None``: one per CPU of the cluster, one per GPU with ``physx_cuda``).
+        ray_address: the Ray cluster of ``backend="ray"``: ``None`` starts Ray on this machine
+            (or joins ``$RAY_ADDRESS``), ``"auto"`` joins the one ``ray start`` runs here,
+            ``"host:port"`` joins that head node. Unused when this process is already connected.
+
+    Raises:
+        EvaluatorSettingsError: an unknown ``backend``, or ``ray_address`` without it.
+        RayBackendError: Ray is missing, unreachable, or cannot place the actors.
     """
 
     def __init__(
@@ -102,7 +144,13 @@ class Evaluator:
         seed: int = 0,
         interaction: str = "adaptive",
         env_kwargs: dict[str, Any] | None = None,
+        backend: str = "local",
+        ray_address: str | None = None,
     ):
+        if backend not in BACKENDS:
+            raise EvaluatorSettingsError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if ray_address is not None and backend != "ray":
+            raise EvaluatorSettingsError(f"ray_address={ray_address!r} needs backend='ray'")
         self.task = load_task(task)
         self.robot = robot or self.task.robot
         self.seed = int(seed)
@@ -111,8 +159,11 @@ class Evaluator:
         self._env_kwargs = {"interaction": interaction, "render_backend": "none", "obs_mode": "none", **(env_kwargs or {})}
         self._workers: list[tuple[Any, Any]] = []
         self._env = None
+        self._ray_pool = None
         task_dict = self.task.to_dict()
-        if sim_backend in ("physx_cpu", "cpu"):
+        if backend == "ray":
+            self._start_ray_pool(task_dict, num_workers, num_envs, ray_address)
+        elif sim_backend in ("physx_cpu", "cpu"):
             self.device = torch.device("cpu")
             num_workers = os.cpu_count() or 1 if num_workers is None else num_workers
             if num_workers < 0:
@@ -142,6 +193,25 @@ class Evaluator:
         low, high = regions[0]
         self._region = (torch.from_numpy(low), torch.from_numpy(high))
 
+    def _start_ray_pool(self, task_dict: dict, num_workers: int | None, num_envs: int, address: str | None):
+        from .ray_backend import RayActorPool
+
+        names = {"physx_cpu": "physx_cpu", "cpu": "physx_cpu", "physx_cuda": "physx_cuda", "cuda": "physx_cuda", "gpu": "physx_cuda"}
+        if self.sim_backend not in names:
+            raise ValueError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {self.sim_backend!r}")
+        self.device = torch.device("cpu")  # actors send their results back as CPU arrays
+        self._ray_pool = RayActorPool(
+            task=task_dict,
+            robot=self.robot,
+            sim_backend=names[self.sim_backend],
+            num_envs=num_envs,
+            env_kwargs=self._env_kwargs,
+            seed=self.seed,
+            num_workers=num_workers,
+            address=address,
+        )
+        self._region = self._ray_pool.search_region
+
     @staticmethod
     def _receive(connection):
         kind, payload = connection.recv()
@@ -156,11 +226,28 @@ class Evaluator:
 
     @property
     def num_workers(self) -> int:
-        return len(self._workers)
+        return self._ray_pool.num_workers if self._ray_pool is not None else len(self._workers)
+
+    @property
+    def backend(self) -> str:
+        return "ray" if self._ray_pool is not None else "local"
+
+    @property
+    def ray_pool(self):
+        """The :class:`~.ray_backend.RayActorPool` of ``backend="ray"``, else ``None``."""
+        return self._ray_pool
+
+    @property
+    def recoveries(self) -> list:
+        """Shards evaluated again after their Ray actor died (:class:`~.ray_backend.ShardRecovery`);
+        always empty on the local backend, whose worker failures raise :class:`EvaluatorError`."""
+        return list(self._ray_pool.recoveries) if self._ray_pool is not None else []
 
     def evaluate(self, genotypes: torch.Tensor) -> EvaluationResult:
         """Evaluates ``[N, 7]`` genotypes (any ``N >= 1``) and returns their results in order."""
         genotypes = validate_genotypes(genotypes.detach().cpu() if self._env is None or self.device.type == "cpu" else genotypes)
+        if self._ray_pool is not None:
+            return self._ray_pool.evaluate(genotypes)
         if self._workers:
             # Round-robin shards: selection puts cloned elites (long, grasping evaluations) first,
             # so contiguous shards would load one worker with all the expensive rows.
@@ -171,25 +258,13 @@ class Evaluator:
             parts = [EvaluationResult.from_numpy_dict(self._receive(parent)) for (parent, _), _ in zip(self._workers, rows)]
             order = torch.argsort(torch.cat(rows))
             return EvaluationResult.concatenate(parts).index(order)
-        if self._env.num_envs == 1:
-            return _evaluate_rows(self._env, genotypes.to(self.device), self.seed)
-        return self._evaluate_gpu(genotypes.to(self.device))
-
-    def _evaluate_gpu(self, genotypes: torch.Tensor) -> EvaluationResult:
-        n, size = genotypes.shape[0], self._env.num_envs
-        parts = []
-        for start in range(0, n, size):
-            chunk = genotypes[start : start + size]
-            rows = chunk.shape[0]
-            if rows < size:
-                chunk = torch.cat([chunk, chunk[-1:].expand(size - rows, -1)])
-            result = self._env.evaluate_genotypes(chunk, seed=self.seed)
-            parts.append(result.index(slice(0, rows)))
-        return EvaluationResult.concatenate(parts)
+        return evaluate_in_env(self._env, genotypes.to(self.device), self.seed)
 
     def timing(self) -> dict[str, float]:
         """Seconds spent evaluating (``busy_s``), inside PhysX steps (``physics_s``) and in the
         arm's IK solves (``ik_s``), summed over workers; ``busy_s`` is NaN without workers."""
+        if self._ray_pool is not None:
+            return self._ray_pool.timing()
         if not self._workers:
             return {"busy_s": float("nan"), "physics_s": self._env.physics_seconds, "ik_s": self._env.ik_seconds}
         totals = {"busy_s": 0.0, "physics_s": 0.0, "ik_s": 0.0}
@@ -200,6 +275,9 @@ class Evaluator:
         return totals
 
     def close(self):
+        if self._ray_pool is not None:
+            self._ray_pool.close()
+            self._ray_pool = None
         for parent, process in self._workers:
             try:
                 parent.send(("close", None))

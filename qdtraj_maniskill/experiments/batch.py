@@ -13,7 +13,9 @@ own (spawned) process that evaluates in-process (``num_workers=0``), so ``jobs``
 ``jobs`` cores busy; ``jobs=1``, or an injected ``evaluator_factory`` (a factory cannot reliably
 cross a process boundary), runs them one after the other in this process. ``physx_cuda`` allows
 one job only (:func:`check_jobs`): several runs' PhysX GPU scenes on one device would compete
-for its memory and would not run faster. A run that fails does not stop the others.
+for its memory and would not run faster. A run that fails does not stop the others. With
+``backend="ray"`` each run is a Ray task on a cluster instead, retried from its checkpoint when
+its node is lost (:mod:`.ray_batch`).
 """
 
 from __future__ import annotations
@@ -153,6 +155,8 @@ def execute_runs(
     evaluator_factory: EvaluatorFactory | None,
     progress: bool,
     name: str,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> list[tuple[PlannedRun, str]]:
     """Resumes or starts every run of ``runs`` that is not skipped (module docstring).
 
@@ -164,11 +168,19 @@ def execute_runs(
         progress: a header line, a tqdm bar over the runs (and, when runs go one at a time, each
             run's own) and one line per finished run, on stderr.
         name: what the header and the bar call the batch (``"study runs/study"``).
+        backend: ``"local"`` (this machine) or ``"ray"``: one Ray task per run, ``jobs`` in
+            flight at most (``None``: as many as the cluster holds), ``evaluator_factory``
+            pickled into each (:mod:`.ray_batch`).
+        ray_address: the cluster of ``backend="ray"`` (``ray_backend.connect``).
 
     Returns:
         ``(run, "ErrorType: message")`` of every run that failed.
     """
     todo = [run for run in runs if run.action != "skip"]
+    if backend not in ("local", "ray"):
+        raise QDInputError(f"backend must be 'local' or 'ray', got {backend!r}")
+    if backend == "ray":
+        return _run_on_ray(runs, todo, jobs, evaluator_factory, progress, name, ray_address)
     jobs = 1 if evaluator_factory is not None else min(jobs, max(len(todo), 1))
     if progress:
         counts = ", ".join(f"{sum(r.action == action for r in runs)} to {action}" for action in RUN_ACTIONS)
@@ -177,6 +189,18 @@ def execute_runs(
         if jobs == 1:
             return _run_in_process(todo, evaluator_factory or make_evaluator, progress, bar)
         return _run_in_processes(todo, jobs, bar)
+
+
+def _run_on_ray(runs, todo, jobs, evaluator_factory, progress, name, address) -> list[tuple[PlannedRun, str]]:
+    from qdtraj_maniskill.experiments.ray_batch import execute_on_ray
+
+    if progress:
+        counts = ", ".join(f"{sum(r.action == action for r in runs)} to {action}" for action in RUN_ACTIONS)
+        print(f"{name}: {len(runs)} runs ({counts}), as Ray tasks, {jobs or 'as many as the cluster holds'} at a time", file=sys.stderr)
+    with tqdm(total=len(todo), disable=not progress, desc=name, unit="run") as bar:
+        return execute_on_ray(
+            todo, address=address, jobs=jobs, evaluator_factory=evaluator_factory, on_finished=lambda run, failures: _report(bar, run, failures)
+        )
 
 
 def _run_in_process(todo: Sequence[PlannedRun], factory: EvaluatorFactory, progress: bool, bar: tqdm) -> list[tuple[PlannedRun, str]]:

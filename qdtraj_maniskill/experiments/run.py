@@ -189,8 +189,11 @@ class RunConfig:
 EvaluatorFactory = Callable[[RunConfig], EvaluatorLike]
 
 
-def make_evaluator(config: RunConfig) -> EvaluatorLike:
+def make_evaluator(config: RunConfig, *, backend: str = "local", ray_address: str | None = None) -> EvaluatorLike:
     """The simulation evaluator for ``config`` (imported here: loading ManiSkill is slow).
+
+    ``backend``/``ray_address`` choose where it evaluates (``Evaluator``); they are not part of
+    the config because they do not change any result (``qdtraj run --ray``).
 
     Raises:
         TaskError, URDFError: the task (with ``config.partnet_dir``) does not resolve
@@ -206,6 +209,8 @@ def make_evaluator(config: RunConfig) -> EvaluatorLike:
         sim_backend=config.sim_backend,
         seed=config.seed,
         interaction=config.interaction,
+        backend=backend,
+        ray_address=ray_address,
     )
 
 
@@ -413,6 +418,9 @@ def _write_outputs(
         "grid": {"low": archive.low.tolist(), "high": archive.high.tolist(), "cell_size": archive.cell_size, "dims": list(archive.dims)},
         "config": config.to_dict(),
     }
+    if getattr(evaluator, "backend", "local") == "ray":
+        # This session's shards re-run after their Ray actor died (none lost, none counted twice).
+        summary["ray_recoveries"] = [recovery.to_dict() for recovery in evaluator.recoveries]
     atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
     return summary
 

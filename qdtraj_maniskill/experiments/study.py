@@ -310,7 +310,14 @@ def plan_study(config: StudyConfig) -> tuple[PlannedRun, ...]:
     return tuple(runs)
 
 
-def run_study(config: StudyConfig, *, evaluator_factory: EvaluatorFactory | None = None, progress: bool = True) -> StudyResult:
+def run_study(
+    config: StudyConfig,
+    *,
+    evaluator_factory: EvaluatorFactory | None = None,
+    progress: bool = True,
+    backend: str = "local",
+    ray_address: str | None = None,
+) -> StudyResult:
     """Runs (or continues) the study and writes its tables and figure (module docstring).
 
     Args:
@@ -320,6 +327,10 @@ def run_study(config: StudyConfig, *, evaluator_factory: EvaluatorFactory | None
             every run in this process (tests inject a fake one).
         progress: a tqdm bar over the runs (and, when runs go one at a time, each run's own),
             one line per finished run, on stderr.
+        backend: ``"local"``, or ``"ray"``: each run a Ray task on the cluster at ``ray_address``,
+            resumed from its checkpoint on another node if its node is lost (``batch.execute_runs``);
+            ``jobs`` then caps the runs in flight (``None``: as many as the cluster holds).
+        ray_address: see ``ray_backend.connect``.
 
     Returns:
         A :class:`StudyResult`.
@@ -332,7 +343,15 @@ def run_study(config: StudyConfig, *, evaluator_factory: EvaluatorFactory | None
     runs = plan_study(config)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / STUDY_FILE, config.to_yaml())
-    failures = execute_runs(runs, jobs=config.resolved_jobs, evaluator_factory=evaluator_factory, progress=progress, name=f"study {out}")
+    failures = execute_runs(
+        runs,
+        jobs=config.jobs if backend == "ray" else config.resolved_jobs,
+        evaluator_factory=evaluator_factory,
+        progress=progress,
+        name=f"study {out}",
+        backend=backend,
+        ray_address=ray_address,
+    )
     if failures:
         raise StudyRunError(failures)
 

@@ -288,7 +288,14 @@ def plan_suite(config: SuiteConfig) -> tuple[SuiteEntry, ...]:
     return tuple(entries)
 
 
-def run_suite(config: SuiteConfig, *, evaluator_factory: EvaluatorFactory | None = None, progress: bool = True) -> SuiteResult:
+def run_suite(
+    config: SuiteConfig,
+    *,
+    evaluator_factory: EvaluatorFactory | None = None,
+    progress: bool = True,
+    backend: str = "local",
+    ray_address: str | None = None,
+) -> SuiteResult:
     """Runs (or continues) every task of the suite and writes the table, the CSV and the chart.
 
     Args:
@@ -298,6 +305,10 @@ def run_suite(config: SuiteConfig, *, evaluator_factory: EvaluatorFactory | None
             every run in this process (tests inject a fake one).
         progress: a tqdm bar over the runs (and, when runs go one at a time, each run's own),
             one line per finished run, on stderr.
+        backend: ``"local"``, or ``"ray"``: each run a Ray task on the cluster at ``ray_address``,
+            resumed from its checkpoint on another node if its node is lost (``batch.execute_runs``);
+            ``jobs`` then caps the runs in flight (``None``: as many as the cluster holds).
+        ray_address: see ``ray_backend.connect``.
 
     Returns:
         A :class:`SuiteResult`; tasks that failed to build or run are rows with an error status.
@@ -310,7 +321,15 @@ def run_suite(config: SuiteConfig, *, evaluator_factory: EvaluatorFactory | None
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / SUITE_CONFIG_FILE, config.to_yaml())
     runs = [entry.run for entry in entries if entry.run is not None]
-    failures = execute_runs(runs, jobs=config.resolved_jobs, evaluator_factory=evaluator_factory, progress=progress, name=f"suite {out}")
+    failures = execute_runs(
+        runs,
+        jobs=config.jobs if backend == "ray" else config.resolved_jobs,
+        evaluator_factory=evaluator_factory,
+        progress=progress,
+        name=f"suite {out}",
+        backend=backend,
+        ray_address=ray_address,
+    )
     run_errors = {run.label: message for run, message in failures}
     results = _collect_results(entries, run_errors, out)
     atomic_write_text(out / SUITE_RESULTS_FILE, results.to_csv(index=False))

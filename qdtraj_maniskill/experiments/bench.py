@@ -7,6 +7,9 @@ workers' busy time spent inside PhysX steps and in the arm's IK solves, the batc
 collision, grasp and success rates, and the cost of one full-length evaluation (the handle
 genotype, grasp held for the whole schedule) on one core with its PhysX share (median repeat).
 
+``--backend ray`` compares the Ray backend with the local one instead, and ``--sim-backend
+physx_cuda`` times the GPU env's sub-scenes (``qdtraj_maniskill.bench_backends``).
+
 Most random genotypes end at reset (start collisions, unreachable poses): their cost is the
 placement (IK, one probe step per candidate), not the schedule, so the batch's PhysX share is
 far lower than a full-length evaluation's.
@@ -86,6 +89,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--full-repeats", type=int, default=11, help="repeats of the full-length evaluation, the median is printed (default: 11)")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local", help="ray: the Ray backend beside the local one, same workers and genotypes (default: local)")
+    parser.add_argument("--ray-address", default=None, help="Ray cluster of --backend ray: auto or HOST:PORT (default: start Ray here)")
+    parser.add_argument("--sim-backend", choices=("physx_cpu", "physx_cuda"), default="physx_cpu", help="physx_cuda: evaluations per second of the GPU env's sub-scenes")
+    parser.add_argument("--batch-sizes", type=_int_list, default=(16, 64, 256), help="--backend ray: genotypes per generation, comma list (default: 16,64,256)")
+    parser.add_argument("--generations", type=int, default=7, help="--backend ray / physx_cuda: timed generations per setting (default: 7)")
+    parser.add_argument("--num-envs", type=_int_list, default=(1024, 4096), help="physx_cuda: sub-scene counts, comma list (default: 1024,4096)")
+    parser.add_argument("--reconfiguration-freq", type=_int_list, default=(0, 1), help="physx_cuda: reconfiguration_freq values, comma list (default: 0,1)")
+    parser.add_argument("--task", default="hinge_close", help="--backend ray / physx_cuda: box task (default: hinge_close, the door)")
+    parser.add_argument("--robot", default="panda", help="--backend ray / physx_cuda: robot (default: panda)")
+
+
+def _int_list(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(item) for item in text.split(",") if item.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a comma list of integers, got {text!r}") from None
+    if not values or min(values) < 0:
+        raise argparse.ArgumentTypeError(f"expected a comma list of integers >= 0, got {text!r}")
+    return values
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -96,6 +118,14 @@ def main(argv: list[str] | None = None) -> None:
 
 def run(args: argparse.Namespace) -> None:
     """Prints the benchmark table for parsed ``args`` (see :func:`add_arguments`)."""
+    if args.sim_backend == "physx_cuda" or args.backend == "ray":
+        from qdtraj_maniskill import bench_backends
+
+        if args.sim_backend == "physx_cuda":
+            bench_backends.bench_gpu(args)
+        else:
+            bench_backends.compare_ray(args)
+        return
     print(f"{args.evaluations} random genotypes per case around the handle, {args.workers} worker processes")
     print(
         f"{'task':12s} {'robot':22s} {'eval/s':>7s} {'ms/eval/core':>12s} {'physics':>8s} {'ik':>5s} {'start coll':>10s} "

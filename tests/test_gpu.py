@@ -29,7 +29,7 @@ import pytest
 import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
-from qdtraj_maniskill.bench import genotypes_around_handle
+from qdtraj_maniskill.experiments.bench import genotypes_around_handle
 from qdtraj_maniskill.evaluation.evaluator import Evaluator
 
 pytestmark = [

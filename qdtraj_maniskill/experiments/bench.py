@@ -8,7 +8,7 @@ collision, grasp and success rates, and the cost of one full-length evaluation (
 genotype, grasp held for the whole schedule) on one core with its PhysX share (median repeat).
 
 ``--backend ray`` compares the Ray backend with the local one instead, and ``--sim-backend
-physx_cuda`` times the GPU env's sub-scenes (``qdtraj_maniskill.bench_backends``).
+physx_cuda`` times the GPU env's sub-scenes (``qdtraj_maniskill.experiments.bench_backends``).
 
 Most random genotypes end at reset (start collisions, unreachable poses): their cost is the
 placement (IK, one probe step per candidate), not the schedule, so the batch's PhysX share is
@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> None:
 def run(args: argparse.Namespace) -> None:
     """Prints the benchmark table for parsed ``args`` (see :func:`add_arguments`)."""
     if args.sim_backend == "physx_cuda" or args.backend == "ray":
-        from qdtraj_maniskill import bench_backends
+        from qdtraj_maniskill.experiments import bench_backends
 
         if args.sim_backend == "physx_cuda":
             bench_backends.bench_gpu(args)

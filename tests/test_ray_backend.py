@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from ray_start import with_retries
 
 from qdtraj_maniskill.cli import main
 from qdtraj_maniskill.evaluation.evaluator import Evaluator, EvaluatorSettingsError
@@ -32,7 +33,7 @@ KILL_AFTER_S = 0.02  # the shard of 16 genotypes takes far longer, so the actor 
 
 @pytest.fixture(scope="module")
 def ray_session():
-    ray.init(num_cpus=2, include_dashboard=False, configure_logging=False)
+    with_retries(lambda: ray.init(num_cpus=2, include_dashboard=False, configure_logging=False), ray.shutdown)
     yield
     ray.shutdown()
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from fake_evaluator import SlowFakeFactory, fake_factory
+from ray_start import with_retries
 
 from qdtraj_maniskill.experiments.batch import read_summary
 from qdtraj_maniskill.experiments.run import CHECKPOINT_FILE, HISTORY_FILE, SUMMARY_FILE
@@ -38,10 +39,21 @@ def cluster():
     # The workers import the fake evaluator the factory pickles by reference.
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(TESTS_DIR), os.environ.get("PYTHONPATH")])))
-        cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False, "_system_config": FAST_FAILURE_DETECTION})
-        worker = cluster.add_node(num_cpus=1)
-        ray.init(address=cluster.address, configure_logging=False)
-        cluster.wait_for_nodes()
+        clusters = []
+
+        def start():
+            clusters.append(Cluster())
+            clusters[-1].add_node(num_cpus=1, include_dashboard=False, _system_config=FAST_FAILURE_DETECTION)  # the head
+            worker = clusters[-1].add_node(num_cpus=1)
+            ray.init(address=clusters[-1].address, configure_logging=False)
+            clusters[-1].wait_for_nodes()
+            return clusters[-1], worker
+
+        def cleanup():
+            ray.shutdown()
+            clusters[-1].shutdown()
+
+        cluster, worker = with_retries(start, cleanup)
         yield cluster, worker
         ray.shutdown()
         cluster.shutdown()

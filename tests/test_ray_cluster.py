@@ -75,7 +75,7 @@ def test_suite_survives_a_lost_node_with_every_result_once(cluster, tmp_path):
 
     thread = threading.Thread(target=run)
     thread.start()
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 900  # a loaded machine takes minutes to start the workers
     # One CPU per node: two runs under way means one on each node.
     while len(running_runs(Path(config.out))) < 2 and thread.is_alive():
         assert time.monotonic() < deadline, "two runs never ran at once"

@@ -2,7 +2,7 @@
 
 Subcommands live in :data:`SUBCOMMANDS`: each entry is a function that adds one subparser and
 sets its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a
-command (``bench``, ``replay``, ``export``, ``study``, ``suite``), write ``_add_<name>_command`` and list it
+command (``bench``, ``replay``, ``export``, ``deploy``, ``study``, ``suite``), write ``_add_<name>_command`` and list it
 there. Heavy modules (torch, ManiSkill) are imported inside handlers or, for defaults shown in
 ``--help``, inside the registration of the command that needs them.
 """
@@ -397,6 +397,60 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     print(f"({result.seconds:.1f} s)")
     if args.json:
         Path(args.json).write_text(json.dumps(result.to_dict(), indent=2))
+def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.deploy import query
+    from qdtraj_maniskill.deploy.collision import DEFAULT_PENETRATION_TOLERANCE
+
+    parser = subparsers.add_parser(
+        "deploy",
+        help="which of a run's trajectories an arm can execute from a given base: feasible, best and most diverse first",
+        description=query.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
+    parser.add_argument(
+        "--robot-base", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"), default=None,
+        help="the robot base pose in the object frame (default: the run task's own base)",
+    )  # fmt: skip
+    parser.add_argument("--robot", choices=query.DEPLOY_ROBOTS, default="panda", help="the arm (default: %(default)s)")
+    parser.add_argument("--obstacles", metavar="FILE", default=None, help="obstacle boxes (YAML: frame: object|base, boxes: [{name, center, half_size, quat}])")
+    parser.add_argument("--top", type=int, default=query.DEFAULT_TOP, metavar="K", help="trajectories to select (default: %(default)s)")
+    parser.add_argument("--out", metavar="DIR", default=None, help="output folder, absent or empty (default: RUN_DIR/deploy)")
+    parser.add_argument("--penetration-tolerance", type=float, default=DEFAULT_PENETRATION_TOLERANCE, metavar="M", help="metres of interpenetration not counted as a collision (default: %(default)s)")
+    parser.add_argument("--check-moving-part", action="store_true", help="also reject paths where the arm outside the gripper touches the moving part")
+    parser.add_argument("--no-verify", action="store_true", help="do not replay the selected trajectories")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_deploy_command)
+
+
+def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.deploy import deploy_run
+    from qdtraj_maniskill.errors import QDTrajError
+
+    try:
+        report = deploy_run(
+            args.run_dir,
+            robot_base=args.robot_base,
+            robot=args.robot,
+            obstacles=args.obstacles,
+            top=args.top,
+            out=args.out,
+            verify=not args.no_verify,
+            penetration_tolerance=args.penetration_tolerance,
+            check_moving_part=args.check_moving_part,
+            progress=not args.no_progress,
+        )
+    except QDTrajError as error:
+        print(f"qdtraj deploy: error: {error}", file=sys.stderr)
+        return 2
+    causes = ", ".join(f"{cause} {count}" for cause, count in report.infeasible_causes.items()) or "none"
+    print(
+        f"{report.feasible}/{report.successful_elites} successful trajectories feasible for the {report.robot} "
+        f"({100 * report.feasible_share:.1f}%; infeasible: {causes}); {report.selected} selected"
+    )
+    if report.replay_success_rate is not None:
+        print(f"replay of the selected at the base: {report.replay_successes}/{report.selected} reach fitness >= 0.65 ({100 * report.replay_success_rate:.1f}%)")
+    print(f"{report.seconds:.1f} s -> {report.out_dir}/trajectories.json, trajectories.npz, deployment.png")
     return 0
 
 
@@ -408,6 +462,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_replay_command,
     _add_export_command,
     _add_inspect_command,
+    _add_deploy_command,
 )
 
 

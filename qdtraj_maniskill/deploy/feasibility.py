@@ -35,6 +35,10 @@ path reports its peak speed against the URDF limits instead of failing on it."""
 MAX_START_CANDIDATES = 4
 """Distinct start configurations tried per path (the env tries as many per start pose)."""
 _LIMIT_SLACK = 1e-4
+LIMIT_MARGIN = 0.3
+"""Radians from a joint limit within which the tracker's warm start is nudged away from it."""
+LIMIT_NUDGE = 0.05
+"""Radians of that nudge at the limit itself (less farther away)."""
 
 
 @dataclass(frozen=True)
@@ -43,7 +47,8 @@ class PathCheck:
 
     Attributes:
         feasible: the arm can follow the whole path.
-        cause: ``None`` when feasible, else the first failure of the start that went furthest:
+        cause: ``None`` when feasible, else the failure from the first start configuration
+            (the recording's own, or the first IK solution, which the env would also pick):
             ``out_of_reach``, ``joint_limits``, ``discontinuity`` or a collision kind.
         step: the control step (0 = the start pose) of that failure, else ``None``.
         detail: a short explanation (the joint, the colliding pair).
@@ -136,14 +141,13 @@ class PathChecker:
         if not starts:
             cause, detail = self._why_unreachable(targets[0])
             return PathCheck(False, cause, 0, detail, None)
-        furthest: PathCheck | None = None
+        first: PathCheck | None = None
         for start in starts:
             verdict = self._follow(start, targets, fingers, joint_positions)
             if verdict.feasible:
                 return verdict
-            if furthest is None or verdict.step > furthest.step:
-                furthest = verdict
-        return furthest
+            first = first or verdict
+        return first
 
     def _start_configurations(self, target: sapien.Pose, hint: np.ndarray | None) -> list[np.ndarray]:
         starts = []
@@ -215,7 +219,7 @@ class PathChecker:
         limit usually has a solution on it). Returns the solution, within the limits, and the
         first joint that had to be locked (``None`` if none)."""
         mask = self._arm.copy()
-        qpos, _, _ = self._solve(target, initial, mask)
+        qpos, _, _ = self._solve(target, self._away_from_limits(initial), mask)
         first_locked = None
         for _ in range(3):
             outside = mask & ((qpos < self._lower - _LIMIT_SLACK) | (qpos > self._upper + _LIMIT_SLACK))
@@ -226,6 +230,22 @@ class PathChecker:
             qpos, _, _ = self._solve(target, np.clip(qpos, self._lower, self._upper), mask)
         qpos[self._arm] = np.clip(qpos, self._lower, self._upper)[self._arm]
         return qpos, first_locked
+
+    def _away_from_limits(self, qpos: np.ndarray) -> np.ndarray:
+        """``qpos`` with the arm joints near a limit nudged toward the middle of their range.
+
+        Damped least squares converges to the solution nearest its start, so the nudge moves
+        the redundant arm along its null space away from the limit before the path drives a
+        joint into it (a recording along a limit otherwise stays pinned there and fails later).
+        """
+        margin = np.minimum(qpos - self._lower, self._upper - qpos)
+        near = self._arm & (margin < LIMIT_MARGIN)
+        if not near.any():
+            return qpos
+        nudged = qpos.copy()
+        centre = (self._lower + self._upper) / 2
+        nudged[near] += np.sign(centre[near] - qpos[near]) * LIMIT_NUDGE * (1 - margin[near] / LIMIT_MARGIN)
+        return nudged
 
     def _solve(self, target: sapien.Pose, initial: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, bool, np.ndarray]:
         mask = self._arm if mask is None else mask

@@ -9,7 +9,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import sapien
-import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
 from qdtraj_maniskill.cli import main
@@ -24,36 +23,16 @@ from qdtraj_maniskill.deploy import (
     load_obstacles,
 )
 from qdtraj_maniskill.errors import QDTrajError
-from qdtraj_maniskill.evaluation.result import EvaluationResult
-from qdtraj_maniskill.qd.archive import GridArchive
-from qdtraj_maniskill.qd.map_elites import DEFAULT_EXTRA_FIELDS
-from qdtraj_maniskill.qd.run import RunConfig
 from qdtraj_maniskill.tasks import load_task
+from tiny_runs import make_run
 
 TASK = "experimental_box:hinge_close"
-
-
-def make_run(folder: Path, robot: str, offsets: list[tuple[int, float]]) -> Path:
-    """A run folder whose archive holds the handle genotype moved by each ``(axis, metres)``."""
-    env = gym.make("ArticulationActivation-v0", task=TASK, robot_uids=robot, render_backend="none").unwrapped
-    genotypes = handle_genotype("hinge_close").repeat(len(offsets), 1)
-    for row, (axis, metres) in enumerate(offsets):
-        genotypes[row, axis] += metres
-    result = EvaluationResult.concatenate([env.evaluate_genotypes(genotypes[i : i + 1]) for i in range(len(offsets))])
-    low, high = env.search_region()
-    env.close()
-    archive = GridArchive(low=low, high=high)
-    archive.add_batch(result.genotypes, result.fitness, result.grasp_success, result.trajectory, extra={n: getattr(result, n) for n in DEFAULT_EXTRA_FIELDS})
-    folder.mkdir(parents=True)
-    archive.save(folder / "archive.pt")
-    (folder / "config.yaml").write_text(RunConfig(task=TASK, robot=robot, out=str(folder)).to_yaml())
-    return folder
 
 
 @pytest.fixture(scope="module")
 def panda_run(tmp_path_factory) -> Path:
     """Two successful panda elites of the door, 2 cm apart."""
-    return make_run(tmp_path_factory.mktemp("runs") / "panda", "panda", [(2, 0.0), (2, 0.02)])
+    return make_run(tmp_path_factory.mktemp("runs") / "panda", "hinge_close", "panda", [(2, 0.0), (2, 0.02)])
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +146,7 @@ def test_bad_input_is_refused_before_anything_is_written(panda_run, tmp_path, ca
 
 def test_floating_gripper_archive_deploys_to_the_panda_or_says_why(tmp_path):
     """A floating-gripper archive has no arm joints: the panda's IK follows its TCP paths."""
-    run = make_run(tmp_path / "floating", "floating_panda_gripper", [(2, 0.0)])
+    run = make_run(tmp_path / "floating", "hinge_close", "floating_panda_gripper", [(2, 0.0)])
     try:
         report = deploy_run(run, robot_base=(-0.8, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0), out=tmp_path / "out")
     except NothingFeasibleError as error:

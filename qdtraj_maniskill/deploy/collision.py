@@ -38,9 +38,10 @@ SELF_COLLISION = "self_collision"
 OBJECT_COLLISION = "object_collision"
 OBSTACLE_COLLISION = "obstacle_collision"
 MOVING_PART_COLLISION = "moving_part_collision"
-DEFAULT_PENETRATION_TOLERANCE = 0.005
+DEFAULT_PENETRATION_TOLERANCE = 0.01
 """Metres of interpenetration tolerated: PhysX reports contacts within its contact offset, and
-a grasped part's frame may graze the fingers' pads at the last steps of a recorded path."""
+the panda's collision shapes are convex hulls of its links, so configurations the simulated arm
+reaches by itself overlap them by up to ~6 mm (link 2 and link 5 when the elbow folds)."""
 
 _ROBOT, _STATIC_OBJECT, _MOVING_OBJECT, _OBSTACLE = "robot", "object", "moving", "obstacle"
 

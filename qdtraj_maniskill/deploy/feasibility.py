@@ -7,7 +7,7 @@ then tracks the path pose by pose with damped least-squares IK warm-started at t
 configuration (SAPIEN's pinocchio model), so the joint path is the continuous one a controller
 following the poses would take. A path is feasible from a start when every pose is reached
 within the tolerances, every arm joint stays within its limits, no joint moves faster than its
-``max_joint_step`` between two control steps, and no configuration collides
+so far between two control steps that the TCP leaves the path in between, and no configuration collides
 (:class:`~qdtraj_maniskill.deploy.collision.CollisionWorld`). The first failure names the cause.
 """
 
@@ -27,11 +27,12 @@ from .collision import CollisionWorld
 OUT_OF_REACH = "out_of_reach"
 JOINT_LIMITS = "joint_limits"
 DISCONTINUITY = "discontinuity"
-DEFAULT_MAX_JOINT_STEP = 0.25
-"""Radians an arm joint may move between two control steps (5 rad/s at 20 Hz, about twice the
-panda's velocity limits): more is an IK branch switch, not motion. The recordings themselves
-reach the velocity limits (the compliant arm is dragged by the object), so each selected
-path reports its peak speed against the URDF limits instead of failing on it."""
+SMALL_JOINT_STEP = 0.1
+"""Radians: joint steps up to this are continuous without further test."""
+DEFAULT_MAX_MIDPOINT_DEVIATION = 0.01
+"""Metres the TCP may leave the path halfway between two control steps' configurations.
+Joint speed itself is not a failure: the recordings exceed the panda's velocity limits where
+the object drags the arm, so each selected path reports its peak speed against the URDF limits."""
 MAX_START_CANDIDATES = 4
 """Distinct start configurations tried per path (the env tries as many per start pose)."""
 _LIMIT_SLACK = 1e-4
@@ -80,7 +81,7 @@ class PathChecker:
         position_tolerance: float = 2e-3,
         rotation_tolerance: float = 2e-2,
         max_iterations: int = 100,
-        max_joint_step: float = DEFAULT_MAX_JOINT_STEP,
+        max_midpoint_deviation: float = DEFAULT_MAX_MIDPOINT_DEVIATION,
     ):
         agent = env.agent
         robot = agent.robot
@@ -97,7 +98,7 @@ class PathChecker:
         self.velocity_limits = _velocity_limits(str(agent.urdf_path), names)
         """``[dof]`` the URDF's joint velocity limits."""
         self._control_freq = float(env.control_freq)
-        self.max_joint_step = float(max_joint_step)
+        self.max_midpoint_deviation = float(max_midpoint_deviation)
         rest = agent.keyframes["rest"].qpos.astype(np.float64).copy()
         rest[self._fingers] = 0.04
         self._rest = rest
@@ -123,6 +124,7 @@ class PathChecker:
         finger_path: np.ndarray | None = None,
         joint_positions: np.ndarray | None = None,
         start_hint: np.ndarray | None = None,
+        recorded_joint_path: np.ndarray | None = None,
     ) -> PathCheck:
         """Checks one path.
 
@@ -133,10 +135,17 @@ class PathChecker:
                 moving part in the collision checks (default: it stays at ``s_init``).
             start_hint: ``[dof]`` a first configuration to try before the IK starts (the
                 recording's own, when it was made by this arm at this base).
+            recorded_joint_path: ``[T + 1, dof]`` the recording's own joint path, when it was
+                made by this arm at this base: checked as it is (every pose reached, limits,
+                continuity, collisions) before any IK, since it is the path the env replays.
         """
         steps = len(tcp_path)
         targets = [sapien.Pose(p[:3], p[3:]) for p in np.asarray(tcp_path, dtype=np.float64)]
         fingers = np.full((steps, len(self._fingers)), 0.04) if finger_path is None else np.asarray(finger_path, dtype=np.float64)
+        if recorded_joint_path is not None:
+            verdict = self._follow_recorded(np.asarray(recorded_joint_path, dtype=np.float64), targets, joint_positions)
+            if verdict is not None:
+                return verdict
         starts = self._start_configurations(targets[0], start_hint)
         if not starts:
             cause, detail = self._why_unreachable(targets[0])
@@ -183,6 +192,22 @@ class PathChecker:
             guess[self._arm] = rng.uniform(self._lower[self._arm], self._upper[self._arm])
         return guess
 
+    def _follow_recorded(self, path: np.ndarray, targets: list[sapien.Pose], joint_positions: np.ndarray | None) -> PathCheck | None:
+        """The verdict on a recorded joint path, or None when it does not put the TCP on the
+        poses (then IK decides)."""
+        for t in range(len(targets)):
+            if not self._reaches(path[t], targets[t]):
+                return None
+        for t in range(len(targets)):
+            joint = self._first_outside_limits(path[t])
+            if joint is not None:
+                return PathCheck(False, JOINT_LIMITS, t, f"{joint} leaves its limits at control step {t}", None)
+            if t > 0:
+                broken = self._discontinuity(path[t - 1], path[t], targets[t - 1], targets[t])
+                if broken is not None:
+                    return PathCheck(False, DISCONTINUITY, t, f"{broken} between control steps {t - 1} and {t}", None)
+        return self._check_collisions(path, joint_positions)
+
     def _follow(self, start: np.ndarray, targets: list[sapien.Pose], fingers: np.ndarray, joint_positions: np.ndarray | None) -> PathCheck:
         path = np.empty((len(targets), self.num_joints))
         path[0] = start
@@ -198,12 +223,14 @@ class PathChecker:
                         return PathCheck(False, JOINT_LIMITS, t, f"the pose at control step {t} needs {limited} beyond its limits", None)
                     return PathCheck(False, OUT_OF_REACH, t, f"IK along the path loses the pose at control step {t}", None)
             qpos[self._fingers] = fingers[t]
-            jump = np.abs(qpos - previous)[self._arm]
-            if jump.max() > self.max_joint_step:
-                name = np.array(self.joint_names)[self._arm][int(jump.argmax())]
-                return PathCheck(False, DISCONTINUITY, t, f"{name} jumps {jump.max():.2f} rad between control steps {t - 1} and {t}", None)
+            broken = self._discontinuity(previous, qpos, targets[t - 1], targets[t])
+            if broken is not None:
+                return PathCheck(False, DISCONTINUITY, t, f"{broken} between control steps {t - 1} and {t}", None)
             path[t] = qpos
-        for t in range(len(targets)):
+        return self._check_collisions(path, joint_positions)
+
+    def _check_collisions(self, path: np.ndarray, joint_positions: np.ndarray | None) -> PathCheck:
+        for t in range(len(path)):
             if t > 0 and np.array_equal(path[t], path[t - 1]) and (joint_positions is None or joint_positions[t] == joint_positions[t - 1]):
                 continue  # the same configuration as the step before: already checked
             found = self._collisions.collisions(path[t], None if joint_positions is None else float(joint_positions[t]))
@@ -230,6 +257,26 @@ class PathChecker:
             qpos, _, _ = self._solve(target, np.clip(qpos, self._lower, self._upper), mask)
         qpos[self._arm] = np.clip(qpos, self._lower, self._upper)[self._arm]
         return qpos, first_locked
+
+    def _discontinuity(self, before: np.ndarray, after: np.ndarray, target_before: sapien.Pose, target_after: sapien.Pose) -> str | None:
+        """Why moving the joints linearly from ``before`` to ``after`` leaves the TCP path, or None.
+
+        A joint step is fine when the configuration halfway puts the TCP within
+        ``max_midpoint_deviation`` of the midpoint of the two poses: an IK branch switch (the
+        elbow or wrist flipping) sweeps the TCP far off the path, while a fast but smooth
+        motion (the recordings reach ~8 rad/s where the object drags the arm through a near
+        singularity) stays on it.
+        """
+        jump = np.abs(after - before)[self._arm]
+        if jump.max() <= SMALL_JOINT_STEP:
+            return None
+        self._model.compute_forward_kinematics((before + after) / 2)
+        halfway = self._model.get_link_pose(self._tcp_index).p
+        deviation = float(np.linalg.norm(halfway - (target_before.p + target_after.p) / 2))
+        if deviation <= self.max_midpoint_deviation:
+            return None
+        name = np.array(self.joint_names)[self._arm][int(jump.argmax())]
+        return f"{name} jumps {jump.max():.2f} rad and the TCP halfway leaves the path by {100 * deviation:.1f} cm"
 
     def _away_from_limits(self, qpos: np.ndarray) -> np.ndarray:
         """``qpos`` with the arm joints near a limit nudged toward the middle of their range.

@@ -177,6 +177,7 @@ def deploy_run(
                     finger_path=elites.qpos[i, :, -2:].numpy(),  # both robots list their two finger joints last
                     joint_positions=None if elites.joint_pos is None else elites.joint_pos[i].numpy(),
                     start_hint=elites.qpos[i, 0].numpy() if same_arm_and_base else None,
+                    recorded_joint_path=elites.qpos[i].numpy() if same_arm_and_base else None,
                 )
             )
         check_seconds = time.perf_counter() - check_started

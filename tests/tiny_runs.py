@@ -11,7 +11,7 @@ from qdtraj_maniskill.assets.box_handles import handle_genotype
 from qdtraj_maniskill.evaluation.result import EvaluationResult
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.map_elites import DEFAULT_EXTRA_FIELDS
-from qdtraj_maniskill.qd.run import RunConfig
+from qdtraj_maniskill.experiments.run import RunConfig
 
 
 def make_run(folder: Path, task: str, robot: str, offsets: list[tuple[int, float]]) -> Path:

@@ -21,7 +21,7 @@ from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD, EvaluationResult
-from qdtraj_maniskill.genotypes import GenotypeError, validate_genotypes
+from qdtraj_maniskill.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
 from qdtraj_maniskill.rendering import resolve_render_backend
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
@@ -525,14 +525,11 @@ class ArticulationActivationEnv(BaseEnv):
             quat = rng.normal(size=(4,))
             quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
             return torch.as_tensor(np.concatenate([pos, quat], axis=-1), dtype=torch.float32, device=self.device)
-        genotypes = options["genotypes"]
-        if isinstance(genotypes, np.ndarray):
-            genotypes = torch.from_numpy(genotypes)
-        elif self.replay and isinstance(genotypes, (list, tuple)):
-            # ManiSkill's replay tool resets with the reset kwargs of the episode's JSON entry.
-            genotypes = torch.tensor(genotypes, dtype=torch.float32)
+        name = 'reset options["genotypes"]'
         try:
-            return validate_genotypes(genotypes, batch_size=len(env_idx), device=self.device, name='reset options["genotypes"]')
+            # Lists in replay only: ManiSkill's replay tool resets with the episode's JSON reset kwargs.
+            genotypes = as_genotype_tensor(options["genotypes"], name=name, sequences=self.replay)
+            return validate_genotypes(genotypes, batch_size=len(env_idx), device=self.device, name=name)
         except GenotypeError as error:
             raise GenotypeError(f"ArticulationActivation-v0: {error}") from None
 

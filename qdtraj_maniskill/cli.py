@@ -86,6 +86,11 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--cell-size", type=float, **option, help=f"archive cell side, metres (default: {defaults.cell_size})")
     parser.add_argument("--config", metavar="YAML", help="start from this run config (a config.yaml of an earlier run)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)")
+    parser.add_argument(
+        "--accept-version-change",
+        action="store_true",
+        help="with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ (nothing else may)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_ray_argument(parser, "evaluate through --num-workers Ray actors (default: one per CPU of the cluster)")
     parser.set_defaults(handler=_run_command)
@@ -116,6 +121,7 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
             evaluator_factory=context.evaluator_factory or partial(make_evaluator, **_ray_options(args)),
             resume_run=bool(args.resume),
             progress=not args.no_progress,
+            accept_version_change=args.accept_version_change,
         )
     except (ConfigError, FileExistsError, FileNotFoundError, TaskError, URDFError, QDTrajError) as error:
         print(f"qdtraj run: error: {error}", file=sys.stderr)
@@ -492,7 +498,13 @@ def main(argv: Sequence[str] | None = None, *, evaluator_factory: Callable[[Any]
     if handler is None:
         parser.print_help()
         return 2
-    return handler(args, CommandContext(evaluator_factory=evaluator_factory))
+    from qdtraj_maniskill.errors import QDTrajError
+
+    try:
+        return handler(args, CommandContext(evaluator_factory=evaluator_factory))
+    except QDTrajError as error:
+        print(f"qdtraj {args.command}: error: {error}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ direction and the fingers close along its y axis.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 GENOTYPE_DIM = 7
@@ -16,6 +17,28 @@ QUATERNION_NORM_TOLERANCE = 1e-2
 
 class GenotypeError(ValueError):
     """A genotype batch has the wrong shape, dtype, device, or holds NaN / invalid quaternions."""
+
+
+def as_genotype_tensor(genotypes: object, *, name: str = "genotypes", sequences: bool = True) -> torch.Tensor:
+    """A genotype batch given as a tensor, a numpy array or (``sequences``) a nested list, as a
+    tensor for :func:`validate_genotypes`: numpy arrays keep their dtype, lists become float32.
+
+    Raises:
+        GenotypeError: a list that is not rectangular numbers, or another type.
+    """
+    if isinstance(genotypes, torch.Tensor):
+        return genotypes
+    if isinstance(genotypes, np.ndarray):
+        if genotypes.dtype == object:
+            raise GenotypeError(f"{name} must be an array of numbers, got dtype object")
+        return torch.from_numpy(genotypes)
+    if sequences and isinstance(genotypes, (list, tuple)):
+        try:
+            return torch.tensor(genotypes, dtype=torch.float32)
+        except (TypeError, ValueError) as error:
+            raise GenotypeError(f"{name} must be a rectangular [N, 7] list of numbers: {error}") from None
+    kinds = "a torch.Tensor, numpy array or [N, 7] list" if sequences else "a torch.Tensor or numpy array"
+    raise GenotypeError(f"{name} must be {kinds} of shape [N, 7], got {type(genotypes).__name__}")
 
 
 def validate_genotypes(

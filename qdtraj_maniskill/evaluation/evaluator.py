@@ -6,12 +6,14 @@ import multiprocessing as mp
 import os
 import time
 import traceback
+from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 
 from qdtraj_maniskill.errors import QDTrajError
-from qdtraj_maniskill.genotypes import validate_genotypes
+from qdtraj_maniskill.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 
 from .result import EvaluationResult
@@ -243,9 +245,24 @@ class Evaluator:
         always empty on the local backend, whose worker failures raise :class:`EvaluatorError`."""
         return list(self._ray_pool.recoveries) if self._ray_pool is not None else []
 
-    def evaluate(self, genotypes: torch.Tensor) -> EvaluationResult:
-        """Evaluates ``[N, 7]`` genotypes (any ``N >= 1``) and returns their results in order."""
-        genotypes = validate_genotypes(genotypes.detach().cpu() if self._env is None or self.device.type == "cpu" else genotypes)
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """The extra ``gym.make`` kwargs of the evaluator's envs (a copy)."""
+        return dict(self._env_kwargs)
+
+    def evaluate(self, genotypes: torch.Tensor | np.ndarray | Sequence) -> EvaluationResult:
+        """Evaluates ``[N, 7]`` genotypes (``N >= 1``; a tensor, numpy array or nested list)
+        and returns their results in order.
+
+        Raises:
+            GenotypeError: not ``[N, 7]`` finite numbers with unit quaternions, or ``N == 0``
+                (``genotypes.as_genotype_tensor`` and ``validate_genotypes``, as the env).
+        """
+        on_cpu = self._env is None or self.device.type == "cpu"
+        genotypes = as_genotype_tensor(genotypes, name="Evaluator.evaluate genotypes")
+        genotypes = validate_genotypes(genotypes.detach().cpu() if on_cpu else genotypes, name="Evaluator.evaluate genotypes")
+        if genotypes.shape[0] == 0:
+            raise GenotypeError("Evaluator.evaluate genotypes has 0 rows: nothing to evaluate")
         if self._ray_pool is not None:
             return self._ray_pool.evaluate(genotypes)
         if self._workers:

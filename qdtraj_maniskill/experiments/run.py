@@ -24,6 +24,7 @@ from pathlib import Path
 import yaml
 from tqdm import tqdm
 
+from qdtraj_maniskill.fingerprint import check_resume_fingerprint, task_fingerprint
 from qdtraj_maniskill.qd.archive import ArchiveStats, GridArchive
 from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
@@ -34,6 +35,8 @@ from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSIT
 from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_curve
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
 from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number
+from qdtraj_maniskill.run_lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
+from qdtraj_maniskill.safe_load import CorruptFileError, MissingFileError, load_yaml_file, parse_yaml_text
 
 DEFAULT_TASK = "experimental_box:hinge_close"
 DEFAULT_GENERATIONS = 100
@@ -51,6 +54,7 @@ SUMMARY_FILE = "summary.json"
 ARCHIVE_PLOT_FILE = "archive_3d.png"
 FILLING_PLOT_FILE = "filling_curve.png"
 
+SIM_BACKENDS = ("physx_cpu", "physx_cuda")
 RESUME_MUTABLE_FIELDS = ("generations", "num_workers", "out")
 """Settings a resumed run may change: they do not change what the generations already done compute."""
 
@@ -176,14 +180,31 @@ class RunConfig:
         Raises:
             ConfigError: not a mapping, unknown keys or invalid values.
         """
-        values = yaml.safe_load(text)
+        try:
+            values = parse_yaml_text(text, source="<run config text>", what="run config")
+        except CorruptFileError as error:
+            raise ConfigError(str(error)) from None
         if not isinstance(values, Mapping):
             raise ConfigError(f"a run config must be a YAML mapping, got {type(values).__name__}")
         return cls.from_dict(values)
 
     @classmethod
     def load_yaml(cls, path: str | os.PathLike) -> RunConfig:
-        return cls.from_yaml(Path(path).read_text(encoding="utf-8"))
+        """Reads a ``config.yaml``.
+
+        Raises:
+            MissingFileError: no such file.
+            CorruptFileError: not a readable YAML file (the message names it, with the line of a
+                syntax error).
+            ConfigError: not a mapping, unknown keys or invalid values (the message names the file).
+        """
+        values = load_yaml_file(path, what="run config")
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"{path}: a run config must be a YAML mapping, got {type(values).__name__}")
+        try:
+            return cls.from_dict(values)
+        except ConfigError as error:
+            raise ConfigError(f"{path}: {error}") from None
 
 
 EvaluatorFactory = Callable[[RunConfig], EvaluatorLike]
@@ -196,12 +217,14 @@ def make_evaluator(config: RunConfig, *, backend: str = "local", ray_address: st
     the config because they do not change any result (``qdtraj run --ray``).
 
     Raises:
+        ConfigError: an unknown robot, interaction or backend, or ``physx_cuda`` without CUDA.
         TaskError, URDFError: the task (with ``config.partnet_dir``) does not resolve
             (``tasks.load_task``).
     """
     from qdtraj_maniskill.evaluation.evaluator import Evaluator
     from qdtraj_maniskill.tasks import load_task
 
+    check_evaluator_settings(config)
     return Evaluator(
         load_task(config.task, partnet_dir=config.partnet_dir),
         robot=config.robot,
@@ -222,12 +245,14 @@ def _check_task_moves(config: RunConfig) -> None:
     """:func:`make_evaluator`'s preflight: the task loads and its joint moves under the drive alone.
 
     Raises:
+        ConfigError: see :func:`check_evaluator_settings`.
         TaskError, URDFError: the task does not resolve.
         JointBlockedError: the object drive cannot move the joint (no search could succeed).
     """
     from qdtraj_maniskill.diagnosis import check_joint_moves
     from qdtraj_maniskill.tasks import load_task
 
+    check_evaluator_settings(config)  # the settings first: the check builds an env with the robot
     check_joint_moves(load_task(config.task, partnet_dir=config.partnet_dir), robot=config.robot)
 
 
@@ -245,6 +270,26 @@ def _diagnose_run(config: RunConfig) -> str:
 # goes into summary.json); only the simulation factory has them, injected test factories do not.
 make_evaluator.preflight = _check_task_moves
 make_evaluator.diagnose = _diagnose_run
+
+
+def check_evaluator_settings(config: RunConfig) -> None:
+    """Checks what the simulation evaluator would otherwise reject in its worker processes.
+
+    Raises:
+        ConfigError: an unknown robot, interaction or backend, or ``physx_cuda`` without CUDA.
+    """
+    import torch
+
+    from qdtraj_maniskill.envs.articulation_activation import SUPPORTED_INTERACTIONS, ArticulationActivationEnv
+
+    if config.robot not in ArticulationActivationEnv.SUPPORTED_ROBOTS:
+        raise ConfigError(f"robot must be one of {ArticulationActivationEnv.SUPPORTED_ROBOTS}, got {config.robot!r}")
+    if config.interaction not in SUPPORTED_INTERACTIONS:
+        raise ConfigError(f"interaction must be one of {list(SUPPORTED_INTERACTIONS)}, got {config.interaction!r}")
+    if config.sim_backend not in SIM_BACKENDS:
+        raise ConfigError(f"sim_backend must be one of {list(SIM_BACKENDS)}, got {config.sim_backend!r}")
+    if config.sim_backend == "physx_cuda" and not torch.cuda.is_available():
+        raise ConfigError("sim_backend 'physx_cuda' needs a CUDA device, and torch sees none here: use physx_cpu")
 
 
 @dataclass(frozen=True)
@@ -272,12 +317,13 @@ def load_run_config(out_dir: str | os.PathLike) -> RunConfig:
     """The configuration stored in the checkpoint of the run in ``out_dir``.
 
     Raises:
-        FileNotFoundError: ``out_dir`` holds no checkpoint.
+        MissingFileError: ``out_dir`` holds no checkpoint (a ``FileNotFoundError``).
+        CorruptFileError: the checkpoint cannot be read.
         ConfigError: the stored configuration is invalid.
     """
     path = Path(out_dir) / CHECKPOINT_FILE
     if not path.exists():
-        raise FileNotFoundError(f"{out_dir} holds no {CHECKPOINT_FILE}: nothing to resume")
+        raise MissingFileError(f"{out_dir} holds no {CHECKPOINT_FILE}: nothing to resume")
     return RunConfig.from_dict(load_checkpoint(path).config)
 
 
@@ -287,76 +333,78 @@ def run_qd(
     evaluator_factory: EvaluatorFactory = make_evaluator,
     resume_run: bool = False,
     progress: bool = True,
+    accept_version_change: bool = False,
 ) -> RunResult:
     """Runs (or resumes) QDTraj with ``config`` and writes the output folder (module docstring).
+
+    Nothing is written before the run is known to start: the settings, the folder's state and
+    (on resume) the checkpoint and task fingerprint are checked and the evaluator is built
+    first. The run holds the folder's lock (:class:`~qdtraj_maniskill.run_lock.RunFolderLock`)
+    from before its first write to its end, so a second writer is refused.
 
     Args:
         config: the run's settings; ``config.out`` is the output folder.
         evaluator_factory: builds the evaluator from ``config`` (tests inject a fake one); it is
             closed when the run ends, also on error.
         resume_run: continue the run whose checkpoint is in ``config.out``; ``config`` may differ
-            from the stored one only in :data:`RESUME_MUTABLE_FIELDS`.
+            from the stored one only in :data:`RESUME_MUTABLE_FIELDS`, and the task fingerprint
+            (:mod:`qdtraj_maniskill.fingerprint`) must be the checkpoint's.
         progress: show a tqdm bar (stderr) with live grasp, success and coverage counts.
+        accept_version_change: resume although package versions in the fingerprint differ
+            (nothing else may).
 
     Returns:
         A :class:`RunResult`.
 
     Raises:
-        FileExistsError: a fresh run in a folder that already holds a run.
-        FileNotFoundError: ``resume_run`` without a checkpoint in ``config.out``.
+        RunExistsError: a fresh run in a folder that already holds a run (a ``FileExistsError``).
+        MissingFileError: ``resume_run`` without a checkpoint in ``config.out``.
+        CorruptFileError: the checkpoint cannot be read.
+        RunLockedError: another process is writing the folder (its pid and host are named).
+        RunFolderError: the folder cannot be created or written.
+        FingerprintMismatchError: the task or evaluation settings changed since the checkpoint.
         ConfigError: the config does not match the checkpoint, or asks for fewer generations
             than it already holds.
     """
     session_start = time.perf_counter()
     out = Path(config.out)
-    checkpoint_path = out / CHECKPOINT_FILE
-    checkpoint = None
-    if resume_run:
-        saved = load_run_config(out)
-        differ = [f"{name} ({before!r} -> {after!r})" for name, before, after in saved.fixed_settings_differing_from(config)]
-        if differ:
-            raise ConfigError(f"cannot resume {out} with different {', '.join(differ)}")
-        checkpoint = load_checkpoint(checkpoint_path)
-        if checkpoint.generation > config.generations:
-            raise ConfigError(f"{out} already holds {checkpoint.generation} generations, more than generations={config.generations}")
-    elif any((out / name).exists() for name in (CHECKPOINT_FILE, ARCHIVE_FILE)):
-        raise FileExistsError(f"{out} already holds a run: resume it or choose another output folder")
-    preflight = getattr(evaluator_factory, "preflight", None)
-    if preflight is not None and not resume_run:
-        preflight(config)  # before anything is written: a task that cannot load, or whose joint cannot move
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / CONFIG_FILE, config.to_yaml())
-
-    evaluator = evaluator_factory(config)
+    lock = RunFolderLock(out, purpose="qdtraj run")
+    if out.exists():
+        if not out.is_dir():
+            raise RunFolderError(f"{out} exists and is not a folder")
+        lock.acquire()
+    created = False
     try:
-        algorithm = _build_algorithm(config, evaluator)
-        if checkpoint is not None:
-            resume(algorithm, checkpoint)
-        search_start = time.perf_counter()
-        checkpointer = PeriodicCheckpoint(path=checkpoint_path, every=config.checkpoint_every, config=config.to_dict())
-        # history.csv may run ahead of the last checkpoint; a resumed run rewrites it here.
-        history_csv = HistoryCsv(out / HISTORY_FILE, algorithm.history)
-        with tqdm(total=config.generations, initial=algorithm.generation, disable=not progress, desc=config.task, unit="gen") as bar:
-
-            def after_generation(algo: MapElites, metrics: GenerationMetrics) -> None:
-                checkpointer(algo, metrics)
-                history_csv.append(metrics)
-                bar.update(1)
-                bar.set_postfix(grasps=metrics.num_grasps, successes=metrics.num_successes, coverage=f"{metrics.coverage_percent:.2f}%")
-
-            algorithm.run(config.generations - algorithm.generation, callback=after_generation)
-        if algorithm.generation % config.checkpoint_every:
-            # The schedule missed the last generations: checkpoint the final state too.
-            save_checkpoint(checkpoint_path, algorithm=algorithm, config=config.to_dict())
-        summary = _write_outputs(out, config, algorithm, evaluator, checkpoint, session_start, search_start)
+        checkpoint = _check_folder(out, config, resume_run)
+        preflight = getattr(evaluator_factory, "preflight", None)
+        if preflight is not None and not resume_run:
+            preflight(config)  # before anything is written: a task that cannot load, or whose joint cannot move
+        evaluator = evaluator_factory(config)
+        try:
+            fingerprint = run_fingerprint(config, evaluator)
+            if checkpoint is not None:
+                check_resume_fingerprint(checkpoint.fingerprint, fingerprint, where=str(out), accept_version_change=accept_version_change)
+            if not lock.held:
+                created = make_run_folder(out)
+                lock.acquire()
+                checkpoint = _check_folder(out, config, resume_run)
+            atomic_write_text(out / CONFIG_FILE, config.to_yaml())
+            created = False  # the run has started: its folder stays, whatever happens next
+            algorithm, summary = _search(config, evaluator, checkpoint, fingerprint, out, progress, session_start)
+        finally:
+            evaluator.close()
+        diagnose = getattr(evaluator_factory, "diagnose", None)
+        stats = algorithm.archive.stats()
+        if diagnose is not None and config.interaction == "adaptive" and (stats.num_grasps == 0 or stats.obj_max <= 0.0):
+            # No grasp, or only zero-fitness ones: say why (qdtraj_maniskill.diagnosis), once.
+            summary["verdict"] = diagnose(config)
+            atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
+    except BaseException:
+        if created:
+            remove_unstarted_run_folder(out)
+        raise
     finally:
-        evaluator.close()
-    diagnose = getattr(evaluator_factory, "diagnose", None)
-    stats = algorithm.archive.stats()
-    if diagnose is not None and config.interaction == "adaptive" and (stats.num_grasps == 0 or stats.obj_max <= 0.0):
-        # No grasp, or only zero-fitness ones: say why (qdtraj_maniskill.diagnosis), once.
-        summary["verdict"] = diagnose(config)
-        atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
+        lock.release()
     return RunResult(
         out_dir=out,
         archive=algorithm.archive,
@@ -365,6 +413,66 @@ def run_qd(
         summary=summary,
         resumed_from=checkpoint.generation if checkpoint is not None else None,
     )
+
+
+def _check_folder(out: Path, config: RunConfig, resume_run: bool) -> Checkpoint | None:
+    """The checkpoint to resume from (``None`` for a fresh run), after checking the folder's state."""
+    if resume_run:
+        saved = load_run_config(out)
+        differ = [f"{name} ({before!r} -> {after!r})" for name, before, after in saved.fixed_settings_differing_from(config)]
+        if differ:
+            raise ConfigError(f"cannot resume {out} with different {', '.join(differ)}")
+        checkpoint = load_checkpoint(out / CHECKPOINT_FILE)
+        if checkpoint.generation > config.generations:
+            raise ConfigError(f"{out} already holds {checkpoint.generation} generations, more than generations={config.generations}")
+        return checkpoint
+    if any((out / name).exists() for name in (CHECKPOINT_FILE, ARCHIVE_FILE)):
+        raise RunExistsError(f"{out} already holds a run: resume it or choose another output folder")
+    return None
+
+
+def run_fingerprint(config: RunConfig, evaluator: EvaluatorLike) -> dict:
+    """The task fingerprint of ``config`` evaluated by ``evaluator`` (:func:`~qdtraj_maniskill.fingerprint.task_fingerprint`)."""
+    return task_fingerprint(
+        evaluator.task,
+        robot=config.robot,
+        interaction=config.interaction,
+        sim_backend=config.sim_backend,
+        schedule=getattr(evaluator, "env_kwargs", {}).get("schedule"),
+    )
+
+
+def _search(
+    config: RunConfig,
+    evaluator: EvaluatorLike,
+    checkpoint: Checkpoint | None,
+    fingerprint: dict,
+    out: Path,
+    progress: bool,
+    session_start: float,
+) -> tuple[MapElites, dict]:
+    checkpoint_path = out / CHECKPOINT_FILE
+    algorithm = _build_algorithm(config, evaluator)
+    if checkpoint is not None:
+        resume(algorithm, checkpoint)
+    search_start = time.perf_counter()
+    checkpointer = PeriodicCheckpoint(path=checkpoint_path, every=config.checkpoint_every, config=config.to_dict(), fingerprint=fingerprint)
+    # history.csv may run ahead of the last checkpoint; a resumed run rewrites it here.
+    history_csv = HistoryCsv(out / HISTORY_FILE, algorithm.history)
+    with tqdm(total=config.generations, initial=algorithm.generation, disable=not progress, desc=config.task, unit="gen") as bar:
+
+        def after_generation(algo: MapElites, metrics: GenerationMetrics) -> None:
+            checkpointer(algo, metrics)
+            history_csv.append(metrics)
+            bar.update(1)
+            bar.set_postfix(grasps=metrics.num_grasps, successes=metrics.num_successes, coverage=f"{metrics.coverage_percent:.2f}%")
+
+        algorithm.run(config.generations - algorithm.generation, callback=after_generation)
+    if algorithm.generation % config.checkpoint_every:
+        # The schedule missed the last generations: checkpoint the final state too.
+        save_checkpoint(checkpoint_path, algorithm=algorithm, config=config.to_dict(), fingerprint=fingerprint)
+    summary = _write_outputs(out, config, algorithm, evaluator, checkpoint, fingerprint, session_start, search_start)
+    return algorithm, summary
 
 
 def _build_algorithm(config: RunConfig, evaluator: EvaluatorLike) -> MapElites:
@@ -385,6 +493,7 @@ def _write_outputs(
     algorithm: MapElites,
     evaluator: EvaluatorLike,
     checkpoint: Checkpoint | None,
+    fingerprint: dict,
     session_start: float,
     search_start: float,
 ) -> dict:
@@ -417,6 +526,7 @@ def _write_outputs(
         "final": archive.stats().to_dict(),
         "grid": {"low": archive.low.tolist(), "high": archive.high.tolist(), "cell_size": archive.cell_size, "dims": list(archive.dims)},
         "config": config.to_dict(),
+        "fingerprint": fingerprint,
     }
     if getattr(evaluator, "backend", "local") == "ray":
         # This session's shards re-run after their Ray actor died (none lost, none counted twice).

@@ -626,8 +626,22 @@ class GridArchive:
 
     @classmethod
     def load(cls, path: str | os.PathLike, *, device: torch.device | str = "cpu") -> GridArchive:
-        """Reads an archive written by :meth:`save` (tensors only: ``weights_only`` loading)."""
-        return cls.from_state_dict(torch.load(path, map_location="cpu", weights_only=True), device=device)
+        """Reads an archive written by :meth:`save` (tensors only: ``weights_only`` loading).
+
+        Raises:
+            MissingFileError: no file at ``path``.
+            CorruptFileError: a directory, an empty, truncated or foreign file, or an archive
+                state that lacks a field or is inconsistent (the message names the file).
+        """
+        from qdtraj_maniskill.safe_load import CorruptFileError, load_torch_file
+
+        state = load_torch_file(path, what="qdtraj archive")
+        try:
+            return cls.from_state_dict(state, device=device)
+        except KeyError as error:
+            raise CorruptFileError(f"{path}: not a complete qdtraj archive: missing field {error}") from None
+        except (QDInputError, TypeError, ValueError) as error:
+            raise CorruptFileError(f"{path}: not a valid qdtraj archive: {error}") from None
 
 
 def _as_tensor(value: object, name: str) -> torch.Tensor:

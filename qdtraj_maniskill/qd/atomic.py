@@ -1,4 +1,9 @@
-"""Atomic file writes: a reader (or a run killed mid-write) sees the old file or the new one, never half of one."""
+"""Atomic file writes: a reader (or a run killed mid-write) sees the old file or the new one, never half of one.
+
+Files are created with the permissions ``open()`` gives (``0o666`` less the umask, 0644 under the
+usual 022), not ``mkstemp``'s private 0600: a run's results are meant to be read by colleagues and
+services on a shared machine.
+"""
 
 from __future__ import annotations
 
@@ -36,6 +41,7 @@ def atomic_write_with(path: str | os.PathLike, write: Callable[[BinaryIO], objec
     path = Path(path)
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~current_umask())
         with os.fdopen(fd, "wb") as handle:
             write(handle)
             handle.flush()
@@ -47,6 +53,23 @@ def atomic_write_with(path: str | os.PathLike, write: Callable[[BinaryIO], objec
             os.unlink(tmp_name)
         raise
     return path
+
+
+def current_umask() -> int:
+    """The process's umask, read without changing it (``/proc``) where the system allows.
+
+    ``os.umask`` can only be read by setting it, which races with threads creating files.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

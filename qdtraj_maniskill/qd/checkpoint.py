@@ -14,12 +14,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-import torch
 
 from qdtraj_maniskill.qd.atomic import atomic_torch_save
 from qdtraj_maniskill.qd.map_elites import MapElites
 from qdtraj_maniskill.qd.metrics import GenerationMetrics
-from qdtraj_maniskill.qd.validation import QDInputError, check_int
+from qdtraj_maniskill.qd.validation import check_int
+from qdtraj_maniskill.safe_load import CorruptFileError, load_torch_file, require_fields
 
 CHECKPOINT_FORMAT = "qdtraj_maniskill.checkpoint"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -32,10 +32,14 @@ class Checkpoint:
     Attributes:
         state: ``MapElites.state_dict()`` at the time of saving.
         config: the run's configuration as plain data (``RunConfig.to_dict()`` for ``run_qd``).
+        fingerprint: the task fingerprint the run was made with
+            (:func:`qdtraj_maniskill.fingerprint.task_fingerprint`); ``None`` in checkpoints
+            written before fingerprints existed.
     """
 
     state: dict
     config: dict
+    fingerprint: dict | None = None
 
     @property
     def generation(self) -> int:
@@ -43,17 +47,24 @@ class Checkpoint:
         return int(self.state["generation"])
 
 
-def save_checkpoint(path: str | os.PathLike, *, algorithm: MapElites, config: Mapping) -> Path:
-    """Writes the state of ``algorithm`` and ``config`` to ``path`` atomically.
+def save_checkpoint(path: str | os.PathLike, *, algorithm: MapElites, config: Mapping, fingerprint: Mapping | None = None) -> Path:
+    """Writes the state of ``algorithm``, ``config`` and ``fingerprint`` to ``path`` atomically.
 
     File format: ``torch.save`` of ``{"format": CHECKPOINT_FORMAT, "version":
-    CHECKPOINT_FORMAT_VERSION, "state": algorithm.state_dict(), "config": dict(config)}``;
-    ``config`` must hold only plain data (str, numbers, bools, None, lists, dicts).
+    CHECKPOINT_FORMAT_VERSION, "state": algorithm.state_dict(), "config": dict(config),
+    "fingerprint": fingerprint}``; ``config`` and ``fingerprint`` must hold only plain data (str,
+    numbers, bools, None, lists, dicts).
 
     Returns:
         ``path`` as a ``Path``.
     """
-    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_FORMAT_VERSION, "state": algorithm.state_dict(), "config": dict(config)}
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_FORMAT_VERSION,
+        "state": algorithm.state_dict(),
+        "config": dict(config),
+        "fingerprint": None if fingerprint is None else dict(fingerprint),
+    }
     return atomic_torch_save(payload, path)
 
 
@@ -61,15 +72,21 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     """Reads a checkpoint written by :func:`save_checkpoint` (``weights_only`` loading).
 
     Raises:
-        FileNotFoundError: no file at ``path``.
-        QDInputError: the file is not a checkpoint of a supported version.
+        MissingFileError: no file at ``path`` (a ``FileNotFoundError``).
+        CorruptFileError: the file is a directory, empty, truncated, not a torch file, not a
+            checkpoint, of an unsupported version, or lacks a field (the message says which).
     """
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    what = "qdtraj checkpoint"
+    payload = load_torch_file(path, what=what)
     if not isinstance(payload, Mapping) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise QDInputError(f"{path} is not a {CHECKPOINT_FORMAT} file")
+        raise CorruptFileError(f"{path}: not a {what} (a torch file of another kind)")
     if payload.get("version") != CHECKPOINT_FORMAT_VERSION:
-        raise QDInputError(f"{path}: unsupported checkpoint version {payload.get('version')!r}")
-    return Checkpoint(state=payload["state"], config=payload["config"])
+        raise CorruptFileError(f"{path}: unsupported checkpoint version {payload.get('version')!r} (this code reads {CHECKPOINT_FORMAT_VERSION})")
+    require_fields(payload, ("state", "config"), path=path, what=what)
+    require_fields(payload["state"], ("format", "archive", "generator_state", "generation", "evaluations", "history"), path=path, what=f"{what} state")
+    if not isinstance(payload["config"], Mapping):
+        raise CorruptFileError(f"{path}: not a complete {what}: its config is a {type(payload['config']).__name__}, not a mapping")
+    return Checkpoint(state=payload["state"], config=payload["config"], fingerprint=payload.get("fingerprint"))
 
 
 def resume(algorithm: MapElites, checkpoint: Checkpoint | str | os.PathLike) -> Checkpoint:
@@ -95,16 +112,18 @@ class PeriodicCheckpoint:
         every: save after generations ``every, 2 * every, ...`` (counted from the run's start,
             so a resumed run keeps the same schedule), ``>= 1``.
         config: the run's configuration, stored with each checkpoint.
+        fingerprint: the run's task fingerprint, stored with each checkpoint.
 
     Raises:
         QDInputError: ``every < 1``.
     """
 
-    def __init__(self, *, path: str | os.PathLike, every: int, config: Mapping) -> None:
+    def __init__(self, *, path: str | os.PathLike, every: int, config: Mapping, fingerprint: Mapping | None = None) -> None:
         self.path = Path(path)
         self.every = check_int(every, name="every", minimum=1)
         self.config = dict(config)
+        self.fingerprint = fingerprint
 
     def __call__(self, algorithm: MapElites, metrics: GenerationMetrics) -> None:
         if algorithm.generation % self.every == 0:
-            save_checkpoint(self.path, algorithm=algorithm, config=self.config)
+            save_checkpoint(self.path, algorithm=algorithm, config=self.config, fingerprint=self.fingerprint)

@@ -38,6 +38,8 @@ from mani_skill.utils.structs.pose import Pose
 from scipy.spatial import ConvexHull, QhullError
 
 from qdtraj_maniskill.partnet import describe_object
+
+from .collision_cooking import check_collision_cooking
 from qdtraj_maniskill.tasks import ActivationTask
 
 OBJECT_NAME = "object"
@@ -68,6 +70,7 @@ def load_task_object(scene: ManiSkillScene, task: ActivationTask) -> Articulatio
     Raises:
         URDFError: the URDF is malformed or names a missing mesh file (checked before SAPIEN,
             which would pass the bare file name on to PhysX).
+        MeshCookingError: PhysX cannot cook a collision mesh (``envs/collision_cooking.py``).
         ValueError: the URDF holds more than one articulation, or loose links.
         ImportError: a CoACD collision mode without the ``coacd`` package.
     """
@@ -92,6 +95,7 @@ def load_task_object(scene: ManiSkillScene, task: ActivationTask) -> Articulatio
         _decompose_collisions(builder, None, files=overlapping_mesh_files(task))
     elif task.collision != "hull":
         _decompose_collisions(builder, None if task.collision == "coacd" else {task.moving_link})
+    check_collision_cooking(builder, task.cook_failure, decomposition_cache_dir().parent / "fallback_hulls")
     builder.initial_pose = sapien.Pose(p=task.object_pose[:3], q=task.object_pose[3:])
     builder.set_name(OBJECT_NAME)
     builder.disable_self_collisions = True

@@ -65,6 +65,9 @@ def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, se
         env = _make_env(task, robot, "physx_cpu", 1, env_kwargs)
         low, high = env.search_region()
         connection.send(("ready", (low.numpy(), high.numpy())))
+    except QDTrajError as error:  # a bad task or mesh: the parent raises the same error, without a traceback
+        connection.send(("input_error", error))
+        return
     except Exception:  # noqa: BLE001  (reported to the parent, which raises it)
         connection.send(("error", traceback.format_exc()))
         return
@@ -217,6 +220,8 @@ class Evaluator:
     @staticmethod
     def _receive(connection):
         kind, payload = connection.recv()
+        if kind == "input_error":
+            raise payload
         if kind == "error":
             raise EvaluatorError(f"evaluation worker failed:\n{payload}")
         return payload

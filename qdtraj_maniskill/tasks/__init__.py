@@ -13,6 +13,7 @@ from qdtraj_maniskill.tasks.joint_values import LIMIT_TOLERANCE, TASK_JOINT_TYPE
 from qdtraj_maniskill.tasks.loading import TaskSuite, available_suites, load_suite, load_task
 from qdtraj_maniskill.tasks.model import (
     COLLISION_MODES,
+    COOK_FAILURE_MODES,
     DEFAULT_OBJECT_POSE,
     DEFAULT_ROBOT,
     DEFAULT_ROBOT_POSE,
@@ -22,6 +23,7 @@ from qdtraj_maniskill.tasks.model import (
 
 __all__ = [
     "COLLISION_MODES",
+    "COOK_FAILURE_MODES",
     "DEFAULT_OBJECT_POSE",
     "DEFAULT_ROBOT",
     "DEFAULT_ROBOT_POSE",

@@ -112,6 +112,7 @@ from qdtraj_maniskill.tasks.joint_values import (
 from qdtraj_maniskill.tasks.model import (
     BUILTIN_PREFIX,
     COLLISION_MODES,
+    COOK_FAILURE_MODES,
     DEFAULT_OBJECT_POSE,
     DEFAULT_ROBOT,
     DEFAULT_ROBOT_POSE,
@@ -139,6 +140,7 @@ _OBJECT_KEYS = {
     "passive_damping": False,
     "hold": False,
     "collision": False,
+    "cook_failure": False,
 }
 _DEFAULTS_KEYS = {"robot": False, "robot_pose": False, "robot_base_height": False, "partnet_dir": False}
 _TASK_KEYS = {
@@ -217,6 +219,7 @@ class _Object:
     mass_floor: float | None
     passive_damping: float | None
     collision: str
+    cook_failure: str
     hold: Mapping[str, Any]
     hold_field: str
     placed: bool = False
@@ -291,6 +294,9 @@ def _resolve_object(
     collision = spec.get("collision", "hull")
     if collision not in COLLISION_MODES:
         raise where.error(names["collision"], f"{collision!r} is not one of {list(COLLISION_MODES)}")
+    cook_failure = spec.get("cook_failure", "error")
+    if cook_failure not in COOK_FAILURE_MODES:
+        raise where.error(names["cook_failure"], f"{cook_failure!r} is not one of {list(COOK_FAILURE_MODES)}")
     hold = spec.get("hold", {})
     if not isinstance(hold, Mapping):
         raise where.error(names["hold"], f"must map joint names to values, got {type(hold).__name__}")
@@ -307,6 +313,7 @@ def _resolve_object(
             spec.get("passive_damping", PARTNET_PASSIVE_DAMPING if is_partnet else None), where, names["passive_damping"], allow_zero=True
         ),
         collision=collision,
+        cook_failure=cook_failure,
         hold=hold,
         hold_field=names["hold"],
         placed="pose" not in spec and (is_partnet or pedestal is not None),
@@ -388,6 +395,7 @@ def _build_task(
         mass_floor=obj.mass_floor,
         passive_damping=obj.passive_damping,
         collision=obj.collision,
+        cook_failure=obj.cook_failure,
     )
 
 

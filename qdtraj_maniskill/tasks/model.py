@@ -30,6 +30,9 @@ COLLISION_MODES = ("hull", "coacd", "coacd_moving_link", "coacd_overlap")
 """``hull``: one convex hull per collision mesh file (SAPIEN's default); ``coacd``: CoACD convex
 decomposition of every link's meshes; ``coacd_moving_link``: of the task's moving link only;
 ``coacd_overlap``: of the other links' pieces whose hulls swallow part of the moving link at s_init."""
+COOK_FAILURE_MODES = ("error", "fallback_hull")
+"""A collision mesh PhysX cannot cook: ``error`` (the default) names it; ``fallback_hull`` uses
+the convex hull of the link's visual meshes instead, with a warning (``envs/collision_cooking.py``)."""
 
 
 def _normalise_hold(raw: Any, task_joint: str, where: Where) -> tuple[tuple[str, float], ...]:
@@ -88,6 +91,7 @@ class ActivationTask:
         passive_damping: damping of every object joint's drive at build time (N m s/rad or
             N s/m); None keeps the URDF's ``<dynamics damping>``.
         collision: one of :data:`COLLISION_MODES`.
+        cook_failure: one of :data:`COOK_FAILURE_MODES`.
 
     Raises:
         TaskError: on construction, when a field is inconsistent (unknown joint type, empty range,
@@ -120,6 +124,7 @@ class ActivationTask:
     mass_floor: float | None = None
     passive_damping: float | None = None
     collision: str = "hull"
+    cook_failure: str = "error"
 
     def __post_init__(self) -> None:
         # Also runs for from_dict(), so a task received by a worker process is checked too.
@@ -157,6 +162,8 @@ class ActivationTask:
         object.__setattr__(self, "passive_damping", parse_optional_quantity(self.passive_damping, where, "passive_damping", allow_zero=True))
         if self.collision not in COLLISION_MODES:
             raise where.error("collision", f"{self.collision!r} is not one of {list(COLLISION_MODES)}")
+        if self.cook_failure not in COOK_FAILURE_MODES:
+            raise where.error("cook_failure", f"{self.cook_failure!r} is not one of {list(COOK_FAILURE_MODES)}")
 
     @property
     def travel(self) -> float:

@@ -35,11 +35,14 @@ what ManiSkill's behaviour-cloning baselines read). ManiSkill's ``convert_to_ler
 observations (``none`` works too, without robot state).
 
 Nothing is left behind on error: the files are written into a temporary folder next to ``OUT``
-that replaces ``OUT`` (absent or empty) only once complete.
+that replaces ``OUT`` (absent or empty) only once complete. An export killed with SIGKILL leaves
+that folder behind; the next export to the same ``OUT`` removes it (a lock file next to each
+staging folder tells a live export's from a dead one's).
 """
 
 from __future__ import annotations
 
+import glob
 import os
 import shutil
 import uuid
@@ -52,6 +55,7 @@ from mani_skill.utils.wrappers import RecordEpisode
 from tqdm import tqdm
 
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.run_lock import RunFolderLock, is_locked
 from qdtraj_maniskill.replay import (
     ENV_ID,
     GYM_ENV_ID,
@@ -142,11 +146,15 @@ def export_run(
     recordings = successful_recordings(run, limit)
 
     out.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_staging(out)
     # Next to ``out`` so the final rename stays on one file system; mkdir (not mkdtemp, 0700)
-    # gives the dataset the umask's permissions.
-    staging = out.parent / f".{out.name}.{uuid.uuid4().hex}.tmp"
-    staging.mkdir()
+    # gives the dataset the umask's permissions. The lock next to it tells a later export that
+    # this staging folder is in use (one left by a killed export is not, and is removed).
+    token = uuid.uuid4().hex
+    staging = out.parent / f".{out.name}.{token}.tmp"
+    staging_lock = RunFolderLock(staging, purpose="qdtraj export", lock_file=out.parent / f".{out.name}.{token}.lock").acquire()
     try:
+        staging.mkdir()
         env = gym.make(ENV_ID, **replay_env_kwargs(run, control_mode, obs_mode))
         recorder = RecordEpisode(
             env,
@@ -214,4 +222,27 @@ def export_run(
         # BaseException: an interrupted export must not leave a half-written dataset either.
         shutil.rmtree(staging, ignore_errors=True)
         raise
+    finally:
+        staging_lock.release()
+        staging_lock.path.unlink(missing_ok=True)
     return report
+
+
+def remove_stale_staging(out: str | os.PathLike) -> list[Path]:
+    """Removes the staging folders of earlier exports to ``out`` that no live export holds
+    (left by a SIGKILL, which no ``except`` sees), with their lock files.
+
+    Returns:
+        The staging folders removed.
+    """
+    out = Path(out)
+    removed = []
+    for staging in sorted(out.parent.glob(f".{glob.escape(out.name)}.*.tmp")):
+        token = staging.name[len(out.name) + 2 : -len(".tmp")]
+        lock_file = out.parent / f".{out.name}.{token}.lock"
+        if not staging.is_dir() or is_locked(staging, lock_file=lock_file):
+            continue
+        shutil.rmtree(staging, ignore_errors=True)
+        lock_file.unlink(missing_ok=True)
+        removed.append(staging)
+    return removed

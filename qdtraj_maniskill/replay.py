@@ -56,6 +56,9 @@ from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.experiments.run import ARCHIVE_FILE, CONFIG_FILE, SUMMARY_FILE, RunConfig
 from qdtraj_maniskill.rendering import available_render_backend
+from qdtraj_maniskill.replay_log import ReplayLog
+from qdtraj_maniskill.run_lock import RunFolderLock
+from qdtraj_maniskill.safe_load import CorruptFileError
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 
 ENV_ID = "ArticulationActivation-v0"
@@ -348,6 +351,10 @@ def replay_run(
 ) -> ReplayReport:
     """Replays a run's successful elites and writes the replay success rate into its ``summary.json``.
 
+    Each replay is appended to ``run_dir/replay_<variant>.jsonl`` as it finishes
+    (:mod:`qdtraj_maniskill.replay_log`): a replay that was interrupted continues where it
+    stopped when run again. The run folder's lock is held throughout (one writer per folder).
+
     Args:
         run_dir: a ``qdtraj run`` output folder.
         variant: ``joint`` (recorded joint positions, ``pd_joint_pos``) or ``ee`` (recorded TCP
@@ -364,29 +371,44 @@ def replay_run(
     Raises:
         FileNotFoundError: see :func:`load_run`.
         ReplayInputError: an unknown variant, a bad ``limit``, nothing to replay.
+        RunLockedError: another process writes the run folder.
+        RunFolderError: the run folder is not writable (raised before any replay).
     """
     if variant not in REPLAY_VARIANTS:
         raise ReplayInputError(f"unknown replay variant {variant!r}: one of {list(REPLAY_VARIANTS)}")
     run = load_run(run_dir)
     recordings = successful_recordings(run, limit)
     control_mode = REPLAY_VARIANTS[variant]
-    env = gym.make(ENV_ID, **replay_env_kwargs(run, control_mode), render_backend="none")
-    try:
-        outcomes = [
-            replay_episode(env, recordings, i, seed=run.config.seed)
-            for i in tqdm(range(len(recordings)), disable=not progress, desc=f"replay {variant}", unit="elite")
-        ]
-        shown = None
-        if video:
-            shown_count = min(DEFAULT_SHOWN_EPISODES, len(recordings))
-            if available_render_backend() != "none":
-                shown = _film_replays(run, recordings, shown_count, control_mode)
-            else:
-                shown = _draw_replays(env.unwrapped, run, recordings, outcomes[:shown_count], variant)
-    finally:
-        env.close()
+    with RunFolderLock(run.path, purpose="qdtraj replay"):
+        log = ReplayLog(run.path, archive_path=run.path / ARCHIVE_FILE, variant=variant, seed=run.config.seed)
+        env = gym.make(ENV_ID, **replay_env_kwargs(run, control_mode), render_backend="none")
+        try:
+            outcomes = []
+            for i in tqdm(range(len(recordings)), disable=not progress, desc=f"replay {variant}", unit="elite"):
+                row = log.matching(i, recordings.genotype[i])
+                if row is not None:
+                    outcome = EpisodeOutcome(fitness=row["fitness"], final_success=row["final_success"], trajectory=torch.tensor(row["trajectory"], dtype=torch.float32))
+                else:
+                    outcome = replay_episode(env, recordings, i, seed=run.config.seed)
+                    log.append(i, recordings.genotype[i], fitness=outcome.fitness, final_success=outcome.final_success, trajectory=outcome.trajectory)
+                outcomes.append(outcome)
+            shown = None
+            if video:
+                shown_count = min(DEFAULT_SHOWN_EPISODES, len(recordings))
+                if available_render_backend() != "none":
+                    shown = _film_replays(run, recordings, shown_count, control_mode)
+                else:
+                    shown = _draw_replays(env.unwrapped, run, recordings, outcomes[:shown_count], variant)
+        finally:
+            env.close()
+        report = _report(run, variant, control_mode, outcomes, shown)
+        _write_summary(run.path, report)
+    return report
+
+
+def _report(run: RunFolder, variant: str, control_mode: str, outcomes: list[EpisodeOutcome], shown: Path | None) -> ReplayReport:
     successes = sum(outcome.success for outcome in outcomes)
-    report = ReplayReport(
+    return ReplayReport(
         task=run.config.task,
         robot=run.config.robot,
         variant=variant,
@@ -398,13 +420,14 @@ def replay_run(
         mean_replay_fitness=float(np.mean([outcome.fitness for outcome in outcomes])),
         shown=None if shown is None else str(shown),
     )
-    _write_summary(run.path, report)
-    return report
 
 
 def _write_summary(run_dir: Path, report: ReplayReport) -> None:
     path = run_dir / SUMMARY_FILE
-    summary = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {"task": report.task, "robot": report.robot}
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {"task": report.task, "robot": report.robot}
+    except (UnicodeDecodeError, ValueError):
+        raise CorruptFileError(f"{path}: not valid JSON; the replay results are in {run_dir}/replay_{report.variant}.jsonl") from None
     summary.setdefault(SUMMARY_KEY, {})[report.variant] = report.to_dict()
     atomic_write_text(path, json.dumps(summary, indent=2, default=str) + "\n")
 

@@ -46,15 +46,17 @@ class RunFolderLock:
     Args:
         folder: the folder to lock.
         purpose: what the holder does (``"qdtraj run"``), recorded for the refusal message.
+        lock_file: the lock file, if not ``folder/.qdtraj.lock`` (a staging folder that is
+            renamed into place is locked from a file next to it).
 
     Raises (``acquire``):
         RunLockedError: another process holds the lock.
         RunFolderError: the lock file cannot be created (unwritable folder).
     """
 
-    def __init__(self, folder: str | os.PathLike, *, purpose: str = "qdtraj run") -> None:
+    def __init__(self, folder: str | os.PathLike, *, purpose: str = "qdtraj run", lock_file: str | os.PathLike | None = None) -> None:
         self.folder = Path(folder)
-        self.path = self.folder / LOCK_FILE
+        self.path = self.folder / LOCK_FILE if lock_file is None else Path(lock_file)
         self.purpose = purpose
         self._fd: int | None = None
 
@@ -118,9 +120,9 @@ def describe_holder(lock_path: str | os.PathLike) -> str:
     return f"pid {holder.get('pid')} on host {holder.get('host')}, {holder.get('purpose')} since {holder.get('since')}"
 
 
-def is_locked(folder: str | os.PathLike) -> bool:
-    """Whether a live process holds ``folder``'s lock now (a probe: takes and drops it)."""
-    path = Path(folder) / LOCK_FILE
+def is_locked(folder: str | os.PathLike, *, lock_file: str | os.PathLike | None = None) -> bool:
+    """Whether a live process holds ``folder``'s lock (or ``lock_file``) now (a probe: takes and drops it)."""
+    path = Path(folder) / LOCK_FILE if lock_file is None else Path(lock_file)
     if not path.is_file():
         return False
     try:

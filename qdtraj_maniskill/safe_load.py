@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 import pickle
-import zipfile
+import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -61,7 +61,10 @@ def load_torch_file(path: str | os.PathLike, *, what: str) -> Any:
     path = Path(path)
     _check_regular_file(path, what)
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            # Foreign pickles make torch warn about their protocol before it refuses them.
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:
         if _looks_like_zip(path):
             raise CorruptFileError(
@@ -69,7 +72,7 @@ def load_torch_file(path: str | os.PathLike, *, what: str) -> Any:
                 f"refused (not a {what})"
             ) from None
         raise CorruptFileError(f"{path}: not a torch file (unrecognised bytes; not a {what})") from None
-    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as error:
+    except Exception as error:  # noqa: BLE001  (random bytes raise anything the unpickler meets: KeyError, IndexError...)
         if _looks_like_zip(path):
             raise CorruptFileError(f"{path}: truncated or damaged torch file ({type(error).__name__}); not a complete {what}") from None
         raise CorruptFileError(f"{path}: not a torch file (unrecognised bytes; not a {what})") from None

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import re
+import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -235,3 +238,42 @@ def test_bad_inputs_raise_and_leave_nothing(evaluated, tiny_run, tmp_path, capsy
     assert main(["replay", str(tmp_path / "no_archive")]) == 2
     assert "archive.pt" in capsys.readouterr().err
     assert not out.exists()
+
+
+KILLED_REPLAY = """
+import os, signal, sys
+import qdtraj_maniskill.replay as replay
+real, calls = replay.replay_episode, []
+def dies_at_the_second(*args, **kwargs):
+    calls.append(1)
+    if len(calls) == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return real(*args, **kwargs)
+replay.replay_episode = dies_at_the_second
+replay.replay_run(sys.argv[1], variant="joint")
+"""
+
+
+def test_replay_resumes_after_a_kill_with_the_uninterrupted_result(tiny_run, tmp_path, monkeypatch):
+    import qdtraj_maniskill.replay as replay_module
+
+    killed, straight = tmp_path / "killed", tmp_path / "straight"
+    for folder in (killed, straight):
+        shutil.copytree(tiny_run, folder, ignore=shutil.ignore_patterns("summary.json", "replay_*"))
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+    process = subprocess.run([sys.executable, "-c", KILLED_REPLAY, str(killed)], env=env, capture_output=True, text=True, timeout=600)
+    assert process.returncode == -signal.SIGKILL, process.stderr[-2000:]
+    lines = (killed / "replay_joint.jsonl").read_text().splitlines()
+    assert len(lines) == 2, "the header and the one replay finished before the kill"
+    assert not (killed / "summary.json").exists()
+
+    calls = []
+    real = replay_module.replay_episode
+    monkeypatch.setattr(replay_module, "replay_episode", lambda *a, **k: calls.append(1) or real(*a, **k))
+    resumed = replay_run(killed, variant="joint")
+    assert len(calls) == 2, "only the two replays the killed process did not finish"
+    monkeypatch.setattr(replay_module, "replay_episode", real)
+    uninterrupted = replay_run(straight, variant="joint")
+    assert resumed.to_dict() == uninterrupted.to_dict()
+    assert (killed / "replay_joint.jsonl").read_text() == (straight / "replay_joint.jsonl").read_text()
+

@@ -24,8 +24,8 @@ from qdtraj_maniskill.export import remove_stale_staging
 from qdtraj_maniskill.fingerprint import FingerprintMismatchError, task_fingerprint
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
-from qdtraj_maniskill.qd.run import ConfigError, RunConfig, run_qd
-from qdtraj_maniskill.qd.study import StudyConfig, StudyRunError, run_study
+from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, run_qd
+from qdtraj_maniskill.experiments.study import StudyConfig, StudyRunError, run_study
 from qdtraj_maniskill.run_lock import LOCK_FILE, RunFolderLock, RunLockedError
 from qdtraj_maniskill.safe_load import CorruptFileError
 from qdtraj_maniskill.tasks import load_task

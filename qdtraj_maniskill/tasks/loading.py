@@ -46,7 +46,9 @@ scaled alike; ``null`` for none), ``passive_damping`` (joint damping, N m s/rad 
 ``hold`` (joint -> value for the joints outside the task; a task's own ``hold`` overrides it
 joint by joint), ``collision`` (``hull``: one convex hull per mesh file; ``coacd``: convex
 decomposition of every link's meshes; ``coacd_moving_link``: only the task's moving link;
-``coacd_overlap``: only the other links' pieces whose hulls swallow part of the moving link).
+``coacd_overlap``: only the other links' pieces whose hulls swallow part of the moving link),
+``cook_failure`` (``error``: a collision mesh PhysX cannot cook is an error naming it;
+``fallback_hull``: the hull of the link's visual meshes replaces it, with a warning).
 
 Joint values (``s_init``, ``s_target``, ``hold`` values) are either
 

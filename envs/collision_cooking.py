@@ -29,7 +29,7 @@ from mani_skill.utils.building.articulation_builder import ArticulationBuilder
 from scipy.spatial import ConvexHull, QhullError
 
 from qdtraj_maniskill.errors import QDTrajError
-from qdtraj_maniskill.tasks import COOK_FAILURE_MODES  # noqa: F401  (the modes handled here)
+from qdtraj_maniskill.tasks import COOK_FAILURE_MODES
 
 _CONVEX_RECORDS = ("convex_mesh", "multiple_convex_meshes")
 
@@ -76,6 +76,8 @@ def check_collision_cooking(builder: ArticulationBuilder, cook_failure: str, fal
         MeshCookingError: a mesh does not cook (``error``), or no fallback hull can be made
             (the link's visual meshes give no 4 non-coplanar points).
     """
+    if cook_failure not in COOK_FAILURE_MODES:
+        raise ValueError(f"cook_failure must be one of {list(COOK_FAILURE_MODES)}, got {cook_failure!r}")
     for link_builder in builder.link_builders:
         records = []
         for record in link_builder.collision_records:

@@ -25,8 +25,7 @@ BOX_MESH = REPO / "qdtraj_maniskill" / "assets" / "experimental_box" / "meshes" 
 
 def hinge_urdf(folder: Path, collision_mesh: str) -> Path:
     """A two-link hinge whose door collides with ``collision_mesh`` and shows the box's door mesh."""
-    shutil_copy = folder / "door_visual.obj"
-    shutil_copy.write_bytes(BOX_MESH.read_bytes())
+    (folder / "door_visual.obj").write_bytes(BOX_MESH.read_bytes())
     (folder / "base.obj").write_bytes(BOX_MESH.read_bytes())
     path = folder / "hinge.urdf"
     path.write_text(

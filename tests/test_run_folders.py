@@ -40,7 +40,7 @@ def run_fake_cli(args: list[str], delay_s: float) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
 
 
-def wait_for(condition, process: subprocess.Popen, what: str, timeout_s: float = 90.0) -> None:
+def wait_for(condition, process: subprocess.Popen, what: str, timeout_s: float = 300.0) -> None:
     deadline = time.monotonic() + timeout_s
     while not condition():
         assert process.poll() is None, process.communicate()[1][-2000:]

@@ -41,8 +41,11 @@ BLOCKED_FRACTION = 0.05
 """Free motion below this share of the travel: the drive cannot move the joint at all."""
 SWALLOWED_FRACTION = 0.3
 """An overlap at least this large (moving link's vertices inside other links' shapes) hides the part."""
-LOW_REACH = 0.1
-"""Below this share of reachable region samples the placement, not the search, is at fault."""
+LOW_REACH = 0.4
+"""Below this share of reachable region samples the placement, not the search, is at fault: with
+orientations uniform on SO(3), a region well inside the panda's workspace is 60-80 % reachable
+(the dev tasks whose search failed at 17-33 % found successes once the robot was placed by
+``robot_pose: auto``)."""
 OUTCOMES = ("unreachable", "start_collision", "no_grasp", "grasp_fitness_0", "partial", "success")
 
 
@@ -159,7 +162,7 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         return "ok", f"ok: {o['success']} of {d.evaluations} random evaluations succeed; the search will find more"
     if d.reach < LOW_REACH:
         return "out_of_reach", (
-            f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region; "
+            f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region samples (60-80% when well placed); "
             "remedy: place the robot from the geometry (robot_pose: auto) or set the object's pedestal_height"
         )
     if grasps == 0 and d.overlap >= SWALLOWED_FRACTION:

@@ -43,7 +43,7 @@ def _diagnosis(**changes) -> Diagnosis:
         (dict(free_motion=0.0, free_motion_contacts={"ground <-> link_0": 3.0}), "joint_blocked"),
         (dict(free_motion=0.4), "joint_blocked_partway"),
         (dict(outcomes={"success": 2, "no_grasp": 10}), "ok"),
-        (dict(reach=0.02, outcomes={"unreachable": 100}), "out_of_reach"),
+        (dict(reach=0.2, outcomes={"unreachable": 80, "no_grasp": 20}), "out_of_reach"),
         (dict(overlap=0.5, overlap_by_link={"link_5": 0.5}, outcomes={"start_collision": 50}), "hull_swallows_part"),
         (dict(outcomes={"grasp_fitness_0": 6, "no_grasp": 10}, detach_steps={4: 6}), "lost_at_first_move"),
         (dict(outcomes={"grasp_fitness_0": 6, "no_grasp": 10}, detach_steps={20: 6}), "zero_fitness_grasps"),

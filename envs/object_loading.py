@@ -29,18 +29,18 @@ from pathlib import Path
 
 import numpy as np
 import sapien
-import sapien.physx as physx
 import torch
 from mani_skill.envs.scene import ManiSkillScene
 from mani_skill.utils.building.articulation_builder import ArticulationBuilder
-from mani_skill.utils.structs import Articulation, Link
-from mani_skill.utils.structs.pose import Pose
+from mani_skill.utils.structs import Articulation
 from scipy.spatial import ConvexHull, QhullError
 
 from qdtraj_maniskill.partnet import describe_object
 
 from .collision_cooking import check_collision_cooking
 from qdtraj_maniskill.tasks import ActivationTask
+
+from .link_geometry import link_bounds, shape_points
 
 OBJECT_NAME = "object"
 CACHE_DIR_ENV = "QDTRAJ_CACHE_DIR"
@@ -251,49 +251,6 @@ def _hull_volume(points: np.ndarray) -> float:
         return 0.0
 
 
-def moving_link_bounds(link: Link, object_pose: Pose) -> tuple[torch.Tensor, torch.Tensor]:
-    """Axis-aligned bounds, in the object frame, of ``link``'s collision geometry at its current pose.
-
-    Read from the first sub-scene (all sub-scenes hold the same object in the same state when
-    called after setting the start qpos).
-
-    Returns:
-        ``(low, high)``, ``[3]`` float32 tensors on the object pose's device.
-    """
-    body = link._bodies[0]
-    link_pose = object_pose.sp.inv() * link.pose.sp
-    corners = []
-    for shape in body.get_collision_shapes():
-        local = _shape_points(shape)
-        to_object = (link_pose * shape.local_pose).to_transformation_matrix()
-        corners.append(local @ to_object[:3, :3].T + to_object[:3, 3])
-    if not corners:
-        raise ValueError(f"link {link.name!r} has no collision geometry: cannot place a search region around it")
-    points = np.concatenate(corners, axis=0)
-    device = object_pose.device
-    return (
-        torch.tensor(points.min(axis=0), dtype=torch.float32, device=device),
-        torch.tensor(points.max(axis=0), dtype=torch.float32, device=device),
-    )
-
-
-def _shape_points(shape: physx.PhysxCollisionShape) -> np.ndarray:
-    """Points whose convex hull bounds the shape, in the shape's frame."""
-    if isinstance(shape, physx.PhysxCollisionShapeBox):
-        h = np.asarray(shape.half_size)
-        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-        return signs * h
-    if isinstance(shape, physx.PhysxCollisionShapeConvexMesh):
-        return np.asarray(shape.vertices) * np.asarray(shape.scale)
-    if isinstance(shape, physx.PhysxCollisionShapeTriangleMesh):
-        return np.asarray(shape.vertices) * np.asarray(shape.scale)
-    if isinstance(shape, physx.PhysxCollisionShapeSphere):
-        r = shape.radius
-        return np.array([[-r, -r, -r], [r, r, r]])
-    if isinstance(shape, physx.PhysxCollisionShapeCapsule):
-        r, h = shape.radius, shape.half_length
-        return np.array([[-h - r, -r, -r], [h + r, r, r]])
-    if isinstance(shape, physx.PhysxCollisionShapeCylinder):
-        r, h = shape.radius, shape.half_length
-        return np.array([[-h, -r, -r], [h, r, r]])
-    raise TypeError(f"unsupported collision shape {type(shape).__name__}")
+# The search region's bounds and the shape points moved to link_geometry.py; these names stay importable.
+moving_link_bounds = link_bounds
+_shape_points = shape_points

@@ -40,9 +40,8 @@ def test_task_joint_is_passive_in_baseline_modes(interaction):
         env = make("slider_open", "floating_panda_gripper", mode)
         env.reset(options={"genotypes": far})
         for _ in range(env.schedule.close_steps + env.schedule.move_steps):
-            env._step_action(None)
-            env._elapsed_steps += 1
-        moved[mode] = float(env.object.get_qpos()[0, env._task_joint_index])
+            env.step(None)
+        moved[mode] = float(env.object.get_qpos()[0, env.task_joint_index])
     assert abs(moved[interaction] - 0.0) < 1e-3
     assert moved["adaptive"] > 0.15
 

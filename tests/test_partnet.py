@@ -23,7 +23,8 @@ import torch
 import yaml
 
 import qdtraj_maniskill  # noqa: F401  (registers ArticulationActivation-v0)
-from qdtraj_maniskill.envs.object_loading import load_task_object, moving_link_bounds, object_hold_qpos
+from qdtraj_maniskill.envs.link_geometry import link_bounds
+from qdtraj_maniskill.envs.object_loading import load_task_object, object_hold_qpos
 from qdtraj_maniskill.partnet import (
     CATEGORY_DEFAULTS,
     FRONT_X,
@@ -69,7 +70,7 @@ def _empty_scene():
 
 
 def _union_bounds(links, object_pose) -> tuple[np.ndarray, np.ndarray]:
-    bounds = [moving_link_bounds(link, object_pose) for link in links if link._bodies[0].get_collision_shapes()]
+    bounds = [link_bounds(link, object_pose) for link in links if link._bodies[0].get_collision_shapes()]
     return np.min([b[0].numpy() for b in bounds], axis=0), np.max([b[1].numpy() for b in bounds], axis=0)
 
 

@@ -22,7 +22,7 @@ def env():
 
 def _targets_in_base(env, genotypes: torch.Tensor) -> Pose:
     world = env.object_pose * Pose.create_from_pq(p=genotypes[:, :3], q=genotypes[:, 3:])
-    return env._robot_base_pose.inv() * world
+    return env.robot_setup.base_pose.inv() * world
 
 
 def _counting(solver, monkeypatch) -> list[int]:
@@ -38,7 +38,7 @@ def _counting(solver, monkeypatch) -> list[int]:
 
 
 def test_first_solution_does_not_solve_every_start(env, monkeypatch):
-    solver = env._ik
+    solver = env.robot_setup.ik_solver
     calls = _counting(solver, monkeypatch)
     solutions = solver.candidates(_targets_in_base(env, handle_genotype("hinge_close")), 4)[0]
     assert solutions[0] is not None
@@ -50,9 +50,9 @@ def test_first_solution_does_not_solve_every_start(env, monkeypatch):
 
 def test_solutions_do_not_depend_on_the_order_they_are_asked_for(env):
     target = _targets_in_base(env, handle_genotype("slider_open"))
-    ascending = env._ik.candidates(target, 4)[0]
+    ascending = env.robot_setup.ik_solver.candidates(target, 4)[0]
     forward = [ascending[r] for r in range(4)]
-    backward = env._ik.candidates(target, 4)[0]
+    backward = env.robot_setup.ik_solver.candidates(target, 4)[0]
     backward = [backward[r] for r in reversed(range(4))][::-1]
     assert sum(x is not None for x in forward) >= 2
     for a, b in zip(forward, backward):
@@ -60,8 +60,8 @@ def test_solutions_do_not_depend_on_the_order_they_are_asked_for(env):
     found = [x for x in forward if x is not None]
     target_pose = sapien.Pose(target.p[0].numpy().astype(np.float64), target.q[0].numpy().astype(np.float64))
     for i, qpos in enumerate(found):
-        assert np.array_equal(env._ik.clip(qpos), qpos)  # inside the joint limits
-        assert env._ik.reaches(qpos, target_pose)
+        assert np.array_equal(env.robot_setup.ik_solver.clip(qpos), qpos)  # inside the joint limits
+        assert env.robot_setup.ik_solver.reaches(qpos, target_pose)
         for other in found[:i]:
             assert np.abs(qpos - other).max() >= 1e-2
 
@@ -69,6 +69,6 @@ def test_solutions_do_not_depend_on_the_order_they_are_asked_for(env):
 def test_unreachable_target_has_no_solution(env):
     far = handle_genotype("hinge_close")
     far[0, 0] += 3.0
-    solutions = env._ik.candidates(_targets_in_base(env, far), 4)[0]
+    solutions = env.robot_setup.ik_solver.candidates(_targets_in_base(env, far), 4)[0]
     assert not solutions
     assert all(solutions[r] is None for r in range(4))

@@ -106,7 +106,7 @@ def test_replay_env_is_an_ordinary_task(evaluated):
     # evaluate() reads the physical state: a state with the drawer 20 cm out is a success.
     state = u.get_state_dict()
     assert torch.equal(state["genotype"], result.genotypes[:1])
-    state["articulations"]["object"][0, 13 + u._task_joint_index] = u.task.s_target
+    state["articulations"]["object"][0, 13 + u.task_joint_index] = u.task.s_target
     state["genotype"] = result.genotypes[1]
     u.set_state_dict(state)
     assert torch.equal(u.genotypes, result.genotypes[1:2])

@@ -1,0 +1,136 @@
+"""Per-sub-scene bookkeeping of an evaluation: the grasp, contact, detachment and recorded paths.
+
+Host numpy arrays for every backend (``sim_io.py``); torch tensors are built once, in
+:meth:`EvaluationState.result_arrays`. The arithmetic that feeds a stored value (the joint's
+travel fraction) is float32 in the order torch evaluated it before, so results are unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .schedule import EvaluationSchedule
+from .sim_io import StepReadings
+
+FINGER_CONTACT_FORCE = 0.5
+"""Newtons: a finger touches the part when their pairwise contact force reaches this."""
+UNSTABLE_SPEED = 50.0
+"""rad/s or m/s: a robot or object joint faster than this means the simulation blew up."""
+
+
+class EvaluationState:
+    """The outcome so far of ``num_envs`` evaluations running one schedule.
+
+    Control step ``k`` (1-based) of a sub-scene: at ``k == close_steps`` the grasp is judged
+    (both fingers touching the moving link); after it, every step with a finger on the link
+    records ``k`` as the last contact and the joint's travel fraction as the fitness; contact
+    is lost ``detach_patience`` steps after the last one. A sub-scene is done when it did not
+    grasp, lost contact, blew up (non-finite state or a joint faster than ``UNSTABLE_SPEED``)
+    or finished the schedule.
+
+    Attributes (``[N]`` unless noted): ``ik_success``, ``start_collision``, ``grasp_success``,
+    ``physics_unstable``, ``done`` (bool); ``fitness`` (float32); ``detach_step``,
+    ``last_contact_step``, ``steps`` (int64, control steps since reset); ``touching``
+    (``[N, 2]`` bool, each finger on the moving link at the last step); ``tcp_path``
+    (``[N, T + 1, 7]`` float32 world TCP poses), ``qpos_path`` (``[N, T + 1, D]``),
+    ``joint_path`` (``[N, T + 1]``).
+    """
+
+    def __init__(self, num_envs: int, schedule: EvaluationSchedule, robot_dof: int, s_init: float, travel: float):
+        n, t = num_envs, schedule.total_steps
+        self.schedule = schedule
+        self._s_init = np.float32(s_init)
+        self._travel = np.float32(travel)
+        self.ik_success = np.zeros(n, dtype=bool)
+        self.start_collision = np.zeros(n, dtype=bool)
+        self.grasp_success = np.zeros(n, dtype=bool)
+        self.physics_unstable = np.zeros(n, dtype=bool)
+        self.done = np.zeros(n, dtype=bool)
+        self.fitness = np.zeros(n, dtype=np.float32)
+        self.detach_step = np.zeros(n, dtype=np.int64)
+        self.last_contact_step = np.zeros(n, dtype=np.int64)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.touching = np.zeros((n, 2), dtype=bool)
+        self.tcp_path = np.zeros((n, t + 1, 7), dtype=np.float32)
+        self.qpos_path = np.zeros((n, t + 1, robot_dof), dtype=np.float32)
+        self.joint_path = np.zeros((n, t + 1), dtype=np.float32)
+
+    def start(self, env_idx: np.ndarray, ik_success: np.ndarray, collided: np.ndarray) -> None:
+        """A new episode in sub-scenes ``env_idx``; unplaceable or colliding starts are done at once."""
+        self.ik_success[env_idx] = ik_success
+        self.start_collision[env_idx] = collided & ik_success
+        self.done[env_idx] = ~ik_success | collided
+        for flags in (self.grasp_success, self.physics_unstable, self.touching):
+            flags[env_idx] = False
+        for values in (self.fitness, self.detach_step, self.last_contact_step, self.steps):
+            values[env_idx] = 0
+        self.joint_path[env_idx] = self._s_init
+
+    def record_start(self, env_idx: np.ndarray, tcp_pose: np.ndarray, qpos: np.ndarray) -> None:
+        """Entry 0 of the paths, which later entries of a done sub-scene repeat."""
+        self.tcp_path[env_idx] = tcp_pose[:, None]
+        self.qpos_path[env_idx] = qpos[:, None]
+
+    def progress(self, joint_pos: np.ndarray) -> np.ndarray:
+        """``[N]`` float32 fraction of the travel from s_init to s_target, clipped to [0, 1]."""
+        return np.clip((joint_pos - self._s_init) / self._travel, np.float32(0), np.float32(1))
+
+    @staticmethod
+    def blown_up(readings: StepReadings) -> np.ndarray:
+        """``[N]`` a non-finite TCP pose, robot qpos or joint position, or a joint faster than ``UNSTABLE_SPEED``."""
+        finite = np.isfinite(readings.tcp_pose).all(axis=1) & np.isfinite(readings.robot_qpos).all(axis=1) & np.isfinite(readings.joint_pos)
+        return ~finite | (readings.max_speed > UNSTABLE_SPEED)
+
+    def update(self, readings: StepReadings) -> None:
+        """Bookkeeping after one control step of every sub-scene."""
+        s = self.schedule
+        k = self.steps + 1  # the control step that just ended, 1-based
+        self.steps = k
+        active = ~self.done
+        touching = readings.contact_forces[:, :2] >= FINGER_CONTACT_FORCE
+        self.touching = touching
+        unstable = active & self.blown_up(readings)
+        self.physics_unstable |= unstable
+
+        at_close_end = k == s.close_steps
+        grasped_now = touching.all(axis=1)
+        judged = active & at_close_end
+        self.grasp_success = np.where(judged, grasped_now, self.grasp_success)
+        self.last_contact_step = np.where(judged & grasped_now, k, self.last_contact_step)
+        no_grasp = judged & ~grasped_now
+
+        moving = active & (k > s.close_steps) & self.grasp_success
+        in_contact = moving & touching.any(axis=1)
+        self.last_contact_step = np.where(in_contact, k, self.last_contact_step)
+        if in_contact.any():
+            self.fitness = np.where(in_contact, self.progress(readings.joint_pos), self.fitness)
+        detached = moving & (k - self.last_contact_step >= s.detach_patience)
+        finished = active & (k >= s.total_steps)
+
+        rows = active.nonzero()[0]
+        steps = np.minimum(k, s.total_steps)[rows]
+        self.tcp_path[rows, steps] = readings.tcp_pose[rows]
+        self.qpos_path[rows, steps] = readings.robot_qpos[rows]
+        self.joint_path[rows, steps] = readings.joint_pos[rows]
+
+        ended = no_grasp | detached | finished | unstable
+        if ended.any():
+            kept = self.grasp_success & ~unstable
+            self.detach_step = np.where(ended, np.where(kept, self.last_contact_step, 0), self.detach_step)
+            self.fitness = np.where(unstable | no_grasp, np.float32(0), self.fitness)
+            self.done |= ended
+
+    @property
+    def success(self) -> np.ndarray:
+        """``[N]`` done with a fitness of at least ``SUCCESS_THRESHOLD``."""
+        from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+
+        return self.done & (self.fitness >= SUCCESS_THRESHOLD)
+
+    def frozen(self, path: np.ndarray) -> np.ndarray:
+        """``path`` with every entry after the last recorded one repeating it: after
+        ``detach_step`` for a done sub-scene, entry 0 for one that never grasped."""
+        last = np.where(self.done, self.detach_step, self.steps).clip(max=path.shape[1] - 1)
+        last = np.where(self.done & ~self.grasp_success, 0, last)
+        index = np.minimum(np.arange(path.shape[1])[None, :], last[:, None])
+        return np.take_along_axis(path, index.reshape(*index.shape, *([1] * (path.ndim - 2))), axis=1)

@@ -1,0 +1,141 @@
+"""What the env reads from and writes to the simulator, behind one interface per backend.
+
+The env's task code (reset, the schedule, the grasp and detachment bookkeeping) calls only
+:class:`SimulationIO`; ``cpu_io.py`` implements it for one CPU sub-scene with direct PhysX reads
+into numpy, ``gpu_io.py`` for batched GPU sub-scenes, where every write must be applied and
+every read fetched. Readings are numpy arrays on the host for both: the bookkeeping runs there
+once per control step, which for a single CPU scene avoids torch's per-op cost on ``[1]``-shaped
+tensors (it exceeded the physics step) and for a GPU scene costs one small copy per control step.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from mani_skill.envs.scene import ManiSkillScene
+from mani_skill.utils.structs import Articulation, ArticulationJoint, Link
+
+
+@dataclass
+class StepReadings:
+    """The state the evaluation reads after a control step, one row per sub-scene.
+
+    Attributes:
+        tcp_pose: ``[N, 7]`` float32 world TCP poses (x, y, z, qw, qx, qy, qz).
+        robot_qpos: ``[N, D]`` float32 robot joint positions.
+        joint_pos: ``[N]`` float32 position of the task joint.
+        max_speed: ``[N]`` float32 largest absolute joint velocity of the robot and the object.
+        contact_forces: ``[N, P]`` float32 contact force magnitudes (N) of the last simulation
+            step, one column per pair of link groups given to the I/O.
+    """
+
+    tcp_pose: np.ndarray
+    robot_qpos: np.ndarray
+    joint_pos: np.ndarray
+    max_speed: np.ndarray
+    contact_forces: np.ndarray
+
+
+class JointTargets(ABC):
+    """Drive targets of a few joints of one articulation, written in every sub-scene."""
+
+    @abstractmethod
+    def write(self, positions, velocities=None, env_idx=None) -> None:
+        """``positions`` (and ``velocities``): ``[B, len(joints)]`` or broadcastable (a float is
+        used for every joint), for sub-scenes ``env_idx`` (all if None)."""
+
+
+class ScheduledTargets(ABC):
+    """Per-simulation-step drive targets of one joint from precomputed tables."""
+
+    @abstractmethod
+    def write(self, rows: np.ndarray) -> None:
+        """Writes table row ``rows[i]`` (``[N]`` int64) in sub-scene ``i``."""
+
+
+class SimulationIO(ABC):
+    """The env's reads and writes of simulator state.
+
+    Args:
+        scene: the ManiSkill scene.
+        robot: the robot articulation; ``tcp``: its TCP link.
+        articulated_object: the task object; ``task_joint_index``: the task joint among its active joints.
+        contact_pairs: ``(group_a, group_b)`` pairs of link lists whose contact force
+            magnitudes :meth:`contact_forces` reports: for each pair, the largest over the link
+            pairs of the two groups of the norm of the summed contact impulse over the time step.
+    """
+
+    def __init__(
+        self,
+        scene: ManiSkillScene,
+        robot: Articulation,
+        tcp: Link,
+        articulated_object: Articulation,
+        task_joint_index: int,
+        contact_pairs: Sequence[tuple[Sequence[Link], Sequence[Link]]],
+    ):
+        self.scene = scene
+        self.robot = robot
+        self.tcp = tcp
+        self.object = articulated_object
+        self.task_joint_index = task_joint_index
+        self.num_pairs = len(contact_pairs)
+
+    @abstractmethod
+    def joint_targets(self, articulation: Articulation, joints: Sequence[ArticulationJoint]) -> JointTargets:
+        """A writer of the drive targets of ``joints``."""
+
+    @abstractmethod
+    def scheduled_targets(self, joint: ArticulationJoint, positions: np.ndarray, velocities: np.ndarray) -> ScheduledTargets:
+        """A writer of ``joint``'s position and velocity targets from ``[K]`` float64 tables."""
+
+    @abstractmethod
+    def step(self) -> None:
+        """One physics step inside a control step (written targets are already applied)."""
+
+    @abstractmethod
+    def step_and_sync(self) -> None:
+        """One physics step after state writes, with the state read back (the reset's probe)."""
+
+    @abstractmethod
+    def sync_kinematics(self) -> None:
+        """Makes link poses follow the joint positions and root poses just written."""
+
+    @abstractmethod
+    def tcp_poses(self) -> np.ndarray:
+        """``[N, 7]`` float32 world TCP poses of the current state."""
+
+    @abstractmethod
+    def contact_forces(self) -> np.ndarray:
+        """``[N, P]`` float32 contact force magnitudes of the last simulation step."""
+
+    @abstractmethod
+    def read(self) -> StepReadings:
+        """The state after a control step."""
+
+
+def make_simulation_io(scene: ManiSkillScene, *args, **kwargs) -> SimulationIO:
+    """The implementation for ``scene``'s backend; arguments as :class:`SimulationIO`."""
+    if scene.gpu_sim_enabled:
+        from .gpu_io import GpuSimulationIO
+
+        return GpuSimulationIO(scene, *args, **kwargs)
+    from .cpu_io import CpuSimulationIO
+
+    return CpuSimulationIO(scene, *args, **kwargs)
+
+
+def contact_body_pairs(contact_pairs) -> tuple[list, list[int]]:
+    """``(body_pairs, pair_of_entry)``: one entry per (pair, link_a, link_b, sub-scene) with the
+    PhysX bodies of that link pair in that sub-scene, link pair major, sub-scene minor."""
+    body_pairs, pair_of_entry = [], []
+    for pair_index, (group_a, group_b) in enumerate(contact_pairs):
+        for link_a in group_a:
+            for link_b in group_b:
+                for body_a, body_b in zip(link_a._bodies, link_b._bodies):
+                    body_pairs.append((body_a, body_b))
+                    pair_of_entry.append(pair_index)
+    return body_pairs, pair_of_entry

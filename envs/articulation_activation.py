@@ -499,15 +499,7 @@ class ArticulationActivationEnv(BaseEnv):
         return chosen, undecided
 
     def _set_object_state(self, env_idx: torch.Tensor):
-        b = len(env_idx)
-        self.object.set_root_pose(self._object_pose)
-        start = self._object_start_qpos.expand(b, -1)
-        self.object.set_qpos(start)
-        self.object.set_qvel(torch.zeros_like(start))
-        joints = self.object.get_active_joints()
-        indices = torch.arange(len(joints), device=self.device)
-        self.object.set_joint_drive_targets(start, joints=joints, joint_indices=indices)
-        self.object.set_joint_drive_velocity_targets(torch.zeros_like(start), joints=joints, joint_indices=indices)
+        self.sim_io.hold_object(self._object_pose, self._object_start_qpos, env_idx)
 
     # ------------------------------------------------------------------ stepping
     def step(self, action: Any):
@@ -518,11 +510,14 @@ class ArticulationActivationEnv(BaseEnv):
         self.interaction.before_control_step(self)
         if not self.interaction.takes_actions:
             self._gripper_targets.write(GRIPPER_CLOSED_TARGET)
-        self._schedule_rows = np.minimum(self.evaluation.steps, self.schedule.total_steps - 1) * self._sim_steps_per_control
+        self._writes_schedule = self.interaction.follows_schedule
+        if self._writes_schedule:
+            first_rows = np.minimum(self.evaluation.steps, self.schedule.total_steps - 1) * self._sim_steps_per_control
+            self._object_targets.start_control_step(first_rows)
 
     def _before_simulation_step(self):
-        if self.interaction.follows_schedule:
-            self._object_targets.write(self._schedule_rows + self._substep)
+        if self._writes_schedule:
+            self._object_targets.write(self._substep)
         self._sim_step_started = time.perf_counter()
 
     def _after_simulation_step(self):

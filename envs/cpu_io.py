@@ -7,6 +7,7 @@ exceeded the physics itself. Values are the same bits as ManiSkill's (float32 Ph
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -40,8 +41,11 @@ class CpuScheduledTargets(ScheduledTargets):
         self._positions = np.asarray(positions, dtype=np.float64).tolist()
         self._velocities = np.asarray(velocities, dtype=np.float64).tolist()
 
-    def write(self, rows: np.ndarray) -> None:
-        row = int(rows[0])
+    def start_control_step(self, rows: np.ndarray) -> None:
+        self._first_row = int(rows[0])
+
+    def write(self, substep: int) -> None:
+        row = self._first_row + substep
         self._px_joint.set_drive_target(self._positions[row])
         self._px_joint.set_drive_velocity_target(self._velocities[row])
 
@@ -54,6 +58,8 @@ class CpuSimulationIO(SimulationIO):
         self._px_tcp = tcp._objs[0]
         self._px_robot = robot._objs[0]
         self._px_object = articulated_object._objs[0]
+        self._px_object_root = articulated_object.root._objs[0]
+        self._px_object_joints = [joint._objs[0] for joint in articulated_object.get_active_joints()]
         body_pairs, pair_of_entry = contact_body_pairs(contact_pairs)
         # Contacts come with either body order: map both orders of a body pair to its index
         # among the distinct unordered pairs, with the impulse's sign for that order. A pair
@@ -76,6 +82,17 @@ class CpuSimulationIO(SimulationIO):
     def scheduled_targets(self, joint, positions, velocities) -> CpuScheduledTargets:
         return CpuScheduledTargets(joint, positions, velocities)
 
+    def hold_object(self, root_pose, qpos, env_idx) -> None:
+        # The values ManiSkill's setters would write: the pose's float32 raw values as a SAPIEN
+        # pose on the root link, float32 joint values.
+        self._px_object_root.pose = root_pose.sp
+        values = np.asarray(qpos, dtype=np.float32)
+        self._px_object.qpos = values
+        self._px_object.qvel = np.zeros_like(values)
+        for joint, value in zip(self._px_object_joints, values.tolist()):
+            joint.set_drive_target(value)
+            joint.set_drive_velocity_target(0.0)
+
     def step(self) -> None:
         self.scene.px.step()
 
@@ -90,38 +107,44 @@ class CpuSimulationIO(SimulationIO):
         return np.concatenate([pose.p, pose.q])[None]
 
     def contact_forces(self) -> np.ndarray:
-        # Summed in the order (and float32 / float64 precision) ManiSkill's pairwise query uses:
-        # points in float32, contacts into a float64 vector per body pair.
-        summed: dict[int, np.ndarray] = {}
+        # The sums are the ones ManiSkill-style batched code computed before, bit for bit: a
+        # contact's points in float32 (in order), then the contacts of a body pair in float64,
+        # and the squared norm as (x^2 + z^2) + y^2, the order numpy's einsum adds three terms in.
+        summed: dict[int, list[float]] = {}
         body_pair_of = self._body_pair_of
         for contact in self.scene.px.get_contacts():
             body_a, body_b = contact.bodies  # each .bodies access builds new wrappers
             hit = body_pair_of.get((body_a, body_b))
             if hit is None:
                 continue
-            impulse = sum(point.impulse for point in contact.points)
+            points = contact.points
+            if not points:
+                continue
+            x, y, z = sum(point.impulse for point in points).tolist()
             index, sign = hit
             total = summed.get(index)
             if total is None:
-                total = summed[index] = np.zeros(3)
-            total += sign * impulse
-        out = np.zeros(self.num_pairs)
+                summed[index] = [sign * x, sign * y, sign * z]
+            else:
+                total[0] += sign * x
+                total[1] += sign * y
+                total[2] += sign * z
+        out = [0.0] * self.num_pairs
         if summed:
-            indices = list(summed)
-            impulses = np.stack([summed[i] for i in indices])
-            magnitudes = np.sqrt(np.einsum("ij,ij->i", impulses, impulses)) / self.scene.px.timestep
-            for index, magnitude in zip(indices, magnitudes.tolist()):
+            dt = self.scene.px.timestep
+            for index, (x, y, z) in summed.items():
+                magnitude = math.sqrt((x * x + z * z) + y * y) / dt
                 for group in self._groups_of_body_pair[index]:
-                    out[group] = np.maximum(out[group], magnitude)
-        return out.astype(np.float32)[None]
+                    if magnitude > out[group] or magnitude != magnitude:  # NaN wins, as in np.maximum
+                        out[group] = magnitude
+        return np.array([out], dtype=np.float32)
 
     def read(self) -> StepReadings:
         robot, obj = self._px_robot, self._px_object
-        speed = np.maximum(np.abs(robot.qvel).max(), np.abs(obj.qvel).max())
-        return StepReadings(
-            tcp_pose=self.tcp_poses(),
-            robot_qpos=robot.qpos[None],
-            joint_pos=obj.qpos[None, self.task_joint_index],
-            max_speed=speed[None],
-            contact_forces=self.contact_forces(),
-        )
+        pose = self._px_tcp.entity_pose
+        state = np.concatenate([pose.p, pose.q, robot.qpos, obj.qpos[self.task_joint_index : self.task_joint_index + 1]])
+        speeds = np.abs(robot.qvel).tolist() + np.abs(obj.qvel).tolist()
+        # Python's max on a few floats costs a fraction of numpy's float32 reduction; a NaN
+        # speed makes the maximum NaN, as numpy's would (a sum of absolute values is NaN only then).
+        max_speed = max(speeds) if not math.isnan(sum(speeds)) else math.nan
+        return StepReadings(state=state[None], max_speed=np.array([max_speed], dtype=np.float32), contact_forces=self.contact_forces())

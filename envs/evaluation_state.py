@@ -73,13 +73,15 @@ class EvaluationState:
 
     def progress(self, joint_pos: np.ndarray) -> np.ndarray:
         """``[N]`` float32 fraction of the travel from s_init to s_target, clipped to [0, 1]."""
-        return np.clip((joint_pos - self._s_init) / self._travel, np.float32(0), np.float32(1))
+        fraction = (joint_pos - self._s_init) / self._travel
+        # Clipped as torch's clamp does (NaN and -0.0 kept); np.clip costs ~10x more per call.
+        return np.where(fraction < 0, np.float32(0), np.where(fraction > 1, np.float32(1), fraction))
 
     @staticmethod
     def blown_up(readings: StepReadings) -> np.ndarray:
         """``[N]`` a non-finite TCP pose, robot qpos or joint position, or a joint faster than ``UNSTABLE_SPEED``."""
-        finite = np.isfinite(readings.tcp_pose).all(axis=1) & np.isfinite(readings.robot_qpos).all(axis=1) & np.isfinite(readings.joint_pos)
-        return ~finite | (readings.max_speed > UNSTABLE_SPEED)
+        # logical_and.reduce, not .all(axis=1): the same result at a quarter of the call's cost.
+        return ~np.logical_and.reduce(np.isfinite(readings.state), axis=1) | (readings.max_speed > UNSTABLE_SPEED)
 
     def update(self, readings: StepReadings) -> None:
         """Bookkeeping after one control step of every sub-scene."""
@@ -89,35 +91,43 @@ class EvaluationState:
         active = ~self.done
         touching = readings.contact_forces[:, :2] >= FINGER_CONTACT_FORCE
         self.touching = touching
+        if not active.any():
+            return
         unstable = active & self.blown_up(readings)
-        self.physics_unstable |= unstable
-
-        at_close_end = k == s.close_steps
-        grasped_now = touching.all(axis=1)
-        judged = active & at_close_end
-        self.grasp_success = np.where(judged, grasped_now, self.grasp_success)
-        self.last_contact_step = np.where(judged & grasped_now, k, self.last_contact_step)
-        no_grasp = judged & ~grasped_now
-
-        moving = active & (k > s.close_steps) & self.grasp_success
-        in_contact = moving & touching.any(axis=1)
-        self.last_contact_step = np.where(in_contact, k, self.last_contact_step)
-        if in_contact.any():
-            self.fitness = np.where(in_contact, self.progress(readings.joint_pos), self.fitness)
-        detached = moving & (k - self.last_contact_step >= s.detach_patience)
-        finished = active & (k >= s.total_steps)
+        ended = unstable
+        # Each phase's rules only where some sub-scene is in that phase (one sub-scene on the
+        # CPU backend: numpy's per-call cost on tiny arrays is most of this method's time).
+        judged = active & (k == s.close_steps)
+        if judged.any():
+            grasped_now = touching[:, 0] & touching[:, 1]
+            self.grasp_success = np.where(judged, grasped_now, self.grasp_success)
+            self.last_contact_step = np.where(judged & grasped_now, k, self.last_contact_step)
+            no_grasp = judged & ~grasped_now
+            ended = ended | no_grasp
+        else:
+            no_grasp = None
+        moving = active & self.grasp_success & (k > s.close_steps)
+        if moving.any():
+            in_contact = moving & (touching[:, 0] | touching[:, 1])
+            if in_contact.any():
+                self.last_contact_step = np.where(in_contact, k, self.last_contact_step)
+                self.fitness = np.where(in_contact, self.progress(readings.joint_pos), self.fitness)
+            ended = ended | (moving & (k - self.last_contact_step >= s.detach_patience))
+        ended = ended | (active & (k >= s.total_steps))
 
         rows = active.nonzero()[0]
-        steps = np.minimum(k, s.total_steps)[rows]
-        self.tcp_path[rows, steps] = readings.tcp_pose[rows]
-        self.qpos_path[rows, steps] = readings.robot_qpos[rows]
-        self.joint_path[rows, steps] = readings.joint_pos[rows]
+        entry = np.minimum(k[rows], s.total_steps)
+        self.tcp_path[rows, entry] = readings.tcp_pose[rows]
+        self.qpos_path[rows, entry] = readings.robot_qpos[rows]
+        self.joint_path[rows, entry] = readings.joint_pos[rows]
 
-        ended = no_grasp | detached | finished | unstable
         if ended.any():
+            if unstable.any():
+                self.physics_unstable |= unstable
             kept = self.grasp_success & ~unstable
             self.detach_step = np.where(ended, np.where(kept, self.last_contact_step, 0), self.detach_step)
-            self.fitness = np.where(unstable | no_grasp, np.float32(0), self.fitness)
+            lost = unstable if no_grasp is None else unstable | no_grasp
+            self.fitness = np.where(lost, np.float32(0), self.fitness)
             self.done |= ended
 
     @property

@@ -42,8 +42,11 @@ class GpuScheduledTargets(ScheduledTargets):
         self._positions = torch.as_tensor(np.asarray(positions), device=device).to(torch.float32)
         self._velocities = torch.as_tensor(np.asarray(velocities), device=device).to(torch.float32)
 
-    def write(self, rows: np.ndarray) -> None:
-        index = torch.as_tensor(rows, device=self._positions.device)
+    def start_control_step(self, rows: np.ndarray) -> None:
+        self._rows = torch.as_tensor(rows, device=self._positions.device)
+
+    def write(self, substep: int) -> None:
+        index = self._rows + substep
         self._writer.write(self._positions[index][:, None], velocities=self._velocities[index][:, None])
 
 
@@ -64,6 +67,17 @@ class GpuSimulationIO(SimulationIO):
 
     def scheduled_targets(self, joint, positions, velocities) -> GpuScheduledTargets:
         return GpuScheduledTargets(GpuJointTargets(self.scene, joint.articulation, [joint]), positions, velocities, self.scene.device)
+
+    def hold_object(self, root_pose, qpos, env_idx) -> None:
+        obj = self.object
+        start = qpos.expand(len(env_idx), -1)
+        obj.set_root_pose(root_pose)
+        obj.set_qpos(start)
+        obj.set_qvel(torch.zeros_like(start))
+        joints = obj.get_active_joints()
+        indices = torch.arange(len(joints), device=self.scene.device)
+        obj.set_joint_drive_targets(start, joints=joints, joint_indices=indices)
+        obj.set_joint_drive_velocity_targets(torch.zeros_like(start), joints=joints, joint_indices=indices)
 
     def step(self) -> None:
         self.scene.px.step()
@@ -94,10 +108,6 @@ class GpuSimulationIO(SimulationIO):
         # BaseEnv fetches GPU buffers only after the control step's hooks; these reads must see this step.
         self.scene._gpu_fetch_all()
         speeds = torch.cat([self.robot.get_qvel(), self.object.get_qvel()], dim=1).abs().amax(dim=1)
-        return StepReadings(
-            tcp_pose=self.tcp_poses(),
-            robot_qpos=self.robot.get_qpos().cpu().numpy(),
-            joint_pos=self.object.get_qpos()[:, self.task_joint_index].cpu().numpy(),
-            max_speed=speeds.cpu().numpy(),
-            contact_forces=self.contact_forces(),
-        )
+        joint = self.object.get_qpos()[:, self.task_joint_index : self.task_joint_index + 1]
+        state = torch.cat([self.tcp.pose.raw_pose, self.robot.get_qpos(), joint], dim=1)
+        return StepReadings(state=state.cpu().numpy(), max_speed=speeds.cpu().numpy(), contact_forces=self.contact_forces())

@@ -15,8 +15,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 from mani_skill.envs.scene import ManiSkillScene
 from mani_skill.utils.structs import Articulation, ArticulationJoint, Link
+from mani_skill.utils.structs.pose import Pose
 
 
 @dataclass
@@ -24,19 +26,32 @@ class StepReadings:
     """The state the evaluation reads after a control step, one row per sub-scene.
 
     Attributes:
-        tcp_pose: ``[N, 7]`` float32 world TCP poses (x, y, z, qw, qx, qy, qz).
-        robot_qpos: ``[N, D]`` float32 robot joint positions.
-        joint_pos: ``[N]`` float32 position of the task joint.
+        state: ``[N, 7 + D + 1]`` float32: the world TCP pose (x, y, z, qw, qx, qy, qz), the
+            robot's ``D`` joint positions and the task joint's position, side by side so that
+            one call checks them all for non-finite values.
         max_speed: ``[N]`` float32 largest absolute joint velocity of the robot and the object.
         contact_forces: ``[N, P]`` float32 contact force magnitudes (N) of the last simulation
             step, one column per pair of link groups given to the I/O.
     """
 
-    tcp_pose: np.ndarray
-    robot_qpos: np.ndarray
-    joint_pos: np.ndarray
+    state: np.ndarray
     max_speed: np.ndarray
     contact_forces: np.ndarray
+
+    @property
+    def tcp_pose(self) -> np.ndarray:
+        """``[N, 7]`` world TCP poses."""
+        return self.state[:, :7]
+
+    @property
+    def robot_qpos(self) -> np.ndarray:
+        """``[N, D]`` robot joint positions."""
+        return self.state[:, 7:-1]
+
+    @property
+    def joint_pos(self) -> np.ndarray:
+        """``[N]`` task joint positions."""
+        return self.state[:, -1]
 
 
 class JointTargets(ABC):
@@ -52,8 +67,12 @@ class ScheduledTargets(ABC):
     """Per-simulation-step drive targets of one joint from precomputed tables."""
 
     @abstractmethod
-    def write(self, rows: np.ndarray) -> None:
-        """Writes table row ``rows[i]`` (``[N]`` int64) in sub-scene ``i``."""
+    def start_control_step(self, rows: np.ndarray) -> None:
+        """``rows``: ``[N]`` int64, each sub-scene's table row for the control step's first simulation step."""
+
+    @abstractmethod
+    def write(self, substep: int) -> None:
+        """Writes table row ``rows[i] + substep`` in sub-scene ``i``."""
 
 
 class SimulationIO(ABC):
@@ -91,6 +110,12 @@ class SimulationIO(ABC):
     @abstractmethod
     def scheduled_targets(self, joint: ArticulationJoint, positions: np.ndarray, velocities: np.ndarray) -> ScheduledTargets:
         """A writer of ``joint``'s position and velocity targets from ``[K]`` float64 tables."""
+
+    @abstractmethod
+    def hold_object(self, root_pose: Pose, qpos: torch.Tensor, env_idx: torch.Tensor) -> None:
+        """Puts the object of sub-scenes ``env_idx`` at rest: root at ``root_pose`` (batch 1),
+        joints at ``qpos`` (``[dof]``), zero velocities, every drive aiming at ``qpos`` with zero
+        velocity target."""
 
     @abstractmethod
     def step(self) -> None:

@@ -1,0 +1,139 @@
+"""The interaction objects and the evaluation bookkeeping, without a simulator."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from qdtraj_maniskill.envs.evaluation_state import EvaluationState
+from qdtraj_maniskill.envs.interactions import (
+    ALL_INTERACTIONS,
+    COMPLIANT_DRIVE,
+    OBJECT_DRIVE,
+    SEARCH_INTERACTIONS,
+    AdaptiveInteraction,
+    ReplayInteraction,
+    VatMartInteraction,
+    Where2ActInteraction,
+    make_interaction,
+)
+from qdtraj_maniskill.envs.schedule import EvaluationSchedule
+from qdtraj_maniskill.envs.sim_io import StepReadings
+
+
+class _Joint:
+    def __init__(self, name):
+        self.name = name
+        self.drive = self.friction = None
+
+    def set_drive_properties(self, *gains):
+        self.drive = gains
+
+    def set_friction(self, friction):
+        self.friction = friction
+
+
+def _fake_env():
+    task_joint, other = _Joint("task"), _Joint("other")
+    arm = [_Joint("arm1"), _Joint("arm2")]
+    return SimpleNamespace(
+        object=SimpleNamespace(get_active_joints=lambda: [task_joint, other]),
+        task_joint=task_joint,
+        robot_setup=SimpleNamespace(drive_joints=lambda agent: arm),
+        agent=None,
+        arm=arm,
+        other=other,
+    )
+
+
+def test_names_and_flags():
+    assert ALL_INTERACTIONS == (*SEARCH_INTERACTIONS, "replay")
+    kinds = {name: type(make_interaction(name)) for name in ALL_INTERACTIONS}
+    assert kinds == {"adaptive": AdaptiveInteraction, "where2act": Where2ActInteraction, "vatmart": VatMartInteraction, "replay": ReplayInteraction}
+    assert [make_interaction(n).follows_schedule for n in ALL_INTERACTIONS] == [True, False, False, False]
+    assert [make_interaction(n).takes_actions for n in ALL_INTERACTIONS] == [False, False, False, True]
+    with pytest.raises(ValueError, match="interaction must be one of"):
+        make_interaction("push")
+    with pytest.raises(ValueError, match="passive_damping"):
+        make_interaction("replay", passive_damping=-1)
+
+
+def test_adaptive_holds_the_object_stiff_and_makes_the_robot_compliant():
+    env = _fake_env()
+    AdaptiveInteraction().configure_drives(env)
+    assert env.task_joint.drive == OBJECT_DRIVE and env.other.drive == OBJECT_DRIVE
+    assert all(joint.drive == COMPLIANT_DRIVE for joint in env.arm)
+
+
+@pytest.mark.parametrize("name", ["replay", "where2act"])
+def test_passive_interactions_free_the_task_joint_only(name, monkeypatch):
+    env = _fake_env()
+    interaction = make_interaction(name, passive_damping=2.0, passive_friction=0.3)
+    # The robot-driven tracker needs a robot; the drive gains are what is checked here.
+    monkeypatch.setattr(type(interaction), "configure_drives", ReplayInteraction.configure_drives, raising=False)
+    interaction.configure_drives(env)
+    assert env.task_joint.drive == (0.0, 2.0, OBJECT_DRIVE[2]) and env.task_joint.friction == 0.3
+    assert env.other.drive == OBJECT_DRIVE
+    assert all(joint.drive is None for joint in env.arm), "the robot keeps its controllers' stiff gains"
+
+
+def test_where2act_paths_follow_the_given_primitives():
+    interaction = Where2ActInteraction(primitive_length=0.2)
+    start = torch.tensor([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]] * 2)
+    paths = interaction.path_targets(start, start, seed=0, steps=4, options={"where2act_primitives": [0, 1]})
+    assert paths.shape == (2, 4, 7)
+    # push moves along the TCP's z axis, pull against it, by the primitive length at the end.
+    assert torch.allclose(paths[0, -1, :3], torch.tensor([0.0, 0.0, 0.2]), atol=1e-6)
+    assert torch.allclose(paths[1, -1, :3], torch.tensor([0.0, 0.0, -0.2]), atol=1e-6)
+    with pytest.raises(ValueError, match="where2act_primitives"):
+        interaction.path_targets(start, start, seed=0, steps=4, options={"where2act_primitives": [0, 6]})
+
+
+def test_vatmart_paths_are_reproducible_per_genotype():
+    interaction = VatMartInteraction(num_waypoints=3)
+    start = torch.tensor([[0.1, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0], [0.2, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0]])
+    first = interaction.path_targets(start, start, seed=1, steps=6, options={})
+    again = interaction.path_targets(start[1:], start[1:], seed=1, steps=6, options={})
+    assert first.shape == (2, 6, 7) and torch.equal(first[1:], again)
+
+
+def _readings(forces, joint_pos=0.0, speed=0.0, tcp_x=0.0):
+    state = np.zeros((1, 7 + 2 + 1), dtype=np.float32)
+    state[0, 0], state[0, 3], state[0, -1] = tcp_x, 1.0, joint_pos
+    return StepReadings(state=state, max_speed=np.array([speed], np.float32), contact_forces=np.array([forces], np.float32))
+
+
+def _state(**schedule):
+    state = EvaluationState(1, EvaluationSchedule(**schedule), robot_dof=2, s_init=0.0, travel=0.5)
+    state.start(np.array([0]), np.array([True]), np.array([False]))
+    return state
+
+
+def test_grasp_then_detachment_keeps_the_fitness_at_the_last_contact():
+    state = _state(close_steps=2, move_steps=6, hold_steps=0, detach_patience=2)
+    touching, free = [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]
+    for step, (forces, joint) in enumerate([(touching, 0.0), (touching, 0.0), (touching, 0.1), (touching, 0.2), (free, 0.3), (free, 0.4)], 1):
+        state.update(_readings(forces, joint_pos=joint, tcp_x=step))
+    assert state.grasp_success[0] and state.done[0]
+    assert state.detach_step[0] == 4 and state.fitness[0] == pytest.approx(0.4)
+    assert state.success[0] is np.False_
+    frozen = state.frozen(state.tcp_path)
+    assert frozen[0, :, 0].tolist() == [0, 1, 2, 3, 4, 4, 4, 4, 4], "entries after the detachment repeat it"
+
+
+def test_no_grasp_ends_at_the_close_step_with_zero_fitness():
+    state = _state(close_steps=2)
+    state.update(_readings([1.0, 0.0, 1.0]))
+    state.update(_readings([1.0, 0.0, 1.0]))
+    assert state.done[0] and not state.grasp_success[0] and state.fitness[0] == 0 and state.detach_step[0] == 0
+
+
+@pytest.mark.parametrize("bad", [dict(speed=60.0), dict(joint_pos=float("nan"))])
+def test_a_blown_up_step_scores_zero(bad):
+    state = _state(close_steps=1)
+    state.update(_readings([1.0, 1.0, 1.0]))
+    state.update(_readings([1.0, 1.0, 1.0], **{"joint_pos": 0.5, **bad}))
+    assert state.physics_unstable[0] and state.done[0] and state.fitness[0] == 0 and state.detach_step[0] == 0

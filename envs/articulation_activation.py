@@ -49,8 +49,6 @@ RENDER_CAMERA_EYE = (-1.4, -1.0, 1.3)
 RENDER_CAMERA_TARGET = (0.0, 0.0, 0.45)
 """Replay mode's human render camera, object frame (metres): in front of the object (its front
 faces -x), to one side and above, looking at the box's handle height."""
-SUPPORTED_INTERACTIONS = SEARCH_INTERACTIONS  # the name the QD layer imports
-ENV_INTERACTIONS = ALL_INTERACTIONS
 
 __all__ = ["ArticulationActivationEnv", "ALL_INTERACTIONS", "REPLAY_INTERACTION", "SEARCH_INTERACTIONS", "MAX_DENSE_REWARD"]
 

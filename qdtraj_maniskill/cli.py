@@ -163,7 +163,7 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--tasks", default=",".join(study.DEFAULT_STUDY_TASKS), help="comma list of task references (default: %(default)s)")
     parser.add_argument("--selections", default=",".join(study.DEFAULT_STUDY_SELECTIONS), help="comma list of grasp selections (default: %(default)s)")
-    parser.add_argument("--interactions", default=",".join(study.SUPPORTED_INTERACTIONS), help="comma list of interaction action spaces (default: %(default)s)")
+    parser.add_argument("--interactions", default=",".join(study.SEARCH_INTERACTIONS), help="comma list of interaction action spaces (default: %(default)s)")
     parser.add_argument("--seeds", default=",".join(map(str, study.DEFAULT_STUDY_SEEDS)), help="comma list of seeds, ranges allowed: 0-9 (default: %(default)s)")
     parser.add_argument("--generations", type=int, default=study.DEFAULT_STUDY_GENERATIONS, help="generations per run (default: %(default)s)")
     parser.add_argument("--batch-size", type=int, default=study.DEFAULT_STUDY_BATCH_SIZE, help="genotypes per generation (default: %(default)s)")

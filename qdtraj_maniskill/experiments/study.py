@@ -87,7 +87,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from qdtraj_maniskill.envs.articulation_activation import SUPPORTED_INTERACTIONS
+from qdtraj_maniskill.envs.interactions import SEARCH_INTERACTIONS
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.experiments.batch import (
@@ -178,7 +178,7 @@ class StudyConfig(YamlConfigMixin):
     Attributes:
         tasks: activation task references (distinct after folder-name sanitising).
         selections: grasp selections, from :data:`~qdtraj_maniskill.qd.selection.SELECTIONS`.
-        interactions: interaction action spaces, from ``SUPPORTED_INTERACTIONS``.
+        interactions: interaction action spaces, from ``SEARCH_INTERACTIONS``.
         seeds: run seeds, ``>= 0``; every combination is run with each.
         generations: generations of every run.
         batch_size: genotypes per generation of every run.
@@ -195,7 +195,7 @@ class StudyConfig(YamlConfigMixin):
 
     tasks: tuple[str, ...] = DEFAULT_STUDY_TASKS
     selections: tuple[str, ...] = DEFAULT_STUDY_SELECTIONS
-    interactions: tuple[str, ...] = SUPPORTED_INTERACTIONS
+    interactions: tuple[str, ...] = SEARCH_INTERACTIONS
     seeds: tuple[int, ...] = DEFAULT_STUDY_SEEDS
     generations: int = DEFAULT_STUDY_GENERATIONS
     batch_size: int = DEFAULT_STUDY_BATCH_SIZE
@@ -206,7 +206,7 @@ class StudyConfig(YamlConfigMixin):
     sim_backend: str = "physx_cpu"
 
     def __post_init__(self) -> None:
-        for name, known in (("tasks", None), ("selections", SELECTIONS), ("interactions", SUPPORTED_INTERACTIONS), ("seeds", None)):
+        for name, known in (("tasks", None), ("selections", SELECTIONS), ("interactions", SEARCH_INTERACTIONS), ("seeds", None)):
             values = getattr(self, name)
             if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
                 raise StudyError(f"{name} must be a list, got {values!r}")

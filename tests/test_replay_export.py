@@ -91,7 +91,7 @@ def test_replay_env_is_an_ordinary_task(evaluated):
     )
     u = env.unwrapped
     joint = u.task_joint._objs[0]
-    assert joint.stiffness == 0.0 and joint.damping == pytest.approx(u.passive_damping) and joint.friction == pytest.approx(0.3)
+    assert joint.stiffness == 0.0 and joint.damping == pytest.approx(u.interaction.passive_damping) and joint.friction == pytest.approx(0.3)
     assert u._default_human_render_camera_configs.uid == "render_camera", "replays can be filmed where a render device exists"
     # No start_qpos: placed like any other reset; holding still with the gripper open moves nothing.
     env.reset(seed=0, options={"genotypes": result.genotypes[:1]})

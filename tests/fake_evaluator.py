@@ -6,6 +6,12 @@ gripper's approach axis (the rotation's z axis) points towards +x (cosine > MIN_
 is "reachable" (z below UNREACHABLE_Z). Fitness falls smoothly with distance and misalignment,
 scaled by the interaction's FITNESS_GAIN (so a study's interactions give different numbers).
 Each row depends only on its own genotype, as the real evaluator promises.
+
+Results have the real evaluator's layout (``EvaluationResult.layout`` for the env's default
+schedule, ``T = 48`` control steps, and the panda's 9 joints): a grasping row moves with the
+joint until its ``detach_step`` (``round(fitness * T)``, at least 1), a row without a grasp
+detaches at step 0, and every path repeats its last pose after detachment. Genotypes are
+checked like the real evaluator's (``validate_genotypes``: shape, dtype, finite, unit quaternions).
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ from dataclasses import dataclass
 import torch
 
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD, EvaluationResult
+from qdtraj_maniskill.genotypes import validate_genotypes
+from qdtraj_maniskill.registration import MAX_EPISODE_STEPS
 
 REGION_LOW = (-0.06, -0.06, -0.06)
 REGION_HIGH = (0.06, 0.06, 0.06)
@@ -24,7 +32,9 @@ HANDLE_HALF_LENGTH = 0.04
 GRASP_RADIUS = 0.05
 MIN_ALIGNMENT = 0.3
 UNREACHABLE_Z = 0.055
-NUM_STEPS = 6
+NUM_STEPS = MAX_EPISODE_STEPS
+"""``T``: control steps of the env's default schedule (the registered episode length; importing
+the schedule would load ManiSkill with the env package)."""
 NUM_ROBOT_JOINTS = 9
 FITNESS_GAIN = {"adaptive": 1.6, "where2act": 1.2, "vatmart": 1.0}
 """Per interaction: fitness = clamp(gain * grasp quality, 0, 1); a lower gain, fewer successes."""
@@ -49,9 +59,12 @@ class FakeEvaluator:
         self.calls = 0
         self.closed = False
 
-    @property
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
         return torch.tensor(REGION_LOW), torch.tensor(REGION_HIGH)
+
+    @property
+    def result_layout(self) -> dict:
+        return EvaluationResult.layout(NUM_STEPS, NUM_ROBOT_JOINTS)
 
     @property
     def device(self) -> torch.device:
@@ -61,7 +74,7 @@ class FakeEvaluator:
         self.calls += 1
         if self.step_delay_s:
             time.sleep(self.step_delay_s)
-        genotypes = genotypes.float()
+        genotypes = validate_genotypes(genotypes)
         n = genotypes.shape[0]
         pos, quat = genotypes[:, :3], genotypes[:, 3:] / genotypes[:, 3:].norm(dim=1, keepdim=True)
         nearest = torch.stack(
@@ -75,25 +88,30 @@ class FakeEvaluator:
         quality = (1 - distance / GRASP_RADIUS) * (approach_x - MIN_ALIGNMENT) / (1 - MIN_ALIGNMENT)
         fitness = torch.where(grasp, (self.gain * quality).clamp(0, 1), torch.zeros(n))
 
-        progress = torch.linspace(0, 1, NUM_STEPS + 1)
+        detach_step = torch.where(grasp, (fitness * NUM_STEPS).round().long().clamp(min=1), torch.zeros(n, dtype=torch.long))
+        # Progress along the motion at each recorded step, frozen from the detach step on.
+        steps = torch.arange(NUM_STEPS + 1)
+        progress = torch.minimum(steps[None, :], detach_step[:, None]).float() / NUM_STEPS
         motion = torch.tensor([-0.05, 0.02, 0.0])
         trajectory = genotypes[:, None, :].repeat(1, NUM_STEPS + 1, 1)
-        trajectory[:, :, :3] += fitness[:, None, None] * progress[None, :, None] * motion
-        joint_pos = fitness[:, None] * progress[None, :] * 1.57
-        qpos = torch.sin(genotypes[:, None, :1] * 10 + torch.arange(NUM_ROBOT_JOINTS)[None, None, :] + progress[None, :, None])
-        return EvaluationResult(
+        trajectory[:, :, :3] += progress[:, :, None] * motion
+        joint_pos = progress * 1.57
+        qpos = torch.sin(genotypes[:, None, :1] * 10 + torch.arange(NUM_ROBOT_JOINTS)[None, None, :] + progress[:, :, None])
+        result = EvaluationResult(
             genotypes=genotypes.clone(),
             ik_success=reachable,
             start_collision=torch.zeros(n, dtype=torch.bool),
             grasp_success=grasp,
             fitness=fitness,
             success=fitness >= SUCCESS_THRESHOLD,
-            detach_step=torch.where(grasp, (fitness * NUM_STEPS).round().long(), torch.zeros(n, dtype=torch.long)),
+            detach_step=detach_step,
             physics_unstable=torch.zeros(n, dtype=torch.bool),
             trajectory=trajectory,
             qpos=qpos,
             joint_pos=joint_pos,
         )
+        result.check_layout(self.result_layout)
+        return result
 
     def close(self) -> None:
         self.closed = True

@@ -23,15 +23,18 @@ def test_workers_match_in_process_and_order():
     genotypes = _batch()
     with Evaluator("experimental_box:slider_open", robot="floating_panda_gripper", num_workers=0) as local:
         expected = local.evaluate(genotypes)
-        low, high = local.search_region
+        low, high = local.search_region()
+        layout = local.result_layout
     with Evaluator("experimental_box:slider_open", robot="floating_panda_gripper", num_workers=2) as pool:
         assert pool.num_workers == 2
         got = pool.evaluate(genotypes)
-        assert torch.equal(pool.search_region[0], low) and torch.equal(pool.search_region[1], high)
+        assert all(torch.equal(a, b) for a, b in zip(pool.search_region(), (low, high)))
+        assert pool.result_layout == layout
         single = pool.evaluate(genotypes[-1:])  # fewer rows than workers
     assert torch.equal(got.fitness, expected.fitness)
     assert torch.equal(got.trajectory, expected.trajectory)
     assert torch.equal(single.fitness, expected.fitness[-1:])
+    got.check_layout(layout)
     assert bool(got.success[0:5].any()) and not bool(got.grasp_success[-1])
 
 
@@ -39,7 +42,7 @@ def test_evaluator_rejects_bad_batches():
     with Evaluator("experimental_box:slider_open", num_workers=0) as local:
         with pytest.raises(GenotypeError):
             local.evaluate(torch.zeros(3, 6))
-        low, high = local.search_region
+        low, high = local.search_region()
         assert torch.all(high > low)
         result = local.evaluate(random_genotypes(2, low, high, generator=torch.Generator().manual_seed(0)))
         assert len(result) == 2

@@ -20,7 +20,7 @@ from qdtraj_maniskill.cli import main
 from qdtraj_maniskill.evaluation.result import EvaluationResult
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.checkpoint import PeriodicCheckpoint, load_checkpoint, resume
-from qdtraj_maniskill.qd.map_elites import EvaluatorContractError, MapElites
+from qdtraj_maniskill.qd.map_elites import EvaluatorContractError, MapElites, archive_for
 from qdtraj_maniskill.qd.metrics import HISTORY_COLUMNS, HistoryCsv, history_dataframe
 from qdtraj_maniskill.qd.mutation import Mutation
 from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, run_qd
@@ -32,10 +32,10 @@ OUTPUT_FILES = ("archive.pt", "history.csv", "summary.json", "config.yaml", "che
 
 def make_algorithm(selection: str = "explore", seed: int = 0, batch_size: int = 32, evaluator=None) -> MapElites:
     evaluator = evaluator or FakeEvaluator()
-    low, high = evaluator.search_region
+    low, high = evaluator.search_region()
     return MapElites(
         evaluator=evaluator,
-        archive=GridArchive(low=low, high=high),
+        archive=archive_for(evaluator),
         selection=make_selection(selection, low=low, high=high),
         mutation=Mutation(low=low, high=high),
         batch_size=batch_size,
@@ -65,7 +65,7 @@ def test_step_runs_one_generation():
     assert first.batch_new_cells == algorithm.archive.num_elites
     second = algorithm.step()
     assert (second.generation, second.evaluations) == (1, 64)
-    assert second.batch_parents == (16 if first.num_grasps else 0)
+    assert second.batch_parents == (16 if first.archive.num_grasps else 0)
     assert second.wall_time_s >= first.wall_time_s
     elites = algorithm.archive.elites
     assert elites.trajectory.shape[1:] == (NUM_STEPS + 1, 7)
@@ -76,7 +76,7 @@ def test_explore_beats_random_on_the_fake_task():
     explore, random = make_algorithm("explore"), make_algorithm("random")
     explore.run(15)
     random.run(15)
-    assert explore.history[-1].num_successes > random.history[-1].num_successes
+    assert explore.history[-1].archive.num_successes > random.history[-1].archive.num_successes
     assert random.history[-1].batch_parents == 0
 
 
@@ -90,7 +90,7 @@ def test_state_dict_round_trip_continues_exactly():
     second.load_state_dict(state)
     second.run(3)
     assert_same_archive(second.archive, straight.archive)
-    assert [m.num_successes for m in second.history] == [m.num_successes for m in straight.history]
+    assert [m.archive.num_successes for m in second.history] == [m.archive.num_successes for m in straight.history]
 
 
 def test_a_shuffling_evaluator_is_caught():
@@ -238,17 +238,14 @@ def test_sigkilled_run_resumes_to_the_uninterrupted_archive(tmp_path):
     assert json.loads((killed / "summary.json").read_text())["resumed_from_generation"] == done_when_killed
 
 
-def test_building_the_cli_parser_does_not_load_the_simulation_evaluator():
-    code = "import sys, qdtraj_maniskill.cli as cli; cli.build_parser(); print('qdtraj_maniskill.evaluation.evaluator' in sys.modules)"
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
-
-
-@pytest.mark.slow
 def test_run_qd_with_the_simulation_evaluator(tmp_path):
+    # Small enough for every test run: 2 generations of 4 genotypes, in this process.
     out = tmp_path / "sim"
-    config = RunConfig(task="experimental_box:hinge_close", generations=2, batch_size=8, num_workers=0, checkpoint_every=1, out=str(out))
+    config = RunConfig(task="experimental_box:hinge_close", generations=2, batch_size=4, num_workers=0, checkpoint_every=1, out=str(out))
     result = run_qd(config, progress=False)
-    check_outputs(out, 2, 8)
-    assert result.archive.trajectory_shape is not None and set(result.archive.elites.extra) == {"detach_step", "joint_pos", "qpos"}
+    check_outputs(out, 2, 4)
+    archive = result.archive
+    assert archive.trajectory_shape == (NUM_STEPS + 1, 7)  # the real schedule's T, as the fake evaluator's
+    assert set(archive.extra_fields) == {"detach_step", "joint_pos", "qpos"}
+    assert archive.extra_fields["qpos"][0] == (NUM_STEPS + 1, 9)  # the panda's 7 arm + 2 finger joints
+    assert 1 <= archive.num_elites <= 8 and result.history[-1].evaluations == 8

@@ -73,8 +73,18 @@ def archive_of(evaluated, rows: slice = slice(None), *, frozen: int | None = Non
         for name in ("trajectory", "qpos"):
             path = getattr(result, name)
             path[frozen] = path[frozen, :1].clone()
-    archive = GridArchive(low=low, high=high)
-    archive.add_batch(result.genotypes, result.fitness, result.grasp_success, result.trajectory, extra={n: getattr(result, n) for n in DEFAULT_EXTRA_FIELDS})
+    layout = EvaluationResult.layout(result.trajectory.shape[1] - 1, result.qpos.shape[2])
+    archive = GridArchive(
+        low=low, high=high, trajectory_shape=layout["trajectory"][0], extra_fields={n: layout[n] for n in DEFAULT_EXTRA_FIELDS}
+    )
+    archive.add_batch(
+        result.genotypes,
+        result.genotypes[:, :3],
+        result.fitness,
+        result.grasp_success,
+        trajectories=result.trajectory,
+        extra={n: getattr(result, n) for n in DEFAULT_EXTRA_FIELDS},
+    )
     return archive
 
 

@@ -28,7 +28,7 @@ def archive_with(fitness: list[float], grasp: list[bool]) -> GridArchive:
     n = len(fitness)
     positions = torch.stack([torch.arange(n) * 0.01 + 0.005, torch.full((n,), 0.005), torch.full((n,), 0.005)], dim=1)
     quats = initial_population(n, low=LOW, high=HIGH, generator=torch.Generator().manual_seed(5))[:, 3:]
-    archive.add_batch(torch.cat([positions, quats], dim=1), torch.tensor(fitness), torch.tensor(grasp))
+    archive.add_batch(torch.cat([positions, quats], dim=1), positions, torch.tensor(fitness), torch.tensor(grasp))
     return archive
 
 

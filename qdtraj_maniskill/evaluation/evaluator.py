@@ -14,11 +14,11 @@ import torch
 
 from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
+from qdtraj_maniskill.registration import ENV_ID
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 
-from .result import EvaluationResult
+from .result import EvaluationResult, FieldLayout
 
-ENV_ID = "ArticulationActivation-v0"
 BACKENDS = ("local", "ray")
 
 
@@ -59,12 +59,17 @@ def evaluate_in_env(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult
     return _evaluate_chunks(env, genotypes, seed)
 
 
+def _describe_env(env) -> tuple[tuple[torch.Tensor, torch.Tensor], FieldLayout]:
+    """The env's search region and the layout of its results."""
+    return env.search_region(), EvaluationResult.layout(env.schedule.total_steps, env.agent.robot.max_dof)
+
+
 def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, seed: int):
     torch.set_num_threads(1)
     try:
         env = _make_env(task, robot, "physx_cpu", 1, env_kwargs)
-        low, high = env.search_region()
-        connection.send(("ready", (low.numpy(), high.numpy())))
+        (low, high), layout = _describe_env(env)
+        connection.send(("ready", ((low.numpy(), high.numpy()), layout)))
     except QDTrajError as error:  # a bad task or mesh: the parent raises the same error, without a traceback
         connection.send(("input_error", error))
         return
@@ -89,7 +94,7 @@ def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, se
             connection.send(("error", traceback.format_exc()))
 
 
-class EvaluatorError(RuntimeError):
+class EvaluatorError(QDTrajError, RuntimeError):
     """A worker process failed; the message holds its traceback."""
 
 
@@ -175,13 +180,13 @@ class Evaluator:
                 raise ValueError(f"num_workers must be >= 0, got {num_workers}")
             if num_workers == 0:
                 self._env = _make_env(task_dict, self.robot, "physx_cpu", 1, self._env_kwargs)
-                self._region = self._env.search_region()
+                self._region, self._layout = _describe_env(self._env)
             else:
                 self._start_workers(num_workers, task_dict)
         elif sim_backend in ("physx_cuda", "cuda", "gpu"):
             self._env = _make_env(task_dict, self.robot, "physx_cuda", num_envs, self._env_kwargs)
             self.device = self._env.device
-            self._region = self._env.search_region()
+            self._region, self._layout = _describe_env(self._env)
         else:
             raise ValueError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {sim_backend!r}")
 
@@ -194,8 +199,8 @@ class Evaluator:
             )
             process.start()
             self._workers.append((parent, process))
-        regions = [self._receive(parent) for parent, _ in self._workers]
-        low, high = regions[0]
+        descriptions = [self._receive(parent) for parent, _ in self._workers]
+        (low, high), self._layout = descriptions[0]
         self._region = (torch.from_numpy(low), torch.from_numpy(high))
 
     def _start_ray_pool(self, task_dict: dict, num_workers: int | None, num_envs: int, address: str | None):
@@ -216,6 +221,7 @@ class Evaluator:
             address=address,
         )
         self._region = self._ray_pool.search_region
+        self._layout = self._ray_pool.result_layout
 
     @staticmethod
     def _receive(connection):
@@ -226,10 +232,14 @@ class Evaluator:
             raise EvaluatorError(f"evaluation worker failed:\n{payload}")
         return payload
 
-    @property
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(low, high)``: the task's moving part's bounding box in the object frame, plus the env's margin."""
         return self._region[0].clone(), self._region[1].clone()
+
+    @property
+    def result_layout(self) -> FieldLayout:
+        """Per-row shape and dtype of each field of :meth:`evaluate`'s result (``EvaluationResult.layout``)."""
+        return dict(self._layout)
 
     @property
     def num_workers(self) -> int:

@@ -110,6 +110,11 @@ class EnvActor:
         low, high = self._env.search_region()
         return low.cpu().numpy(), high.cpu().numpy()
 
+    def result_layout(self) -> dict:
+        from .evaluator import _describe_env
+
+        return _describe_env(self._env)[1]
+
     def evaluate(self, genotypes) -> dict:
         """``[n, 7]`` numpy genotypes -> :meth:`EvaluationResult.as_numpy_dict` of their results."""
         from .evaluator import evaluate_in_env
@@ -221,6 +226,7 @@ class RayActorPool:
             raise RuntimeError(f"a Ray evaluation actor failed to build its env:\n{error}") from None
         self._actors = actors
         self.search_region = (torch.from_numpy(low.copy()), torch.from_numpy(high.copy()))
+        self.result_layout = self._ray.get(actors[0].result_layout.remote(), timeout=start_timeout_s)
 
     @property
     def num_workers(self) -> int:

@@ -9,6 +9,9 @@ import torch
 SUCCESS_THRESHOLD = 0.65
 """A trajectory is a success when its fitness reaches this fraction of the joint travel (paper, Sec. IV-C)."""
 
+FieldLayout = dict[str, tuple[tuple[int, ...], torch.dtype]]
+"""Per-row shape and dtype of each field, by name."""
+
 
 @dataclass
 class EvaluationResult:
@@ -50,6 +53,36 @@ class EvaluationResult:
 
     def __len__(self) -> int:
         return self.genotypes.shape[0]
+
+    @staticmethod
+    def layout(num_steps: int, robot_dof: int) -> FieldLayout:
+        """Per-row shape and dtype of every field for ``T = num_steps`` control steps and a robot of
+        ``robot_dof`` joints (what an archive declares to store trajectories and extras)."""
+        steps = num_steps + 1
+        flags = ("ik_success", "start_collision", "grasp_success", "success", "physics_unstable")
+        return {
+            "genotypes": ((7,), torch.float32),
+            **{name: ((), torch.bool) for name in flags},
+            "fitness": ((), torch.float32),
+            "detach_step": ((), torch.int64),
+            "trajectory": ((steps, 7), torch.float32),
+            "qpos": ((steps, robot_dof), torch.float32),
+            "joint_pos": ((steps,), torch.float32),
+        }
+
+    def check_layout(self, layout: FieldLayout) -> None:
+        """Checks every field against ``layout`` (from :meth:`layout`).
+
+        Raises:
+            ValueError: a field has another shape or dtype, or the fields disagree on ``N``.
+        """
+        n = len(self)
+        for f in fields(self):
+            shape, dtype = layout[f.name]
+            value = getattr(self, f.name)
+            if tuple(value.shape) != (n, *shape) or value.dtype != dtype:
+                want = ", ".join(map(str, (n, *shape)))
+                raise ValueError(f"EvaluationResult.{f.name} must be [{want}] {dtype}, got {list(value.shape)} {value.dtype}")
 
     def to(self, device: torch.device | str) -> EvaluationResult:
         """Returns a copy with every tensor on ``device``."""

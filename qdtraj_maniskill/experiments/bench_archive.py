@@ -38,12 +38,13 @@ def time_add_batch(*, batch_size: int, repeats: int, prefill_batches: int, traje
 
     times = []
     for _ in range(repeats):
-        archive = GridArchive(low=low, high=high, cell_size=0.01)
+        archive = GridArchive(low=low, high=high, cell_size=0.01, trajectory_shape=(trajectory_steps + 1, 7) if trajectory_steps else None)
         for generation in range(prefill_batches):
-            archive.add_batch(*batch(), generation=generation)
+            genotypes, fitness, grasp, trajectories = batch()
+            archive.add_batch(genotypes, genotypes[:, :3], fitness, grasp, trajectories=trajectories, generation=generation)
         genotypes, fitness, grasp, trajectories = batch()
         start = time.perf_counter()
-        archive.add_batch(genotypes, fitness, grasp, trajectories, generation=prefill_batches)
+        archive.add_batch(genotypes, genotypes[:, :3], fitness, grasp, trajectories=trajectories, generation=prefill_batches)
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 

@@ -9,7 +9,8 @@ from typing import Protocol
 
 import torch
 
-from qdtraj_maniskill.evaluation.result import EvaluationResult
+from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.evaluation.result import EvaluationResult, FieldLayout
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, generation_metrics
 from qdtraj_maniskill.qd.mutation import Mutation
@@ -42,9 +43,13 @@ class EvaluatorLike(Protocol):
     checkpoint reproduces the uninterrupted run only then.
     """
 
-    @property
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(low, high)``, two ``[3]`` float tensors: the object-frame box to search."""
+        ...
+
+    @property
+    def result_layout(self) -> FieldLayout:
+        """Per-row shape and dtype of each result field (``EvaluationResult.layout``)."""
         ...
 
     @property
@@ -60,8 +65,37 @@ class EvaluatorLike(Protocol):
     def close(self) -> None: ...
 
 
-class EvaluatorContractError(RuntimeError):
+class EvaluatorContractError(QDTrajError, RuntimeError):
     """The evaluator returned a result that does not match the genotypes it was given."""
+
+
+def archive_for(
+    evaluator: EvaluatorLike,
+    *,
+    cell_size: float = 0.01,
+    store_trajectories: bool = True,
+    extra_fields: Sequence[str] = DEFAULT_EXTRA_FIELDS,
+    device: torch.device | str = "cpu",
+) -> GridArchive:
+    """An empty archive over ``evaluator.search_region()`` that stores, per elite, the fields of
+    the evaluator's results named here, with the shapes of ``evaluator.result_layout``.
+
+    Raises:
+        QDInputError: an extra field is not a result field, or the cell size is invalid.
+    """
+    layout = evaluator.result_layout
+    unknown = [name for name in extra_fields if name not in layout or name in ("genotypes", "trajectory")]
+    if unknown:
+        raise QDInputError(f"extra_fields must be EvaluationResult fields other than genotypes/trajectory, got {unknown}")
+    low, high = (corner.detach().to("cpu") for corner in evaluator.search_region())
+    return GridArchive(
+        low=low,
+        high=high,
+        cell_size=cell_size,
+        device=device,
+        trajectory_shape=layout["trajectory"][0] if store_trajectories else None,
+        extra_fields={name: layout[name] for name in extra_fields},
+    )
 
 
 class MapElites:
@@ -81,11 +115,14 @@ class MapElites:
         batch_size: genotypes per generation, ``>= 1``.
         seed: seeds a new CPU generator; give exactly one of ``seed`` and ``generator``.
         generator: an existing generator, used (and advanced) in place.
-        store_trajectories: keep each elite's ``trajectory`` in the archive.
-        extra_fields: other ``EvaluationResult`` fields kept per elite.
+
+    What each elite keeps of its evaluation is what ``archive`` declares: the ``trajectory``
+    when it has a ``trajectory_shape``, and the ``EvaluationResult`` fields named by its
+    ``extra_fields`` (:func:`archive_for` builds such an archive).
 
     Raises:
-        QDInputError: invalid batch size, seed/generator combination or extra field name.
+        QDInputError: invalid batch size or seed/generator combination, or the archive declares
+            an extra field that is not an ``EvaluationResult`` field.
     """
 
     def __init__(
@@ -98,8 +135,6 @@ class MapElites:
         batch_size: int,
         seed: int | None = None,
         generator: torch.Generator | None = None,
-        store_trajectories: bool = True,
-        extra_fields: Sequence[str] = DEFAULT_EXTRA_FIELDS,
     ) -> None:
         check_int(batch_size, name="batch_size", minimum=1)
         if (seed is None) == (generator is None):
@@ -107,17 +142,15 @@ class MapElites:
         if generator is None:
             generator = torch.Generator().manual_seed(check_int(seed, name="seed"))
         known = {f.name for f in fields(EvaluationResult)}
-        unknown = [name for name in extra_fields if name not in known or name in ("genotypes", "trajectory")]
+        unknown = [name for name in archive.extra_fields if name not in known or name in ("genotypes", "trajectory")]
         if unknown:
-            raise QDInputError(f"extra_fields must be EvaluationResult fields other than genotypes/trajectory, got {unknown}")
+            raise QDInputError(f"the archive's extra_fields must be EvaluationResult fields other than genotypes/trajectory, got {unknown}")
         self.evaluator = evaluator
         self.archive = archive
         self.selection = selection
         self.mutation = mutation
         self.batch_size = batch_size
         self.generator = generator
-        self.store_trajectories = bool(store_trajectories)
-        self.extra_fields = tuple(extra_fields)
         self.generation = 0
         """Generations done so far (the index of the next one)."""
         self.evaluations = 0
@@ -146,14 +179,16 @@ class MapElites:
             EvaluatorContractError: ``result`` has the wrong length or other genotypes.
         """
         result = result.to(self.archive.device)
-        _check_result(result, genotypes.to(self.archive.device))
+        genotypes = genotypes.to(self.archive.device)
+        _check_result(result, genotypes)
         return self.archive.add_batch(
-            genotypes.to(self.archive.device),
+            genotypes,
+            genotypes[:, :3],
             result.fitness,
             result.grasp_success,
-            trajectories=result.trajectory if self.store_trajectories else None,
+            trajectories=result.trajectory if self.archive.trajectory_shape is not None else None,
             generation=self.generation,
-            extra={name: getattr(result, name) for name in self.extra_fields},
+            extra={name: getattr(result, name) for name in self.archive.extra_fields},
         )
 
     def step(self) -> GenerationMetrics:
@@ -244,7 +279,7 @@ class MapElites:
         self.generator.set_state(state["generator_state"])
         self.generation = int(state["generation"])
         self.evaluations = int(state["evaluations"])
-        self.history = [GenerationMetrics.from_dict(row) for row in state["history"]]
+        self.history = [GenerationMetrics.from_dict(row, num_cells=archive.num_cells) for row in state["history"]]
 
 
 def _check_result(result: EvaluationResult, genotypes: torch.Tensor) -> None:

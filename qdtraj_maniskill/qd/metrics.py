@@ -19,18 +19,11 @@ from qdtraj_maniskill.qd.atomic import atomic_write_text
 class GenerationMetrics:
     """The state of a run after one generation.
 
-    Archive columns follow :class:`ArchiveStats` (grasping elites only, except ``num_elites``).
-
     Attributes:
         generation: index of the generation just done, from 0.
         evaluations: genotypes evaluated since the start of the run, this generation included.
-        num_elites: filled cells, grasping or not.
-        num_grasps: grasping elites (the paper's "nbr grasps").
-        num_successes: successful elites (the paper's "nbr traj", the filling curve).
-        coverage: fraction of the grid's cells holding a grasping elite.
-        coverage_percent: ``100 * coverage``.
-        qd_score: sum of the fitness of grasping elites.
-        max_fitness, mean_fitness: over grasping elites (0.0 when none).
+        archive: the archive's statistics after this generation (:class:`ArchiveStats`:
+            grasping elites only, except ``num_elites``).
         batch_size: genotypes evaluated in this generation.
         batch_parents: of which mutated copies of elites (the rest are fresh random samples).
         batch_grasp_rate: fraction of this batch that grasped.
@@ -45,14 +38,7 @@ class GenerationMetrics:
 
     generation: int
     evaluations: int
-    num_elites: int
-    num_grasps: int
-    num_successes: int
-    coverage: float
-    coverage_percent: float
-    qd_score: float
-    max_fitness: float
-    mean_fitness: float
+    archive: ArchiveStats
     batch_size: int
     batch_parents: int
     batch_grasp_rate: float
@@ -64,17 +50,34 @@ class GenerationMetrics:
     wall_time_s: float
 
     def to_dict(self) -> dict[str, int | float]:
-        # Every field is a number: a flat copy (dataclasses.asdict deep-copies recursively, and
-        # the history CSV converts the whole history after every generation).
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """One flat row: :data:`HISTORY_COLUMNS`, the archive's statistics under their own names."""
+        # A flat copy: dataclasses.asdict deep-copies recursively, once per generation.
+        row: dict[str, int | float] = {"generation": self.generation, "evaluations": self.evaluations}
+        row.update({name: getattr(self.archive, name) for name in _ARCHIVE_COLUMNS})
+        row.update({name: getattr(self, name) for name in _OWN_COLUMNS})
+        return row
 
     @classmethod
-    def from_dict(cls, values: Mapping[str, int | float]) -> GenerationMetrics:
-        """Inverse of :meth:`to_dict`; raises ``KeyError`` on a missing column."""
-        return cls(**{f.name: values[f.name] for f in fields(cls)})
+    def from_dict(cls, values: Mapping[str, int | float], *, num_cells: int) -> GenerationMetrics:
+        """Inverse of :meth:`to_dict` for an archive of ``num_cells`` cells; raises ``KeyError``
+        on a missing column. Rows written before the columns took the archive's names
+        (``max_fitness``, ``mean_fitness``) are read too."""
+        values = {_LEGACY_COLUMNS.get(name, name): value for name, value in values.items()}
+        archive = ArchiveStats(num_cells=num_cells, **{name: values[name] for name in _ARCHIVE_COLUMNS})
+        return cls(
+            generation=values["generation"],
+            evaluations=values["evaluations"],
+            archive=archive,
+            **{name: values[name] for name in _OWN_COLUMNS},
+        )
 
 
-HISTORY_COLUMNS = tuple(f.name for f in fields(GenerationMetrics))
+_ARCHIVE_COLUMNS = tuple(f.name for f in fields(ArchiveStats) if f.name != "num_cells")
+"""The archive's statistics in a history row; the grid's size is the run's, in ``summary.json``."""
+_OWN_COLUMNS = tuple(f.name for f in fields(GenerationMetrics) if f.name not in ("generation", "evaluations", "archive"))
+_LEGACY_COLUMNS = {"max_fitness": "obj_max", "mean_fitness": "obj_mean"}
+HISTORY_COLUMNS = ("generation", "evaluations", *_ARCHIVE_COLUMNS, *_OWN_COLUMNS)
+"""The columns of ``history.csv``, in order."""
 
 
 def generation_metrics(
@@ -106,14 +109,7 @@ def generation_metrics(
     return GenerationMetrics(
         generation=generation,
         evaluations=evaluations,
-        num_elites=archive_stats.num_elites,
-        num_grasps=archive_stats.num_grasps,
-        num_successes=archive_stats.num_successes,
-        coverage=archive_stats.coverage,
-        coverage_percent=archive_stats.coverage_percent,
-        qd_score=archive_stats.qd_score,
-        max_fitness=archive_stats.obj_max,
-        mean_fitness=archive_stats.obj_mean,
+        archive=archive_stats,
         batch_size=n,
         batch_parents=num_parents,
         batch_grasp_rate=float(result.grasp_success.float().mean()) if n else 0.0,
@@ -135,9 +131,8 @@ class HistoryCsv:
     """A run's ``history.csv``, one row per generation, kept current during the run.
 
     Opening writes the given history whole (atomically: a resumed run's file is replaced by its
-    checkpoint's history); :meth:`append` then adds one row per generation, flushed, so a
-    crash loses at most the row being written, and a resume rewrites the file anyway.
-    Rewriting the whole file after every generation instead cost O(generations) each time.
+    checkpoint's history); :meth:`append` then adds one row per generation, so a crash loses at
+    most the row being written, and a resume rewrites the file anyway.
 
     Args:
         path: the CSV file; its directory must exist.

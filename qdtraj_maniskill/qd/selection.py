@@ -134,7 +134,7 @@ class ExploreSelection(_ArchiveSampling):
         """
         _check_batch_size(batch_size)
         elites = archive.elites
-        rows = _cycled(_ranked(elites.fitness, elites.grasp, generator), self._num_parents(batch_size))
+        rows = _cycled(_ranked(archive, elites.grasp, generator), self._num_parents(batch_size))
         return self._compose(elites.genotype[rows], elites.cell_id[rows], batch_size, generator)
 
 
@@ -152,7 +152,7 @@ class SuccessSelection(_ArchiveSampling):
         """
         _check_batch_size(batch_size)
         elites = archive.elites
-        rows = _ranked(elites.fitness, elites.success, generator)[: self._num_parents(batch_size)]
+        rows = _ranked(archive, elites.success, generator)[: self._num_parents(batch_size)]
         return self._compose(elites.genotype[rows], elites.cell_id[rows], batch_size, generator)
 
 
@@ -171,7 +171,7 @@ class SuccessUnsolvedSelection(_ArchiveSampling):
         """
         _check_batch_size(batch_size)
         elites = archive.elites
-        rows = _cycled(_ranked(elites.fitness, elites.grasp & ~elites.success, generator), self._num_parents(batch_size))
+        rows = _cycled(_ranked(archive, elites.grasp & ~elites.success, generator), self._num_parents(batch_size))
         return self._compose(elites.genotype[rows], elites.cell_id[rows], batch_size, generator)
 
 
@@ -222,11 +222,11 @@ def make_selection(
     raise QDInputError(f"selection must be one of {SELECTIONS}, got {name!r}")
 
 
-def _ranked(fitness: torch.Tensor, eligible: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """Rows where ``eligible``, by descending fitness, equal fitness in random order."""
-    shuffle = torch.randperm(fitness.shape[0], generator=generator, device=generator.device).to(fitness.device)
-    order = shuffle[torch.argsort(-fitness[shuffle], stable=True)]
-    return order[eligible[order]]
+def _ranked(archive: GridArchive, eligible: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Rows of ``archive.elites`` where ``eligible``, best first by the archive's ranking key,
+    equal elites in a random order drawn from ``generator``."""
+    ranking = archive.ranking(generator)
+    return ranking[eligible[ranking]]
 
 
 def _cycled(pool: torch.Tensor, num_parents: int) -> torch.Tensor:

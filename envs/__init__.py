@@ -1,5 +1,9 @@
 """ManiSkill environments of qdtraj_maniskill; importing this package registers them."""
 
+from qdtraj_maniskill.registration import drop_lazy_entry
+
+drop_lazy_entry()
+
 from .articulation_activation import ArticulationActivationEnv, DEFAULT_SCHEDULE
 from .schedule import EvaluationSchedule
 

@@ -20,7 +20,7 @@
 # - Releasing a pressed button (7128 joint_1, 103127 joint_0..3): pressed in, the button is
 #   level with or below the panel and nothing is left to pinch.
 # - Opening from fully closed where the part lies flush on the body (7128's door in its recess,
-#   100189's lid, 10101's screen): no pinch exists there (FEASIBILITY.md), so those tasks start
+#   100189's lid, 10101's screen): no pinch exists there, so those tasks start
 #   10-15% open; closing still goes all the way to 0%.
 # Kept although expected to find no grasp with hull collisions: the button presses (7128
 # joint_1, 103127 joint_0..3). Each button lies inside the convex hull of a body piece

@@ -51,8 +51,8 @@ def _ray_options(args: argparse.Namespace) -> dict:
 
 
 def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.experiments.run import RunConfig, run_config_fields
     from qdtraj_maniskill.qd.initialisation import ORIENTATIONS
-    from qdtraj_maniskill.experiments.run import RunConfig
     from qdtraj_maniskill.qd.selection import SELECTIONS
 
     defaults = RunConfig()
@@ -66,24 +66,14 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     )
     # SUPPRESS: only flags given on the command line reach the namespace, so they can override
     # a --config file or be checked against a resumed run's settings.
-    option = dict(default=argparse.SUPPRESS)
-    parser.add_argument("--task", **option, help=f"activation task reference (default: {defaults.task})")
-    parser.add_argument("--generations", type=int, **option, help=f"total generations (default: {defaults.generations})")
-    parser.add_argument("--batch-size", type=int, **option, help=f"genotypes per generation (default: {defaults.batch_size})")
-    parser.add_argument("--selection", choices=SELECTIONS, **option, help=f"grasp strategy (default: {defaults.selection})")
-    parser.add_argument("--robot", **option, help=f"robot (default: {defaults.robot})")
-    parser.add_argument("--seed", type=int, **option, help=f"random seed (default: {defaults.seed})")
-    parser.add_argument("--out", **option, help=f"output folder (default: {defaults.out})")
-    parser.add_argument("--checkpoint-every", type=int, **option, help=f"generations between checkpoints (default: {defaults.checkpoint_every})")
-    parser.add_argument("--num-workers", type=int, **option, help="evaluator worker processes, 0: in this process (default: one per core)")
-    parser.add_argument("--sim-backend", **option, help=f"simulation backend (default: {defaults.sim_backend})")
-    parser.add_argument("--interaction", **option, help=f"interaction policy (default: {defaults.interaction})")
-    parser.add_argument("--partnet-dir", **option, help="PartNet-Mobility dataset folder for a task on a PartNet object (default: the suite's, else $QDTRAJ_PARTNET_DIR)")
-    parser.add_argument("--orientation", choices=ORIENTATIONS, **option, help=f"fresh orientation sampling (default: {defaults.orientation})")
-    parser.add_argument("--position-step", type=float, **option, help=f"position mutation half-width, metres (default: {defaults.position_step})")
-    parser.add_argument("--max-rotation-deg", type=float, **option, help=f"largest orientation mutation, degrees (default: {defaults.max_rotation_deg})")
-    parser.add_argument("--parent-fraction", type=float, **option, help=f"share of each population from the archive (default: {defaults.parent_fraction})")
-    parser.add_argument("--cell-size", type=float, **option, help=f"archive cell side, metres (default: {defaults.cell_size})")
+    choices = {"selection": SELECTIONS, "orientation": ORIENTATIONS}
+    for name, (kind, description) in run_config_fields().items():
+        default = getattr(defaults, name)
+        shown = "one per core" if name == "num_workers" and default is None else "none" if default is None else default
+        parser.add_argument(
+            f"--{name.replace('_', '-')}", type=kind, choices=choices.get(name), default=argparse.SUPPRESS,
+            help=f"{description} (default: {shown})",
+        )  # fmt: skip
     parser.add_argument("--config", metavar="YAML", help="start from this run config (a config.yaml of an earlier run)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)")
     parser.add_argument(
@@ -100,32 +90,25 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     from functools import partial
     from pathlib import Path
 
-    from qdtraj_maniskill.errors import QDTrajError
-    from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, make_evaluator, run_qd
-    from qdtraj_maniskill.tasks import TaskError, URDFError
+    from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, make_evaluator, run_config_fields, run_qd
 
-    names = {name for name in RunConfig.__dataclass_fields__}
-    overrides = {name: value for name, value in vars(args).items() if name in names}
-    try:
-        if args.resume:
-            if args.config:
-                raise ConfigError("--resume takes the run's settings from its checkpoint: drop --config")
-            if "out" in overrides and Path(overrides["out"]).resolve() != Path(args.resume).resolve():
-                raise ConfigError("--out and --resume name different folders")
-            config = load_run_config(args.resume).replace(**{**overrides, "out": args.resume})
-        else:
-            base = RunConfig.load_yaml(args.config) if args.config else RunConfig()
-            config = base.replace(**overrides)
-        result = run_qd(
-            config,
-            evaluator_factory=context.evaluator_factory or partial(make_evaluator, **_ray_options(args)),
-            resume_run=bool(args.resume),
-            progress=not args.no_progress,
-            accept_version_change=args.accept_version_change,
-        )
-    except (ConfigError, FileExistsError, FileNotFoundError, TaskError, URDFError, QDTrajError) as error:
-        print(f"qdtraj run: error: {error}", file=sys.stderr)
-        return 2
+    overrides = {name: value for name, value in vars(args).items() if name in run_config_fields()}
+    if args.resume:
+        if args.config:
+            raise ConfigError("--resume takes the run's settings from its checkpoint: drop --config")
+        if "out" in overrides and Path(overrides["out"]).resolve() != Path(args.resume).resolve():
+            raise ConfigError("--out and --resume name different folders")
+        config = load_run_config(args.resume).replace(**{**overrides, "out": args.resume})
+    else:
+        base = RunConfig.load_yaml(args.config) if args.config else RunConfig()
+        config = base.replace(**overrides)
+    result = run_qd(
+        config,
+        evaluator_factory=context.evaluator_factory or partial(make_evaluator, **_ray_options(args)),
+        resume_run=bool(args.resume),
+        progress=not args.no_progress,
+        accept_version_change=args.accept_version_change,
+    )
     stats = result.stats
     print(
         f"{config.task}: {result.summary['generations']} generations, {result.summary['evaluations']} evaluations; "
@@ -153,7 +136,7 @@ def _bench_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.experiments import batch, study
+    from qdtraj_maniskill.experiments import study
 
     parser = subparsers.add_parser(
         "study",
@@ -165,43 +148,29 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--selections", default=",".join(study.DEFAULT_STUDY_SELECTIONS), help="comma list of grasp selections (default: %(default)s)")
     parser.add_argument("--interactions", default=",".join(study.SEARCH_INTERACTIONS), help="comma list of interaction action spaces (default: %(default)s)")
     parser.add_argument("--seeds", default=",".join(map(str, study.DEFAULT_STUDY_SEEDS)), help="comma list of seeds, ranges allowed: 0-9 (default: %(default)s)")
-    parser.add_argument("--generations", type=int, default=study.DEFAULT_STUDY_GENERATIONS, help="generations per run (default: %(default)s)")
-    parser.add_argument("--batch-size", type=int, default=study.DEFAULT_STUDY_BATCH_SIZE, help="genotypes per generation (default: %(default)s)")
-    parser.add_argument("--robot", default="panda", help="robot of every run (default: %(default)s)")
-    parser.add_argument("--jobs", type=int, default=None, help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)")
-    parser.add_argument("--checkpoint-every", type=int, default=study.DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
-    parser.add_argument("--sim-backend", choices=batch.SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
-    parser.add_argument("--out", default=study.DEFAULT_STUDY_OUT, help="study folder (default: %(default)s)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
+    _add_batch_options(
+        parser, generations=study.DEFAULT_STUDY_GENERATIONS, batch_size=study.DEFAULT_STUDY_BATCH_SIZE,
+        robot="panda", robot_help="robot of every run (default: %(default)s)", out=study.DEFAULT_STUDY_OUT, out_help="study folder (default: %(default)s)",
+    )  # fmt: skip
     _add_ray_argument(parser, "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,")
     parser.set_defaults(handler=_study_command)
 
 
 def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill.evaluation.ray_backend import RayBackendError
     from qdtraj_maniskill.experiments.batch import parse_names
-    from qdtraj_maniskill.experiments.run import ConfigError
-    from qdtraj_maniskill.experiments.study import TABLE_MD_FILE, StudyConfig, StudyError, StudyRunError, parse_seeds, run_study
+    from qdtraj_maniskill.experiments.study import TABLE_MD_FILE, StudyConfig, StudyRunError, parse_seeds, run_study
 
+    config = StudyConfig(
+        tasks=parse_names(args.tasks),
+        selections=parse_names(args.selections),
+        interactions=parse_names(args.interactions),
+        seeds=parse_seeds(args.seeds),
+        **_batch_settings(args),
+    )
     try:
-        config = StudyConfig(
-            tasks=parse_names(args.tasks),
-            selections=parse_names(args.selections),
-            interactions=parse_names(args.interactions),
-            seeds=parse_seeds(args.seeds),
-            generations=args.generations,
-            batch_size=args.batch_size,
-            robot=args.robot,
-            out=args.out,
-            jobs=args.jobs,
-            checkpoint_every=args.checkpoint_every,
-            sim_backend=args.sim_backend,
-        )
         result = run_study(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress, **_ray_options(args))
-    except (StudyError, ConfigError, RayBackendError) as error:
-        print(f"qdtraj study: error: {error}", file=sys.stderr)
-        return 2
     except StudyRunError as error:
+        # The study's outcome, not a usage error: its table is written all the same.
         print(f"qdtraj study: {error}", file=sys.stderr)
         return 1
     table = result.out_dir / TABLE_MD_FILE
@@ -211,7 +180,7 @@ def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.experiments import batch, suite
+    from qdtraj_maniskill.experiments import suite
 
     parser = subparsers.add_parser(
         "suite",
@@ -222,43 +191,27 @@ def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("suite", metavar="SUITE", help="task suite: a .yaml file or the name of a packaged suite")
     parser.add_argument("--partnet-dir", default=None, help="PartNet-Mobility dataset folder (default: the suite's defaults.partnet_dir, else $QDTRAJ_PARTNET_DIR)")
     parser.add_argument("--tasks", default=None, help="comma list of the suite's tasks to run (default: all)")
-    parser.add_argument("--generations", type=int, default=suite.DEFAULT_SUITE_GENERATIONS, help="generations per task (default: %(default)s)")
-    parser.add_argument("--batch-size", type=int, default=suite.DEFAULT_SUITE_BATCH_SIZE, help="genotypes per generation (default: %(default)s)")
-    parser.add_argument("--robot", default=None, help="robot of every run (default: each task's own)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (default: %(default)s)")
-    parser.add_argument("--jobs", type=int, default=None, help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)")
-    parser.add_argument("--checkpoint-every", type=int, default=suite.DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
-    parser.add_argument("--sim-backend", choices=batch.SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
-    parser.add_argument("--out", default=None, help="output folder (default: runs/suite_<suite file stem>)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
+    _add_batch_options(
+        parser, generations=suite.DEFAULT_SUITE_GENERATIONS, batch_size=suite.DEFAULT_SUITE_BATCH_SIZE,
+        robot=None, robot_help="robot of every run (default: each task's own)", out=None, out_help="output folder (default: runs/suite_<suite file stem>)",
+    )  # fmt: skip
     _add_ray_argument(parser, "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,")
     parser.set_defaults(handler=_suite_command)
 
 
 def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill.evaluation.ray_backend import RayBackendError
     from qdtraj_maniskill.experiments.batch import parse_names
-    from qdtraj_maniskill.experiments.run import ConfigError
-    from qdtraj_maniskill.experiments.suite import SUITE_TABLE_FILE, SuiteConfig, SuiteError, run_suite
+    from qdtraj_maniskill.experiments.suite import SUITE_TABLE_FILE, SuiteConfig, run_suite
 
-    try:
-        config = SuiteConfig(
-            suite=args.suite,
-            partnet_dir=args.partnet_dir,
-            tasks=parse_names(args.tasks) if args.tasks is not None else None,
-            generations=args.generations,
-            batch_size=args.batch_size,
-            robot=args.robot,
-            seed=args.seed,
-            out=args.out,
-            jobs=args.jobs,
-            checkpoint_every=args.checkpoint_every,
-            sim_backend=args.sim_backend,
-        )
-        result = run_suite(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress, **_ray_options(args))
-    except (SuiteError, ConfigError, RayBackendError) as error:
-        print(f"qdtraj suite: error: {error}", file=sys.stderr)
-        return 2
+    config = SuiteConfig(
+        suite=args.suite,
+        partnet_dir=args.partnet_dir,
+        tasks=parse_names(args.tasks) if args.tasks is not None else None,
+        seed=args.seed,
+        **_batch_settings(args),
+    )
+    result = run_suite(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress, **_ray_options(args))
     print((result.out_dir / SUITE_TABLE_FILE).read_text(encoding="utf-8"))
     print(f"{len(result.entries)} tasks ({len(result.executed)} run now) -> {result.out_dir}")
     errors = result.errors
@@ -277,37 +230,29 @@ def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
         description=replay.__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
+    _add_run_folder_options(parser, limit_help="replay only the K best successful elites (default: all)")
     parser.add_argument(
         "--variant",
         choices=tuple(replay.REPLAY_VARIANTS),
         default="joint",
         help="joint: the recorded joint path in pd_joint_pos; ee: the recorded TCP poses in pd_ee_delta_pose (default: %(default)s)",
     )
-    parser.add_argument("--limit", type=int, default=None, metavar="K", help="replay only the K best successful elites (default: all)")
     parser.add_argument(
         "--video",
         action="store_true",
         help=f"also film the first {replay.DEFAULT_SHOWN_EPISODES} replays (render device) or draw them (matplotlib figure, without one)",
     )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(handler=_replay_command)
 
 
 def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill.partnet import URDFError
-    from qdtraj_maniskill.experiments.run import ConfigError
-    from qdtraj_maniskill.replay import ReplayInputError, replay_run
-    from qdtraj_maniskill.tasks import TaskError
+    from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+    from qdtraj_maniskill.replay import replay_run
 
-    try:
-        report = replay_run(args.run_dir, variant=args.variant, limit=args.limit, video=args.video, progress=not args.no_progress)
-    except (ReplayInputError, ConfigError, TaskError, URDFError, FileNotFoundError) as error:
-        print(f"qdtraj replay: error: {error}", file=sys.stderr)
-        return 2
+    report = replay_run(args.run_dir, variant=args.variant, limit=args.limit, video=args.video, progress=not args.no_progress)
     print(
         f"{report.task} ({report.robot}, {report.variant} replay in {report.control_mode}): {report.replay_successes}/{report.replayed} "
-        f"successful trajectories replay to fitness >= 0.65 ({100 * report.replay_success_rate:.1f}%), "
+        f"successful trajectories replay to fitness >= {SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%), "
         f"mean replay fitness {report.mean_replay_fitness:.3f} -> {args.run_dir}/summary.json"
     )
     if report.shown is not None:
@@ -317,6 +262,7 @@ def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill import export
+    from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
     from qdtraj_maniskill.replay import SUPPORTED_CONTROL_MODES
 
     parser = subparsers.add_parser(
@@ -325,38 +271,29 @@ def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
         description=export.__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
+    _add_run_folder_options(parser, limit_help="export only the K best successful elites (default: all)")
     parser.add_argument("--out", required=True, metavar="DIR", help="the dataset folder to create (absent or empty)")
     parser.add_argument("--control-mode", choices=SUPPORTED_CONTROL_MODES, default=export.DEFAULT_CONTROL_MODE, help="control mode of the actions (default: %(default)s)")
     parser.add_argument("--obs-mode", choices=export.SUPPORTED_OBS_MODES, default=export.DEFAULT_OBS_MODE, help="observations recorded (default: %(default)s, which convert_to_lerobot reads)")
-    parser.add_argument("--only-replay-successes", action="store_true", help="export only the elites whose replay reaches fitness >= 0.65")
-    parser.add_argument("--limit", type=int, default=None, metavar="K", help="export only the K best successful elites (default: all)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--only-replay-successes", action="store_true", help=f"export only the elites whose replay reaches fitness >= {SUCCESS_THRESHOLD}")
     parser.set_defaults(handler=_export_command)
 
 
 def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
     from qdtraj_maniskill.export import export_run
-    from qdtraj_maniskill.partnet import URDFError
-    from qdtraj_maniskill.experiments.run import ConfigError
-    from qdtraj_maniskill.replay import ReplayInputError
-    from qdtraj_maniskill.tasks import TaskError
 
-    try:
-        report = export_run(
-            args.run_dir,
-            args.out,
-            control_mode=args.control_mode,
-            obs_mode=args.obs_mode,
-            only_replay_successes=args.only_replay_successes,
-            limit=args.limit,
-            progress=not args.no_progress,
-        )
-    except (ReplayInputError, ConfigError, TaskError, URDFError, FileNotFoundError, FileExistsError) as error:
-        print(f"qdtraj export: error: {error}", file=sys.stderr)
-        return 2
+    report = export_run(
+        args.run_dir,
+        args.out,
+        control_mode=args.control_mode,
+        obs_mode=args.obs_mode,
+        only_replay_successes=args.only_replay_successes,
+        limit=args.limit,
+        progress=not args.no_progress,
+    )
     print(
-        f"{report.exported} episodes ({report.replay_successes}/{report.replayed} replays reach fitness >= 0.65), "
+        f"{report.exported} episodes ({report.replay_successes}/{report.replayed} replays reach fitness >= {SUCCESS_THRESHOLD}), "
         f"{report.control_mode} actions, {report.obs_mode} observations -> {report.trajectory_path}"
     )
     return 0
@@ -386,8 +323,6 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     from pathlib import Path
 
     from qdtraj_maniskill.diagnosis import diagnose_task
-    from qdtraj_maniskill.errors import QDTrajError
-    from qdtraj_maniskill.tasks import TaskError, URDFError
 
     picture = args.picture
     if picture is None:
@@ -396,7 +331,8 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
         picture = None
     try:
         result = diagnose_task(args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed, picture=picture)
-    except (TaskError, URDFError, QDTrajError, ValueError) as error:
+    except ValueError as error:
+        # The env's own argument checks raise plain ValueErrors; QDTrajErrors reach main().
         print(f"qdtraj inspect: error: {error}", file=sys.stderr)
         return 2
     print(result.report())
@@ -460,6 +396,36 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
+def _add_batch_options(
+    parser: argparse.ArgumentParser, *, generations: int, batch_size: int, robot: str | None, robot_help: str, out: str | None, out_help: str
+) -> None:
+    """The options ``qdtraj study`` and ``qdtraj suite`` share: the settings of every run of the batch."""
+    from qdtraj_maniskill.experiments.batch import SIM_BACKENDS
+    from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY
+
+    parser.add_argument("--generations", type=int, default=generations, help="generations per run (default: %(default)s)")
+    parser.add_argument("--batch-size", type=int, default=batch_size, help="genotypes per generation (default: %(default)s)")
+    parser.add_argument("--robot", default=robot, help=robot_help)
+    parser.add_argument("--jobs", type=int, default=None, help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)")
+    parser.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
+    parser.add_argument("--sim-backend", choices=SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
+    parser.add_argument("--out", default=out, help=out_help)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
+
+
+def _batch_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The values of :func:`_add_batch_options`' options, by ``StudyConfig`` / ``SuiteConfig`` field name."""
+    names = ("generations", "batch_size", "robot", "jobs", "checkpoint_every", "sim_backend", "out")
+    return {name: getattr(args, name) for name in names}
+
+
+def _add_run_folder_options(parser: argparse.ArgumentParser, *, limit_help: str) -> None:
+    """The options ``qdtraj replay`` and ``qdtraj export`` share: the run folder and which elites."""
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
+    parser.add_argument("--limit", type=int, default=None, metavar="K", help=limit_help)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_run_command,
     _add_bench_command,
@@ -490,16 +456,18 @@ def main(argv: Sequence[str] | None = None, *, evaluator_factory: Callable[[Any]
 
     Returns:
         The exit status: 0 on success, 1 when runs of a study failed or tasks of a suite failed
-        to build or run (its table is written all the same), 2 on a usage or configuration error.
+        to build or run (its table is written all the same), 2 on a usage error or any
+        :class:`~qdtraj_maniskill.errors.QDTrajError` (a bad setting, task, file or run folder),
+        reported as one line ``qdtraj <command>: error: <message>`` on stderr.
     """
+    from qdtraj_maniskill.errors import QDTrajError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     handler: Handler | None = getattr(args, "handler", None)
     if handler is None:
         parser.print_help()
         return 2
-    from qdtraj_maniskill.errors import QDTrajError
-
     try:
         return handler(args, CommandContext(evaluator_factory=evaluator_factory))
     except QDTrajError as error:

@@ -11,3 +11,11 @@ from __future__ import annotations
 
 class QDTrajError(Exception):
     """A problem with what the caller gave (input, file, folder, setting); the message names it."""
+
+
+class PathExistsError(QDTrajError, FileExistsError):
+    """A file or folder the caller named already holds something that would be overwritten or mixed."""
+
+
+class PathNotFoundError(QDTrajError, FileNotFoundError):
+    """A file or folder the caller named (a run folder, a checkpoint, a shipped asset) is missing."""

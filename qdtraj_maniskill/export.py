@@ -54,6 +54,7 @@ from mani_skill.utils.io_utils import dump_json, load_json
 from mani_skill.utils.wrappers import RecordEpisode
 from tqdm import tqdm
 
+from qdtraj_maniskill.errors import PathExistsError
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.run_lock import RunFolderLock, is_locked
 from qdtraj_maniskill.replay import (
@@ -141,7 +142,7 @@ def export_run(
         raise ReplayInputError(f"unknown observation mode {obs_mode!r}: one of {list(SUPPORTED_OBS_MODES)}")
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise FileExistsError(f"{out} exists and is not an empty folder: choose another output folder")
+        raise PathExistsError(f"{out} exists and is not an empty folder: choose another output folder")
     run = load_run(run_dir)
     recordings = successful_recordings(run, limit)
 

@@ -10,12 +10,15 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from qdtraj_maniskill.errors import QDTrajError
+
 GENOTYPE_DIM = 7
-QUATERNION_NORM_TOLERANCE = 1e-2
-"""Quaternions whose norm differs from 1 by at most this are normalised silently; others are rejected."""
+GENOTYPE_QUATERNION_NORM_TOLERANCE = 1e-2
+"""Genotype quaternions whose norm differs from 1 by at most this are normalised silently; others are
+rejected (a search's mutated float32 genotypes drift by far less)."""
 
 
-class GenotypeError(ValueError):
+class GenotypeError(QDTrajError, ValueError):
     """A genotype batch has the wrong shape, dtype, device, or holds NaN / invalid quaternions."""
 
 
@@ -62,7 +65,7 @@ def validate_genotypes(
     Raises:
         GenotypeError: not a floating tensor, wrong shape, wrong device, NaN or infinite entries,
             a quaternion of (near) zero norm, or one whose norm is off 1 by more than
-            ``QUATERNION_NORM_TOLERANCE``.
+            ``GENOTYPE_QUATERNION_NORM_TOLERANCE``.
     """
     if not isinstance(genotypes, torch.Tensor):
         raise GenotypeError(f"{name} must be a torch.Tensor of shape [N, 7], got {type(genotypes).__name__}")
@@ -86,12 +89,12 @@ def validate_genotypes(
     zero = norms < 1e-6
     if zero.any():
         raise GenotypeError(f"{name} has zero-norm quaternions in rows {zero.nonzero().flatten()[:5].tolist()}")
-    off = (norms - 1).abs() > QUATERNION_NORM_TOLERANCE
+    off = (norms - 1).abs() > GENOTYPE_QUATERNION_NORM_TOLERANCE
     if off.any():
         rows = off.nonzero().flatten()[:5].tolist()
         raise GenotypeError(
             f"{name} has non-unit quaternions in rows {rows} (norms {norms[off][:5].tolist()}); "
-            f"normalise them first, only norms within {QUATERNION_NORM_TOLERANCE} of 1 are accepted"
+            f"normalise them first, only norms within {GENOTYPE_QUATERNION_NORM_TOLERANCE} of 1 are accepted"
         )
     out = genotypes.clone()
     out[:, 3:] = genotypes[:, 3:] / norms[:, None]

@@ -50,18 +50,19 @@ from mani_skill.utils.geometry.rotation_conversions import (
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.wrappers import RecordEpisode
 
+from qdtraj_maniskill.errors import PathNotFoundError, QDTrajError
 from qdtraj_maniskill.envs.articulation_activation import REPLAY_INTERACTION, ArticulationActivationEnv
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.experiments.run import ARCHIVE_FILE, CONFIG_FILE, SUMMARY_FILE, RunConfig
+from qdtraj_maniskill.registration import ENV_ID
 from qdtraj_maniskill.rendering import available_render_backend
 from qdtraj_maniskill.replay_log import ReplayLog
 from qdtraj_maniskill.run_lock import RunFolderLock
 from qdtraj_maniskill.safe_load import CorruptFileError
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 
-ENV_ID = "ArticulationActivation-v0"
 GYM_ENV_ID = f"qdtraj_maniskill:{ENV_ID}"
 """The id under which ``gym.make`` finds the env without the caller importing this package first
 (gymnasium imports the module before the ``:``): what exported datasets name."""
@@ -74,7 +75,7 @@ DEFAULT_SHOWN_EPISODES = 5
 """Replays filmed or drawn by ``video=True``: the first (best) ones."""
 
 
-class ReplayInputError(ValueError):
+class ReplayInputError(QDTrajError, ValueError):
     """A run folder, archive or option that cannot be replayed or exported (the message says why)."""
 
 
@@ -185,10 +186,10 @@ def load_run(run_dir: str | os.PathLike) -> RunFolder:
     """
     path = Path(run_dir)
     if not path.is_dir():
-        raise FileNotFoundError(f"{path}: no such run folder")
+        raise PathNotFoundError(f"{path}: no such run folder")
     for name in (ARCHIVE_FILE, CONFIG_FILE):
         if not (path / name).is_file():
-            raise FileNotFoundError(f"{path} holds no {name}: not the folder of a finished qdtraj run")
+            raise PathNotFoundError(f"{path} holds no {name}: not the folder of a finished qdtraj run")
     config = RunConfig.load_yaml(path / CONFIG_FILE)
     task = load_task(config.task, partnet_dir=config.partnet_dir)
     return RunFolder(path=path, config=config, task=task, archive=GridArchive.load(path / ARCHIVE_FILE))

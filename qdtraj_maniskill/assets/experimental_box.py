@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from qdtraj_maniskill.errors import PathNotFoundError
+
 URDF_NAME = "experimental_box.urdf"
 MESH_DIR = "meshes"
 SHIPPED_DIR = Path(__file__).resolve().parent / "experimental_box"
@@ -318,7 +320,7 @@ def experimental_box_urdf() -> Path:
     """
     path = SHIPPED_DIR / URDF_NAME
     if not path.is_file():
-        raise FileNotFoundError(
+        raise PathNotFoundError(
             f"{path} is missing: regenerate it with `python -m qdtraj_maniskill.assets.experimental_box`"
         )
     return path

@@ -33,6 +33,7 @@ from pathlib import Path
 import yaml
 from tqdm import tqdm
 
+from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
 from qdtraj_maniskill.experiments.run import (
     CHECKPOINT_FILE,
@@ -58,7 +59,7 @@ class YamlConfigMixin:
 RUN_ACTIONS = ("skip", "resume", "start")
 
 
-class RunPlanError(ValueError):
+class RunPlanError(QDTrajError, ValueError):
     """An existing run cannot be continued with the requested settings."""
 
 
@@ -79,6 +80,20 @@ class PlannedRun:
     @property
     def run_dir(self) -> Path:
         return Path(self.config.out)
+
+
+def batch_run_config(batch: object, **per_run: object) -> RunConfig:
+    """The :class:`RunConfig` of one run of a batch (a study's or a suite's config).
+
+    The batch gives the settings every run shares (``generations``, ``batch_size``,
+    ``checkpoint_every``, ``sim_backend``); each run evaluates in its own process, with no
+    evaluator workers of its own; ``per_run`` gives the rest (task, selection, seed, out...).
+
+    Raises:
+        ConfigError: an invalid setting.
+    """
+    shared = {name: getattr(batch, name) for name in ("generations", "batch_size", "checkpoint_every", "sim_backend")}
+    return RunConfig(**shared, num_workers=0, **per_run)
 
 
 def check_jobs(jobs: int | None, sim_backend: str) -> None:

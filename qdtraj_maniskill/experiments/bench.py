@@ -24,6 +24,7 @@ import time
 import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
+from qdtraj_maniskill.evaluation.evaluator import Evaluator
 from qdtraj_maniskill.genotypes import random_unit_quaternions
 
 CASES = [("hinge_close", "panda"), ("slider_open", "panda"), ("hinge_close", "floating_panda_gripper"), ("slider_open", "floating_panda_gripper")]
@@ -38,9 +39,6 @@ def genotypes_around_handle(task_name: str, n: int, seed: int, half_width: float
 
 
 def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full_repeats: int) -> dict:
-    # Imported here so that building the CLI parser does not load the simulator.
-    from qdtraj_maniskill.evaluation.evaluator import Evaluator
-
     task = f"experimental_box:{task_name}"
     genotypes = genotypes_around_handle(task_name, n, seed)
     with Evaluator(task, robot=robot, num_workers=workers, seed=seed) as evaluator:

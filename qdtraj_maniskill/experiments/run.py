@@ -5,7 +5,7 @@ Output folder layout (every file written atomically):
 * ``config.yaml``: the :class:`RunConfig` used (``RunConfig.load_yaml`` reads it back).
 * ``checkpoint.pt``: the run's state every ``checkpoint_every`` generations and at the end
   (``qdtraj_maniskill.qd.checkpoint``); ``run_qd(..., resume=True)`` continues from it.
-* ``history.csv``: one row of :class:`GenerationMetrics` per generation, rewritten after each.
+* ``history.csv``: one row of :class:`GenerationMetrics` per generation, appended after each.
 * ``archive.pt``: the final archive (``GridArchive.load``).
 * ``summary.json``: final archive statistics, counts, timings, grid, task and configuration.
 * ``archive_3d.png``, ``filling_curve.png``: see ``qdtraj_maniskill.experiments.plots``.
@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -25,24 +26,26 @@ import yaml
 from tqdm import tqdm
 
 from qdtraj_maniskill.fingerprint import check_resume_fingerprint, task_fingerprint
+from qdtraj_maniskill.evaluation.evaluator import Evaluator
+from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.qd.archive import ArchiveStats, GridArchive
 from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
 from qdtraj_maniskill.qd.initialisation import check_orientation
-from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites
+from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites, archive_for
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
 from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_curve
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
+from qdtraj_maniskill.tasks import DEFAULT_TASK, load_task
 from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number
 from qdtraj_maniskill.run_lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
 from qdtraj_maniskill.safe_load import CorruptFileError, MissingFileError, load_yaml_file, parse_yaml_text
 
-DEFAULT_TASK = "experimental_box:hinge_close"
 DEFAULT_GENERATIONS = 100
 DEFAULT_BATCH_SIZE = 64
-"""100 x 64 = 6,400 evaluations. Measured on the 2-core dev machine (hinge_close, panda, explore,
-2 workers): 3 min 0 s in all, 358 grasping cells and 290 successful trajectories."""
+"""100 x 64 = 6,400 evaluations: on a 2-core machine (hinge_close, panda, explore, 2 workers) about
+2 minutes, 358 grasping cells and 290 successful trajectories (README, "Measured")."""
 DEFAULT_CHECKPOINT_EVERY = 5
 DEFAULT_OUT = "runs/qdtraj"
 
@@ -59,7 +62,7 @@ RESUME_MUTABLE_FIELDS = ("generations", "num_workers", "out")
 """Settings a resumed run may change: they do not change what the generations already done compute."""
 
 
-class ConfigError(ValueError):
+class ConfigError(QDTrajError, ValueError):
     """A run configuration is invalid, or does not match the checkpoint it should resume."""
 
 
@@ -207,11 +210,31 @@ class RunConfig:
             raise ConfigError(f"{path}: {error}") from None
 
 
+def run_config_fields() -> dict[str, tuple[type, str]]:
+    """Each :class:`RunConfig` field's value type and description, read from the class (its
+    annotations and its docstring's ``Attributes:``), so that command-line flags follow the
+    config instead of copying it.
+
+    Returns:
+        ``{name: (int | float | str, first sentence of its docstring entry)}``, in field order.
+    """
+    doc = RunConfig.__doc__.split("Attributes:", 1)[1].split("Raises:", 1)[0]
+    entries = re.findall(r"^ {8}(\w+): (.*?)(?=^ {8}\w+: |\Z)", doc, flags=re.MULTILINE | re.DOTALL)
+    descriptions = {name: " ".join(text.split()) for name, text in entries}
+    kinds = {"int": int, "float": float, "str": str}
+    fields = {}
+    for f in dataclasses.fields(RunConfig):
+        description = descriptions[f.name].replace("``", "")
+        first = re.split(r"\.\s+(?=[A-Z])", description, maxsplit=1)[0].rstrip(".")
+        fields[f.name] = (kinds[str(f.type).split("|")[0].strip()], first)
+    return fields
+
+
 EvaluatorFactory = Callable[[RunConfig], EvaluatorLike]
 
 
 def make_evaluator(config: RunConfig, *, backend: str = "local", ray_address: str | None = None) -> EvaluatorLike:
-    """The simulation evaluator for ``config`` (imported here: loading ManiSkill is slow).
+    """The simulation evaluator for ``config`` (ManiSkill loads when its envs are built).
 
     ``backend``/``ray_address`` choose where it evaluates (``Evaluator``); they are not part of
     the config because they do not change any result (``qdtraj run --ray``).
@@ -221,9 +244,6 @@ def make_evaluator(config: RunConfig, *, backend: str = "local", ray_address: st
         TaskError, URDFError: the task (with ``config.partnet_dir``) does not resolve
             (``tasks.load_task``).
     """
-    from qdtraj_maniskill.evaluation.evaluator import Evaluator
-    from qdtraj_maniskill.tasks import load_task
-
     check_evaluator_settings(config)
     return Evaluator(
         load_task(config.task, partnet_dir=config.partnet_dir),
@@ -250,7 +270,6 @@ def _check_task_moves(config: RunConfig) -> None:
         JointBlockedError: the object drive cannot move the joint (no search could succeed).
     """
     from qdtraj_maniskill.diagnosis import check_joint_moves
-    from qdtraj_maniskill.tasks import load_task
 
     check_evaluator_settings(config)  # the settings first: the check builds an env with the robot
     check_joint_moves(load_task(config.task, partnet_dir=config.partnet_dir), robot=config.robot)
@@ -465,7 +484,8 @@ def _search(
             checkpointer(algo, metrics)
             history_csv.append(metrics)
             bar.update(1)
-            bar.set_postfix(grasps=metrics.num_grasps, successes=metrics.num_successes, coverage=f"{metrics.coverage_percent:.2f}%")
+            stats = metrics.archive
+            bar.set_postfix(grasps=stats.num_grasps, successes=stats.num_successes, coverage=f"{stats.coverage_percent:.2f}%")
 
         algorithm.run(config.generations - algorithm.generation, callback=after_generation)
     if algorithm.generation % config.checkpoint_every:
@@ -476,10 +496,10 @@ def _search(
 
 
 def _build_algorithm(config: RunConfig, evaluator: EvaluatorLike) -> MapElites:
-    low, high = (corner.detach().to("cpu") for corner in evaluator.search_region)
+    low, high = (corner.detach().to("cpu") for corner in evaluator.search_region())
     return MapElites(
         evaluator=evaluator,
-        archive=GridArchive(low=low, high=high, cell_size=config.cell_size),
+        archive=archive_for(evaluator, cell_size=config.cell_size),
         selection=make_selection(config.selection, low=low, high=high, orientation=config.orientation, parent_fraction=config.parent_fraction),
         mutation=Mutation(low=low, high=high, position_step=config.position_step, max_rotation_deg=config.max_rotation_deg),
         batch_size=config.batch_size,

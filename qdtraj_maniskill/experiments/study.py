@@ -9,7 +9,7 @@ also has ``success_unsolved``, the other reading of the paper's "MAP-Elites Succ
 interactions ``adaptive`` (QDTraj), ``where2act`` and ``vatmart``
 (``envs/articulation_activation.py``); 175 generations; 10 seeds. The defaults here are a CPU
 budget (:data:`DEFAULT_STUDY_GENERATIONS` x :data:`DEFAULT_STUDY_BATCH_SIZE`, 3 seeds, 54 runs)
-meant to finish in about an hour on a 2-core machine::
+that took about 9 minutes on a 2-core machine (README)::
 
     qdtraj study --out runs/study
 
@@ -87,13 +87,15 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from qdtraj_maniskill.envs.interactions import SEARCH_INTERACTIONS
+from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.experiments.batch import (
     PlannedRun,
     RunPlanError,
     YamlConfigMixin,
+    batch_run_config,
     check_jobs,
     execute_runs,
     plan_action,
@@ -154,11 +156,11 @@ PAPER_TASK_LABELS = {"experimental_box:hinge_close": r"Hinge ($\Gamma_1$)", "exp
 """LaTeX block titles of the paper's two tasks (other tasks are titled by their reference)."""
 
 
-class StudyError(ValueError):
+class StudyError(QDTrajError, ValueError):
     """A study configuration is invalid, or does not match the runs already in its folder."""
 
 
-class StudyRunError(RuntimeError):
+class StudyRunError(QDTrajError, RuntimeError):
     """Some runs of a study failed (the others finished); no tables were written.
 
     Attributes:
@@ -245,19 +247,7 @@ class StudyConfig(YamlConfigMixin):
     def run_config(self, task: str, selection: str, interaction: str, seed: int) -> RunConfig:
         """The :class:`RunConfig` of one run of the study, in its folder under ``out``."""
         out = Path(self.out) / task_folder_name(task) / f"{selection}-{interaction}" / f"seed{seed}"
-        return RunConfig(
-            task=task,
-            generations=self.generations,
-            batch_size=self.batch_size,
-            selection=selection,
-            robot=self.robot,
-            seed=seed,
-            out=str(out),
-            checkpoint_every=self.checkpoint_every,
-            num_workers=0,
-            sim_backend=self.sim_backend,
-            interaction=interaction,
-        )
+        return batch_run_config(self, task=task, selection=selection, robot=self.robot, seed=seed, out=str(out), interaction=interaction)
 
 
 

@@ -48,12 +48,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.transforms import blended_transform_factory
 
+from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.experiments.batch import (
     PlannedRun,
     RunPlanError,
     YamlConfigMixin,
+    batch_run_config,
     check_jobs,
     execute_runs,
     plan_action,
@@ -111,7 +113,7 @@ summed generation time and ``run_dir`` its folder relative to ``out``. ``verdict
 grasp or only zero-fitness grasps (its ``summary.json`` ``verdict``), empty otherwise."""
 
 
-class SuiteError(ValueError):
+class SuiteError(QDTrajError, ValueError):
     """A suite configuration is invalid, its file does not load, or it does not match the runs
     already in its folder."""
 
@@ -192,18 +194,14 @@ class SuiteConfig(YamlConfigMixin):
         so the run resolves the same task from any working directory and process.
         """
         partnet_dir = None if self.partnet_dir is None else str(Path(self.partnet_dir).expanduser().resolve())
-        return RunConfig(
+        return batch_run_config(
+            self,
             task=f"{suite_path}:{task.name}",
-            generations=self.generations,
-            batch_size=self.batch_size,
             selection=SUITE_SELECTION,
             robot=self.robot or task.robot,
             seed=self.seed,
-            # Task names are letters, digits, '_' and '-' (tasks.py), so each is a folder name.
+            # Task names are letters, digits, '_' and '-' (tasks/), so each is a folder name.
             out=str(self.out_dir / task.name),
-            checkpoint_every=self.checkpoint_every,
-            num_workers=0,
-            sim_backend=self.sim_backend,
             interaction=SUITE_INTERACTION,
             partnet_dir=partnet_dir,
         )

@@ -18,11 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from qdtraj_maniskill.errors import QDTrajError
+
 MOVABLE_JOINT_TYPES = ("revolute", "continuous", "prismatic")
 _URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 
 
-class URDFError(ValueError):
+class URDFError(QDTrajError, ValueError):
     """A URDF is missing or malformed (not XML, no joints, a joint naming an undefined link, a
     missing mesh file...), or a PartNet-Mobility folder is missing or has a malformed side file."""
 

@@ -7,8 +7,10 @@ from collections.abc import Sequence
 
 import torch
 
+from qdtraj_maniskill.errors import QDTrajError
 
-class QDInputError(ValueError):
+
+class QDInputError(QDTrajError, ValueError):
     """An argument of a QD function has the wrong type, shape, dtype, device or value."""
 
 

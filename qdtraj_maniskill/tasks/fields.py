@@ -8,15 +8,17 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
+from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.partnet import URDFError
 
-QUATERNION_NORM_TOLERANCE = 1e-3
-"""Pose quaternions whose norm is off 1 by at most this are normalised; others are rejected."""
+POSE_QUATERNION_NORM_TOLERANCE = 1e-3
+"""Task pose quaternions (``object_pose``, ``robot_pose``) whose norm is off 1 by at most this are
+normalised; others are rejected (a pose typed into YAML is exact or a mistake)."""
 
 _TASK_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_\-]*")
 
 
-class TaskError(ValueError):
+class TaskError(QDTrajError, ValueError):
     """A task or suite is invalid; the message names the file, the task and the field at fault."""
 
 
@@ -71,7 +73,7 @@ def parse_pose(raw: Any, where: Where, field: str) -> tuple[float, ...]:
     if not all(is_number(v) and math.isfinite(v) for v in raw):
         raise where.error(field, f"must be 7 finite numbers [x, y, z, qw, qx, qy, qz], got {list(raw)}")
     norm = math.sqrt(sum(float(v) ** 2 for v in raw[3:]))
-    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+    if abs(norm - 1.0) > POSE_QUATERNION_NORM_TOLERANCE:
         raise where.error(field, f"quaternion {list(raw[3:])} (qw, qx, qy, qz) has norm {norm:.6g}, expected 1")
     # Leave an already unit quaternion untouched: dividing again could move its last bits, and
     # to_dict()/from_dict() must round-trip exactly.

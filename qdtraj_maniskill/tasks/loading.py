@@ -448,13 +448,9 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 
 
 def _packaged_suite_dir() -> Path:
-    try:
-        from importlib.resources import files
+    from importlib.resources import files
 
-        return Path(str(files("qdtraj_maniskill.partnet_tasks")))
-    except ModuleNotFoundError:
-        # A source checkout that is not installed: partnet_tasks/ sits at the repository root.
-        return Path(__file__).resolve().parents[2] / "partnet_tasks"
+    return Path(str(files("qdtraj_maniskill.partnet_tasks")))
 
 
 def available_suites() -> list[str]:

@@ -1,0 +1,6 @@
+"""The interaction modes an evaluation (genotype -> result) runs in, named without loading the env
+(``envs/interactions.py`` holds the same tuple for the env; a test checks they agree)."""
+
+SEARCH_INTERACTIONS = ("adaptive", "where2act", "vatmart")
+"""QDTraj's adaptive, object-guided evaluation and the paper's two robot-driven baselines
+(Where2Act-AS, VAT-Mart-AS); ``ArticulationActivation-v0`` accepts each as ``interaction=``."""

@@ -1,4 +1,8 @@
-"""The one validation helper of the QD package: every public entry point checks its inputs here."""
+"""The package's argument checks: the QD core, the experiments and the evaluator check their
+inputs with these and raise :class:`QDInputError` (a :class:`~qdtraj_maniskill.errors.QDTrajError`
+and a ``ValueError``) naming the argument. Genotypes have their own, stricter check
+(:func:`qdtraj_maniskill.genotypes.validate_genotypes`) and task files theirs, which names the file,
+task and field (:mod:`qdtraj_maniskill.tasks.fields`); both raise ``QDTrajError`` subclasses too."""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ from qdtraj_maniskill.errors import QDTrajError
 
 
 class QDInputError(QDTrajError, ValueError):
-    """An argument of a QD function has the wrong type, shape, dtype, device or value."""
+    """An argument has the wrong type, shape, dtype, device or value; the message names it."""
 
 
 _KINDS = ("float", "bool", "int")

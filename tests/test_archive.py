@@ -11,7 +11,7 @@ import torch
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.genotypes import random_genotypes, validate_genotypes
 from qdtraj_maniskill.qd.archive import GRASP_THEN_FITNESS, MIN_CAPACITY, AddStatus, GridArchive, RankingKey
-from qdtraj_maniskill.qd.validation import QDInputError
+from qdtraj_maniskill.validation import QDInputError
 
 LOW, HIGH = (0.0, 0.0, 0.0), (0.1, 0.1, 0.1)
 IDENTITY = (1.0, 0.0, 0.0, 0.0)

@@ -8,7 +8,7 @@ import torch
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import initial_population
 from qdtraj_maniskill.qd.mutation import Mutation, rotation_angle_deg
-from qdtraj_maniskill.qd.validation import QDInputError
+from qdtraj_maniskill.validation import QDInputError
 
 LOW, HIGH = torch.tensor([-0.1, -0.2, 0.0]), torch.tensor([0.1, 0.2, 0.3])
 

@@ -17,7 +17,7 @@ from qdtraj_maniskill.qd.selection import (
     SuccessUnsolvedSelection,
     make_selection,
 )
-from qdtraj_maniskill.qd.validation import QDInputError
+from qdtraj_maniskill.validation import QDInputError
 
 LOW, HIGH = torch.zeros(3), torch.full((3,), 0.1)
 

@@ -16,6 +16,7 @@ from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
 from qdtraj_maniskill.registration import ENV_ID
 from qdtraj_maniskill.tasks import ActivationTask, load_task
+from qdtraj_maniskill.validation import QDInputError, check_int
 
 from .result import EvaluationResult, FieldLayout
 
@@ -141,6 +142,9 @@ class Evaluator:
     Raises:
         EvaluatorSettingsError: an unknown ``backend``, or ``ray_address`` without it.
         RayBackendError: Ray is missing, unreachable, or cannot place the actors.
+        QDInputError: ``num_workers < 0`` or an unknown ``sim_backend``.
+        TaskError, URDFError: the task does not resolve.
+        EvaluatorError: a worker process failed to build its env (its traceback in the message).
     """
 
     def __init__(
@@ -175,9 +179,7 @@ class Evaluator:
             self._start_ray_pool(task_dict, num_workers, num_envs, ray_address)
         elif sim_backend in ("physx_cpu", "cpu"):
             self.device = torch.device("cpu")
-            num_workers = os.cpu_count() or 1 if num_workers is None else num_workers
-            if num_workers < 0:
-                raise ValueError(f"num_workers must be >= 0, got {num_workers}")
+            num_workers = os.cpu_count() or 1 if num_workers is None else check_int(num_workers, name="num_workers", minimum=0)
             if num_workers == 0:
                 self._env = _make_env(task_dict, self.robot, "physx_cpu", 1, self._env_kwargs)
                 self._region, self._layout = _describe_env(self._env)
@@ -188,7 +190,7 @@ class Evaluator:
             self.device = self._env.device
             self._region, self._layout = _describe_env(self._env)
         else:
-            raise ValueError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {sim_backend!r}")
+            raise QDInputError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {sim_backend!r}")
 
     def _start_workers(self, num_workers: int, task_dict: dict):
         context = mp.get_context("spawn")  # fork after torch/PhysX initialisation is unsafe
@@ -208,7 +210,7 @@ class Evaluator:
 
         names = {"physx_cpu": "physx_cpu", "cpu": "physx_cpu", "physx_cuda": "physx_cuda", "cuda": "physx_cuda", "gpu": "physx_cuda"}
         if self.sim_backend not in names:
-            raise ValueError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {self.sim_backend!r}")
+            raise QDInputError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {self.sim_backend!r}")
         self.device = torch.device("cpu")  # actors send their results back as CPU arrays
         self._ray_pool = RayActorPool(
             task=task_dict,

@@ -43,7 +43,7 @@ from qdtraj_maniskill.experiments.run import (
     make_evaluator,
     run_qd,
 )
-from qdtraj_maniskill.qd.validation import QDInputError, check_int
+from qdtraj_maniskill.validation import QDInputError, check_int
 
 SIM_BACKENDS = ("physx_cpu", "physx_cuda")
 

@@ -38,7 +38,7 @@ from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSIT
 from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_curve
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
 from qdtraj_maniskill.tasks import DEFAULT_TASK, load_task
-from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number
+from qdtraj_maniskill.validation import QDInputError, check_int, check_number
 from qdtraj_maniskill.run_lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
 from qdtraj_maniskill.safe_load import CorruptFileError, MissingFileError, load_yaml_file, parse_yaml_text
 

@@ -104,7 +104,7 @@ from qdtraj_maniskill.experiments.batch import (
 )
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, HISTORY_FILE, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.selection import SELECTIONS
-from qdtraj_maniskill.qd.validation import QDInputError, check_int
+from qdtraj_maniskill.validation import QDInputError, check_int
 
 DEFAULT_STUDY_SELECTIONS = ("explore", "success", "random")
 """The paper's three grasp strategies, "MAP-Elites Success" in its ``success`` reading

@@ -63,7 +63,7 @@ from qdtraj_maniskill.experiments.batch import (
     resolve_jobs,
 )
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
-from qdtraj_maniskill.qd.validation import QDInputError, check_int
+from qdtraj_maniskill.validation import QDInputError, check_int
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
 
 DEFAULT_SUITE_GENERATIONS = 10

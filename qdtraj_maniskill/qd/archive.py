@@ -22,7 +22,7 @@ from qdtraj_maniskill.qd.atomic import atomic_torch_save
 from qdtraj_maniskill.qd.elites import AddStatus, ArchiveStats, Elites
 from qdtraj_maniskill.qd.ranking import GRASP_THEN_FITNESS, RankingKey
 from qdtraj_maniskill.qd.storage import MIN_CAPACITY, CellStorage, FieldSpec
-from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number, check_region, check_tensor
+from qdtraj_maniskill.validation import QDInputError, check_int, check_number, check_region, check_tensor
 
 __all__ = ["GRASP_THEN_FITNESS", "MIN_CAPACITY", "AddStatus", "ArchiveStats", "Elites", "GridArchive", "RankingKey"]
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from qdtraj_maniskill.qd.atomic import atomic_torch_save
 from qdtraj_maniskill.qd.map_elites import MapElites
 from qdtraj_maniskill.qd.metrics import GenerationMetrics
-from qdtraj_maniskill.qd.validation import check_int
+from qdtraj_maniskill.validation import check_int
 from qdtraj_maniskill.safe_load import CorruptFileError, load_torch_file, require_fields
 
 CHECKPOINT_FORMAT = "qdtraj_maniskill.checkpoint"

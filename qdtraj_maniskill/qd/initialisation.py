@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from qdtraj_maniskill.genotypes import random_genotypes
-from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_region
+from qdtraj_maniskill.validation import QDInputError, check_int, check_region
 
 ORIENTATIONS = ("uniform", "box")
 """``uniform``: uniform on SO(3). ``box``: the paper's genotype, uniform in [-1, 1]^4 then normalised

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import torch
 
 from qdtraj_maniskill.genotypes import axis_angle_to_quaternion, quaternion_multiply, validate_genotypes
-from qdtraj_maniskill.qd.validation import check_number, check_region
+from qdtraj_maniskill.validation import check_number, check_region
 
 DEFAULT_POSITION_STEP = 0.01
 """Metres; half-width of the per-axis uniform position noise (one 1 cm cell)."""

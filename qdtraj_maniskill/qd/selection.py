@@ -46,7 +46,7 @@ import torch
 
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import check_orientation, initial_population
-from qdtraj_maniskill.qd.validation import QDInputError, check_int, check_number, check_region
+from qdtraj_maniskill.validation import QDInputError, check_int, check_number, check_region
 
 SELECTIONS = ("explore", "success", "success_unsolved", "random")
 DEFAULT_PARENT_FRACTION = 0.5

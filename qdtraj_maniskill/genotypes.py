@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.validation import QDInputError
 
 GENOTYPE_DIM = 7
 GENOTYPE_QUATERNION_NORM_TOLERANCE = 1e-2
@@ -146,7 +147,7 @@ def random_genotypes(
     elif orientation == "box":
         quat = random_box_quaternions(n, generator, device)
     else:
-        raise ValueError(f"orientation must be 'uniform' or 'box', got {orientation!r}")
+        raise QDInputError(f"orientation must be 'uniform' or 'box', got {orientation!r}")
     return torch.cat([pos, quat], dim=1)
 
 

@@ -25,17 +25,15 @@ import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
 from qdtraj_maniskill.evaluation.evaluator import Evaluator
-from qdtraj_maniskill.genotypes import random_unit_quaternions
+from qdtraj_maniskill.genotypes import random_genotypes
 
 CASES = [("hinge_close", "panda"), ("slider_open", "panda"), ("hinge_close", "floating_panda_gripper"), ("slider_open", "floating_panda_gripper")]
 
 
 def genotypes_around_handle(task_name: str, n: int, seed: int, half_width: float = 0.05) -> torch.Tensor:
     """``[n, 7]``: positions uniform within +-``half_width`` of the handle centre, uniform orientations."""
-    generator = torch.Generator().manual_seed(seed)
     centre = handle_genotype(task_name)[0, :3]
-    positions = centre + (torch.rand(n, 3, generator=generator) * 2 - 1) * half_width
-    return torch.cat([positions, random_unit_quaternions(n, generator)], dim=1)
+    return random_genotypes(n, centre - half_width, centre + half_width, generator=torch.Generator().manual_seed(seed))
 
 
 def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full_repeats: int) -> dict:

@@ -4,7 +4,8 @@ The paper's archive is a grid of 1 cm cubes over the start position (x, y, z) of
 in the object frame; each cell keeps one elite, chosen by local competition under a declared
 :class:`RankingKey` (the paper's: a grasp beats no grasp, then the higher fitness). Like pyribs'
 ``GridArchive``, the measures are passed with every batch and the stored fields are declared
-at construction; rows live in a :class:`~qdtraj_maniskill.qd.storage.CellStorage`.
+at construction; rows live in a :class:`~qdtraj_maniskill.qd.storage.CellStorage`. (Over 500
+lines: one class, most of it the docstrings of its public methods.)
 """
 
 from __future__ import annotations

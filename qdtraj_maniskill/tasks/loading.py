@@ -66,7 +66,8 @@ units after scaling: rad for revolute joints, world metres for prismatic ones. A
 ``hold`` names is held at its rest position: 0 clamped into its limits.
 
 Everything here reads files only (the URDF with :mod:`xml.etree.ElementTree`, meshes with
-trimesh for PartNet sizes): no simulator is needed.
+trimesh for PartNet sizes): no simulator is needed. (Over 500 lines: the format's documentation
+above stays with the one parser it describes.)
 """
 
 from __future__ import annotations

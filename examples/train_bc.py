@@ -39,12 +39,13 @@ parser.add_argument("--out", default=None, help="output folder (default: RUN_DIR
 parser.add_argument("--steps", type=int, default=4000, help="gradient steps per policy")
 parser.add_argument("--held-out", type=float, default=0.25, help="share of the episodes held out for testing")
 parser.add_argument("--max-test", type=int, default=None, help="test on at most this many held-out start states")
+parser.add_argument("--limit", type=int, default=None, help="export only the K best successful elites (a quicker, smaller dataset)")
 parser.add_argument("--seed", type=int, default=0)
 args = parser.parse_args()
 out = Path(args.out or Path(args.run_dir) / "bc")
 dataset = out / "dataset"
 if not (dataset / "trajectory.h5").is_file():
-    report = export_run(args.run_dir, dataset, control_mode="pd_joint_pos", obs_mode="state", only_replay_successes=True)
+    report = export_run(args.run_dir, dataset, control_mode="pd_joint_pos", obs_mode="state", only_replay_successes=True, limit=args.limit)
     print(f"exported {report.exported} episodes ({report.replay_successes}/{report.replayed} replays succeed) -> {dataset}")
 
 # ---------------------------------------------------------------- the dataset

@@ -22,7 +22,7 @@ import sapien
 import torch
 from scipy.spatial import ConvexHull, QhullError
 
-from .object_loading import _shape_points
+from .link_geometry import shape_points
 
 ROBOT_AWAY_OFFSET = (0.0, 100.0, 0.0)
 """Metres: where :func:`free_motion` parks the robot, relative to its base, so nothing of it touches the object."""
@@ -39,7 +39,7 @@ def _first_env(env):
 
 def _set_task_joint(env, joint_position: float) -> None:
     qpos = env._object_start_qpos.clone()
-    qpos[env._task_joint_index] = joint_position
+    qpos[env.task_joint_index] = joint_position
     env.object.set_root_pose(env._object_pose)
     env.object.set_qpos(qpos[None])
 
@@ -65,7 +65,7 @@ def object_shapes(env, joint_position: float) -> dict[str, list[np.ndarray]]:
         pose = body.entity_pose
         for shape in body.get_collision_shapes():
             matrix = (pose * shape.local_pose).to_transformation_matrix()
-            shapes.setdefault(link.name, []).append(_shape_points(shape) @ matrix[:3, :3].T + matrix[:3, 3])
+            shapes.setdefault(link.name, []).append(shape_points(shape) @ matrix[:3, :3].T + matrix[:3, 3])
     return shapes
 
 
@@ -160,8 +160,11 @@ def free_motion(env) -> FreeMotion:
     object_bodies = {link._bodies[0].entity.name for link in env.object.get_links()}
     contacts: dict[tuple[str, str], float] = {}
     best = 0.0
-    for target, velocity in zip(env._target_list, env._velocity_list):
-        env._joint_writer.write_scalar(target, velocity)
+    targets, velocities = env.schedule.joint_targets(task.s_init, task.s_target, env._sim_steps_per_control, env.sim_timestep)
+    task_joint = env.task_joint._objs[0]
+    for target, velocity in zip(targets.tolist(), velocities.tolist()):
+        task_joint.set_drive_target(target)
+        task_joint.set_drive_velocity_target(velocity)
         env.scene.px.step()
         for contact in env.scene.px.get_contacts():
             names = tuple(sorted(b.entity.name for b in contact.bodies))
@@ -170,7 +173,7 @@ def free_motion(env) -> FreeMotion:
             impulse = float(sum(np.linalg.norm(point.impulse) for point in contact.points))
             if impulse > 0:
                 contacts[names] = max(contacts.get(names, 0.0), impulse)
-        position = float(env.object.get_qpos()[0, env._task_joint_index])
+        position = float(env.object.get_qpos()[0, env.task_joint_index])
         best = max(best, _progress(position, task.s_init, task.travel))
     return FreeMotion(_progress(position, task.s_init, task.travel), best, position, contacts)
 

@@ -87,10 +87,9 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from functools import partial
     from pathlib import Path
 
-    from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, make_evaluator, run_config_fields, run_qd
+    from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_config_fields, run_qd, simulation_evaluator_factory
 
     overrides = {name: value for name, value in vars(args).items() if name in run_config_fields()}
     if args.resume:
@@ -104,7 +103,7 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
         config = base.replace(**overrides)
     result = run_qd(
         config,
-        evaluator_factory=context.evaluator_factory or partial(make_evaluator, **_ray_options(args)),
+        evaluator_factory=context.evaluator_factory or simulation_evaluator_factory(**_ray_options(args)),
         resume_run=bool(args.resume),
         progress=not args.no_progress,
         accept_version_change=args.accept_version_change,
@@ -339,6 +338,9 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     print(f"({result.seconds:.1f} s)")
     if args.json:
         Path(args.json).write_text(json.dumps(result.to_dict(), indent=2))
+    return 0
+
+
 def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.deploy import query
     from qdtraj_maniskill.deploy.collision import DEFAULT_PENETRATION_TOLERANCE

@@ -18,6 +18,7 @@ import json
 import os
 import re
 import time
+from functools import partial
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -291,6 +292,16 @@ make_evaluator.preflight = _check_task_moves
 make_evaluator.diagnose = _diagnose_run
 
 
+def simulation_evaluator_factory(**options) -> Callable[[RunConfig], EvaluatorLike]:
+    """:func:`make_evaluator` with fixed keyword options (e.g. ``backend="ray"``), keeping its
+    preflight and diagnosis (a bare ``functools.partial`` would drop them, and the run would
+    then start a search on a task whose joint cannot move)."""
+    factory = partial(make_evaluator, **options)
+    factory.preflight = _check_task_moves
+    factory.diagnose = _diagnose_run
+    return factory
+
+
 def check_evaluator_settings(config: RunConfig) -> None:
     """Checks what the simulation evaluator would otherwise reject in its worker processes.
 
@@ -299,12 +310,13 @@ def check_evaluator_settings(config: RunConfig) -> None:
     """
     import torch
 
-    from qdtraj_maniskill.envs.articulation_activation import SUPPORTED_INTERACTIONS, ArticulationActivationEnv
+    from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
+    from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
 
     if config.robot not in ArticulationActivationEnv.SUPPORTED_ROBOTS:
         raise ConfigError(f"robot must be one of {ArticulationActivationEnv.SUPPORTED_ROBOTS}, got {config.robot!r}")
-    if config.interaction not in SUPPORTED_INTERACTIONS:
-        raise ConfigError(f"interaction must be one of {list(SUPPORTED_INTERACTIONS)}, got {config.interaction!r}")
+    if config.interaction not in SEARCH_INTERACTIONS:
+        raise ConfigError(f"interaction must be one of {list(SEARCH_INTERACTIONS)}, got {config.interaction!r}")
     if config.sim_backend not in SIM_BACKENDS:
         raise ConfigError(f"sim_backend must be one of {list(SIM_BACKENDS)}, got {config.sim_backend!r}")
     if config.sim_backend == "physx_cuda" and not torch.cuda.is_available():

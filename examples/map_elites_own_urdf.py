@@ -11,8 +11,7 @@ import tempfile
 from pathlib import Path
 
 from qdtraj_maniskill.evaluation.evaluator import Evaluator
-from qdtraj_maniskill.qd.archive import GridArchive
-from qdtraj_maniskill.qd.map_elites import MapElites
+from qdtraj_maniskill.qd.map_elites import MapElites, archive_for
 from qdtraj_maniskill.qd.mutation import Mutation
 from qdtraj_maniskill.qd.selection import make_selection
 
@@ -55,10 +54,10 @@ task = dict(name="lift_lid", urdf=str(urdf_path), object_pose=[-0.2, 0, 0, 1, 0,
 
 # num_workers=0 evaluates in this process; use one worker per core for real runs.
 evaluator = Evaluator(task, robot="panda", num_workers=0, seed=0)
-low, high = evaluator.search_region  # the lid's bounding box plus 5 cm, object frame
+low, high = evaluator.search_region()  # the lid's bounding box plus 5 cm, object frame
 algorithm = MapElites(
     evaluator=evaluator,
-    archive=GridArchive(low=low, high=high, cell_size=0.01),  # 1 cm cells over the start position
+    archive=archive_for(evaluator, cell_size=0.01),  # 1 cm cells over the start position; stores trajectories
     selection=make_selection("explore", low=low, high=high),  # QDTraj: half from elites, half fresh
     mutation=Mutation(low=low, high=high, position_step=0.01, max_rotation_deg=15.0),
     batch_size=args.batch_size,

@@ -24,8 +24,12 @@ def make_run(folder: Path, task: str, robot: str, offsets: list[tuple[int, float
     result = EvaluationResult.concatenate([env.evaluate_genotypes(genotypes[i : i + 1]) for i in range(len(offsets))])
     low, high = env.search_region()
     env.close()
-    archive = GridArchive(low=low, high=high)
-    archive.add_batch(result.genotypes, result.fitness, result.grasp_success, result.trajectory, extra={n: getattr(result, n) for n in DEFAULT_EXTRA_FIELDS})
+    layout = EvaluationResult.layout(result.trajectory.shape[1] - 1, result.qpos.shape[2])
+    archive = GridArchive(low=low, high=high, trajectory_shape=layout["trajectory"][0], extra_fields={n: layout[n] for n in DEFAULT_EXTRA_FIELDS})
+    archive.add_batch(
+        result.genotypes, result.genotypes[:, :3], result.fitness, result.grasp_success,
+        trajectories=result.trajectory, extra={n: getattr(result, n) for n in DEFAULT_EXTRA_FIELDS},
+    )
     folder.mkdir(parents=True)
     archive.save(folder / "archive.pt")
     (folder / "config.yaml").write_text(RunConfig(task=f"experimental_box:{task}", robot=robot, out=str(folder)).to_yaml())

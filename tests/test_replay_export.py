@@ -153,6 +153,7 @@ def test_replay_success_rate_goes_into_the_summary(tiny_run, variant):
     assert limited.replayed == 1 and limited.successful_elites == 3
 
 
+@pytest.mark.slow  # CI: tests/test_examples.py::test_export_and_replay runs export + ManiSkill's replay tool
 def test_export_is_a_maniskill_dataset_its_replay_tool_replays(tiny_run, tmp_path):
     out = tmp_path / "dataset"
     report = export_run(tiny_run, out)

@@ -78,6 +78,7 @@ def test_bad_backend_settings_are_named_before_anything_starts():
         Evaluator("experimental_box:hinge_close", ray_address="auto")
 
 
+@pytest.mark.slow  # minutes on the 2-core CI machine (Ray start-up, real simulator): -m slow
 def test_cli_run_with_ray_leaves_the_local_archive(ray_session, local_run, tmp_path):
     out = tmp_path / "ray"
     flags = ["--task", RUN["task"], "--generations", "3", "--batch-size", "31", "--seed", "3", "--num-workers", "2", "--checkpoint-every", "1"]
@@ -106,6 +107,7 @@ class KillingEvaluator:
         return getattr(self._evaluator, name)
 
 
+@pytest.mark.slow  # minutes on the 2-core CI machine (Ray start-up, real simulator): -m slow
 def test_actor_killed_mid_generation_leaves_the_unkilled_archive(ray_session, local_run, tmp_path):
     out = tmp_path / "killed"
     wrappers = []

@@ -24,6 +24,9 @@ from qdtraj_maniskill.experiments.run import CHECKPOINT_FILE, HISTORY_FILE, SUMM
 from qdtraj_maniskill.experiments.suite import SUITE_RESULTS_FILE, SuiteConfig, run_suite
 
 ray = pytest.importorskip("ray", reason="the Ray backend needs the [ray] extra")
+
+# Several minutes on the 2-core CI machine (Ray start-up of two nodes, a suite): run with -m slow.
+pytestmark = pytest.mark.slow
 from ray.cluster_utils import Cluster  # noqa: E402
 
 TESTS_DIR = Path(__file__).resolve().parent

@@ -76,11 +76,7 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
         )  # fmt: skip
     parser.add_argument("--config", metavar="YAML", help="start from this run config (a config.yaml of an earlier run)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)")
-    parser.add_argument(
-        "--accept-version-change",
-        action="store_true",
-        help="with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ (nothing else may)",
-    )
+    _add_accept_version_change(parser, "with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ (nothing else may)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_ray_argument(parser, "evaluate through --num-workers Ray actors (default: one per CPU of the cluster)")
     parser.set_defaults(handler=_run_command)
@@ -167,7 +163,13 @@ def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
         **_batch_settings(args),
     )
     try:
-        result = run_study(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress, **_ray_options(args))
+        result = run_study(
+            config,
+            evaluator_factory=context.evaluator_factory,
+            progress=not args.no_progress,
+            accept_version_change=args.accept_version_change,
+            **_ray_options(args),
+        )
     except StudyRunError as error:
         # The study's outcome, not a usage error: its table is written all the same.
         print(f"qdtraj study: {error}", file=sys.stderr)
@@ -210,7 +212,13 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
         seed=args.seed,
         **_batch_settings(args),
     )
-    result = run_suite(config, evaluator_factory=context.evaluator_factory, progress=not args.no_progress, **_ray_options(args))
+    result = run_suite(
+        config,
+        evaluator_factory=context.evaluator_factory,
+        progress=not args.no_progress,
+        accept_version_change=args.accept_version_change,
+        **_ray_options(args),
+    )
     print((result.out_dir / SUITE_TABLE_FILE).read_text(encoding="utf-8"))
     print(f"{len(result.entries)} tasks ({len(result.executed)} run now) -> {result.out_dir}")
     errors = result.errors
@@ -412,7 +420,14 @@ def _add_batch_options(
     parser.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
     parser.add_argument("--sim-backend", choices=SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
     parser.add_argument("--out", default=out, help=out_help)
+    _add_accept_version_change(
+        parser, "reuse finished runs and resume checkpointed ones although the package versions in their task fingerprints differ (nothing else may)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
+
+
+def _add_accept_version_change(parser: argparse.ArgumentParser, help: str) -> None:
+    parser.add_argument("--accept-version-change", action="store_true", help=help)
 
 
 def _batch_settings(args: argparse.Namespace) -> dict[str, Any]:

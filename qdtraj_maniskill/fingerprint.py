@@ -170,16 +170,23 @@ def _show(name: str, value: Any) -> str:
 
 
 def check_resume_fingerprint(
-    stored: Mapping[str, Any] | None, current: Mapping[str, Any], *, where: str, accept_version_change: bool = False
+    stored: Mapping[str, Any] | None,
+    current: Mapping[str, Any],
+    *,
+    where: str,
+    accept_version_change: bool = False,
+    action: str = "resume",
 ) -> list[tuple[str, Any, Any]]:
     """Checks that a run may resume: ``current`` equals the fingerprint it was made with.
 
     Args:
-        stored: the checkpoint's fingerprint; ``None`` (a checkpoint written before fingerprints
-            existed) cannot be checked and passes.
+        stored: the checkpoint's (or a finished run's ``summary.json``) fingerprint; ``None`` (a
+            run written before fingerprints existed) cannot be checked and passes.
         current: the fingerprint of the task and settings the run would resume with.
         where: the run folder, for the message.
         accept_version_change: let differences in ``version.*`` fields only pass.
+        action: what the caller would do with the run, for the message (``"resume"``, or
+            ``"reuse the finished run"`` for a study or suite that would tabulate it).
 
     Returns:
         The accepted differences (version fields), empty when identical.
@@ -197,10 +204,10 @@ def check_resume_fingerprint(
         return differences
     listed = ", ".join(f"{name} ({_show(name, a)} -> {_show(name, b)})" for name, a, b in differences)
     if error.version_only:
-        message = f"cannot resume {where}: it was made with other package versions: {listed}; pass --accept-version-change to resume anyway"
+        message = f"cannot {action} {where}: it was made with other package versions: {listed}; pass --accept-version-change to {action} anyway"
     else:
         message = (
-            f"cannot resume {where}: its task or evaluation settings changed since the checkpoint: {listed}; "
-            "resuming would mix two tasks in one archive (restore them or start a new run)"
+            f"cannot {action} {where}: its task or evaluation settings changed since it was made: {listed}; "
+            "going on would mix two tasks in one archive or table (restore them or use another output folder)"
         )
     raise FingerprintMismatchError(message, differences)

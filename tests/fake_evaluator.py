@@ -122,6 +122,17 @@ def fake_factory(config) -> FakeEvaluator:
     return FakeEvaluator(task_ref=config.task, interaction=config.interaction)
 
 
+def _fake_fingerprint(config, task=None) -> dict:
+    """The fingerprint ``run_qd`` records for a fake run of ``config``, without an evaluator (what
+    a study or suite compares existing runs with; the fake task is named by ``config.task`` only)."""
+    from qdtraj_maniskill.fingerprint import task_fingerprint
+
+    return task_fingerprint(FakeTask(ref=config.task), robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
+
+
+fake_factory.fingerprint = _fake_fingerprint
+
+
 @dataclass(frozen=True)
 class SlowFakeFactory:
     """``run_qd``'s evaluator factory whose evaluators take ``step_delay_s`` per batch (a run

@@ -177,6 +177,33 @@ def test_a_study_refuses_runs_made_with_other_settings(tmp_path):
         plan_study(tiny_config(out, tasks=("fake:hinge",), selections=("explore",), interactions=("adaptive",), seeds=(0,), generations=1))
 
 
+def test_a_study_refuses_finished_runs_of_another_task_definition_or_version(tmp_path, capsys):
+    out = tmp_path / "study"
+    config = tiny_config(out, tasks=("fake:hinge",), selections=("explore",), interactions=("adaptive",), seeds=(0,))
+    run_study(config, evaluator_factory=fake_factory, progress=False)
+    summary_path = run_dir(out, "fake:hinge", "explore", "adaptive", 0) / "summary.json"
+    original = summary_path.read_text()
+    summary = json.loads(original)
+    summary["fingerprint"]["fields"]["task.s_target"] = 0.5  # as if the task had been edited since
+    summary_path.write_text(json.dumps(summary))
+    with pytest.raises(StudyError, match=r"cannot reuse the finished run .*task\.s_target \(0\.5 -> 1\.57\)"):
+        plan_study(config, evaluator_factory=fake_factory)
+    with pytest.raises(StudyError, match="task.s_target"):
+        plan_study(config, evaluator_factory=fake_factory, accept_version_change=True)  # not a version change
+
+    summary = json.loads(original)
+    summary["fingerprint"]["fields"]["version.mani-skill"] = "0.0.1"
+    summary_path.write_text(json.dumps(summary))
+    with pytest.raises(StudyError, match="--accept-version-change"):
+        plan_study(config, evaluator_factory=fake_factory)
+    assert [run.action for run in plan_study(config, evaluator_factory=fake_factory, accept_version_change=True)] == ["skip"]
+    argv = ["study", "--tasks", "fake:hinge", "--selections", "explore", "--interactions", "adaptive", "--seeds", "0",
+            "--generations", "2", "--batch-size", "8", "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(argv, evaluator_factory=fake_factory) == 2
+    assert main([*argv, "--accept-version-change"], evaluator_factory=fake_factory) == 0
+    assert "1 runs (0 run now)" in capsys.readouterr().out
+
+
 def test_a_failed_run_does_not_stop_the_others(tmp_path):
     out = tmp_path / "study"
     config = tiny_config(out, tasks=("fake:hinge",), selections=("explore",), seeds=(0,))

@@ -9,6 +9,7 @@ simulator test reads the shared PartNet-Mobility sample (``QDTRAJ_PARTNET_DIR`` 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import shutil
 from pathlib import Path
@@ -22,6 +23,8 @@ from matplotlib.image import imread
 from qdtraj_maniskill.cli import main
 from qdtraj_maniskill.partnet import PARTNET_DIR_ENV
 from qdtraj_maniskill.experiments.batch import read_summary
+from qdtraj_maniskill.experiments.run import config_fingerprint
+from qdtraj_maniskill.tasks import load_task
 from qdtraj_maniskill.experiments.suite import (
     STATUS_BUILD_ERROR,
     STATUS_OK,
@@ -161,7 +164,67 @@ def test_suite_resumes_skips_and_retries_a_failed_run(tmp_path):
     with pytest.raises(SuiteError, match="no task \\['nope'\\]"):
         plan_suite(dataclasses.replace(config, tasks=("nope",)))
     shutil.rmtree(out / "box_b_hinge_open")
-    assert [e.run.action for e in plan_suite(config)] == ["skip", "skip", "start"]
+    assert [e.run.action for e in plan_suite(config, evaluator_factory=fake_factory)] == ["skip", "skip", "start"]
+
+
+def real_task_factory(run_config):
+    """The fake evaluator on the suite's real (built) task: its fingerprint is the simulation
+    evaluator's (``config_fingerprint``), so edits of the suite YAML show in it."""
+    evaluator = fake_factory(run_config)
+    evaluator.task = load_task(run_config.task, partnet_dir=run_config.partnet_dir)
+    return evaluator
+
+
+real_task_factory.fingerprint = config_fingerprint
+
+
+def edit_task(suite_path: Path, name: str, **fields) -> None:
+    data = yaml.safe_load(suite_path.read_text())
+    data["tasks"][name].update(fields)
+    suite_path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def test_a_suite_refuses_finished_and_checkpointed_runs_of_an_edited_task(tmp_path):
+    config = tiny_config(tmp_path, checkpoint_every=1, tasks=("box_a_hinge_close", "box_a_slider_open"))
+    run_suite(config, evaluator_factory=real_task_factory, progress=False)
+    assert [e.run.action for e in plan_suite(config, evaluator_factory=real_task_factory)] == ["skip", "skip"]
+    out = Path(config.out)
+    tables = {name: (out / name).read_bytes() for name in (SUITE_RESULTS_FILE, SUITE_TABLE_FILE)}
+
+    # A finished run whose task was edited is refused, not tabulated (nor skipped silently).
+    edit_task(Path(config.suite), "box_a_hinge_close", s_target="10deg")
+    with pytest.raises(SuiteError, match=r"cannot reuse the finished run .*box_a_hinge_close.*task\.s_target \(0\.0 -> 0\.17"):
+        run_suite(config, evaluator_factory=real_task_factory, progress=False)
+    assert {name: (out / name).read_bytes() for name in tables} == tables  # refused before anything was written
+    edit_task(Path(config.suite), "box_a_hinge_close", s_target="0deg")
+    # An interrupted (checkpointed) run of an edited task is refused before it resumes.
+    (out / "box_a_slider_open" / "summary.json").unlink()
+    edit_task(Path(config.suite), "box_a_slider_open", s_target="15cm")
+    with pytest.raises(SuiteError, match=r"cannot resume .*box_a_slider_open.*task\.s_target"):
+        plan_suite(config, evaluator_factory=real_task_factory)
+    edit_task(Path(config.suite), "box_a_slider_open", s_target="20cm")
+    assert [e.run.action for e in plan_suite(config, evaluator_factory=real_task_factory)] == ["skip", "resume"]
+
+
+def test_a_suite_reuses_runs_of_other_package_versions_only_when_asked(tmp_path, capsys):
+    config = tiny_config(tmp_path, tasks=("box_a_hinge_close",))
+    run_suite(config, evaluator_factory=real_task_factory, progress=False)
+    summary_path = Path(config.out) / "box_a_hinge_close" / "summary.json"
+    summary = json.loads(summary_path.read_text())
+    summary["fingerprint"]["fields"]["version.torch"] = "0.0.1"
+    summary_path.write_text(json.dumps(summary))
+    with pytest.raises(SuiteError, match=r"other package versions: version\.torch .*--accept-version-change"):
+        plan_suite(config, evaluator_factory=real_task_factory)
+    (entry,) = plan_suite(config, evaluator_factory=real_task_factory, accept_version_change=True)
+    assert entry.run.action == "skip" and entry.run.accept_version_change
+
+    path, partnet_dir = Path(config.suite), config.partnet_dir
+    argv = ["suite", str(path), "--partnet-dir", partnet_dir, "--tasks", "box_a_hinge_close", "--generations", "2",
+            "--batch-size", "16", "--out", config.out, "--no-progress"]  # fmt: skip
+    assert main(argv, evaluator_factory=real_task_factory) == 2
+    assert "--accept-version-change" in capsys.readouterr().err
+    assert main([*argv, "--accept-version-change"], evaluator_factory=real_task_factory) == 0
+    assert "1 tasks (0 run now)" in capsys.readouterr().out
 
 
 def test_suite_config_validation(tmp_path):

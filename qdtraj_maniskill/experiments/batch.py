@@ -25,7 +25,7 @@ import json
 import multiprocessing
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,15 +34,18 @@ import yaml
 from tqdm import tqdm
 
 from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.fingerprint import FingerprintMismatchError, check_resume_fingerprint
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
 from qdtraj_maniskill.experiments.run import (
     CHECKPOINT_FILE,
     SUMMARY_FILE,
     EvaluatorFactory,
     RunConfig,
+    config_fingerprint,
     make_evaluator,
     run_qd,
 )
+from qdtraj_maniskill.tasks import ActivationTask
 from qdtraj_maniskill.validation import QDInputError, check_int
 
 SIM_BACKENDS = ("physx_cpu", "physx_cuda")
@@ -57,6 +60,8 @@ class YamlConfigMixin:
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 RUN_ACTIONS = ("skip", "resume", "start")
+FingerprintFunction = Callable[[RunConfig, "ActivationTask | None"], dict]
+"""``(run, resolved task or None) -> task fingerprint`` (``run.config_fingerprint``'s signature)."""
 
 
 class RunPlanError(QDTrajError, ValueError):
@@ -71,11 +76,14 @@ class PlannedRun:
         config: the run's settings; ``config.out`` is its folder.
         action: ``skip`` (finished), ``resume`` (from its checkpoint) or ``start``.
         label: how progress lines and failure messages name the run.
+        accept_version_change: the run was planned accepting that only package versions differ
+            from those its fingerprint records, and resumes so (``run_qd``'s flag).
     """
 
     config: RunConfig
     action: str
     label: str
+    accept_version_change: bool = False
 
     @property
     def run_dir(self) -> Path:
@@ -117,16 +125,33 @@ def resolve_jobs(jobs: int | None, sim_backend: str) -> int:
     return 1 if sim_backend == "physx_cuda" else os.cpu_count() or 1
 
 
-def plan_action(run: RunConfig, *, owner: str) -> str:
+def plan_action(
+    run: RunConfig,
+    *,
+    owner: str,
+    fingerprint_of: FingerprintFunction | None = None,
+    task: ActivationTask | None = None,
+    accept_version_change: bool = False,
+) -> str:
     """What to do with the run in ``run.out`` (module docstring): ``skip``, ``resume`` or ``start``.
+
+    With ``fingerprint_of``, an existing run is also checked against the task fingerprint of the
+    requested settings: a task edited since the run was made (its YAML fields, URDF or meshes)
+    is refused for a finished run as for a resumed one, so a table never mixes two tasks.
 
     Args:
         run: the requested settings of the run.
         owner: the batch's kind (``"study"``, ``"suite"``), for error messages.
+        fingerprint_of: ``(run, task) -> fingerprint`` of the evaluator that would run it
+            (:func:`factory_fingerprint`); ``None``: fingerprints are not compared here (a
+            resume still compares them in ``run_qd``).
+        task: ``run.task`` already resolved, passed to ``fingerprint_of``; ``None``: it resolves it.
+        accept_version_change: let runs whose fingerprints differ only in package versions pass.
 
     Raises:
-        RunPlanError: the existing run was made with other settings, holds more generations than
-            requested, or holds a result without a checkpoint to extend.
+        RunPlanError: the existing run was made with other settings or another task definition,
+            holds more generations than requested, or holds a result without a checkpoint to
+            extend.
     """
     out = Path(run.out)
     summary_path, checkpoint_path = out / SUMMARY_FILE, out / CHECKPOINT_FILE
@@ -135,6 +160,7 @@ def plan_action(run: RunConfig, *, owner: str) -> str:
         _check_same_settings(RunConfig.from_dict(summary["config"]), run, owner)
         done = summary["generations"]
         if done == run.generations:
+            _check_fingerprint(summary.get("fingerprint"), run, fingerprint_of, task, accept_version_change, action="reuse the finished run")
             return "skip"
         if done > run.generations:
             raise RunPlanError(f"{out} holds {done} generations, more than the requested {run.generations}: ask for {done} or use another {owner} folder")
@@ -148,8 +174,38 @@ def plan_action(run: RunConfig, *, owner: str) -> str:
                 f"{out} holds {checkpoint.generation} generations, more than the requested {run.generations}: "
                 f"ask for more or use another {owner} folder"
             )
+        _check_fingerprint(checkpoint.fingerprint, run, fingerprint_of, task, accept_version_change, action="resume")
         return "resume"
     return "start"
+
+
+def factory_fingerprint(evaluator_factory: EvaluatorFactory | None) -> FingerprintFunction | None:
+    """How a batch run by ``evaluator_factory`` fingerprints a run without building its evaluator.
+
+    ``None`` (the simulation evaluator): ``run.config_fingerprint``. An injected factory may offer
+    the same as its optional ``fingerprint(run, task)`` attribute; without one, ``None``.
+    """
+    if evaluator_factory is None:
+        return config_fingerprint
+    return getattr(evaluator_factory, "fingerprint", None)
+
+
+def _check_fingerprint(
+    stored: dict | None,
+    run: RunConfig,
+    fingerprint_of: FingerprintFunction | None,
+    task: ActivationTask | None,
+    accept_version_change: bool,
+    *,
+    action: str,
+) -> None:
+    if stored is None or fingerprint_of is None:
+        return  # a run written before fingerprints existed, or an evaluator that cannot tell
+    try:
+        current = fingerprint_of(run, task)
+        check_resume_fingerprint(stored, current, where=str(run.out), accept_version_change=accept_version_change, action=action)
+    except FingerprintMismatchError as error:
+        raise RunPlanError(str(error)) from None
 
 
 def _check_same_settings(saved: RunConfig, wanted: RunConfig, owner: str) -> None:
@@ -222,7 +278,13 @@ def _run_in_process(todo: Sequence[PlannedRun], factory: EvaluatorFactory, progr
     failures = []
     for run in todo:
         try:
-            run_qd(run.config, evaluator_factory=factory, resume_run=run.action == "resume", progress=progress)
+            run_qd(
+                run.config,
+                evaluator_factory=factory,
+                resume_run=run.action == "resume",
+                progress=progress,
+                accept_version_change=run.accept_version_change,
+            )
         except Exception as error:  # noqa: BLE001  (reported with the other failures at the end)
             failures.append((run, f"{type(error).__name__}: {error}"))
         _report(bar, run, failures)
@@ -236,7 +298,7 @@ def _run_in_processes(todo: Sequence[PlannedRun], jobs: int, bar: tqdm) -> list[
     with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker) as pool:
         # The whole RunConfig crosses as a dict, so a worker sees every setting (partnet_dir
         # included) without relying on this process's environment.
-        futures = {pool.submit(_run_worker, run.config.to_dict(), run.action == "resume"): run for run in todo}
+        futures = {pool.submit(_run_worker, run.config.to_dict(), run.action == "resume", run.accept_version_change): run for run in todo}
         for future in as_completed(futures):
             run = futures[future]
             try:
@@ -254,8 +316,8 @@ def _init_worker() -> None:
     torch.set_num_threads(1)
 
 
-def _run_worker(config: dict, resume_run: bool) -> None:
-    run_qd(RunConfig.from_dict(config), resume_run=resume_run, progress=False)
+def _run_worker(config: dict, resume_run: bool, accept_version_change: bool) -> None:
+    run_qd(RunConfig.from_dict(config), resume_run=resume_run, progress=False, accept_version_change=accept_version_change)
 
 
 def _report(bar: tqdm, run: PlannedRun, failures: Sequence[tuple[PlannedRun, str]]) -> None:

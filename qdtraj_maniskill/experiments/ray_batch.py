@@ -29,7 +29,7 @@ DEFAULT_MAX_RETRIES = 3
 """Tries after the first of a run whose node or process is lost (Ray's ``max_retries``)."""
 
 
-def run_task(config: dict, cwd: str, evaluator_factory: EvaluatorFactory | None) -> dict:
+def run_task(config: dict, cwd: str, evaluator_factory: EvaluatorFactory | None, accept_version_change: bool = False) -> dict:
     """One run inside a Ray worker (module docstring).
 
     Returns:
@@ -43,7 +43,9 @@ def run_task(config: dict, cwd: str, evaluator_factory: EvaluatorFactory | None)
     torch.set_num_threads(1)
     run = RunConfig.from_dict(config)
     resume = (Path(run.out) / CHECKPOINT_FILE).exists()
-    result = run_qd(run, evaluator_factory=evaluator_factory or make_evaluator, resume_run=resume, progress=False)
+    result = run_qd(
+        run, evaluator_factory=evaluator_factory or make_evaluator, resume_run=resume, progress=False, accept_version_change=accept_version_change
+    )
     return {"resumed_from": result.resumed_from, "node": ray.get_runtime_context().get_node_id()}
 
 
@@ -82,7 +84,7 @@ def execute_on_ray(
     while queue or pending:
         while queue and len(pending) < limit:
             run = queue.pop(0)
-            pending[remote.remote(run.config.to_dict(), cwd, evaluator_factory)] = run
+            pending[remote.remote(run.config.to_dict(), cwd, evaluator_factory, run.accept_version_change)] = run
         (ref,), _ = ray.wait(list(pending), num_returns=1)
         run = pending.pop(ref)
         try:

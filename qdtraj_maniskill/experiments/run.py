@@ -38,7 +38,7 @@ from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
 from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_curve
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
-from qdtraj_maniskill.tasks import DEFAULT_TASK, load_task
+from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 from qdtraj_maniskill.validation import QDInputError, check_int, check_number
 from qdtraj_maniskill.run_lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
 from qdtraj_maniskill.safe_load import CorruptFileError, MissingFileError, load_yaml_file, parse_yaml_text
@@ -262,6 +262,20 @@ DIAGNOSIS_EVALUATIONS = 128
 """Random evaluations of the diagnosis a run without useful grasps ends with."""
 
 
+def config_fingerprint(config: RunConfig, task: ActivationTask | None = None) -> dict:
+    """The task fingerprint the simulation evaluator of ``config`` gives (:func:`run_fingerprint`),
+    without building it: what a study or suite compares a finished or checkpointed run with.
+
+    Args:
+        config: the run's settings.
+        task: ``config.task`` already resolved (a suite builds its tasks once); ``None``: resolved
+            here (``tasks.load_task`` with ``config.partnet_dir``).
+    """
+    if task is None:
+        task = load_task(config.task, partnet_dir=config.partnet_dir)
+    return task_fingerprint(task, robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
+
+
 def _check_task_moves(config: RunConfig) -> None:
     """:func:`make_evaluator`'s preflight: the task loads and its joint moves under the drive alone.
 
@@ -287,9 +301,11 @@ def _diagnose_run(config: RunConfig) -> str:
 
 # run_qd calls a factory's optional ``preflight(config)`` before writing anything and its optional
 # ``diagnose(config) -> str`` after a run with no grasp or only zero-fitness grasps (the verdict
-# goes into summary.json); only the simulation factory has them, injected test factories do not.
+# goes into summary.json); a study or suite compares existing runs with its optional
+# ``fingerprint(config, task)`` (experiments.batch). Only the simulation factory has them all.
 make_evaluator.preflight = _check_task_moves
 make_evaluator.diagnose = _diagnose_run
+make_evaluator.fingerprint = config_fingerprint
 
 
 def simulation_evaluator_factory(**options) -> Callable[[RunConfig], EvaluatorLike]:
@@ -299,6 +315,7 @@ def simulation_evaluator_factory(**options) -> Callable[[RunConfig], EvaluatorLi
     factory = partial(make_evaluator, **options)
     factory.preflight = _check_task_moves
     factory.diagnose = _diagnose_run
+    factory.fingerprint = config_fingerprint
     return factory
 
 

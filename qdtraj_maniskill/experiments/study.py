@@ -98,6 +98,7 @@ from qdtraj_maniskill.experiments.batch import (
     batch_run_config,
     check_jobs,
     execute_runs,
+    factory_fingerprint,
     plan_action,
     read_summary,
     resolve_jobs,
@@ -279,13 +280,24 @@ def task_folder_name(task: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]", "_", task)
 
 
-def plan_study(config: StudyConfig) -> tuple[PlannedRun, ...]:
+def plan_study(
+    config: StudyConfig, *, evaluator_factory: EvaluatorFactory | None = None, accept_version_change: bool = False
+) -> tuple[PlannedRun, ...]:
     """Every run of ``config`` and whether it is skipped, resumed or started (module docstring).
 
+    Args:
+        config: the study's settings.
+        evaluator_factory: as in :func:`run_study`; it decides how existing runs' task
+            fingerprints are checked (``batch.factory_fingerprint``).
+        accept_version_change: existing runs whose task fingerprints differ from today's only in
+            package versions are reused or resumed (``batch.plan_action``).
+
     Raises:
-        StudyError: an existing run was made with other settings, holds more generations than
-            requested, or holds a result without a checkpoint to extend.
+        StudyError: an existing run was made with other settings or another task definition,
+            holds more generations than requested, or holds a result without a checkpoint to
+            extend.
     """
+    fingerprint_of = factory_fingerprint(evaluator_factory)
     runs = []
     for task in config.tasks:
         for selection in config.selections:
@@ -293,10 +305,11 @@ def plan_study(config: StudyConfig) -> tuple[PlannedRun, ...]:
                 for seed in config.seeds:
                     run = config.run_config(task, selection, interaction, seed)
                     try:
-                        action = plan_action(run, owner="study")
+                        action = plan_action(run, owner="study", fingerprint_of=fingerprint_of, accept_version_change=accept_version_change)
                     except RunPlanError as error:
                         raise StudyError(str(error)) from None
-                    runs.append(PlannedRun(config=run, action=action, label=f"{task} {selection}-{interaction} seed{seed}"))
+                    label = f"{task} {selection}-{interaction} seed{seed}"
+                    runs.append(PlannedRun(config=run, action=action, label=label, accept_version_change=accept_version_change))
     return tuple(runs)
 
 
@@ -307,6 +320,7 @@ def run_study(
     progress: bool = True,
     backend: str = "local",
     ray_address: str | None = None,
+    accept_version_change: bool = False,
 ) -> StudyResult:
     """Runs (or continues) the study and writes its tables and figure (module docstring).
 
@@ -321,6 +335,8 @@ def run_study(
             resumed from its checkpoint on another node if its node is lost (``batch.execute_runs``);
             ``jobs`` then caps the runs in flight (``None``: as many as the cluster holds).
         ray_address: see ``ray_backend.connect``.
+        accept_version_change: reuse or resume existing runs made with other package versions
+            (nothing else may differ; :func:`plan_study`).
 
     Returns:
         A :class:`StudyResult`.
@@ -330,7 +346,7 @@ def run_study(
         StudyRunError: some runs failed; the others are finished, no tables were written.
     """
     out = Path(config.out)
-    runs = plan_study(config)
+    runs = plan_study(config, evaluator_factory=evaluator_factory, accept_version_change=accept_version_change)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / STUDY_FILE, config.to_yaml())
     failures = execute_runs(

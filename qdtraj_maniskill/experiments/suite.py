@@ -58,6 +58,7 @@ from qdtraj_maniskill.experiments.batch import (
     batch_run_config,
     check_jobs,
     execute_runs,
+    factory_fingerprint,
     plan_action,
     read_summary,
     resolve_jobs,
@@ -250,13 +251,23 @@ class SuiteResult:
         return self.results[self.results.status != STATUS_OK]
 
 
-def plan_suite(config: SuiteConfig) -> tuple[SuiteEntry, ...]:
+def plan_suite(
+    config: SuiteConfig, *, evaluator_factory: EvaluatorFactory | None = None, accept_version_change: bool = False
+) -> tuple[SuiteEntry, ...]:
     """Builds every task of ``config`` and decides, for each that builds, whether its run is
     skipped, resumed or started (module docstring).
 
+    Args:
+        config: the suite run's settings.
+        evaluator_factory: as in :func:`run_suite`; it decides how existing runs' task
+            fingerprints are checked (``batch.factory_fingerprint``).
+        accept_version_change: existing runs whose task fingerprints differ from today's only in
+            package versions are reused or resumed (``batch.plan_action``).
+
     Raises:
         SuiteError: the suite file does not load, ``config.tasks`` names a task it lacks, or an
-            existing run was made with other settings (``batch.plan_action``).
+            existing run was made with other settings or another definition of its task (an
+            edited suite YAML, URDF or mesh; ``batch.plan_action``).
     """
     try:
         # One broken task (an object missing from the dataset) must not hide the others. Each
@@ -268,6 +279,7 @@ def plan_suite(config: SuiteConfig) -> tuple[SuiteEntry, ...]:
     unknown = [name for name in config.tasks or () if name not in names]
     if unknown:
         raise SuiteError(f"{suite.path.name} has no task {unknown}; its tasks: {names}")
+    fingerprint_of = factory_fingerprint(evaluator_factory)
     entries = []
     for name in names:
         if config.tasks is not None and name not in config.tasks:
@@ -279,10 +291,11 @@ def plan_suite(config: SuiteConfig) -> tuple[SuiteEntry, ...]:
             continue
         run = config.run_config(suite.path, task)
         try:
-            action = plan_action(run, owner="suite")
+            action = plan_action(run, owner="suite", fingerprint_of=fingerprint_of, task=task, accept_version_change=accept_version_change)
         except RunPlanError as error:
             raise SuiteError(str(error)) from None
-        entries.append(SuiteEntry(name=name, task=task, run=PlannedRun(config=run, action=action, label=name)))
+        planned = PlannedRun(config=run, action=action, label=name, accept_version_change=accept_version_change)
+        entries.append(SuiteEntry(name=name, task=task, run=planned))
     return tuple(entries)
 
 
@@ -293,6 +306,7 @@ def run_suite(
     progress: bool = True,
     backend: str = "local",
     ray_address: str | None = None,
+    accept_version_change: bool = False,
 ) -> SuiteResult:
     """Runs (or continues) every task of the suite and writes the table, the CSV and the chart.
 
@@ -307,6 +321,8 @@ def run_suite(
             resumed from its checkpoint on another node if its node is lost (``batch.execute_runs``);
             ``jobs`` then caps the runs in flight (``None``: as many as the cluster holds).
         ray_address: see ``ray_backend.connect``.
+        accept_version_change: reuse or resume existing runs made with other package versions
+            (nothing else may differ; :func:`plan_suite`).
 
     Returns:
         A :class:`SuiteResult`; tasks that failed to build or run are rows with an error status.
@@ -315,7 +331,7 @@ def run_suite(
         SuiteError: see :func:`plan_suite`.
     """
     out = config.out_dir
-    entries = plan_suite(config)
+    entries = plan_suite(config, evaluator_factory=evaluator_factory, accept_version_change=accept_version_change)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / SUITE_CONFIG_FILE, config.to_yaml())
     runs = [entry.run for entry in entries if entry.run is not None]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 from mani_skill.utils.structs import Link
@@ -29,9 +31,12 @@ def shape_points(shape: physx.PhysxCollisionShape) -> np.ndarray:
     raise TypeError(f"unsupported collision shape {type(shape).__name__}")
 
 
-def link_shape_points(link: Link, frame: Pose) -> list[np.ndarray]:
+def link_shape_points(
+    link: Link, frame: Pose, points_of: Callable[[physx.PhysxCollisionShape], np.ndarray] = shape_points
+) -> list[np.ndarray]:
     """One ``[K, 3]`` float64 array per collision shape of ``link`` at its current pose: the
-    :func:`shape_points` of the shape expressed in ``frame`` (a batch-1 world pose).
+    ``points_of(shape)`` (:func:`shape_points` by default) expressed in ``frame`` (a batch-1
+    world pose).
 
     Read from the first sub-scene.
     """
@@ -39,7 +44,7 @@ def link_shape_points(link: Link, frame: Pose) -> list[np.ndarray]:
     points = []
     for shape in link._bodies[0].get_collision_shapes():
         to_frame = (link_pose * shape.local_pose).to_transformation_matrix()
-        points.append(shape_points(shape) @ to_frame[:3, :3].T + to_frame[:3, 3])
+        points.append(points_of(shape) @ to_frame[:3, :3].T + to_frame[:3, 3])
     return points
 
 

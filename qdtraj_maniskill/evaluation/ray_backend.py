@@ -110,6 +110,9 @@ class EnvActor:
         low, high = self._env.search_region()
         return low.cpu().numpy(), high.cpu().numpy()
 
+    def moving_link_surface(self) -> tuple:
+        return tuple(x.cpu().numpy() for x in self._env.moving_link_surface())
+
     def result_layout(self) -> dict:
         from .evaluator import _describe_env
 
@@ -227,6 +230,11 @@ class RayActorPool:
         self._actors = actors
         self.search_region = (torch.from_numpy(low.copy()), torch.from_numpy(high.copy()))
         self.result_layout = self._ray.get(actors[0].result_layout.remote(), timeout=start_timeout_s)
+
+    def moving_link_surface(self) -> tuple:
+        """The env's ``moving_link_surface()`` as two numpy arrays, from the first live actor."""
+        points, normals = self._ray.get(self._actors[0].moving_link_surface.remote(), timeout=self._start_timeout_s)
+        return points.copy(), normals.copy()
 
     @property
     def num_workers(self) -> int:

@@ -32,12 +32,13 @@ from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.qd.archive import ArchiveStats, GridArchive
 from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
-from qdtraj_maniskill.qd.initialisation import check_orientation
+from qdtraj_maniskill.qd.initialisation import UniformSampler, check_orientation, check_sampler
 from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites, archive_for
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
 from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_curve
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
+from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 from qdtraj_maniskill.validation import QDInputError, check_int, check_number
 from qdtraj_maniskill.run_lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
@@ -48,6 +49,9 @@ DEFAULT_BATCH_SIZE = 64
 """100 x 64 = 6,400 evaluations: on a 2-core machine (hinge_close, panda, explore, 2 workers) about
 2 minutes, 358 grasping cells and 290 successful trajectories (README, "Measured")."""
 DEFAULT_CHECKPOINT_EVERY = 5
+DEFAULT_SAMPLER = "uniform"
+LEGACY_SAMPLER = "uniform"
+"""The sampler of every run whose stored config predates the ``sampler`` setting."""
 DEFAULT_OUT = "runs/qdtraj"
 
 CONFIG_FILE = "config.yaml"
@@ -83,7 +87,11 @@ class RunConfig:
         checkpoint_every: generations between checkpoints.
         position_step: metres, half-width of the uniform position mutation.
         max_rotation_deg: degrees, largest orientation mutation.
-        orientation: ``uniform`` (on SO(3)) or ``box`` (the paper's [-1, 1]^4) for fresh samples.
+        orientation: ``uniform`` (on SO(3)) or ``box`` (the paper's [-1, 1]^4) for fresh samples of the uniform sampler.
+        sampler: where fresh genotypes come from: ``uniform`` (the paper's: positions uniform in
+            the search region) or ``surface`` (near the moving link's collision surface, the
+            approach axis along its inward normal; ``qd.surface_sampling``). A checkpoint
+            written before this setting existed resumes with ``uniform``.
         parent_fraction: share of each population taken from the archive (paper: half).
         cell_size: metres, side of an archive cell (paper: 1 cm).
         num_workers: evaluator worker processes, ``None`` for its default (one per core), ``0``
@@ -111,6 +119,7 @@ class RunConfig:
     position_step: float = DEFAULT_POSITION_STEP
     max_rotation_deg: float = DEFAULT_MAX_ROTATION_DEG
     orientation: str = "uniform"
+    sampler: str = DEFAULT_SAMPLER
     parent_fraction: float = DEFAULT_PARENT_FRACTION
     cell_size: float = 0.01
     num_workers: int | None = None
@@ -133,6 +142,7 @@ class RunConfig:
             if self.selection not in SELECTIONS:
                 raise QDInputError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
             check_orientation(self.orientation)
+            check_sampler(self.sampler)
             # float(): YAML writes 1 and 1.0 differently, and round trips must compare equal.
             numbers = {
                 "position_step": check_number(self.position_step, name="position_step", minimum=0.0),
@@ -372,7 +382,7 @@ def load_run_config(out_dir: str | os.PathLike) -> RunConfig:
     path = Path(out_dir) / CHECKPOINT_FILE
     if not path.exists():
         raise MissingFileError(f"{out_dir} holds no {CHECKPOINT_FILE}: nothing to resume")
-    return RunConfig.from_dict(load_checkpoint(path).config)
+    return RunConfig.from_dict({"sampler": LEGACY_SAMPLER, **load_checkpoint(path).config})
 
 
 def run_qd(
@@ -429,6 +439,7 @@ def run_qd(
             preflight(config)  # before anything is written: a task that cannot load, or whose joint cannot move
         evaluator = evaluator_factory(config)
         try:
+            _check_sampler_support(config, evaluator)
             fingerprint = run_fingerprint(config, evaluator)
             if checkpoint is not None:
                 check_resume_fingerprint(checkpoint.fingerprint, fingerprint, where=str(out), accept_version_change=accept_version_change)
@@ -524,12 +535,29 @@ def _search(
     return algorithm, summary
 
 
+def _check_sampler_support(config: RunConfig, evaluator: EvaluatorLike) -> None:
+    if config.sampler == "surface" and not callable(getattr(evaluator, "moving_link_surface", None)):
+        raise ConfigError(f"sampler 'surface' needs an evaluator with moving_link_surface(); {type(evaluator).__name__} has none")
+
+
+def make_sampler(config: RunConfig, evaluator: EvaluatorLike, low, high) -> UniformSampler | SurfaceSampler:
+    """The genotype sampler ``config.sampler`` names, over the region ``[low, high)``."""
+    if config.sampler == "surface":
+        points, normals = evaluator.moving_link_surface()
+        return SurfaceSampler(points=points, normals=normals, low=low, high=high)
+    return UniformSampler(low=low, high=high, orientation=config.orientation)
+
+
 def _build_algorithm(config: RunConfig, evaluator: EvaluatorLike) -> MapElites:
     low, high = (corner.detach().to("cpu") for corner in evaluator.search_region())
+    sampler = make_sampler(config, evaluator, low, high)
+    selection = make_selection(
+        config.selection, low=low, high=high, orientation=config.orientation, parent_fraction=config.parent_fraction, sampler=sampler
+    )
     return MapElites(
         evaluator=evaluator,
         archive=archive_for(evaluator, cell_size=config.cell_size),
-        selection=make_selection(config.selection, low=low, high=high, orientation=config.orientation, parent_fraction=config.parent_fraction),
+        selection=selection,
         mutation=Mutation(low=low, high=high, position_step=config.position_step, max_rotation_deg=config.max_rotation_deg),
         batch_size=config.batch_size,
         seed=config.seed,

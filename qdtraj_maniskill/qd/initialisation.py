@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar, Protocol
+
 import torch
 
 from qdtraj_maniskill.genotypes import random_genotypes
@@ -10,6 +13,33 @@ from qdtraj_maniskill.validation import QDInputError, check_int, check_region
 ORIENTATIONS = ("uniform", "box")
 """``uniform``: uniform on SO(3). ``box``: the paper's genotype, uniform in [-1, 1]^4 then normalised
 (not uniform on SO(3): it over-samples orientations near the cube's diagonals)."""
+
+
+SAMPLERS = ("uniform", "surface")
+"""Where fresh genotypes come from. ``uniform``: the paper's, positions uniform in the search
+region (:class:`UniformSampler`). ``surface``: near the moving link's collision surface,
+approaching along its normal (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler`)."""
+
+
+class GenotypeSampler(Protocol):
+    """Draws fresh genotypes (the first population, and the random part of every later one)."""
+
+    name: str
+
+    def sample(self, n: int, *, generator: torch.Generator) -> torch.Tensor:
+        """``[n, 7]`` float32 genotypes inside the search region; randomness only from ``generator``."""
+        ...
+
+
+def check_sampler(sampler: object) -> str:
+    """Returns ``sampler`` if it names one of :data:`SAMPLERS`.
+
+    Raises:
+        QDInputError: any other value.
+    """
+    if sampler not in SAMPLERS:
+        raise QDInputError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+    return sampler  # type: ignore[return-value]
 
 
 def check_orientation(orientation: object) -> str:
@@ -55,3 +85,28 @@ def initial_population(
     # torch.rand is in [0, 1), but low + (high - low) * u can round up to high in float32.
     genotypes[:, :3] = torch.minimum(genotypes[:, :3], torch.nextafter(high, low))
     return genotypes
+
+
+@dataclass(frozen=True, kw_only=True)
+class UniformSampler:
+    """The paper's sampler: :func:`initial_population` in ``[low, high)``.
+
+    Raises:
+        QDInputError: invalid region or orientation (at construction).
+    """
+
+    name: ClassVar[str] = "uniform"
+
+    low: torch.Tensor
+    high: torch.Tensor
+    orientation: str = "uniform"
+
+    def __post_init__(self) -> None:
+        low, high = check_region(self.low, self.high)
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "high", high)
+        check_orientation(self.orientation)
+
+    def sample(self, n: int, *, generator: torch.Generator) -> torch.Tensor:
+        """See :func:`initial_population`."""
+        return initial_population(n, low=self.low, high=self.high, generator=generator, orientation=self.orientation)

@@ -45,7 +45,7 @@ from typing import ClassVar, Protocol
 import torch
 
 from qdtraj_maniskill.qd.archive import GridArchive
-from qdtraj_maniskill.qd.initialisation import check_orientation, initial_population
+from qdtraj_maniskill.qd.initialisation import GenotypeSampler, UniformSampler, check_orientation
 from qdtraj_maniskill.validation import QDInputError, check_int, check_number, check_region
 
 SELECTIONS = ("explore", "success", "success_unsolved", "random")
@@ -83,23 +83,28 @@ class SelectionStrategy(Protocol):
 
 @dataclass(frozen=True, kw_only=True)
 class _RegionSampling:
-    """Shared settings: where fresh genotypes are drawn and how their orientations are sampled."""
+    """Shared settings: where fresh genotypes are drawn. ``sampler`` draws them when given;
+    otherwise they are uniform in ``[low, high)`` with ``orientation`` (the paper's
+    :class:`~qdtraj_maniskill.qd.initialisation.UniformSampler`)."""
 
     low: torch.Tensor
     high: torch.Tensor
     orientation: str = "uniform"
+    sampler: GenotypeSampler | None = None
 
     def __post_init__(self) -> None:
         low, high = check_region(self.low, self.high)
         object.__setattr__(self, "low", low)
         object.__setattr__(self, "high", high)
         check_orientation(self.orientation)
+        if self.sampler is None:
+            object.__setattr__(self, "sampler", UniformSampler(low=low, high=high, orientation=self.orientation))
+        elif not callable(getattr(self.sampler, "sample", None)):
+            raise QDInputError(f"sampler must have a sample(n, generator=...) method, got {type(self.sampler).__name__}")
 
     def _compose(self, parents: torch.Tensor, parent_cell_id: torch.Tensor, batch_size: int, generator: torch.Generator) -> Selection:
         device = generator.device
-        fresh = initial_population(
-            batch_size - parents.shape[0], low=self.low, high=self.high, generator=generator, orientation=self.orientation
-        )
+        fresh = self.sampler.sample(batch_size - parents.shape[0], generator=generator)
         is_parent = torch.zeros(batch_size, dtype=torch.bool, device=device)
         is_parent[: parents.shape[0]] = True
         cell_id = torch.full((batch_size,), -1, dtype=torch.int64, device=device)
@@ -199,26 +204,31 @@ def make_selection(
     high: torch.Tensor,
     orientation: str = "uniform",
     parent_fraction: float = DEFAULT_PARENT_FRACTION,
+    sampler: GenotypeSampler | None = None,
 ) -> SelectionStrategy:
     """The strategy called ``name`` (one of :data:`SELECTIONS`).
 
     Args:
         name: ``"explore"``, ``"success"``, ``"success_unsolved"`` or ``"random"``.
         low, high: ``[3]`` corners of the search region, for fresh samples.
-        orientation: how fresh orientations are drawn (``"uniform"`` or ``"box"``).
+        orientation: how fresh orientations are drawn (``"uniform"`` or ``"box"``) by the
+            default uniform sampler.
         parent_fraction: share of the population taken from the archive (ignored by ``random``).
+        sampler: draws the fresh genotypes (e.g. a ``SurfaceSampler``); ``None``: uniform in
+            the region with ``orientation``.
 
     Raises:
         QDInputError: unknown name or invalid settings.
     """
+    shared = {"low": low, "high": high, "orientation": orientation, "sampler": sampler}
     if name == "explore":
-        return ExploreSelection(low=low, high=high, orientation=orientation, parent_fraction=parent_fraction)
+        return ExploreSelection(**shared, parent_fraction=parent_fraction)
     if name == "success":
-        return SuccessSelection(low=low, high=high, orientation=orientation, parent_fraction=parent_fraction)
+        return SuccessSelection(**shared, parent_fraction=parent_fraction)
     if name == "success_unsolved":
-        return SuccessUnsolvedSelection(low=low, high=high, orientation=orientation, parent_fraction=parent_fraction)
+        return SuccessUnsolvedSelection(**shared, parent_fraction=parent_fraction)
     if name == "random":
-        return RandomSelection(low=low, high=high, orientation=orientation)
+        return RandomSelection(**shared)
     raise QDInputError(f"selection must be one of {SELECTIONS}, got {name!r}")
 
 

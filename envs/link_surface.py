@@ -1,0 +1,276 @@
+"""A link's exposed collision surface as points with outward normals, for the surface genotype
+sampler (:mod:`qdtraj_maniskill.qd.surface_sampling`).
+
+PhysX collides convex shapes (boxes, convex meshes, primitives), so the surface of a link is the
+union of its shapes' convex hulls. Points are drawn on the hull faces by area; a point whose
+outward probe (``EXPOSURE_PROBE`` along its normal) lies inside any convex shape of the object
+is not exposed (a face between two pieces of a convex decomposition, or one pressed against the
+body) and is dropped. The geometry is read once, at the task's ``s_init``, with the other joints
+at their held values: the pose a search starts from.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sapien import physx
+from scipy.spatial import ConvexHull, QhullError
+
+from .link_geometry import shape_points
+
+SURFACE_POINTS = 4096
+"""Points in a link's surface sample: ~6 mm apart on a 0.15 m^2 door, finer than a 1 cm cell."""
+EXPOSURE_PROBE = 0.01
+"""Metres: how far along its normal a surface point is probed for another shape."""
+INSIDE_TOLERANCE = 1e-4
+"""Metres: a probe counts as inside a convex shape when it is at least this deep."""
+PRIMITIVE_SEGMENTS = 24
+"""Points around a sphere's, capsule's or cylinder's circle when its surface is sampled."""
+
+
+def surface_shape_points(shape: physx.PhysxCollisionShape) -> np.ndarray:
+    """``[K, 3]`` points, in the shape's frame, whose convex hull is ``shape`` (primitives
+    approximated by ``PRIMITIVE_SEGMENTS``-gons; :func:`~.link_geometry.shape_points` keeps only
+    their bounding boxes)."""
+    angles = np.linspace(0.0, 2 * np.pi, PRIMITIVE_SEGMENTS, endpoint=False)
+    ring = np.stack([np.zeros_like(angles), np.cos(angles), np.sin(angles)], axis=1)
+    if isinstance(shape, physx.PhysxCollisionShapeSphere):
+        rings = [ring * np.sin(polar) + np.array([np.cos(polar), 0.0, 0.0]) for polar in np.linspace(0, np.pi, 13)]
+        return np.concatenate(rings) * shape.radius
+    if isinstance(shape, physx.PhysxCollisionShapeCylinder):  # axis along x, as PhysX's
+        r, h = shape.radius, shape.half_length
+        return np.concatenate([ring * r + [-h, 0, 0], ring * r + [h, 0, 0]])
+    if isinstance(shape, physx.PhysxCollisionShapeCapsule):
+        r, h = shape.radius, shape.half_length
+        caps = [ring * r * np.sin(polar) + [side * (h + r * np.cos(polar)), 0, 0] for side in (-1, 1) for polar in np.linspace(0, np.pi / 2, 7)]
+        return np.concatenate(caps)
+    return shape_points(shape)
+
+
+def _hull(points: np.ndarray) -> ConvexHull | None:
+    """The convex hull of ``points``; joggled for a flat set; ``None`` for fewer than 4 points or
+    a degenerate (line-like) set."""
+    if len(points) < 4:
+        return None
+    try:
+        return ConvexHull(points)
+    except QhullError:
+        try:
+            return ConvexHull(points, qhull_options="QJ")
+        except QhullError:
+            return None
+
+
+def hull_surface_samples(
+    shapes: list[np.ndarray], count: int, rng: np.random.Generator, *, with_thickness: bool = False
+) -> tuple[np.ndarray, ...]:
+    """``count`` points drawn uniformly by area on the union of the shapes' hull surfaces.
+
+    Args:
+        shapes: ``[K, 3]`` point sets, one per convex shape, in one frame.
+        count: points to draw, ``>= 0``.
+        rng: the source of randomness.
+        with_thickness: also return each point's thickness: how far the line from it along the
+            inward normal runs inside its own shape.
+
+    Returns:
+        ``(points, normals)`` (``+ (thickness,)``), ``[count, 3]`` float64 each (``[count]``):
+        positions and the outward unit normals of the faces they lie on; no rows if no shape
+        has an area.
+    """
+    triangles, normals, planes, piece = [], [], [], []
+    for points in shapes:
+        hull = _hull(np.asarray(points, dtype=np.float64))
+        if hull is None:
+            continue
+        triangles.append(hull.points[hull.simplices])
+        normals.append(hull.equations[:, :3])
+        piece.append(np.full(len(hull.simplices), len(planes)))
+        planes.append(hull.equations)
+    empty = (np.zeros((0, 3)), np.zeros((0, 3))) + ((np.zeros(0),) if with_thickness else ())
+    if not triangles:
+        return empty
+    triangles, normals, piece = np.concatenate(triangles), np.concatenate(normals), np.concatenate(piece)
+    areas = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
+    if not areas.sum() > 0:
+        return empty
+    face = rng.choice(len(areas), size=count, p=areas / areas.sum())
+    # Uniform barycentric coordinates: fold the unit square's upper half onto the lower one.
+    u, v = rng.random(count), rng.random(count)
+    fold = u + v > 1
+    u, v = np.where(fold, 1 - u, u), np.where(fold, 1 - v, v)
+    a, b, c = triangles[face, 0], triangles[face, 1], triangles[face, 2]
+    points = a + u[:, None] * (b - a) + v[:, None] * (c - a)
+    if not with_thickness:
+        return points, normals[face]
+    thickness = np.zeros(count)
+    for index, equations in enumerate(planes):
+        rows = np.flatnonzero(piece[face] == index)
+        # Exit of the ray p - s n from the hull: the nearest plane it runs towards.
+        towards = -(normals[face[rows]] @ equations[:, :3].T)
+        gap = -(points[rows] @ equations[:, :3].T + equations[:, 3])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            exits = np.where(towards > 1e-9, gap / towards, np.inf)
+        thickness[rows] = exits.min(axis=1)
+    return points, normals[face], thickness
+
+
+class ConvexSet:
+    """Convex shapes as facet planes with bounding boxes, for fast inside tests.
+
+    Args:
+        shapes: ``[K, 3]`` point sets, one per convex shape; flat or degenerate ones are left out.
+    """
+
+    def __init__(self, shapes: list[np.ndarray]):
+        self.planes, self.low, self.high = [], [], []
+        for shape in shapes:
+            hull = _hull(np.asarray(shape, dtype=np.float64))
+            if hull is None:
+                continue
+            self.planes.append(hull.equations)
+            self.low.append(hull.points.min(axis=0))
+            self.high.append(hull.points.max(axis=0))
+
+    def inside(self, points: np.ndarray, tolerance: float = INSIDE_TOLERANCE) -> np.ndarray:
+        """``[N]`` bool: each ``[N, 3]`` point at least ``tolerance`` deep inside one of the shapes."""
+        inside = np.zeros(len(points), dtype=bool)
+        for planes, low, high in zip(self.planes, self.low, self.high):
+            near = np.flatnonzero(((points > low) & (points < high)).all(axis=1))
+            if len(near) == 0:
+                continue
+            depth = points[near] @ planes[:, :3].T + planes[:, 3]
+            inside[near[(depth <= -tolerance).all(axis=1)]] = True
+        return inside
+
+
+def inside_any(points: np.ndarray, shapes: list[np.ndarray], tolerance: float = INSIDE_TOLERANCE) -> np.ndarray:
+    """``[N]`` bool: each point at least ``tolerance`` deep inside the convex hull of one of ``shapes``."""
+    return ConvexSet(shapes).inside(points, tolerance)
+
+
+def exposed_surface(
+    shapes: list[np.ndarray],
+    obstacles: list[np.ndarray],
+    *,
+    count: int = SURFACE_POINTS,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The exposed part of a link's surface, as ``count`` points with outward normals.
+
+    Draws candidates on the shapes' hulls (:func:`hull_surface_samples`) and keeps those whose
+    probe ``EXPOSURE_PROBE`` out along the normal is inside no obstacle (:func:`inside_any`),
+    until ``count`` are kept; a link with no exposed point (swallowed whole by another shape)
+    keeps its whole surface.
+
+    Args:
+        shapes: the link's convex shapes, ``[K, 3]`` point sets in one frame.
+        obstacles: every convex shape of the object (the link's own included: faces between its
+            pieces are then dropped), in the same frame.
+        count: points returned, ``>= 1``.
+        seed: seeds the draw (the same geometry and seed give the same points).
+
+    Returns:
+        ``(points, normals)``, ``[count, 3]`` float32 each (fewer rows only when no shape has an
+        area: then ``[0, 3]``).
+    """
+    rng = np.random.default_rng(seed)
+    kept_points, kept_normals, kept = [], [], 0
+    first = None
+    solids = ConvexSet(obstacles)
+    for _ in range(8):  # 8 rounds of 4 x count candidates: enough unless under 1/32 is exposed
+        points, normals = hull_surface_samples(shapes, 4 * count, rng)
+        if len(points) == 0:
+            break
+        first = (points, normals) if first is None else first
+        keep = ~solids.inside(points + EXPOSURE_PROBE * normals)
+        kept_points.append(points[keep])
+        kept_normals.append(normals[keep])
+        kept += int(keep.sum())
+        if kept >= count:
+            break
+    if first is None:
+        return np.zeros((0, 3), dtype=np.float32), np.zeros((0, 3), dtype=np.float32)
+    if kept == 0:
+        kept_points, kept_normals = [first[0]], [first[1]]
+    points, normals = np.concatenate(kept_points), np.concatenate(kept_normals)
+    # Fewer than count exposed: repeat them (the sampler draws rows uniformly, so repeats keep it area-uniform).
+    rows = np.arange(count) % len(points)
+    return points[rows].astype(np.float32), normals[rows].astype(np.float32)
+
+
+PANDA_OPENING = 0.08
+"""Metres between the panda's open fingers (``GRIPPER_OPEN``)."""
+MAX_PINCH = 0.07
+"""Metres: the thickest part a grasp candidate straddles (the opening less a centimetre of play)."""
+GRIPPER_PROBES = np.array(
+    [[x, side * 0.05, z] for side in (-1, 1) for x in (-0.01, 0.01) for z in (-0.04, -0.02, 0.0)]
+    + [[x, y, -0.055] for x in (-0.025, 0.025) for y in (-0.09, -0.045, 0.0, 0.045, 0.09)]
+)
+"""Points of the open panda gripper in its TCP frame (z: approach, y: closing axis): the two
+fingers (outside the opening, from 4 cm behind the TCP to the TCP) and the palm behind them."""
+GRIPPER_CLEARANCE = 0.002
+"""Metres: a gripper probe this deep inside a shape makes a candidate collide."""
+APPROACH_TRIES = 8
+"""Approach directions tried per surface point before it is given up."""
+
+
+def grasp_candidates(
+    shapes: list[np.ndarray],
+    obstacles: list[np.ndarray],
+    *,
+    count: int = SURFACE_POINTS,
+    seed: int = 0,
+) -> np.ndarray:
+    """Open-gripper start poses that straddle the link: antipodal candidates on its surface.
+
+    For a surface point ``p`` (normal ``n``) where the link is at most ``MAX_PINCH`` thick
+    along ``n``, the TCP sits midway through it, the fingers close along ``n`` (the pose's y
+    axis) and the approach axis (z) is a random direction across ``n``; a candidate is kept
+    when none of ``GRIPPER_PROBES`` (fingers and palm) is inside a shape of the object, so the
+    fingers straddle an edge, a rim, a handle or a thin panel from outside. Up to
+    ``APPROACH_TRIES`` directions are tried per point.
+
+    Args:
+        shapes, obstacles, count, seed: as :func:`exposed_surface`.
+
+    Returns:
+        ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz) in the shapes' frame, ``G = count``
+        (kept candidates repeated as needed), or ``G = 0`` when no candidate is collision-free.
+    """
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    solids = ConvexSet(obstacles)
+    kept: list[np.ndarray] = []
+    total = 0
+    for _ in range(4):
+        points, normals, thickness = hull_surface_samples(shapes, 4 * count, rng, with_thickness=True)
+        pinch = np.flatnonzero(thickness <= MAX_PINCH)
+        if len(pinch) == 0:
+            break
+        tcp = points[pinch] - normals[pinch] * thickness[pinch, None] / 2
+        closing = normals[pinch]
+        pending = np.arange(len(pinch))
+        for _ in range(APPROACH_TRIES):
+            if len(pending) == 0:
+                break
+            approach = rng.normal(size=(len(pending), 3))
+            approach -= (approach * closing[pending]).sum(axis=1, keepdims=True) * closing[pending]
+            approach /= np.linalg.norm(approach, axis=1, keepdims=True).clip(1e-12)
+            side = np.cross(closing[pending], approach)  # x = y cross z
+            frames = np.stack([side, closing[pending], approach], axis=2)  # columns x, y, z
+            probes = tcp[pending, None, :] + np.einsum("nij,kj->nki", frames, GRIPPER_PROBES)
+            hits = solids.inside(probes.reshape(-1, 3), GRIPPER_CLEARANCE).reshape(len(pending), -1).any(axis=1)
+            free = ~hits
+            if free.any():
+                quaternion = Rotation.from_matrix(frames[free]).as_quat()[:, [3, 0, 1, 2]]
+                quaternion *= np.where(quaternion[:, :1] < 0, -1.0, 1.0)
+                kept.append(np.concatenate([tcp[pending[free]], quaternion], axis=1))
+                total += int(free.sum())
+            pending = pending[hits]
+        if total >= count:
+            break
+    if total == 0:
+        return np.zeros((0, 7), dtype=np.float32)
+    poses = np.concatenate(kept)
+    return poses[np.arange(count) % len(poses)].astype(np.float32)

@@ -30,7 +30,7 @@ from .evaluation_state import EvaluationState
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
 from .interactions import ALL_INTERACTIONS, REPLAY_INTERACTION, SEARCH_INTERACTIONS, make_interaction
 from .link_geometry import link_bounds, link_shape_points
-from .link_surface import SURFACE_POINTS, exposed_surface, surface_shape_points
+from .link_surface import grasp_candidates, surface_shape_points
 from .object_loading import load_task_object, object_hold_qpos
 from .placement import IKSolutions
 from .robot_setup import GRIPPER_OPEN, make_robot_setup
@@ -231,22 +231,22 @@ class ArticulationActivationEnv(BaseEnv):
         """``(low, high)``, ``[3]`` each: the moving link's bounding box at s_init in the object frame, plus the margin."""
         return self._region[0].clone(), self._region[1].clone()
 
-    def moving_link_surface(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The moving link's exposed collision surface at s_init (the other joints held), in the
-        object frame: where the surface genotype sampler puts start positions.
+    def grasp_candidates(self) -> torch.Tensor:
+        """Start poses that straddle the moving link at s_init (the other joints held), in the
+        object frame: where the surface genotype sampler draws fresh genotypes.
 
-        Computed once per env from the geometry read at its first reconfiguration (``link_surface.py``:
-        ``SURFACE_POINTS`` points by area on the shapes' hulls, dropping those that face another
-        shape of the object); reads no simulation state.
+        Computed once per env from the geometry read at its first reconfiguration
+        (``link_surface.grasp_candidates``: the open gripper's fingers on both sides of a thin
+        part of the link, no probe of the gripper inside the object); reads no simulation state.
 
         Returns:
-            ``(points, normals)``, ``[P, 3]`` float32 CPU tensors each: surface points and
-            their outward unit normals (``P = SURFACE_POINTS``).
+            ``[G, 7]`` float32 CPU poses (x, y, z, qw, qx, qy, qz), ``G = GRASP_CANDIDATES``, or
+            ``G = 0`` when the link has no part thin enough or free enough to straddle.
         """
-        if self._surface is None:
+        if self._grasp_candidates is None:
             shapes, obstacles = self._surface_geometry
-            self._surface = tuple(torch.from_numpy(x) for x in exposed_surface(shapes, obstacles, count=SURFACE_POINTS))
-        return self._surface[0].clone(), self._surface[1].clone()
+            self._grasp_candidates = torch.from_numpy(grasp_candidates(shapes, obstacles))
+        return self._grasp_candidates.clone()
 
     @property
     def object_pose(self) -> Pose:
@@ -369,7 +369,7 @@ class ArticulationActivationEnv(BaseEnv):
                 link_shape_points(self.moving_link, self._object_pose, points_of=surface_shape_points),
                 [points for link in self.object.get_links() for points in link_shape_points(link, self._object_pose, points_of=surface_shape_points)],
             )
-            self._surface = None
+            self._grasp_candidates = None
 
         self.genotypes = torch.zeros(self.num_envs, 7, device=self.device)
         """``[num_envs, 7]`` the start poses of the current episodes, object frame."""

@@ -1,12 +1,12 @@
-"""A link's exposed collision surface as points with outward normals, for the surface genotype
-sampler (:mod:`qdtraj_maniskill.qd.surface_sampling`).
+"""Grasp candidates on a link's collision surface: open-gripper start poses that straddle it,
+for the surface genotype sampler (:mod:`qdtraj_maniskill.qd.surface_sampling`).
 
 PhysX collides convex shapes (boxes, convex meshes, primitives), so the surface of a link is the
-union of its shapes' convex hulls. Points are drawn on the hull faces by area; a point whose
-outward probe (``EXPOSURE_PROBE`` along its normal) lies inside any convex shape of the object
-is not exposed (a face between two pieces of a convex decomposition, or one pressed against the
-body) and is dropped. The geometry is read once, at the task's ``s_init``, with the other joints
-at their held values: the pose a search starts from.
+union of its shapes' convex hulls. Points are drawn on the hull faces by area; where the link is
+thin enough along the normal for the open fingers, a pose with the fingers closing along the
+normal and the approach across it is kept if no part of the gripper starts inside a shape of
+the object (:func:`grasp_candidates`). The geometry is read once, at the task's ``s_init`` with
+the other joints at their held values: the pose a search starts from.
 """
 
 from __future__ import annotations
@@ -17,12 +17,10 @@ from scipy.spatial import ConvexHull, QhullError
 
 from .link_geometry import shape_points
 
-SURFACE_POINTS = 4096
-"""Points in a link's surface sample: ~6 mm apart on a 0.15 m^2 door, finer than a 1 cm cell."""
-EXPOSURE_PROBE = 0.01
-"""Metres: how far along its normal a surface point is probed for another shape."""
+GRASP_CANDIDATES = 2048
+"""Start poses in a link's candidate set (a search's fresh genotypes are drawn from them)."""
 INSIDE_TOLERANCE = 1e-4
-"""Metres: a probe counts as inside a convex shape when it is at least this deep."""
+"""Metres: a point counts as inside a convex shape when it is at least this deep."""
 PRIMITIVE_SEGMENTS = 24
 """Points around a sphere's, capsule's or cylinder's circle when its surface is sampled."""
 
@@ -143,71 +141,17 @@ class ConvexSet:
         return inside
 
 
-def inside_any(points: np.ndarray, shapes: list[np.ndarray], tolerance: float = INSIDE_TOLERANCE) -> np.ndarray:
-    """``[N]`` bool: each point at least ``tolerance`` deep inside the convex hull of one of ``shapes``."""
-    return ConvexSet(shapes).inside(points, tolerance)
-
-
-def exposed_surface(
-    shapes: list[np.ndarray],
-    obstacles: list[np.ndarray],
-    *,
-    count: int = SURFACE_POINTS,
-    seed: int = 0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The exposed part of a link's surface, as ``count`` points with outward normals.
-
-    Draws candidates on the shapes' hulls (:func:`hull_surface_samples`) and keeps those whose
-    probe ``EXPOSURE_PROBE`` out along the normal is inside no obstacle (:func:`inside_any`),
-    until ``count`` are kept; a link with no exposed point (swallowed whole by another shape)
-    keeps its whole surface.
-
-    Args:
-        shapes: the link's convex shapes, ``[K, 3]`` point sets in one frame.
-        obstacles: every convex shape of the object (the link's own included: faces between its
-            pieces are then dropped), in the same frame.
-        count: points returned, ``>= 1``.
-        seed: seeds the draw (the same geometry and seed give the same points).
-
-    Returns:
-        ``(points, normals)``, ``[count, 3]`` float32 each (fewer rows only when no shape has an
-        area: then ``[0, 3]``).
-    """
-    rng = np.random.default_rng(seed)
-    kept_points, kept_normals, kept = [], [], 0
-    first = None
-    solids = ConvexSet(obstacles)
-    for _ in range(8):  # 8 rounds of 4 x count candidates: enough unless under 1/32 is exposed
-        points, normals = hull_surface_samples(shapes, 4 * count, rng)
-        if len(points) == 0:
-            break
-        first = (points, normals) if first is None else first
-        keep = ~solids.inside(points + EXPOSURE_PROBE * normals)
-        kept_points.append(points[keep])
-        kept_normals.append(normals[keep])
-        kept += int(keep.sum())
-        if kept >= count:
-            break
-    if first is None:
-        return np.zeros((0, 3), dtype=np.float32), np.zeros((0, 3), dtype=np.float32)
-    if kept == 0:
-        kept_points, kept_normals = [first[0]], [first[1]]
-    points, normals = np.concatenate(kept_points), np.concatenate(kept_normals)
-    # Fewer than count exposed: repeat them (the sampler draws rows uniformly, so repeats keep it area-uniform).
-    rows = np.arange(count) % len(points)
-    return points[rows].astype(np.float32), normals[rows].astype(np.float32)
-
-
 PANDA_OPENING = 0.08
-"""Metres between the panda's open fingers (``GRIPPER_OPEN``)."""
-MAX_PINCH = 0.07
+"""Metres between the panda's open fingers (the env's ``GRIPPER_OPEN``)."""
+MAX_PINCH = PANDA_OPENING - 0.01
 """Metres: the thickest part a grasp candidate straddles (the opening less a centimetre of play)."""
 GRIPPER_PROBES = np.array(
-    [[x, side * 0.05, z] for side in (-1, 1) for x in (-0.01, 0.01) for z in (-0.04, -0.02, 0.0)]
+    [[x, side * (PANDA_OPENING / 2 + 0.01), z] for side in (-1, 1) for x in (-0.01, 0.01) for z in (-0.04, -0.02, 0.0)]
     + [[x, y, -0.055] for x in (-0.025, 0.025) for y in (-0.09, -0.045, 0.0, 0.045, 0.09)]
 )
-"""Points of the open panda gripper in its TCP frame (z: approach, y: closing axis): the two
-fingers (outside the opening, from 4 cm behind the TCP to the TCP) and the palm behind them."""
+"""Points of the open panda gripper in its TCP frame (z: approach, y: closing axis), metres: the
+two fingers (1 cm outside the opening, from 4 cm behind the TCP to it) and the palm behind them
+(the hand is about 20 cm wide along the closing axis)."""
 GRIPPER_CLEARANCE = 0.002
 """Metres: a gripper probe this deep inside a shape makes a candidate collide."""
 APPROACH_TRIES = 8
@@ -218,7 +162,7 @@ def grasp_candidates(
     shapes: list[np.ndarray],
     obstacles: list[np.ndarray],
     *,
-    count: int = SURFACE_POINTS,
+    count: int = GRASP_CANDIDATES,
     seed: int = 0,
 ) -> np.ndarray:
     """Open-gripper start poses that straddle the link: antipodal candidates on its surface.
@@ -231,7 +175,10 @@ def grasp_candidates(
     ``APPROACH_TRIES`` directions are tried per point.
 
     Args:
-        shapes, obstacles, count, seed: as :func:`exposed_surface`.
+        shapes: the link's convex shapes, ``[K, 3]`` point sets in one frame.
+        obstacles: every convex shape of the object (the link's own included), in that frame.
+        count: poses returned, ``>= 1``.
+        seed: seeds the draw (the same geometry and seed give the same poses).
 
     Returns:
         ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz) in the shapes' frame, ``G = count``
@@ -243,8 +190,8 @@ def grasp_candidates(
     solids = ConvexSet(obstacles)
     kept: list[np.ndarray] = []
     total = 0
-    for _ in range(4):
-        points, normals, thickness = hull_surface_samples(shapes, 4 * count, rng, with_thickness=True)
+    for _ in range(4):  # rounds of 2 x count surface points, until count poses are kept
+        points, normals, thickness = hull_surface_samples(shapes, 2 * count, rng, with_thickness=True)
         pinch = np.flatnonzero(thickness <= MAX_PINCH)
         if len(pinch) == 0:
             break
@@ -259,7 +206,7 @@ def grasp_candidates(
             approach /= np.linalg.norm(approach, axis=1, keepdims=True).clip(1e-12)
             side = np.cross(closing[pending], approach)  # x = y cross z
             frames = np.stack([side, closing[pending], approach], axis=2)  # columns x, y, z
-            probes = tcp[pending, None, :] + np.einsum("nij,kj->nki", frames, GRIPPER_PROBES)
+            probes = tcp[pending, None, :] + GRIPPER_PROBES @ frames.transpose(0, 2, 1)
             hits = solids.inside(probes.reshape(-1, 3), GRIPPER_CLEARANCE).reshape(len(pending), -1).any(axis=1)
             free = ~hits
             if free.any():
@@ -272,5 +219,5 @@ def grasp_candidates(
             break
     if total == 0:
         return np.zeros((0, 7), dtype=np.float32)
-    poses = np.concatenate(kept)
+    poses = rng.permutation(np.concatenate(kept))  # not the easy first tries first
     return poses[np.arange(count) % len(poses)].astype(np.float32)

@@ -52,7 +52,7 @@ def _ray_options(args: argparse.Namespace) -> dict:
 
 def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.experiments.run import RunConfig, run_config_fields
-    from qdtraj_maniskill.qd.initialisation import ORIENTATIONS
+    from qdtraj_maniskill.qd.initialisation import ORIENTATIONS, SAMPLERS
     from qdtraj_maniskill.qd.selection import SELECTIONS
 
     defaults = RunConfig()
@@ -66,7 +66,7 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     )
     # SUPPRESS: only flags given on the command line reach the namespace, so they can override
     # a --config file or be checked against a resumed run's settings.
-    choices = {"selection": SELECTIONS, "orientation": ORIENTATIONS}
+    choices = {"selection": SELECTIONS, "orientation": ORIENTATIONS, "sampler": SAMPLERS}
     for name, (kind, description) in run_config_fields().items():
         default = getattr(defaults, name)
         shown = "one per core" if name == "num_workers" and default is None else "none" if default is None else default
@@ -146,6 +146,7 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     _add_batch_options(
         parser, generations=study.DEFAULT_STUDY_GENERATIONS, batch_size=study.DEFAULT_STUDY_BATCH_SIZE,
         robot="panda", robot_help="robot of every run (default: %(default)s)", out=study.DEFAULT_STUDY_OUT, out_help="study folder (default: %(default)s)",
+        sampler=study.DEFAULT_STUDY_SAMPLER,
     )  # fmt: skip
     _add_ray_argument(parser, "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,")
     parser.set_defaults(handler=_study_command)
@@ -196,6 +197,7 @@ def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
     _add_batch_options(
         parser, generations=suite.DEFAULT_SUITE_GENERATIONS, batch_size=suite.DEFAULT_SUITE_BATCH_SIZE,
         robot=None, robot_help="robot of every run (default: each task's own)", out=None, out_help="output folder (default: runs/suite_<suite file stem>)",
+        sampler=suite.DEFAULT_SAMPLER,
     )  # fmt: skip
     _add_ray_argument(parser, "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,")
     parser.set_defaults(handler=_suite_command)
@@ -407,14 +409,20 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_batch_options(
-    parser: argparse.ArgumentParser, *, generations: int, batch_size: int, robot: str | None, robot_help: str, out: str | None, out_help: str
+    parser: argparse.ArgumentParser, *, generations: int, batch_size: int, robot: str | None, robot_help: str, out: str | None, out_help: str,
+    sampler: str,
 ) -> None:
     """The options ``qdtraj study`` and ``qdtraj suite`` share: the settings of every run of the batch."""
     from qdtraj_maniskill.experiments.batch import SIM_BACKENDS
     from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY
+    from qdtraj_maniskill.qd.initialisation import SAMPLERS
 
     parser.add_argument("--generations", type=int, default=generations, help="generations per run (default: %(default)s)")
     parser.add_argument("--batch-size", type=int, default=batch_size, help="genotypes per generation (default: %(default)s)")
+    parser.add_argument(
+        "--sampler", choices=SAMPLERS, default=sampler,
+        help="fresh genotypes: uniform in the search region (the paper's) or varied grasp candidates on the moving link's surface (default: %(default)s)",
+    )  # fmt: skip
     parser.add_argument("--robot", default=robot, help=robot_help)
     parser.add_argument("--jobs", type=int, default=None, help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)")
     parser.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
@@ -432,7 +440,7 @@ def _add_accept_version_change(parser: argparse.ArgumentParser, help: str) -> No
 
 def _batch_settings(args: argparse.Namespace) -> dict[str, Any]:
     """The values of :func:`_add_batch_options`' options, by ``StudyConfig`` / ``SuiteConfig`` field name."""
-    names = ("generations", "batch_size", "robot", "jobs", "checkpoint_every", "sim_backend", "out")
+    names = ("generations", "batch_size", "sampler", "robot", "jobs", "checkpoint_every", "sim_backend", "out")
     return {name: getattr(args, name) for name in names}
 
 

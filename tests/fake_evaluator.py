@@ -16,6 +16,7 @@ checked like the real evaluator's (``validate_genotypes``: shape, dtype, finite,
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -29,8 +30,6 @@ REGION_LOW = (-0.06, -0.06, -0.06)
 REGION_HIGH = (0.06, 0.06, 0.06)
 HANDLE_X = 0.02
 HANDLE_HALF_LENGTH = 0.04
-HANDLE_RADIUS = 0.01
-"""The bar's radius, for its surface (``moving_link_surface``); grasps depend only on GRASP_RADIUS."""
 GRASP_RADIUS = 0.05
 MIN_ALIGNMENT = 0.3
 UNREACHABLE_Z = 0.055
@@ -64,11 +63,12 @@ class FakeEvaluator:
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
         return torch.tensor(REGION_LOW), torch.tensor(REGION_HIGH)
 
-    def moving_link_surface(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The bar's face towards -x: points along it, normals -x (the approach that grasps)."""
+    def grasp_candidates(self) -> torch.Tensor:
+        """Poses on the bar approaching it along +x (a quarter turn about y), as the real
+        evaluator's ``grasp_candidates()``."""
         z = torch.linspace(-HANDLE_HALF_LENGTH, HANDLE_HALF_LENGTH, 33)
-        points = torch.stack([torch.full_like(z, HANDLE_X - HANDLE_RADIUS), torch.zeros_like(z), z], dim=1)
-        return points, torch.tensor([-1.0, 0.0, 0.0]).expand(len(z), 3).clone()
+        half = math.sqrt(0.5)
+        return torch.stack([torch.full_like(z, HANDLE_X), torch.zeros_like(z), z, *(torch.full_like(z, q) for q in (half, 0.0, half, 0.0))], dim=1)
 
     @property
     def result_layout(self) -> dict:

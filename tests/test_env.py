@@ -228,3 +228,19 @@ def test_maniskill_demo_random_action_runs():
     ]
     completed = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert completed.returncode == 0, completed.stderr[-3000:]
+
+
+def test_grasp_candidates_straddle_the_door_and_change_no_evaluation():
+    from qdtraj_maniskill.envs.link_surface import GRASP_CANDIDATES
+
+    env = make_env("hinge_close", "panda")
+    before = env.evaluate_genotypes(handle_genotype("hinge_close"))
+    candidates = env.grasp_candidates()
+    assert candidates.shape == (GRASP_CANDIDATES, 7) and candidates.dtype == torch.float32
+    low, high = env.search_region()
+    assert ((candidates[:, :3] >= low) & (candidates[:, :3] <= high)).all()
+    assert torch.equal(candidates, env.grasp_candidates())
+    after = env.evaluate_genotypes(handle_genotype("hinge_close"))
+    assert torch.equal(before.trajectory, after.trajectory) and torch.equal(before.fitness, after.fitness)
+    grasps = sum(bool(env.evaluate_genotypes(candidates[i : i + 1]).grasp_success) for i in range(12))
+    assert grasps >= 1, "a third of the candidates grasp the door (README)"

@@ -1,4 +1,4 @@
-"""The surface genotype sampler and the link-surface geometry it draws from (no simulator)."""
+"""The surface genotype sampler and the grasp candidates it draws from (no simulator)."""
 
 from __future__ import annotations
 
@@ -7,36 +7,45 @@ import math
 import numpy as np
 import pytest
 import torch
-from fake_evaluator import FakeEvaluator
+from fake_evaluator import FakeEvaluator, fake_factory
 
-from qdtraj_maniskill.envs.link_surface import EXPOSURE_PROBE, exposed_surface, hull_surface_samples, inside_any
+from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_qd
+from qdtraj_maniskill.envs.link_surface import GRIPPER_PROBES, MAX_PINCH, ConvexSet, grasp_candidates, hull_surface_samples, surface_shape_points
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import SAMPLERS, UniformSampler, check_sampler, initial_population
+from qdtraj_maniskill.qd.mutation import rotation_angle_deg
 from qdtraj_maniskill.qd.selection import ExploreSelection, RandomSelection, make_selection
-from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler, z_axis_to
+from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
 from qdtraj_maniskill.validation import QDInputError
 
-LOW, HIGH = torch.full((3,), -0.2), torch.full((3,), 0.2)
+LOW, HIGH = torch.full((3,), -0.3), torch.full((3,), 0.3)
 
 
-def cube(half: float = 0.05, center=(0.0, 0.0, 0.0)) -> np.ndarray:
+def box(half, center=(0.0, 0.0, 0.0)) -> np.ndarray:
+    half = np.broadcast_to(np.asarray(half, dtype=np.float64), (3,))
     corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
     return corners * half + np.asarray(center)
 
 
-def cube_surface(count: int = 512) -> tuple[torch.Tensor, torch.Tensor]:
-    points, normals = hull_surface_samples([cube()], count, np.random.default_rng(0))
-    return torch.from_numpy(points).float(), torch.from_numpy(normals).float()
+def cube(half: float = 0.05, center=(0.0, 0.0, 0.0)) -> np.ndarray:
+    return box(half, center)
 
 
-def approach_axes(genotypes: torch.Tensor) -> torch.Tensor:
-    """``[N, 3]``: each genotype's rotated z axis (the gripper's approach direction)."""
-    w, x, y, z = genotypes[:, 3:].unbind(1)
-    return torch.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], dim=1)
+def rotation_matrices(poses: np.ndarray) -> np.ndarray:
+    """``[N, 3, 3]`` rotation matrices (columns: the x, y, z axes) of wxyz quaternions."""
+    w, x, y, z = poses[:, 3], poses[:, 4], poses[:, 5], poses[:, 6]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=1),
+            np.stack([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], axis=1),
+            np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1),
+        ],
+        axis=2,
+    )
 
 
-def nearest_rows(genotypes: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    return torch.cdist(genotypes[:, :3], points).argmin(dim=1)
+PANEL = box((0.2, 0.01, 0.15))
+"""A 40 x 2 x 30 cm door panel: thin along y."""
 
 
 # ------------------------------------------------------------------ geometry
@@ -55,24 +64,55 @@ def test_hull_samples_lie_on_the_surface_spread_by_area_with_outward_normals():
     assert len(counts) == 12 and counts.min() > 6000 / 12 * 0.75
 
 
-def test_faces_against_another_piece_are_not_exposed():
-    left, right = cube(0.05, center=(-0.05, 0, 0)), cube(0.05, center=(0.05, 0, 0))  # share the face x = 0
-    points, normals = exposed_surface([left, right], [left, right], count=2000, seed=0)
-    assert points.shape == (2000, 3) and points.dtype == np.float32
-    on_shared_face = (np.abs(points[:, 0]) < 1e-6) & (np.abs(points[:, 1:]).max(axis=1) < 0.049)
-    assert not on_shared_face.any()  # the shared face is gone (but for its rim, within the tolerance)
-    assert not inside_any(points + EXPOSURE_PROBE * normals, [left, right]).any()
-    # Both outer ends are kept.
-    assert (points[:, 0] < -0.099).any() and (points[:, 0] > 0.099).any()
+def test_thickness_is_the_run_through_the_shape_along_the_inward_normal():
+    points, normals, thickness = hull_surface_samples([PANEL], 3000, np.random.default_rng(0), with_thickness=True)
+    broad = np.abs(normals[:, 1]) > 0.99
+    assert np.allclose(thickness[broad], 0.02, atol=1e-9)
+    across_x = np.abs(normals[:, 0]) > 0.99
+    assert np.allclose(thickness[across_x], 0.4, atol=1e-9)
 
 
-def test_a_swallowed_link_keeps_its_whole_surface_and_the_draw_is_seeded():
-    inner, body = cube(0.02), cube(0.2)
-    points, _ = exposed_surface([inner], [inner, body], count=300, seed=3)
-    assert points.shape == (300, 3) and np.allclose(np.abs(points).max(axis=1), 0.02, atol=1e-6)
-    again, _ = exposed_surface([inner], [inner, body], count=300, seed=3)
-    other, _ = exposed_surface([inner], [inner, body], count=300, seed=4)
-    assert np.array_equal(points, again) and not np.array_equal(points, other)
+def test_candidates_straddle_the_thin_panel_from_its_rim_without_touching_it():
+    poses = grasp_candidates([PANEL], [PANEL], count=400, seed=0)
+    assert poses.shape == (400, 7) and poses.dtype == np.float32
+    assert np.allclose(np.linalg.norm(poses[:, 3:], axis=1), 1, atol=1e-5) and (poses[:, 3] >= 0).all()
+    frames = rotation_matrices(poses.astype(np.float64))
+    closing, approach = frames[:, :, 1], frames[:, :, 2]
+    # The fingers close across the panel's thickness (y), the TCP is midway through it, and
+    # the approach runs in the panel's plane.
+    assert np.allclose(np.abs(closing[:, 1]), 1, atol=1e-5)
+    assert np.allclose(poses[:, 1], 0, atol=1e-6)
+    assert np.allclose(approach[:, 1], 0, atol=1e-5)
+    # Only near the rim can the palm stay outside: within the fingers' reach (4 cm) of an edge.
+    margin = np.minimum(0.2 - np.abs(poses[:, 0]), 0.15 - np.abs(poses[:, 2]))
+    assert margin.max() < 0.056
+    # No probe of the gripper is inside the panel.
+    probes = poses[:, None, :3].astype(np.float64) + GRIPPER_PROBES @ frames.transpose(0, 2, 1)
+    assert not ConvexSet([PANEL]).inside(probes.reshape(-1, 3), 0.002).any()
+    again = grasp_candidates([PANEL], [PANEL], count=400, seed=0)
+    assert np.array_equal(poses, again) and not np.array_equal(poses, grasp_candidates([PANEL], [PANEL], count=400, seed=1))
+
+
+def test_no_candidate_on_a_part_too_thick_to_straddle_or_with_no_room():
+    thick = box((0.2, 0.2, 0.2))
+    assert 0.4 > MAX_PINCH and grasp_candidates([thick], [thick], count=50).shape == (0, 7)
+    # A thin plate sandwiched between two big blocks: every gripper pose collides.
+    plate = box((0.1, 0.01, 0.1))
+    walls = [box((0.3, 0.05, 0.3), center=(0, 0.065, 0)), box((0.3, 0.05, 0.3), center=(0, -0.065, 0))]
+    assert grasp_candidates([plate], [plate, *walls], count=50).shape == (0, 7)
+
+
+def test_primitive_shapes_are_drawn_on_their_surface():
+    from sapien import physx
+
+    material = physx.PhysxMaterial(0.5, 0.5, 0.0)
+    sphere = surface_shape_points(physx.PhysxCollisionShapeSphere(0.03, material))
+    assert np.allclose(np.linalg.norm(sphere, axis=1), 0.03, atol=1e-6) and np.ptp(sphere, axis=0).min() > 0.059
+    cylinder = surface_shape_points(physx.PhysxCollisionShapeCylinder(0.02, 0.1, material))  # axis along x
+    assert np.allclose(np.abs(cylinder[:, 0]), 0.1, atol=1e-6) and np.allclose(np.linalg.norm(cylinder[:, 1:], axis=1), 0.02, atol=1e-6)
+    capsule = surface_shape_points(physx.PhysxCollisionShapeCapsule(0.02, 0.1, material))
+    to_axis = np.linalg.norm(capsule - np.clip(capsule[:, :1], -0.1, 0.1) * [1, 0, 0], axis=1)
+    assert np.allclose(to_axis, 0.02, atol=1e-6) and np.isclose(np.abs(capsule[:, 0]).max(), 0.12, atol=1e-6)
 
 
 def test_flat_and_degenerate_shapes():
@@ -80,64 +120,36 @@ def test_flat_and_degenerate_shapes():
     points, normals = hull_surface_samples([flat], 100, np.random.default_rng(0))
     assert points.shape == (100, 3) and np.allclose(points[:, 2], 0, atol=1e-6)
     line = np.array([[0, 0, 0], [0.1, 0, 0]], dtype=np.float64)
-    points, _ = exposed_surface([line], [line], count=10)
-    assert points.shape == (0, 3)
+    assert grasp_candidates([line], [line], count=10).shape == (0, 7)
 
 
 # ------------------------------------------------------------------ sampler
 
 
-def test_z_axis_to_takes_z_to_the_direction_including_the_opposite_one():
-    directions = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.6, 0.0, -0.8], [0.0, 0.0, -1.0 + 1e-7]])
-    directions = directions / directions.norm(dim=1, keepdim=True)
-    genotypes = torch.cat([torch.zeros(len(directions), 3), z_axis_to(directions)], dim=1)
-    assert torch.allclose(approach_axes(genotypes), directions, atol=1e-5)
+def candidates_on_the_panel(count: int = 256) -> torch.Tensor:
+    return torch.from_numpy(grasp_candidates([PANEL], [PANEL], count=count, seed=0))
 
 
-def test_samples_have_the_genotype_shape_and_stay_in_the_region():
-    points, normals = cube_surface()
-    sampler = SurfaceSampler(points=points, normals=normals, low=LOW, high=torch.full((3,), 0.06))
+def test_samples_are_candidates_varied_by_the_mutation_and_stay_in_the_region():
+    candidates = candidates_on_the_panel()
+    high = torch.tensor([0.3, 0.3, 0.14])  # cuts the panel's top rim: clipped into [low, high)
+    sampler = SurfaceSampler(candidates=candidates, low=LOW, high=high, position_step=0.01, max_rotation_deg=15.0)
     genotypes = sampler.sample(500, generator=torch.Generator().manual_seed(0))
     assert genotypes.shape == (500, 7) and genotypes.dtype == torch.float32
     assert torch.allclose(genotypes[:, 3:].norm(dim=1), torch.ones(500), atol=1e-6) and (genotypes[:, 3] >= 0).all()
-    assert ((genotypes[:, :3] >= LOW) & (genotypes[:, :3] < 0.06)).all()  # clipped into [low, high)
+    assert ((genotypes[:, :3] >= LOW) & (genotypes[:, :3] < high)).all()
+    # The first draw picks the candidate rows (the documented order); the rest is the mutation.
+    parents = candidates[torch.randint(len(candidates), (500,), generator=torch.Generator().manual_seed(0))]
+    inside = (parents[:, 2] < 0.13)
+    step = (genotypes[:, :3] - parents[:, :3])[inside].abs()
+    assert step.max() <= 0.01 + 1e-6 and step.max() > 0.009
+    angle = rotation_angle_deg(parents[:, 3:], genotypes[:, 3:])
+    assert angle.max() <= 15.0 + 1e-2 and angle.max() > 12.0
     assert sampler.sample(0, generator=torch.Generator()).shape == (0, 7)
 
 
-def test_zero_offset_and_tilt_put_the_tcp_on_the_surface_facing_it():
-    points, normals = cube_surface()
-    sampler = SurfaceSampler(points=points, normals=normals, low=LOW, high=HIGH, min_offset=0.0, max_offset=0.0, max_tilt_deg=0.0)
-    genotypes = sampler.sample(300, generator=torch.Generator().manual_seed(1))
-    rows = nearest_rows(genotypes, points)
-    assert torch.allclose(genotypes[:, :3], points[rows], atol=1e-6)
-    assert torch.allclose(approach_axes(genotypes), -normals[rows], atol=1e-5)
-
-
-def test_offsets_and_tilts_stay_in_their_ranges_and_rolls_vary():
-    points, normals = cube_surface()
-    sampler = SurfaceSampler(points=points, normals=normals, low=LOW, high=HIGH, min_offset=-0.02, max_offset=0.01, max_tilt_deg=25.0)
-    genotypes = sampler.sample(2000, generator=torch.Generator().manual_seed(2))
-    # The first draw picks the rows (the documented order): each genotype is its point moved
-    # along its normal, by an offset in range.
-    rows = torch.randint(len(points), (2000,), generator=torch.Generator().manual_seed(2))
-    position = genotypes[:, :3]
-    offset = ((position - points[rows]) * normals[rows]).sum(dim=1)
-    assert torch.allclose(position, points[rows] + offset[:, None] * normals[rows], atol=1e-6)
-    assert offset.min() >= -0.02 - 1e-6 and offset.max() <= 0.01 + 1e-6
-    assert offset.min() < -0.015 and offset.max() > 0.005
-    tilt = torch.rad2deg(torch.acos((approach_axes(genotypes) * -normals[rows]).sum(dim=1).clamp(-1, 1)))
-    assert tilt.max() <= 25.0 + 1e-2 and tilt.max() > 20.0
-    # Roll: the finger-closing (y) axes of genotypes at one face point every way around the normal.
-    w, x, y, z = genotypes[:, 3:].unbind(1)
-    closing = torch.stack([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], dim=1)
-    top = normals[rows, 2] > 0.99
-    angles = torch.atan2(closing[top, 1], closing[top, 0])
-    assert torch.histc(angles, bins=8, min=-math.pi, max=math.pi).min() > 0
-
-
 def test_the_same_seed_gives_the_same_genotypes():
-    points, normals = cube_surface()
-    sampler = SurfaceSampler(points=points, normals=normals, low=LOW, high=HIGH)
+    sampler = SurfaceSampler(candidates=candidates_on_the_panel(), low=LOW, high=HIGH)
     first = sampler.sample(64, generator=torch.Generator().manual_seed(7))
     assert torch.equal(first, sampler.sample(64, generator=torch.Generator().manual_seed(7)))
     assert not torch.equal(first, sampler.sample(64, generator=torch.Generator().manual_seed(8)))
@@ -146,28 +158,26 @@ def test_the_same_seed_gives_the_same_genotypes():
 @pytest.mark.parametrize(
     ("changes", "message"),
     [
-        ({"points": torch.zeros(4, 2)}, "points must be a floating"),
-        ({"points": [[0.0, 0.0, 0.0]]}, "points must be a torch.Tensor"),
-        ({"points": torch.zeros(0, 3), "normals": torch.zeros(0, 3)}, "same P >= 1"),
-        ({"normals": torch.ones(3, 3)}, "same P"),
-        ({"normals": torch.zeros(4, 3)}, "zero-length rows"),
-        ({"points": torch.full((4, 3), math.nan)}, "NaN"),
-        ({"min_offset": 0.02, "max_offset": 0.01}, "must not exceed"),
-        ({"max_offset": 2.0}, "max_offset must be a finite number"),
-        ({"max_tilt_deg": 91.0}, "max_tilt_deg must be a finite number"),
-        ({"low": HIGH, "high": LOW}, ""),
+        ({"candidates": torch.zeros(4, 6)}, "shape"),
+        ({"candidates": [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]]}, "candidates must be a torch.Tensor"),
+        ({"candidates": torch.zeros(0, 7)}, "no grasp candidate"),
+        ({"candidates": torch.zeros(3, 7)}, "zero-norm"),
+        ({"candidates": torch.full((3, 7), math.nan)}, "NaN"),
+        ({"position_step": -0.01}, "position_step"),
+        ({"max_rotation_deg": 200.0}, "max_rotation_deg"),
+        ({"low": HIGH, "high": LOW}, None),
     ],
 )
 def test_invalid_settings_are_refused(changes, message):
-    settings = {"points": torch.zeros(4, 3), "normals": torch.tensor([[1.0, 0.0, 0.0]]).repeat(4, 1), "low": LOW, "high": HIGH, **changes}
+    candidates = torch.tensor([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]]).repeat(3, 1)
     with pytest.raises(QDInputError, match=message):
-        SurfaceSampler(**settings)
+        SurfaceSampler(**{"candidates": candidates, "low": LOW, "high": HIGH, **changes})
 
 
 def test_a_negative_count_is_refused():
-    points, normals = cube_surface(8)
+    sampler = SurfaceSampler(candidates=candidates_on_the_panel(8), low=LOW, high=HIGH)
     with pytest.raises(QDInputError, match="n must be"):
-        SurfaceSampler(points=points, normals=normals, low=LOW, high=HIGH).sample(-1, generator=torch.Generator())
+        sampler.sample(-1, generator=torch.Generator())
 
 
 # ------------------------------------------------------------------ selection
@@ -187,13 +197,57 @@ def test_the_default_sampler_draws_the_papers_uniform_genotypes_unchanged():
 def test_surface_sampling_grasps_far_more_often_on_the_fake_handle():
     evaluator = FakeEvaluator()
     low, high = evaluator.search_region()
-    points, normals = evaluator.moving_link_surface()
     rates = {}
     for name, sampler in {
         "uniform": UniformSampler(low=low, high=high),
-        "surface": SurfaceSampler(points=points, normals=normals, low=low, high=high),
+        "surface": SurfaceSampler(candidates=evaluator.grasp_candidates(), low=low, high=high),
     }.items():
         selection = make_selection("random", low=low, high=high, sampler=sampler)
         genotypes = selection.select(GridArchive(low=low, high=high), 512, generator=torch.Generator().manual_seed(0)).genotypes
         rates[name] = float(evaluator.evaluate(genotypes).grasp_success.float().mean())
     assert rates["surface"] > 0.9 and rates["uniform"] < 0.2, rates
+
+
+# ------------------------------------------------------------------ runs
+
+
+class NoCandidates(FakeEvaluator):
+    def grasp_candidates(self) -> torch.Tensor:
+        return torch.zeros(0, 7)
+
+
+class NoGeometry(FakeEvaluator):
+    grasp_candidates = None
+
+
+def test_a_surface_run_records_its_sampler_and_cannot_resume_as_another(tmp_path):
+    config = RunConfig(task="fake:handle", generations=2, batch_size=32, sampler="surface", out=str(tmp_path / "run"), num_workers=0)
+    result = run_qd(config, evaluator_factory=fake_factory, progress=False)
+    assert result.summary["config"]["sampler"] == "surface" and result.summary["sampler_used"] == "surface"
+    assert RunConfig.load_yaml(tmp_path / "run" / "config.yaml").sampler == "surface"
+    uniform = run_qd(config.replace(sampler="uniform", out=str(tmp_path / "uniform")), evaluator_factory=fake_factory, progress=False)
+    assert result.stats.num_successes > 3 * uniform.stats.num_successes
+    with pytest.raises(ConfigError, match="sampler"):
+        run_qd(config.replace(sampler="uniform", generations=3), evaluator_factory=fake_factory, resume_run=True, progress=False)
+
+
+def test_a_checkpoint_from_before_the_sampler_setting_resumes_as_uniform(tmp_path):
+    out = tmp_path / "old"
+    config = RunConfig(task="fake:handle", generations=2, batch_size=16, out=str(out), num_workers=0)
+    run_qd(config, evaluator_factory=fake_factory, progress=False)
+    checkpoint = torch.load(out / "checkpoint.pt", weights_only=True)
+    del checkpoint["config"]["sampler"]
+    torch.save(checkpoint, out / "checkpoint.pt")
+    assert load_run_config(out).sampler == "uniform"
+    assert RunConfig.from_stored({"task": "fake:handle"}).sampler == "uniform"
+    with pytest.raises(ConfigError, match="sampler"):
+        run_qd(config.replace(sampler="surface", generations=3), evaluator_factory=fake_factory, resume_run=True, progress=False)
+
+
+def test_a_link_without_candidates_falls_back_to_uniform_and_an_evaluator_without_geometry_is_refused(tmp_path):
+    config = RunConfig(task="fake:handle", generations=1, batch_size=8, sampler="surface", out=str(tmp_path / "a"), num_workers=0)
+    result = run_qd(config, evaluator_factory=lambda c: NoCandidates(), progress=False)
+    assert result.summary["sampler_used"] == "uniform"
+    with pytest.raises(ConfigError, match="grasp_candidates"):
+        run_qd(config.replace(out=str(tmp_path / "b")), evaluator_factory=lambda c: NoGeometry(), progress=False)
+    assert not (tmp_path / "b").exists()

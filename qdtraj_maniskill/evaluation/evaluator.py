@@ -86,8 +86,8 @@ def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, se
         if message == "timing":
             connection.send(("timing", {"busy_s": busy_seconds, "physics_s": env.physics_seconds, "ik_s": env.ik_seconds}))
             continue
-        if message == "surface":
-            connection.send(("surface", tuple(x.numpy() for x in env.moving_link_surface())))
+        if message == "grasp_candidates":
+            connection.send(("grasp_candidates", env.grasp_candidates().numpy()))
             continue
         try:
             started = time.perf_counter()
@@ -176,7 +176,7 @@ class Evaluator:
         self._env_kwargs = {"interaction": interaction, "render_backend": "none", "obs_mode": "none", **(env_kwargs or {})}
         self._workers: list[tuple[Any, Any]] = []
         self._env = None
-        self._surface: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._candidates: torch.Tensor | None = None
         self._ray_pool = None
         task_dict = self.task.to_dict()
         if backend == "ray":
@@ -242,22 +242,22 @@ class Evaluator:
         """``(low, high)``: the task's moving part's bounding box in the object frame, plus the env's margin."""
         return self._region[0].clone(), self._region[1].clone()
 
-    def moving_link_surface(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(points, normals)``, ``[P, 3]`` float32 CPU tensors each: the moving link's exposed
-        collision surface at ``s_init`` in the object frame and its outward normals (the env's
-        ``moving_link_surface()``, read from one worker; the surface genotype sampler draws near it).
-        Asked on first use and kept: it reads no simulation state and changes no evaluation."""
-        if self._surface is None:
+    def grasp_candidates(self) -> torch.Tensor:
+        """``[G, 7]`` float32 CPU start poses that straddle the moving link at ``s_init`` (object
+        frame; the env's ``grasp_candidates()``, read from one worker; ``G = 0`` when the link
+        has none), where the surface genotype sampler draws. Asked on first use and kept: it
+        reads no simulation state and changes no evaluation."""
+        if self._candidates is None:
             if self._ray_pool is not None:
-                points, normals = self._ray_pool.moving_link_surface()
+                poses = self._ray_pool.grasp_candidates()
             elif self._workers:
                 parent = self._workers[0][0]
-                parent.send(("surface", None))
-                points, normals = self._receive(parent)
+                parent.send(("grasp_candidates", None))
+                poses = self._receive(parent)
             else:
-                points, normals = (x.cpu().numpy() for x in self._env.moving_link_surface())
-            self._surface = (torch.from_numpy(points), torch.from_numpy(normals))
-        return self._surface[0].clone(), self._surface[1].clone()
+                poses = self._env.grasp_candidates().cpu().numpy()
+            self._candidates = torch.from_numpy(poses)
+        return self._candidates.clone()
 
     @property
     def result_layout(self) -> FieldLayout:

@@ -110,8 +110,8 @@ class EnvActor:
         low, high = self._env.search_region()
         return low.cpu().numpy(), high.cpu().numpy()
 
-    def moving_link_surface(self) -> tuple:
-        return tuple(x.cpu().numpy() for x in self._env.moving_link_surface())
+    def grasp_candidates(self):
+        return self._env.grasp_candidates().cpu().numpy()
 
     def result_layout(self) -> dict:
         from .evaluator import _describe_env
@@ -231,10 +231,9 @@ class RayActorPool:
         self.search_region = (torch.from_numpy(low.copy()), torch.from_numpy(high.copy()))
         self.result_layout = self._ray.get(actors[0].result_layout.remote(), timeout=start_timeout_s)
 
-    def moving_link_surface(self) -> tuple:
-        """The env's ``moving_link_surface()`` as two numpy arrays, from the first live actor."""
-        points, normals = self._ray.get(self._actors[0].moving_link_surface.remote(), timeout=self._start_timeout_s)
-        return points.copy(), normals.copy()
+    def grasp_candidates(self):
+        """The env's ``grasp_candidates()`` as a numpy array, from the first live actor."""
+        return self._ray.get(self._actors[0].grasp_candidates.remote(), timeout=self._start_timeout_s).copy()
 
     @property
     def num_workers(self) -> int:

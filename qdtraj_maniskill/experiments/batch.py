@@ -94,13 +94,13 @@ def batch_run_config(batch: object, **per_run: object) -> RunConfig:
     """The :class:`RunConfig` of one run of a batch (a study's or a suite's config).
 
     The batch gives the settings every run shares (``generations``, ``batch_size``,
-    ``checkpoint_every``, ``sim_backend``); each run evaluates in its own process, with no
+    ``sampler``, ``checkpoint_every``, ``sim_backend``); each run evaluates in its own process, with no
     evaluator workers of its own; ``per_run`` gives the rest (task, selection, seed, out...).
 
     Raises:
         ConfigError: an invalid setting.
     """
-    shared = {name: getattr(batch, name) for name in ("generations", "batch_size", "checkpoint_every", "sim_backend")}
+    shared = {name: getattr(batch, name) for name in ("generations", "batch_size", "sampler", "checkpoint_every", "sim_backend")}
     return RunConfig(**shared, num_workers=0, **per_run)
 
 
@@ -157,7 +157,7 @@ def plan_action(
     summary_path, checkpoint_path = out / SUMMARY_FILE, out / CHECKPOINT_FILE
     if summary_path.exists():
         summary = read_summary(out)
-        _check_same_settings(RunConfig.from_dict(summary["config"]), run, owner)
+        _check_same_settings(RunConfig.from_stored(summary["config"]), run, owner)
         done = summary["generations"]
         if done == run.generations:
             _check_fingerprint(summary.get("fingerprint"), run, fingerprint_of, task, accept_version_change, action="reuse the finished run")
@@ -168,7 +168,7 @@ def plan_action(
             raise RunPlanError(f"{out} holds a finished run of {done} generations but no {CHECKPOINT_FILE} to extend it")
     if checkpoint_path.exists():
         checkpoint = load_checkpoint(checkpoint_path)
-        _check_same_settings(RunConfig.from_dict(checkpoint.config), run, owner)
+        _check_same_settings(RunConfig.from_stored(checkpoint.config), run, owner)
         if checkpoint.generation > run.generations:
             raise RunPlanError(
                 f"{out} holds {checkpoint.generation} generations, more than the requested {run.generations}: "

@@ -50,6 +50,7 @@ DEFAULT_BATCH_SIZE = 64
 2 minutes, 358 grasping cells and 290 successful trajectories (README, "Measured")."""
 DEFAULT_CHECKPOINT_EVERY = 5
 DEFAULT_SAMPLER = "uniform"
+"""Fresh genotypes: the paper's (README, "Where the search looks"; ``surface`` is the option)."""
 LEGACY_SAMPLER = "uniform"
 """The sampler of every run whose stored config predates the ``sampler`` setting."""
 DEFAULT_OUT = "runs/qdtraj"
@@ -89,9 +90,9 @@ class RunConfig:
         max_rotation_deg: degrees, largest orientation mutation.
         orientation: ``uniform`` (on SO(3)) or ``box`` (the paper's [-1, 1]^4) for fresh samples of the uniform sampler.
         sampler: where fresh genotypes come from: ``uniform`` (the paper's: positions uniform in
-            the search region) or ``surface`` (near the moving link's collision surface, the
-            approach axis along its inward normal; ``qd.surface_sampling``). A checkpoint
-            written before this setting existed resumes with ``uniform``.
+            the search region) or ``surface`` (varied grasp candidates that straddle the moving
+            link's collision surface; ``qd.surface_sampling``). A run folder made before this
+            setting existed counts as ``uniform``.
         parent_fraction: share of each population taken from the archive (paper: half).
         cell_size: metres, side of an archive cell (paper: 1 cm).
         num_workers: evaluator worker processes, ``None`` for its default (one per core), ``0``
@@ -179,6 +180,17 @@ class RunConfig:
         if unknown:
             raise ConfigError(f"unknown run settings {unknown}; known: {sorted(names)}")
         return cls(**dict(values))
+
+    @classmethod
+    def from_stored(cls, values: Mapping) -> RunConfig:
+        """The config a run folder recorded (its checkpoint's or ``summary.json``'s): a setting
+        added since the run was made takes the value such runs had (``sampler``:
+        :data:`LEGACY_SAMPLER`), not today's default, so an old run is never taken for a new one.
+
+        Raises:
+            ConfigError: unknown keys or invalid values.
+        """
+        return cls.from_dict({"sampler": LEGACY_SAMPLER, **values})
 
     def replace(self, **changes: object) -> RunConfig:
         """A copy with ``changes`` applied (validated)."""
@@ -382,7 +394,7 @@ def load_run_config(out_dir: str | os.PathLike) -> RunConfig:
     path = Path(out_dir) / CHECKPOINT_FILE
     if not path.exists():
         raise MissingFileError(f"{out_dir} holds no {CHECKPOINT_FILE}: nothing to resume")
-    return RunConfig.from_dict({"sampler": LEGACY_SAMPLER, **load_checkpoint(path).config})
+    return RunConfig.from_stored(load_checkpoint(path).config)
 
 
 def run_qd(
@@ -536,15 +548,23 @@ def _search(
 
 
 def _check_sampler_support(config: RunConfig, evaluator: EvaluatorLike) -> None:
-    if config.sampler == "surface" and not callable(getattr(evaluator, "moving_link_surface", None)):
-        raise ConfigError(f"sampler 'surface' needs an evaluator with moving_link_surface(); {type(evaluator).__name__} has none")
+    if config.sampler == "surface" and not callable(getattr(evaluator, "grasp_candidates", None)):
+        raise ConfigError(f"sampler 'surface' needs an evaluator with grasp_candidates(); {type(evaluator).__name__} has none")
 
 
-def make_sampler(config: RunConfig, evaluator: EvaluatorLike, low, high) -> UniformSampler | SurfaceSampler:
-    """The genotype sampler ``config.sampler`` names, over the region ``[low, high)``."""
+def make_sampler(config: RunConfig, evaluator: EvaluatorLike, low: torch.Tensor, high: torch.Tensor) -> UniformSampler | SurfaceSampler:
+    """The genotype sampler ``config.sampler`` names, over the region ``[low, high)``.
+
+    ``surface`` draws from ``evaluator.grasp_candidates()`` with the run's mutation scales; a
+    moving link with no candidate (nothing thin or free enough to straddle) falls back to the
+    uniform sampler, which the run's summary then names as the sampler used.
+    """
     if config.sampler == "surface":
-        points, normals = evaluator.moving_link_surface()
-        return SurfaceSampler(points=points, normals=normals, low=low, high=high)
+        candidates = evaluator.grasp_candidates()
+        if candidates.shape[0]:
+            return SurfaceSampler(
+                candidates=candidates, low=low, high=high, position_step=config.position_step, max_rotation_deg=config.max_rotation_deg
+            )
     return UniformSampler(low=low, high=high, orientation=config.orientation)
 
 
@@ -589,6 +609,7 @@ def _write_outputs(
         "task_info": evaluator.task.to_dict(),
         "robot": config.robot,
         "selection": config.selection,
+        "sampler_used": algorithm.selection.sampler.name,
         "seed": config.seed,
         "generations": algorithm.generation,
         "evaluations": algorithm.evaluations,

@@ -104,6 +104,7 @@ from qdtraj_maniskill.experiments.batch import (
     resolve_jobs,
 )
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, HISTORY_FILE, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.qd.selection import SELECTIONS
 from qdtraj_maniskill.validation import QDInputError, check_int
 
@@ -118,6 +119,8 @@ DEFAULT_STUDY_BATCH_SIZE = 64
 evaluations each, to finish in about 60 minutes with 2 jobs on the 2-core dev machine. A run's
 cost grows with its grasp rate (grasping evaluations run the whole interaction), so explore runs
 cost the most and random ones the least; ``results.csv``'s ``wall_time_s`` says what each took."""
+DEFAULT_STUDY_SAMPLER = "uniform"
+"""The paper's sampler: the study reproduces its Table I whatever ``qdtraj run`` defaults to."""
 DEFAULT_STUDY_OUT = "runs/study"
 
 STUDY_FILE = "study.yaml"
@@ -185,6 +188,8 @@ class StudyConfig(YamlConfigMixin):
         seeds: run seeds, ``>= 0``; every combination is run with each.
         generations: generations of every run.
         batch_size: genotypes per generation of every run.
+        sampler: fresh genotypes of every run (``RunConfig.sampler``); ``uniform`` by default,
+            the paper's, so the table compares with its Table I.
         robot: the robot of every run.
         out: the study folder (module docstring).
         jobs: runs at once (``physx_cpu``); ``None``: one per core on ``physx_cpu``, 1 on
@@ -202,6 +207,7 @@ class StudyConfig(YamlConfigMixin):
     seeds: tuple[int, ...] = DEFAULT_STUDY_SEEDS
     generations: int = DEFAULT_STUDY_GENERATIONS
     batch_size: int = DEFAULT_STUDY_BATCH_SIZE
+    sampler: str = DEFAULT_STUDY_SAMPLER
     robot: str = "panda"
     out: str = DEFAULT_STUDY_OUT
     jobs: int | None = None
@@ -231,6 +237,7 @@ class StudyConfig(YamlConfigMixin):
             for name in ("generations", "batch_size", "checkpoint_every"):
                 check_int(getattr(self, name), name=name, minimum=1)
             check_jobs(self.jobs, self.sim_backend)
+            check_sampler(self.sampler)
         except QDInputError as error:
             raise StudyError(str(error)) from None
         folders = [task_folder_name(task) for task in self.tasks]

@@ -63,7 +63,8 @@ from qdtraj_maniskill.experiments.batch import (
     read_summary,
     resolve_jobs,
 )
-from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, DEFAULT_SAMPLER, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.validation import QDInputError, check_int
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
 
@@ -131,6 +132,7 @@ class SuiteConfig(YamlConfigMixin):
             tabled, in the suite's order.
         generations: generations of every run.
         batch_size: genotypes per generation of every run.
+        sampler: fresh genotypes of every run (``RunConfig.sampler``).
         robot: the robot of every run; ``None``: each task's own.
         seed: the seed of every run, ``>= 0``.
         out: the output folder (module docstring); ``None``: ``runs/suite_<suite file stem>``.
@@ -148,6 +150,7 @@ class SuiteConfig(YamlConfigMixin):
     tasks: tuple[str, ...] | None = None
     generations: int = DEFAULT_SUITE_GENERATIONS
     batch_size: int = DEFAULT_SUITE_BATCH_SIZE
+    sampler: str = DEFAULT_SAMPLER
     robot: str | None = None
     seed: int = 0
     out: str | None = None
@@ -175,6 +178,7 @@ class SuiteConfig(YamlConfigMixin):
             for name, minimum in (("generations", 1), ("batch_size", 1), ("seed", 0), ("checkpoint_every", 1)):
                 check_int(getattr(self, name), name=name, minimum=minimum)
             check_jobs(self.jobs, self.sim_backend)
+            check_sampler(self.sampler)
         except QDInputError as error:
             raise SuiteError(str(error)) from None
 

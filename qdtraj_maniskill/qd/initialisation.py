@@ -17,8 +17,8 @@ ORIENTATIONS = ("uniform", "box")
 
 SAMPLERS = ("uniform", "surface")
 """Where fresh genotypes come from. ``uniform``: the paper's, positions uniform in the search
-region (:class:`UniformSampler`). ``surface``: near the moving link's collision surface,
-approaching along its normal (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler`)."""
+region (:class:`UniformSampler`). ``surface``: grasp candidates that straddle the moving link's
+collision surface, varied by the mutation (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler`)."""
 
 
 class GenotypeSampler(Protocol):

@@ -227,6 +227,25 @@ def test_a_suite_reuses_runs_of_other_package_versions_only_when_asked(tmp_path,
     assert "1 tasks (0 run now)" in capsys.readouterr().out
 
 
+def test_the_table_names_the_sampler_and_the_tasks_that_fell_back_to_uniform(tmp_path):
+    from fake_evaluator import FakeEvaluator
+
+    class NoCandidatesOnTheSlider(FakeEvaluator):
+        def grasp_candidates(self):
+            return super().grasp_candidates()[:0] if "slider" in self.task.ref else super().grasp_candidates()
+
+    config = tiny_config(tmp_path, sampler="surface", generations=1, tasks=RAN)
+    out = Path(config.out)
+    run_suite(config, evaluator_factory=lambda c: NoCandidatesOnTheSlider(task_ref=c.task, interaction=c.interaction), progress=False)
+    results = pd.read_csv(out / SUITE_RESULTS_FILE).set_index("task")
+    assert list(results.sampler_used) == ["surface", "uniform", "surface"]
+    text = (out / SUITE_TABLE_FILE).read_text()
+    assert "seed 0, sampler surface (uniform on box_a_slider_open: no grasp candidate on the moving link)" in text
+    assert yaml.safe_load((out / SUITE_CONFIG_FILE).read_text())["sampler"] == "surface"
+    with pytest.raises(SuiteError, match="sampler"):
+        SuiteConfig(suite="s.yaml", sampler="nearby")
+
+
 def test_suite_config_validation(tmp_path):
     with pytest.raises(SuiteError, match="repeated"):
         SuiteConfig(suite="s.yaml", tasks=("a", "a"))

@@ -63,7 +63,7 @@ from qdtraj_maniskill.experiments.batch import (
     read_summary,
     resolve_jobs,
 )
-from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, DEFAULT_SAMPLER, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, DEFAULT_SAMPLER, LEGACY_SAMPLER, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.validation import QDInputError, check_int
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
@@ -93,6 +93,7 @@ SUITE_RESULT_COLUMNS = (
     "moving_link",
     "moving_link_label",
     "robot",
+    "sampler_used",
     "status",
     "generations",
     "evaluations",
@@ -110,7 +111,9 @@ id unless the suite names it), ``category`` and ``moving_link_label`` come from 
 ``semantics.txt`` (empty for other URDFs); ``status`` is ``ok``, ``build_error`` (the task did not
 build: no run, no task fields) or ``run_error`` (its run failed), ``error`` the message. The
 archive numbers are the run's ``summary.json`` ``final`` (empty unless ``ok``), ``wall_time_s`` its
-summed generation time and ``run_dir`` its folder relative to ``out``. ``verdict`` is the
+summed generation time and ``run_dir`` its folder relative to ``out``. ``sampler_used`` is the
+sampler the run drew fresh genotypes with (its ``summary.json``'s; ``uniform`` where the suite's
+``surface`` found no grasp candidate on the moving link, or for a run made before the setting). ``verdict`` is the
 ``qdtraj inspect`` verdict line (:mod:`qdtraj_maniskill.diagnosis`) of a run that ended with no
 grasp or only zero-fitness grasps (its ``summary.json`` ``verdict``), empty otherwise."""
 
@@ -390,6 +393,7 @@ def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], 
             wall_time_s=summary["wall_time_s"],
             error="",
             verdict=summary.get("verdict", ""),
+            sampler_used=summary.get("sampler_used", LEGACY_SAMPLER),
         )
         rows.append(row)
     frame = pd.DataFrame(rows, columns=list(SUITE_RESULT_COLUMNS))
@@ -418,7 +422,7 @@ def summary_lines(results: pd.DataFrame) -> list[str]:
 
 
 def _budget(config: SuiteConfig) -> str:
-    return f"{config.generations} generations x {config.batch_size} evaluations per task, seed {config.seed}"
+    return f"{config.generations} generations x {config.batch_size} evaluations per task, seed {config.seed}, sampler {config.sampler}"
 
 
 def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) -> str:
@@ -428,11 +432,14 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         return str(text).replace("|", "\\|").replace("\n", " ")
 
     robots = ", ".join(sorted({r for r in results.robot if r}))
+    fallback = [row.task for row in results.itertuples(index=False) if row.status == STATUS_OK and row.sampler_used != config.sampler]
+    # Only surface falls back (to uniform, on a moving link with no grasp candidate).
+    fallback_note = f" (uniform on {', '.join(fallback)}: no grasp candidate on the moving link)" if fallback else ""
     header = ["task", "object", "category", "joint", "moving link", "traj", "grasps", "evaluations", "wall time (s)", "error", "verdict"]
     lines = [
         f"# QDTraj on the task suite `{suite_name}`",
         "",
-        f"{_budget(config)}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot {robots or '-'}, "
+        f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot {robots or '-'}, "
         f"{config.sim_backend}. traj: the final archive's successful elites (fitness >= {SUCCESS_THRESHOLD}); "
         "grasps: its grasping elites; wall time: the run's summed generation time.",
         "",

@@ -310,6 +310,7 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill import diagnosis
+    from qdtraj_maniskill.qd.initialisation import SAMPLERS
 
     parser = subparsers.add_parser(
         "inspect",
@@ -322,6 +323,10 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--robot", default=None, help="robot (default: the task's)")
     parser.add_argument("--evaluations", type=int, default=diagnosis.DEFAULT_EVALUATIONS, help="random evaluations (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    parser.add_argument(
+        "--sampler", choices=SAMPLERS, default="uniform",
+        help="what draws the random evaluations, as a run's --sampler (default: %(default)s)",
+    )  # fmt: skip
     parser.add_argument("--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)")
     parser.add_argument("--json", default=None, metavar="PATH", help="also write the diagnosis as JSON")
     parser.set_defaults(handler=_inspect_command)
@@ -339,7 +344,10 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     elif picture.lower() == "none":
         picture = None
     try:
-        result = diagnose_task(args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed, picture=picture)
+        result = diagnose_task(
+            args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed, picture=picture,
+            sampler=args.sampler,
+        )  # fmt: skip
     except ValueError as error:
         # The env's own argument checks raise plain ValueErrors; QDTrajErrors reach main().
         print(f"qdtraj inspect: error: {error}", file=sys.stderr)

@@ -7,8 +7,9 @@
   and the contacts that block it;
 * **overlap**: the share of the moving link's collision vertices inside other links' shapes at
   ``s_init`` (:func:`~qdtraj_maniskill.envs.probes.hull_overlap`), the part a convex hull swallowed;
-* **random evaluations** (default 256) drawn like a search's first population (positions
-  uniform in ``search_region()``, orientations uniform on SO(3)), split into unreachable, start
+* **random evaluations** (default 256) drawn like a search's first population (``sampler``
+  ``uniform``: positions uniform in ``search_region()``, orientations uniform on SO(3);
+  ``surface``: the surface sampler's varied grasp candidates), split into unreachable, start
   collision, no grasp, grasp with fitness 0, partial and success, with the detach-step
   histogram of the grasps; **reach** is the share of them the arm's IK places, and of those the
   share that start touching the object;
@@ -75,6 +76,9 @@ class Diagnosis:
         cause: a short key for the verdict (``ok``, ``joint_blocked``, ``out_of_reach``, ...).
         verdict: one line: the most likely cause and the remedy.
         seconds: wall time of the diagnosis (build included).
+        picture: the figure's path, if one was written.
+        sampler: what drew the random evaluations (``uniform``, or ``surface``; ``uniform`` too
+            when ``surface`` was asked for a moving link with no grasp candidate).
     """
 
     task: str
@@ -95,6 +99,7 @@ class Diagnosis:
     verdict: str = ""
     seconds: float = 0.0
     picture: str | None = field(default=None)
+    sampler: str = "uniform"
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -110,11 +115,12 @@ class Diagnosis:
         overlap = ", ".join(f"{link} {100 * share:.0f}%" for link, share in list(self.overlap_by_link.items())[:3]) or "none"
         detach = ", ".join(f"{step}: {count}" for step, count in sorted(self.detach_steps.items())) or "no grasp"
         cm = lambda v: " x ".join(f"{100 * x:.0f}" for x in v) + " cm"  # noqa: E731
+        samples = "region samples" if self.sampler == "uniform" else f"{self.sampler} samples"
         lines = [
             f"task {self.task} ({self.robot}); region {cm(self.region_size)}, moving link {cm(self.moving_link_size)}",
             f"free motion: the drive alone reaches {100 * self.free_motion:.0f}% of the travel; contacts: {contacts}",
             f"overlap: {100 * self.overlap:.0f}% of the moving link's collision vertices lie inside other links' shapes ({overlap})",
-            f"reach: {100 * self.reach:.0f}% of {self.evaluations} region samples reachable; of those {100 * self.start_collision_share:.0f}% start in collision",
+            f"reach: {100 * self.reach:.0f}% of {self.evaluations} {samples} reachable; of those {100 * self.start_collision_share:.0f}% start in collision",
             f"outcomes: {shares}; best fitness {self.best_fitness:.2f}",
             f"detach steps of the grasps: {detach}",
             f"verdict: {self.verdict}",
@@ -195,9 +201,10 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         )
     part, region = 100 * max(d.moving_link_size), 100 * max(d.region_size)
     target = "a small target" if part < 0.5 * region else "few start poses pinch the part (an edge or a handle)"
+    sampler = ", --sampler surface (starts that straddle the part's thin edges)" if d.sampler == "uniform" else ""
     return "no_grasp", (
         f"no grasp in {d.evaluations} random evaluations (moving link {part:.0f} cm in a {region:.0f} cm region): {target}; "
-        "remedy: more budget, or robot_pose: auto if the reach is low"
+        f"remedy: more budget{sampler}, or robot_pose: auto if the reach is low"
     )
 
 
@@ -220,6 +227,7 @@ def diagnose_task(
     seed: int = 0,
     picture: str | Path | None = None,
     genotype_sampler=None,
+    sampler: str = "uniform",
 ) -> Diagnosis:
     """Diagnoses one task (module docstring); no search.
 
@@ -230,8 +238,12 @@ def diagnose_task(
         evaluations: random evaluations, ``>= 1``.
         seed: seeds the random start poses and every evaluation.
         picture: write :func:`plot_diagnosis`'s figure there (a ``.png``); None: no picture.
-        genotype_sampler: ``(env, n, generator) -> [n, 7]`` start poses; ``None``: uniform in
-            the search region with orientations uniform on SO(3), as a search's random half.
+        genotype_sampler: ``(env, n, generator) -> [n, 7]`` start poses; ``None``: drawn by
+            ``sampler``, as a search's random half.
+        sampler: one of :data:`~qdtraj_maniskill.qd.initialisation.SAMPLERS` (``RunConfig.sampler``):
+            ``uniform`` in the search region with orientations uniform on SO(3), or ``surface``
+            (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler` on the env's
+            ``grasp_candidates()``, ``uniform`` when there are none).
 
     Returns:
         The :class:`Diagnosis`.
@@ -239,13 +251,16 @@ def diagnose_task(
     Raises:
         TaskError, URDFError: the task does not load (the errors ``qdtraj run`` gives).
         ValueError: ``evaluations < 1``.
+        QDInputError: an unknown ``sampler``.
     """
     from qdtraj_maniskill.envs.probes import free_motion, hull_overlap, object_shapes
-    from qdtraj_maniskill.qd.initialisation import initial_population
+    from qdtraj_maniskill.qd.initialisation import check_sampler, initial_population
+    from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
     from qdtraj_maniskill.tasks import load_task
 
     if int(evaluations) < 1:
         raise ValueError(f"evaluations must be >= 1, got {evaluations}")
+    check_sampler(sampler)
     started = time.perf_counter()
     task = load_task(task, partnet_dir=partnet_dir)
     env = _make_env(task, robot)
@@ -257,7 +272,11 @@ def diagnose_task(
         low, high = env.search_region()
         moving = np.concatenate(shapes_init[task.moving_link])
         generator = torch.Generator().manual_seed(seed)
-        if genotype_sampler is None:
+        candidates = env.grasp_candidates() if genotype_sampler is None and sampler == "surface" else None
+        if candidates is not None and len(candidates):
+            genotypes = SurfaceSampler(candidates=candidates, low=low, high=high).sample(int(evaluations), generator=generator)
+        elif genotype_sampler is None:
+            sampler = "uniform"
             genotypes = initial_population(int(evaluations), low=low, high=high, generator=generator)
         else:
             genotypes = genotype_sampler(env, int(evaluations), generator)
@@ -286,6 +305,7 @@ def diagnose_task(
         overlap_by_link=overlap.by_link,
         region_size=tuple(float(v) for v in (high - low)),
         moving_link_size=tuple(float(v) for v in moving.max(axis=0) - moving.min(axis=0)),
+        sampler=sampler if genotype_sampler is None else "custom",
     )
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None

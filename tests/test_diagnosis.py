@@ -148,6 +148,27 @@ def test_inspect_the_box_door(tmp_path, capsys):
     assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_inspect_draws_with_the_surface_sampler_and_a_run_diagnoses_with_its_own(tmp_path, capsys, monkeypatch):
+    report = tmp_path / "door.json"
+    argv = ["inspect", "experimental_box:hinge_close", "--evaluations", "16", "--picture", "none", "--json", str(report)]
+    assert main([*argv, "--sampler", "surface"]) == 0
+    assert "of 16 surface samples reachable" in capsys.readouterr().out
+    data = json.loads(report.read_text())
+    assert data["sampler"] == "surface" and sum(data["outcomes"].values()) == 16
+    grasps = sum(data["outcomes"][name] for name in ("grasp_fitness_0", "partial", "success"))
+    assert grasps >= 2, data["outcomes"]  # a third of the surface sampler's starts grasp the door (README)
+    # The uniform sampler's no-grasp verdict points at the surface sampler; the surface one does not.
+    assert "--sampler surface" in verdict(_diagnosis(outcomes={"no_grasp": 50}))[1]
+    assert "--sampler" not in verdict(_diagnosis(outcomes={"no_grasp": 50}, sampler="surface"))[1]
+
+    from qdtraj_maniskill.experiments import run
+
+    asked = []
+    monkeypatch.setattr(diagnosis, "diagnose_task", lambda task, **kwargs: asked.append(kwargs) or _diagnosis())
+    run._diagnose_run(run.RunConfig(sampler="surface"))
+    assert asked[0]["sampler"] == "surface"
+
+
 @needs_dev
 def test_dev_suite_covers_every_object():
     tasks = load_suite("partnet_dev", partnet_dir=SAMPLE_DIR)

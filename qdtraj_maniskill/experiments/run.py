@@ -313,12 +313,14 @@ def _check_task_moves(config: RunConfig) -> None:
 
 
 def _diagnose_run(config: RunConfig) -> str:
-    """:func:`make_evaluator`'s diagnosis of a run that ended with no useful grasp: the verdict line."""
+    """:func:`make_evaluator`'s diagnosis of a run that ended with no useful grasp: the verdict line
+    (random evaluations drawn by the run's own sampler)."""
     from qdtraj_maniskill.diagnosis import diagnose_task
 
     return diagnose_task(
-        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS, seed=config.seed
-    ).verdict
+        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS, seed=config.seed,
+        sampler=config.sampler,
+    ).verdict  # fmt: skip
 
 
 # run_qd calls a factory's optional ``preflight(config)`` before writing anything and its optional

@@ -179,8 +179,9 @@ class ArticulationActivationEnv(BaseEnv):
         """Runs the rest of the schedule (no observations, rewards or infos) and returns the result.
 
         Stops early once every sub-scene is done; the outcome is the same as stepping. Each
-        control step runs the env's step hooks around bare physics steps: with no action there
-        is nothing for ManiSkill's controllers to do.
+        control step does what the env's step hooks do around bare physics steps (with no
+        action there is nothing for ManiSkill's controllers to do), the simulation-step hooks
+        inlined: a method call per PhysX step was a measurable part of the evaluation.
 
         Raises:
             RuntimeError: in replay mode, whose episodes are driven by ``step(action)``.
@@ -190,14 +191,21 @@ class ArticulationActivationEnv(BaseEnv):
                 "ArticulationActivation-v0: interaction='replay' is driven by step(action); "
                 "qdtraj_maniskill.replay replays recorded elites"
             )
-        evaluation, io = self.evaluation, self.sim_io
+        evaluation, step = self.evaluation, self.sim_io.step
+        substeps = range(self._sim_steps_per_control)
+        clock = time.perf_counter
         steps_run = 0
-        while not evaluation.done.all() and int(evaluation.steps.max()) < self.schedule.total_steps:
+        while evaluation.running:
             self._before_control_step()
-            for _ in range(self._sim_steps_per_control):
-                self._before_simulation_step()
-                io.step()
-                self._after_simulation_step()
+            write = self._object_targets.write if self._writes_schedule else None
+            physics = 0.0
+            for substep in substeps:
+                if write is not None:
+                    write(substep)
+                started = clock()
+                step()
+                physics += clock() - started
+            self.physics_seconds += physics
             self._after_control_step()
             steps_run += 1
         self._elapsed_steps += steps_run

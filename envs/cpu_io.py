@@ -30,6 +30,8 @@ class CpuJointTargets(JointTargets):
 
     def _values(self, values) -> list[float]:
         """The one sub-scene's values as float32-rounded floats, one per joint (a single value is used for all)."""
+        if isinstance(values, float):  # the gripper's targets, every control step
+            return [float(np.float32(values))] * len(self._px_joints)
         values = np.asarray(values, dtype=np.float32)
         flat = values.reshape(-1, values.shape[-1])[0].tolist() if values.ndim else [float(values)]
         return flat * len(self._px_joints) if len(flat) == 1 else flat
@@ -60,6 +62,7 @@ class CpuSimulationIO(SimulationIO):
         self._px_object = articulated_object._objs[0]
         self._px_object_root = articulated_object.root._objs[0]
         self._px_object_joints = [joint._objs[0] for joint in articulated_object.get_active_joints()]
+        self._state_size = 7 + self._px_robot.get_dof() + 1
         body_pairs, pair_of_entry = contact_body_pairs(contact_pairs)
         # Contacts come with either body order: map both orders of a body pair to its index
         # among the distinct unordered pairs, with the impulse's sign for that order. A pair
@@ -120,7 +123,10 @@ class CpuSimulationIO(SimulationIO):
             points = contact.points
             if not points:
                 continue
-            x, y, z = sum(point.impulse for point in points).tolist()
+            impulse = points[0].impulse
+            for point in points[1:]:
+                impulse = impulse + point.impulse
+            x, y, z = impulse.tolist()
             index, sign = hit
             total = summed.get(index)
             if total is None:
@@ -140,11 +146,11 @@ class CpuSimulationIO(SimulationIO):
         return np.array([out], dtype=np.float32)
 
     def read(self) -> StepReadings:
-        robot, obj = self._px_robot, self._px_object
+        robot, obj, joint = self._px_robot, self._px_object, self.task_joint_index
         pose = self._px_tcp.entity_pose
-        state = np.concatenate([pose.p, pose.q, robot.qpos, obj.qpos[self.task_joint_index : self.task_joint_index + 1]])
-        speeds = np.abs(robot.qvel).tolist() + np.abs(obj.qvel).tolist()
-        # Python's max on a few floats costs a fraction of numpy's float32 reduction; a NaN
-        # speed makes the maximum NaN, as numpy's would (a sum of absolute values is NaN only then).
-        max_speed = max(speeds) if not math.isnan(sum(speeds)) else math.nan
-        return StepReadings(state=state[None], max_speed=np.array([max_speed], dtype=np.float32), contact_forces=self.contact_forces())
+        # One buffer for the state and the joint speeds: a numpy call per control step costs
+        # about as much as the values it handles.
+        values = np.concatenate([pose.p, pose.q, robot.qpos, obj.qpos[joint : joint + 1], robot.qvel, obj.qvel])
+        size = self._state_size
+        max_speed = np.maximum.reduce(np.abs(values[size:]), keepdims=True)  # NaN if any speed is NaN
+        return StepReadings(state=values[None, :size], max_speed=max_speed, contact_forces=self.contact_forces())

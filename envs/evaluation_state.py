@@ -7,6 +7,8 @@ travel fraction) is float32 in the order torch evaluated it before, so results a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .schedule import EvaluationSchedule
@@ -54,6 +56,16 @@ class EvaluationState:
         self.tcp_path = np.zeros((n, t + 1, 7), dtype=np.float32)
         self.qpos_path = np.zeros((n, t + 1, robot_dof), dtype=np.float32)
         self.joint_path = np.zeros((n, t + 1), dtype=np.float32)
+        # One sub-scene (the CPU backend) takes the same rules on Python scalars: about forty
+        # numpy calls on [1]-shaped arrays per control step cost a fifth of its PhysX time.
+        self._single = n == 1
+
+    @property
+    def running(self) -> bool:
+        """Some sub-scene is not done and the schedule has steps left."""
+        if self._single:
+            return not self.done[0] and self.steps[0] < self.schedule.total_steps
+        return not self.done.all() and int(self.steps.max()) < self.schedule.total_steps
 
     def start(self, env_idx: np.ndarray, ik_success: np.ndarray, collided: np.ndarray) -> None:
         """A new episode in sub-scenes ``env_idx``; unplaceable or colliding starts are done at once."""
@@ -85,6 +97,8 @@ class EvaluationState:
 
     def update(self, readings: StepReadings) -> None:
         """Bookkeeping after one control step of every sub-scene."""
+        if self._single:
+            return self._update_single(readings)
         s = self.schedule
         k = self.steps + 1  # the control step that just ended, 1-based
         self.steps = k
@@ -129,6 +143,57 @@ class EvaluationState:
             lost = unstable if no_grasp is None else unstable | no_grasp
             self.fitness = np.where(lost, np.float32(0), self.fitness)
             self.done |= ended
+
+    def _update_single(self, readings: StepReadings) -> None:
+        """:meth:`update` for one sub-scene, written in place; the same values bit for bit
+        (``tests/test_interactions.py`` runs both on random readings)."""
+        s = self.schedule
+        k = int(self.steps[0]) + 1
+        self.steps[0] = k
+        forces = readings.contact_forces[0].tolist()
+        touch_a, touch_b = forces[0] >= FINGER_CONTACT_FORCE, forces[1] >= FINGER_CONTACT_FORCE
+        self.touching[0] = (touch_a, touch_b)
+        if self.done[0]:
+            return
+        state = readings.state[0]
+        # A sum of float32 values in float64 cannot overflow: it is finite exactly when each value is.
+        unstable = not math.isfinite(sum(state.tolist())) or float(readings.max_speed[0]) > UNSTABLE_SPEED
+        no_grasp = False
+        ended = unstable
+        grasped = bool(self.grasp_success[0])
+        last_contact = int(self.last_contact_step[0])
+        if k == s.close_steps:
+            grasped = touch_a and touch_b
+            self.grasp_success[0] = grasped
+            if grasped:
+                last_contact = k
+            else:
+                no_grasp = ended = True
+        if grasped and k > s.close_steps:
+            if touch_a or touch_b:
+                last_contact = k
+                self.fitness[0] = self._progress_single(state[-1])
+            ended = ended or k - last_contact >= s.detach_patience
+        ended = ended or k >= s.total_steps
+        self.last_contact_step[0] = last_contact
+
+        entry = min(k, s.total_steps)
+        self.tcp_path[0, entry] = state[:7]
+        self.qpos_path[0, entry] = state[7:-1]
+        self.joint_path[0, entry] = state[-1]
+
+        if ended:
+            if unstable:
+                self.physics_unstable[0] = True
+            self.detach_step[0] = last_contact if grasped and not unstable else 0
+            if unstable or no_grasp:
+                self.fitness[0] = 0
+            self.done[0] = True
+
+    def _progress_single(self, joint_pos: np.float32) -> np.float32:
+        """:meth:`progress` of one float32 value (numpy scalars: the same float32 operations)."""
+        fraction = (joint_pos - self._s_init) / self._travel
+        return np.float32(0) if fraction < 0 else np.float32(1) if fraction > 1 else fraction
 
     @property
     def success(self) -> np.ndarray:

@@ -137,3 +137,34 @@ def test_a_blown_up_step_scores_zero(bad):
     state.update(_readings([1.0, 1.0, 1.0]))
     state.update(_readings([1.0, 1.0, 1.0], **{"joint_pos": 0.5, **bad}))
     assert state.physics_unstable[0] and state.done[0] and state.fitness[0] == 0 and state.detach_step[0] == 0
+
+
+def test_one_sub_scene_bookkeeping_equals_the_batched_rules():
+    """``EvaluationState`` keeps one sub-scene on Python scalars: random readings (grasps,
+    lost contact, non-finite states, fast joints, NaN forces) give the batched result bit for bit."""
+    rng = np.random.default_rng(0)
+    schedule = EvaluationSchedule(close_steps=2, move_steps=6, hold_steps=2, detach_patience=2)
+    n, dof = 64, 2
+    batched = EvaluationState(n, schedule, robot_dof=dof, s_init=0.1, travel=-0.7)
+    singles = [EvaluationState(1, schedule, robot_dof=dof, s_init=0.1, travel=-0.7) for _ in range(n)]
+    ik_ok, collided = rng.random(n) > 0.1, rng.random(n) < 0.1
+    batched.start(np.arange(n), ik_ok, collided)
+    for i, single in enumerate(singles):
+        single.start(np.array([0]), ik_ok[i : i + 1], collided[i : i + 1])
+    for _ in range(schedule.total_steps + 2):
+        state = rng.normal(size=(n, 7 + dof + 1)).astype(np.float32)
+        state[:, -1] = rng.uniform(-1.0, 0.4, size=n)
+        state[rng.random((n, 7 + dof + 1)) < 0.003] = np.nan
+        state[rng.random((n, 7 + dof + 1)) < 0.003] = np.inf
+        speed = np.where(rng.random(n) < 0.02, 60.0, rng.uniform(0, 5, n)).astype(np.float32)
+        speed[rng.random(n) < 0.01] = np.nan
+        forces = (rng.random((n, 3)) < 0.85).astype(np.float32) * rng.uniform(0.4, 2.0, (n, 3)).astype(np.float32)
+        forces[rng.random((n, 3)) < 0.01] = np.nan
+        batched.update(StepReadings(state=state, max_speed=speed, contact_forces=forces))
+        for i, single in enumerate(singles):
+            single.update(StepReadings(state=state[i : i + 1], max_speed=speed[i : i + 1], contact_forces=forces[i : i + 1]))
+    assert batched.grasp_success.any() and batched.physics_unstable.any() and (batched.detach_step > 0).any()
+    assert batched.fitness.any() and batched.done.all()
+    for name in ("grasp_success", "physics_unstable", "done", "fitness", "detach_step", "last_contact_step", "steps", "touching", "tcp_path", "qpos_path", "joint_path"):
+        together = np.concatenate([getattr(single, name) for single in singles])
+        assert getattr(batched, name).tobytes() == together.tobytes(), name

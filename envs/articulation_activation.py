@@ -26,6 +26,7 @@ from qdtraj_maniskill.genotypes import GenotypeError, as_genotype_tensor, valida
 from qdtraj_maniskill.rendering import resolve_render_backend
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
+from . import pose_arrays
 from .evaluation_state import EvaluationState
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
 from .interactions import ALL_INTERACTIONS, REPLAY_INTERACTION, SEARCH_INTERACTIONS, make_interaction
@@ -224,7 +225,7 @@ class ArticulationActivationEnv(BaseEnv):
             success=tensor(state.success),
             detach_step=tensor(state.detach_step),
             physics_unstable=tensor(state.physics_unstable),
-            trajectory=self._to_object_frame(tensor(state.frozen(state.tcp_path))),
+            trajectory=tensor(self._to_object_frame(state.frozen(state.tcp_path))),
             qpos=tensor(state.frozen(state.qpos_path)),
             joint_pos=tensor(state.frozen(state.joint_path)),
         )
@@ -233,7 +234,7 @@ class ArticulationActivationEnv(BaseEnv):
     def trajectories(self) -> torch.Tensor:
         """``[num_envs, T + 1, 7]`` TCP poses in the object frame; entries after ``detach_step`` repeat the pose there."""
         state = self.evaluation
-        return self._to_object_frame(torch.from_numpy(state.frozen(state.tcp_path)).to(self.device))
+        return torch.from_numpy(self._to_object_frame(state.frozen(state.tcp_path))).to(self.device)
 
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(low, high)``, ``[3]`` each: the moving link's bounding box at s_init in the object frame, plus the margin."""
@@ -334,6 +335,9 @@ class ArticulationActivationEnv(BaseEnv):
         robot = self.agent.robot
         active = robot.get_active_joints()
         self._object_pose = _batched_pose(self.task.object_pose, self.device)
+        self._object_pose_raw = self._object_pose.raw_pose.cpu().numpy()
+        """``[1, 7]`` float32, ``task.object_pose`` for the numpy pose products (``pose_arrays``)."""
+        self._object_from_world = pose_arrays.inverse(self._object_pose_raw)
         if self.robot_setup is None:
             self.robot_setup = make_robot_setup(self.agent, _batched_pose(self.task.robot_pose, self.device), self._ik_starts)
         self.robot_setup.after_reconfigure(self.agent)
@@ -411,7 +415,7 @@ class ArticulationActivationEnv(BaseEnv):
         with torch.device(self.device) if self.gpu_sim_enabled else contextlib.nullcontext():
             genotypes = self._episode_genotypes(env_idx, options)
             start_qpos = self._episode_start_qpos(env_idx, options)
-            targets_world = self._object_pose * Pose.create_from_pq(p=genotypes[:, :3], q=genotypes[:, 3:])
+            targets_world = Pose.create(torch.from_numpy(pose_arrays.multiply(self._object_pose_raw, genotypes.cpu().numpy())).to(self.device))
             robot = self.agent.robot
             self._set_object_state(env_idx)
             root_poses, candidates = self.robot_setup.place(targets_world, MAX_IK_CANDIDATES)
@@ -618,9 +622,9 @@ class ArticulationActivationEnv(BaseEnv):
             rows = slice(None) if env_idx is None else env_idx
             self.genotypes[rows] = torch.as_tensor(genotype, dtype=torch.float32, device=self.device).reshape(-1, 7)
 
-    def _to_object_frame(self, world_poses: torch.Tensor) -> torch.Tensor:
-        flat = Pose.create(world_poses.reshape(-1, 7))
-        return (self._object_pose.inv() * flat).raw_pose.reshape(world_poses.shape)
+    def _to_object_frame(self, world_poses: np.ndarray) -> np.ndarray:
+        """``[..., 7]`` float32 world poses in the object frame."""
+        return pose_arrays.multiply(self._object_from_world, world_poses)
 
 
 def _batched_pose(pose: tuple[float, ...], device: torch.device) -> Pose:

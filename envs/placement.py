@@ -10,6 +10,8 @@ import torch
 from mani_skill.utils.structs import Articulation, Link
 from mani_skill.utils.structs.pose import Pose
 
+from . import pose_arrays
+
 
 class ArmIKSolver:
     """Multi-start damped least-squares IK (SAPIEN's pinocchio model) with joint-limit checks.
@@ -68,11 +70,11 @@ class ArmIKSolver:
         self._position_tolerance = position_tolerance
         self._rotation_tolerance = rotation_tolerance
 
-    def candidates(self, targets_in_base: Pose, max_candidates: int) -> list[IKSolutions]:
+    def candidates(self, targets_in_base: np.ndarray, max_candidates: int) -> list[IKSolutions]:
         """Distinct IK solutions for a batch of TCP poses expressed in the robot base frame.
 
         Args:
-            targets_in_base: batched ManiSkill Pose, ``[B]``.
+            targets_in_base: ``[B, 7]`` raw poses (x, y, z, qw, qx, qy, qz).
             max_candidates: at most this many solutions per target.
 
         Returns:
@@ -80,9 +82,8 @@ class ArmIKSolver:
             float64 solutions inside the joint limits, in the order of the starts that produced
             them, solved only as far as they are asked for.
         """
-        p = targets_in_base.p.detach().cpu().numpy().astype(np.float64)
-        q = targets_in_base.q.detach().cpu().numpy().astype(np.float64)
-        return [IKSolutions(self, sapien.Pose(p[i], q[i]), max_candidates) for i in range(len(p))]
+        targets = np.asarray(targets_in_base, dtype=np.float64)
+        return [IKSolutions(self, sapien.Pose(target[:3], target[3:]), max_candidates) for target in targets]
 
     @property
     def num_starts(self) -> int:
@@ -159,11 +160,9 @@ class FloatingRootPlacer:
 
     def root_poses(self, tcp_targets_world: Pose) -> Pose:
         """Root poses (world) that put the TCP at ``tcp_targets_world`` with zero root joints."""
-        offset = Pose.create_from_pq(
-            p=torch.tensor(self._root_from_tcp.p, dtype=torch.float32, device=tcp_targets_world.device),
-            q=torch.tensor(self._root_from_tcp.q, dtype=torch.float32, device=tcp_targets_world.device),
-        )
-        return tcp_targets_world * offset
+        offset = np.concatenate([self._root_from_tcp.p, self._root_from_tcp.q]).astype(np.float32)[None]
+        roots = pose_arrays.multiply(tcp_targets_world.raw_pose.cpu().numpy(), offset)
+        return Pose.create(torch.from_numpy(roots).to(tcp_targets_world.device))
 
 
 class IKSolutions:

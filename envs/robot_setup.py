@@ -10,6 +10,7 @@ from mani_skill.agents.robots import FloatingPandaGripper, Panda
 from mani_skill.utils.structs import ArticulationJoint
 from mani_skill.utils.structs.pose import Pose
 
+from . import pose_arrays
 from .placement import ArmIKSolver, FloatingRootPlacer, IKSolutions
 
 GRIPPER_OPEN = 0.04
@@ -54,13 +55,15 @@ class ArmSetup(RobotSetup):
         rest[[active.index(robot.joints_map[n]) for n in agent.gripper_joint_names]] = GRIPPER_OPEN
         self.rest_qpos = np.asarray(rest, dtype=np.float64)
         self.base_pose = base_pose
+        self._base_from_world = pose_arrays.inverse(base_pose.raw_pose.cpu().numpy())
         self.ik_solver = ArmIKSolver(robot, agent.tcp, self.drive_joint_names, self.rest_qpos, num_starts=num_starts)
         """The start-pose solver; it only holds the kinematic chain, so it survives reconfigurations."""
 
     def place(self, targets_world: Pose, max_candidates: int) -> tuple[Pose, list[IKSolutions]]:
         # Always the nominal base pose: a fixed root read back from PhysX drifts by ~1e-8 per
         # step, and carrying that drift over made evaluations depend on history.
-        return self.base_pose, self.ik_solver.candidates(self.base_pose.inv() * targets_world, max_candidates)
+        targets_in_base = pose_arrays.multiply(self._base_from_world, targets_world.raw_pose.cpu().numpy())
+        return self.base_pose, self.ik_solver.candidates(targets_in_base, max_candidates)
 
     @property
     def ik_seconds(self) -> float:

@@ -20,9 +20,9 @@ def env():
     env.close()
 
 
-def _targets_in_base(env, genotypes: torch.Tensor) -> Pose:
+def _targets_in_base(env, genotypes: torch.Tensor) -> np.ndarray:
     world = env.object_pose * Pose.create_from_pq(p=genotypes[:, :3], q=genotypes[:, 3:])
-    return env.robot_setup.base_pose.inv() * world
+    return (env.robot_setup.base_pose.inv() * world).raw_pose.numpy()
 
 
 def _counting(solver, monkeypatch) -> list[int]:
@@ -58,7 +58,7 @@ def test_solutions_do_not_depend_on_the_order_they_are_asked_for(env):
     for a, b in zip(forward, backward):
         assert (a is None and b is None) or np.array_equal(a, b)
     found = [x for x in forward if x is not None]
-    target_pose = sapien.Pose(target.p[0].numpy().astype(np.float64), target.q[0].numpy().astype(np.float64))
+    target_pose = sapien.Pose(target[0, :3].astype(np.float64), target[0, 3:].astype(np.float64))
     for i, qpos in enumerate(found):
         assert np.array_equal(env.robot_setup.ik_solver.clip(qpos), qpos)  # inside the joint limits
         assert env.robot_setup.ik_solver.reaches(qpos, target_pose)

@@ -16,14 +16,14 @@ import numpy as np
 import torch
 from mani_skill.utils.structs.pose import Pose
 
+from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
+
 from . import baseline_motions
 from .placement import ArmIKSolver
 
 if TYPE_CHECKING:
     from .articulation_activation import ArticulationActivationEnv
 
-SEARCH_INTERACTIONS = ("adaptive", "where2act", "vatmart")
-"""The interactions a QD search evaluates genotypes with."""
 REPLAY_INTERACTION = "replay"
 ALL_INTERACTIONS = (*SEARCH_INTERACTIONS, REPLAY_INTERACTION)
 """Every value the env's ``interaction`` kwarg takes."""

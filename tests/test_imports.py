@@ -67,10 +67,3 @@ def test_a_source_checkout_that_is_not_installed_imports():
     assert Path(package) == REPO / "qdtraj_maniskill" / "__init__.py"
     assert Path(envs) == REPO / "envs" / "__init__.py"
     assert "experimental_box" in suites
-
-
-def test_the_interaction_names_outside_the_env_match_the_env():
-    from qdtraj_maniskill.envs.interactions import SEARCH_INTERACTIONS as ENV_SEARCH_INTERACTIONS
-    from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
-
-    assert SEARCH_INTERACTIONS == ENV_SEARCH_INTERACTIONS

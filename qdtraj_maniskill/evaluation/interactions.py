@@ -1,5 +1,5 @@
 """The interaction modes an evaluation (genotype -> result) runs in, named without loading the env
-(``envs/interactions.py`` holds the same tuple for the env; a test checks they agree)."""
+(``envs/interactions.py`` implements them and adds ``replay``)."""
 
 SEARCH_INTERACTIONS = ("adaptive", "where2act", "vatmart")
 """QDTraj's adaptive, object-guided evaluation and the paper's two robot-driven baselines

@@ -36,11 +36,9 @@ from mani_skill.utils.structs import Articulation
 from scipy.spatial import ConvexHull, QhullError
 
 from qdtraj_maniskill.partnet import describe_object
-
-from .collision_cooking import check_collision_cooking
 from qdtraj_maniskill.tasks import ActivationTask
 
-from .link_geometry import link_bounds, shape_points
+from .collision_cooking import check_collision_cooking
 
 OBJECT_NAME = "object"
 CACHE_DIR_ENV = "QDTRAJ_CACHE_DIR"
@@ -249,8 +247,3 @@ def _hull_volume(points: np.ndarray) -> float:
         return float(ConvexHull(points).volume)
     except QhullError:
         return 0.0
-
-
-# The search region's bounds and the shape points moved to link_geometry.py; these names stay importable.
-moving_link_bounds = link_bounds
-_shape_points = shape_points

@@ -180,9 +180,9 @@ class ArticulationActivationEnv(BaseEnv):
         """Runs the rest of the schedule (no observations, rewards or infos) and returns the result.
 
         Stops early once every sub-scene is done; the outcome is the same as stepping. Each
-        control step does what the env's step hooks do around bare physics steps (with no
-        action there is nothing for ManiSkill's controllers to do), the simulation-step hooks
-        inlined: a method call per PhysX step was a measurable part of the evaluation.
+        control step runs the env's control-step hooks around the I/O's physics steps
+        (``SimulationIO.control_step``, which writes the schedule as the simulation-step hooks
+        do): with no action there is nothing for ManiSkill's controllers to do.
 
         Raises:
             RuntimeError: in replay mode, whose episodes are driven by ``step(action)``.
@@ -192,21 +192,11 @@ class ArticulationActivationEnv(BaseEnv):
                 "ArticulationActivation-v0: interaction='replay' is driven by step(action); "
                 "qdtraj_maniskill.replay replays recorded elites"
             )
-        evaluation, step = self.evaluation, self.sim_io.step
-        substeps = range(self._sim_steps_per_control)
-        clock = time.perf_counter
+        evaluation, io, substeps = self.evaluation, self.sim_io, self._sim_steps_per_control
         steps_run = 0
         while evaluation.running:
             self._before_control_step()
-            write = self._object_targets.write if self._writes_schedule else None
-            physics = 0.0
-            for substep in substeps:
-                if write is not None:
-                    write(substep)
-                started = clock()
-                step()
-                physics += clock() - started
-            self.physics_seconds += physics
+            self.physics_seconds += io.control_step(substeps, self._object_targets if self._writes_schedule else None)
             self._after_control_step()
             steps_run += 1
         self._elapsed_steps += steps_run
@@ -361,8 +351,10 @@ class ArticulationActivationEnv(BaseEnv):
             self.object,
             self.task_joint_index,
             [([fingers[0]], [self.moving_link]), ([fingers[1]], [self.moving_link]), (robot_links, object_links)],
+            read_pairs=2,
         )
-        """The backend's ``SimulationIO``; contact pairs: finger 1 / finger 2 on the moving link, robot on object."""
+        """The backend's ``SimulationIO``; contact pairs: finger 1 / finger 2 on the moving link (read
+        after every control step), robot on object (the reset's collision probe)."""
         self.interaction.configure_drives(self)
         for joint in gripper_joints:
             joint.set_drive_properties(self.agent.gripper_stiffness, self.agent.gripper_damping, self.agent.gripper_force_limit)

@@ -8,6 +8,7 @@ exceeded the physics itself. Values are the same bits as ManiSkill's (float32 Ph
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -51,12 +52,17 @@ class CpuScheduledTargets(ScheduledTargets):
         self._px_joint.set_drive_target(self._positions[row])
         self._px_joint.set_drive_velocity_target(self._velocities[row])
 
+    def control_step_rows(self, substeps: int) -> zip:
+        """``(position, velocity)`` of the control step's first ``substeps`` rows, as :meth:`write` writes them."""
+        first = self._first_row
+        return zip(self._positions[first : first + substeps], self._velocities[first : first + substeps])
+
 
 class CpuSimulationIO(SimulationIO):
     """:class:`SimulationIO` of a one-sub-scene CPU scene; every array has one row."""
 
-    def __init__(self, scene, robot, tcp, articulated_object, task_joint_index, contact_pairs):
-        super().__init__(scene, robot, tcp, articulated_object, task_joint_index, contact_pairs)
+    def __init__(self, scene, robot, tcp, articulated_object, task_joint_index, contact_pairs, read_pairs=None):
+        super().__init__(scene, robot, tcp, articulated_object, task_joint_index, contact_pairs, read_pairs)
         self._px_tcp = tcp._objs[0]
         self._px_robot = robot._objs[0]
         self._px_object = articulated_object._objs[0]
@@ -64,20 +70,31 @@ class CpuSimulationIO(SimulationIO):
         self._px_object_joints = [joint._objs[0] for joint in articulated_object.get_active_joints()]
         self._state_size = 7 + self._px_robot.get_dof() + 1
         body_pairs, pair_of_entry = contact_body_pairs(contact_pairs)
-        # Contacts come with either body order: map both orders of a body pair to its index
-        # among the distinct unordered pairs, with the impulse's sign for that order. A pair
-        # of bodies may belong to several groups (a finger is also a robot link).
-        self._body_pair_of: dict = {}
-        self._groups_of_body_pair: list[list[int]] = []
-        for (body_a, body_b), group in zip(body_pairs, pair_of_entry):
-            known = self._body_pair_of.get((body_a, body_b))
-            if known is None:
-                index = len(self._groups_of_body_pair)
-                self._body_pair_of[(body_a, body_b)] = (index, 1.0)
-                self._body_pair_of[(body_b, body_a)] = (index, -1.0)
-                self._groups_of_body_pair.append([group])
-            elif group not in self._groups_of_body_pair[known[0]]:
-                self._groups_of_body_pair[known[0]].append(group)
+        self._body_pairs = list(zip(body_pairs, pair_of_entry))
+        self._lookups: dict[int, tuple[dict, list[list[int]]]] = {}
+
+    def _lookup(self, pairs: int) -> tuple[dict, list[list[int]]]:
+        """For the first ``pairs`` contact pairs: ``{(body_a, body_b): (index, sign)}`` over their
+        distinct body pairs, and the contact pairs each of those belongs to (a finger is also a
+        robot link). Contacts come with either body order: both orders map to the body pair's
+        index, with the impulse's sign for that order."""
+        lookup = self._lookups.get(pairs)
+        if lookup is None:
+            body_pair_of: dict = {}
+            groups_of_body_pair: list[list[int]] = []
+            for (body_a, body_b), group in self._body_pairs:
+                if group >= pairs:
+                    continue
+                known = body_pair_of.get((body_a, body_b))
+                if known is None:
+                    index = len(groups_of_body_pair)
+                    body_pair_of[(body_a, body_b)] = (index, 1.0)
+                    body_pair_of[(body_b, body_a)] = (index, -1.0)
+                    groups_of_body_pair.append([group])
+                elif group not in groups_of_body_pair[known[0]]:
+                    groups_of_body_pair[known[0]].append(group)
+            lookup = self._lookups[pairs] = (body_pair_of, groups_of_body_pair)
+        return lookup
 
     def joint_targets(self, articulation: Articulation, joints) -> CpuJointTargets:
         return CpuJointTargets(joints)
@@ -99,6 +116,27 @@ class CpuSimulationIO(SimulationIO):
     def step(self) -> None:
         self.scene.px.step()
 
+    def control_step(self, substeps, scheduled) -> float:
+        # SimulationIO.control_step with the lookups and calls between PhysX steps cut to the
+        # two drive-target writes: they are part of every control step's cost.
+        step, clock = self.scene.px.step, time.perf_counter
+        physics = 0.0
+        if scheduled is None:
+            for _ in range(substeps):
+                started = clock()
+                step()
+                physics += clock() - started
+            return physics
+        joint = scheduled._px_joint
+        set_target, set_velocity = joint.set_drive_target, joint.set_drive_velocity_target
+        for position, velocity in scheduled.control_step_rows(substeps):
+            set_target(position)
+            set_velocity(velocity)
+            started = clock()
+            step()
+            physics += clock() - started
+        return physics
+
     def step_and_sync(self) -> None:
         self.scene.px.step()
 
@@ -109,12 +147,13 @@ class CpuSimulationIO(SimulationIO):
         pose = self._px_tcp.entity_pose
         return np.concatenate([pose.p, pose.q])[None]
 
-    def contact_forces(self) -> np.ndarray:
+    def contact_forces(self, pairs: int | None = None) -> np.ndarray:
         # The sums are the ones ManiSkill-style batched code computed before, bit for bit: a
         # contact's points in float32 (in order), then the contacts of a body pair in float64,
         # and the squared norm as (x^2 + z^2) + y^2, the order numpy's einsum adds three terms in.
+        pairs = self.num_pairs if pairs is None else pairs
+        body_pair_of, groups_of_body_pair = self._lookup(pairs)
         summed: dict[int, list[float]] = {}
-        body_pair_of = self._body_pair_of
         for contact in self.scene.px.get_contacts():
             body_a, body_b = contact.bodies  # each .bodies access builds new wrappers
             hit = body_pair_of.get((body_a, body_b))
@@ -135,12 +174,12 @@ class CpuSimulationIO(SimulationIO):
                 total[0] += sign * x
                 total[1] += sign * y
                 total[2] += sign * z
-        out = [0.0] * self.num_pairs
+        out = [0.0] * pairs
         if summed:
             dt = self.scene.px.timestep
             for index, (x, y, z) in summed.items():
                 magnitude = math.sqrt((x * x + z * z) + y * y) / dt
-                for group in self._groups_of_body_pair[index]:
+                for group in groups_of_body_pair[index]:
                     if magnitude > out[group] or magnitude != magnitude:  # NaN wins, as in np.maximum
                         out[group] = magnitude
         return np.array([out], dtype=np.float32)
@@ -153,4 +192,4 @@ class CpuSimulationIO(SimulationIO):
         values = np.concatenate([pose.p, pose.q, robot.qpos, obj.qpos[joint : joint + 1], robot.qvel, obj.qvel])
         size = self._state_size
         max_speed = np.maximum.reduce(np.abs(values[size:]), keepdims=True)  # NaN if any speed is NaN
-        return StepReadings(state=values[None, :size], max_speed=max_speed, contact_forces=self.contact_forces())
+        return StepReadings(state=values[None, :size], max_speed=max_speed, contact_forces=self.contact_forces(self.read_pairs))

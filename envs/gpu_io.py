@@ -53,8 +53,8 @@ class GpuScheduledTargets(ScheduledTargets):
 class GpuSimulationIO(SimulationIO):
     """:class:`SimulationIO` of a GPU scene with ``num_envs`` sub-scenes."""
 
-    def __init__(self, scene, robot, tcp, articulated_object, task_joint_index, contact_pairs):
-        super().__init__(scene, robot, tcp, articulated_object, task_joint_index, contact_pairs)
+    def __init__(self, scene, robot, tcp, articulated_object, task_joint_index, contact_pairs, read_pairs=None):
+        super().__init__(scene, robot, tcp, articulated_object, task_joint_index, contact_pairs, read_pairs)
         body_pairs, pair_of_entry = contact_body_pairs(contact_pairs)
         self.num_envs = scene.num_envs
         # The query returns one impulse per body pair, ordered as built: link pair major,
@@ -95,14 +95,15 @@ class GpuSimulationIO(SimulationIO):
     def tcp_poses(self) -> np.ndarray:
         return self.tcp.pose.raw_pose.cpu().numpy()
 
-    def contact_forces(self) -> np.ndarray:
+    def contact_forces(self, pairs: int | None = None) -> np.ndarray:
+        # One query holds every pair; it costs the same whichever columns are kept.
         px = self.scene.px
         px.gpu_query_contact_pair_impulses(self._query)
         impulses = self._query.cuda_impulses.torch().clone().reshape(-1, self.num_envs, 3)
         magnitudes = impulses.norm(dim=-1).T / px.timestep  # [num_envs, num_link_pairs]
         out = torch.zeros(self.num_envs, self.num_pairs, device=self.scene.device)
         index = self._pair_of_link_pair.expand(self.num_envs, -1)
-        return out.scatter_reduce(1, index, magnitudes, reduce="amax").cpu().numpy()
+        return out.scatter_reduce(1, index, magnitudes, reduce="amax")[:, :pairs].cpu().numpy()
 
     def read(self) -> StepReadings:
         # BaseEnv fetches GPU buffers only after the control step's hooks; these reads must see this step.
@@ -110,4 +111,4 @@ class GpuSimulationIO(SimulationIO):
         speeds = torch.cat([self.robot.get_qvel(), self.object.get_qvel()], dim=1).abs().amax(dim=1)
         joint = self.object.get_qpos()[:, self.task_joint_index : self.task_joint_index + 1]
         state = torch.cat([self.tcp.pose.raw_pose, self.robot.get_qpos(), joint], dim=1)
-        return StepReadings(state=state.cpu().numpy(), max_speed=speeds.cpu().numpy(), contact_forces=self.contact_forces())
+        return StepReadings(state=state.cpu().numpy(), max_speed=speeds.cpu().numpy(), contact_forces=self.contact_forces(self.read_pairs))

@@ -10,6 +10,7 @@ tensors (it exceeded the physics step) and for a GPU scene costs one small copy 
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -30,8 +31,9 @@ class StepReadings:
             robot's ``D`` joint positions and the task joint's position, side by side so that
             one call checks them all for non-finite values.
         max_speed: ``[N]`` float32 largest absolute joint velocity of the robot and the object.
-        contact_forces: ``[N, P]`` float32 contact force magnitudes (N) of the last simulation
-            step, one column per pair of link groups given to the I/O.
+        contact_forces: ``[N, R]`` float32 contact force magnitudes (N) of the last simulation
+            step, one column per pair of link groups the I/O reads after a control step (its
+            first ``read_pairs``).
     """
 
     state: np.ndarray
@@ -85,6 +87,8 @@ class SimulationIO(ABC):
         contact_pairs: ``(group_a, group_b)`` pairs of link lists whose contact force
             magnitudes :meth:`contact_forces` reports: for each pair, the largest over the link
             pairs of the two groups of the norm of the summed contact impulse over the time step.
+        read_pairs: :meth:`read` reports the first this many pairs (``None``: all); the others
+            are only read through :meth:`contact_forces` (the reset's collision probe).
     """
 
     def __init__(
@@ -95,6 +99,7 @@ class SimulationIO(ABC):
         articulated_object: Articulation,
         task_joint_index: int,
         contact_pairs: Sequence[tuple[Sequence[Link], Sequence[Link]]],
+        read_pairs: int | None = None,
     ):
         self.scene = scene
         self.robot = robot
@@ -102,6 +107,7 @@ class SimulationIO(ABC):
         self.object = articulated_object
         self.task_joint_index = task_joint_index
         self.num_pairs = len(contact_pairs)
+        self.read_pairs = self.num_pairs if read_pairs is None else int(read_pairs)
 
     @abstractmethod
     def joint_targets(self, articulation: Articulation, joints: Sequence[ArticulationJoint]) -> JointTargets:
@@ -121,6 +127,20 @@ class SimulationIO(ABC):
     def step(self) -> None:
         """One physics step inside a control step (written targets are already applied)."""
 
+    def control_step(self, substeps: int, scheduled: ScheduledTargets | None) -> float:
+        """``substeps`` physics steps of one control step, each after writing its row of
+        ``scheduled`` (if given; its ``start_control_step`` already called). Returns the wall
+        seconds spent inside the physics steps."""
+        clock = time.perf_counter
+        physics = 0.0
+        for substep in range(substeps):
+            if scheduled is not None:
+                scheduled.write(substep)
+            started = clock()
+            self.step()
+            physics += clock() - started
+        return physics
+
     @abstractmethod
     def step_and_sync(self) -> None:
         """One physics step after state writes, with the state read back (the reset's probe)."""
@@ -134,8 +154,9 @@ class SimulationIO(ABC):
         """``[N, 7]`` float32 world TCP poses of the current state."""
 
     @abstractmethod
-    def contact_forces(self) -> np.ndarray:
-        """``[N, P]`` float32 contact force magnitudes of the last simulation step."""
+    def contact_forces(self, pairs: int | None = None) -> np.ndarray:
+        """``[N, pairs]`` float32 contact force magnitudes of the last simulation step, of the
+        first ``pairs`` contact pairs (``None``: all ``P``)."""
 
     @abstractmethod
     def read(self) -> StepReadings:

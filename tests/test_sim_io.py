@@ -54,6 +54,14 @@ def test_cpu_contact_forces_equal_maniskill_pairwise_forces(grasping_env):
     assert forces[0, 2] >= forces[0, :2].max(), "the robot-object pair includes the fingers"
 
 
+def test_cpu_read_reports_the_finger_pairs_only(grasping_env):
+    io = grasping_env.sim_io
+    readings = io.read()
+    assert io.read_pairs == 2 and readings.contact_forces.shape == (1, 2)
+    assert readings.contact_forces.tobytes() == io.contact_forces()[:, :2].tobytes()
+    assert io.contact_forces(2).tobytes() == readings.contact_forces.tobytes()
+
+
 class _Recorder:
     """A fake GPU PhysX system and scene: every call lands in ``log``, in order."""
 

@@ -20,6 +20,8 @@ from .sim_io import JointTargets, ScheduledTargets, SimulationIO, StepReadings, 
 class CpuJointTargets(JointTargets):
     def __init__(self, joints: Sequence[ArticulationJoint]):
         self._px_joints = [joint._objs[0] for joint in joints]
+        self._constant: tuple[float, list[float]] | None = None
+        """The last single float written and its per-joint float32 values (the gripper's target, every control step)."""
 
     def write(self, positions, velocities=None, env_idx=None) -> None:
         # env_idx can only name the one sub-scene.
@@ -31,8 +33,10 @@ class CpuJointTargets(JointTargets):
 
     def _values(self, values) -> list[float]:
         """The one sub-scene's values as float32-rounded floats, one per joint (a single value is used for all)."""
-        if isinstance(values, float):  # the gripper's targets, every control step
-            return [float(np.float32(values))] * len(self._px_joints)
+        if isinstance(values, float):
+            if self._constant is None or self._constant[0] != values:
+                self._constant = (values, [float(np.float32(values))] * len(self._px_joints))
+            return self._constant[1]
         values = np.asarray(values, dtype=np.float32)
         flat = values.reshape(-1, values.shape[-1])[0].tolist() if values.ndim else [float(values)]
         return flat * len(self._px_joints) if len(flat) == 1 else flat

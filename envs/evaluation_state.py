@@ -53,9 +53,12 @@ class EvaluationState:
         self.last_contact_step = np.zeros(n, dtype=np.int64)
         self.steps = np.zeros(n, dtype=np.int64)
         self.touching = np.zeros((n, 2), dtype=bool)
-        self.tcp_path = np.zeros((n, t + 1, 7), dtype=np.float32)
-        self.qpos_path = np.zeros((n, t + 1, robot_dof), dtype=np.float32)
-        self.joint_path = np.zeros((n, t + 1), dtype=np.float32)
+        self.state_path = np.zeros((n, t + 1, 7 + robot_dof + 1), dtype=np.float32)
+        """``[N, T + 1, 7 + D + 1]`` the readings' states side by side (one write per step);
+        ``tcp_path``, ``qpos_path`` and ``joint_path`` are views of it."""
+        self.tcp_path = self.state_path[..., :7]
+        self.qpos_path = self.state_path[..., 7:-1]
+        self.joint_path = self.state_path[..., -1]
         # One sub-scene (the CPU backend) takes the same rules on Python scalars: about forty
         # numpy calls on [1]-shaped arrays per control step cost a fifth of its PhysX time.
         self._single = n == 1
@@ -130,10 +133,7 @@ class EvaluationState:
         ended = ended | (active & (k >= s.total_steps))
 
         rows = active.nonzero()[0]
-        entry = np.minimum(k[rows], s.total_steps)
-        self.tcp_path[rows, entry] = readings.tcp_pose[rows]
-        self.qpos_path[rows, entry] = readings.robot_qpos[rows]
-        self.joint_path[rows, entry] = readings.joint_pos[rows]
+        self.state_path[rows, np.minimum(k[rows], s.total_steps)] = readings.state[rows]
 
         if ended.any():
             if unstable.any():
@@ -177,10 +177,7 @@ class EvaluationState:
         ended = ended or k >= s.total_steps
         self.last_contact_step[0] = last_contact
 
-        entry = min(k, s.total_steps)
-        self.tcp_path[0, entry] = state[:7]
-        self.qpos_path[0, entry] = state[7:-1]
-        self.joint_path[0, entry] = state[-1]
+        self.state_path[0, min(k, s.total_steps)] = state
 
         if ended:
             if unstable:

@@ -58,6 +58,27 @@ def _box_corners(low: np.ndarray, high: np.ndarray) -> np.ndarray:
     return np.array([[a, b, c] for a in (low[0], high[0]) for b in (low[1], high[1]) for c in (low[2], high[2])])
 
 
+def _swept_boxes(
+    description: ObjectDescription,
+    scale: float,
+    object_pose: tuple[float, ...],
+    joint: str,
+    s_init: float,
+    s_target: float,
+    hold: Mapping[str, float],
+    links: list[str] | None = None,
+) -> list[np.ndarray]:
+    """The world corners (``[8, 3]``) of the collision box of ``links`` (all if None) at each of
+    :data:`SWEEP_SAMPLES` positions of ``joint`` from ``s_init`` to ``s_target``, the other joints at ``hold``."""
+    qpos = dict(hold)
+    boxes = []
+    for value in np.linspace(s_init, s_target, SWEEP_SAMPLES):
+        qpos[joint] = float(value)
+        low, high = description.bounds(qpos, scale, links=links)
+        boxes.append(_world(_box_corners(low, high), object_pose))
+    return boxes
+
+
 def auto_robot_pose(
     description: ObjectDescription,
     *,
@@ -83,13 +104,7 @@ def auto_robot_pose(
     Returns:
         ``(x, y, z, qw, qx, qy, qz)``, the base facing +x.
     """
-    link = description.joints[joint].child
-    qpos = dict(hold)
-    swept = []
-    for value in np.linspace(s_init, s_target, SWEEP_SAMPLES):
-        qpos[joint] = float(value)
-        low, high = description.bounds(qpos, scale, links=[link])
-        swept.append(_world(_box_corners(low, high), object_pose))
+    swept = _swept_boxes(description, scale, object_pose, joint, s_init, s_target, hold, links=[description.joints[joint].child])
     fronts = np.array([points[:, 0].min() for points in swept])
     centres = np.array([(points.min(axis=0) + points.max(axis=0)) / 2 for points in swept])
     x = min(float(fronts.mean()) - REACH_DISTANCE, float(fronts.min()) - SWEEP_CLEARANCE)
@@ -119,10 +134,5 @@ def ground_lift(
     Returns:
         ``max(0, GROUND_CLEARANCE - lowest z)``: 0 when the object already clears the ground.
     """
-    qpos = dict(hold)
-    lowest = np.inf
-    for value in np.linspace(s_init, s_target, SWEEP_SAMPLES):
-        qpos[joint] = float(value)
-        low, high = description.bounds(qpos, scale)
-        lowest = min(lowest, float(_world(_box_corners(low, high), object_pose)[:, 2].min()))
+    lowest = min([np.inf] + [float(corners[:, 2].min()) for corners in _swept_boxes(description, scale, object_pose, joint, s_init, s_target, hold)])
     return max(0.0, GROUND_CLEARANCE - lowest) if lowest < 0.0 else 0.0

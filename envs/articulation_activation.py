@@ -29,7 +29,7 @@ from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 from . import pose_arrays
 from .evaluation_state import EvaluationState
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
-from .interactions import ALL_INTERACTIONS, REPLAY_INTERACTION, SEARCH_INTERACTIONS, make_interaction
+from .interactions import ALL_INTERACTIONS, INTERACTION_OPTIONS, REPLAY_INTERACTION, SEARCH_INTERACTIONS, make_interaction
 from .link_geometry import link_bounds, link_shape_points
 from .link_surface import grasp_candidates, surface_shape_points
 from .object_loading import load_task_object, object_hold_qpos
@@ -115,35 +115,22 @@ class ArticulationActivationEnv(BaseEnv):
         schedule: dict | None = None,
         region_margin: float = 0.05,
         ik_starts: int = 20,
-        passive_damping: float = 1.0,
-        passive_friction: float | None = None,
-        primitive_length: float = 0.3,
-        vatmart_waypoints: int = 5,
-        vatmart_position_step: float = 0.06,
-        vatmart_rotation_step_deg: float = 15.0,
         render_backend: str | None = None,
         **kwargs,
     ):
+        """``kwargs`` also take the interaction's options (``InteractionOptions``: ``passive_damping``,
+        ``passive_friction``, ``primitive_length``, ``vatmart_waypoints``, ``vatmart_position_step``,
+        ``vatmart_rotation_step_deg``); the rest go to ManiSkill's ``BaseEnv``."""
         self.task: ActivationTask = load_task(task if task is not None else DEFAULT_TASK)
         if robot_uids is None:
             robot_uids = self.task.robot
         if robot_uids not in self.SUPPORTED_ROBOTS:
             raise ValueError(f"ArticulationActivation-v0: robot_uids must be one of {self.SUPPORTED_ROBOTS}, got {robot_uids!r}")
-        if interaction not in ALL_INTERACTIONS:
-            raise ValueError(f"ArticulationActivation-v0: interaction must be one of {ALL_INTERACTIONS}, got {interaction!r}")
         if not region_margin >= 0:
             raise ValueError(f"ArticulationActivation-v0: region_margin must be >= 0 metres, got {region_margin!r}")
         if ik_starts < 1:
             raise ValueError(f"ArticulationActivation-v0: ik_starts must be >= 1, got {ik_starts}")
-        self.interaction = make_interaction(
-            interaction,
-            passive_damping=passive_damping,
-            passive_friction=passive_friction,
-            primitive_length=primitive_length,
-            vatmart_waypoints=vatmart_waypoints,
-            vatmart_position_step=vatmart_position_step,
-            vatmart_rotation_step_deg=vatmart_rotation_step_deg,
-        )
+        self.interaction = make_interaction(interaction, **{name: kwargs.pop(name) for name in INTERACTION_OPTIONS if name in kwargs})
         """The ``Interaction``; ``.name`` is the kwarg's value."""
         self.schedule = EvaluationSchedule(**(schedule or {}))
         self.region_margin = float(region_margin)

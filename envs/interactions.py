@@ -10,7 +10,8 @@ joint is passive; a QD search does not use it (there is no action to evaluate a 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, ClassVar
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
@@ -186,32 +187,49 @@ class ReplayInteraction(Interaction):
     takes_actions = True
 
 
-def make_interaction(
-    name: str,
-    *,
-    passive_damping: float = 1.0,
-    passive_friction: float | None = None,
-    primitive_length: float = 0.3,
-    vatmart_waypoints: int = 5,
-    vatmart_position_step: float = 0.06,
-    vatmart_rotation_step_deg: float = 15.0,
-) -> Interaction:
-    """The interaction called ``name`` (one of ``ALL_INTERACTIONS``) with the env's options."""
+@dataclass(frozen=True)
+class InteractionOptions:
+    """The env kwargs that configure the interactions (``gym.make(..., primitive_length=0.2)``), with their defaults.
+
+    Attributes:
+        passive_damping, passive_friction: the task joint's drive damping and friction where it
+            is passive (``None`` keeps the object's friction).
+        primitive_length: where2act, metres along the primitive's direction.
+        vatmart_waypoints, vatmart_position_step, vatmart_rotation_step_deg: VAT-Mart's random
+            residual waypoints: how many, and each one's largest step (metres, degrees).
+    """
+
+    passive_damping: float = 1.0
+    passive_friction: float | None = None
+    primitive_length: float = 0.3
+    vatmart_waypoints: int = 5
+    vatmart_position_step: float = 0.06
+    vatmart_rotation_step_deg: float = 15.0
+
+
+INTERACTION_OPTIONS = tuple(f.name for f in fields(InteractionOptions))
+"""The names of :class:`InteractionOptions`' fields: the env passes these kwargs to :func:`make_interaction`."""
+
+
+def make_interaction(name: str, **options: Any) -> Interaction:
+    """The interaction called ``name`` (one of ``ALL_INTERACTIONS``) with ``options`` (:class:`InteractionOptions`' fields)."""
     if name not in ALL_INTERACTIONS:
         raise ValueError(f"ArticulationActivation-v0: interaction must be one of {ALL_INTERACTIONS}, got {name!r}")
+    o = InteractionOptions(**options)
+    passive_damping, passive_friction = o.passive_damping, o.passive_friction
     if not passive_damping >= 0:
         raise ValueError(f"ArticulationActivation-v0: passive_damping must be >= 0, got {passive_damping!r}")
     if passive_friction is not None and not passive_friction >= 0:
         raise ValueError(f"ArticulationActivation-v0: passive_friction must be >= 0 or None, got {passive_friction!r}")
-    if vatmart_waypoints < 1:
-        raise ValueError(f"ArticulationActivation-v0: vatmart_waypoints must be >= 1, got {vatmart_waypoints}")
+    if o.vatmart_waypoints < 1:
+        raise ValueError(f"ArticulationActivation-v0: vatmart_waypoints must be >= 1, got {o.vatmart_waypoints}")
     passive = dict(passive_damping=passive_damping, passive_friction=passive_friction)
     if name == "adaptive":
         return AdaptiveInteraction(**passive)
     if name == "where2act":
-        return Where2ActInteraction(**passive, primitive_length=primitive_length)
+        return Where2ActInteraction(**passive, primitive_length=o.primitive_length)
     if name == "vatmart":
         return VatMartInteraction(
-            **passive, num_waypoints=vatmart_waypoints, position_step=vatmart_position_step, rotation_step_deg=vatmart_rotation_step_deg
+            **passive, num_waypoints=o.vatmart_waypoints, position_step=o.vatmart_position_step, rotation_step_deg=o.vatmart_rotation_step_deg
         )
     return ReplayInteraction(**passive)

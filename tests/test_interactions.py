@@ -168,3 +168,18 @@ def test_one_sub_scene_bookkeeping_equals_the_batched_rules():
     for name in ("grasp_success", "physics_unstable", "done", "fitness", "detach_step", "last_contact_step", "steps", "touching", "tcp_path", "qpos_path", "joint_path"):
         together = np.concatenate([getattr(single, name) for single in singles])
         assert getattr(batched, name).tobytes() == together.tobytes(), name
+
+
+def test_the_env_passes_its_interaction_options_through():
+    import gymnasium as gym
+
+    from qdtraj_maniskill.envs.interactions import INTERACTION_OPTIONS
+
+    assert INTERACTION_OPTIONS[:2] == ("passive_damping", "passive_friction")
+    with pytest.raises(TypeError):
+        make_interaction("adaptive", stiffness=1.0)
+    env = gym.make("ArticulationActivation-v0", interaction="vatmart", vatmart_waypoints=3, passive_damping=2.0, obs_mode="none", render_backend="none").unwrapped
+    try:
+        assert env.interaction.options["num_waypoints"] == 3 and env.interaction.passive_damping == 2.0
+    finally:
+        env.close()

@@ -112,6 +112,7 @@ class Recordings:
         cell_index: ``[n, 3]`` archive cells.
         trajectory: ``[n, T + 1, 7]`` recorded TCP poses, object frame.
         qpos: ``[n, T + 1, D]`` recorded robot joint positions.
+        joint_pos: ``[n, T + 1]`` the task joint's recorded positions, where the archive stores them.
     """
 
     genotype: torch.Tensor
@@ -119,6 +120,7 @@ class Recordings:
     cell_index: torch.Tensor
     trajectory: torch.Tensor
     qpos: torch.Tensor
+    joint_pos: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.genotype.shape[0]
@@ -195,8 +197,11 @@ def load_run(run_dir: str | os.PathLike) -> RunFolder:
     return RunFolder(path=path, config=config, task=task, archive=GridArchive.load(path / ARCHIVE_FILE))
 
 
-def successful_recordings(run: RunFolder, limit: int | None = None) -> Recordings:
+def successful_recordings(run: RunFolder, limit: int | None = None, *, purpose: str = "replay") -> Recordings:
     """The run's successful elites, best first, at most ``limit`` of them.
+
+    Args:
+        purpose: what they are loaded for, in the error messages (``"deploy"`` for ``qdtraj deploy``).
 
     Raises:
         ReplayInputError: ``limit < 1``, the archive is empty or holds no successful elite, or it
@@ -206,20 +211,22 @@ def successful_recordings(run: RunFolder, limit: int | None = None) -> Recording
         raise ReplayInputError(f"limit must be a positive integer or None, got {limit!r}")
     archive = run.archive
     if archive.num_elites == 0:
-        raise ReplayInputError(f"{run.path}: the archive is empty: nothing to replay")
+        raise ReplayInputError(f"{run.path}: the archive is empty: nothing to {purpose}")
     elites = archive.best(archive.num_elites)
     if elites.trajectory is None or "qpos" not in elites.extra:
-        raise ReplayInputError(f"{run.path}: the archive stores no trajectories and robot joint paths (qpos) to replay")
+        raise ReplayInputError(f"{run.path}: the archive stores no trajectories and robot joint paths (qpos) to {purpose}")
     rows = elites.success.nonzero().flatten()
     if rows.numel() == 0:
-        raise ReplayInputError(f"{run.path}: the archive holds no successful trajectory (fitness >= {SUCCESS_THRESHOLD}): nothing to replay")
+        raise ReplayInputError(f"{run.path}: the archive holds no successful trajectory (fitness >= {SUCCESS_THRESHOLD}): nothing to {purpose}")
     rows = rows[:limit]
+    joint_pos = elites.extra.get("joint_pos")
     return Recordings(
         genotype=elites.genotype[rows].cpu(),
         fitness=elites.fitness[rows].cpu(),
         cell_index=elites.cell_index[rows].cpu(),
         trajectory=elites.trajectory[rows].cpu(),
         qpos=elites.extra["qpos"][rows].cpu(),
+        joint_pos=None if joint_pos is None else joint_pos[rows].cpu(),
     )
 
 

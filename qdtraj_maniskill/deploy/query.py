@@ -36,8 +36,7 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 from tqdm import tqdm
 
-from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.replay import ENV_ID, Recordings, ReplayInputError, load_run, replay_episode
+from qdtraj_maniskill.replay import ENV_ID, Recordings, ReplayInputError, load_run, replay_episode, successful_recordings
 
 from .collision import DEFAULT_PENETRATION_TOLERANCE, CollisionWorld
 from .errors import DeployError, NothingFeasibleError
@@ -150,7 +149,10 @@ def deploy_run(
         raise DeployError(str(error)) from None
     base_pose = _check_base_pose(default_base_pose(run.task) if robot_base is None else robot_base)
     out_dir = check_out_dir(Path(run_dir) / DEFAULT_OUT_NAME if out is None else Path(out))
-    elites = _successful_elites(run)
+    try:
+        elites = successful_recordings(run, purpose="deploy")
+    except ReplayInputError as error:
+        raise DeployError(str(error)) from None
 
     base_in_object = sapien.Pose(base_pose[:3], base_pose[3:])
     object_pose = sapien.Pose(run.task.object_pose[:3], run.task.object_pose[3:])
@@ -175,7 +177,7 @@ def deploy_run(
                 checker.check(
                     tcp_in_base[i],
                     finger_path=elites.qpos[i, :, -2:].numpy(),  # both robots list their two finger joints last
-                    joint_positions=None if elites.joint_pos is None else elites.joint_pos[i].numpy(),
+                    joint_positions=None if elites.joint_pos is None else elites.joint_pos[i].double().numpy(),
                     start_hint=elites.qpos[i, 0].numpy() if same_arm_and_base else None,
                     recorded_joint_path=elites.qpos[i].numpy() if same_arm_and_base else None,
                 )
@@ -239,40 +241,6 @@ def deploy_run(
         started=started,
     )
     return DeployReport(**{**report.__dict__, "seconds": time.perf_counter() - started})
-
-
-@dataclass(frozen=True)
-class _Elites:
-    genotype: torch.Tensor  # [n, 7]
-    fitness: torch.Tensor  # [n]
-    cell_index: torch.Tensor  # [n, 3]
-    trajectory: torch.Tensor  # [n, T + 1, 7] object frame
-    qpos: torch.Tensor  # [n, T + 1, D] the recording robot's joints
-    joint_pos: torch.Tensor | None  # [n, T + 1] the task joint
-
-    def __len__(self) -> int:
-        return self.genotype.shape[0]
-
-
-def _successful_elites(run) -> _Elites:
-    archive = run.archive
-    if archive.num_elites == 0:
-        raise DeployError(f"{run.path}: the archive is empty: nothing to deploy")
-    elites = archive.best(archive.num_elites)
-    if elites.trajectory is None or "qpos" not in elites.extra:
-        raise DeployError(f"{run.path}: the archive stores no trajectories and joint paths (qpos) to deploy")
-    rows = elites.success.nonzero().flatten()
-    if rows.numel() == 0:
-        raise DeployError(f"{run.path}: the archive holds no successful trajectory (fitness >= {SUCCESS_THRESHOLD}): nothing to deploy")
-    joint_pos = elites.extra.get("joint_pos")
-    return _Elites(
-        genotype=elites.genotype[rows].cpu(),
-        fitness=elites.fitness[rows].cpu(),
-        cell_index=elites.cell_index[rows].cpu(),
-        trajectory=elites.trajectory[rows].cpu(),
-        qpos=elites.extra["qpos"][rows].cpu(),
-        joint_pos=None if joint_pos is None else joint_pos[rows].cpu().double(),
-    )
 
 
 def _check_base_pose(pose) -> tuple[float, ...]:

@@ -25,6 +25,7 @@ base at 0.2-0.5 m above it (reach 0.855 m from the shoulder, 0.333 m up).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,53 +59,50 @@ def _box_corners(low: np.ndarray, high: np.ndarray) -> np.ndarray:
     return np.array([[a, b, c] for a in (low[0], high[0]) for b in (low[1], high[1]) for c in (low[2], high[2])])
 
 
-def _swept_boxes(
-    description: ObjectDescription,
-    scale: float,
-    object_pose: tuple[float, ...],
-    joint: str,
-    s_init: float,
-    s_target: float,
-    hold: Mapping[str, float],
-    links: list[str] | None = None,
-) -> list[np.ndarray]:
-    """The world corners (``[8, 3]``) of the collision box of ``links`` (all if None) at each of
-    :data:`SWEEP_SAMPLES` positions of ``joint`` from ``s_init`` to ``s_target``, the other joints at ``hold``."""
-    qpos = dict(hold)
-    boxes = []
-    for value in np.linspace(s_init, s_target, SWEEP_SAMPLES):
-        qpos[joint] = float(value)
-        low, high = description.bounds(qpos, scale, links=links)
-        boxes.append(_world(_box_corners(low, high), object_pose))
-    return boxes
+@dataclass(frozen=True)
+class ObjectMotion:
+    """A placed object whose task joint moves from ``s_init`` to ``s_target``: what both placements read.
 
-
-def auto_robot_pose(
-    description: ObjectDescription,
-    *,
-    scale: float,
-    object_pose: tuple[float, ...],
-    joint: str,
-    s_init: float,
-    s_target: float,
-    hold: Mapping[str, float],
-    base_height: float | None = None,
-) -> tuple[float, ...]:
-    """The robot base pose for a task (module docstring).
-
-    Args:
+    Attributes:
         description: the object.
         scale: its scale.
         object_pose: its root pose in the world.
         joint: the task joint; its child is the moving part.
         s_init, s_target: the task's joint values (rad or world metres).
         hold: the other joints' values.
+    """
+
+    description: ObjectDescription
+    scale: float
+    object_pose: tuple[float, ...]
+    joint: str
+    s_init: float
+    s_target: float
+    hold: Mapping[str, float]
+
+    def swept_boxes(self, links: list[str] | None = None) -> list[np.ndarray]:
+        """The world corners (``[8, 3]``) of the collision box of ``links`` (all if None) at each
+        of :data:`SWEEP_SAMPLES` positions of the joint from ``s_init`` to ``s_target``."""
+        qpos = dict(self.hold)
+        boxes = []
+        for value in np.linspace(self.s_init, self.s_target, SWEEP_SAMPLES):
+            qpos[self.joint] = float(value)
+            low, high = self.description.bounds(qpos, self.scale, links=links)
+            boxes.append(_world(_box_corners(low, high), self.object_pose))
+        return boxes
+
+
+def auto_robot_pose(motion: ObjectMotion, base_height: float | None = None) -> tuple[float, ...]:
+    """The robot base pose for a task (module docstring).
+
+    Args:
+        motion: the object and its task joint's motion.
         base_height: metres, the pedestal under the robot; None: from the part's height.
 
     Returns:
         ``(x, y, z, qw, qx, qy, qz)``, the base facing +x.
     """
-    swept = _swept_boxes(description, scale, object_pose, joint, s_init, s_target, hold, links=[description.joints[joint].child])
+    swept = motion.swept_boxes(links=[motion.description.joints[motion.joint].child])
     fronts = np.array([points[:, 0].min() for points in swept])
     centres = np.array([(points.min(axis=0) + points.max(axis=0)) / 2 for points in swept])
     x = min(float(fronts.mean()) - REACH_DISTANCE, float(fronts.min()) - SWEEP_CLEARANCE)
@@ -114,25 +112,16 @@ def auto_robot_pose(
     return (x, y, float(base_height), 1.0, 0.0, 0.0, 0.0)
 
 
-def ground_lift(
-    description: ObjectDescription,
-    *,
-    scale: float,
-    object_pose: tuple[float, ...],
-    joint: str,
-    s_init: float,
-    s_target: float,
-    hold: Mapping[str, float],
-) -> float:
+def ground_lift(motion: ObjectMotion) -> float:
     """Metres to raise a placed object so that no link goes below the ground during the task.
 
     A part hinged at its bottom edge (a flap door low on a cabinet, an oven door) can sweep
     through the floor: the drive then stops at the ground contact, or the part starts inside the
     ground. Every link's collision box is read at :data:`SWEEP_SAMPLES` joint positions from
-    ``s_init`` to ``s_target`` (the other joints at ``hold``).
+    ``s_init`` to ``s_target`` (the other joints held).
 
     Returns:
         ``max(0, GROUND_CLEARANCE - lowest z)``: 0 when the object already clears the ground.
     """
-    lowest = min([np.inf] + [float(corners[:, 2].min()) for corners in _swept_boxes(description, scale, object_pose, joint, s_init, s_target, hold)])
+    lowest = min([np.inf] + [float(corners[:, 2].min()) for corners in motion.swept_boxes()])
     return max(0.0, GROUND_CLEARANCE - lowest) if lowest < 0.0 else 0.0

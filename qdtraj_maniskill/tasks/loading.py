@@ -363,10 +363,10 @@ def _build_task(
     robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
     hold = _parse_hold(obj, task_hold, joint.name, where)
     if obj.placed:
-        from qdtraj_maniskill.robot_placement import ground_lift
+        from qdtraj_maniskill.robot_placement import ObjectMotion, ground_lift
 
         try:
-            lift = ground_lift(obj.description, scale=obj.scale, object_pose=obj.pose, joint=joint.name, s_init=s_init, s_target=s_target, hold=dict(hold))
+            lift = ground_lift(ObjectMotion(obj.description, obj.scale, obj.pose, joint.name, s_init, s_target, dict(hold)))
         except URDFError as e:
             raise where.urdf_error("object", e) from e
         if lift > 0:
@@ -423,13 +423,10 @@ def _resolve_robot_pose(
         if height is not None:
             raise where.error(height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} (a given robot_pose already sets the base height)")
         return parse_pose(raw, where, field)
-    from qdtraj_maniskill.robot_placement import auto_robot_pose
+    from qdtraj_maniskill.robot_placement import ObjectMotion, auto_robot_pose
 
     try:
-        return auto_robot_pose(
-            obj.description, scale=obj.scale, object_pose=obj.pose, joint=joint, s_init=s_init, s_target=s_target,
-            hold=dict(hold), base_height=height,
-        )
+        return auto_robot_pose(ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)), base_height=height)
     except URDFError as e:
         raise where.urdf_error(field, e) from e
 

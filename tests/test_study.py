@@ -25,12 +25,12 @@ from qdtraj_maniskill.experiments.study import (
     StudyConfig,
     StudyError,
     StudyRunError,
-    filling_curve_lines,
     parse_seeds,
     plan_study,
     run_study,
     task_folder_name,
 )
+from qdtraj_maniskill.experiments.study_tables import filling_curve_lines
 
 TASKS = ("fake:hinge", "fake:slider")
 SELECTIONS = ("explore", "random")

@@ -1,4 +1,10 @@
-"""ArticulationActivation-v0: one batched QDTraj evaluation per episode."""
+"""ArticulationActivation-v0: one batched QDTraj evaluation per episode.
+
+Over 500 lines: ManiSkill wants a task's loading, reset, step hooks, evaluation, rewards and
+state dict on one ``BaseEnv`` subclass, and this is that class. What varies is elsewhere: the
+interactions (``interactions.py``), the backend I/O (``sim_io.py``), the bookkeeping
+(``evaluation_state.py``), the robot placement (``robot_setup.py``) and the object (``object_loading.py``).
+"""
 
 from __future__ import annotations
 

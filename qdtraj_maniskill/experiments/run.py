@@ -9,6 +9,10 @@ Output folder layout (every file written atomically):
 * ``archive.pt``: the final archive (``GridArchive.load``).
 * ``summary.json``: final archive statistics, counts, timings, grid, task and configuration.
 * ``archive_3d.png``, ``filling_curve.png``: see ``qdtraj_maniskill.experiments.plots``.
+
+Over 500 lines: a run's settings (:class:`RunConfig`, its checks and YAML form) and the run that
+writes this folder from them (:func:`run_qd`) are read together; the search itself is
+``qdtraj_maniskill.qd.map_elites``, the evaluators ``qdtraj_maniskill.evaluation``.
 """
 
 from __future__ import annotations

@@ -35,6 +35,7 @@ from tqdm import tqdm
 
 from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.fingerprint import FingerprintMismatchError, check_resume_fingerprint
+from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
 from qdtraj_maniskill.experiments.run import (
     CHECKPOINT_FILE,
@@ -51,14 +52,21 @@ from qdtraj_maniskill.validation import QDInputError, check_int
 SIM_BACKENDS = ("physx_cpu", "physx_cuda")
 
 
-class YamlConfigMixin:
-    """``to_dict``/``to_yaml`` of a frozen dataclass of plain values (tuples written as lists)."""
+class BatchConfigMixin:
+    """What a batch's settings (``StudyConfig``, ``SuiteConfig``: frozen dataclasses of plain
+    values with ``jobs`` and ``sim_backend``) share: their YAML form (tuples written as lists)
+    and the runs at once."""
 
     def to_dict(self) -> dict:
         return {name: list(value) if isinstance(value, tuple) else value for name, value in dataclasses.asdict(self).items()}
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+    @property
+    def resolved_jobs(self) -> int:
+        """``jobs``, with ``None`` resolved (:func:`resolve_jobs`)."""
+        return resolve_jobs(self.jobs, self.sim_backend)
 RUN_ACTIONS = ("skip", "resume", "start")
 FingerprintFunction = Callable[[RunConfig, "ActivationTask | None"], dict]
 """``(run, resolved task or None) -> task fingerprint`` (``run.config_fingerprint``'s signature)."""
@@ -260,6 +268,43 @@ def execute_runs(
         if jobs == 1:
             return _run_in_process(todo, evaluator_factory or make_evaluator, progress, bar)
         return _run_in_processes(todo, jobs, bar)
+
+
+def start_batch(
+    config: BatchConfigMixin,
+    runs: Sequence[PlannedRun],
+    settings_path: Path,
+    *,
+    name: str,
+    evaluator_factory: EvaluatorFactory | None,
+    progress: bool,
+    backend: str,
+    ray_address: str | None,
+) -> list[tuple[PlannedRun, str]]:
+    """Writes ``config`` to ``settings_path`` (YAML, its folder created), then :func:`execute_runs`
+    with the batch's jobs: what ``run_study`` and ``run_suite`` do with their runs.
+
+    Args:
+        config, runs: the batch's settings and its planned runs.
+        settings_path: where the settings' YAML goes (``study.yaml``, ``suite.yaml``).
+        name: what the progress output calls the batch.
+        evaluator_factory: builds each run's evaluator; ``None``: the simulation evaluator
+            (``run.make_evaluator``), in ``jobs`` parallel processes. A factory given here runs
+            every run in this process (tests inject a fake one).
+        progress: a tqdm bar over the runs (and, when runs go one at a time, each run's own),
+            one line per finished run, on stderr.
+        backend: ``"local"``, or ``"ray"``: each run a Ray task on the cluster at ``ray_address``,
+            resumed from its checkpoint on another node if its node is lost (:func:`execute_runs`);
+            ``config.jobs`` then caps the runs in flight (``None``: as many as the cluster holds).
+        ray_address: see ``ray_backend.connect``.
+
+    Returns:
+        ``(run, "ErrorType: message")`` of every run that failed.
+    """
+    settings_path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(settings_path, config.to_yaml())
+    jobs = config.jobs if backend == "ray" else config.resolved_jobs
+    return execute_runs(runs, jobs=jobs, evaluator_factory=evaluator_factory, progress=progress, name=name, backend=backend, ray_address=ray_address)
 
 
 def _run_on_ray(runs, todo, jobs, evaluator_factory, progress, name, address) -> list[tuple[PlannedRun, str]]:

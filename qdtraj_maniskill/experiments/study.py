@@ -85,16 +85,15 @@ from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
 from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.experiments.batch import (
+    BatchConfigMixin,
     PlannedRun,
     RunPlanError,
-    YamlConfigMixin,
     batch_run_config,
     check_jobs,
-    execute_runs,
     factory_fingerprint,
     plan_action,
     read_summary,
-    resolve_jobs,
+    start_batch,
 )
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.initialisation import check_sampler
@@ -159,7 +158,7 @@ class StudyRunError(QDTrajError, RuntimeError):
 
 
 @dataclass(frozen=True, kw_only=True)
-class StudyConfig(YamlConfigMixin):
+class StudyConfig(BatchConfigMixin):
     """Everything that defines a study; lists are stored as tuples.
 
     Attributes:
@@ -227,11 +226,6 @@ class StudyConfig(YamlConfigMixin):
         for name in ("robot", "out"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 raise StudyError(f"{name} must be a non-empty string, got {getattr(self, name)!r}")
-
-    @property
-    def resolved_jobs(self) -> int:
-        """``jobs``, with ``None`` resolved (see the attribute)."""
-        return resolve_jobs(self.jobs, self.sim_backend)
 
     def run_config(self, task: str, selection: str, interaction: str, seed: int) -> RunConfig:
         """The :class:`RunConfig` of one run of the study, in its folder under ``out``."""
@@ -314,15 +308,8 @@ def run_study(
 
     Args:
         config: the study's settings.
-        evaluator_factory: builds each run's evaluator; ``None``: the simulation evaluator
-            (``run.make_evaluator``), in ``jobs`` parallel processes. A factory given here runs
-            every run in this process (tests inject a fake one).
-        progress: a tqdm bar over the runs (and, when runs go one at a time, each run's own),
-            one line per finished run, on stderr.
-        backend: ``"local"``, or ``"ray"``: each run a Ray task on the cluster at ``ray_address``,
-            resumed from its checkpoint on another node if its node is lost (``batch.execute_runs``);
-            ``jobs`` then caps the runs in flight (``None``: as many as the cluster holds).
-        ray_address: see ``ray_backend.connect``.
+        evaluator_factory, progress, backend, ray_address: how the runs are executed
+            (:func:`~qdtraj_maniskill.experiments.batch.start_batch`).
         accept_version_change: reuse or resume existing runs made with other package versions
             (nothing else may differ; :func:`plan_study`).
 
@@ -335,16 +322,8 @@ def run_study(
     """
     out = Path(config.out)
     runs = plan_study(config, evaluator_factory=evaluator_factory, accept_version_change=accept_version_change)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / STUDY_FILE, config.to_yaml())
-    failures = execute_runs(
-        runs,
-        jobs=config.jobs if backend == "ray" else config.resolved_jobs,
-        evaluator_factory=evaluator_factory,
-        progress=progress,
-        name=f"study {out}",
-        backend=backend,
-        ray_address=ray_address,
+    failures = start_batch(
+        config, runs, out / STUDY_FILE, name=f"study {out}", evaluator_factory=evaluator_factory, progress=progress, backend=backend, ray_address=ray_address
     )
     if failures:
         raise StudyRunError(failures)

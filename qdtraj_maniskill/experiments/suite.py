@@ -52,16 +52,15 @@ from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.experiments.batch import (
+    BatchConfigMixin,
     PlannedRun,
     RunPlanError,
-    YamlConfigMixin,
     batch_run_config,
     check_jobs,
-    execute_runs,
     factory_fingerprint,
     plan_action,
     read_summary,
-    resolve_jobs,
+    start_batch,
 )
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, DEFAULT_SAMPLER, LEGACY_SAMPLER, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.initialisation import check_sampler
@@ -124,7 +123,7 @@ class SuiteError(QDTrajError, ValueError):
 
 
 @dataclass(frozen=True, kw_only=True)
-class SuiteConfig(YamlConfigMixin):
+class SuiteConfig(BatchConfigMixin):
     """Everything that defines a suite run; lists are stored as tuples.
 
     Attributes:
@@ -189,11 +188,6 @@ class SuiteConfig(YamlConfigMixin):
     def out_dir(self) -> Path:
         """``out``, with ``None`` resolved (see the attribute)."""
         return Path(self.out) if self.out is not None else Path("runs") / f"suite_{Path(self.suite).stem}"
-
-    @property
-    def resolved_jobs(self) -> int:
-        """``jobs``, with ``None`` resolved (see the attribute)."""
-        return resolve_jobs(self.jobs, self.sim_backend)
 
     def run_config(self, suite_path: Path, task: ActivationTask) -> RunConfig:
         """The :class:`RunConfig` of ``task``'s run, in ``out/<task name>``.
@@ -319,15 +313,8 @@ def run_suite(
 
     Args:
         config: the suite run's settings.
-        evaluator_factory: builds each run's evaluator; ``None``: the simulation evaluator
-            (``run.make_evaluator``), in ``jobs`` parallel processes. A factory given here runs
-            every run in this process (tests inject a fake one).
-        progress: a tqdm bar over the runs (and, when runs go one at a time, each run's own),
-            one line per finished run, on stderr.
-        backend: ``"local"``, or ``"ray"``: each run a Ray task on the cluster at ``ray_address``,
-            resumed from its checkpoint on another node if its node is lost (``batch.execute_runs``);
-            ``jobs`` then caps the runs in flight (``None``: as many as the cluster holds).
-        ray_address: see ``ray_backend.connect``.
+        evaluator_factory, progress, backend, ray_address: how the runs are executed
+            (:func:`~qdtraj_maniskill.experiments.batch.start_batch`).
         accept_version_change: reuse or resume existing runs made with other package versions
             (nothing else may differ; :func:`plan_suite`).
 
@@ -339,17 +326,9 @@ def run_suite(
     """
     out = config.out_dir
     entries = plan_suite(config, evaluator_factory=evaluator_factory, accept_version_change=accept_version_change)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / SUITE_CONFIG_FILE, config.to_yaml())
     runs = [entry.run for entry in entries if entry.run is not None]
-    failures = execute_runs(
-        runs,
-        jobs=config.jobs if backend == "ray" else config.resolved_jobs,
-        evaluator_factory=evaluator_factory,
-        progress=progress,
-        name=f"suite {out}",
-        backend=backend,
-        ray_address=ray_address,
+    failures = start_batch(
+        config, runs, out / SUITE_CONFIG_FILE, name=f"suite {out}", evaluator_factory=evaluator_factory, progress=progress, backend=backend, ray_address=ray_address
     )
     run_errors = {run.label: message for run, message in failures}
     results = _collect_results(entries, run_errors, out)

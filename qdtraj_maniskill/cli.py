@@ -3,16 +3,19 @@
 Subcommands live in :data:`SUBCOMMANDS`: each entry is a function that adds one subparser and
 sets its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a
 command (``bench``, ``replay``, ``export``, ``deploy``, ``study``, ``suite``), write ``_add_<name>_command`` and list it
-there. Heavy modules (torch, ManiSkill) are imported inside handlers or, for defaults shown in
-``--help``, inside the registration of the command that needs them.
+there. Building the parser loads no simulator: ManiSkill and SAPIEN are imported inside the
+handlers, and the commands that use them take the choices and defaults ``--help`` shows from
+:mod:`qdtraj_maniskill.command_options` and their descriptions from their modules' files.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 
@@ -83,8 +86,6 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from pathlib import Path
-
     from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_config_fields, run_qd, simulation_evaluator_factory
 
     overrides = {name: value for name, value in vars(args).items() if name in run_config_fields()}
@@ -230,26 +231,33 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
+def _module_doc(*path: str) -> str | None:
+    """The docstring of the package module at ``path`` (``"deploy", "query.py"``), read without
+    importing it: replay, export and deploy load the simulator, which ``--help`` does not need."""
+    source = Path(__file__).parent.joinpath(*path).read_text(encoding="utf-8")
+    return ast.get_docstring(ast.parse(source), clean=False)
+
+
 def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill import replay
+    from qdtraj_maniskill.command_options import DEFAULT_SHOWN_EPISODES, REPLAY_VARIANTS
 
     parser = subparsers.add_parser(
         "replay",
         help="replay a run's successful elites robot-driven with the object passive; the replay success rate",
-        description=replay.__doc__,
+        description=_module_doc("replay.py"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _add_run_folder_options(parser, limit_help="replay only the K best successful elites (default: all)")
     parser.add_argument(
         "--variant",
-        choices=tuple(replay.REPLAY_VARIANTS),
+        choices=tuple(REPLAY_VARIANTS),
         default="joint",
         help="joint: the recorded joint path in pd_joint_pos; ee: the recorded TCP poses in pd_ee_delta_pose (default: %(default)s)",
     )
     parser.add_argument(
         "--video",
         action="store_true",
-        help=f"also film the first {replay.DEFAULT_SHOWN_EPISODES} replays (render device) or draw them (matplotlib figure, without one)",
+        help=f"also film the first {DEFAULT_SHOWN_EPISODES} replays (render device) or draw them (matplotlib figure, without one)",
     )
     parser.set_defaults(handler=_replay_command)
 
@@ -270,20 +278,19 @@ def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill import export
+    from qdtraj_maniskill.command_options import DEFAULT_CONTROL_MODE, DEFAULT_OBS_MODE, SUPPORTED_CONTROL_MODES, SUPPORTED_OBS_MODES
     from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
-    from qdtraj_maniskill.replay import SUPPORTED_CONTROL_MODES
 
     parser = subparsers.add_parser(
         "export",
         help="write a run's successful elites as a ManiSkill demonstration dataset (trajectory.h5 + trajectory.json)",
-        description=export.__doc__,
+        description=_module_doc("export.py"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _add_run_folder_options(parser, limit_help="export only the K best successful elites (default: all)")
     parser.add_argument("--out", required=True, metavar="DIR", help="the dataset folder to create (absent or empty)")
-    parser.add_argument("--control-mode", choices=SUPPORTED_CONTROL_MODES, default=export.DEFAULT_CONTROL_MODE, help="control mode of the actions (default: %(default)s)")
-    parser.add_argument("--obs-mode", choices=export.SUPPORTED_OBS_MODES, default=export.DEFAULT_OBS_MODE, help="observations recorded (default: %(default)s, which convert_to_lerobot reads)")
+    parser.add_argument("--control-mode", choices=SUPPORTED_CONTROL_MODES, default=DEFAULT_CONTROL_MODE, help="control mode of the actions (default: %(default)s)")
+    parser.add_argument("--obs-mode", choices=SUPPORTED_OBS_MODES, default=DEFAULT_OBS_MODE, help="observations recorded (default: %(default)s, which convert_to_lerobot reads)")
     parser.add_argument("--only-replay-successes", action="store_true", help=f"export only the elites whose replay reaches fitness >= {SUCCESS_THRESHOLD}")
     parser.set_defaults(handler=_export_command)
 
@@ -334,8 +341,6 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
 
 def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     import json
-    from pathlib import Path
-
     from qdtraj_maniskill.diagnosis import diagnose_task
 
     picture = args.picture
@@ -360,13 +365,12 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.deploy import query
-    from qdtraj_maniskill.deploy.collision import DEFAULT_PENETRATION_TOLERANCE
+    from qdtraj_maniskill.command_options import DEFAULT_PENETRATION_TOLERANCE, DEFAULT_TOP, DEPLOY_ROBOTS
 
     parser = subparsers.add_parser(
         "deploy",
         help="which of a run's trajectories an arm can execute from a given base: feasible, best and most diverse first",
-        description=query.__doc__,
+        description=_module_doc("deploy", "query.py"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
@@ -374,9 +378,9 @@ def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
         "--robot-base", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"), default=None,
         help="the robot base pose in the object frame (default: the run task's own base)",
     )  # fmt: skip
-    parser.add_argument("--robot", choices=query.DEPLOY_ROBOTS, default="panda", help="the arm (default: %(default)s)")
+    parser.add_argument("--robot", choices=DEPLOY_ROBOTS, default="panda", help="the arm (default: %(default)s)")
     parser.add_argument("--obstacles", metavar="FILE", default=None, help="obstacle boxes (YAML: frame: object|base, boxes: [{name, center, half_size, quat}])")
-    parser.add_argument("--top", type=int, default=query.DEFAULT_TOP, metavar="K", help="trajectories to select (default: %(default)s)")
+    parser.add_argument("--top", type=int, default=DEFAULT_TOP, metavar="K", help="trajectories to select (default: %(default)s)")
     parser.add_argument("--out", metavar="DIR", default=None, help="output folder, absent or empty (default: RUN_DIR/deploy)")
     parser.add_argument("--penetration-tolerance", type=float, default=DEFAULT_PENETRATION_TOLERANCE, metavar="M", help="metres of interpenetration not counted as a collision (default: %(default)s)")
     parser.add_argument("--check-moving-part", action="store_true", help="also reject paths where the arm outside the gripper touches the moving part")

@@ -54,6 +54,7 @@ from mani_skill.utils.io_utils import dump_json, load_json
 from mani_skill.utils.wrappers import RecordEpisode
 from tqdm import tqdm
 
+from qdtraj_maniskill.command_options import DEFAULT_CONTROL_MODE, DEFAULT_OBS_MODE, SUPPORTED_OBS_MODES
 from qdtraj_maniskill.errors import PathExistsError
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.run_lock import RunFolderLock, is_locked
@@ -69,9 +70,6 @@ from qdtraj_maniskill.replay import (
 )
 
 TRAJECTORY_NAME = "trajectory"
-SUPPORTED_OBS_MODES = ("state_dict", "state", "none")
-DEFAULT_OBS_MODE = "state_dict"
-DEFAULT_CONTROL_MODE = "pd_joint_pos"
 SOURCE_TYPE = "qdtraj"
 """``source_type`` of exported datasets (ManiSkill's own say "motionplanning", "rl", "human")."""
 

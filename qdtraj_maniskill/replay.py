@@ -50,6 +50,7 @@ from mani_skill.utils.geometry.rotation_conversions import (
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.wrappers import RecordEpisode
 
+from qdtraj_maniskill.command_options import DEFAULT_SHOWN_EPISODES, REPLAY_VARIANTS, SUPPORTED_CONTROL_MODES
 from qdtraj_maniskill.errors import PathNotFoundError, QDTrajError
 from qdtraj_maniskill.envs.articulation_activation import REPLAY_INTERACTION, ArticulationActivationEnv
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
@@ -66,13 +67,8 @@ from qdtraj_maniskill.tasks import ActivationTask, load_task
 GYM_ENV_ID = f"qdtraj_maniskill:{ENV_ID}"
 """The id under which ``gym.make`` finds the env without the caller importing this package first
 (gymnasium imports the module before the ``:``): what exported datasets name."""
-REPLAY_VARIANTS = {"joint": "pd_joint_pos", "ee": "pd_ee_delta_pose"}
-"""Replay variant -> the control mode its actions are in."""
-SUPPORTED_CONTROL_MODES = tuple(REPLAY_VARIANTS.values())
 SUMMARY_KEY = "replay"
 VIDEO_DIR = "replay_videos"
-DEFAULT_SHOWN_EPISODES = 5
-"""Replays filmed or drawn by ``video=True``: the first (best) ones."""
 
 
 class ReplayInputError(QDTrajError, ValueError):

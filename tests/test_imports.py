@@ -32,6 +32,17 @@ def test_the_package_and_the_qd_core_import_without_the_simulator():
     assert out.split() == ["[]", ENV_ID]
 
 
+def test_building_the_cli_parser_loads_no_simulator():
+    out = run_python(
+        "import sys\n"
+        "from qdtraj_maniskill import cli\n"
+        "parser = cli.build_parser()\n"
+        "help_text = parser._subparsers._group_actions[0].choices['deploy'].format_help()\n"
+        "print(sorted(m for m in ('mani_skill', 'sapien') if m in sys.modules), 'feasible' in help_text)\n"
+    )
+    assert out.split() == ["[]", "True"]
+
+
 def test_gym_make_after_import_builds_the_env_through_maniskill():
     out = run_python(
         "import warnings, gymnasium as gym, qdtraj_maniskill\n"

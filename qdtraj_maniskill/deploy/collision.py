@@ -30,6 +30,7 @@ import numpy as np
 import sapien
 from sapien import physx
 
+from qdtraj_maniskill.command_options import DEFAULT_PENETRATION_TOLERANCE
 from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
 
 from .obstacles import ObstacleBox
@@ -38,10 +39,6 @@ SELF_COLLISION = "self_collision"
 OBJECT_COLLISION = "object_collision"
 OBSTACLE_COLLISION = "obstacle_collision"
 MOVING_PART_COLLISION = "moving_part_collision"
-DEFAULT_PENETRATION_TOLERANCE = 0.01
-"""Metres of interpenetration tolerated: PhysX reports contacts within its contact offset, and
-the panda's collision shapes are convex hulls of its links, so configurations the simulated arm
-reaches by itself overlap them by up to ~6 mm (link 2 and link 5 when the elbow folds)."""
 
 _ROBOT, _STATIC_OBJECT, _MOVING_OBJECT, _OBSTACLE = "robot", "object", "moving", "obstacle"
 

@@ -36,6 +36,7 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 from tqdm import tqdm
 
+from qdtraj_maniskill.command_options import DEFAULT_TOP, DEPLOY_ROBOTS
 from qdtraj_maniskill.replay import ENV_ID, Recordings, ReplayInputError, load_run, replay_episode, successful_recordings
 
 from .collision import DEFAULT_PENETRATION_TOLERANCE, CollisionWorld
@@ -45,9 +46,6 @@ from .obstacles import ObstacleBox, load_obstacles
 from .output import check_out_dir, write_outputs
 from .selection import farthest_point_selection
 
-DEPLOY_ROBOTS = ("panda",)
-"""Arms a deployment can target (the floating gripper needs no feasibility check)."""
-DEFAULT_TOP = 10
 DEFAULT_OUT_NAME = "deploy"
 """``out`` default: ``RUN_DIR/deploy``."""
 

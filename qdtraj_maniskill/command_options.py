@@ -1,0 +1,24 @@
+"""Choices and defaults of the commands that load the simulator (``replay``, ``export``,
+``deploy``), importable without it: ``qdtraj --help`` shows them, and the modules that act on
+them (:mod:`qdtraj_maniskill.replay`, :mod:`qdtraj_maniskill.export`,
+:mod:`qdtraj_maniskill.deploy`) take them from here."""
+
+REPLAY_VARIANTS = {"joint": "pd_joint_pos", "ee": "pd_ee_delta_pose"}
+"""Replay variant -> the control mode its actions are in."""
+SUPPORTED_CONTROL_MODES = tuple(REPLAY_VARIANTS.values())
+DEFAULT_SHOWN_EPISODES = 5
+"""Replays filmed or drawn by ``video=True``: the first (best) ones."""
+
+SUPPORTED_OBS_MODES = ("state_dict", "state", "none")
+"""Observations an exported dataset can record."""
+DEFAULT_OBS_MODE = "state_dict"
+DEFAULT_CONTROL_MODE = "pd_joint_pos"
+
+DEPLOY_ROBOTS = ("panda",)
+"""Arms a deployment can target (the floating gripper needs no feasibility check)."""
+DEFAULT_TOP = 10
+"""Trajectories a deployment selects."""
+DEFAULT_PENETRATION_TOLERANCE = 0.01
+"""Metres of interpenetration tolerated: PhysX reports contacts within its contact offset, and
+the panda's collision shapes are convex hulls of its links, so configurations the simulated arm
+reaches by itself overlap them by up to ~6 mm (link 2 and link 5 when the elbow folds)."""

@@ -365,7 +365,7 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.command_options import DEFAULT_PENETRATION_TOLERANCE, DEFAULT_TOP, DEPLOY_ROBOTS
+    from qdtraj_maniskill.command_options import DEFAULT_MIN_FITNESS, DEFAULT_PENETRATION_TOLERANCE, DEFAULT_TOP, DEPLOY_ROBOTS
 
     parser = subparsers.add_parser(
         "deploy",
@@ -381,6 +381,10 @@ def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--robot", choices=DEPLOY_ROBOTS, default="panda", help="the arm (default: %(default)s)")
     parser.add_argument("--obstacles", metavar="FILE", default=None, help="obstacle boxes (YAML: frame: object|base, boxes: [{name, center, half_size, quat}])")
     parser.add_argument("--top", type=int, default=DEFAULT_TOP, metavar="K", help="trajectories to select (default: %(default)s)")
+    parser.add_argument(
+        "--min-fitness", type=float, default=DEFAULT_MIN_FITNESS, metavar="F",
+        help="select among the feasible trajectories with at least this fitness first (0: no preference; default: %(default)s)",
+    )  # fmt: skip
     parser.add_argument("--out", metavar="DIR", default=None, help="output folder, absent or empty (default: RUN_DIR/deploy)")
     parser.add_argument("--penetration-tolerance", type=float, default=DEFAULT_PENETRATION_TOLERANCE, metavar="M", help="metres of interpenetration not counted as a collision (default: %(default)s)")
     parser.add_argument("--check-moving-part", action="store_true", help="also reject paths where the arm outside the gripper touches the moving part")
@@ -400,6 +404,7 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
             robot=args.robot,
             obstacles=args.obstacles,
             top=args.top,
+            min_fitness=args.min_fitness,
             out=args.out,
             verify=not args.no_verify,
             penetration_tolerance=args.penetration_tolerance,

@@ -18,6 +18,8 @@ DEPLOY_ROBOTS = ("panda",)
 """Arms a deployment can target (the floating gripper needs no feasibility check)."""
 DEFAULT_TOP = 10
 """Trajectories a deployment selects."""
+DEFAULT_MIN_FITNESS = 0.9
+"""``qdtraj deploy`` selects among feasible elites at or above this fitness first (success is 0.65)."""
 DEFAULT_PENETRATION_TOLERANCE = 0.01
 """Metres of interpenetration tolerated: PhysX reports contacts within its contact offset, and
 the panda's collision shapes are convex hulls of its links, so configurations the simulated arm

@@ -51,6 +51,8 @@ def test_farthest_point_selection_starts_with_the_fittest_and_spreads():
     assert same.tolist() == [1, 2], "equal distances: the fitter first"
     with pytest.raises(ValueError):
         farthest_point_selection(positions, fitness[:2], 2)
+    floor = farthest_point_selection(positions, fitness, 4, min_fitness=0.8)
+    assert floor.tolist() == [4, 2, 1, 3], "the rows at or above the floor first (however close), then the others, farthest first"
 
 
 def test_obstacle_file_is_validated(tmp_path):
@@ -129,6 +131,7 @@ def test_bad_input_is_refused_before_anything_is_written(panda_run, tmp_path, ca
         (dict(robot_base=(0, 0, float("nan"), 1, 0, 0, 0)), "7 finite numbers"),
         (dict(robot="floating_panda_gripper"), "cannot deploy to robot"),
         (dict(top=0), "top must be a positive integer"),
+        (dict(min_fitness=1.5), "min_fitness must be a number in"),
     ]:
         with pytest.raises(DeployError, match=match):
             deploy_run(panda_run, out=tmp_path / "out", **kwargs)

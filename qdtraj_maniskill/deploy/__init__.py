@@ -8,10 +8,11 @@ writes them as ``trajectories.json`` / ``.npz`` with a picture (``qdtraj deploy`
 
 from .errors import DeployError, NothingFeasibleError
 from .obstacles import ObstacleBox, ObstacleFileError, load_obstacles
-from .query import DEFAULT_TOP, DEPLOY_ROBOTS, DeployReport, default_base_pose, deploy_run
+from .query import DEFAULT_MIN_FITNESS, DEFAULT_TOP, DEPLOY_ROBOTS, DeployReport, default_base_pose, deploy_run
 from .selection import farthest_point_selection
 
 __all__ = [
+    "DEFAULT_MIN_FITNESS",
     "DEFAULT_TOP",
     "DEPLOY_ROBOTS",
     "DeployError",

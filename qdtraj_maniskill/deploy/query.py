@@ -9,7 +9,9 @@
    collisions with the object's static links, the scene's static bodies and the obstacle boxes,
    and optionally of the forearm with the moving part);
 3. picks ``top`` of the feasible ones, the fittest first and then the most spread over start
-   positions (:func:`~qdtraj_maniskill.deploy.selection.farthest_point_selection`);
+   positions (:func:`~qdtraj_maniskill.deploy.selection.farthest_point_selection`), among those
+   with fitness >= ``min_fitness`` while there are any (elites at the success threshold replay
+   less reliably, and farthest-point would favour them: they sit on the archive's outskirts);
 4. replays each selected joint path in ``interaction="replay"`` with the arm at that base
    (:func:`qdtraj_maniskill.replay.replay_episode`, ``pd_joint_pos``) and counts the replays that
    reach fitness >= 0.65 (obstacles are not in the replay scene: they only constrain the check);
@@ -36,7 +38,7 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 from tqdm import tqdm
 
-from qdtraj_maniskill.command_options import DEFAULT_TOP, DEPLOY_ROBOTS
+from qdtraj_maniskill.command_options import DEFAULT_MIN_FITNESS, DEFAULT_TOP, DEPLOY_ROBOTS
 from qdtraj_maniskill.replay import ENV_ID, Recordings, ReplayInputError, load_run, replay_episode, successful_recordings
 
 from .collision import DEFAULT_PENETRATION_TOLERANCE, CollisionWorld
@@ -105,6 +107,7 @@ def deploy_run(
     robot: str = "panda",
     obstacles: str | os.PathLike | list[ObstacleBox] | None = None,
     top: int = DEFAULT_TOP,
+    min_fitness: float = DEFAULT_MIN_FITNESS,
     out: str | os.PathLike | None = None,
     verify: bool = True,
     penetration_tolerance: float = DEFAULT_PENETRATION_TOLERANCE,
@@ -120,6 +123,8 @@ def deploy_run(
         robot: the arm, one of :data:`DEPLOY_ROBOTS`.
         obstacles: an obstacle YAML (:mod:`~qdtraj_maniskill.deploy.obstacles`) or boxes.
         top: how many trajectories to pick, >= 1.
+        min_fitness: pick among the feasible elites with at least this fitness first, the
+            others only when fewer than ``top`` reach it (``0``: no preference).
         out: the output folder, absent or empty (default ``RUN_DIR/deploy``).
         verify: replay the selected trajectories and report their success rate.
         penetration_tolerance: metres of interpenetration not counted as a collision.
@@ -138,6 +143,8 @@ def deploy_run(
         raise DeployError(f"cannot deploy to robot {robot!r}: one of {list(DEPLOY_ROBOTS)}")
     if isinstance(top, bool) or not isinstance(top, int) or top < 1:
         raise DeployError(f"top must be a positive integer, got {top!r}")
+    if isinstance(min_fitness, bool) or not isinstance(min_fitness, (int, float)) or not 0.0 <= min_fitness <= 1.0:
+        raise DeployError(f"min_fitness must be a number in [0, 1], got {min_fitness!r}")
     if not penetration_tolerance >= 0:
         raise DeployError(f"penetration_tolerance must be >= 0 metres, got {penetration_tolerance!r}")
     boxes = load_obstacles(obstacles) if isinstance(obstacles, (str, os.PathLike)) else list(obstacles or [])
@@ -156,7 +163,10 @@ def deploy_run(
     object_pose = sapien.Pose(run.task.object_pose[:3], run.task.object_pose[3:])
     base_world = object_pose * base_in_object
     task = {**run.task.to_dict(), "robot": robot, "robot_pose": [*base_world.p.tolist(), *base_world.q.tolist()]}
-    env = gym.make(ENV_ID, task=task, robot_uids=robot, interaction="replay", control_mode="pd_joint_pos", obs_mode="state", sim_backend="physx_cpu", render_backend="none")
+    # The replays read only the env's evaluation: no observations or rewards to compute each step.
+    env = gym.make(
+        ENV_ID, task=task, robot_uids=robot, interaction="replay", control_mode="pd_joint_pos", obs_mode="none", reward_mode="none", sim_backend="physx_cpu", render_backend="none"
+    )
     try:
         base_env = env.unwrapped
         steps = base_env.schedule.total_steps
@@ -191,7 +201,7 @@ def deploy_run(
                 f"{[round(v, 4) for v in base_pose]} (object frame): {listed} (e.g. {example})",
                 causes,
             )
-        chosen = farthest_point_selection(elites.genotype[feasible, :3].numpy(), elites.fitness[feasible].numpy(), top)
+        chosen = farthest_point_selection(elites.genotype[feasible, :3].numpy(), elites.fitness[feasible].numpy(), top, min_fitness=float(min_fitness))
         selected = [feasible[j] for j in chosen.tolist()]
         joint_paths = np.stack([verdicts[i].joint_path for i in selected]).astype(np.float32)
         outcomes = None
@@ -221,7 +231,7 @@ def deploy_run(
         replay_success_rate=None if outcomes is None else replay_successes / len(selected),
         seconds=0.0,
         check_seconds=check_seconds,
-        extra=dict(run_dir=str(run.path.resolve()), source_robot=run.config.robot, task=run.config.task, control_freq=float(base_env.control_freq)),
+        extra=dict(run_dir=str(run.path.resolve()), min_fitness=float(min_fitness), source_robot=run.config.robot, task=run.config.task, control_freq=float(base_env.control_freq)),
     )
     write_outputs(
         out_dir,

@@ -5,14 +5,19 @@ from __future__ import annotations
 import numpy as np
 
 
-def farthest_point_selection(positions: np.ndarray, fitness: np.ndarray, k: int) -> np.ndarray:
+def farthest_point_selection(positions: np.ndarray, fitness: np.ndarray, k: int, *, min_fitness: float | None = None) -> np.ndarray:
     """Indices of ``min(k, n)`` rows: the fittest first, then each time the row farthest from
     those already chosen (largest distance to its nearest chosen start), the fitter one on ties.
+
+    Farthest-point picks the archive's outskirts, where the elites that barely pass the success
+    threshold live; ``min_fitness`` keeps the choice among the rows at or above it while there
+    are any left, and only then goes on with the others.
 
     Args:
         positions: ``[n, 3]`` start positions.
         fitness: ``[n]`` fitness.
         k: how many to choose, >= 1.
+        min_fitness: rows below it are chosen only after every row at or above it.
 
     Returns:
         ``[min(k, n)]`` int64 indices in the order chosen.
@@ -29,11 +34,14 @@ def farthest_point_selection(positions: np.ndarray, fitness: np.ndarray, k: int)
     # Rank by fitness (stable: equal fitness keeps the input order), so argmax ties go to the fitter.
     order = np.argsort(-fitness, kind="stable")
     ranked = positions[order]
+    preferred = np.ones(n, dtype=bool) if min_fitness is None else fitness[order] >= min_fitness
     chosen = [0]
     nearest = np.linalg.norm(ranked - ranked[0], axis=1)
     while len(chosen) < min(k, n):
         nearest[chosen] = -np.inf
-        pick = int(np.argmax(nearest))
+        open_preferred = preferred & np.isfinite(nearest)
+        candidates = np.where(open_preferred if open_preferred.any() else np.isfinite(nearest), nearest, -np.inf)
+        pick = int(np.argmax(candidates))
         chosen.append(pick)
         nearest = np.minimum(nearest, np.linalg.norm(ranked - ranked[pick], axis=1))
     return order[np.array(chosen)].astype(np.int64)

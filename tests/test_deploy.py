@@ -124,6 +124,14 @@ def test_nothing_feasible_names_the_causes_and_writes_nothing(panda_run, tmp_pat
     assert "robot:panda_" in str(caught.value) and "obstacle:wall" in str(caught.value)
 
 
+def test_base_sweep_tells_from_where_the_paths_are_feasible(panda_run, capsys):
+    from qdtraj_maniskill.experiments import deploy_bases
+
+    deploy_bases.main([str(panda_run), "--limit", "1", "--dx", "0,-2.2", "--dy", "0"])
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| -")]
+    assert len(rows) == 2 and "| 1/1 | - |" in rows[0] and "| 0/1 | out_of_reach 1 |" in rows[1]
+
+
 def test_bad_input_is_refused_before_anything_is_written(panda_run, tmp_path, capsys):
     for kwargs, match in [
         (dict(robot_base=(0, 0, 0, 0, 0, 0, 0)), "quaternion is zero"),
@@ -132,6 +140,7 @@ def test_bad_input_is_refused_before_anything_is_written(panda_run, tmp_path, ca
         (dict(robot="floating_panda_gripper"), "cannot deploy to robot"),
         (dict(top=0), "top must be a positive integer"),
         (dict(min_fitness=1.5), "min_fitness must be a number in"),
+        (dict(limit=0), "limit must be a positive integer"),
     ]:
         with pytest.raises(DeployError, match=match):
             deploy_run(panda_run, out=tmp_path / "out", **kwargs)

@@ -108,6 +108,7 @@ def deploy_run(
     obstacles: str | os.PathLike | list[ObstacleBox] | None = None,
     top: int = DEFAULT_TOP,
     min_fitness: float = DEFAULT_MIN_FITNESS,
+    limit: int | None = None,
     out: str | os.PathLike | None = None,
     verify: bool = True,
     penetration_tolerance: float = DEFAULT_PENETRATION_TOLERANCE,
@@ -125,6 +126,7 @@ def deploy_run(
         top: how many trajectories to pick, >= 1.
         min_fitness: pick among the feasible elites with at least this fitness first, the
             others only when fewer than ``top`` reach it (``0``: no preference).
+        limit: check only the ``limit`` best successful elites (a quicker query).
         out: the output folder, absent or empty (default ``RUN_DIR/deploy``).
         verify: replay the selected trajectories and report their success rate.
         penetration_tolerance: metres of interpenetration not counted as a collision.
@@ -145,6 +147,8 @@ def deploy_run(
         raise DeployError(f"top must be a positive integer, got {top!r}")
     if isinstance(min_fitness, bool) or not isinstance(min_fitness, (int, float)) or not 0.0 <= min_fitness <= 1.0:
         raise DeployError(f"min_fitness must be a number in [0, 1], got {min_fitness!r}")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 1):
+        raise DeployError(f"limit must be a positive integer or None, got {limit!r}")
     if not penetration_tolerance >= 0:
         raise DeployError(f"penetration_tolerance must be >= 0 metres, got {penetration_tolerance!r}")
     boxes = load_obstacles(obstacles) if isinstance(obstacles, (str, os.PathLike)) else list(obstacles or [])
@@ -155,7 +159,7 @@ def deploy_run(
     base_pose = _check_base_pose(default_base_pose(run.task) if robot_base is None else robot_base)
     out_dir = check_out_dir(Path(run_dir) / DEFAULT_OUT_NAME if out is None else Path(out))
     try:
-        elites = successful_recordings(run, purpose="deploy")
+        elites = successful_recordings(run, limit, purpose="deploy")
     except ReplayInputError as error:
         raise DeployError(str(error)) from None
 

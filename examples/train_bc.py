@@ -16,8 +16,11 @@
    contact), into OUT/bc_results.json.
 
 The policy maps a state observation (robot qpos and qvel, TCP pose in the object frame, the
-task joint's position and target) to the next joint-position targets, predicted as an offset
-from the current arm joints (the gripper target absolute).
+task joint's position and target) and the episode's phase t / T to the next joint-position
+targets, predicted as an offset from the current arm joints (the gripper target absolute). The
+phase is there because every episode follows the same fixed-length schedule and the state alone
+does not say how far along it the push is (without it, held-out success on Gamma_1 fell from
+75 % to 59 %, see the README).
 """
 
 import argparse
@@ -85,17 +88,20 @@ class Policy(nn.Module):
         self.register_buffer("obs_std", obs_std)
         self.register_buffer("target_mean", target_mean)
         self.register_buffer("target_std", target_std)
-        width = obs_mean.shape[0]
+        width = obs_mean.shape[0] + 1  # the observation and the phase
         self.net = nn.Sequential(nn.Linear(width, 256), nn.SiLU(), nn.Linear(256, 256), nn.SiLU(), nn.Linear(256, target_mean.shape[0]))
 
-    def forward(self, obs):
-        target = self.net((obs - self.obs_mean) / self.obs_std) * self.target_std + self.target_mean
+    def forward(self, obs, phase):
+        """``obs [B, D]`` state observations, ``phase [B]`` control step / T -> ``[B, A]`` actions."""
+        features = torch.cat([(obs - self.obs_mean) / self.obs_std, phase[:, None]], dim=1)
+        target = self.net(features) * self.target_std + self.target_mean
         return torch.cat([obs[:, :arm] + target[:, :arm], target[:, arm:]], dim=1)  # arm: offset; gripper: absolute
 
 
 def train(rows) -> tuple[Policy, float]:
     obs = torch.from_numpy(np.concatenate([observations[i][:-1] for i in rows])).float()
     act = torch.from_numpy(np.concatenate([actions[i] for i in rows])).float()
+    phase = torch.from_numpy(np.concatenate([np.arange(len(actions[i])) / len(actions[i]) for i in rows])).float()
     target = torch.cat([act[:, :arm] - obs[:, :arm], act[:, arm:]], dim=1)
     policy = Policy(obs.mean(0), obs.std(0).clamp(min=1e-3), target.mean(0), target.std(0).clamp(min=1e-3))
     optimiser = torch.optim.AdamW(policy.net.parameters(), lr=1e-3, weight_decay=1e-4)
@@ -104,7 +110,7 @@ def train(rows) -> tuple[Policy, float]:
     started = time.perf_counter()
     for _ in range(args.steps):
         batch = torch.randint(len(obs), (min(256, len(obs)),), generator=generator)
-        loss = nn.functional.mse_loss(policy(obs[batch]), act[batch])
+        loss = nn.functional.mse_loss(policy(obs[batch], phase[batch]), act[batch])
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -120,9 +126,9 @@ def evaluate(policy: Policy) -> dict:
     try:
         for i in test:
             obs, _ = env.reset(**episodes[i]["reset_kwargs"])
-            for _ in range(steps):
+            for t in range(steps):
                 with torch.no_grad():
-                    action = policy(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))
+                    action = policy(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1), torch.tensor([t / steps]))
                 obs, _, _, _, info = env.step(action)
             success += bool(info["success"][0])
             qdtraj_success += float(env.unwrapped.result().fitness[0]) >= 0.65
@@ -135,6 +141,7 @@ results = dict(
     run_dir=str(Path(args.run_dir).resolve()),
     task=meta["qdtraj"]["task"]["name"],
     episodes=len(episodes),
+    transitions=int(sum(len(a) for a in actions)),
     held_out=len(test),
     train_episodes=size,
     train_transitions=int(sum(len(actions[i]) for i in diverse)),

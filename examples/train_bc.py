@@ -103,6 +103,7 @@ def train(rows) -> tuple[Policy, float]:
     act = torch.from_numpy(np.concatenate([actions[i] for i in rows])).float()
     phase = torch.from_numpy(np.concatenate([np.arange(len(actions[i])) / len(actions[i]) for i in rows])).float()
     target = torch.cat([act[:, :arm] - obs[:, :arm], act[:, arm:]], dim=1)
+    torch.manual_seed(args.seed)  # the same initial weights for both datasets
     policy = Policy(obs.mean(0), obs.std(0).clamp(min=1e-3), target.mean(0), target.std(0).clamp(min=1e-3))
     optimiser = torch.optim.AdamW(policy.net.parameters(), lr=1e-3, weight_decay=1e-4)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, args.steps)

@@ -20,7 +20,8 @@ task joint's position and target) and the episode's phase t / T to the next join
 targets, predicted as an offset from the current arm joints (the gripper target absolute). The
 phase is there because every episode follows the same fixed-length schedule and the state alone
 does not say how far along it the push is (without it, held-out success on Gamma_1 fell from
-75 % to 59 %, see the README).
+75 % to 59 % in an earlier measurement on a partial main-job archive; the README has the
+numbers on the full one).
 """
 
 import argparse

@@ -1,0 +1,19 @@
+tasks:
+- experimental_box:hinge_close
+selections:
+- explore
+- success_unsolved
+- success
+- random
+interactions:
+- adaptive
+seeds:
+- 0
+generations: 20
+batch_size: 1000
+sampler: uniform
+robot: panda
+out: docs/results/study_b1000
+jobs: null
+checkpoint_every: 1
+sim_backend: physx_cpu

@@ -20,7 +20,7 @@ import torch
 
 from qdtraj_maniskill.genotypes import GenotypeError, validate_genotypes
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
-from qdtraj_maniskill.validation import QDInputError, check_region
+from qdtraj_maniskill.validation import QDInputError
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -48,9 +48,11 @@ class SurfaceSampler:
     max_rotation_deg: float = DEFAULT_MAX_ROTATION_DEG
 
     def __post_init__(self) -> None:
-        low, high = check_region(self.low, self.high)
+        # The mutation checks the region and the scales; the sampler keeps its checked corners.
+        mutation = Mutation(low=self.low, high=self.high, position_step=self.position_step, max_rotation_deg=self.max_rotation_deg)
+        low = mutation.low
         object.__setattr__(self, "low", low)
-        object.__setattr__(self, "high", high)
+        object.__setattr__(self, "high", mutation.high)
         if not isinstance(self.candidates, torch.Tensor):
             raise QDInputError(f"candidates must be a torch.Tensor of shape [G, 7], got {type(self.candidates).__name__}")
         try:
@@ -60,7 +62,7 @@ class SurfaceSampler:
         if candidates.shape[0] == 0:
             raise QDInputError("candidates is empty: the moving link offers no grasp candidate, use the uniform sampler")
         object.__setattr__(self, "candidates", candidates.to(low.device))
-        object.__setattr__(self, "_mutation", Mutation(low=low, high=high, position_step=self.position_step, max_rotation_deg=self.max_rotation_deg))
+        object.__setattr__(self, "_mutation", mutation)
 
     def sample(self, n: int, *, generator: torch.Generator) -> torch.Tensor:
         """``n`` genotypes.

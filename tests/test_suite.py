@@ -159,8 +159,9 @@ def test_suite_resumes_skips_and_retries_a_failed_run(tmp_path):
     # Other settings than the runs in the folder stop the suite before anything runs.
     with pytest.raises(SuiteError, match="batch_size 16 .suite: 8."):
         plan_suite(dataclasses.replace(config, batch_size=8))
+    # (An evaluator without fingerprints cannot tell the dataset's content: its location counts.)
     with pytest.raises(SuiteError, match="partnet_dir"):
-        plan_suite(dataclasses.replace(config, partnet_dir=str(tmp_path)))
+        plan_suite(dataclasses.replace(config, partnet_dir=str(tmp_path)), evaluator_factory=lambda run_config: fake_factory(run_config))
     with pytest.raises(SuiteError, match="no task \\['nope'\\]"):
         plan_suite(dataclasses.replace(config, tasks=("nope",)))
     shutil.rmtree(out / "box_b_hinge_open")
@@ -204,6 +205,26 @@ def test_a_suite_refuses_finished_and_checkpointed_runs_of_an_edited_task(tmp_pa
         plan_suite(config, evaluator_factory=real_task_factory)
     edit_task(Path(config.suite), "box_a_slider_open", s_target="20cm")
     assert [e.run.action for e in plan_suite(config, evaluator_factory=real_task_factory)] == ["skip", "resume"]
+
+
+def test_a_suite_moved_to_another_checkout_reuses_its_runs_by_content(tmp_path):
+    config = tiny_config(tmp_path, checkpoint_every=1, tasks=("box_a_hinge_close", "box_a_slider_open"))
+    run_suite(config, evaluator_factory=real_task_factory, progress=False)
+    out = Path(config.out)
+    (out / "box_a_slider_open" / "summary.json").unlink()  # one finished run, one checkpointed
+    moved = tmp_path / "other_checkout" / Path(config.suite).name
+    moved.parent.mkdir()
+    shutil.copy2(config.suite, moved)
+    moved_config = dataclasses.replace(config, suite=str(moved))
+    # The runs recorded the old YAML's absolute path; the fingerprints show the same tasks.
+    assert [e.run.action for e in plan_suite(moved_config, evaluator_factory=real_task_factory)] == ["skip", "resume"]
+    # An evaluator that cannot fingerprint cannot tell: the location still counts.
+    with pytest.raises(SuiteError, match="other settings: task"):
+        plan_suite(moved_config, evaluator_factory=lambda run_config: real_task_factory(run_config))
+    # The moved copy edited is another task.
+    edit_task(moved, "box_a_hinge_close", s_target="10deg")
+    with pytest.raises(SuiteError, match=r"cannot reuse the finished run .*box_a_hinge_close.*task\.s_target"):
+        plan_suite(moved_config, evaluator_factory=real_task_factory)
 
 
 def test_a_suite_reuses_runs_of_other_package_versions_only_when_asked(tmp_path, capsys):

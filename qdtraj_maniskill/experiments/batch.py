@@ -145,7 +145,10 @@ def plan_action(
 
     With ``fingerprint_of``, an existing run is also checked against the task fingerprint of the
     requested settings: a task edited since the run was made (its YAML fields, URDF or meshes)
-    is refused for a finished run as for a resumed one, so a table never mixes two tasks.
+    is refused for a finished run as for a resumed one, so a table never mixes two tasks. Where
+    the fingerprints are compared, the task's location (``task`` reference, ``partnet_dir``) may
+    differ from the one the run recorded: a suite resumed from another checkout, or a moved
+    dataset, finds the same content there.
 
     Args:
         run: the requested settings of the run.
@@ -165,7 +168,8 @@ def plan_action(
     summary_path, checkpoint_path = out / SUMMARY_FILE, out / CHECKPOINT_FILE
     if summary_path.exists():
         summary = read_summary(out)
-        _check_same_settings(RunConfig.from_stored(summary["config"]), run, owner)
+        by_content = fingerprint_of is not None and summary.get("fingerprint") is not None
+        _check_same_settings(RunConfig.from_stored(summary["config"]), run, owner, task_by_content=by_content)
         done = summary["generations"]
         if done == run.generations:
             _check_fingerprint(summary.get("fingerprint"), run, fingerprint_of, task, accept_version_change, action="reuse the finished run")
@@ -176,7 +180,8 @@ def plan_action(
             raise RunPlanError(f"{out} holds a finished run of {done} generations but no {CHECKPOINT_FILE} to extend it")
     if checkpoint_path.exists():
         checkpoint = load_checkpoint(checkpoint_path)
-        _check_same_settings(RunConfig.from_stored(checkpoint.config), run, owner)
+        by_content = fingerprint_of is not None and checkpoint.fingerprint is not None
+        _check_same_settings(RunConfig.from_stored(checkpoint.config), run, owner, task_by_content=by_content)
         if checkpoint.generation > run.generations:
             raise RunPlanError(
                 f"{out} holds {checkpoint.generation} generations, more than the requested {run.generations}: "
@@ -216,8 +221,11 @@ def _check_fingerprint(
         raise RunPlanError(str(error)) from None
 
 
-def _check_same_settings(saved: RunConfig, wanted: RunConfig, owner: str) -> None:
-    differ = [f"{name} {before!r} ({owner}: {after!r})" for name, before, after in saved.fixed_settings_differing_from(wanted)]
+def _check_same_settings(saved: RunConfig, wanted: RunConfig, owner: str, *, task_by_content: bool) -> None:
+    differ = [
+        f"{name} {before!r} ({owner}: {after!r})"
+        for name, before, after in saved.fixed_settings_differing_from(wanted, task_by_content=task_by_content)
+    ]
     if differ:
         raise RunPlanError(f"{wanted.out} holds a run with other settings: {', '.join(differ)}; use another {owner} folder")
 

@@ -70,6 +70,9 @@ FILLING_PLOT_FILE = "filling_curve.png"
 SIM_BACKENDS = ("physx_cpu", "physx_cuda")
 RESUME_MUTABLE_FIELDS = ("generations", "num_workers", "out")
 """Settings a resumed run may change: they do not change what the generations already done compute."""
+TASK_LOCATION_FIELDS = ("task", "partnet_dir")
+"""Settings that say where the task's files are, not what they hold: a run whose task fingerprint
+is compared may find them elsewhere (a suite resumed from another checkout, a moved dataset)."""
 
 
 class ConfigError(QDTrajError, ValueError):
@@ -160,13 +163,20 @@ class RunConfig:
         for name, value in numbers.items():
             object.__setattr__(self, name, value)
 
-    def fixed_settings_differing_from(self, other: RunConfig) -> list[tuple[str, object, object]]:
+    def fixed_settings_differing_from(self, other: RunConfig, *, task_by_content: bool = False) -> list[tuple[str, object, object]]:
         """``(field, self's value, other's value)`` for each field a resumed run may not change
-        (all but :data:`RESUME_MUTABLE_FIELDS`) whose values differ."""
+        (all but :data:`RESUME_MUTABLE_FIELDS`) whose values differ.
+
+        Args:
+            other: the settings to compare with.
+            task_by_content: the caller compares the two runs' task fingerprints (task fields
+                and file contents), so :data:`TASK_LOCATION_FIELDS` are left out here.
+        """
+        ignored = RESUME_MUTABLE_FIELDS + (TASK_LOCATION_FIELDS if task_by_content else ())
         return [
             (f.name, getattr(self, f.name), getattr(other, f.name))
             for f in dataclasses.fields(RunConfig)
-            if f.name not in RESUME_MUTABLE_FIELDS and getattr(self, f.name) != getattr(other, f.name)
+            if f.name not in ignored and getattr(self, f.name) != getattr(other, f.name)
         ]
 
     def to_dict(self) -> dict:

@@ -6,9 +6,9 @@ gives the joint configuration the object starts in and is held at.
 
 Collision: with ``collision="hull"`` SAPIEN builds one convex hull per collision mesh file, which
 fills concave pieces (a handle's grip, a recessed panel). ``"coacd"`` / ``"coacd_moving_link"``
-split each mesh file of every link / of the moving link into convex parts with CoACD (the
-optional ``coacd`` package); ``"coacd_overlap"`` splits only the other links' pieces whose hulls
-swallow part of the moving link (``collision_overlap.py``). CoACD takes seconds to a minute and more per piece (148's two switch
+split each mesh file of every link / of the moving link into convex parts with CoACD;
+``"coacd_overlap"`` (what a task file's default ``auto`` resolves to when it applies) splits only the other links' pieces whose hulls
+swallow part of the moving link (``qdtraj_maniskill/tasks/collision_overlap.py``). CoACD takes seconds to a minute and more per piece (148's two switch
 pieces: 92 s and 39 s on one core; minutes for a whole object), so its parts are
 cached by mesh content in :func:`decomposition_cache_dir`, never next to the dataset's meshes
 (often read-only). It runs in this process, not through SAPIEN's ``do_coacd``: that one starts a
@@ -88,7 +88,7 @@ def load_task_object(scene: ManiSkillScene, task: ActivationTask) -> Articulatio
         for link_builder in builder.link_builders:
             link_builder.joint_record.damping = task.passive_damping
     if task.collision == "coacd_overlap":
-        from .collision_overlap import overlapping_mesh_files
+        from qdtraj_maniskill.tasks.collision_overlap import overlapping_mesh_files
 
         _decompose_collisions(builder, None, files=overlapping_mesh_files(task))
     elif task.collision != "hull":
@@ -187,7 +187,8 @@ def convex_parts(mesh_path: Path) -> list[Path]:
 
     Returns:
         One mesh file per part, in the mesh's own coordinates; ``[mesh_path]`` itself when
-        CoACD leaves no usable part (each under ``_MIN_PART_VOLUME``).
+        CoACD leaves fewer than two usable parts (each at least ``_MIN_PART_VOLUME``): the piece
+        is convex enough for its hull.
 
     Raises:
         ImportError: the ``coacd`` package is not installed.
@@ -196,8 +197,8 @@ def convex_parts(mesh_path: Path) -> list[Path]:
         import coacd
     except ImportError as e:
         raise ImportError(
-            "collision 'coacd' / 'coacd_moving_link' needs the coacd package: pip install coacd "
-            "(or qdtraj-maniskill[decomposition]); collision 'hull' needs nothing"
+            "collision 'auto' / 'coacd' / 'coacd_moving_link' / 'coacd_overlap' needs the coacd package "
+            "(a dependency of qdtraj-maniskill): pip install coacd; collision 'hull' needs nothing"
         ) from e
     digest = hashlib.sha256(mesh_path.read_bytes())
     digest.update(json.dumps({"params": COACD_PARAMS, "coacd": getattr(coacd, "__version__", "")}, sort_keys=True).encode())
@@ -210,7 +211,8 @@ def convex_parts(mesh_path: Path) -> list[Path]:
         if not manifest.is_file():
             _write_parts(coacd, mesh_path, folder)
     names = json.loads(manifest.read_text())
-    return [folder / name for name in names] if names else [mesh_path]
+    # One part is the piece's own hull again: the original file keeps SAPIEN's exact hull.
+    return [folder / name for name in names] if len(names) > 1 else [mesh_path]
 
 
 def _write_parts(coacd, mesh_path: Path, folder: Path) -> None:

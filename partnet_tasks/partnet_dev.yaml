@@ -6,8 +6,8 @@
 #
 # Same loader defaults as partnet_sample.yaml (metric scale per category, ground or pedestal
 # (raised where a part would sweep through the floor),
-# masses clamped into [0.02, 3] kg, joint damping 1, one convex hull per mesh unless a task's
-# object says otherwise). Joint values are fractions of each joint's range (0% = lower limit);
+# masses clamped into [0.02, 3] kg, joint damping 1, one convex hull per mesh except the body
+# pieces whose hull swallows the task's moving part, which `collision: auto` decomposes). Joint values are fractions of each joint's range (0% = lower limit);
 # which end is "closed" was read off the geometry (the moving link's box inside the body's box).
 #
 # Left out, and why:
@@ -132,7 +132,7 @@ tasks:
     joint: joint_1
     s_init: 0%
     s_target: 100%
-    description: "Press the door-release button in (2.6 mm); inside the body's hull with hull collisions (see the header)."
+    description: "Press the door-release button in (2.6 mm); it sits inside a body piece's convex hull, which collision: auto decomposes (see the header)."
 
   # --- 148 Faucet (0.25 m, on the pedestal): a single-lever mixer (joint_0, -90..90 deg about
   # the vertical, 0 = lever centred pointing forward).

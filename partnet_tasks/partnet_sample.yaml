@@ -6,7 +6,7 @@
 # Every object uses the loader's defaults (qdtraj_maniskill/partnet.py): metric scale from its
 # category's target size, standing on the ground (furniture, door) or on a 0.30 m pedestal
 # (small objects) with its front 0.58 m in front of the panda, link masses clamped into
-# [0.02, 3] kg, joint damping 1, one convex hull per mesh piece. Joints outside the task are held
+# [0.02, 3] kg, joint damping 1, one convex hull per mesh piece (but see `collision: auto` below). Joints outside the task are held
 # at their rest position (0 clamped into the limits) unless a task says otherwise.
 #
 # Joint values are fractions of each joint's range (0% = lower limit). Which end is "closed"
@@ -22,11 +22,11 @@
 # - Opening from fully closed where the part lies flush on the body (7128's door in its recess,
 #   100189's lid, 10101's screen): no pinch exists there, so those tasks start
 #   10-15% open; closing still goes all the way to 0%.
-# Kept although expected to find no grasp with hull collisions: the button presses (7128
-# joint_1, 103127 joint_0..3). Each button lies inside the convex hull of a body piece
-# (7128 original-36.obj, 103127 original-2.obj), so no finger reaches it; add
-# `collision: coacd` to the object (needs `pip install coacd`; minutes per object, cached) to
-# give the body its concavities.
+# The button presses (7128 joint_1, 103127 joint_0..3): each button lies inside the convex hull
+# of a body piece (7128 original-36.obj, 103127 original-2.obj), so with hull collisions no
+# finger reaches it. The default `collision: auto` finds such pieces and decomposes them
+# (CoACD, minutes per piece the first time, cached); `collision: hull` on the object restores
+# the hulls these tasks found no grasp with in the first table.
 #
 # Reference a task as "partnet_sample:<name>" (with the dataset folder set) or by file path.
 suite: partnet_sample
@@ -138,7 +138,7 @@ tasks:
     joint: joint_1
     s_init: 0%
     s_target: 100%
-    description: "Press the door-release button in (2.6 mm); inside the body's hull with hull collisions (see the header)."
+    description: "Press the door-release button in (2.6 mm); it sits inside a body piece's convex hull, which collision: auto decomposes (see the header)."
 
   # --- 148 Faucet (0.25 m, on the pedestal): a single-lever mixer (joint_0, -90..90 deg about
   # the vertical, 0 = lever centred pointing forward).

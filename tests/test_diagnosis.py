@@ -228,10 +228,12 @@ def test_a_flap_that_would_sweep_through_the_floor_lifts_its_placed_object():
 
 @needs_dev
 def test_coacd_overlap_picks_the_body_piece_that_swallows_a_button():
-    from qdtraj_maniskill.envs.collision_overlap import overlapping_mesh_files
+    from qdtraj_maniskill.tasks.collision_overlap import overlapping_mesh_files
 
     button = load_task("partnet_dev:microwave_7128_button_press", partnet_dir=SAMPLE_DIR)
     assert [p.name for p in overlapping_mesh_files(button)] == ["original-36.obj"]  # README: the button's hull
+    assert button.collision == "coacd_overlap"  # what the default collision: auto resolves to
     assert load_task({**_auto_inline(), "collision": "coacd_overlap"}).collision == "coacd_overlap"
     door = load_task("experimental_box:hinge_close")
     assert overlapping_mesh_files(door) == set()  # the box's door is in no other piece's hull
+    assert door.collision == "hull"

@@ -78,7 +78,10 @@ def _union_bounds(links, object_pose) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("object_id", list(OBJECTS))
 def test_sample_objects_load_at_metric_scale_with_plausible_masses(object_id):
     category, joint, (mass_low, mass_high) = OBJECTS[object_id]
-    task = load_task({"partnet": object_id, "partnet_dir": str(SAMPLE_DIR), "joint": joint, "s_init": "0%", "s_target": "100%"})
+    # Hulls: the placement is computed from the mesh vertices, which a hull keeps and CoACD's
+    # parts (collision: auto on some objects) approximate to a few millimetres.
+    spec = {"partnet": object_id, "partnet_dir": str(SAMPLE_DIR), "joint": joint, "s_init": "0%", "s_target": "100%", "collision": "hull"}
+    task = load_task(spec)
     assert task.category == category and task.object_name == object_id
     target = CATEGORY_DEFAULTS[category]
     env, scene = _empty_scene()
@@ -364,6 +367,22 @@ def test_masses_damping_and_holds_are_applied(tmp_path):
         assert by_name == pytest.approx({"joint_0": task.s_init, "joint_2": math.radians(30)})
     finally:
         env.close()
+
+
+def test_collision_auto_decomposes_only_where_a_hull_hides_the_moving_part(tmp_path):
+    # The lid lies on the body's face: no hull hides it, SAPIEN's hulls stay.
+    _partnet_object(tmp_path)
+    assert load_task({"partnet": 900, "partnet_dir": str(tmp_path), **_LID}).collision == "hull"
+    # A part sunk into the body (a button in a panel): the body's hull swallows it. Its mesh is
+    # in the hinge's frame, (0.5, 0.5, 0) from the body's centre: the box below spans 0.3-0.45
+    # in the body's y at the hinge angle 0.
+    folder = _partnet_object(tmp_path / "sunk", lid="sunk.obj")
+    _box_obj(folder / "textured_objs" / "sunk.obj", (-0.7, -0.2, -0.2), (-0.3, -0.05, 0.2))
+    sunk = {"partnet": 900, "partnet_dir": str(tmp_path / "sunk"), "joint": "joint_0", "s_init": "0rad", "s_target": "100%"}
+    assert load_task(sunk).collision == "coacd_overlap"
+    assert load_task({**sunk, "collision": "hull"}).collision == "hull"  # an explicit mode is kept
+    with pytest.raises(TaskError, match="'vhacd' is not one of \\['auto', 'hull'"):
+        load_task({**sunk, "collision": "vhacd"})
 
 
 def test_coacd_parts_replace_the_hull_and_are_cached(tmp_path, monkeypatch):

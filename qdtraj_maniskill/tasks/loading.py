@@ -44,9 +44,11 @@ robot; not with ``pose``), ``density`` (kg/m^3 for links without ``<inertial>``;
 1000), ``mass_cap`` / ``mass_floor`` (kg: every link's mass is clamped into them, its inertia
 scaled alike; ``null`` for none), ``passive_damping`` (joint damping, N m s/rad or N s/m),
 ``hold`` (joint -> value for the joints outside the task; a task's own ``hold`` overrides it
-joint by joint), ``collision`` (``hull``: one convex hull per mesh file; ``coacd``: convex
-decomposition of every link's meshes; ``coacd_moving_link``: only the task's moving link;
-``coacd_overlap``: only the other links' pieces whose hulls swallow part of the moving link),
+joint by joint), ``collision`` (``auto``, the default: ``coacd_overlap`` when another link's
+hull swallows part of the moving link at ``s_init``, else ``hull``; ``hull``: one convex hull per
+mesh file; ``coacd``: convex decomposition of every link's meshes; ``coacd_moving_link``: only
+the task's moving link; ``coacd_overlap``: only the other links' pieces whose hulls swallow part
+of the moving link),
 ``cook_failure`` (``error``: a collision mesh PhysX cannot cook is an error naming it;
 ``fallback_hull``: the hull of the link's visual meshes replaces it, with a warning).
 
@@ -114,6 +116,7 @@ from qdtraj_maniskill.tasks.joint_values import (
 )
 from qdtraj_maniskill.tasks.model import (
     BUILTIN_PREFIX,
+    AUTO_COLLISION,
     COLLISION_MODES,
     COOK_FAILURE_MODES,
     DEFAULT_OBJECT_POSE,
@@ -294,9 +297,9 @@ def _resolve_object(
     mass_cap = parse_optional_quantity(spec.get("mass_cap", PARTNET_MASS_CAP if is_partnet else None), where, names["mass_cap"])
     mass_floor = parse_optional_quantity(spec.get("mass_floor", PARTNET_MASS_FLOOR if is_partnet else None), where, names["mass_floor"])
     check_mass_bounds(mass_floor, mass_cap, where, names["mass_floor"])
-    collision = spec.get("collision", "hull")
-    if collision not in COLLISION_MODES:
-        raise where.error(names["collision"], f"{collision!r} is not one of {list(COLLISION_MODES)}")
+    collision = spec.get("collision", AUTO_COLLISION)
+    if collision not in (AUTO_COLLISION, *COLLISION_MODES):
+        raise where.error(names["collision"], f"{collision!r} is not one of {[AUTO_COLLISION, *COLLISION_MODES]}")
     cook_failure = spec.get("cook_failure", "error")
     if cook_failure not in COOK_FAILURE_MODES:
         raise where.error(names["cook_failure"], f"{cook_failure!r} is not one of {list(COOK_FAILURE_MODES)}")
@@ -373,7 +376,7 @@ def _build_task(
             obj = dataclasses.replace(obj, pose=(*obj.pose[:2], obj.pose[2] + lift, *obj.pose[3:]))
     robot_pose = _resolve_robot_pose(spec, defaults, obj, joint.name, s_init, s_target, hold, where)
     description = parse_string(spec.get("description", ""), where, "description", allow_empty=True)
-    return ActivationTask(
+    task = ActivationTask(
         name=name,
         suite=suite,
         source=source,
@@ -397,9 +400,17 @@ def _build_task(
         mass_cap=obj.mass_cap,
         mass_floor=obj.mass_floor,
         passive_damping=obj.passive_damping,
-        collision=obj.collision,
+        collision="hull" if obj.collision == AUTO_COLLISION else obj.collision,
         cook_failure=obj.cook_failure,
     )
+    if obj.collision == AUTO_COLLISION:
+        from qdtraj_maniskill.tasks.collision_overlap import resolve_auto_collision
+
+        try:
+            task = resolve_auto_collision(task)
+        except URDFError as e:
+            raise where.urdf_error("object", e) from e
+    return task
 
 
 def _resolve_robot_pose(

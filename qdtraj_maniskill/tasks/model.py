@@ -30,6 +30,10 @@ COLLISION_MODES = ("hull", "coacd", "coacd_moving_link", "coacd_overlap")
 """``hull``: one convex hull per collision mesh file (SAPIEN's default); ``coacd``: CoACD convex
 decomposition of every link's meshes; ``coacd_moving_link``: of the task's moving link only;
 ``coacd_overlap``: of the other links' pieces whose hulls swallow part of the moving link at s_init."""
+AUTO_COLLISION = "auto"
+"""The task files' default ``collision``: ``coacd_overlap`` where another link's hull swallows
+part of the moving link, else ``hull`` (``tasks/collision_overlap.py``); a loaded
+:class:`ActivationTask` holds the resolved mode, one of :data:`COLLISION_MODES`."""
 COOK_FAILURE_MODES = ("error", "fallback_hull")
 """A collision mesh PhysX cannot cook: ``error`` (the default) names it; ``fallback_hull`` uses
 the convex hull of the link's visual meshes instead, with a warning (``envs/collision_cooking.py``)."""

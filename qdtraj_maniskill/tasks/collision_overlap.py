@@ -1,11 +1,15 @@
-"""Which collision pieces hide a task's moving link: the meshes ``collision: coacd_overlap`` decomposes.
+"""Which collision pieces hide a task's moving link: the meshes ``collision: coacd_overlap`` decomposes,
+and what ``collision: auto`` (a loaded task's default) resolves to.
 
 SAPIEN makes one convex hull per collision mesh file. A concave body piece (a control panel
 around its buttons, a frame around a recessed handle) then fills its concavity, and a moving
 part lying in it is inside a hull no finger can enter (``qdtraj inspect``'s overlap). Decomposing
 every mesh of an object with CoACD fixes that but costs minutes per object; the pieces that
 matter are the few whose hull swallows part of the moving link. :func:`overlapping_mesh_files`
-finds them from the URDF alone (vertices, forward kinematics at ``s_init``, hull containment).
+finds them from the URDF alone (vertices, forward kinematics at ``s_init``, hull containment),
+in well under a second, so :func:`resolve_auto_collision` can decide per task at load time: an
+object whose hulls hide nothing keeps SAPIEN's hulls (and needs no CoACD), one with such pieces
+gets them decomposed.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from qdtraj_maniskill.partnet import describe_object
 from qdtraj_maniskill.partnet.urdf import geometry_points, urdf_transform
-from qdtraj_maniskill.tasks import ActivationTask
+from qdtraj_maniskill.tasks.model import AUTO_COLLISION, ActivationTask
 
 SWALLOW_DEPTH = 1e-3
 """Metres: a moving-link vertex at least this deep inside another piece's hull is hidden by it."""
@@ -62,3 +66,16 @@ def overlapping_mesh_files(task: ActivationTask) -> set[Path]:
         if bool((depth <= -SWALLOW_DEPTH).all(axis=1).any()):
             files.add(mesh.resolve())
     return files
+
+
+def resolve_auto_collision(task: ActivationTask) -> ActivationTask:
+    """``task`` with ``collision`` resolved from :data:`~qdtraj_maniskill.tasks.model.AUTO_COLLISION`:
+    ``coacd_overlap`` when :func:`overlapping_mesh_files` finds a piece hiding the moving link,
+    else ``hull``. Runs, fingerprints and summaries record the resolved mode.
+
+    Args:
+        task: a task whose ``collision`` is the provisional ``hull`` the loader built it with.
+    """
+    import dataclasses
+
+    return dataclasses.replace(task, collision="coacd_overlap" if overlapping_mesh_files(task) else "hull")

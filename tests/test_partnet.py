@@ -7,6 +7,7 @@ the others build small PartNet-like folders of their own.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -141,7 +142,8 @@ def test_hold_qpos_puts_the_task_joint_at_s_init_and_the_others_where_held():
         assert by_name == pytest.approx({"joint_0": 2.261946710584651, "joint_1": drawer.s_init, "joint_2": 0.0})
     finally:
         env.close()
-    microwave = tasks["microwave_7128_door_open"]
+    # Hulls: collision auto would decompose a body piece here (minutes of CoACD on a cold cache).
+    microwave = dataclasses.replace(tasks["microwave_7128_door_open"], collision="hull")
     env, scene = _empty_scene()
     try:
         art = load_task_object(scene, microwave)

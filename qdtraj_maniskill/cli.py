@@ -317,7 +317,7 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill import diagnosis
-    from qdtraj_maniskill.qd.initialisation import SAMPLERS
+    from qdtraj_maniskill.qd.initialisation import DEFAULT_SAMPLER, SAMPLERS
 
     parser = subparsers.add_parser(
         "inspect",
@@ -331,7 +331,7 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--evaluations", type=int, default=diagnosis.DEFAULT_EVALUATIONS, help="random evaluations (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument(
-        "--sampler", choices=SAMPLERS, default="uniform",
+        "--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
         help="what draws the random evaluations, as a run's --sampler (default: %(default)s)",
     )  # fmt: skip
     parser.add_argument("--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)")

@@ -33,6 +33,7 @@ import torch
 
 from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.qd.initialisation import DEFAULT_SAMPLER
 
 DEFAULT_EVALUATIONS = 256
 PANDA_REACH = 0.855
@@ -99,7 +100,7 @@ class Diagnosis:
     verdict: str = ""
     seconds: float = 0.0
     picture: str | None = field(default=None)
-    sampler: str = "uniform"
+    sampler: str = DEFAULT_SAMPLER
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -227,7 +228,7 @@ def diagnose_task(
     seed: int = 0,
     picture: str | Path | None = None,
     genotype_sampler=None,
-    sampler: str = "uniform",
+    sampler: str = DEFAULT_SAMPLER,
 ) -> Diagnosis:
     """Diagnoses one task (module docstring); no search.
 

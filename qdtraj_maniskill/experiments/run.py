@@ -36,7 +36,7 @@ from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.qd.archive import ArchiveStats, GridArchive
 from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
-from qdtraj_maniskill.qd.initialisation import UniformSampler, check_orientation, check_sampler
+from qdtraj_maniskill.qd.initialisation import DEFAULT_SAMPLER, UniformSampler, check_orientation, check_sampler
 from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites, archive_for
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
@@ -53,8 +53,6 @@ DEFAULT_BATCH_SIZE = 64
 """100 x 64 = 6,400 evaluations: on a 2-core machine (hinge_close, panda, explore, 2 workers) about
 2 minutes, 358 grasping cells and 290 successful trajectories (README, "Measured")."""
 DEFAULT_CHECKPOINT_EVERY = 5
-DEFAULT_SAMPLER = "uniform"
-"""Fresh genotypes: the paper's (README, "Where the search looks"; ``surface`` is the option)."""
 LEGACY_SAMPLER = "uniform"
 """The sampler of every run whose stored config predates the ``sampler`` setting."""
 DEFAULT_OUT = "runs/qdtraj"

@@ -19,6 +19,11 @@ SAMPLERS = ("uniform", "surface")
 """Where fresh genotypes come from. ``uniform``: the paper's, positions uniform in the search
 region (:class:`UniformSampler`). ``surface``: grasp candidates that straddle the moving link's
 collision surface, varied by the mutation (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler`)."""
+DEFAULT_SAMPLER = "surface"
+"""What ``qdtraj run``, ``suite`` and ``inspect`` draw fresh genotypes with: on the box's door
+(Gamma_1) it finds 1,044 successful trajectories in 6,400 evaluations against the paper's
+``uniform`` 290, and more on the PartNet suites (README, "Where the search looks"). ``qdtraj
+study`` keeps ``uniform`` to compare with the paper's Table I."""
 
 
 class GenotypeSampler(Protocol):

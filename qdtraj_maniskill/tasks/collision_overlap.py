@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from qdtraj_maniskill.partnet import describe_object
-from qdtraj_maniskill.partnet.urdf import geometry_points, urdf_transform
+from qdtraj_maniskill.partnet.urdf import URDFError, geometry_points, urdf_transform
 from qdtraj_maniskill.tasks.model import AUTO_COLLISION, ActivationTask
 
 SWALLOW_DEPTH = 1e-3
@@ -36,7 +36,12 @@ def _piece_points(task: ActivationTask) -> list[tuple[str, Path | None, np.ndarr
     pieces = []
     for geometry in description.geometry:
         matrix = poses[geometry.link] @ urdf_transform(geometry.xyz, geometry.rpy, task.scale)
-        local = geometry_points(geometry) * task.scale
+        try:
+            local = geometry_points(geometry) * task.scale
+        except URDFError:
+            # An unreadable mesh hides nothing here; the loader's cooking check names it
+            # (an error, or its cook_failure fallback).
+            continue
         pieces.append((geometry.link, geometry.mesh, local @ matrix[:3, :3].T + matrix[:3, 3]))
     return pieces
 

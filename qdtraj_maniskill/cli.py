@@ -387,7 +387,7 @@ def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument("--out", metavar="DIR", default=None, help="output folder, absent or empty (default: RUN_DIR/deploy)")
     parser.add_argument("--penetration-tolerance", type=float, default=DEFAULT_PENETRATION_TOLERANCE, metavar="M", help="metres of interpenetration not counted as a collision (default: %(default)s)")
-    parser.add_argument("--check-moving-part", action="store_true", help="also reject paths where the arm outside the gripper touches the moving part")
+    parser.add_argument("--ignore-moving-part", action="store_true", help="do not reject paths where the arm outside the gripper interpenetrates the moving part")
     parser.add_argument("--no-verify", action="store_true", help="do not replay the selected trajectories")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(handler=_deploy_command)
@@ -408,7 +408,7 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
             out=args.out,
             verify=not args.no_verify,
             penetration_tolerance=args.penetration_tolerance,
-            check_moving_part=args.check_moving_part,
+            check_moving_part=not args.ignore_moving_part,
             progress=not args.no_progress,
         )
     except QDTrajError as error:

@@ -109,6 +109,36 @@ def test_deploy_at_the_runs_own_base(deployed):
         np.testing.assert_allclose(model.get_link_pose(tcp_index).p, arrays["tcp_poses_base"][0, t, :3], atol=3e-3)
 
 
+def test_a_moved_base_replays_like_the_runs_own(panda_run, tmp_path):
+    """Away from the run's own base the arm follows the paths by IK; what the check passes must
+    replay as well as at the run's base, and an arm through the open door must not pass."""
+    default = default_base_pose(load_task(TASK))
+    # 2 cm back: the same elbow configuration (seeded by the recording's start) stays clear of
+    # the door, and both paths replay (before the moving part was checked: one of two).
+    back = deploy_run(panda_run, robot_base=(default[0] - 0.02, *default[1:]), top=5, out=tmp_path / "back")
+    assert back.feasible == 2 and back.replay_successes == 2, back
+    # 2 cm sideways the start configurations put panda_link4 ~2 cm into the open door; their
+    # replays lost the grasp when PhysX pushed the two apart (0 of 2), now the check says so.
+    with pytest.raises(NothingFeasibleError, match="moving_part_collision: 2") as caught:
+        deploy_run(panda_run, robot_base=(default[0], default[1] - 0.02, *default[2:]), out=tmp_path / "side", verify=False)
+    assert "moving:" in str(caught.value) and "at control step 0" in str(caught.value)
+
+
+def test_the_gripper_may_touch_the_moving_part(deployed):
+    """The collision copy of the scene knows which arm links are the gripper's (the env's link
+    names carry a scene prefix, the URDF's do not)."""
+    from qdtraj_maniskill.deploy.collision import CollisionWorld
+
+    env = gym.make("ArticulationActivation-v0", task=TASK, robot_uids="panda", interaction="replay", render_backend="none").unwrapped
+    try:
+        env.reset(seed=0)
+        world = CollisionWorld(env, [])
+    finally:
+        env.close()
+    gripper = {name.split(":", 1)[1] for name in world._gripper}
+    assert {"panda_hand", "panda_leftfinger", "panda_rightfinger"} <= gripper and "panda_link7" not in gripper
+
+
 def test_nothing_feasible_names_the_causes_and_writes_nothing(panda_run, tmp_path):
     out = tmp_path / "far"
     with pytest.raises(NothingFeasibleError, match="out_of_reach: 2") as caught:
@@ -162,7 +192,7 @@ def test_floating_gripper_archive_deploys_to_the_panda_or_says_why(tmp_path):
     try:
         report = deploy_run(run, robot_base=(-0.8, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0), out=tmp_path / "out")
     except NothingFeasibleError as error:
-        assert sum(error.counts.values()) == 1 and set(error.counts) <= {"out_of_reach", "joint_limits", "discontinuity", "self_collision", "object_collision", "obstacle_collision"}
+        assert sum(error.counts.values()) == 1 and set(error.counts) <= {"out_of_reach", "joint_limits", "discontinuity", "self_collision", "object_collision", "moving_part_collision", "obstacle_collision"}
     else:
         assert report.extra["source_robot"] == "floating_panda_gripper" and report.selected == 1
         assert np.load(tmp_path / "out" / "trajectories.npz")["joint_paths"].shape == (1, 49, 9)

@@ -11,10 +11,12 @@ every pair that interpenetrates by more than ``penetration_tolerance``:
 * ``self_collision``: two arm links (pairs the SRDF disables never collide);
 * ``object_collision``: an arm link with a static object link (the links that do not move with
   the task joint);
-* ``moving_part_collision`` (only with ``check_moving_part``): an arm link outside the gripper
-  with the moving part, posed along the recorded joint path (the gripper holds it by design).
-  Off by default: the search's own recordings often rest the forearm on the part they push
-  (e.g. the elbow on the open door, 1-2 cm deep in PhysX), which their replays reproduce;
+* ``moving_part_collision`` (unless ``check_moving_part`` is off): an arm link outside the
+  gripper (the hand, fingers and TCP frame, which hold the part by design) with the moving part,
+  posed along the recorded joint path. The search's own recordings rarely touch the part with
+  the arm (on the box door's main-job archive 15 of 290 recorded paths, by at most 5 mm), but
+  an IK path from another base can put the elbow or the shoulder through an open door, and
+  its replay then starts with PhysX pushing the two apart (the grasp is lost);
 * ``obstacle_collision``: an arm link with an obstacle box or a static body of the env's
   scene. The arm's base link is not checked against those: it stands on them.
 
@@ -62,7 +64,7 @@ class CollisionWorld:
             object sits at its held configuration with the task joint at ``s_init``).
         obstacles: boxes with world poses (already moved out of their YAML frame).
         penetration_tolerance: metres; shallower contacts are not collisions.
-        check_moving_part: also check the arm outside the gripper against the moving part.
+        check_moving_part: check the arm outside the gripper against the moving part (default).
     """
 
     def __init__(
@@ -71,7 +73,7 @@ class CollisionWorld:
         obstacles: list[tuple[ObstacleBox, sapien.Pose]],
         *,
         penetration_tolerance: float = DEFAULT_PENETRATION_TOLERANCE,
-        check_moving_part: bool = False,
+        check_moving_part: bool = True,
     ):
         self.penetration_tolerance = float(penetration_tolerance)
         self.check_moving_part = bool(check_moving_part)
@@ -100,8 +102,12 @@ class CollisionWorld:
         names = [j.name for j in robot.active_joints]
         if names != [j.name for j in env.agent.robot.get_active_joints()]:
             raise RuntimeError(f"the URDF's active joints {names} differ from the env's robot's")
-        hand = env.agent.tcp._objs[0].parent
-        gripper = {link.name for link in robot.links if _descends_from(link, hand.name)}
+        # The env's link components are named with a scene prefix (``scene-0-panda_panda_hand``),
+        # the URDF loader's as in the URDF: match on the env link's entity name, the URDF's.
+        hand = env.agent.tcp._objs[0].parent.entity.name
+        gripper = {link.name for link in robot.links if _descends_from(link, hand)}
+        if not gripper:
+            raise RuntimeError(f"the gripper link {hand!r} is not a link of the URDF {env.agent.urdf_path}")
         base = robot.links[0].name
         for link in robot.links:
             self._kind[_robot_name(link.name)] = _ROBOT

@@ -2,13 +2,17 @@
 
 :class:`PathChecker` answers it for one path at a time: it finds start configurations for the
 path's first pose (the recording's own first configuration when the arm and base are the
-recording's, else the env's multi-start IK, :class:`~qdtraj_maniskill.envs.placement.ArmIKSolver`),
+recording's; the same arm at another base: the IK solution nearest it first; then the env's
+multi-start IK, :class:`~qdtraj_maniskill.envs.placement.ArmIKSolver`),
 then tracks the path pose by pose with damped least-squares IK warm-started at the previous
 configuration (SAPIEN's pinocchio model), so the joint path is the continuous one a controller
 following the poses would take. A path is feasible from a start when every pose is reached
 within the tolerances, every arm joint stays within its limits, no joint moves faster than its
 so far between two control steps that the TCP leaves the path in between, and no configuration collides
-(:class:`~qdtraj_maniskill.deploy.collision.CollisionWorld`). The first failure names the cause.
+(:class:`~qdtraj_maniskill.deploy.collision.CollisionWorld`; the arm outside the gripper against
+the moving part too, except along the recording's own joint path, whose contacts with the part
+are the ones the recording's simulation had). A start configuration that collides is rejected
+before the path is tracked, and the next one is tried. The first failure names the cause.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import sapien
 from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
 from qdtraj_maniskill.envs.placement import ArmIKSolver, IKSolutions
 
-from .collision import CollisionWorld
+from .collision import MOVING_PART_COLLISION, CollisionWorld
 
 OUT_OF_REACH = "out_of_reach"
 JOINT_LIMITS = "joint_limits"
@@ -134,10 +138,13 @@ class PathChecker:
             joint_positions: ``[T + 1]`` the task joint along the path, which moves the object's
                 moving part in the collision checks (default: it stays at ``s_init``).
             start_hint: ``[dof]`` a first configuration to try before the IK starts (the
-                recording's own, when it was made by this arm at this base).
+                recording's own, when it was made by this arm): used as it is when it reaches
+                the start pose (this arm at the recording's base), else as the warm start of a
+                first IK solve.
             recorded_joint_path: ``[T + 1, dof]`` the recording's own joint path, when it was
                 made by this arm at this base: checked as it is (every pose reached, limits,
-                continuity, collisions) before any IK, since it is the path the env replays.
+                continuity, collisions but those of the arm with the moving part) before
+                any IK, since it is the path the env replays.
         """
         steps = len(tcp_path)
         targets = [sapien.Pose(p[:3], p[3:]) for p in np.asarray(tcp_path, dtype=np.float64)]
@@ -164,6 +171,12 @@ class PathChecker:
             hint = np.asarray(hint, dtype=np.float64)
             if self._within_limits(hint) and self._starts.reaches(hint, target):
                 starts.append(hint)
+            else:
+                # The same arm at another base: the solution nearest the recording's own start
+                # (the configuration the env chose clear of the object) before the IK starts.
+                qpos, _, _ = self._solve(target, hint)
+                if self._within_limits(qpos) and self._reaches(qpos, target):
+                    starts.append(np.clip(qpos, self._lower, self._upper))
         solutions = IKSolutions(self._starts, target, MAX_START_CANDIDATES)
         for r in range(MAX_START_CANDIDATES):
             solution = solutions[r]
@@ -206,12 +219,20 @@ class PathChecker:
                 broken = self._discontinuity(path[t - 1], path[t], targets[t - 1], targets[t])
                 if broken is not None:
                     return PathCheck(False, DISCONTINUITY, t, f"{broken} between control steps {t - 1} and {t}", None)
-        return self._check_collisions(path, joint_positions)
+        # The recording's contacts of the arm with the moving part happened in the simulation
+        # that moved the part (and the grasp held): only new configurations are checked for them.
+        return self._check_collisions(path, joint_positions, moving_part=False)
 
     def _follow(self, start: np.ndarray, targets: list[sapien.Pose], fingers: np.ndarray, joint_positions: np.ndarray | None) -> PathCheck:
         path = np.empty((len(targets), self.num_joints))
         path[0] = start
         path[0, self._fingers] = fingers[0]
+        # A start inside the object (e.g. the elbow through an open door) is rejected before the
+        # path is tracked, so the next start is tried: the env's replay would begin with the
+        # solver pushing the arm and the part apart.
+        collided = self._collision_at(path[0], None if joint_positions is None else float(joint_positions[0]), 0)
+        if collided is not None:
+            return collided
         for t in range(1, len(targets)):
             previous = path[t - 1]
             if np.array_equal(targets[t].p, targets[t - 1].p) and np.array_equal(targets[t].q, targets[t - 1].q):
@@ -229,15 +250,25 @@ class PathChecker:
             path[t] = qpos
         return self._check_collisions(path, joint_positions)
 
-    def _check_collisions(self, path: np.ndarray, joint_positions: np.ndarray | None) -> PathCheck:
+    def _check_collisions(self, path: np.ndarray, joint_positions: np.ndarray | None, *, moving_part: bool = True) -> PathCheck:
         for t in range(len(path)):
             if t > 0 and np.array_equal(path[t], path[t - 1]) and (joint_positions is None or joint_positions[t] == joint_positions[t - 1]):
                 continue  # the same configuration as the step before: already checked
-            found = self._collisions.collisions(path[t], None if joint_positions is None else float(joint_positions[t]))
-            if found:
-                worst = max(found, key=lambda c: c.depth)
-                return PathCheck(False, worst.cause, t, f"{worst.first} / {worst.second} interpenetrate by {1000 * worst.depth:.1f} mm at control step {t}", None)
+            collided = self._collision_at(path[t], None if joint_positions is None else float(joint_positions[t]), t, moving_part=moving_part)
+            if collided is not None:
+                return collided
         return PathCheck(True, None, None, "", path)
+
+    def _collision_at(self, qpos: np.ndarray, joint_position: float | None, t: int, *, moving_part: bool = True) -> PathCheck | None:
+        """The verdict on the deepest collision of configuration ``qpos`` at control step ``t``,
+        or None (``moving_part=False``: the arm touching the moving part is not counted)."""
+        found = self._collisions.collisions(qpos, joint_position)
+        if not moving_part:
+            found = [c for c in found if c.cause != MOVING_PART_COLLISION]
+        if not found:
+            return None
+        worst = max(found, key=lambda c: c.depth)
+        return PathCheck(False, worst.cause, t, f"{worst.first} / {worst.second} interpenetrate by {1000 * worst.depth:.1f} mm at control step {t}", None)
 
     # ------------------------------------------------------------------ kinematics
     def _solve_within_limits(self, target: sapien.Pose, initial: np.ndarray) -> tuple[np.ndarray, str | None]:

@@ -6,8 +6,8 @@
 1. expresses its recorded TCP path in the base frame;
 2. checks the arm can follow it (:class:`~qdtraj_maniskill.deploy.feasibility.PathChecker`: IK
    along the path from a start solution, joint limits, continuous joint motion, self-collision,
-   collisions with the object's static links, the scene's static bodies and the obstacle boxes,
-   and optionally of the forearm with the moving part);
+   collisions with the object's static links, its moving part (the arm outside the gripper),
+   the scene's static bodies and the obstacle boxes);
 3. picks ``top`` of the feasible ones, the fittest first and then the most spread over start
    positions (:func:`~qdtraj_maniskill.deploy.selection.farthest_point_selection`), among those
    with fitness >= ``min_fitness`` while there are any (elites at the success threshold replay
@@ -112,7 +112,7 @@ def deploy_run(
     out: str | os.PathLike | None = None,
     verify: bool = True,
     penetration_tolerance: float = DEFAULT_PENETRATION_TOLERANCE,
-    check_moving_part: bool = False,
+    check_moving_part: bool = True,
     progress: bool = False,
 ) -> DeployReport:
     """Runs the deployment query on a run folder (see the module docstring).
@@ -130,8 +130,9 @@ def deploy_run(
         out: the output folder, absent or empty (default ``RUN_DIR/deploy``).
         verify: replay the selected trajectories and report their success rate.
         penetration_tolerance: metres of interpenetration not counted as a collision.
-        check_moving_part: also reject paths where the arm outside the gripper touches the
-            moving part (:class:`~qdtraj_maniskill.deploy.collision.CollisionWorld`).
+        check_moving_part: reject paths where the arm outside the gripper interpenetrates the
+            moving part (:class:`~qdtraj_maniskill.deploy.collision.CollisionWorld`); ``False``
+            only checks the gripper's side of the object, whose replays then often fail.
         progress: a tqdm bar on stderr.
 
     Raises:
@@ -181,7 +182,8 @@ def deploy_run(
         checker = PathChecker(base_env, CollisionWorld(base_env, world_boxes, penetration_tolerance=penetration_tolerance, check_moving_part=check_moving_part))
 
         tcp_in_base = _to_base_frame(elites.trajectory, base_in_object)
-        same_arm_and_base = run.config.robot == robot and np.allclose(base_pose, default_base_pose(run.task), atol=1e-6)
+        same_arm = run.config.robot == robot
+        same_arm_and_base = same_arm and np.allclose(base_pose, default_base_pose(run.task), atol=1e-6)
         check_started = time.perf_counter()
         verdicts = []
         for i in tqdm(range(len(elites)), disable=not progress, desc="deploy check", unit="elite"):
@@ -190,7 +192,7 @@ def deploy_run(
                     tcp_in_base[i],
                     finger_path=elites.qpos[i, :, -2:].numpy(),  # both robots list their two finger joints last
                     joint_positions=None if elites.joint_pos is None else elites.joint_pos[i].double().numpy(),
-                    start_hint=elites.qpos[i, 0].numpy() if same_arm_and_base else None,
+                    start_hint=elites.qpos[i, 0].numpy() if same_arm else None,
                     recorded_joint_path=elites.qpos[i].numpy() if same_arm_and_base else None,
                 )
             )

@@ -124,7 +124,7 @@ def test_a_moved_base_replays_like_the_runs_own(panda_run, tmp_path):
     assert "moving:" in str(caught.value) and "at control step 0" in str(caught.value)
 
 
-def test_the_gripper_may_touch_the_moving_part(deployed):
+def test_the_gripper_may_touch_the_moving_part():
     """The collision copy of the scene knows which arm links are the gripper's (the env's link
     names carry a scene prefix, the URDF's do not)."""
     from qdtraj_maniskill.deploy.collision import CollisionWorld

@@ -14,7 +14,7 @@ every pair that interpenetrates by more than ``penetration_tolerance``:
 * ``moving_part_collision`` (unless ``check_moving_part`` is off): an arm link outside the
   gripper (the hand, fingers and TCP frame, which hold the part by design) with the moving part,
   posed along the recorded joint path. The search's own recordings rarely touch the part with
-  the arm (on the box door's main-job archive 15 of 290 recorded paths, by at most 5 mm), but
+  the arm (on the box door's main-job archive 16 of 290 recorded paths, 15 by at most 5 mm), but
   an IK path from another base can put the elbow or the shoulder through an open door, and
   its replay then starts with PhysX pushing the two apart (the grasp is lost);
 * ``obstacle_collision``: an arm link with an obstacle box or a static body of the env's

@@ -1,13 +1,17 @@
 """The package's argument checks: the QD core, the experiments and the evaluator check their
-inputs with these and raise :class:`QDInputError` (a :class:`~qdtraj_maniskill.errors.QDTrajError`
-and a ``ValueError``) naming the argument. Genotypes have their own, stricter check
-(:func:`qdtraj_maniskill.genotypes.validate_genotypes`) and task files theirs, which names the file,
-task and field (:mod:`qdtraj_maniskill.tasks.fields`); both raise ``QDTrajError`` subclasses too."""
+inputs with these (numbers :func:`check_int` / :func:`check_number`, names :func:`check_choice`,
+strings :func:`check_text`, lists :func:`check_list`, tensors :func:`check_tensor` /
+:func:`check_region`) rather than by hand, and raise :class:`QDInputError` (a
+:class:`~qdtraj_maniskill.errors.QDTrajError` and a ``ValueError``) naming the argument; a
+caller with its own error class re-raises the message as that. Genotypes have their own, stricter
+check (:func:`qdtraj_maniskill.genotypes.validate_genotypes`) and task files theirs, which names
+the file, task and field (:mod:`qdtraj_maniskill.tasks.fields`); both raise ``QDTrajError``
+subclasses too."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Iterable, Sequence
 
 import torch
 
@@ -125,6 +129,58 @@ def check_number(
             allowed = f"in {'(' if open_minimum else '['}{minimum}, {maximum}]"
         raise QDInputError(f"{name} must be a finite number {allowed}, got {value!r}")
     return float(value)
+
+
+def check_choice(value: object, choices: Collection[str], *, name: str) -> str:
+    """Checks that ``value`` is one of ``choices`` (names such as ``"explore"``) and returns it.
+
+    Raises:
+        QDInputError: any other value; the message lists the choices.
+    """
+    if not isinstance(value, str) or value not in choices:
+        raise QDInputError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+    return value
+
+
+def check_text(value: object, *, name: str, optional: bool = False) -> str | None:
+    """Checks a non-empty string (or, if ``optional``, ``None``) and returns it.
+
+    Raises:
+        QDInputError: anything else.
+    """
+    if optional and value is None:
+        return None
+    if not isinstance(value, str) or not value:
+        raise QDInputError(f"{name} must be a non-empty string{' or None' if optional else ''}, got {value!r}")
+    return value
+
+
+def check_list(
+    values: object, *, name: str, choices: Collection[object] | None = None, empty_hint: str | None = None
+) -> tuple:
+    """Checks a non-empty list (any iterable but a string) of distinct entries, each one of
+    ``choices`` if given, and returns it as a tuple.
+
+    Args:
+        values: the argument.
+        name: how errors refer to it (a plural: ``"selections"``).
+        choices: the allowed entries; ``None``: any (the caller checks each entry).
+        empty_hint: added to the message for an empty list (what to pass instead).
+
+    Raises:
+        QDInputError: a string or not iterable, empty, a repeated entry, or an unknown one.
+    """
+    if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+        raise QDInputError(f"{name} must be a list, got {values!r}")
+    values = tuple(values)
+    if not values:
+        raise QDInputError(f"{name} must not be empty" + (f" ({empty_hint})" if empty_hint else ""))
+    if len(set(values)) != len(values):
+        raise QDInputError(f"{name} has repeated entries: {list(values)}")
+    unknown = [value for value in values if choices is not None and value not in choices]
+    if unknown:
+        raise QDInputError(f"unknown {name} {unknown}; known: {list(choices)}")
+    return values
 
 
 def _shape_text(shape: Sequence[int | None]) -> str:

@@ -34,6 +34,7 @@ import yaml
 from tqdm import tqdm
 
 from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.evaluation.evaluator import BACKENDS
 from qdtraj_maniskill.fingerprint import FingerprintMismatchError, check_resume_fingerprint
 from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
@@ -47,7 +48,7 @@ from qdtraj_maniskill.experiments.run import (
     run_qd,
 )
 from qdtraj_maniskill.tasks import ActivationTask
-from qdtraj_maniskill.validation import QDInputError, check_int
+from qdtraj_maniskill.validation import QDInputError, check_choice, check_int
 
 SIM_BACKENDS = ("physx_cpu", "physx_cuda")
 
@@ -120,8 +121,7 @@ def check_jobs(jobs: int | None, sim_backend: str) -> None:
     """
     if jobs is not None:
         check_int(jobs, name="jobs", minimum=1)
-    if sim_backend not in SIM_BACKENDS:
-        raise QDInputError(f"sim_backend must be one of {SIM_BACKENDS}, got {sim_backend!r}")
+    check_choice(sim_backend, SIM_BACKENDS, name="sim_backend")
     if sim_backend == "physx_cuda" and jobs not in (None, 1):
         raise QDInputError(f"physx_cuda runs share one GPU and go one at a time: jobs must be 1, got {jobs}")
 
@@ -264,8 +264,7 @@ def execute_runs(
         ``(run, "ErrorType: message")`` of every run that failed.
     """
     todo = [run for run in runs if run.action != "skip"]
-    if backend not in ("local", "ray"):
-        raise QDInputError(f"backend must be 'local' or 'ray', got {backend!r}")
+    check_choice(backend, BACKENDS, name="backend")
     if backend == "ray":
         return _run_on_ray(runs, todo, jobs, evaluator_factory, progress, name, ray_address)
     jobs = 1 if evaluator_factory is not None else min(jobs, max(len(todo), 1))

@@ -44,7 +44,7 @@ from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_cur
 from qdtraj_maniskill.qd.selection import DEFAULT_PARENT_FRACTION, SELECTIONS, make_selection
 from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
-from qdtraj_maniskill.validation import QDInputError, check_int, check_number
+from qdtraj_maniskill.validation import QDInputError, check_choice, check_int, check_number, check_text
 from qdtraj_maniskill.run_lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
 from qdtraj_maniskill.safe_load import CorruptFileError, MissingFileError, load_yaml_file, parse_yaml_text
 
@@ -136,17 +136,13 @@ class RunConfig:
     def __post_init__(self) -> None:
         try:
             for name in ("task", "robot", "out", "sim_backend", "interaction"):
-                value = getattr(self, name)
-                if not isinstance(value, str) or not value:
-                    raise QDInputError(f"{name} must be a non-empty string, got {value!r}")
+                check_text(getattr(self, name), name=name)
             for name, minimum in (("generations", 1), ("batch_size", 1), ("seed", 0), ("checkpoint_every", 1)):
                 check_int(getattr(self, name), name=name, minimum=minimum)
             if self.num_workers is not None:
                 check_int(self.num_workers, name="num_workers", minimum=0)
-            if self.partnet_dir is not None and (not isinstance(self.partnet_dir, str) or not self.partnet_dir):
-                raise QDInputError(f"partnet_dir must be a non-empty string or None, got {self.partnet_dir!r}")
-            if self.selection not in SELECTIONS:
-                raise QDInputError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
+            check_text(self.partnet_dir, name="partnet_dir", optional=True)
+            check_choice(self.selection, SELECTIONS, name="selection")
             check_orientation(self.orientation)
             check_sampler(self.sampler)
             # float(): YAML writes 1 and 1.0 differently, and round trips must compare equal.
@@ -366,12 +362,12 @@ def check_evaluator_settings(config: RunConfig) -> None:
     from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
     from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
 
-    if config.robot not in ArticulationActivationEnv.SUPPORTED_ROBOTS:
-        raise ConfigError(f"robot must be one of {ArticulationActivationEnv.SUPPORTED_ROBOTS}, got {config.robot!r}")
-    if config.interaction not in SEARCH_INTERACTIONS:
-        raise ConfigError(f"interaction must be one of {list(SEARCH_INTERACTIONS)}, got {config.interaction!r}")
-    if config.sim_backend not in SIM_BACKENDS:
-        raise ConfigError(f"sim_backend must be one of {list(SIM_BACKENDS)}, got {config.sim_backend!r}")
+    try:
+        check_choice(config.robot, ArticulationActivationEnv.SUPPORTED_ROBOTS, name="robot")
+        check_choice(config.interaction, SEARCH_INTERACTIONS, name="interaction")
+        check_choice(config.sim_backend, SIM_BACKENDS, name="sim_backend")
+    except QDInputError as error:
+        raise ConfigError(str(error)) from None
     if config.sim_backend == "physx_cuda" and not torch.cuda.is_available():
         raise ConfigError("sim_backend 'physx_cuda' needs a CUDA device, and torch sees none here: use physx_cpu")
 

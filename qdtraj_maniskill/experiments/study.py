@@ -75,7 +75,7 @@ does not include ``explore``). A study of one interaction draws one line per sel
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,7 +98,7 @@ from qdtraj_maniskill.experiments.batch import (
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.qd.selection import SELECTIONS
-from qdtraj_maniskill.validation import QDInputError, check_int
+from qdtraj_maniskill.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.experiments.study_tables import aggregate_cells, latex_table, markdown_table, plot_filling_curves
 
 DEFAULT_STUDY_SELECTIONS = ("explore", "success", "random")
@@ -195,23 +195,11 @@ class StudyConfig(BatchConfigMixin):
     sim_backend: str = "physx_cpu"
 
     def __post_init__(self) -> None:
-        for name, known in (("tasks", None), ("selections", SELECTIONS), ("interactions", SEARCH_INTERACTIONS), ("seeds", None)):
-            values = getattr(self, name)
-            if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
-                raise StudyError(f"{name} must be a list, got {values!r}")
-            values = tuple(values)
-            if not values:
-                raise StudyError(f"{name} must not be empty")
-            if len(set(values)) != len(values):
-                raise StudyError(f"{name} has repeated entries: {list(values)}")
-            unknown = [v for v in values if known is not None and v not in known]
-            if unknown:
-                raise StudyError(f"unknown {name} {unknown}; known: {list(known)}")
-            object.__setattr__(self, name, values)
         try:
+            for name, known in (("tasks", None), ("selections", SELECTIONS), ("interactions", SEARCH_INTERACTIONS), ("seeds", None)):
+                object.__setattr__(self, name, check_list(getattr(self, name), name=name, choices=known))
             for task in self.tasks:
-                if not isinstance(task, str) or not task:
-                    raise QDInputError(f"a task must be a non-empty string, got {task!r}")
+                check_text(task, name="a task")
             for seed in self.seeds:
                 check_int(seed, name="a seed", minimum=0)
             for name in ("generations", "batch_size", "checkpoint_every"):

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import io
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,7 +64,7 @@ from qdtraj_maniskill.experiments.batch import (
 )
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, DEFAULT_SAMPLER, LEGACY_SAMPLER, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.initialisation import check_sampler
-from qdtraj_maniskill.validation import QDInputError, check_int
+from qdtraj_maniskill.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
 
 DEFAULT_SUITE_GENERATIONS = 10
@@ -161,22 +161,11 @@ class SuiteConfig(BatchConfigMixin):
     sim_backend: str = "physx_cpu"
 
     def __post_init__(self) -> None:
-        for name in ("suite", "partnet_dir", "robot", "out"):
-            value = getattr(self, name)
-            if value is None and name != "suite":
-                continue
-            if not isinstance(value, str) or not value:
-                raise SuiteError(f"{name} must be a non-empty string, got {value!r}")
-        if self.tasks is not None:
-            if isinstance(self.tasks, (str, bytes)) or not isinstance(self.tasks, Iterable):
-                raise SuiteError(f"tasks must be a list of task names, got {self.tasks!r}")
-            tasks = tuple(self.tasks)
-            if not tasks:
-                raise SuiteError("tasks must not be empty (None runs every task of the suite)")
-            if len(set(tasks)) != len(tasks):
-                raise SuiteError(f"tasks has repeated entries: {list(tasks)}")
-            object.__setattr__(self, "tasks", tasks)
         try:
+            for name in ("suite", "partnet_dir", "robot", "out"):
+                check_text(getattr(self, name), name=name, optional=name != "suite")
+            if self.tasks is not None:
+                object.__setattr__(self, "tasks", check_list(self.tasks, name="tasks", empty_hint="None runs every task of the suite"))
             for name, minimum in (("generations", 1), ("batch_size", 1), ("seed", 0), ("checkpoint_every", 1)):
                 check_int(getattr(self, name), name=name, minimum=minimum)
             check_jobs(self.jobs, self.sim_backend)

@@ -8,7 +8,7 @@ from typing import ClassVar, Protocol
 import torch
 
 from qdtraj_maniskill.genotypes import random_genotypes
-from qdtraj_maniskill.validation import QDInputError, check_int, check_region
+from qdtraj_maniskill.validation import check_choice, check_int, check_region
 
 ORIENTATIONS = ("uniform", "box")
 """``uniform``: uniform on SO(3). ``box``: the paper's genotype, uniform in [-1, 1]^4 then normalised
@@ -42,9 +42,7 @@ def check_sampler(sampler: object) -> str:
     Raises:
         QDInputError: any other value.
     """
-    if sampler not in SAMPLERS:
-        raise QDInputError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
-    return sampler  # type: ignore[return-value]
+    return check_choice(sampler, SAMPLERS, name="sampler")
 
 
 def check_orientation(orientation: object) -> str:
@@ -53,9 +51,7 @@ def check_orientation(orientation: object) -> str:
     Raises:
         QDInputError: any other value.
     """
-    if orientation not in ORIENTATIONS:
-        raise QDInputError(f"orientation must be one of {ORIENTATIONS}, got {orientation!r}")
-    return orientation  # type: ignore[return-value]
+    return check_choice(orientation, ORIENTATIONS, name="orientation")
 
 
 def initial_population(

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Container, Iterable, Mapping, Sequence
 from dataclasses import fields
 from typing import Protocol
 
@@ -84,9 +84,7 @@ def archive_for(
         QDInputError: an extra field is not a result field, or the cell size is invalid.
     """
     layout = evaluator.result_layout
-    unknown = [name for name in extra_fields if name not in layout or name in ("genotypes", "trajectory")]
-    if unknown:
-        raise QDInputError(f"extra_fields must be EvaluationResult fields other than genotypes/trajectory, got {unknown}")
+    _check_extra_fields(extra_fields, layout, name="extra_fields")
     low, high = (corner.detach().to("cpu") for corner in evaluator.search_region())
     return GridArchive(
         low=low,
@@ -141,10 +139,7 @@ class MapElites:
             raise QDInputError("give exactly one of seed and generator")
         if generator is None:
             generator = torch.Generator().manual_seed(check_int(seed, name="seed"))
-        known = {f.name for f in fields(EvaluationResult)}
-        unknown = [name for name in archive.extra_fields if name not in known or name in ("genotypes", "trajectory")]
-        if unknown:
-            raise QDInputError(f"the archive's extra_fields must be EvaluationResult fields other than genotypes/trajectory, got {unknown}")
+        _check_extra_fields(archive.extra_fields, {f.name for f in fields(EvaluationResult)}, name="the archive's extra_fields")
         self.evaluator = evaluator
         self.archive = archive
         self.selection = selection
@@ -292,3 +287,11 @@ def _check_result(result: EvaluationResult, genotypes: torch.Tensor) -> None:
     if bool(mismatch.any()):
         rows = mismatch.nonzero().flatten()[:5].tolist()
         raise EvaluatorContractError(f"result.genotypes differ from the genotypes sent in rows {rows}: rows out of order?")
+
+
+def _check_extra_fields(names: Iterable[str], known: Container[str], *, name: str) -> None:
+    """Extra archive fields must be result fields other than the genotype and trajectory (the
+    archive stores those itself)."""
+    unknown = [field for field in names if field not in known or field in ("genotypes", "trajectory")]
+    if unknown:
+        raise QDInputError(f"{name} must be EvaluationResult fields other than genotypes/trajectory, got {unknown}")

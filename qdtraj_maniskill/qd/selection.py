@@ -46,7 +46,7 @@ import torch
 
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import GenotypeSampler, UniformSampler, check_orientation
-from qdtraj_maniskill.validation import QDInputError, check_int, check_number, check_region
+from qdtraj_maniskill.validation import QDInputError, check_choice, check_int, check_number, check_region
 
 SELECTIONS = ("explore", "success", "success_unsolved", "random")
 DEFAULT_PARENT_FRACTION = 0.5
@@ -220,16 +220,12 @@ def make_selection(
     Raises:
         QDInputError: unknown name or invalid settings.
     """
+    check_choice(name, SELECTIONS, name="selection")
     shared = {"low": low, "high": high, "orientation": orientation, "sampler": sampler}
-    if name == "explore":
-        return ExploreSelection(**shared, parent_fraction=parent_fraction)
-    if name == "success":
-        return SuccessSelection(**shared, parent_fraction=parent_fraction)
-    if name == "success_unsolved":
-        return SuccessUnsolvedSelection(**shared, parent_fraction=parent_fraction)
     if name == "random":
         return RandomSelection(**shared)
-    raise QDInputError(f"selection must be one of {SELECTIONS}, got {name!r}")
+    strategies = {"explore": ExploreSelection, "success": SuccessSelection, "success_unsolved": SuccessUnsolvedSelection}
+    return strategies[name](**shared, parent_fraction=parent_fraction)
 
 
 def _ranked(archive: GridArchive, eligible: torch.Tensor, generator: torch.Generator) -> torch.Tensor:

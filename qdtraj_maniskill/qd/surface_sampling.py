@@ -20,7 +20,7 @@ import torch
 
 from qdtraj_maniskill.genotypes import GenotypeError, validate_genotypes
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
-from qdtraj_maniskill.validation import QDInputError
+from qdtraj_maniskill.validation import QDInputError, check_int
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -77,10 +77,9 @@ class SurfaceSampler:
             ``[low, high)``, unit quaternions with ``qw >= 0``.
 
         Raises:
-            QDInputError: ``n`` is not an integer ``>= 0``.
+            QDInputError: ``n`` is not an int ``>= 0``.
         """
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise QDInputError(f"n must be an integer >= 0, got {n!r}")
+        check_int(n, name="n", minimum=0)
         device = generator.device
         rows = torch.randint(self.candidates.shape[0], (n,), generator=generator, device=device)
         if n == 0:

@@ -6,16 +6,21 @@ strings :func:`check_text`, lists :func:`check_list`, tensors :func:`check_tenso
 caller with its own error class re-raises the message as that. Genotypes have their own, stricter
 check (:func:`qdtraj_maniskill.genotypes.validate_genotypes`) and task files theirs, which names
 the file, task and field (:mod:`qdtraj_maniskill.tasks.fields`); both raise ``QDTrajError``
-subclasses too."""
+subclasses too.
+
+The scalar checks load without torch (run settings and the command line's parser use them);
+:func:`check_tensor` and :func:`check_region` import it when called."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Collection, Iterable, Sequence
-
-import torch
+from typing import TYPE_CHECKING
 
 from qdtraj_maniskill.errors import QDTrajError
+
+if TYPE_CHECKING:
+    import torch
 
 
 class QDInputError(QDTrajError, ValueError):
@@ -53,6 +58,8 @@ def check_tensor(
         QDInputError: not a tensor, wrong number of dimensions or size, wrong dtype kind, or
             (``finite``) non-finite float entries.
     """
+    import torch
+
     if kind not in _KINDS:
         raise ValueError(f"kind must be one of {_KINDS}, got {kind!r}")
     if not isinstance(value, torch.Tensor):
@@ -85,6 +92,8 @@ def check_region(low: object, high: object, *, device: torch.device | str = "cpu
     Raises:
         QDInputError: not 3 finite numbers each, or ``low >= high`` on some axis.
     """
+    import torch
+
     corners = []
     for name, corner in (("low", low), ("high", high)):
         if not isinstance(corner, torch.Tensor):

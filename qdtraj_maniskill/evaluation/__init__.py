@@ -1,5 +1,3 @@
-"""Batch evaluation of genotypes in simulation."""
-
-from .result import SUCCESS_THRESHOLD, EvaluationResult
-
-__all__ = ["SUCCESS_THRESHOLD", "EvaluationResult"]
+"""Batch evaluation of genotypes in simulation: the result and its layout (:mod:`.result`), the
+evaluator on CPU workers or GPU sub-scenes (:mod:`.evaluator`, :mod:`.ray_backend`) and the
+interaction modes by name (:mod:`.interactions`, importable without torch)."""

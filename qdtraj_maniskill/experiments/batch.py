@@ -38,6 +38,7 @@ from qdtraj_maniskill.evaluation.evaluator import BACKENDS
 from qdtraj_maniskill.fingerprint import FingerprintMismatchError, check_resume_fingerprint
 from qdtraj_maniskill.qd.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
+from qdtraj_maniskill.experiments.run_config import SIM_BACKENDS
 from qdtraj_maniskill.experiments.run import (
     CHECKPOINT_FILE,
     SUMMARY_FILE,
@@ -49,8 +50,6 @@ from qdtraj_maniskill.experiments.run import (
 )
 from qdtraj_maniskill.tasks import ActivationTask
 from qdtraj_maniskill.validation import QDInputError, check_choice, check_int
-
-SIM_BACKENDS = ("physx_cpu", "physx_cuda")
 
 
 class BatchConfigMixin:

@@ -8,22 +8,11 @@ from typing import ClassVar, Protocol
 import torch
 
 from qdtraj_maniskill.genotypes import random_genotypes
-from qdtraj_maniskill.validation import check_choice, check_int, check_region
+from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER, ORIENTATIONS, SAMPLERS, check_orientation, check_sampler
+from qdtraj_maniskill.validation import check_int, check_region
 
-ORIENTATIONS = ("uniform", "box")
-"""``uniform``: uniform on SO(3). ``box``: the paper's genotype, uniform in [-1, 1]^4 then normalised
-(not uniform on SO(3): it over-samples orientations near the cube's diagonals)."""
-
-
-SAMPLERS = ("uniform", "surface")
-"""Where fresh genotypes come from. ``uniform``: the paper's, positions uniform in the search
-region (:class:`UniformSampler`). ``surface``: grasp candidates that straddle the moving link's
-collision surface, varied by the mutation (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler`)."""
-DEFAULT_SAMPLER = "surface"
-"""What ``qdtraj run``, ``suite`` and ``inspect`` draw fresh genotypes with: on the box's door
-(Gamma_1) it finds 1,044 successful trajectories in 6,400 evaluations against the paper's
-``uniform`` 290, and more on the PartNet suites (README, "Where the search looks"). ``qdtraj
-study`` keeps ``uniform`` to compare with the paper's Table I."""
+__all__ = ["DEFAULT_SAMPLER", "ORIENTATIONS", "SAMPLERS", "GenotypeSampler", "UniformSampler", "check_orientation", "check_sampler", "initial_population"]
+"""The sampler names and their check live in :mod:`qdtraj_maniskill.qd.settings` (no torch); here too."""
 
 
 class GenotypeSampler(Protocol):
@@ -34,24 +23,6 @@ class GenotypeSampler(Protocol):
     def sample(self, n: int, *, generator: torch.Generator) -> torch.Tensor:
         """``[n, 7]`` float32 genotypes inside the search region; randomness only from ``generator``."""
         ...
-
-
-def check_sampler(sampler: object) -> str:
-    """Returns ``sampler`` if it names one of :data:`SAMPLERS`.
-
-    Raises:
-        QDInputError: any other value.
-    """
-    return check_choice(sampler, SAMPLERS, name="sampler")
-
-
-def check_orientation(orientation: object) -> str:
-    """Returns ``orientation`` if it names a sampling of :data:`ORIENTATIONS`.
-
-    Raises:
-        QDInputError: any other value.
-    """
-    return check_choice(orientation, ORIENTATIONS, name="orientation")
 
 
 def initial_population(

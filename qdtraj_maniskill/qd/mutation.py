@@ -8,12 +8,8 @@ from dataclasses import dataclass
 import torch
 
 from qdtraj_maniskill.genotypes import axis_angle_to_quaternion, quaternion_multiply, validate_genotypes
+from qdtraj_maniskill.qd.settings import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP
 from qdtraj_maniskill.validation import check_number, check_region
-
-DEFAULT_POSITION_STEP = 0.01
-"""Metres; half-width of the per-axis uniform position noise (one 1 cm cell)."""
-DEFAULT_MAX_ROTATION_DEG = 15.0
-"""Degrees; the largest rotation a mutation applies to the start orientation."""
 
 
 @dataclass(frozen=True, kw_only=True)

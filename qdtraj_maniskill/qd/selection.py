@@ -45,11 +45,9 @@ from typing import ClassVar, Protocol
 import torch
 
 from qdtraj_maniskill.qd.archive import GridArchive
-from qdtraj_maniskill.qd.initialisation import GenotypeSampler, UniformSampler, check_orientation
+from qdtraj_maniskill.qd.initialisation import GenotypeSampler, UniformSampler
+from qdtraj_maniskill.qd.settings import DEFAULT_PARENT_FRACTION, SELECTIONS, check_orientation
 from qdtraj_maniskill.validation import QDInputError, check_choice, check_int, check_number, check_region
-
-SELECTIONS = ("explore", "success", "success_unsolved", "random")
-DEFAULT_PARENT_FRACTION = 0.5
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,51 @@
+"""The QD core's named choices and default settings, importable without torch: a run's settings
+(:class:`~qdtraj_maniskill.experiments.run_config.RunConfig`) check them and the command line's
+parser shows them. The modules that implement them (:mod:`.selection`, :mod:`.initialisation`,
+:mod:`.mutation`) import them from here."""
+
+from __future__ import annotations
+
+from qdtraj_maniskill.validation import check_choice
+
+SELECTIONS = ("explore", "success", "success_unsolved", "random")
+"""The grasp strategies (:mod:`qdtraj_maniskill.qd.selection`)."""
+DEFAULT_PARENT_FRACTION = 0.5
+"""Share of each population taken from the archive (the paper's half)."""
+
+ORIENTATIONS = ("uniform", "box")
+"""``uniform``: uniform on SO(3). ``box``: the paper's genotype, uniform in [-1, 1]^4 then normalised
+(not uniform on SO(3): it over-samples orientations near the cube's diagonals)."""
+
+SAMPLERS = ("uniform", "surface")
+"""Where fresh genotypes come from. ``uniform``: the paper's, positions uniform in the search
+region (:class:`~qdtraj_maniskill.qd.initialisation.UniformSampler`). ``surface``: grasp candidates
+that straddle the moving link's collision surface, varied by the mutation
+(:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler`)."""
+DEFAULT_SAMPLER = "surface"
+"""What ``qdtraj run``, ``suite`` and ``inspect`` draw fresh genotypes with: on the box's door
+(Gamma_1) it finds 1,044 successful trajectories in 6,400 evaluations against the paper's
+``uniform`` 290, and more on the PartNet suites (README, "Where the search looks"). ``qdtraj
+study`` keeps ``uniform`` to compare with the paper's Table I."""
+
+DEFAULT_POSITION_STEP = 0.01
+"""Metres; half-width of the per-axis uniform position noise (one 1 cm cell)."""
+DEFAULT_MAX_ROTATION_DEG = 15.0
+"""Degrees; the largest rotation a mutation applies to the start orientation."""
+
+
+def check_sampler(sampler: object) -> str:
+    """Returns ``sampler`` if it names one of :data:`SAMPLERS`.
+
+    Raises:
+        QDInputError: any other value.
+    """
+    return check_choice(sampler, SAMPLERS, name="sampler")
+
+
+def check_orientation(orientation: object) -> str:
+    """Returns ``orientation`` if it names a sampling of :data:`ORIENTATIONS`.
+
+    Raises:
+        QDInputError: any other value.
+    """
+    return check_choice(orientation, ORIENTATIONS, name="orientation")

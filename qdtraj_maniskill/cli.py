@@ -3,9 +3,11 @@
 Subcommands live in :data:`SUBCOMMANDS`: each entry is a function that adds one subparser and
 sets its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a
 command (``bench``, ``replay``, ``export``, ``deploy``, ``study``, ``suite``), write ``_add_<name>_command`` and list it
-there. Building the parser loads no simulator: ManiSkill and SAPIEN are imported inside the
-handlers, and the commands that use them take the choices and defaults ``--help`` shows from
-:mod:`qdtraj_maniskill.command_options` and their descriptions from their modules' files.
+there (:func:`_subparser` makes its parser). Building the parser loads neither torch nor the
+simulator: they are imported inside the handlers; ``--help`` takes the commands' choices,
+defaults and shared flag groups from :mod:`qdtraj_maniskill.command_options`, ``qdtraj run``'s
+flags from :class:`~qdtraj_maniskill.experiments.run_config.RunConfig`, and the descriptions
+(and the success threshold) from the modules' files, read, not imported.
 """
 
 from __future__ import annotations
@@ -34,29 +36,36 @@ class CommandContext:
 Handler = Callable[[argparse.Namespace, CommandContext], int]
 
 
-def _add_ray_argument(parser: argparse.ArgumentParser, what: str) -> None:
-    parser.add_argument(
-        "--ray",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="ADDRESS",
-        help=f"{what} on a Ray cluster: ADDRESS 'auto' (the cluster `ray start` runs here) or HOST:PORT of its head; "
-        "without ADDRESS, Ray starts on this machine (needs the [ray] extra)",
-    )
+def _subparser(subparsers: argparse._SubParsersAction, name: str, help: str, doc: tuple[str, ...]) -> argparse.ArgumentParser:
+    """The parser of command ``name``: ``help`` in ``qdtraj --help``, and as its description the
+    docstring of the package module at ``doc`` (``("deploy", "query.py")``), laid out as written."""
+    return subparsers.add_parser(name, help=help, description=_module_doc(*doc), formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
-def _ray_options(args: argparse.Namespace) -> dict:
-    """``backend``/``ray_address`` keywords from ``--ray`` (``Evaluator``, ``run_study``, ``run_suite``)."""
-    if args.ray is None:
-        return {"backend": "local", "ray_address": None}
-    return {"backend": "ray", "ray_address": args.ray or None}
+def _module_source(*path: str) -> ast.Module:
+    """The parsed source of the package module at ``path``: study, suite, inspect, bench, replay,
+    export and deploy load torch or the simulator, which ``--help`` does not need."""
+    return ast.parse(Path(__file__).parent.joinpath(*path).read_text(encoding="utf-8"))
+
+
+def _module_doc(*path: str) -> str | None:
+    """The docstring of the package module at ``path``, read without importing it."""
+    return ast.get_docstring(_module_source(*path), clean=False)
+
+
+def _module_constant(*path: str, name: str) -> object:
+    """The literal value of the module-level constant ``name`` of the package module at ``path``,
+    read without importing it."""
+    for node in _module_source(*path).body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise LookupError(f"{'/'.join(path)} assigns no literal {name}")
 
 
 def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.experiments.run import RunConfig, run_config_fields
-    from qdtraj_maniskill.qd.initialisation import ORIENTATIONS, SAMPLERS
-    from qdtraj_maniskill.qd.selection import SELECTIONS
+    from qdtraj_maniskill.command_options import add_accept_version_change, add_no_progress, add_ray
+    from qdtraj_maniskill.experiments.run_config import RunConfig, run_config_fields
+    from qdtraj_maniskill.qd.settings import ORIENTATIONS, SAMPLERS, SELECTIONS
 
     defaults = RunConfig()
     parser = subparsers.add_parser(
@@ -79,13 +88,14 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
         )  # fmt: skip
     parser.add_argument("--config", metavar="YAML", help="start from this run config (a config.yaml of an earlier run)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)")
-    _add_accept_version_change(parser, "with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ (nothing else may)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_ray_argument(parser, "evaluate through --num-workers Ray actors (default: one per CPU of the cluster)")
+    add_accept_version_change(parser, "with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ (nothing else may)")
+    add_no_progress(parser)
+    add_ray(parser, "evaluate through --num-workers Ray actors (default: one per CPU of the cluster)")
     parser.set_defaults(handler=_run_command)
 
 
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.command_options import ray_options
     from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_config_fields, run_qd, simulation_evaluator_factory
 
     overrides = {name: value for name, value in vars(args).items() if name in run_config_fields()}
@@ -100,7 +110,7 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
         config = base.replace(**overrides)
     result = run_qd(
         config,
-        evaluator_factory=context.evaluator_factory or simulation_evaluator_factory(**_ray_options(args)),
+        evaluator_factory=context.evaluator_factory or simulation_evaluator_factory(**ray_options(args)),
         resume_run=bool(args.resume),
         progress=not args.no_progress,
         accept_version_change=args.accept_version_change,
@@ -117,10 +127,10 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_bench_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.experiments import bench
+    from qdtraj_maniskill.command_options import add_bench_arguments
 
-    parser = subparsers.add_parser("bench", help="evaluation throughput on the built-in box", description=bench.__doc__)
-    bench.add_arguments(parser)
+    parser = _subparser(subparsers, "bench", "evaluation throughput on the built-in box", ("experiments", "bench.py"))
+    add_bench_arguments(parser)
     parser.set_defaults(handler=_bench_command)
 
 
@@ -132,28 +142,27 @@ def _bench_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.experiments import study
+    from qdtraj_maniskill import command_options as options
+    from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
 
-    parser = subparsers.add_parser(
-        "study",
-        help="the paper's comparison study: every selection x interaction x task x seed, then Table I and filling curves",
-        description=study.__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--tasks", default=",".join(study.DEFAULT_STUDY_TASKS), help="comma list of task references (default: %(default)s)")
-    parser.add_argument("--selections", default=",".join(study.DEFAULT_STUDY_SELECTIONS), help="comma list of grasp selections (default: %(default)s)")
-    parser.add_argument("--interactions", default=",".join(study.SEARCH_INTERACTIONS), help="comma list of interaction action spaces (default: %(default)s)")
-    parser.add_argument("--seeds", default=",".join(map(str, study.DEFAULT_STUDY_SEEDS)), help="comma list of seeds, ranges allowed: 0-9 (default: %(default)s)")
-    _add_batch_options(
-        parser, generations=study.DEFAULT_STUDY_GENERATIONS, batch_size=study.DEFAULT_STUDY_BATCH_SIZE,
-        robot="panda", robot_help="robot of every run (default: %(default)s)", out=study.DEFAULT_STUDY_OUT, out_help="study folder (default: %(default)s)",
-        sampler=study.DEFAULT_STUDY_SAMPLER,
+    parser = _subparser(
+        subparsers, "study", "the paper's comparison study: every selection x interaction x task x seed, then Table I and filling curves",
+        ("experiments", "study.py"),
     )  # fmt: skip
-    _add_ray_argument(parser, "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,")
+    parser.add_argument("--tasks", default=",".join(options.DEFAULT_STUDY_TASKS), help="comma list of task references (default: %(default)s)")
+    parser.add_argument("--selections", default=",".join(options.DEFAULT_STUDY_SELECTIONS), help="comma list of grasp selections (default: %(default)s)")
+    parser.add_argument("--interactions", default=",".join(SEARCH_INTERACTIONS), help="comma list of interaction action spaces (default: %(default)s)")
+    parser.add_argument("--seeds", default=",".join(map(str, options.DEFAULT_STUDY_SEEDS)), help="comma list of seeds, ranges allowed: 0-9 (default: %(default)s)")
+    options.add_batch_options(
+        parser, generations=options.DEFAULT_STUDY_GENERATIONS, batch_size=options.DEFAULT_STUDY_BATCH_SIZE,
+        robot="panda", robot_help="robot of every run (default: %(default)s)", out=options.DEFAULT_STUDY_OUT, out_help="study folder (default: %(default)s)",
+        sampler=options.DEFAULT_STUDY_SAMPLER,
+    )  # fmt: skip
     parser.set_defaults(handler=_study_command)
 
 
 def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.command_options import batch_execution, batch_settings
     from qdtraj_maniskill.experiments.batch import parse_names
     from qdtraj_maniskill.experiments.study import TABLE_MD_FILE, StudyConfig, StudyRunError, parse_seeds, run_study
 
@@ -162,16 +171,10 @@ def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
         selections=parse_names(args.selections),
         interactions=parse_names(args.interactions),
         seeds=parse_seeds(args.seeds),
-        **_batch_settings(args),
+        **batch_settings(args),
     )
     try:
-        result = run_study(
-            config,
-            evaluator_factory=context.evaluator_factory,
-            progress=not args.no_progress,
-            accept_version_change=args.accept_version_change,
-            **_ray_options(args),
-        )
+        result = run_study(config, **batch_execution(args, context.evaluator_factory))
     except StudyRunError as error:
         # The study's outcome, not a usage error: its table is written all the same.
         print(f"qdtraj study: {error}", file=sys.stderr)
@@ -183,28 +186,27 @@ def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.experiments import suite
+    from qdtraj_maniskill import command_options as options
+    from qdtraj_maniskill.experiments.run_config import DEFAULT_SAMPLER
 
-    parser = subparsers.add_parser(
-        "suite",
-        help="QDTraj on every task of a task suite (e.g. the PartNet-Mobility sample), then a per-task table and bar chart",
-        description=suite.__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = _subparser(
+        subparsers, "suite", "QDTraj on every task of a task suite (e.g. the PartNet-Mobility sample), then a per-task table and bar chart",
+        ("experiments", "suite.py"),
+    )  # fmt: skip
     parser.add_argument("suite", metavar="SUITE", help="task suite: a .yaml file or the name of a packaged suite")
-    parser.add_argument("--partnet-dir", default=None, help="PartNet-Mobility dataset folder (default: the suite's defaults.partnet_dir, else $QDTRAJ_PARTNET_DIR)")
+    options.add_partnet_dir(parser, default="the suite's defaults.partnet_dir")
     parser.add_argument("--tasks", default=None, help="comma list of the suite's tasks to run (default: all)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (default: %(default)s)")
-    _add_batch_options(
-        parser, generations=suite.DEFAULT_SUITE_GENERATIONS, batch_size=suite.DEFAULT_SUITE_BATCH_SIZE,
+    options.add_batch_options(
+        parser, generations=options.DEFAULT_SUITE_GENERATIONS, batch_size=options.DEFAULT_SUITE_BATCH_SIZE,
         robot=None, robot_help="robot of every run (default: each task's own)", out=None, out_help="output folder (default: runs/suite_<suite file stem>)",
-        sampler=suite.DEFAULT_SAMPLER,
+        sampler=DEFAULT_SAMPLER,
     )  # fmt: skip
-    _add_ray_argument(parser, "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,")
     parser.set_defaults(handler=_suite_command)
 
 
 def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.command_options import batch_execution, batch_settings
     from qdtraj_maniskill.experiments.batch import parse_names
     from qdtraj_maniskill.experiments.suite import SUITE_TABLE_FILE, SuiteConfig, run_suite
 
@@ -213,15 +215,9 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
         partnet_dir=args.partnet_dir,
         tasks=parse_names(args.tasks) if args.tasks is not None else None,
         seed=args.seed,
-        **_batch_settings(args),
+        **batch_settings(args),
     )
-    result = run_suite(
-        config,
-        evaluator_factory=context.evaluator_factory,
-        progress=not args.no_progress,
-        accept_version_change=args.accept_version_change,
-        **_ray_options(args),
-    )
+    result = run_suite(config, **batch_execution(args, context.evaluator_factory))
     print((result.out_dir / SUITE_TABLE_FILE).read_text(encoding="utf-8"))
     print(f"{len(result.entries)} tasks ({len(result.executed)} run now) -> {result.out_dir}")
     errors = result.errors
@@ -231,23 +227,11 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
-def _module_doc(*path: str) -> str | None:
-    """The docstring of the package module at ``path`` (``"deploy", "query.py"``), read without
-    importing it: replay, export and deploy load the simulator, which ``--help`` does not need."""
-    source = Path(__file__).parent.joinpath(*path).read_text(encoding="utf-8")
-    return ast.get_docstring(ast.parse(source), clean=False)
-
-
 def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.command_options import DEFAULT_SHOWN_EPISODES, REPLAY_VARIANTS
+    from qdtraj_maniskill.command_options import DEFAULT_SHOWN_EPISODES, REPLAY_VARIANTS, add_run_folder_options
 
-    parser = subparsers.add_parser(
-        "replay",
-        help="replay a run's successful elites robot-driven with the object passive; the replay success rate",
-        description=_module_doc("replay.py"),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    _add_run_folder_options(parser, limit_help="replay only the K best successful elites (default: all)")
+    parser = _subparser(subparsers, "replay", "replay a run's successful elites robot-driven with the object passive; the replay success rate", ("replay.py",))
+    add_run_folder_options(parser, limit_help="replay only the K best successful elites (default: all)")
     parser.add_argument(
         "--variant",
         choices=tuple(REPLAY_VARIANTS),
@@ -278,20 +262,17 @@ def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.command_options import DEFAULT_CONTROL_MODE, DEFAULT_OBS_MODE, SUPPORTED_CONTROL_MODES, SUPPORTED_OBS_MODES
-    from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+    from qdtraj_maniskill.command_options import DEFAULT_CONTROL_MODE, DEFAULT_OBS_MODE, SUPPORTED_CONTROL_MODES, SUPPORTED_OBS_MODES, add_run_folder_options
 
-    parser = subparsers.add_parser(
-        "export",
-        help="write a run's successful elites as a ManiSkill demonstration dataset (trajectory.h5 + trajectory.json)",
-        description=_module_doc("export.py"),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = _subparser(
+        subparsers, "export", "write a run's successful elites as a ManiSkill demonstration dataset (trajectory.h5 + trajectory.json)", ("export.py",)
     )
-    _add_run_folder_options(parser, limit_help="export only the K best successful elites (default: all)")
+    success_threshold = _module_constant("evaluation", "result.py", name="SUCCESS_THRESHOLD")
+    add_run_folder_options(parser, limit_help="export only the K best successful elites (default: all)")
     parser.add_argument("--out", required=True, metavar="DIR", help="the dataset folder to create (absent or empty)")
     parser.add_argument("--control-mode", choices=SUPPORTED_CONTROL_MODES, default=DEFAULT_CONTROL_MODE, help="control mode of the actions (default: %(default)s)")
     parser.add_argument("--obs-mode", choices=SUPPORTED_OBS_MODES, default=DEFAULT_OBS_MODE, help="observations recorded (default: %(default)s, which convert_to_lerobot reads)")
-    parser.add_argument("--only-replay-successes", action="store_true", help=f"export only the elites whose replay reaches fitness >= {SUCCESS_THRESHOLD}")
+    parser.add_argument("--only-replay-successes", action="store_true", help=f"export only the elites whose replay reaches fitness >= {success_threshold}")
     parser.set_defaults(handler=_export_command)
 
 
@@ -316,19 +297,16 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill import diagnosis
-    from qdtraj_maniskill.qd.initialisation import DEFAULT_SAMPLER, SAMPLERS
+    from qdtraj_maniskill.command_options import DEFAULT_INSPECT_EVALUATIONS, add_partnet_dir
+    from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER, SAMPLERS
 
-    parser = subparsers.add_parser(
-        "inspect",
-        help="diagnose one activation task in seconds, no search: free motion, overlap, reach, random outcomes, verdict",
-        description=diagnosis.__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = _subparser(
+        subparsers, "inspect", "diagnose one activation task in seconds, no search: free motion, overlap, reach, random outcomes, verdict", ("diagnosis.py",)
     )
     parser.add_argument("task", metavar="TASK", help="activation task reference (suite:name or file.yaml:name)")
-    parser.add_argument("--partnet-dir", default=None, help="PartNet-Mobility dataset folder (default: the suite's, else $QDTRAJ_PARTNET_DIR)")
+    add_partnet_dir(parser, default="the suite's")
     parser.add_argument("--robot", default=None, help="robot (default: the task's)")
-    parser.add_argument("--evaluations", type=int, default=diagnosis.DEFAULT_EVALUATIONS, help="random evaluations (default: %(default)s)")
+    parser.add_argument("--evaluations", type=int, default=DEFAULT_INSPECT_EVALUATIONS, help="random evaluations (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument(
         "--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
@@ -365,15 +343,12 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.command_options import DEFAULT_MIN_FITNESS, DEFAULT_PENETRATION_TOLERANCE, DEFAULT_TOP, DEPLOY_ROBOTS
+    from qdtraj_maniskill.command_options import DEFAULT_MIN_FITNESS, DEFAULT_PENETRATION_TOLERANCE, DEFAULT_TOP, DEPLOY_ROBOTS, add_run_dir
 
-    parser = subparsers.add_parser(
-        "deploy",
-        help="which of a run's trajectories an arm can execute from a given base: feasible, best and most diverse first",
-        description=_module_doc("deploy", "query.py"),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = _subparser(
+        subparsers, "deploy", "which of a run's trajectories an arm can execute from a given base: feasible, best and most diverse first", ("deploy", "query.py")
     )
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
+    add_run_dir(parser)
     parser.add_argument(
         "--robot-base", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"), default=None,
         help="the robot base pose in the object frame (default: the run task's own base)",
@@ -396,6 +371,7 @@ def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
 def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
     from qdtraj_maniskill.deploy import deploy_run
     from qdtraj_maniskill.errors import QDTrajError
+    from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 
     try:
         report = deploy_run(
@@ -420,52 +396,9 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
         f"({100 * report.feasible_share:.1f}%; infeasible: {causes}); {report.selected} selected"
     )
     if report.replay_success_rate is not None:
-        print(f"replay of the selected at the base: {report.replay_successes}/{report.selected} reach fitness >= 0.65 ({100 * report.replay_success_rate:.1f}%)")
+        print(f"replay of the selected at the base: {report.replay_successes}/{report.selected} reach fitness >= {SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%)")
     print(f"{report.seconds:.1f} s -> {report.out_dir}/trajectories.json, trajectories.npz, deployment.png")
     return 0
-
-
-def _add_batch_options(
-    parser: argparse.ArgumentParser, *, generations: int, batch_size: int, robot: str | None, robot_help: str, out: str | None, out_help: str,
-    sampler: str,
-) -> None:
-    """The options ``qdtraj study`` and ``qdtraj suite`` share: the settings of every run of the batch."""
-    from qdtraj_maniskill.experiments.batch import SIM_BACKENDS
-    from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY
-    from qdtraj_maniskill.qd.initialisation import SAMPLERS
-
-    parser.add_argument("--generations", type=int, default=generations, help="generations per run (default: %(default)s)")
-    parser.add_argument("--batch-size", type=int, default=batch_size, help="genotypes per generation (default: %(default)s)")
-    parser.add_argument(
-        "--sampler", choices=SAMPLERS, default=sampler,
-        help="fresh genotypes: uniform in the search region (the paper's) or varied grasp candidates on the moving link's surface (default: %(default)s)",
-    )  # fmt: skip
-    parser.add_argument("--robot", default=robot, help=robot_help)
-    parser.add_argument("--jobs", type=int, default=None, help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)")
-    parser.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
-    parser.add_argument("--sim-backend", choices=SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
-    parser.add_argument("--out", default=out, help=out_help)
-    _add_accept_version_change(
-        parser, "reuse finished runs and resume checkpointed ones although the package versions in their task fingerprints differ (nothing else may)"
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars or per-run lines")
-
-
-def _add_accept_version_change(parser: argparse.ArgumentParser, help: str) -> None:
-    parser.add_argument("--accept-version-change", action="store_true", help=help)
-
-
-def _batch_settings(args: argparse.Namespace) -> dict[str, Any]:
-    """The values of :func:`_add_batch_options`' options, by ``StudyConfig`` / ``SuiteConfig`` field name."""
-    names = ("generations", "batch_size", "sampler", "robot", "jobs", "checkpoint_every", "sim_backend", "out")
-    return {name: getattr(args, name) for name in names}
-
-
-def _add_run_folder_options(parser: argparse.ArgumentParser, *, limit_help: str) -> None:
-    """The options ``qdtraj replay`` and ``qdtraj export`` share: the run folder and which elites."""
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
-    parser.add_argument("--limit", type=int, default=None, metavar="K", help=limit_help)
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (

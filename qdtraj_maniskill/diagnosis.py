@@ -31,11 +31,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from qdtraj_maniskill.command_options import DEFAULT_INSPECT_EVALUATIONS
 from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.initialisation import DEFAULT_SAMPLER
 
-DEFAULT_EVALUATIONS = 256
+DEFAULT_EVALUATIONS = DEFAULT_INSPECT_EVALUATIONS
 PANDA_REACH = 0.855
 """Metres: the panda's reach from its shoulder (joint 2, 0.333 m above the base), for the picture."""
 PANDA_SHOULDER_HEIGHT = 0.333

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import gymnasium as gym
 
+from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.registration import ENV_ID, MAX_EPISODE_STEPS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -32,15 +33,22 @@ def test_the_package_and_the_qd_core_import_without_the_simulator():
     assert out.split() == ["[]", ENV_ID]
 
 
-def test_building_the_cli_parser_loads_no_simulator():
+def test_building_the_cli_parser_and_every_help_loads_neither_torch_nor_the_simulator():
     out = run_python(
         "import sys\n"
         "from qdtraj_maniskill import cli\n"
         "parser = cli.build_parser()\n"
-        "help_text = parser._subparsers._group_actions[0].choices['deploy'].format_help()\n"
-        "print(sorted(m for m in ('mani_skill', 'sapien') if m in sys.modules), 'feasible' in help_text)\n"
+        "commands = parser._subparsers._group_actions[0].choices\n"
+        "helps = {name: ' '.join(command.format_help().split()) for name, command in commands.items()}\n"
+        "print(sorted(m for m in ('torch', 'mani_skill', 'sapien') if m in sys.modules))\n"
+        "print(sorted(commands))\n"
+        "print('feasible' in helps['deploy'], 'Table I' in helps['study'], helps['export'].split('fitness >= ')[1].split()[0])\n"
     )
-    assert out.split() == ["[]", "True"]
+    loaded, commands, texts = out.splitlines()
+    assert loaded == "[]"
+    assert commands == str(sorted(["run", "bench", "study", "suite", "replay", "export", "inspect", "deploy"]))
+    # The export help reads the success threshold from the module's source: the same value.
+    assert texts.split() == ["True", "True", str(SUCCESS_THRESHOLD)]
 
 
 def test_gym_make_after_import_builds_the_env_through_maniskill():

@@ -18,12 +18,12 @@ far lower than a full-length evaluation's.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
 import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
+from qdtraj_maniskill.command_options import add_bench_arguments
 from qdtraj_maniskill.evaluation.evaluator import Evaluator
 from qdtraj_maniskill.genotypes import random_genotypes
 
@@ -79,41 +79,14 @@ def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full
     }
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The benchmark's options, shared by ``python -m qdtraj_maniskill.experiments.bench`` and ``qdtraj bench``."""
-    parser.add_argument("--evaluations", type=int, default=400, help="random genotypes per case (default: 400)")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--full-repeats", type=int, default=11, help="repeats of the full-length evaluation, the median is printed (default: 11)")
-    parser.add_argument("--backend", choices=("local", "ray"), default="local", help="ray: the Ray backend beside the local one, same workers and genotypes (default: local)")
-    parser.add_argument("--ray-address", default=None, help="Ray cluster of --backend ray: auto or HOST:PORT (default: start Ray here)")
-    parser.add_argument("--sim-backend", choices=("physx_cpu", "physx_cuda"), default="physx_cpu", help="physx_cuda: evaluations per second of the GPU env's sub-scenes")
-    parser.add_argument("--batch-sizes", type=_int_list, default=(16, 64, 256), help="--backend ray: genotypes per generation, comma list (default: 16,64,256)")
-    parser.add_argument("--generations", type=int, default=7, help="--backend ray / physx_cuda: timed generations per setting (default: 7)")
-    parser.add_argument("--num-envs", type=_int_list, default=(1024, 4096), help="physx_cuda: sub-scene counts, comma list (default: 1024,4096)")
-    parser.add_argument("--reconfiguration-freq", type=_int_list, default=(0, 1), help="physx_cuda: reconfiguration_freq values, comma list (default: 0,1)")
-    parser.add_argument("--task", default="hinge_close", help="--backend ray / physx_cuda: box task (default: hinge_close, the door)")
-    parser.add_argument("--robot", default="panda", help="--backend ray / physx_cuda: robot (default: panda)")
-
-
-def _int_list(text: str) -> tuple[int, ...]:
-    try:
-        values = tuple(int(item) for item in text.split(",") if item.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a comma list of integers, got {text!r}") from None
-    if not values or min(values) < 0:
-        raise argparse.ArgumentTypeError(f"expected a comma list of integers >= 0, got {text!r}")
-    return values
-
-
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m qdtraj_maniskill.experiments.bench", description=__doc__.splitlines()[0])
-    add_arguments(parser)
+    add_bench_arguments(parser)
     run(parser.parse_args(argv))
 
 
 def run(args: argparse.Namespace) -> None:
-    """Prints the benchmark table for parsed ``args`` (see :func:`add_arguments`)."""
+    """Prints the benchmark table for parsed ``args`` (:func:`~qdtraj_maniskill.command_options.add_bench_arguments`)."""
     if args.sim_backend == "physx_cuda" or args.backend == "ray":
         from qdtraj_maniskill.experiments import bench_backends
 

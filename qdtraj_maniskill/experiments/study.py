@@ -81,6 +81,15 @@ from pathlib import Path
 
 import pandas as pd
 
+from qdtraj_maniskill.command_options import (
+    DEFAULT_STUDY_BATCH_SIZE,
+    DEFAULT_STUDY_GENERATIONS,
+    DEFAULT_STUDY_OUT,
+    DEFAULT_STUDY_SAMPLER,
+    DEFAULT_STUDY_SEEDS,
+    DEFAULT_STUDY_SELECTIONS,
+    DEFAULT_STUDY_TASKS,
+)
 from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
 from qdtraj_maniskill.qd.atomic import atomic_write_text
@@ -100,21 +109,6 @@ from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.qd.selection import SELECTIONS
 from qdtraj_maniskill.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.experiments.study_tables import aggregate_cells, latex_table, markdown_table, plot_filling_curves
-
-DEFAULT_STUDY_SELECTIONS = ("explore", "success", "random")
-"""The paper's three grasp strategies, "MAP-Elites Success" in its ``success`` reading
-(:mod:`.selection` has both readings; ``--selections`` picks any of :data:`SELECTIONS`)."""
-DEFAULT_STUDY_TASKS = ("experimental_box:hinge_close", "experimental_box:slider_open")
-DEFAULT_STUDY_SEEDS = (0, 1, 2)
-DEFAULT_STUDY_GENERATIONS = 20
-DEFAULT_STUDY_BATCH_SIZE = 64
-"""The default CPU budget: 2 tasks x 9 combinations x 3 seeds = 54 runs of 20 x 64 = 1,280
-evaluations each, to finish in about 60 minutes with 2 jobs on the 2-core dev machine. A run's
-cost grows with its grasp rate (grasping evaluations run the whole interaction), so explore runs
-cost the most and random ones the least; ``results.csv``'s ``wall_time_s`` says what each took."""
-DEFAULT_STUDY_SAMPLER = "uniform"
-"""The paper's sampler: the study reproduces its Table I whatever ``qdtraj run`` defaults to."""
-DEFAULT_STUDY_OUT = "runs/study"
 
 STUDY_FILE = "study.yaml"
 RESULTS_FILE = "results.csv"

@@ -48,6 +48,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.transforms import blended_transform_factory
 
+from qdtraj_maniskill.command_options import DEFAULT_SUITE_BATCH_SIZE, DEFAULT_SUITE_GENERATIONS
 from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
@@ -67,9 +68,6 @@ from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
 
-DEFAULT_SUITE_GENERATIONS = 10
-DEFAULT_SUITE_BATCH_SIZE = 32
-"""The default CPU budget: 10 x 32 = 320 evaluations per task."""
 SUITE_SELECTION = "explore"
 SUITE_INTERACTION = "adaptive"
 """QDTraj's own selection and interaction: the suite measures the method, not the baselines."""

@@ -95,8 +95,8 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill.command_options import ray_options
-    from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_config_fields, run_qd, simulation_evaluator_factory
+    from qdtraj_maniskill.command_options import execution_options
+    from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_config_fields, run_qd
 
     overrides = {name: value for name, value in vars(args).items() if name in run_config_fields()}
     if args.resume:
@@ -108,13 +108,7 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     else:
         base = RunConfig.load_yaml(args.config) if args.config else RunConfig()
         config = base.replace(**overrides)
-    result = run_qd(
-        config,
-        evaluator_factory=context.evaluator_factory or simulation_evaluator_factory(**ray_options(args)),
-        resume_run=bool(args.resume),
-        progress=not args.no_progress,
-        accept_version_change=args.accept_version_change,
-    )
+    result = run_qd(config, resume_run=bool(args.resume), **execution_options(args, context.evaluator_factory))
     stats = result.stats
     print(
         f"{config.task}: {result.summary['generations']} generations, {result.summary['evaluations']} evaluations; "
@@ -162,7 +156,7 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill.command_options import batch_execution, batch_settings
+    from qdtraj_maniskill.command_options import batch_settings, execution_options
     from qdtraj_maniskill.experiments.batch import parse_names
     from qdtraj_maniskill.experiments.study import TABLE_MD_FILE, StudyConfig, StudyRunError, parse_seeds, run_study
 
@@ -174,7 +168,7 @@ def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
         **batch_settings(args),
     )
     try:
-        result = run_study(config, **batch_execution(args, context.evaluator_factory))
+        result = run_study(config, **execution_options(args, context.evaluator_factory))
     except StudyRunError as error:
         # The study's outcome, not a usage error: its table is written all the same.
         print(f"qdtraj study: {error}", file=sys.stderr)
@@ -206,7 +200,7 @@ def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill.command_options import batch_execution, batch_settings
+    from qdtraj_maniskill.command_options import batch_settings, execution_options
     from qdtraj_maniskill.experiments.batch import parse_names
     from qdtraj_maniskill.experiments.suite import SUITE_TABLE_FILE, SuiteConfig, run_suite
 
@@ -217,7 +211,7 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
         seed=args.seed,
         **batch_settings(args),
     )
-    result = run_suite(config, **batch_execution(args, context.evaluator_factory))
+    result = run_suite(config, **execution_options(args, context.evaluator_factory))
     print((result.out_dir / SUITE_TABLE_FILE).read_text(encoding="utf-8"))
     print(f"{len(result.entries)} tasks ({len(result.executed)} run now) -> {result.out_dir}")
     errors = result.errors

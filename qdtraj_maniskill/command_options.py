@@ -114,7 +114,7 @@ def add_batch_options(
     sampler: str,
 ) -> None:  # fmt: skip
     """The options ``qdtraj study`` and ``qdtraj suite`` share: the settings of every run of the
-    batch (:data:`BATCH_SETTINGS`), how its runs execute (:func:`batch_execution`)."""
+    batch (:data:`BATCH_SETTINGS`), how its runs execute (:func:`execution_options`)."""
     parser.add_argument("--generations", type=int, default=generations, help="generations per run (default: %(default)s)")
     parser.add_argument("--batch-size", type=int, default=batch_size, help="genotypes per generation (default: %(default)s)")
     parser.add_argument(
@@ -142,10 +142,11 @@ def batch_settings(args: argparse.Namespace) -> dict:
     return {name: getattr(args, name) for name in BATCH_SETTINGS}
 
 
-def batch_execution(args: argparse.Namespace, evaluator_factory: object) -> dict:
-    """How :func:`add_batch_options`' runs execute: the keywords ``run_study`` and ``run_suite``
-    share (``evaluator_factory``, ``progress``, ``accept_version_change``, ``backend``,
-    ``ray_address``)."""
+def execution_options(args: argparse.Namespace, evaluator_factory: object) -> dict:
+    """How the work of ``qdtraj run``, ``study`` and ``suite`` executes: the keywords ``run_qd``,
+    ``run_study`` and ``run_suite`` share (``evaluator_factory``, ``progress``,
+    ``accept_version_change``, ``backend``, ``ray_address``), from ``--no-progress``,
+    ``--accept-version-change`` and ``--ray``."""
     return {"evaluator_factory": evaluator_factory, "progress": not args.no_progress, "accept_version_change": args.accept_version_change, **ray_options(args)}
 
 

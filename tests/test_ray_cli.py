@@ -36,19 +36,34 @@ def calls(monkeypatch):
     "flags, backend, address",
     [([], "local", None), (["--ray"], "ray", None), (["--ray", "auto"], "ray", "auto"), (["--ray", "10.0.0.1:6379"], "ray", "10.0.0.1:6379")],
 )
-def test_ray_flag_reaches_study_and_suite(calls, tmp_path, flags, backend, address):
-    for argv in (["study", "--out", str(tmp_path / "study"), *flags], ["suite", "experimental_box", "--out", str(tmp_path / "suite"), *flags]):
+def test_ray_flag_reaches_run_study_and_suite_as_the_same_keywords(calls, tmp_path, flags, backend, address):
+    commands = (
+        ["run", "--out", str(tmp_path / "run"), *flags],
+        ["study", "--out", str(tmp_path / "study"), *flags],
+        ["suite", "experimental_box", "--out", str(tmp_path / "suite"), *flags],
+    )
+    for argv in commands:
         with pytest.raises(Stop):
             main(argv)
         name, kwargs = calls[-1]
         assert name == argv[0] and (kwargs["backend"], kwargs["ray_address"]) == (backend, address)
+        assert {"evaluator_factory", "progress", "accept_version_change", "backend", "ray_address"} <= set(kwargs)
 
 
-def test_ray_flag_makes_run_build_a_ray_evaluator(calls, tmp_path, monkeypatch):
+def test_run_qd_on_ray_builds_a_ray_evaluator_and_an_injected_factory_takes_no_backend(tmp_path, monkeypatch):
     built = []
-    monkeypatch.setattr(run_module, "make_evaluator", lambda config, **kwargs: built.append(kwargs))
+
+    def record(config, **kwargs):
+        built.append(kwargs)
+        raise Stop
+
+    monkeypatch.setattr(run_module, "make_evaluator", record)
+    monkeypatch.setattr(run_module, "_check_task_moves", lambda config: None)  # no env built
     with pytest.raises(Stop):
-        main(["run", "--out", str(tmp_path / "run"), "--ray", "auto"])
-    (_, kwargs) = calls[-1]
-    kwargs["evaluator_factory"](run_module.RunConfig())
+        run_module.run_qd(run_module.RunConfig(out=str(tmp_path / "run")), backend="ray", ray_address="auto", progress=False)
     assert built == [{"backend": "ray", "ray_address": "auto"}]
+    with pytest.raises(run_module.ConfigError, match="an evaluator_factory decides that itself"):
+        run_module.run_qd(run_module.RunConfig(out=str(tmp_path / "other")), evaluator_factory=record, backend="ray")
+    with pytest.raises(run_module.ConfigError, match=r"backend must be one of \('local', 'ray'\)"):
+        run_module.run_qd(run_module.RunConfig(out=str(tmp_path / "other")), backend="cluster")
+    assert not (tmp_path / "other").exists()

@@ -313,7 +313,7 @@ def start_batch(
     return execute_runs(runs, jobs=jobs, evaluator_factory=evaluator_factory, progress=progress, name=name, backend=backend, ray_address=ray_address)
 
 
-def _run_on_ray(runs, todo, jobs, evaluator_factory, progress, name, address) -> list[tuple[PlannedRun, str]]:
+def _run_on_ray(runs, todo, jobs, evaluator_factory, progress, name, ray_address) -> list[tuple[PlannedRun, str]]:
     from qdtraj_maniskill.experiments.ray_batch import execute_on_ray
 
     if progress:
@@ -321,7 +321,7 @@ def _run_on_ray(runs, todo, jobs, evaluator_factory, progress, name, address) ->
         print(f"{name}: {len(runs)} runs ({counts}), as Ray tasks, {jobs or 'as many as the cluster holds'} at a time", file=sys.stderr)
     with tqdm(total=len(todo), disable=not progress, desc=name, unit="run") as bar:
         return execute_on_ray(
-            todo, address=address, jobs=jobs, evaluator_factory=evaluator_factory, on_finished=lambda run, failures: _report(bar, run, failures)
+            todo, ray_address=ray_address, jobs=jobs, evaluator_factory=evaluator_factory, on_finished=lambda run, failures: _report(bar, run, failures)
         )
 
 

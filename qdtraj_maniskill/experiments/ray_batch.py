@@ -23,7 +23,7 @@ from pathlib import Path
 
 from qdtraj_maniskill.evaluation.ray_backend import connect
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
-from qdtraj_maniskill.experiments.run import CHECKPOINT_FILE, EvaluatorFactory, RunConfig, make_evaluator, run_qd
+from qdtraj_maniskill.experiments.run import CHECKPOINT_FILE, EvaluatorFactory, RunConfig, run_qd
 
 DEFAULT_MAX_RETRIES = 3
 """Tries after the first of a run whose node or process is lost (Ray's ``max_retries``)."""
@@ -43,16 +43,14 @@ def run_task(config: dict, cwd: str, evaluator_factory: EvaluatorFactory | None,
     torch.set_num_threads(1)
     run = RunConfig.from_dict(config)
     resume = (Path(run.out) / CHECKPOINT_FILE).exists()
-    result = run_qd(
-        run, evaluator_factory=evaluator_factory or make_evaluator, resume_run=resume, progress=False, accept_version_change=accept_version_change
-    )
+    result = run_qd(run, evaluator_factory=evaluator_factory, progress=False, accept_version_change=accept_version_change, resume_run=resume)
     return {"resumed_from": result.resumed_from, "node": ray.get_runtime_context().get_node_id()}
 
 
 def execute_on_ray(
     todo: Sequence,
     *,
-    address: str | None,
+    ray_address: str | None,
     jobs: int | None,
     evaluator_factory: EvaluatorFactory | None,
     on_finished: Callable[[object, list], None],
@@ -62,7 +60,7 @@ def execute_on_ray(
 
     Args:
         todo: the runs to start or resume.
-        address: the Ray cluster (``ray_backend.connect``).
+        ray_address: the Ray cluster (``ray_backend.connect``).
         jobs: runs in flight at most; ``None``: as many as the cluster's resources hold.
         evaluator_factory: built inside each task (it travels pickled); ``None``: the simulation
             evaluator.
@@ -73,7 +71,7 @@ def execute_on_ray(
         ``(run, "ErrorType: message")`` of every failed run. A run resumed after a lost try
         is announced on stderr.
     """
-    ray = connect(address)
+    ray = connect(ray_address)
     gpu = bool(todo) and todo[0].config.sim_backend == "physx_cuda"
     resources = {"num_cpus": 1, "num_gpus": 1} if gpu else {"num_cpus": 1}
     remote = ray.remote(run_task).options(max_retries=max_retries, retry_exceptions=False, **resources)

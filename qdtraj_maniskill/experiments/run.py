@@ -4,7 +4,7 @@ Output folder layout (every file written atomically):
 
 * ``config.yaml``: the :class:`RunConfig` used (``RunConfig.load_yaml`` reads it back).
 * ``checkpoint.pt``: the run's state every ``checkpoint_every`` generations and at the end
-  (``qdtraj_maniskill.qd.checkpoint``); ``run_qd(..., resume=True)`` continues from it.
+  (``qdtraj_maniskill.qd.checkpoint``); ``run_qd(..., resume_run=True)`` continues from it.
 * ``history.csv``: one row of :class:`GenerationMetrics` per generation, appended after each.
 * ``archive.pt``: the final archive (``GridArchive.load``).
 * ``summary.json``: final archive statistics, counts, timings, grid, task and configuration.
@@ -27,7 +27,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from qdtraj_maniskill.fingerprint import check_resume_fingerprint, task_fingerprint
-from qdtraj_maniskill.evaluation.evaluator import Evaluator
+from qdtraj_maniskill.evaluation.evaluator import BACKENDS, Evaluator
 from qdtraj_maniskill.experiments.run_config import (  # noqa: F401  (the settings, importable from here too)
     DEFAULT_BATCH_SIZE,
     DEFAULT_CHECKPOINT_EVERY,
@@ -215,10 +215,12 @@ def load_run_config(out_dir: str | os.PathLike) -> RunConfig:
 def run_qd(
     config: RunConfig,
     *,
-    evaluator_factory: EvaluatorFactory = make_evaluator,
-    resume_run: bool = False,
+    evaluator_factory: EvaluatorFactory | None = None,
     progress: bool = True,
+    backend: str = "local",
+    ray_address: str | None = None,
     accept_version_change: bool = False,
+    resume_run: bool = False,
 ) -> RunResult:
     """Runs (or resumes) QDTraj with ``config`` and writes the output folder (module docstring).
 
@@ -230,13 +232,19 @@ def run_qd(
     Args:
         config: the run's settings; ``config.out`` is the output folder.
         evaluator_factory: builds the evaluator from ``config`` (tests inject a fake one); it is
-            closed when the run ends, also on error.
+            closed when the run ends, also on error. ``None``: the simulation evaluator
+            (:func:`make_evaluator`) on ``backend``.
+        progress: show a tqdm bar (stderr) with live grasp, success and coverage counts.
+        backend, ray_address: where the simulation evaluator evaluates: ``"local"`` (worker
+            processes here) or ``"ray"`` (``config.num_workers`` Ray actors on the cluster at
+            ``ray_address``); an ``evaluator_factory`` decides that itself, so it takes
+            ``"local"`` only. The same keywords as ``run_study`` / ``run_suite``, where they
+            say where each run goes.
+        accept_version_change: resume although package versions in the fingerprint differ
+            (nothing else may).
         resume_run: continue the run whose checkpoint is in ``config.out``; ``config`` may differ
             from the stored one only in :data:`RESUME_MUTABLE_FIELDS`, and the task fingerprint
             (:mod:`qdtraj_maniskill.fingerprint`) must be the checkpoint's.
-        progress: show a tqdm bar (stderr) with live grasp, success and coverage counts.
-        accept_version_change: resume although package versions in the fingerprint differ
-            (nothing else may).
 
     Returns:
         A :class:`RunResult`.
@@ -249,8 +257,10 @@ def run_qd(
         RunFolderError: the folder cannot be created or written.
         FingerprintMismatchError: the task or evaluation settings changed since the checkpoint.
         ConfigError: the config does not match the checkpoint, or asks for fewer generations
-            than it already holds.
+            than it already holds; ``backend`` is not ``"local"`` or ``"ray"``, or is ``"ray"``
+            with an ``evaluator_factory``.
     """
+    evaluator_factory = _evaluator_factory(evaluator_factory, backend, ray_address)
     session_start = time.perf_counter()
     out = Path(config.out)
     lock = RunFolderLock(out, purpose="qdtraj run")
@@ -299,6 +309,18 @@ def run_qd(
         summary=summary,
         resumed_from=checkpoint.generation if checkpoint is not None else None,
     )
+
+
+def _evaluator_factory(evaluator_factory: EvaluatorFactory | None, backend: str, ray_address: str | None) -> EvaluatorFactory:
+    try:
+        check_choice(backend, BACKENDS, name="backend")
+    except QDInputError as error:
+        raise ConfigError(str(error)) from None
+    if evaluator_factory is None:
+        return make_evaluator if backend == "local" and ray_address is None else simulation_evaluator_factory(backend=backend, ray_address=ray_address)
+    if backend != "local" or ray_address is not None:
+        raise ConfigError("backend and ray_address choose where the simulation evaluator runs: an evaluator_factory decides that itself")
+    return evaluator_factory
 
 
 def _check_folder(out: Path, config: RunConfig, resume_run: bool) -> Checkpoint | None:

@@ -23,7 +23,6 @@ collision geometry at ``s_init`` and ``s_target``) in a matplotlib figure.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 from collections.abc import Sequence
@@ -34,10 +33,6 @@ import gymnasium as gym
 import numpy as np
 import torch
 from matplotlib import colormaps
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-from scipy.spatial import ConvexHull, QhullError
 from tqdm import tqdm
 from mani_skill.agents.controllers import PDEEPoseController, PDJointPosController
 from mani_skill.agents.controllers.base_controller import CombinedController
@@ -54,6 +49,7 @@ from qdtraj_maniskill.command_options import DEFAULT_SHOWN_EPISODES, REPLAY_VARI
 from qdtraj_maniskill.errors import PathNotFoundError, QDTrajError
 from qdtraj_maniskill.envs.articulation_activation import REPLAY_INTERACTION, ArticulationActivationEnv
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.figures import draw_shapes, figure_3d, frame_3d, png_bytes
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.experiments.run import ARCHIVE_FILE, CONFIG_FILE, SUMMARY_FILE, RunConfig
@@ -453,19 +449,12 @@ def _film_replays(run: RunFolder, recordings: Recordings, count: int, control_mo
 def _draw_replays(env: ArticulationActivationEnv, run: RunFolder, recordings: Recordings, outcomes: list[EpisodeOutcome], variant: str) -> Path:
     """A 3-D figure of the recorded (dashed) and replayed (solid) TCP paths of ``outcomes`` over
     the moving part's collision shapes at ``s_init`` (grey) and ``s_target`` (blue)."""
-    figure = Figure(figsize=(7.5, 6.5), dpi=110)
-    FigureCanvasAgg(figure)
-    axes = figure.add_subplot(projection="3d")
+    figure, axes = figure_3d((7.5, 6.5))
     points = []
     for joint_position, colour in ((run.task.s_init, "0.55"), (run.task.s_target, "tab:blue")):
-        for shape in env.moving_part_geometry(joint_position):
-            points.append(shape)
-            try:
-                hull = ConvexHull(shape)
-            except QhullError:  # a flat or degenerate shape: its points only
-                axes.scatter(*shape.T, color=colour, s=2)
-                continue
-            axes.add_collection3d(Poly3DCollection(shape[hull.simplices], facecolor=colour, edgecolor="none", alpha=0.25))
+        shapes = env.moving_part_geometry(joint_position)
+        points.extend(shapes)
+        draw_shapes(axes, shapes, colour=colour, alpha=0.25)
     cycle = colormaps["tab10"]
     for i, outcome in enumerate(outcomes):
         recorded = recordings.trajectory[i, :, :3].numpy()
@@ -474,20 +463,10 @@ def _draw_replays(env: ArticulationActivationEnv, run: RunFolder, recordings: Re
         colour = cycle(i % 10)
         axes.plot(*recorded.T, color=colour, linestyle="--", linewidth=1.2)
         axes.plot(*replayed.T, color=colour, linewidth=1.6, label=f"elite {i}: fitness {float(recordings.fitness[i]):.2f} -> replay {outcome.fitness:.2f}")
-    cloud = np.concatenate(points, axis=0)
-    centre, radius = (cloud.max(axis=0) + cloud.min(axis=0)) / 2, (cloud.max(axis=0) - cloud.min(axis=0)).max() / 2
-    for set_limits, c in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), centre):
-        set_limits(c - radius, c + radius)
-    axes.set_box_aspect((1, 1, 1))
-    axes.set_xlabel("x (m)")
-    axes.set_ylabel("y (m)")
-    axes.set_zlabel("z (m)")
-    axes.legend(loc="upper left", fontsize=7)
+    frame_3d(axes, np.concatenate(points, axis=0), frame="", legend_size=7)
     axes.set_title(
         f"{run.config.task} ({run.config.robot}), {variant} replay\nTCP recorded (dashed), replayed (solid); "
         "moving part at s_init (grey), s_target (blue)",
         fontsize=9,
     )
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png")
-    return atomic_write_bytes(run.path / f"replay_{variant}.png", buffer.getvalue())
+    return atomic_write_bytes(run.path / f"replay_{variant}.png", png_bytes(figure))

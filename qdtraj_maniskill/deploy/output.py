@@ -23,7 +23,6 @@ Written into a staging folder next to ``out`` that replaces it only once complet
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import shutil
@@ -33,12 +32,9 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib import colormaps
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-from scipy.spatial import ConvexHull, QhullError
 
 from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.figures import draw_shapes, figure_3d, frame_3d, png_bytes
 
 from .errors import DeployError
 
@@ -126,24 +122,15 @@ def write_outputs(out: Path, *, report, elites, selected, verdicts, tcp_in_base,
 def _draw(report, elites, selected, verdicts, tcp_in_base, replay_success, boxes, moving_part) -> bytes:
     """Start positions of every successful elite (feasible: green; infeasible: by cause), the
     selected TCP paths, the moving part at s_init and the obstacle boxes, in the base frame."""
-    figure = Figure(figsize=(8, 6.5), dpi=110)
-    FigureCanvasAgg(figure)
-    axes = figure.add_subplot(projection="3d")
-    points = [np.zeros((1, 3))]
-    for shape in moving_part:
-        points.append(shape)
-        try:
-            hull = ConvexHull(shape)
-            axes.add_collection3d(Poly3DCollection(shape[hull.simplices], facecolor="0.55", edgecolor="none", alpha=0.2))
-        except QhullError:
-            axes.scatter(*shape.T, color="0.55", s=2)
+    figure, axes = figure_3d((8, 6.5))
+    points = [np.zeros((1, 3)), *moving_part]
+    draw_shapes(axes, moving_part, colour="0.55", alpha=0.2)
     for box, pose in boxes:
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(box.half_size)
         matrix = pose.to_transformation_matrix()
         corners = corners @ matrix[:3, :3].T + matrix[:3, 3]
         points.append(corners)
-        hull = ConvexHull(corners)
-        axes.add_collection3d(Poly3DCollection(corners[hull.simplices], facecolor="tab:pink", edgecolor="none", alpha=0.15))
+        draw_shapes(axes, [corners], colour="tab:pink", alpha=0.15)
     starts = tcp_in_base[:, 0, :3]
     points.append(starts)
     feasible = np.array([v.feasible for v in verdicts])
@@ -157,21 +144,11 @@ def _draw(report, elites, selected, verdicts, tcp_in_base, replay_success, boxes
         status = "" if replay_success is None else (" replay ok" if replay_success[order] else " replay failed")
         axes.plot(*tcp_in_base[i, :, :3].T, color=cycle(order % 10), linewidth=1.5, label=f"#{order}: fitness {float(elites.fitness[i]):.2f}{status}" if order < 10 else None)
     axes.scatter([0], [0], [0], color="k", marker="^", s=40, label="robot base")
-    cloud = np.concatenate(points, axis=0)
-    centre, radius = (cloud.max(axis=0) + cloud.min(axis=0)) / 2, max((cloud.max(axis=0) - cloud.min(axis=0)).max() / 2, 0.1)
-    for set_limits, c in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), centre):
-        set_limits(c - radius, c + radius)
-    axes.set_box_aspect((1, 1, 1))
-    axes.set_xlabel("x (m, base)")
-    axes.set_ylabel("y (m, base)")
-    axes.set_zlabel("z (m, base)")
-    axes.legend(loc="upper left", fontsize=6)
+    frame_3d(axes, np.concatenate(points, axis=0), frame="base", legend_size=6, min_radius=0.1)
     rate = "" if report.replay_success_rate is None else f", replay success {report.replay_successes}/{report.selected}"
     axes.set_title(
         f"{report.extra['task']} ({report.extra['source_robot']} archive) -> {report.robot}: "
         f"{report.feasible}/{report.successful_elites} feasible, {report.selected} selected{rate}",
         fontsize=9,
     )
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png")
-    return buffer.getvalue()
+    return png_bytes(figure)

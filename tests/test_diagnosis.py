@@ -158,7 +158,7 @@ def test_inspect_draws_with_the_surface_sampler_and_a_run_diagnoses_with_its_own
     grasps = sum(data["outcomes"][name] for name in ("grasp_fitness_0", "partial", "success"))
     assert grasps >= 2, data["outcomes"]  # a third of the surface sampler's starts grasp the door (README)
     # The uniform sampler's no-grasp verdict points at the surface sampler; the surface one does not.
-    assert "--sampler surface" in verdict(_diagnosis(outcomes={"no_grasp": 50}))[1]
+    assert "--sampler surface" in verdict(_diagnosis(outcomes={"no_grasp": 50}, sampler="uniform"))[1]
     assert "--sampler" not in verdict(_diagnosis(outcomes={"no_grasp": 50}, sampler="surface"))[1]
 
     from qdtraj_maniskill.experiments import run

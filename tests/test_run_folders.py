@@ -49,7 +49,10 @@ def wait_for(condition, process: subprocess.Popen, what: str, timeout_s: float =
 
 
 def snapshot(folder: Path) -> dict[str, tuple[int, int]]:
-    return {p.name: (p.stat().st_mtime_ns, p.stat().st_size) for p in folder.iterdir() if p.name != LOCK_FILE}
+    """``name -> (mtime, size)`` of the folder's files, leaving out the lock and the running
+    writer's atomic-write temporaries (``.<name>.*.tmp``, renamed onto ``<name>`` when complete)."""
+    names = [p for p in folder.iterdir() if p.name != LOCK_FILE and not (p.name.startswith(".") and p.name.endswith(".tmp"))]
+    return {p.name: (p.stat().st_mtime_ns, p.stat().st_size) for p in names}
 
 
 # ------------------------------------------------------------------------------------ the lock

@@ -28,8 +28,9 @@ from qdtraj_maniskill.validation import QDInputError, check_choice, check_int, c
 
 DEFAULT_GENERATIONS = 100
 DEFAULT_BATCH_SIZE = 64
-"""100 x 64 = 6,400 evaluations: on a 2-core machine (hinge_close, panda, explore, 2 workers) about
-2 minutes, 358 grasping cells and 290 successful trajectories (README, "Measured")."""
+"""100 x 64 = 6,400 evaluations: on hinge_close (panda, explore, the default ``surface`` sampler)
+1,226 grasping cells and 1,044 successful trajectories for 16.6 CPU-minutes; with ``uniform``
+358 and 290 in about 4 (README, the main job)."""
 DEFAULT_CHECKPOINT_EVERY = 5
 LEGACY_SAMPLER = "uniform"
 """The sampler of every run whose stored config predates the ``sampler`` setting."""

@@ -81,6 +81,8 @@ class Diagnosis:
         picture: the figure's path, if one was written.
         sampler: what drew the random evaluations (``uniform``, or ``surface``; ``uniform`` too
             when ``surface`` was asked for a moving link with no grasp candidate).
+        collision: the task's collision mode as loaded (``collision: auto`` resolved), so a
+            remedy never names the decomposition the task already has.
     """
 
     task: str
@@ -102,6 +104,7 @@ class Diagnosis:
     seconds: float = 0.0
     picture: str | None = field(default=None)
     sampler: str = DEFAULT_SAMPLER
+    collision: str = "hull"
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -151,6 +154,15 @@ def classify(result) -> list[str]:
     return names
 
 
+def _finer_collision(collision: str) -> str:
+    """The next finer collision geometry than the task's ``collision`` mode, as a remedy."""
+    if collision == "hull":
+        return "collision: coacd_overlap (decompose the body pieces around the part; what collision: auto picks when a hull swallows it) or coacd"
+    if collision in ("coacd_overlap", "coacd_moving_link"):
+        return f"collision: coacd (every mesh decomposed; the task has {collision})"
+    return "a finer decomposition than CoACD's default concavity threshold (the task's parts still cover the moving part)"
+
+
 def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
     """``(cause, line)``: the most likely reason the task yields no (or few) successes, and the remedy."""
     o = d.outcomes
@@ -177,7 +189,7 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         inside = next(iter(d.overlap_by_link), "the body")
         return "hull_swallows_part", (
             f"the moving link lies {100 * d.overlap:.0f}% inside the collision hull of {inside}, so no finger reaches it; "
-            "remedy: collision: coacd (convex decomposition) on the object"
+            f"remedy: {_finer_collision(d.collision)}"
         )
     if grasps > 0 and o["partial"] == 0:
         early = sum(c for s, c in d.detach_steps.items() if s <= close_steps + 1)
@@ -199,7 +211,7 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
     if d.start_collision_share > 0.95:
         return "start_collisions", (
             f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object: the part is crowded by the body; "
-            "remedy: collision: coacd_overlap (or coacd), or a task state with the part further out (s_init)"
+            f"remedy: {_finer_collision(d.collision)}, or a task state with the part further out (s_init)"
         )
     part, region = 100 * max(d.moving_link_size), 100 * max(d.region_size)
     target = "a small target" if part < 0.5 * region else "few start poses pinch the part (an edge or a handle)"
@@ -308,6 +320,7 @@ def diagnose_task(
         region_size=tuple(float(v) for v in (high - low)),
         moving_link_size=tuple(float(v) for v in moving.max(axis=0) - moving.min(axis=0)),
         sampler=sampler if genotype_sampler is None else "custom",
+        collision=task.collision,
     )
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None

@@ -58,6 +58,16 @@ def test_verdict_names_the_cause_and_a_remedy(changes, cause):
     assert "remedy" in line or cause == "ok"
 
 
+def test_a_remedy_never_names_the_decomposition_the_task_already_has():
+    swallowed = dict(overlap=0.5, overlap_by_link={"link_5": 0.5}, outcomes={"start_collision": 50})
+    crowded = dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1})
+    for changes in (swallowed, crowded):
+        assert "collision: coacd_overlap" in verdict(_diagnosis(**changes, collision="hull"))[1]
+        line = verdict(_diagnosis(**changes, collision="coacd_overlap"))[1]
+        assert "collision: coacd (every mesh" in line and "collision: coacd_overlap" not in line
+        assert "finer decomposition" in verdict(_diagnosis(**changes, collision="coacd"))[1]
+
+
 def test_a_blocked_joint_outranks_everything_else():
     found, _ = verdict(_diagnosis(free_motion=0.01, reach=0.0, overlap=0.9, outcomes={"success": 3}))
     assert found == "joint_blocked"

@@ -34,7 +34,7 @@ import torch
 from qdtraj_maniskill.command_options import DEFAULT_INSPECT_EVALUATIONS
 from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.qd.initialisation import DEFAULT_SAMPLER
+from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER
 
 DEFAULT_EVALUATIONS = DEFAULT_INSPECT_EVALUATIONS
 PANDA_REACH = 0.855

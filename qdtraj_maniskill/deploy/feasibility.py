@@ -248,10 +248,10 @@ class PathChecker:
             if broken is not None:
                 return PathCheck(False, DISCONTINUITY, t, f"{broken} between control steps {t - 1} and {t}", None)
             path[t] = qpos
-        return self._check_collisions(path, joint_positions)
+        return self._check_collisions(path, joint_positions, first=1)  # the start was checked above
 
-    def _check_collisions(self, path: np.ndarray, joint_positions: np.ndarray | None, *, moving_part: bool = True) -> PathCheck:
-        for t in range(len(path)):
+    def _check_collisions(self, path: np.ndarray, joint_positions: np.ndarray | None, *, moving_part: bool = True, first: int = 0) -> PathCheck:
+        for t in range(first, len(path)):
             if t > 0 and np.array_equal(path[t], path[t - 1]) and (joint_positions is None or joint_positions[t] == joint_positions[t - 1]):
                 continue  # the same configuration as the step before: already checked
             collided = self._collision_at(path[t], None if joint_positions is None else float(joint_positions[t]), t, moving_part=moving_part)

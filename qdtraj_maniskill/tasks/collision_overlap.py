@@ -14,6 +14,7 @@ gets them decomposed.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +82,4 @@ def resolve_auto_collision(task: ActivationTask) -> ActivationTask:
     Args:
         task: a task whose ``collision`` is the provisional ``hull`` the loader built it with.
     """
-    import dataclasses
-
     return dataclasses.replace(task, collision="coacd_overlap" if overlapping_mesh_files(task) else "hull")

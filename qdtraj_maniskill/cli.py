@@ -364,26 +364,21 @@ def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
 
 def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
     from qdtraj_maniskill.deploy import deploy_run
-    from qdtraj_maniskill.errors import QDTrajError
     from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 
-    try:
-        report = deploy_run(
-            args.run_dir,
-            robot_base=args.robot_base,
-            robot=args.robot,
-            obstacles=args.obstacles,
-            top=args.top,
-            min_fitness=args.min_fitness,
-            out=args.out,
-            verify=not args.no_verify,
-            penetration_tolerance=args.penetration_tolerance,
-            check_moving_part=not args.ignore_moving_part,
-            progress=not args.no_progress,
-        )
-    except QDTrajError as error:
-        print(f"qdtraj deploy: error: {error}", file=sys.stderr)
-        return 2
+    report = deploy_run(
+        args.run_dir,
+        robot_base=args.robot_base,
+        robot=args.robot,
+        obstacles=args.obstacles,
+        top=args.top,
+        min_fitness=args.min_fitness,
+        out=args.out,
+        verify=not args.no_verify,
+        penetration_tolerance=args.penetration_tolerance,
+        check_moving_part=not args.ignore_moving_part,
+        progress=not args.no_progress,
+    )
     causes = ", ".join(f"{cause} {count}" for cause, count in report.infeasible_causes.items()) or "none"
     print(
         f"{report.feasible}/{report.successful_elites} successful trajectories feasible for the {report.robot} "

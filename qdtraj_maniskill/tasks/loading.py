@@ -1,5 +1,8 @@
 """Activation tasks: move one joint of an articulated object from ``s_init`` to ``s_target``.
 
+(Over 500 lines: about 130 of them are the documentation of the task format below, which stays
+with the one parser it describes.)
+
 A task names an object (a URDF, or a PartNet-Mobility object by id), one of its revolute or
 prismatic joints, the start and target joint positions, the robot, where the object and the
 robot stand in the world, and how the object is normalised (scale, masses, damping, where the
@@ -68,8 +71,7 @@ units after scaling: rad for revolute joints, world metres for prismatic ones. A
 ``hold`` names is held at its rest position: 0 clamped into its limits.
 
 Everything here reads files only (the URDF with :mod:`xml.etree.ElementTree`, meshes with
-trimesh for PartNet sizes): no simulator is needed. (Over 500 lines: the format's documentation
-above stays with the one parser it describes.)
+trimesh for PartNet sizes): no simulator is needed.
 """
 
 from __future__ import annotations

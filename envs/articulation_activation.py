@@ -36,7 +36,7 @@ from . import pose_arrays
 from .evaluation_state import EvaluationState
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
 from .interactions import ALL_INTERACTIONS, INTERACTION_OPTIONS, REPLAY_INTERACTION, SEARCH_INTERACTIONS, make_interaction
-from .link_geometry import link_bounds, link_shape_points
+from .link_geometry import carried_links, link_bounds, link_shape_points
 from .link_surface import grasp_candidates, surface_shape_points
 from .object_loading import load_task_object, object_hold_qpos
 from .placement import IKSolutions
@@ -246,7 +246,8 @@ class ArticulationActivationEnv(BaseEnv):
         return self._object_pose
 
     def moving_part_geometry(self, joint_position: float) -> list[np.ndarray]:
-        """The moving link's collision shapes with the task joint at ``joint_position``.
+        """The moving part's collision shapes (``moving_part``: the moving link and the links it
+        carries) with the task joint at ``joint_position``.
 
         The other object joints are at their held values. Read from the first sub-scene; the
         object stays in that configuration until the next reset.
@@ -259,7 +260,7 @@ class ArticulationActivationEnv(BaseEnv):
         qpos[self.task_joint_index] = joint_position
         self.object.set_qpos(qpos.expand(self.num_envs, -1))
         self.sim_io.sync_kinematics()
-        return link_shape_points(self.moving_link, self._object_pose)
+        return [points for link in self.moving_part for points in link_shape_points(link, self._object_pose)]
 
     @property
     def ik_seconds(self) -> float:
@@ -312,6 +313,9 @@ class ArticulationActivationEnv(BaseEnv):
         self.object: Articulation = load_task_object(self.scene, self.task)
         self.task_joint = self.object.joints_map[self.task.joint]
         self.moving_link: Link = self.object.links_map[self.task.moving_link]
+        self.moving_part: list[Link] = carried_links(self.object, self.moving_link)
+        """The moving link, then the links below it with collision geometry (handles, knobs,
+        levers modelled as child links): a finger on any of them holds the part."""
         self._ground = _build_ground(self.scene)
 
     def _after_reconfigure(self, options: dict):
@@ -343,10 +347,10 @@ class ArticulationActivationEnv(BaseEnv):
             self.agent.tcp,
             self.object,
             self.task_joint_index,
-            [([fingers[0]], [self.moving_link]), ([fingers[1]], [self.moving_link]), (robot_links, object_links)],
+            [([fingers[0]], self.moving_part), ([fingers[1]], self.moving_part), (robot_links, object_links)],
             read_pairs=2,
         )
-        """The backend's ``SimulationIO``; contact pairs: finger 1 / finger 2 on the moving link (read
+        """The backend's ``SimulationIO``; contact pairs: finger 1 / finger 2 on the moving part (read
         after every control step), robot on object (the reset's collision probe)."""
         self.interaction.configure_drives(self)
         for joint in gripper_joints:
@@ -358,12 +362,12 @@ class ArticulationActivationEnv(BaseEnv):
 
         self._set_object_state(torch.arange(self.num_envs, device=self.device))
         self.sim_io.sync_kinematics()
-        low, high = link_bounds(self.moving_link, self._object_pose)
+        low, high = link_bounds(self.moving_part, self._object_pose)
         self._region = (low - self.region_margin, high + self.region_margin)
         self._moving_link_start = self._object_pose.inv() * self.moving_link.pose
         if getattr(self, "_surface_geometry", None) is None:  # the object is the same at every reconfiguration
             self._surface_geometry = (
-                link_shape_points(self.moving_link, self._object_pose, points_of=surface_shape_points),
+                [points for link in self.moving_part for points in link_shape_points(link, self._object_pose, points_of=surface_shape_points)],
                 [points for link in self.object.get_links() for points in link_shape_points(link, self._object_pose, points_of=surface_shape_points)],
             )
             self._grasp_candidates = None

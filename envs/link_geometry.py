@@ -1,8 +1,9 @@
-"""A link's collision geometry as points, in the frame of a given pose (the object's)."""
+"""A link's collision geometry as points, in the frame of a given pose (the object's), and the
+links that move with a task's moving link."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -48,8 +49,28 @@ def link_shape_points(
     return points
 
 
-def link_bounds(link: Link, frame: Pose) -> tuple[torch.Tensor, torch.Tensor]:
-    """Axis-aligned bounds, in ``frame``, of ``link``'s collision geometry at its current pose.
+def carried_links(articulation, link: Link) -> list[Link]:
+    """``link`` and, in the articulation's link order, every link with collision geometry below it
+    in the kinematic tree: a handle, knob or lever modelled as a child link (fixed, or on a joint
+    the task holds) moves with ``link``, and holding it holds the moving part.
+
+    Args:
+        articulation: the object (a ManiSkill ``Articulation``).
+        link: one of its links, the task joint's child.
+    """
+    below: list[Link] = []
+    for other in articulation.get_links():
+        parent = other.joint.parent_link if other.joint is not None else None
+        while parent is not None and parent.name != link.name:
+            parent = parent.joint.parent_link if parent.joint is not None else None
+        if parent is not None and other._bodies[0].get_collision_shapes():
+            below.append(other)
+    return [link, *below]
+
+
+def link_bounds(links: Link | Sequence[Link], frame: Pose) -> tuple[torch.Tensor, torch.Tensor]:
+    """Axis-aligned bounds, in ``frame``, of the collision geometry of one link or several links
+    together at their current poses.
 
     Read from the first sub-scene (all sub-scenes hold the same object in the same state when
     called after setting the start qpos).
@@ -58,11 +79,13 @@ def link_bounds(link: Link, frame: Pose) -> tuple[torch.Tensor, torch.Tensor]:
         ``(low, high)``, ``[3]`` float32 tensors on the frame pose's device.
 
     Raises:
-        ValueError: the link has no collision geometry.
+        ValueError: the links have no collision geometry.
     """
-    shapes = link_shape_points(link, frame)
+    links = [links] if isinstance(links, Link) else list(links)
+    shapes = [points for link in links for points in link_shape_points(link, frame)]
     if not shapes:
-        raise ValueError(f"link {link.name!r} has no collision geometry: cannot place a search region around it")
+        names = ", ".join(repr(link.name) for link in links)
+        raise ValueError(f"link {names} has no collision geometry: cannot place a search region around it")
     points = np.concatenate(shapes, axis=0)
     return (
         torch.tensor(points.min(axis=0), dtype=torch.float32, device=frame.device),

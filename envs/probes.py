@@ -15,6 +15,7 @@ they live next to the env; each leaves the scene for the next ``reset`` to resto
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,15 +95,22 @@ class HullOverlap:
     by_link: dict[str, float]
 
 
-def hull_overlap(shapes: dict[str, list[np.ndarray]], moving_link: str) -> HullOverlap:
-    """The moving link's overlap with the other links in ``shapes`` (:func:`object_shapes`)."""
-    points = np.concatenate(shapes.get(moving_link, [np.zeros((0, 3))]))
+def hull_overlap(shapes: dict[str, list[np.ndarray]], moving_part: str | Collection[str]) -> HullOverlap:
+    """The moving part's overlap with the other links in ``shapes`` (:func:`object_shapes`).
+
+    Args:
+        moving_part: the moving link's name, or the names of the moving link and the links it
+            carries (``env.moving_part``): their vertices are tested, their shapes are not obstacles.
+    """
+    names = [moving_part] if isinstance(moving_part, str) else list(moving_part)
+    part = set(names)
+    points = np.concatenate([points for link in names for points in shapes.get(link, [])] or [np.zeros((0, 3))])
     if len(points) == 0:
         return HullOverlap(0.0, {})
     inside_any = np.zeros(len(points), dtype=bool)
     by_link = {}
     for link, link_shapes in shapes.items():
-        if link == moving_link:
+        if link in part:
             continue
         inside = np.zeros(len(points), dtype=bool)
         for shape in link_shapes:

@@ -5,8 +5,9 @@
 * **free motion**: the object drive alone, robot parked away, from ``s_init`` towards
   ``s_target`` (:func:`~qdtraj_maniskill.envs.probes.free_motion`): the travel fraction reached
   and the contacts that block it;
-* **overlap**: the share of the moving link's collision vertices inside other links' shapes at
-  ``s_init`` (:func:`~qdtraj_maniskill.envs.probes.hull_overlap`), the part a convex hull swallowed;
+* **overlap**: the share of the moving part's collision vertices (the moving link and the links
+  it carries) inside other links' shapes at ``s_init``
+  (:func:`~qdtraj_maniskill.envs.probes.hull_overlap`), the part a convex hull swallowed;
 * **random evaluations** (default 256) drawn like a search's first population (``sampler``
   ``uniform``: positions uniform in ``search_region()``, orientations uniform on SO(3);
   ``surface``: the surface sampler's varied grasp candidates), split into unreachable, start
@@ -282,9 +283,10 @@ def diagnose_task(
         env.reset(seed=seed)
         motion = free_motion(env)
         shapes_init = object_shapes(env, task.s_init)
-        overlap = hull_overlap(shapes_init, task.moving_link)
+        moving_part = [link.name for link in env.moving_part]
+        overlap = hull_overlap(shapes_init, moving_part)
         low, high = env.search_region()
-        moving = np.concatenate(shapes_init[task.moving_link])
+        moving = np.concatenate([points for link in moving_part for points in shapes_init.get(link, [])])
         generator = torch.Generator().manual_seed(seed)
         candidates = env.grasp_candidates() if genotype_sampler is None and sampler == "surface" else None
         if candidates is not None and len(candidates):
@@ -325,7 +327,9 @@ def diagnose_task(
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None
     if picture is not None:
-        figure_path = str(plot_diagnosis(task, shapes_init, shapes_target, (low.numpy(), high.numpy()), picture, title=f"{task.ref}: {cause}"))
+        figure_path = str(
+            plot_diagnosis(task, shapes_init, shapes_target, (low.numpy(), high.numpy()), picture, title=f"{task.ref}: {cause}", moving_part=moving_part)
+        )
     return _replace(diagnosis, cause=cause, verdict=line, seconds=time.perf_counter() - started, picture=figure_path)
 
 
@@ -385,16 +389,20 @@ def _hull_faces(points: np.ndarray) -> list[np.ndarray]:
     return [points[simplex] for simplex in hull.simplices]
 
 
-def plot_diagnosis(task, shapes_init: dict, shapes_target: dict | None, region_object: tuple[np.ndarray, np.ndarray], path, *, title: str = "") -> Path:
-    """Draws the object's collision geometry at ``s_init`` and ``s_target`` (moving link in red),
-    the search region (blue box), the robot base (black) and its reach (grey circle at shoulder
-    height), world frame; written atomically as PNG. Returns the path."""
+def plot_diagnosis(
+    task, shapes_init: dict, shapes_target: dict | None, region_object: tuple[np.ndarray, np.ndarray], path, *, title: str = "", moving_part=None
+) -> Path:
+    """Draws the object's collision geometry at ``s_init`` and ``s_target`` (the moving part in
+    red: ``moving_part``'s link names, default the task's moving link), the search region (blue
+    box), the robot base (black) and its reach (grey circle at shoulder height), world frame;
+    written atomically as PNG. Returns the path."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     from qdtraj_maniskill.qd.atomic import atomic_write_bytes
 
+    part = {task.moving_link} if moving_part is None else set(moving_part)
     rotation = _quat_matrix(task.object_pose[3:])
     offset = np.asarray(task.object_pose[:3])
     region_edges = [e @ rotation.T + offset for e in _box_edges(*region_object)]
@@ -409,7 +417,7 @@ def plot_diagnosis(task, shapes_init: dict, shapes_target: dict | None, region_o
     for k, (label, value, shapes) in enumerate(states):
         axes = figure.add_subplot(1, 2, k + 1, projection="3d")
         for link, link_shapes in shapes.items():
-            moving = link == task.moving_link
+            moving = link in part
             faces = [f for shape in link_shapes for f in _hull_faces(shape)]
             if faces:
                 axes.add_collection3d(

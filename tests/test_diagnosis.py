@@ -88,6 +88,16 @@ def test_hull_overlap_counts_vertices_inside_other_links():
     assert hull_overlap({"button": [_cube((0.095, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)]}, "button").inside_fraction == 0.5
 
 
+
+def test_hull_overlap_of_a_part_with_a_carried_handle():
+    # A handle overlapping its door is part of the moving part: not an obstacle, and its own
+    # vertices count (4 of its 8 corners are inside the body's hull; the door only touches it).
+    shapes = {"door": [_cube((0, 0, 0), 0.01)], "handle": [_cube((0.005, 0, 0), 0.012)], "body": [_cube((0.05, 0, 0), 0.04)]}
+    assert hull_overlap(shapes, "door").by_link == {"handle": 0.5}
+    overlap = hull_overlap(shapes, ["door", "handle"])
+    assert overlap.by_link == {"body": 0.25} and overlap.inside_fraction == 0.25
+
+
 def _auto_inline(**overrides) -> dict:
     return {"urdf": "builtin:experimental_box", "name": "t", "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg", "robot_pose": "auto", **overrides}
 

@@ -84,6 +84,9 @@ class Diagnosis:
             when ``surface`` was asked for a moving link with no grasp candidate).
         collision: the task's collision mode as loaded (``collision: auto`` resolved), so a
             remedy never names the decomposition the task already has.
+        robot_placement: ``auto`` when the robot base stands where ``robot_pose: auto`` puts it
+            (its position across the floor and its heading; the pedestal may differ), else
+            ``given``: a remedy never proposes the placement the task already has.
     """
 
     task: str
@@ -106,6 +109,7 @@ class Diagnosis:
     picture: str | None = field(default=None)
     sampler: str = DEFAULT_SAMPLER
     collision: str = "hull"
+    robot_placement: str = "given"
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -182,9 +186,15 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
     if o["success"] > 0:
         return "ok", f"ok: {o['success']} of {d.evaluations} random evaluations succeed; the search will find more"
     if d.reach < LOW_REACH:
+        if d.robot_placement == "auto":
+            remedy = (
+                "the base already stands where robot_pose: auto puts it, so the part is larger than one base reaches: "
+                "another pedestal (robot_base_height, or the object's pedestal_height), or a task whose part stays within reach"
+            )
+        else:
+            remedy = "place the robot from the geometry (robot_pose: auto) or set the object's pedestal_height"
         return "out_of_reach", (
-            f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region samples (60-80% when well placed); "
-            "remedy: place the robot from the geometry (robot_pose: auto) or set the object's pedestal_height"
+            f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region samples (60-80% when well placed); remedy: {remedy}"
         )
     if grasps == 0 and d.overlap >= SWALLOWED_FRACTION:
         inside = next(iter(d.overlap_by_link), "the body")
@@ -221,6 +231,22 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         f"no grasp in {d.evaluations} random evaluations (moving link {part:.0f} cm in a {region:.0f} cm region): {target}; "
         f"remedy: more budget{sampler}, or robot_pose: auto if the reach is low"
     )
+
+
+def robot_placement(task) -> str:
+    """``auto`` when ``task.robot_pose`` is, across the floor and in heading, the base that
+    ``robot_pose: auto`` computes for the task (:mod:`qdtraj_maniskill.robot_placement`), else ``given``."""
+    from qdtraj_maniskill.partnet import URDFError, describe_object
+    from qdtraj_maniskill.robot_placement import ObjectMotion, auto_robot_pose
+
+    motion = ObjectMotion(describe_object(task.urdf_path), task.scale, task.object_pose, task.joint, task.s_init, task.s_target, dict(task.hold))
+    try:
+        auto = auto_robot_pose(motion)
+    except (URDFError, ValueError):  # a task robot_pose: auto could not place is not auto-placed
+        return "given"
+    given = np.asarray(task.robot_pose, dtype=float)
+    same = np.allclose(given[:2], auto[:2], atol=1e-6) and np.allclose(given[3:], auto[3:], atol=1e-6)
+    return "auto" if same else "given"
 
 
 def _make_env(task, robot: str | None):
@@ -323,6 +349,7 @@ def diagnose_task(
         moving_link_size=tuple(float(v) for v in moving.max(axis=0) - moving.min(axis=0)),
         sampler=sampler if genotype_sampler is None else "custom",
         collision=task.collision,
+        robot_placement=robot_placement(task),
     )
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None

@@ -68,6 +68,21 @@ def test_a_remedy_never_names_the_decomposition_the_task_already_has():
         assert "finer decomposition" in verdict(_diagnosis(**changes, collision="coacd"))[1]
 
 
+def test_a_reach_remedy_never_proposes_the_placement_the_task_already_has():
+    far = dict(reach=0.2, outcomes={"unreachable": 80, "no_grasp": 20})
+    assert "robot_pose: auto" in verdict(_diagnosis(**far, robot_placement="given"))[1]
+    line = verdict(_diagnosis(**far, robot_placement="auto"))[1]
+    assert "already stands where robot_pose: auto puts it" in line and "robot_base_height" in line
+
+
+def test_robot_placement_tells_an_auto_placed_base_from_a_given_one():
+    fixed = load_task("experimental_box:hinge_close")
+    placed = load_task(_auto_inline())
+    assert diagnosis.robot_placement(fixed) == "given"
+    assert diagnosis.robot_placement(placed) == "auto"
+    assert diagnosis.robot_placement(load_task(_auto_inline(robot_base_height=0.3))) == "auto"  # another pedestal, same spot
+
+
 def test_a_blocked_joint_outranks_everything_else():
     found, _ = verdict(_diagnosis(free_motion=0.01, reach=0.0, overlap=0.9, outcomes={"success": 3}))
     assert found == "joint_blocked"

@@ -50,6 +50,10 @@ LOW_REACH = 0.4
 orientations uniform on SO(3), a region well inside the panda's workspace is 60-80 % reachable
 (the dev tasks whose search failed at 17-33 % found successes once the robot was placed by
 ``robot_pose: auto``)."""
+SMALL_PART = 0.03
+"""Metres: a moving part whose largest side is below this (a push button) and whose
+starts all touch the body may leave no room for two open fingers at all: QDTraj's evaluation
+holds the part in a grasp, it does not press it."""
 OUTCOMES = ("unreachable", "start_collision", "no_grasp", "grasp_fitness_0", "partial", "success")
 
 
@@ -220,9 +224,16 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
             "remedy: more generations"
         )
     if d.start_collision_share > 0.95:
+        small = max(d.moving_link_size) < SMALL_PART
+        note = (
+            f"; a part this small ({100 * max(d.moving_link_size):.1f} cm) and this close to the body may admit no two-finger grasp "
+            "at all (a push button): the evaluation holds a grasped part, it does not press one"
+            if small
+            else ""
+        )
         return "start_collisions", (
             f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object: the part is crowded by the body; "
-            f"remedy: {_finer_collision(d.collision)}, or a task state with the part further out (s_init)"
+            f"remedy: {_finer_collision(d.collision)}, or a task state with the part further out (s_init){note}"
         )
     part, region = 100 * max(d.moving_link_size), 100 * max(d.region_size)
     target = "a small target" if part < 0.5 * region else "few start poses pinch the part (an edge or a handle)"

@@ -83,6 +83,12 @@ def test_robot_placement_tells_an_auto_placed_base_from_a_given_one():
     assert diagnosis.robot_placement(load_task(_auto_inline(robot_base_height=0.3))) == "auto"  # another pedestal, same spot
 
 
+def test_crowded_starts_on_a_tiny_part_say_it_may_not_be_graspable():
+    crowded = dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1})
+    assert "push button" in verdict(_diagnosis(**crowded, moving_link_size=(0.004, 0.02, 0.01)))[1]
+    assert "push button" not in verdict(_diagnosis(**crowded, moving_link_size=(0.02, 0.35, 0.5)))[1]
+
+
 def test_a_blocked_joint_outranks_everything_else():
     found, _ = verdict(_diagnosis(free_motion=0.01, reach=0.0, overlap=0.9, outcomes={"success": 3}))
     assert found == "joint_blocked"

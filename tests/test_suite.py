@@ -218,6 +218,10 @@ def test_a_suite_moved_to_another_checkout_reuses_its_runs_by_content(tmp_path):
     moved_config = dataclasses.replace(config, suite=str(moved))
     # The runs recorded the old YAML's absolute path; the fingerprints show the same tasks.
     assert [e.run.action for e in plan_suite(moved_config, evaluator_factory=real_task_factory)] == ["skip", "resume"]
+    # ... and the checkpointed one resumes from the moved copy (its run matches the task by content too).
+    run_suite(moved_config, evaluator_factory=real_task_factory, progress=False)
+    assert (out / "box_a_slider_open" / "summary.json").is_file()
+    (out / "box_a_slider_open" / "summary.json").unlink()
     # An evaluator that cannot fingerprint cannot tell: the location still counts.
     with pytest.raises(SuiteError, match="other settings: task"):
         plan_suite(moved_config, evaluator_factory=lambda run_config: real_task_factory(run_config))

@@ -327,10 +327,16 @@ def _check_folder(out: Path, config: RunConfig, resume_run: bool) -> Checkpoint 
     """The checkpoint to resume from (``None`` for a fresh run), after checking the folder's state."""
     if resume_run:
         saved = load_run_config(out)
-        differ = [f"{name} ({before!r} -> {after!r})" for name, before, after in saved.fixed_settings_differing_from(config)]
+        checkpoint = load_checkpoint(out / CHECKPOINT_FILE)
+        # A checkpoint with a task fingerprint is matched by the task's content (checked against
+        # the evaluator's fingerprint before the search), so a run moved to another checkout or
+        # dataset folder resumes; one without is matched by where its task came from.
+        task_by_content = bool(checkpoint.fingerprint)
+        differ = [
+            f"{name} ({before!r} -> {after!r})" for name, before, after in saved.fixed_settings_differing_from(config, task_by_content=task_by_content)
+        ]
         if differ:
             raise ConfigError(f"cannot resume {out} with different {', '.join(differ)}")
-        checkpoint = load_checkpoint(out / CHECKPOINT_FILE)
         if checkpoint.generation > config.generations:
             raise ConfigError(f"{out} already holds {checkpoint.generation} generations, more than generations={config.generations}")
         return checkpoint

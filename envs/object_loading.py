@@ -92,7 +92,7 @@ def load_task_object(scene: ManiSkillScene, task: ActivationTask) -> Articulatio
 
         _decompose_collisions(builder, None, files=overlapping_mesh_files(task))
     elif task.collision != "hull":
-        _decompose_collisions(builder, None if task.collision == "coacd" else {task.moving_link})
+        _decompose_collisions(builder, None if task.collision == "coacd" else moving_part_names(builder, task.moving_link))
     check_collision_cooking(builder, task.cook_failure, decomposition_cache_dir().parent / "fallback_hulls")
     builder.initial_pose = sapien.Pose(p=task.object_pose[:3], q=task.object_pose[3:])
     builder.set_name(OBJECT_NAME)
@@ -160,6 +160,18 @@ def decomposition_cache_dir() -> Path:
         return Path(os.environ[CACHE_DIR_ENV]).expanduser() / "coacd"
     root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser()
     return root / "qdtraj_maniskill" / "coacd"
+
+
+def moving_part_names(builder: ArticulationBuilder, moving_link: str) -> set[str]:
+    """``moving_link`` and the links below it in the builder's tree (the env's ``moving_part``)."""
+    names = {moving_link}
+    for link_builder in builder.link_builders:
+        parent = link_builder.parent
+        while parent is not None and parent.name != moving_link:
+            parent = parent.parent
+        if parent is not None:
+            names.add(link_builder.name)
+    return names
 
 
 def _decompose_collisions(builder: ArticulationBuilder, links: set[str] | None, files: set[Path] | None = None) -> None:

@@ -1,6 +1,6 @@
 """A handle modelled as a child link of the moving part counts as the part (PartNet doors with
 a lever link, a safe's door with fixed knob links): a grasp on it is a grasp, the search region
-and the surface sampler cover it."""
+and the surface sampler cover it, ``collision: coacd_moving_link`` decomposes it."""
 
 import re
 
@@ -11,6 +11,7 @@ import torch
 import qdtraj_maniskill  # noqa: F401
 from qdtraj_maniskill.assets.box_handles import handle_genotype
 from qdtraj_maniskill.assets.experimental_box import SHIPPED_DIR, URDF_NAME
+from qdtraj_maniskill.envs.object_loading import moving_part_names
 from qdtraj_maniskill.tasks import load_task
 
 _HANDLE_COLLISIONS = re.compile(r'\s*<collision name="door_handle_[a-z_]+">.*?</collision>', re.S)
@@ -38,8 +39,13 @@ def _box_with_a_handle_link(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def handle_link_env(tmp_path_factory):
-    urdf = _box_with_a_handle_link(tmp_path_factory.mktemp("handle_link"))
+def handle_link_urdf(tmp_path_factory):
+    return _box_with_a_handle_link(tmp_path_factory.mktemp("handle_link"))
+
+
+@pytest.fixture(scope="module")
+def handle_link_env(handle_link_urdf):
+    urdf = handle_link_urdf
     task = load_task({"urdf": str(urdf), "joint": "door_hinge", "s_init": "0deg", "s_target": "90deg", "robot_pose": [-0.8, 0, 0, 1, 0, 0, 0]})
     env = gym.make("ArticulationActivation-v0", task=task, robot_uids="panda").unwrapped
     yield env
@@ -66,3 +72,10 @@ def test_surface_candidates_lie_on_the_handle_link_too(handle_link_env):
     # The bar, shut: x -0.27..-0.25, y = -0.17, z 0.28..0.42 (the panel's front face is at x = -0.22).
     on_the_bar = (candidates[:, 0] < -0.235) & ((candidates[:, 1] + 0.17).abs() < 0.03) & ((candidates[:, 2] - 0.35).abs() < 0.1)
     assert bool(on_the_bar.any())
+
+
+def test_coacd_moving_link_decomposes_the_links_the_part_carries(handle_link_env, handle_link_urdf):
+    # collision: coacd_moving_link picks its links by this, before the articulation exists.
+    builder = handle_link_env.scene.create_urdf_loader().parse(str(handle_link_urdf))["articulation_builders"][0]
+    assert moving_part_names(builder, "door") == {"door", "door_handle"}
+    assert moving_part_names(builder, "drawer") == {"drawer"}

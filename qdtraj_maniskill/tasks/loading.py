@@ -50,7 +50,7 @@ scaled alike; ``null`` for none), ``passive_damping`` (joint damping, N m s/rad 
 joint by joint), ``collision`` (``auto``, the default: ``coacd_overlap`` when another link's
 hull swallows part of the moving link at ``s_init``, else ``hull``; ``hull``: one convex hull per
 mesh file; ``coacd``: convex decomposition of every link's meshes; ``coacd_moving_link``: only
-the task's moving link; ``coacd_overlap``: only the other links' pieces whose hulls swallow part
+the task's moving link and the links it carries (a handle modelled as a child link); ``coacd_overlap``: only the other links' pieces whose hulls swallow part
 of the moving link),
 ``cook_failure`` (``error``: a collision mesh PhysX cannot cook is an error naming it;
 ``fallback_hull``: the hull of the link's visual meshes replaces it, with a warning).

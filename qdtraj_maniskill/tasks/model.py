@@ -28,8 +28,9 @@ BUILTIN_PREFIX = "builtin:"
 INLINE_SOURCE = "<inline>"
 COLLISION_MODES = ("hull", "coacd", "coacd_moving_link", "coacd_overlap")
 """``hull``: one convex hull per collision mesh file (SAPIEN's default); ``coacd``: CoACD convex
-decomposition of every link's meshes; ``coacd_moving_link``: of the task's moving link only;
-``coacd_overlap``: of the other links' pieces whose hulls swallow part of the moving link at s_init."""
+decomposition of every link's meshes; ``coacd_moving_link``: of the task's moving link and the
+links it carries (a handle link) only; ``coacd_overlap``: of the other links' pieces whose hulls
+swallow part of the moving link at s_init."""
 AUTO_COLLISION = "auto"
 """The task files' default ``collision``: ``coacd_overlap`` where another link's hull swallows
 part of the moving link, else ``hull`` (``tasks/collision_overlap.py``); a loaded

@@ -477,7 +477,7 @@ def plot_diagnosis(
         axes.set_zlabel("z (m)")
         unit = "m" if task.joint_type == "prismatic" else "rad"
         axes.set_title(f"{label} = {value:.3f} {unit}", fontsize=9)
-    figure.suptitle(title + "  (red: moving link, blue: search region, black: robot base, grey: reach)", fontsize=9)
+    figure.suptitle(title + "  (red: moving part, blue: search region, black: robot base, grey: reach)", fontsize=9)
     buffer = __import__("io").BytesIO()
     figure.savefig(buffer, format="png", dpi=90)
     path = Path(path)

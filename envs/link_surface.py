@@ -132,8 +132,14 @@ class ConvexSet:
     def inside(self, points: np.ndarray, tolerance: float = INSIDE_TOLERANCE) -> np.ndarray:
         """``[N]`` bool: each ``[N, 3]`` point at least ``tolerance`` deep inside one of the shapes."""
         inside = np.zeros(len(points), dtype=bool)
+        # Points sorted along x: each shape tests only the slab between its box's x bounds (an
+        # object decomposed into hundreds of parts made the full test per shape the cost of a
+        # diagnosis). The points a shape tests, and their order, are those of a test of all.
+        order = np.argsort(points[:, 0], kind="stable")
+        xs = points[order, 0]
         for planes, low, high in zip(self.planes, self.low, self.high):
-            near = np.flatnonzero(((points > low) & (points < high)).all(axis=1))
+            slab = order[np.searchsorted(xs, low[0], side="right") : np.searchsorted(xs, high[0], side="left")]
+            near = np.sort(slab[((points[slab] > low) & (points[slab] < high)).all(axis=1)])
             if len(near) == 0:
                 continue
             depth = points[near] @ planes[:, :3].T + planes[:, 3]

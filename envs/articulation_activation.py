@@ -260,7 +260,7 @@ class ArticulationActivationEnv(BaseEnv):
         qpos[self.task_joint_index] = joint_position
         self.object.set_qpos(qpos.expand(self.num_envs, -1))
         self.sim_io.sync_kinematics()
-        return [points for link in self.moving_part for points in link_shape_points(link, self._object_pose)]
+        return link_shape_points(self.moving_part, self._object_pose)
 
     @property
     def ik_seconds(self) -> float:
@@ -367,8 +367,8 @@ class ArticulationActivationEnv(BaseEnv):
         self._moving_link_start = self._object_pose.inv() * self.moving_link.pose
         if getattr(self, "_surface_geometry", None) is None:  # the object is the same at every reconfiguration
             self._surface_geometry = (
-                [points for link in self.moving_part for points in link_shape_points(link, self._object_pose, points_of=surface_shape_points)],
-                [points for link in self.object.get_links() for points in link_shape_points(link, self._object_pose, points_of=surface_shape_points)],
+                link_shape_points(self.moving_part, self._object_pose, points_of=surface_shape_points),
+                link_shape_points(self.object.get_links(), self._object_pose, points_of=surface_shape_points),
             )
             self._grasp_candidates = None
 

@@ -33,20 +33,31 @@ def shape_points(shape: physx.PhysxCollisionShape) -> np.ndarray:
 
 
 def link_shape_points(
-    link: Link, frame: Pose, points_of: Callable[[physx.PhysxCollisionShape], np.ndarray] = shape_points
+    links: Link | Sequence[Link], frame: Pose, points_of: Callable[[physx.PhysxCollisionShape], np.ndarray] = shape_points
 ) -> list[np.ndarray]:
-    """One ``[K, 3]`` float64 array per collision shape of ``link`` at its current pose: the
-    ``points_of(shape)`` (:func:`shape_points` by default) expressed in ``frame`` (a batch-1
-    world pose).
+    """One ``[K, 3]`` float64 array per collision shape of ``links`` (one link or several, in
+    order) at their current poses: the ``points_of(shape)`` (:func:`shape_points` by default)
+    expressed in ``frame`` (a batch-1 world pose).
 
     Read from the first sub-scene.
     """
-    link_pose = frame.sp.inv() * link.pose.sp
     points = []
-    for shape in link._bodies[0].get_collision_shapes():
-        to_frame = (link_pose * shape.local_pose).to_transformation_matrix()
-        points.append(points_of(shape) @ to_frame[:3, :3].T + to_frame[:3, 3])
+    for link in [links] if isinstance(links, Link) else links:
+        link_pose = frame.sp.inv() * link.pose.sp
+        for shape in link._bodies[0].get_collision_shapes():
+            to_frame = (link_pose * shape.local_pose).to_transformation_matrix()
+            points.append(points_of(shape) @ to_frame[:3, :3].T + to_frame[:3, 3])
     return points
+
+
+def descends_from(link, ancestor_name: str) -> bool:
+    """``link`` is the link named ``ancestor_name`` or below it: anything with ``name`` and
+    ``parent`` (a PhysX articulation link component, a SAPIEN ``LinkBuilder``)."""
+    while link is not None:
+        if link.name == ancestor_name:
+            return True
+        link = link.parent
+    return False
 
 
 def carried_links(articulation, link: Link) -> list[Link]:
@@ -58,13 +69,13 @@ def carried_links(articulation, link: Link) -> list[Link]:
         articulation: the object (a ManiSkill ``Articulation``).
         link: one of its links, the task joint's child.
     """
-    below: list[Link] = []
-    for other in articulation.get_links():
-        parent = other.joint.parent_link if other.joint is not None else None
-        while parent is not None and parent.name != link.name:
-            parent = parent.joint.parent_link if parent.joint is not None else None
-        if parent is not None and other._bodies[0].get_collision_shapes():
-            below.append(other)
+    # PhysX link components carry the tree (ManiSkill names them with a scene prefix).
+    name = link._objs[0].name
+    below = [
+        other
+        for other in articulation.get_links()
+        if other._objs[0].name != name and descends_from(other._objs[0], name) and other._bodies[0].get_collision_shapes()
+    ]
     return [link, *below]
 
 
@@ -82,7 +93,7 @@ def link_bounds(links: Link | Sequence[Link], frame: Pose) -> tuple[torch.Tensor
         ValueError: the links have no collision geometry.
     """
     links = [links] if isinstance(links, Link) else list(links)
-    shapes = [points for link in links for points in link_shape_points(link, frame)]
+    shapes = link_shape_points(links, frame)
     if not shapes:
         names = ", ".join(repr(link.name) for link in links)
         raise ValueError(f"link {names} has no collision geometry: cannot place a search region around it")

@@ -39,6 +39,7 @@ from qdtraj_maniskill.partnet import describe_object
 from qdtraj_maniskill.tasks import ActivationTask
 
 from .collision_cooking import check_collision_cooking
+from .link_geometry import descends_from
 
 OBJECT_NAME = "object"
 CACHE_DIR_ENV = "QDTRAJ_CACHE_DIR"
@@ -164,14 +165,7 @@ def decomposition_cache_dir() -> Path:
 
 def moving_part_names(builder: ArticulationBuilder, moving_link: str) -> set[str]:
     """``moving_link`` and the links below it in the builder's tree (the env's ``moving_part``)."""
-    names = {moving_link}
-    for link_builder in builder.link_builders:
-        parent = link_builder.parent
-        while parent is not None and parent.name != moving_link:
-            parent = parent.parent
-        if parent is not None:
-            names.add(link_builder.name)
-    return names
+    return {link_builder.name for link_builder in builder.link_builders if descends_from(link_builder, moving_link)} | {moving_link}
 
 
 def _decompose_collisions(builder: ArticulationBuilder, links: set[str] | None, files: set[Path] | None = None) -> None:

@@ -34,6 +34,7 @@ from sapien import physx
 
 from qdtraj_maniskill.command_options import DEFAULT_PENETRATION_TOLERANCE
 from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
+from qdtraj_maniskill.envs.link_geometry import descends_from
 
 from .obstacles import ObstacleBox
 
@@ -105,7 +106,7 @@ class CollisionWorld:
         # The env's link components are named with a scene prefix (``scene-0-panda_panda_hand``),
         # the URDF loader's as in the URDF: match on the env link's entity name, the URDF's.
         hand = env.agent.tcp._objs[0].parent.entity.name
-        gripper = {link.name for link in robot.links if _descends_from(link, hand)}
+        gripper = {link.name for link in robot.links if descends_from(link, hand)}
         if not gripper:
             raise RuntimeError(f"the gripper link {hand!r} is not a link of the URDF {env.agent.urdf_path}")
         base = robot.links[0].name
@@ -126,7 +127,7 @@ class CollisionWorld:
             shapes = link.get_collision_shapes()
             if not shapes:
                 continue
-            if _descends_from(link, moving_name):
+            if descends_from(link, moving_name):
                 if not self.check_moving_part:
                     continue
                 copies = [copy for copy in (_copy_shape(shape) for shape in shapes) if copy is not None]
@@ -198,15 +199,6 @@ class CollisionWorld:
 
 def _robot_name(link_name: str) -> str:
     return f"{_ROBOT}:{link_name}"
-
-
-def _descends_from(link: physx.PhysxArticulationLinkComponent, ancestor_name: str) -> bool:
-    """``link`` is the link named ``ancestor_name`` or one of its descendants."""
-    while link is not None:
-        if link.name == ancestor_name:
-            return True
-        link = link.parent
-    return False
 
 
 def _copy_shape(shape: physx.PhysxCollisionShape) -> physx.PhysxCollisionShape | None:

@@ -23,6 +23,8 @@ INSIDE_TOLERANCE = 1e-4
 """Metres: a point counts as inside a convex shape when it is at least this deep."""
 PRIMITIVE_SEGMENTS = 24
 """Points around a sphere's, capsule's or cylinder's circle when its surface is sampled."""
+PLANES_PER_BATCH = 8
+"""Facet planes :meth:`ConvexSet.inside` tests at once before dropping the points outside them."""
 
 
 def surface_shape_points(shape: physx.PhysxCollisionShape) -> np.ndarray:
@@ -132,18 +134,30 @@ class ConvexSet:
     def inside(self, points: np.ndarray, tolerance: float = INSIDE_TOLERANCE) -> np.ndarray:
         """``[N]`` bool: each ``[N, 3]`` point at least ``tolerance`` deep inside one of the shapes."""
         inside = np.zeros(len(points), dtype=bool)
-        # Points sorted along x: each shape tests only the slab between its box's x bounds (an
-        # object decomposed into hundreds of parts made the full test per shape the cost of a
-        # diagnosis). The points a shape tests, and their order, are those of a test of all.
+        # Points sorted along x: each shape tests only the slab between its box's x bounds, and
+        # only the points no earlier shape holds (an object decomposed into hundreds of parts
+        # made the full test per shape the cost of a diagnosis).
         order = np.argsort(points[:, 0], kind="stable")
         xs = points[order, 0]
         for planes, low, high in zip(self.planes, self.low, self.high):
             slab = order[np.searchsorted(xs, low[0], side="right") : np.searchsorted(xs, high[0], side="left")]
-            near = np.sort(slab[((points[slab] > low) & (points[slab] < high)).all(axis=1)])
-            if len(near) == 0:
+            slab = slab[~inside[slab]]
+            if len(slab) == 0:
                 continue
-            depth = points[near] @ planes[:, :3].T + planes[:, 3]
-            inside[near[(depth <= -tolerance).all(axis=1)]] = True
+            p = points[slab]  # low < x < high already
+            in_box = (p[:, 1] > low[1]) & (p[:, 1] < high[1]) & (p[:, 2] > low[2]) & (p[:, 2] < high[2])
+            near, x, y, z = slab[in_box], p[in_box, 0, None], p[in_box, 1, None], p[in_box, 2, None]
+            # Planes a few at a time, each batch on the points still inside all earlier ones: most
+            # points in a shape's box leave through its first planes. A point's depth below a
+            # plane is the same sum of products whichever points share the batch (no BLAS call,
+            # whose kernel, and so its rounding, depends on the matrix size).
+            for first in range(0, len(planes), PLANES_PER_BATCH):
+                if len(near) == 0:
+                    break
+                batch = planes[first : first + PLANES_PER_BATCH]
+                kept = ((x * batch[:, 0] + y * batch[:, 1] + z * batch[:, 2] + batch[:, 3]) <= -tolerance).all(axis=1)
+                near, x, y, z = near[kept], x[kept], y[kept], z[kept]
+            inside[near] = True
         return inside
 
 
@@ -158,6 +172,9 @@ GRIPPER_PROBES = np.array(
 """Points of the open panda gripper in its TCP frame (z: approach, y: closing axis), metres: the
 two fingers (1 cm outside the opening, from 4 cm behind the TCP to it) and the palm behind them
 (the hand is about 20 cm wide along the closing axis)."""
+PROBE_GROUPS = ([14, 19], [2, 5, 8, 11], [0, 1, 3, 4, 6, 7, 9, 10, 12, 13, 15, 16, 17, 18, 20, 21])
+"""``GRIPPER_PROBES`` rows in the order a candidate's collision test takes them: the palm's
+centre (inside the object for most rejected candidates), the fingertips, then the rest."""
 GRIPPER_CLEARANCE = 0.002
 """Metres: a gripper probe this deep inside a shape makes a candidate collide."""
 APPROACH_TRIES = 8
@@ -213,7 +230,13 @@ def grasp_candidates(
             side = np.cross(closing[pending], approach)  # x = y cross z
             frames = np.stack([side, closing[pending], approach], axis=2)  # columns x, y, z
             probes = tcp[pending, None, :] + GRIPPER_PROBES @ frames.transpose(0, 2, 1)
-            hits = solids.inside(probes.reshape(-1, 3), GRIPPER_CLEARANCE).reshape(len(pending), -1).any(axis=1)
+            hits = np.zeros(len(pending), dtype=bool)
+            for group in PROBE_GROUPS:  # a candidate leaves at its first probe inside the object
+                open_rows = np.flatnonzero(~hits)
+                if len(open_rows) == 0:
+                    break
+                inside = solids.inside(probes[open_rows][:, group].reshape(-1, 3), GRIPPER_CLEARANCE)
+                hits[open_rows] = inside.reshape(len(open_rows), -1).any(axis=1)
             free = ~hits
             if free.any():
                 quaternion = Rotation.from_matrix(frames[free]).as_quat()[:, [3, 0, 1, 2]]

@@ -102,6 +102,24 @@ def test_no_candidate_on_a_part_too_thick_to_straddle_or_with_no_room():
     assert grasp_candidates([plate], [plate, *walls], count=50).shape == (0, 7)
 
 
+def test_inside_matches_the_full_plane_test_and_each_point_is_judged_alone():
+    # Shapes that overlap, share faces and have many facets; points near their faces.
+    rng = np.random.default_rng(3)
+    shapes = [cube(0.05), box((0.08, 0.02, 0.03), (0.06, 0.0, 0.0)), rng.normal(size=(60, 3)) * 0.04 + [0.0, 0.05, 0.0]]
+    solids = ConvexSet(shapes)
+    points = np.concatenate([rng.uniform(-0.15, 0.15, size=(3000, 3)), shapes[0] * rng.uniform(0.98, 1.02, size=(8, 1))])
+    tolerance = 0.002
+    reference = np.zeros(len(points), dtype=bool)
+    for planes in solids.planes:  # every plane of every shape, no box or batch
+        reference |= (points @ planes[:, :3].T + planes[:, 3] <= -tolerance).all(axis=1)
+    inside = solids.inside(points, tolerance)
+    assert 0 < inside.sum() < len(points)
+    assert np.array_equal(inside, reference)
+    # The candidates' probe groups rely on it: a point's verdict does not depend on the others.
+    subset = rng.permutation(len(points))[:700]
+    assert np.array_equal(solids.inside(points[subset], tolerance), inside[subset])
+
+
 def test_primitive_shapes_are_drawn_on_their_surface():
     from sapien import physx
 

@@ -291,7 +291,7 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.command_options import DEFAULT_INSPECT_EVALUATIONS, add_partnet_dir
+    from qdtraj_maniskill.command_options import DEFAULT_INSPECT_ENOUGH_SUCCESSES, DEFAULT_INSPECT_EVALUATIONS, INSPECT_EVALUATION_ROUND, add_partnet_dir
     from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER, SAMPLERS
 
     parser = _subparser(
@@ -300,7 +300,11 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("task", metavar="TASK", help="activation task reference (suite:name or file.yaml:name)")
     add_partnet_dir(parser, default="the suite's")
     parser.add_argument("--robot", default=None, help="robot (default: the task's)")
-    parser.add_argument("--evaluations", type=int, default=DEFAULT_INSPECT_EVALUATIONS, help="random evaluations (default: %(default)s)")
+    parser.add_argument("--evaluations", type=int, default=DEFAULT_INSPECT_EVALUATIONS, help="random evaluations at most (default: %(default)s)")
+    parser.add_argument(
+        "--enough-successes", type=int, default=DEFAULT_INSPECT_ENOUGH_SUCCESSES, metavar="K",
+        help=f"stop after the round of {INSPECT_EVALUATION_ROUND} evaluations in which K have succeeded; 0: run them all (default: %(default)s)",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument(
         "--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
@@ -323,7 +327,7 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     try:
         result = diagnose_task(
             args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed, picture=picture,
-            sampler=args.sampler,
+            sampler=args.sampler, enough_successes=args.enough_successes,
         )  # fmt: skip
     except ValueError as error:
         # The env's own argument checks raise plain ValueErrors; QDTrajErrors reach main().

@@ -40,7 +40,11 @@ DEFAULT_SUITE_BATCH_SIZE = 32
 
 # --- qdtraj inspect -----------------------------------------------------------------------------
 DEFAULT_INSPECT_EVALUATIONS = 256
-"""Random evaluations of ``qdtraj inspect`` (:func:`qdtraj_maniskill.diagnosis.diagnose_task`)."""
+"""Random evaluations of ``qdtraj inspect`` (:func:`qdtraj_maniskill.diagnosis.diagnose_task`), at most."""
+DEFAULT_INSPECT_ENOUGH_SUCCESSES = 16
+"""``qdtraj inspect`` stops after the round of evaluations in which this many have succeeded."""
+INSPECT_EVALUATION_ROUND = 64
+"""Random evaluations of ``qdtraj inspect`` between two looks at the successes so far."""
 
 # --- qdtraj replay / export ---------------------------------------------------------------------
 REPLAY_VARIANTS = {"joint": "pd_joint_pos", "ee": "pd_ee_delta_pose"}

@@ -13,7 +13,10 @@
   ``surface``: the surface sampler's varied grasp candidates), split into unreachable, start
   collision, no grasp, grasp with fitness 0, partial and success, with the detach-step
   histogram of the grasps; **reach** is the share of them the arm's IK places, and of those the
-  share that start touching the object;
+  share that start touching the object. They run in rounds of ``EVALUATION_ROUND`` and stop
+  after the round in which ``enough_successes`` have succeeded: the verdict is then "ok", and
+  successful evaluations, which run the whole schedule, are what made a diagnosis of an easy
+  task slow;
 
 and condenses them into one :attr:`Diagnosis.verdict` line: the most likely cause and its
 remedy (a task setting, a collision option, a robot placement). :func:`plot_diagnosis` draws the
@@ -32,12 +35,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from qdtraj_maniskill.command_options import DEFAULT_INSPECT_EVALUATIONS
+from qdtraj_maniskill.command_options import DEFAULT_INSPECT_ENOUGH_SUCCESSES, DEFAULT_INSPECT_EVALUATIONS, INSPECT_EVALUATION_ROUND
 from qdtraj_maniskill.errors import QDTrajError
 from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER
 
 DEFAULT_EVALUATIONS = DEFAULT_INSPECT_EVALUATIONS
+EVALUATION_ROUND = INSPECT_EVALUATION_ROUND
 PANDA_REACH = 0.855
 """Metres: the panda's reach from its shoulder (joint 2, 0.333 m above the base), for the picture."""
 PANDA_SHOULDER_HEIGHT = 0.333
@@ -69,6 +73,8 @@ class Diagnosis:
         task: the task reference (``suite:name``).
         robot: the robot uid.
         evaluations: random evaluations run.
+        evaluations_asked: random evaluations asked for; more than ``evaluations`` when the
+            diagnosis stopped early, ``enough_successes`` having succeeded.
         outcomes: :data:`OUTCOMES` -> count (they sum to ``evaluations``).
         detach_steps: detach step -> count, over the grasps.
         best_fitness: the largest fitness among the random evaluations.
@@ -114,12 +120,18 @@ class Diagnosis:
     sampler: str = DEFAULT_SAMPLER
     collision: str = "hull"
     robot_placement: str = "given"
+    evaluations_asked: int = 0
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
         d = asdict(self)
         d["detach_steps"] = {str(k): v for k, v in self.detach_steps.items()}
         return d
+
+    def _stop_note(self) -> str:
+        if self.evaluations_asked <= self.evaluations:
+            return ""
+        return f" (stopped after {self.evaluations} of {self.evaluations_asked}: enough successes for the verdict)"
 
     def report(self) -> str:
         """The multi-line text ``qdtraj inspect`` prints."""
@@ -135,7 +147,7 @@ class Diagnosis:
             f"free motion: the drive alone reaches {100 * self.free_motion:.0f}% of the travel; contacts: {contacts}",
             f"overlap: {100 * self.overlap:.0f}% of the moving link's collision vertices lie inside other links' shapes ({overlap})",
             f"reach: {100 * self.reach:.0f}% of {self.evaluations} {samples} reachable; of those {100 * self.start_collision_share:.0f}% start in collision",
-            f"outcomes: {shares}; best fitness {self.best_fitness:.2f}",
+            f"outcomes: {shares}; best fitness {self.best_fitness:.2f}{self._stop_note()}",
             f"detach steps of the grasps: {detach}",
             f"verdict: {self.verdict}",
         ]
@@ -280,6 +292,7 @@ def diagnose_task(
     picture: str | Path | None = None,
     genotype_sampler=None,
     sampler: str = DEFAULT_SAMPLER,
+    enough_successes: int | None = DEFAULT_INSPECT_ENOUGH_SUCCESSES,
 ) -> Diagnosis:
     """Diagnoses one task (module docstring); no search.
 
@@ -287,7 +300,7 @@ def diagnose_task(
         task: a task reference, inline dict or ``ActivationTask``.
         robot: the robot uid; ``None`` takes the task's.
         partnet_dir: the PartNet-Mobility folder for a task on a PartNet object.
-        evaluations: random evaluations, ``>= 1``.
+        evaluations: random evaluations at most, ``>= 1``.
         seed: seeds the random start poses and every evaluation.
         picture: write :func:`plot_diagnosis`'s figure there (a ``.png``); None: no picture.
         genotype_sampler: ``(env, n, generator) -> [n, 7]`` start poses; ``None``: drawn by
@@ -296,13 +309,16 @@ def diagnose_task(
             ``uniform`` in the search region with orientations uniform on SO(3), or ``surface``
             (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler` on the env's
             ``grasp_candidates()``, ``uniform`` when there are none).
+        enough_successes: stop after the round of ``EVALUATION_ROUND`` evaluations in which
+            this many have succeeded (the first evaluations are the same either way);
+            ``None`` or ``0``: run all ``evaluations``.
 
     Returns:
         The :class:`Diagnosis`.
 
     Raises:
         TaskError, URDFError: the task does not load (the errors ``qdtraj run`` gives).
-        ValueError: ``evaluations < 1``.
+        ValueError: ``evaluations < 1`` or ``enough_successes < 0``.
         QDInputError: an unknown ``sampler``.
     """
     from qdtraj_maniskill.envs.probes import free_motion, hull_overlap, object_shapes
@@ -312,6 +328,8 @@ def diagnose_task(
 
     if int(evaluations) < 1:
         raise ValueError(f"evaluations must be >= 1, got {evaluations}")
+    if enough_successes is not None and int(enough_successes) < 0:
+        raise ValueError(f"enough_successes must be >= 0, got {enough_successes}")
     check_sampler(sampler)
     started = time.perf_counter()
     task = load_task(task, partnet_dir=partnet_dir)
@@ -333,7 +351,13 @@ def diagnose_task(
             genotypes = initial_population(int(evaluations), low=low, high=high, generator=generator)
         else:
             genotypes = genotype_sampler(env, int(evaluations), generator)
-        results = [env.evaluate_genotypes(genotypes[i : i + 1], seed=seed) for i in range(len(genotypes))]
+        results, successes = [], 0
+        for first in range(0, len(genotypes), EVALUATION_ROUND):
+            for i in range(first, min(first + EVALUATION_ROUND, len(genotypes))):
+                results.append(env.evaluate_genotypes(genotypes[i : i + 1], seed=seed))
+                successes += bool(results[-1].success[0])
+            if enough_successes and successes >= enough_successes:
+                break
         shapes_target = object_shapes(env, task.s_target) if picture is not None else None
         robot_uid = env.agent.uid
         close_steps = env.schedule.close_steps
@@ -361,6 +385,7 @@ def diagnose_task(
         sampler=sampler if genotype_sampler is None else "custom",
         collision=task.collision,
         robot_placement=robot_placement(task),
+        evaluations_asked=len(genotypes),
     )
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None

@@ -1,0 +1,17 @@
+task: experimental_box:hinge_close
+generations: 20
+batch_size: 64
+selection: success_unsolved
+robot: panda
+seed: 1
+out: docs/results/study_b64_success_unsolved/experimental_box_hinge_close/success_unsolved-where2act/seed1
+checkpoint_every: 5
+position_step: 0.01
+max_rotation_deg: 15.0
+orientation: uniform
+parent_fraction: 0.5
+cell_size: 0.01
+num_workers: 0
+sim_backend: physx_cpu
+interaction: where2act
+partnet_dir: null

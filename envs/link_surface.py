@@ -172,7 +172,9 @@ GRIPPER_PROBES = np.array(
 """Points of the open panda gripper in its TCP frame (z: approach, y: closing axis), metres: the
 two fingers (1 cm outside the opening, from 4 cm behind the TCP to it) and the palm behind them
 (the hand is about 20 cm wide along the closing axis)."""
-PROBE_GROUPS = ([14, 19], [2, 5, 8, 11], [0, 1, 3, 4, 6, 7, 9, 10, 12, 13, 15, 16, 17, 18, 20, 21])
+_PALM_CENTRE = np.flatnonzero((GRIPPER_PROBES[:, 1] == 0) & (GRIPPER_PROBES[:, 2] < -0.05))
+_FINGERTIPS = np.flatnonzero(GRIPPER_PROBES[:, 2] == 0)
+PROBE_GROUPS = (_PALM_CENTRE, _FINGERTIPS, np.setdiff1d(np.arange(len(GRIPPER_PROBES)), np.concatenate([_PALM_CENTRE, _FINGERTIPS])))
 """``GRIPPER_PROBES`` rows in the order a candidate's collision test takes them: the palm's
 centre (inside the object for most rejected candidates), the fingertips, then the rest."""
 GRIPPER_CLEARANCE = 0.002

@@ -93,6 +93,18 @@ def test_candidates_straddle_the_thin_panel_from_its_rim_without_touching_it():
     assert np.array_equal(poses, again) and not np.array_equal(poses, grasp_candidates([PANEL], [PANEL], count=400, seed=1))
 
 
+def test_probe_groups_reject_the_candidates_that_all_probes_at_once_reject(monkeypatch):
+    from qdtraj_maniskill.envs import link_surface
+
+    groups = np.concatenate(link_surface.PROBE_GROUPS)
+    assert sorted(groups.tolist()) == list(range(len(GRIPPER_PROBES)))
+    # A handle in front of a panel: most candidates on the handle collide with the panel.
+    handle, panel = box((0.01, 0.06, 0.01), (0.0, 0.0, 0.04)), box((0.2, 0.2, 0.01))
+    grouped = grasp_candidates([handle], [handle, panel], count=300, seed=2)
+    monkeypatch.setattr(link_surface, "PROBE_GROUPS", (np.arange(len(GRIPPER_PROBES)),))
+    assert np.array_equal(grouped, grasp_candidates([handle], [handle, panel], count=300, seed=2))
+
+
 def test_no_candidate_on_a_part_too_thick_to_straddle_or_with_no_room():
     thick = box((0.2, 0.2, 0.2))
     assert 0.4 > MAX_PINCH and grasp_candidates([thick], [thick], count=50).shape == (0, 7)

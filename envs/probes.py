@@ -8,6 +8,9 @@ diagnosis (:mod:`qdtraj_maniskill.diagnosis`) measures without a search.
   out of every finger's reach).
 * :func:`free_motion`: the object drive alone, the robot moved far away, follows the task's
   schedule from ``s_init`` towards ``s_target``; how far the joint gets and what touches.
+* :func:`grasp_release`: one evaluation run as the env runs it, with the contacts between the
+  robot and the object's other links read at every control step: what the gripper pressed on
+  when a partial grasp let go of the part.
 
 They read the env's own state (its held configuration, schedule tables and joint writer), so
 they live next to the env; each leaves the scene for the next ``reset`` to restore.
@@ -190,3 +193,60 @@ def _progress(position: float, s_init: float, travel: float) -> float:
     if not np.isfinite(position):
         return 0.0
     return float(min(max((position - s_init) / travel, 0.0), 1.0))
+
+
+@dataclass(frozen=True)
+class GraspRelease:
+    """Where one evaluation's grasp let go, and what the robot pressed on before it did.
+
+    Attributes:
+        fitness: the evaluation's fitness (travel fraction at the last finger contact).
+        detach_step: control step of the last finger contact (``EvaluationResult.detach_step``).
+        contacts: ``"robot link <-> object link"`` -> largest contact force (N) between a robot
+            link and an object link outside the moving part, over the control steps from the
+            end of the grasp to ``detach_step``; strongest first.
+    """
+
+    fitness: float
+    detach_step: int
+    contacts: dict[str, float]
+
+
+def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> GraspRelease:
+    """Evaluates ``genotype`` (``[7]``) as ``evaluate_genotypes`` does (the same result: reading
+    contacts changes no physics) and reports the contacts of :class:`GraspRelease`.
+
+    Args:
+        env: an ``ArticulationActivation-v0`` (CPU backend, adaptive interaction).
+        genotype: ``[7]`` start pose in the object frame.
+        seed: the reset's seed, as ``evaluate_genotypes``'.
+    """
+    env = _first_env(env)
+    env.reset(seed=seed, options={"genotypes": genotype.reshape(1, 7)})
+    robot_bodies = {link._bodies[0].entity.name for link in env.agent.robot.get_links()}
+    moving = {link._bodies[0].entity.name for link in env.moving_part}
+    others = {link._bodies[0].entity.name for link in env.object.get_links()} - moving
+    state, dt = env.evaluation, env.scene.px.timestep
+    per_step: list[dict[str, float]] = []
+    while state.running:  # run_evaluation's loop
+        env._before_control_step()
+        env.sim_io.control_step(env._sim_steps_per_control, env._object_targets if env._writes_schedule else None)
+        env._after_control_step()
+        forces: dict[str, float] = {}
+        for contact in env.scene.px.get_contacts():
+            a, b = (body.entity.name for body in contact.bodies)
+            robot_link, object_link = (a, b) if a in robot_bodies else (b, a)
+            if robot_link not in robot_bodies or object_link not in others:
+                continue
+            force = float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
+            pair = f"{robot_link} <-> {object_link}"
+            forces[pair] = max(forces.get(pair, 0.0), force)
+        per_step.append(forces)
+    result = env.result()
+    detach = int(result.detach_step[0])
+    contacts: dict[str, float] = {}
+    for forces in per_step[env.schedule.close_steps : detach]:  # control steps close_steps + 1 .. detach
+        for pair, force in forces.items():
+            if force > 0:
+                contacts[pair] = max(contacts.get(pair, 0.0), force)
+    return GraspRelease(float(result.fitness[0]), detach, dict(sorted(contacts.items(), key=lambda kv: -kv[1])))

@@ -17,6 +17,10 @@
   after the round in which ``enough_successes`` have succeeded: the verdict is then "ok", and
   successful evaluations, which run the whole schedule, are what made a diagnosis of an easy
   task slow;
+* **release**: with partial grasps and no success, the best partial grasp is evaluated again
+  with the robot's contacts on the object's other links read at every step
+  (:func:`~qdtraj_maniskill.envs.probes.grasp_release`): what the gripper pressed on before it
+  let go (a stapler arm lowered onto its base carries the fingers into the base);
 
 and condenses them into one :attr:`Diagnosis.verdict` line: the most likely cause and its
 remedy (a task setting, a collision option, a robot placement). :func:`plot_diagnosis` draws the
@@ -94,6 +98,9 @@ class Diagnosis:
             when ``surface`` was asked for a moving link with no grasp candidate).
         collision: the task's collision mode as loaded (``collision: auto`` resolved), so a
             remedy never names the decomposition the task already has.
+        release_contacts: ``"robot link <-> object link"`` -> largest force (N) the best partial
+            grasp pressed with on a link outside the moving part before letting go (only with
+            partial grasps and no success; empty otherwise).
         robot_placement: ``auto`` when the robot base stands where ``robot_pose: auto`` puts it
             (its position across the floor and its heading; the pedestal may differ), else
             ``given``: a remedy never proposes the placement the task already has.
@@ -121,6 +128,7 @@ class Diagnosis:
     collision: str = "hull"
     robot_placement: str = "given"
     evaluations_asked: int = 0
+    release_contacts: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -149,6 +157,11 @@ class Diagnosis:
             f"reach: {100 * self.reach:.0f}% of {self.evaluations} {samples} reachable; of those {100 * self.start_collision_share:.0f}% start in collision",
             f"outcomes: {shares}; best fitness {self.best_fitness:.2f}{self._stop_note()}",
             f"detach steps of the grasps: {detach}",
+        ]
+        if self.release_contacts:
+            pressed = "; ".join(f"{pair} {force:.0f} N" for pair, force in list(self.release_contacts.items())[:3])
+            lines.append(f"release: the best partial grasp pressed on other links before letting go: {pressed}")
+        lines += [
             f"verdict: {self.verdict}",
         ]
         if self.picture:
@@ -231,6 +244,13 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
             "remedy: more budget, or collision: coacd for the moving link"
         )
     if grasps > 0:
+        pressed = ", ".join(list(d.release_contacts)[:2])
+        if pressed:
+            return "partial_only", (
+                f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet; the best one lets go after pressing "
+                f"on the object's other links ({pressed}): the part carries the gripper into them; remedy: a nearer s_target "
+                f"(it held the part for {100 * d.best_fitness:.0f}% of the travel), or more generations for a grasp that stays clear of them"
+            )
         return "partial_only", (
             f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet: the search should climb from them; "
             "remedy: more generations"
@@ -321,7 +341,7 @@ def diagnose_task(
         ValueError: ``evaluations < 1`` or ``enough_successes < 0``.
         QDInputError: an unknown ``sampler``.
     """
-    from qdtraj_maniskill.envs.probes import free_motion, hull_overlap, object_shapes
+    from qdtraj_maniskill.envs.probes import free_motion, grasp_release, hull_overlap, object_shapes
     from qdtraj_maniskill.qd.initialisation import check_sampler, initial_population
     from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
     from qdtraj_maniskill.tasks import load_task
@@ -358,6 +378,11 @@ def diagnose_task(
                 successes += bool(results[-1].success[0])
             if enough_successes and successes >= enough_successes:
                 break
+        partial = [i for i, r in enumerate(results) if bool(r.grasp_success[0]) and 0.0 < float(r.fitness[0]) < SUCCESS_THRESHOLD]
+        release = None
+        if partial and successes == 0:
+            best = max(partial, key=lambda i: float(results[i].fitness[0]))
+            release = grasp_release(env, genotypes[best], seed=seed)
         shapes_target = object_shapes(env, task.s_target) if picture is not None else None
         robot_uid = env.agent.uid
         close_steps = env.schedule.close_steps
@@ -386,6 +411,7 @@ def diagnose_task(
         collision=task.collision,
         robot_placement=robot_placement(task),
         evaluations_asked=len(genotypes),
+        release_contacts=release.contacts if release is not None else {},
     )
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None

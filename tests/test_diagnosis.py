@@ -89,6 +89,38 @@ def test_crowded_starts_on_a_tiny_part_say_it_may_not_be_graspable():
     assert "push button" not in verdict(_diagnosis(**crowded, moving_link_size=(0.02, 0.35, 0.5)))[1]
 
 
+def test_a_partial_grasp_that_presses_on_the_body_says_so():
+    plain = _diagnosis(outcomes={"partial": 3, "no_grasp": 10}, best_fitness=0.6)
+    assert "more generations" in verdict(plain)[1] and "release" not in plain.report()
+    pressed = replace(plain, release_contacts={"panda_leftfinger <-> link_2": 28.0, "panda_hand <-> link_2": 9.0})
+    cause, line = verdict(pressed)
+    assert cause == "partial_only" and "panda_leftfinger <-> link_2" in line and "nearer s_target" in line and "60%" in line
+    assert "release: the best partial grasp pressed on other links before letting go: panda_leftfinger <-> link_2 28 N" in replace(pressed, verdict=line).report()
+
+
+def test_grasp_release_runs_the_evaluation_unchanged_and_reads_what_the_robot_presses_on():
+    import gymnasium as gym
+    import torch
+
+    import qdtraj_maniskill  # noqa: F401
+    from qdtraj_maniskill.assets.box_handles import handle_genotype
+    from qdtraj_maniskill.envs.probes import grasp_release
+
+    env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids="panda", render_backend="none", obs_mode="none").unwrapped
+    try:
+        genotype = handle_genotype("hinge_close")[0]
+        expected = env.evaluate_genotypes(genotype[None], seed=0)
+        release = grasp_release(env, genotype, seed=0)
+        assert release.fitness == float(expected.fitness[0]) and release.detach_step == int(expected.detach_step[0])
+        assert release.fitness == 1.0 and release.detach_step > env.schedule.close_steps
+        assert all(" <-> " in pair and force > 0 for pair, force in release.contacts.items())
+        assert not any(pair.endswith("<-> door") for pair in release.contacts)  # the moving part is not an "other" link
+        again = env.evaluate_genotypes(torch.as_tensor(genotype)[None], seed=0)
+        assert float(again.fitness[0]) == release.fitness  # the probe left nothing behind
+    finally:
+        env.close()
+
+
 def test_a_blocked_joint_outranks_everything_else():
     found, _ = verdict(_diagnosis(free_motion=0.01, reach=0.0, overlap=0.9, outcomes={"success": 3}))
     assert found == "joint_blocked"

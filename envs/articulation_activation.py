@@ -12,6 +12,7 @@ import contextlib
 import gc
 import logging
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -169,13 +170,17 @@ class ArticulationActivationEnv(BaseEnv):
         self.reset(seed=seed, options={"genotypes": genotypes})
         return self.run_evaluation()
 
-    def run_evaluation(self) -> EvaluationResult:
+    def run_evaluation(self, on_control_step: Callable[[], None] | None = None) -> EvaluationResult:
         """Runs the rest of the schedule (no observations, rewards or infos) and returns the result.
 
         Stops early once every sub-scene is done; the outcome is the same as stepping. Each
         control step runs the env's control-step hooks around the I/O's physics steps
         (``SimulationIO.control_step``, which writes the schedule as the simulation-step hooks
         do): with no action there is nothing for ManiSkill's controllers to do.
+
+        Args:
+            on_control_step: called after each control step's bookkeeping, to read the scene
+                (``probes.grasp_release`` reads its contacts); it must not change it.
 
         Raises:
             RuntimeError: in replay mode, whose episodes are driven by ``step(action)``.
@@ -191,6 +196,8 @@ class ArticulationActivationEnv(BaseEnv):
             self._before_control_step()
             self.physics_seconds += io.control_step(substeps, self._object_targets if self._writes_schedule else None)
             self._after_control_step()
+            if on_control_step is not None:
+                on_control_step()
             steps_run += 1
         self._elapsed_steps += steps_run
         return self.result()

@@ -226,12 +226,10 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
     robot_bodies = {link._bodies[0].entity.name for link in env.agent.robot.get_links()}
     moving = {link._bodies[0].entity.name for link in env.moving_part}
     others = {link._bodies[0].entity.name for link in env.object.get_links()} - moving
-    state, dt = env.evaluation, env.scene.px.timestep
+    dt = env.scene.px.timestep
     per_step: list[dict[str, float]] = []
-    while state.running:  # run_evaluation's loop
-        env._before_control_step()
-        env.sim_io.control_step(env._sim_steps_per_control, env._object_targets if env._writes_schedule else None)
-        env._after_control_step()
+
+    def read_contacts() -> None:
         forces: dict[str, float] = {}
         for contact in env.scene.px.get_contacts():
             a, b = (body.entity.name for body in contact.bodies)
@@ -242,7 +240,8 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
             pair = f"{robot_link} <-> {object_link}"
             forces[pair] = max(forces.get(pair, 0.0), force)
         per_step.append(forces)
-    result = env.result()
+
+    result = env.run_evaluation(on_control_step=read_contacts)
     detach = int(result.detach_step[0])
     contacts: dict[str, float] = {}
     for forces in per_step[env.schedule.close_steps : detach]:  # control steps close_steps + 1 .. detach

@@ -378,7 +378,8 @@ def diagnose_task(
                 successes += bool(results[-1].success[0])
             if enough_successes and successes >= enough_successes:
                 break
-        partial = [i for i, r in enumerate(results) if bool(r.grasp_success[0]) and 0.0 < float(r.fitness[0]) < SUCCESS_THRESHOLD]
+        names = sum((classify(r) for r in results), [])
+        partial = [i for i, name in enumerate(names) if name == "partial"]
         release = None
         if partial and successes == 0:
             best = max(partial, key=lambda i: float(results[i].fitness[0]))
@@ -388,7 +389,6 @@ def diagnose_task(
         close_steps = env.schedule.close_steps
     finally:
         env.close()
-    names = sum((classify(r) for r in results), [])
     outcomes = {name: names.count(name) for name in OUTCOMES}
     detach = collections.Counter(int(r.detach_step[0]) for r, n in zip(results, names) if n in ("grasp_fitness_0", "partial", "success"))
     reached = [n for n in names if n != "unreachable"]

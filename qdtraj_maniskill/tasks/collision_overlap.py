@@ -29,7 +29,7 @@ SWALLOW_DEPTH = 1e-3
 """Metres: a moving-link vertex at least this deep inside another piece's hull is hidden by it."""
 
 
-def _piece_points(task: ActivationTask | _GeometryOnly) -> list[tuple[str, Path | None, np.ndarray]]:
+def _piece_points(task: ActivationTask) -> list[tuple[str, Path | None, np.ndarray]]:
     """``(link, mesh file, [K, 3] object-frame points)`` of every collision element at s_init."""
     description = describe_object(task.urdf_path)
     qpos = dict(task.hold)
@@ -53,19 +53,17 @@ def overlapping_mesh_files(task: ActivationTask) -> set[Path]:
     of the moving link's vertices :data:`SWALLOW_DEPTH` deep at s_init (the moving link keeps its
     hulls: ``coacd_moving_link`` decomposes those).
 
-    Loading a task and building its object both ask; the answer is kept per URDF (path and
-    modification time), joint, ``s_init``, held joints and scale, the inputs it depends on.
+    Loading a task and building its object both ask; the answer is kept per task (its collision
+    mode aside, which the answer decides) and URDF modification time.
 
     Returns:
         Resolved mesh paths (a file used by several links counts once).
     """
-    urdf = Path(task.urdf_path).resolve()
-    return set(_overlapping_mesh_files(urdf, urdf.stat().st_mtime_ns, task.joint, task.moving_link, task.s_init, tuple(sorted(dict(task.hold).items())), task.scale))
+    return set(_overlapping_mesh_files(dataclasses.replace(task, collision="hull"), Path(task.urdf_path).stat().st_mtime_ns))
 
 
 @functools.lru_cache(maxsize=16)
-def _overlapping_mesh_files(urdf: Path, _mtime_ns: int, joint: str, moving_link: str, s_init: float, hold: tuple, scale: float) -> frozenset[Path]:
-    task = _GeometryOnly(urdf, joint, moving_link, s_init, dict(hold), scale)
+def _overlapping_mesh_files(task: ActivationTask, _urdf_mtime_ns: int) -> frozenset[Path]:
     pieces = _piece_points(task)
     moving = [points for link, _, points in pieces if link == task.moving_link]
     files: set[Path] = set()
@@ -83,18 +81,6 @@ def _overlapping_mesh_files(urdf: Path, _mtime_ns: int, joint: str, moving_link:
         if bool((depth <= -SWALLOW_DEPTH).all(axis=1).any()):
             files.add(mesh.resolve())
     return frozenset(files)
-
-
-@dataclasses.dataclass(frozen=True)
-class _GeometryOnly:
-    """The fields of an ``ActivationTask`` that :func:`_piece_points` reads."""
-
-    urdf_path: Path
-    joint: str
-    moving_link: str
-    s_init: float
-    hold: dict
-    scale: float
 
 
 def resolve_auto_collision(task: ActivationTask) -> ActivationTask:

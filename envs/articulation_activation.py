@@ -34,7 +34,7 @@ from qdtraj_maniskill.rendering import resolve_render_backend
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 from . import pose_arrays
-from .evaluation_state import EvaluationState
+from .evaluation_state import FINGER_CONTACT_FORCE, EvaluationState
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
 from .interactions import ALL_INTERACTIONS, INTERACTION_OPTIONS, REPLAY_INTERACTION, SEARCH_INTERACTIONS, make_interaction
 from .link_geometry import carried_links, link_bounds, link_shape_points
@@ -165,9 +165,16 @@ class ArticulationActivationEnv(BaseEnv):
             self.reconfiguration_freq = 0
 
     # ------------------------------------------------------------------ public API
-    def evaluate_genotypes(self, genotypes: torch.Tensor, seed: int | None = None) -> EvaluationResult:
-        """``reset(options={"genotypes": genotypes})`` then ``run_evaluation()``."""
-        self.reset(seed=seed, options={"genotypes": genotypes})
+    def evaluate_genotypes(self, genotypes: torch.Tensor | None, seed: int | None = None) -> EvaluationResult:
+        """``reset(options={"genotypes": genotypes})`` then ``run_evaluation()``.
+
+        ``seed`` reaches the reset only where something draws from it: the robot-driven
+        baselines' paths, or random genotypes for ``genotypes=None``. ManiSkill's seeded reset
+        re-creates its RNGs and forks torch's, a few ms per evaluation that change nothing in
+        an adaptive evaluation of given genotypes.
+        """
+        seeded = genotypes is None or self.interaction.draws_from_episode_seed
+        self.reset(seed=seed if seeded else None, options={"genotypes": genotypes})
         return self.run_evaluation()
 
     def run_evaluation(self, on_control_step: Callable[[], None] | None = None) -> EvaluationResult:
@@ -573,7 +580,7 @@ class ArticulationActivationEnv(BaseEnv):
             progress = torch.from_numpy(state.progress(readings.joint_pos)).to(self.device)
             unstable = torch.from_numpy(state.blown_up(readings)).to(self.device)
             success = (progress >= SUCCESS_THRESHOLD) & ~unstable
-            grasping = torch.from_numpy(state.touching.all(axis=1)).to(self.device)
+            grasping = torch.from_numpy((readings.contact_forces[:, :2] >= FINGER_CONTACT_FORCE).all(axis=1)).to(self.device)
             return dict(success=success, fail=unstable, progress=progress, grasping=grasping, **evaluation)
         success = torch.from_numpy(state.success).to(self.device)
         return dict(success=success, fail=self.done & ~success, **evaluation)
@@ -593,8 +600,7 @@ class ArticulationActivationEnv(BaseEnv):
         grasp_in_link = (self._moving_link_start.inv() * start).p
         grasp_world = (self.moving_link.pose * Pose.create_from_pq(p=grasp_in_link)).p
         reach = 1 - torch.tanh(5 * torch.linalg.norm(self.agent.tcp.pose.p - grasp_world, dim=1))
-        grasping = torch.from_numpy(self.evaluation.touching.all(axis=1)).to(self.device)
-        reward = reach + grasping.float() + 3 * info["progress"]
+        reward = reach + info["grasping"].float() + 3 * info["progress"]
         return torch.where(info["success"], torch.full_like(reward, MAX_DENSE_REWARD), reward)
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):

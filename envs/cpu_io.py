@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 from mani_skill.utils.structs import Articulation, ArticulationJoint
 
-from .sim_io import JointTargets, ScheduledTargets, SimulationIO, StepReadings, contact_body_pairs
+from .sim_io import ContactForces, JointTargets, ScheduledTargets, SimulationIO, StepReadings, contact_body_pairs
 
 
 class CpuJointTargets(JointTargets):
@@ -62,6 +62,86 @@ class CpuScheduledTargets(ScheduledTargets):
         return zip(self._positions[first : first + substeps], self._velocities[first : first + substeps])
 
 
+class CpuContactForces(ContactForces):
+    """The contact force magnitudes of a CPU sub-scene's last simulation step, summed per pair
+    when first asked for.
+
+    A control step's bookkeeping needs no pair while the gripper closes and, while it holds
+    on, a second finger only when the first is off the part (``EvaluationState``): the
+    contacts' points, whose wrappers cost most of a contact read, are read for those pairs only.
+
+    The sums are the ones ManiSkill-style batched code computed before, bit for bit: a
+    contact's points in float32 (in order), then the contacts of a body pair in float64 (in
+    the order PhysX lists them), and the squared norm as (x^2 + z^2) + y^2, the order numpy's
+    einsum adds three terms in; a pair's magnitude is the largest of its body pairs' (NaN wins,
+    as in np.maximum), rounded to float32.
+
+    Args:
+        contacts: the scene's ``get_contacts()`` after the step.
+        body_pair_of: ``{(body_a, body_b): (index, sign)}`` of the body pairs that count.
+        body_pairs_of_group: the body pair indices of each contact pair.
+        timestep: the simulation step (s), turning impulses into forces.
+    """
+
+    def __init__(self, contacts: list, body_pair_of: dict, body_pairs_of_group: list[list[int]], timestep: float):
+        self._contacts = contacts
+        self._body_pair_of = body_pair_of
+        self._body_pairs_of_group = body_pairs_of_group
+        self._timestep = timestep
+        self._hits: list | None = None
+        self._pair_values: dict[int, float] = {}
+
+    def all(self) -> np.ndarray:
+        return np.array([[self.first_scene(pair) for pair in range(len(self._body_pairs_of_group))]], dtype=np.float32)
+
+    def first_scene(self, pair: int) -> float:
+        value = self._pair_values.get(pair)
+        if value is None:
+            if self._hits is None:
+                self._hits = self._counted_contacts()
+            value = 0.0
+            for index in self._body_pairs_of_group[pair]:
+                magnitude = self._magnitude(index)
+                if magnitude is not None and (magnitude > value or magnitude != magnitude):
+                    value = magnitude
+            value = self._pair_values[pair] = float(np.float32(value))
+        return value
+
+    def _counted_contacts(self) -> list:
+        """``[(index, sign, contact)]`` of the contacts between a counted body pair, in order."""
+        body_pair_of, hits = self._body_pair_of, []
+        for contact in self._contacts:
+            body_a, body_b = contact.bodies  # each .bodies access builds new wrappers
+            hit = body_pair_of.get((body_a, body_b))
+            if hit is not None:
+                hits.append((hit[0], hit[1], contact))
+        return hits
+
+    def _magnitude(self, body_pair: int) -> float | None:
+        """The float64 force magnitude of one body pair; None if no contact point joins them."""
+        total = None
+        for index, sign, contact in self._hits:
+            if index != body_pair:
+                continue
+            points = contact.points
+            if not points:
+                continue
+            impulse = points[0].impulse
+            for point in points[1:]:
+                impulse = impulse + point.impulse
+            x, y, z = impulse.tolist()
+            if total is None:
+                total = [sign * x, sign * y, sign * z]
+            else:
+                total[0] += sign * x
+                total[1] += sign * y
+                total[2] += sign * z
+        if total is None:
+            return None
+        x, y, z = total
+        return math.sqrt((x * x + z * z) + y * y) / self._timestep
+
+
 class CpuSimulationIO(SimulationIO):
     """:class:`SimulationIO` of a one-sub-scene CPU scene; every array has one row."""
 
@@ -79,25 +159,26 @@ class CpuSimulationIO(SimulationIO):
 
     def _lookup(self, pairs: int) -> tuple[dict, list[list[int]]]:
         """For the first ``pairs`` contact pairs: ``{(body_a, body_b): (index, sign)}`` over their
-        distinct body pairs, and the contact pairs each of those belongs to (a finger is also a
-        robot link). Contacts come with either body order: both orders map to the body pair's
-        index, with the impulse's sign for that order."""
+        distinct body pairs, and the body pairs (indices) each contact pair holds (a finger is
+        also a robot link, so a body pair may be in several). Contacts come with either body
+        order: both orders map to the body pair's index, with the impulse's sign for that order."""
         lookup = self._lookups.get(pairs)
         if lookup is None:
             body_pair_of: dict = {}
-            groups_of_body_pair: list[list[int]] = []
+            body_pairs_of_group: list[list[int]] = [[] for _ in range(pairs)]
+            count = 0
             for (body_a, body_b), group in self._body_pairs:
                 if group >= pairs:
                     continue
                 known = body_pair_of.get((body_a, body_b))
                 if known is None:
-                    index = len(groups_of_body_pair)
-                    body_pair_of[(body_a, body_b)] = (index, 1.0)
-                    body_pair_of[(body_b, body_a)] = (index, -1.0)
-                    groups_of_body_pair.append([group])
-                elif group not in groups_of_body_pair[known[0]]:
-                    groups_of_body_pair[known[0]].append(group)
-            lookup = self._lookups[pairs] = (body_pair_of, groups_of_body_pair)
+                    known = (count, 1.0)
+                    body_pair_of[(body_a, body_b)] = known
+                    body_pair_of[(body_b, body_a)] = (count, -1.0)
+                    count += 1
+                if known[0] not in body_pairs_of_group[group]:
+                    body_pairs_of_group[group].append(known[0])
+            lookup = self._lookups[pairs] = (body_pair_of, body_pairs_of_group)
         return lookup
 
     def joint_targets(self, articulation: Articulation, joints) -> CpuJointTargets:
@@ -152,41 +233,11 @@ class CpuSimulationIO(SimulationIO):
         return np.concatenate([pose.p, pose.q])[None]
 
     def contact_forces(self, pairs: int | None = None) -> np.ndarray:
-        # The sums are the ones ManiSkill-style batched code computed before, bit for bit: a
-        # contact's points in float32 (in order), then the contacts of a body pair in float64,
-        # and the squared norm as (x^2 + z^2) + y^2, the order numpy's einsum adds three terms in.
-        pairs = self.num_pairs if pairs is None else pairs
-        body_pair_of, groups_of_body_pair = self._lookup(pairs)
-        summed: dict[int, list[float]] = {}
-        for contact in self.scene.px.get_contacts():
-            body_a, body_b = contact.bodies  # each .bodies access builds new wrappers
-            hit = body_pair_of.get((body_a, body_b))
-            if hit is None:
-                continue
-            points = contact.points
-            if not points:
-                continue
-            impulse = points[0].impulse
-            for point in points[1:]:
-                impulse = impulse + point.impulse
-            x, y, z = impulse.tolist()
-            index, sign = hit
-            total = summed.get(index)
-            if total is None:
-                summed[index] = [sign * x, sign * y, sign * z]
-            else:
-                total[0] += sign * x
-                total[1] += sign * y
-                total[2] += sign * z
-        out = [0.0] * pairs
-        if summed:
-            dt = self.scene.px.timestep
-            for index, (x, y, z) in summed.items():
-                magnitude = math.sqrt((x * x + z * z) + y * y) / dt
-                for group in groups_of_body_pair[index]:
-                    if magnitude > out[group] or magnitude != magnitude:  # NaN wins, as in np.maximum
-                        out[group] = magnitude
-        return np.array([out], dtype=np.float32)
+        return self._contacts(self.num_pairs if pairs is None else pairs).all()
+
+    def _contacts(self, pairs: int) -> CpuContactForces:
+        body_pair_of, body_pairs_of_group = self._lookup(pairs)
+        return CpuContactForces(self.scene.px.get_contacts(), body_pair_of, body_pairs_of_group, self.scene.px.timestep)
 
     def read(self) -> StepReadings:
         robot, obj, joint = self._px_robot, self._px_object, self.task_joint_index
@@ -196,4 +247,4 @@ class CpuSimulationIO(SimulationIO):
         values = np.concatenate([pose.p, pose.q, robot.qpos, obj.qpos[joint : joint + 1], robot.qvel, obj.qvel])
         size = self._state_size
         max_speed = np.maximum.reduce(np.abs(values[size:]), keepdims=True)  # NaN if any speed is NaN
-        return StepReadings(state=values[None, :size], max_speed=max_speed, contact_forces=self.contact_forces(self.read_pairs))
+        return StepReadings(state=values[None, :size], max_speed=max_speed, contacts=self._contacts(self.read_pairs))

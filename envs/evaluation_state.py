@@ -32,8 +32,7 @@ class EvaluationState:
 
     Attributes (``[N]`` unless noted): ``ik_success``, ``start_collision``, ``grasp_success``,
     ``physics_unstable``, ``done`` (bool); ``fitness`` (float32); ``detach_step``,
-    ``last_contact_step``, ``steps`` (int64, control steps since reset); ``touching``
-    (``[N, 2]`` bool, each finger on the moving link at the last step); ``tcp_path``
+    ``last_contact_step``, ``steps`` (int64, control steps since reset); ``tcp_path``
     (``[N, T + 1, 7]`` float32 world TCP poses), ``qpos_path`` (``[N, T + 1, D]``),
     ``joint_path`` (``[N, T + 1]``).
     """
@@ -52,7 +51,6 @@ class EvaluationState:
         self.detach_step = np.zeros(n, dtype=np.int64)
         self.last_contact_step = np.zeros(n, dtype=np.int64)
         self.steps = np.zeros(n, dtype=np.int64)
-        self.touching = np.zeros((n, 2), dtype=bool)
         self.state_path = np.zeros((n, t + 1, 7 + robot_dof + 1), dtype=np.float32)
         """``[N, T + 1, 7 + D + 1]`` the readings' states side by side (one write per step);
         ``tcp_path``, ``qpos_path`` and ``joint_path`` are views of it."""
@@ -75,7 +73,7 @@ class EvaluationState:
         self.ik_success[env_idx] = ik_success
         self.start_collision[env_idx] = collided & ik_success
         self.done[env_idx] = ~ik_success | collided
-        for flags in (self.grasp_success, self.physics_unstable, self.touching):
+        for flags in (self.grasp_success, self.physics_unstable):
             flags[env_idx] = False
         for values in (self.fitness, self.detach_step, self.last_contact_step, self.steps):
             values[env_idx] = 0
@@ -106,10 +104,9 @@ class EvaluationState:
         k = self.steps + 1  # the control step that just ended, 1-based
         self.steps = k
         active = ~self.done
-        touching = readings.contact_forces[:, :2] >= FINGER_CONTACT_FORCE
-        self.touching = touching
         if not active.any():
             return
+        touching = readings.contact_forces[:, :2] >= FINGER_CONTACT_FORCE
         unstable = active & self.blown_up(readings)
         ended = unstable
         # Each phase's rules only where some sub-scene is in that phase (one sub-scene on the
@@ -150,11 +147,11 @@ class EvaluationState:
         s = self.schedule
         k = int(self.steps[0]) + 1
         self.steps[0] = k
-        forces = readings.contact_forces[0].tolist()
-        touch_a, touch_b = forces[0] >= FINGER_CONTACT_FORCE, forces[1] >= FINGER_CONTACT_FORCE
-        self.touching[0] = (touch_a, touch_b)
         if self.done[0]:
             return
+        # A finger's contacts are summed only when a rule asks: none while the gripper closes,
+        # the second finger only when the first is off the part (CpuContactForces).
+        contacts = readings.contacts
         state = readings.state[0]
         # A sum of float32 values in float64 cannot overflow: it is finite exactly when each value is.
         unstable = not math.isfinite(sum(state.tolist())) or float(readings.max_speed[0]) > UNSTABLE_SPEED
@@ -163,14 +160,14 @@ class EvaluationState:
         grasped = bool(self.grasp_success[0])
         last_contact = int(self.last_contact_step[0])
         if k == s.close_steps:
-            grasped = touch_a and touch_b
+            grasped = contacts.first_scene(0) >= FINGER_CONTACT_FORCE and contacts.first_scene(1) >= FINGER_CONTACT_FORCE
             self.grasp_success[0] = grasped
             if grasped:
                 last_contact = k
             else:
                 no_grasp = ended = True
         if grasped and k > s.close_steps:
-            if touch_a or touch_b:
+            if contacts.first_scene(0) >= FINGER_CONTACT_FORCE or contacts.first_scene(1) >= FINGER_CONTACT_FORCE:
                 last_contact = k
                 self.fitness[0] = self._progress_single(state[-1])
             ended = ended or k - last_contact >= s.detach_patience

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from mani_skill.utils.structs import Articulation, ArticulationJoint
 
-from .sim_io import JointTargets, ScheduledTargets, SimulationIO, StepReadings, contact_body_pairs
+from .sim_io import ContactForces, JointTargets, ScheduledTargets, SimulationIO, StepReadings, contact_body_pairs
 
 
 class GpuJointTargets(JointTargets):
@@ -111,4 +111,4 @@ class GpuSimulationIO(SimulationIO):
         speeds = torch.cat([self.robot.get_qvel(), self.object.get_qvel()], dim=1).abs().amax(dim=1)
         joint = self.object.get_qpos()[:, self.task_joint_index : self.task_joint_index + 1]
         state = torch.cat([self.tcp.pose.raw_pose, self.robot.get_qpos(), joint], dim=1)
-        return StepReadings(state=state.cpu().numpy(), max_speed=speeds.cpu().numpy(), contact_forces=self.contact_forces(self.read_pairs))
+        return StepReadings(state=state.cpu().numpy(), max_speed=speeds.cpu().numpy(), contacts=ContactForces(self.contact_forces(self.read_pairs)))

@@ -48,6 +48,8 @@ class Interaction:
     takes_actions: ClassVar[bool] = False
     """``step(action)`` drives the robot in its control mode; otherwise the action is ignored,
     the env closes the gripper and ``run_evaluation`` runs the schedule."""
+    draws_from_episode_seed: ClassVar[bool] = False
+    """An episode's motion depends on the reset's seed (a robot-driven baseline's random path)."""
 
     def __init__(self, passive_damping: float = 1.0, passive_friction: float | None = None):
         self.passive_damping = float(passive_damping)
@@ -94,6 +96,8 @@ class RobotDrivenInteraction(Interaction):
     of the move phase one IK solve (warm-started at the current joints) turns the step's target
     into the drive joints' targets.
     """
+
+    draws_from_episode_seed = True
 
     def __init__(self, passive_damping: float = 1.0, passive_friction: float | None = None):
         super().__init__(passive_damping, passive_friction)

@@ -22,6 +22,26 @@ from mani_skill.utils.structs import Articulation, ArticulationJoint, Link
 from mani_skill.utils.structs.pose import Pose
 
 
+class ContactForces:
+    """Contact force magnitudes (N) of the last simulation step, ``[N, R]`` float32: one column
+    per pair of link groups the I/O reads after a control step (its first ``read_pairs``).
+
+    This class holds them as an array; an I/O may return a subclass that sums a pair's contacts
+    only when it is asked for (:class:`cpu_io.CpuContactForces`).
+    """
+
+    def __init__(self, values: np.ndarray):
+        self._values = values
+
+    def all(self) -> np.ndarray:
+        """``[N, R]`` float32 magnitudes."""
+        return self._values
+
+    def first_scene(self, pair: int) -> float:
+        """Sub-scene 0's magnitude for ``pair``, a float32 value as a Python float."""
+        return float(self._values[0, pair])
+
+
 @dataclass
 class StepReadings:
     """The state the evaluation reads after a control step, one row per sub-scene.
@@ -31,14 +51,17 @@ class StepReadings:
             robot's ``D`` joint positions and the task joint's position, side by side so that
             one call checks them all for non-finite values.
         max_speed: ``[N]`` float32 largest absolute joint velocity of the robot and the object.
-        contact_forces: ``[N, R]`` float32 contact force magnitudes (N) of the last simulation
-            step, one column per pair of link groups the I/O reads after a control step (its
-            first ``read_pairs``).
+        contacts: the contact force magnitudes of the last simulation step.
     """
 
     state: np.ndarray
     max_speed: np.ndarray
-    contact_forces: np.ndarray
+    contacts: ContactForces
+
+    @property
+    def contact_forces(self) -> np.ndarray:
+        """``[N, R]`` float32 contact force magnitudes (:meth:`ContactForces.all`)."""
+        return self.contacts.all()
 
     @property
     def tcp_pose(self) -> np.ndarray:

@@ -21,7 +21,7 @@ from qdtraj_maniskill.envs.interactions import (
     make_interaction,
 )
 from qdtraj_maniskill.envs.schedule import EvaluationSchedule
-from qdtraj_maniskill.envs.sim_io import StepReadings
+from qdtraj_maniskill.envs.sim_io import ContactForces, StepReadings
 
 
 class _Joint:
@@ -103,7 +103,7 @@ def test_vatmart_paths_are_reproducible_per_genotype():
 def _readings(forces, joint_pos=0.0, speed=0.0, tcp_x=0.0):
     state = np.zeros((1, 7 + 2 + 1), dtype=np.float32)
     state[0, 0], state[0, 3], state[0, -1] = tcp_x, 1.0, joint_pos
-    return StepReadings(state=state, max_speed=np.array([speed], np.float32), contact_forces=np.array([forces], np.float32))
+    return StepReadings(state=state, max_speed=np.array([speed], np.float32), contacts=ContactForces(np.array([forces], np.float32)))
 
 
 def _state(**schedule):
@@ -160,12 +160,12 @@ def test_one_sub_scene_bookkeeping_equals_the_batched_rules():
         speed[rng.random(n) < 0.01] = np.nan
         forces = (rng.random((n, 3)) < 0.85).astype(np.float32) * rng.uniform(0.4, 2.0, (n, 3)).astype(np.float32)
         forces[rng.random((n, 3)) < 0.01] = np.nan
-        batched.update(StepReadings(state=state, max_speed=speed, contact_forces=forces))
+        batched.update(StepReadings(state=state, max_speed=speed, contacts=ContactForces(forces)))
         for i, single in enumerate(singles):
-            single.update(StepReadings(state=state[i : i + 1], max_speed=speed[i : i + 1], contact_forces=forces[i : i + 1]))
+            single.update(StepReadings(state=state[i : i + 1], max_speed=speed[i : i + 1], contacts=ContactForces(forces[i : i + 1])))
     assert batched.grasp_success.any() and batched.physics_unstable.any() and (batched.detach_step > 0).any()
     assert batched.fitness.any() and batched.done.all()
-    for name in ("grasp_success", "physics_unstable", "done", "fitness", "detach_step", "last_contact_step", "steps", "touching", "tcp_path", "qpos_path", "joint_path"):
+    for name in ("grasp_success", "physics_unstable", "done", "fitness", "detach_step", "last_contact_step", "steps", "tcp_path", "qpos_path", "joint_path"):
         together = np.concatenate([getattr(single, name) for single in singles])
         assert getattr(batched, name).tobytes() == together.tobytes(), name
 
@@ -183,3 +183,28 @@ def test_the_env_passes_its_interaction_options_through():
         assert env.interaction.options["num_waypoints"] == 3 and env.interaction.passive_damping == 2.0
     finally:
         env.close()
+
+
+class _CountingContacts(ContactForces):
+    """Eager values that record which pairs the bookkeeping asked for."""
+
+    def __init__(self, values, asked):
+        super().__init__(np.array([values], np.float32))
+        self._asked = asked
+
+    def first_scene(self, pair):
+        self._asked.append(pair)
+        return super().first_scene(pair)
+
+
+def test_one_sub_scene_reads_only_the_finger_contacts_its_rules_need():
+    """No pair while the gripper closes, both at the grasp check, then the second finger only
+    when the first is off the part (the CPU I/O sums a pair's contacts when first asked)."""
+    state = _state(close_steps=2, move_steps=6, hold_steps=0, detach_patience=2)
+    asked_per_step = []
+    for forces in ([1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]):
+        asked = []
+        state.update(StepReadings(state=np.array([[0, 0, 0, 1, 0, 0, 0, 0, 0, 0.1]], np.float32), max_speed=np.zeros(1, np.float32), contacts=_CountingContacts(forces, asked)))
+        asked_per_step.append(asked)
+    assert asked_per_step == [[], [0, 1], [0], [0, 1], [0, 1]]
+    assert state.grasp_success[0] and state.last_contact_step[0] == 4

@@ -60,6 +60,9 @@ def test_cpu_read_reports_the_finger_pairs_only(grasping_env):
     assert io.read_pairs == 2 and readings.contact_forces.shape == (1, 2)
     assert readings.contact_forces.tobytes() == io.contact_forces()[:, :2].tobytes()
     assert io.contact_forces(2).tobytes() == readings.contact_forces.tobytes()
+    # A pair summed on its own, the second one first: the same float32 values as all pairs at once.
+    alone = io.read().contacts
+    assert [alone.first_scene(1), alone.first_scene(0)] == readings.contact_forces[0, ::-1].tolist()
 
 
 class _Recorder:

@@ -152,7 +152,6 @@ class CpuSimulationIO(SimulationIO):
         self._px_object = articulated_object._objs[0]
         self._px_object_root = articulated_object.root._objs[0]
         self._px_object_joints = [joint._objs[0] for joint in articulated_object.get_active_joints()]
-        self._state_size = 7 + self._px_robot.get_dof() + 1
         body_pairs, pair_of_entry = contact_body_pairs(contact_pairs)
         self._body_pairs = list(zip(body_pairs, pair_of_entry))
         self._lookups: dict[int, tuple[dict, list[list[int]]]] = {}
@@ -242,9 +241,12 @@ class CpuSimulationIO(SimulationIO):
     def read(self) -> StepReadings:
         robot, obj, joint = self._px_robot, self._px_object, self.task_joint_index
         pose = self._px_tcp.entity_pose
-        # One buffer for the state and the joint speeds: a numpy call per control step costs
-        # about as much as the values it handles.
-        values = np.concatenate([pose.p, pose.q, robot.qpos, obj.qpos[joint : joint + 1], robot.qvel, obj.qvel])
-        size = self._state_size
-        max_speed = np.maximum.reduce(np.abs(values[size:]), keepdims=True)  # NaN if any speed is NaN
-        return StepReadings(state=values[None, :size], max_speed=max_speed, contacts=self._contacts(self.read_pairs))
+        state = np.concatenate([pose.p, pose.q, robot.qpos, obj.qpos[joint : joint + 1]])
+        # The largest speed on Python floats: after a PhysX step each numpy call runs cold
+        # (~20-40 us), far more than the dozen values it handles.
+        fastest = 0.0
+        for speed in robot.qvel.tolist() + obj.qvel.tolist():
+            speed = abs(speed)
+            if speed > fastest or speed != speed:  # NaN wins, as in np.maximum
+                fastest = speed
+        return StepReadings(state=state[None], max_speed=np.array([fastest], dtype=np.float32), contacts=self._contacts(self.read_pairs))

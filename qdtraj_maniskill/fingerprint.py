@@ -81,7 +81,8 @@ def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
         out[prefix] = value
 
 
-def _package_version(name: str) -> str | None:
+def package_version(name: str) -> str | None:
+    """The installed version of distribution ``name``, or None if it is not installed."""
     try:
         return metadata.version(name)
     except metadata.PackageNotFoundError:
@@ -134,7 +135,7 @@ def task_fingerprint(
     fields["sim_backend"] = sim_backend
     _flatten("sim", _plain(sim_settings) if sim_settings is not None else default_sim_settings(), fields)
     for package in VERSIONED_PACKAGES:
-        fields[f"{VERSION_PREFIX}{package}"] = _package_version(package)
+        fields[f"{VERSION_PREFIX}{package}"] = package_version(package)
     # Through JSON: only plain data goes into checkpoints (weights_only loading) and summary.json.
     fields = json.loads(json.dumps(fields, default=str))
     canonical = json.dumps(fields, sort_keys=True, separators=(",", ":"))

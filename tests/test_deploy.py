@@ -135,7 +135,7 @@ def test_the_gripper_may_touch_the_moving_part():
         world = CollisionWorld(env, [])
     finally:
         env.close()
-    gripper = {name.split(":", 1)[1] for name in world._gripper}
+    gripper = {name.split(":", 1)[1] for name in world.gripper_links}
     assert {"panda_hand", "panda_leftfinger", "panda_rightfinger"} <= gripper and "panda_link7" not in gripper
 
 

@@ -238,7 +238,7 @@ def test_inspect_draws_with_the_surface_sampler_and_a_run_diagnoses_with_its_own
 
     asked = []
     monkeypatch.setattr(diagnosis, "diagnose_task", lambda task, **kwargs: asked.append(kwargs) or _diagnosis())
-    run._diagnose_run(run.RunConfig(sampler="surface"))
+    run.make_evaluator.diagnose(run.RunConfig(sampler="surface"))
     assert asked[0]["sampler"] == "surface"
 
 

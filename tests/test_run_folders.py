@@ -170,8 +170,8 @@ def test_a_version_only_change_needs_the_flag(tmp_path, monkeypatch, capsys):
     out = tmp_path / "run"
     config = RunConfig(out=str(out), generations=2, **FAKE)
     run_qd(config, evaluator_factory=fake_factory, progress=False)
-    real_version = fingerprint_module._package_version
-    monkeypatch.setattr(fingerprint_module, "_package_version", lambda name: "9.9.9" if name == "qdtraj-maniskill" else real_version(name))
+    real_version = fingerprint_module.package_version
+    monkeypatch.setattr(fingerprint_module, "package_version", lambda name: "9.9.9" if name == "qdtraj-maniskill" else real_version(name))
     with pytest.raises(FingerprintMismatchError, match="version.qdtraj-maniskill.*--accept-version-change") as caught:
         run_qd(config.replace(generations=3), evaluator_factory=fake_factory, resume_run=True, progress=False)
     assert caught.value.version_only

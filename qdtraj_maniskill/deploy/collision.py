@@ -157,6 +157,12 @@ class CollisionWorld:
         return entity
 
     # ------------------------------------------------------------------ queries
+    @property
+    def gripper_links(self) -> frozenset[str]:
+        """The names, in this copy of the scene, of the robot links that belong to the gripper
+        (the TCP's parent and every link below it): their contact with the moving part is the grasp."""
+        return frozenset(self._gripper)
+
     def collisions(self, qpos: np.ndarray, joint_position: float | None = None) -> list[Collision]:
         """The interpenetrating pairs with the arm at ``qpos`` (``[dof]``) and the task joint at
         ``joint_position`` (``None``: where the env left it, ``s_init``)."""

@@ -250,8 +250,8 @@ class ArticulationActivationEnv(BaseEnv):
             ``G = 0`` when the link has no part thin enough or free enough to straddle.
         """
         if self._grasp_candidates is None:
-            shapes, obstacles = self._surface_geometry
-            self._grasp_candidates = torch.from_numpy(grasp_candidates(shapes, obstacles))
+            shapes, links, obstacles = self._surface_geometry
+            self._grasp_candidates = torch.from_numpy(grasp_candidates(shapes, obstacles, links=links))
         return self._grasp_candidates.clone()
 
     @property
@@ -380,8 +380,11 @@ class ArticulationActivationEnv(BaseEnv):
         self._region = (low - self.region_margin, high + self.region_margin)
         self._moving_link_start = self._object_pose.inv() * self.moving_link.pose
         if getattr(self, "_surface_geometry", None) is None:  # the object is the same at every reconfiguration
+            per_link = [link_shape_points(link, self._object_pose, points_of=surface_shape_points) for link in self.moving_part]
+            first = np.cumsum([0] + [len(shapes) for shapes in per_link]).tolist()
             self._surface_geometry = (
-                link_shape_points(self.moving_part, self._object_pose, points_of=surface_shape_points),
+                [shape for shapes in per_link for shape in shapes],
+                [list(range(first[i], first[i + 1])) for i in range(len(per_link))],
                 link_shape_points(self.object.get_links(), self._object_pose, points_of=surface_shape_points),
             )
             self._grasp_candidates = None

@@ -183,12 +183,27 @@ APPROACH_TRIES = 8
 """Approach directions tried per surface point before it is given up."""
 
 
+def _part_surface_samples(shapes: list[np.ndarray], links: list[list[int]] | None, count: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """``hull_surface_samples(..., with_thickness=True)`` of a part: with several links, half
+    of the ``count`` points by area over every shape, the rest in equal shares per link."""
+    links = [link for link in links or [] if link]
+    if len(links) <= 1:
+        return hull_surface_samples(shapes, count, rng, with_thickness=True)
+    by_area = count // 2
+    shares = np.diff(np.linspace(0, count - by_area, len(links) + 1).round().astype(int))
+    draws = [hull_surface_samples(shapes, by_area, rng, with_thickness=True)]
+    for link, share in zip(links, shares.tolist()):
+        draws.append(hull_surface_samples([shapes[i] for i in link], share, rng, with_thickness=True))
+    return tuple(np.concatenate(columns) for columns in zip(*draws))
+
+
 def grasp_candidates(
     shapes: list[np.ndarray],
     obstacles: list[np.ndarray],
     *,
     count: int = GRASP_CANDIDATES,
     seed: int = 0,
+    links: list[list[int]] | None = None,
 ) -> np.ndarray:
     """Open-gripper start poses that straddle the link: antipodal candidates on its surface.
 
@@ -199,11 +214,19 @@ def grasp_candidates(
     fingers straddle an edge, a rim, a handle or a thin panel from outside. Up to
     ``APPROACH_TRIES`` directions are tried per point.
 
+    A part of several links (a door and its lever, a safe door and its knobs) draws half of
+    its surface points by area over all its shapes and half in equal shares over its links:
+    a handle modelled as a link of its own covers a few % of the part's area, and drawn by area
+    alone it got as few of the candidates (8867's lever: 56 of 2,048), though it is where the
+    part is grasped.
+
     Args:
         shapes: the link's convex shapes, ``[K, 3]`` point sets in one frame.
         obstacles: every convex shape of the object (the link's own included), in that frame.
         count: poses returned, ``>= 1``.
         seed: seeds the draw (the same geometry and seed give the same poses).
+        links: the indices into ``shapes`` of each link's shapes; None (or one link): the
+            points are drawn by area alone.
 
     Returns:
         ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz) in the shapes' frame, ``G = count``
@@ -216,7 +239,7 @@ def grasp_candidates(
     kept: list[np.ndarray] = []
     total = 0
     for _ in range(4):  # rounds of 2 x count surface points, until count poses are kept
-        points, normals, thickness = hull_surface_samples(shapes, 2 * count, rng, with_thickness=True)
+        points, normals, thickness = _part_surface_samples(shapes, links, 2 * count, rng)
         pinch = np.flatnonzero(thickness <= MAX_PINCH)
         if len(pinch) == 0:
             break

@@ -105,6 +105,21 @@ def test_probe_groups_reject_the_candidates_that_all_probes_at_once_reject(monke
     assert np.array_equal(grouped, grasp_candidates([handle], [handle, panel], count=300, seed=2))
 
 
+def test_a_handle_link_gets_its_share_of_the_candidates_of_a_part_of_several_links():
+    """A door panel and a small lever on it, each a link of the moving part: drawn by area the
+    lever gets a few % of the candidates; half the points in equal shares per link give it far
+    more. One link (or none named) is the draw by area, pose for pose."""
+    panel, lever = box((0.01, 0.25, 0.4)), box((0.012, 0.06, 0.01), center=(-0.04, 0.12, 0.0))
+    stem = box((0.02, 0.008, 0.008), center=(-0.02, 0.12, 0.0))
+    shapes, links = [panel, lever, stem], [[0], [1, 2]]
+    on_lever = lambda poses: float(np.mean(poses[:, 0] < -0.015))  # noqa: E731
+    by_area = grasp_candidates(shapes, shapes, count=600, seed=3)
+    shared = grasp_candidates(shapes, shapes, count=600, seed=3, links=links)
+    assert on_lever(by_area) < 0.05 and on_lever(shared) > 0.25, (on_lever(by_area), on_lever(shared))
+    assert np.array_equal(by_area, grasp_candidates(shapes, shapes, count=600, seed=3, links=[[0, 1, 2]]))
+    assert np.array_equal(by_area, grasp_candidates(shapes, shapes, count=600, seed=3, links=[[0, 1, 2], []]))
+
+
 def test_no_candidate_on_a_part_too_thick_to_straddle_or_with_no_room():
     thick = box((0.2, 0.2, 0.2))
     assert 0.4 > MAX_PINCH and grasp_candidates([thick], [thick], count=50).shape == (0, 7)

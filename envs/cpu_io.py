@@ -69,6 +69,8 @@ class CpuContactForces(ContactForces):
     A control step's bookkeeping needs no pair while the gripper closes and, while it holds
     on, a second finger only when the first is off the part (``EvaluationState``): the
     contacts' points, whose wrappers cost most of a contact read, are read for those pairs only.
+    Ask before the next simulation step: SAPIEN's contact objects point into PhysX's contact
+    buffers, which a step rewrites (``EvaluationState`` keeps none past its update).
 
     The sums are the ones ManiSkill-style batched code computed before, bit for bit: a
     contact's points in float32 (in order), then the contacts of a body pair in float64 (in

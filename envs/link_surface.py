@@ -2,7 +2,8 @@
 for the surface genotype sampler (:mod:`qdtraj_maniskill.qd.surface_sampling`).
 
 PhysX collides convex shapes (boxes, convex meshes, primitives), so the surface of a link is the
-union of its shapes' convex hulls. Points are drawn on the hull faces by area; where the link is
+union of its shapes' convex hulls. Points are drawn on the hull faces by area (for a part of
+several links, half of them in equal shares per link); where the link is
 thin enough along the normal for the open fingers, a pose with the fingers closing along the
 normal and the approach across it is kept if no part of the gripper starts inside a shape of
 the object (:func:`grasp_candidates`). The geometry is read once, at the task's ``s_init`` with

@@ -244,3 +244,26 @@ def test_grasp_candidates_straddle_the_door_and_change_no_evaluation():
     assert torch.equal(before.trajectory, after.trajectory) and torch.equal(before.fitness, after.fitness)
     grasps = sum(bool(env.evaluate_genotypes(candidates[i : i + 1]).grasp_success) for i in range(12))
     assert grasps >= 1, "a third of the candidates grasp the door (README)"
+
+
+def test_evaluate_genotypes_seeds_only_what_draws_from_the_seed():
+    """An adaptive evaluation of given genotypes resets unseeded (the seed changes nothing in
+    it); a robot-driven baseline's path and random genotypes (``genotypes=None``) still follow it."""
+    from qdtraj_maniskill.envs.baseline_motions import where2act_primitives
+
+    g = handle_genotype("hinge_close")
+    adaptive = make_env("hinge_close", "floating_panda_gripper")
+    a, b = adaptive.evaluate_genotypes(g, seed=0), adaptive.evaluate_genotypes(g, seed=5)
+    assert torch.equal(a.trajectory, b.trajectory) and torch.equal(a.fitness, b.fitness)
+    first, again = adaptive.evaluate_genotypes(None, seed=3), adaptive.evaluate_genotypes(None, seed=3)
+    assert torch.equal(first.genotypes, again.genotypes)
+    assert not torch.equal(first.genotypes, adaptive.evaluate_genotypes(None, seed=4).genotypes)
+
+    other = next(s for s in range(1, 50) if not torch.equal(where2act_primitives(g, s), where2act_primitives(g, 0)))
+    env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids="floating_panda_gripper", interaction="where2act").unwrapped
+    try:
+        same, repeat, moved = (env.evaluate_genotypes(g, seed=s) for s in (0, 0, other))
+    finally:
+        env.close()
+    assert torch.equal(same.trajectory, repeat.trajectory)
+    assert not torch.equal(same.trajectory, moved.trajectory), "the seed picks the Where2Act primitive"

@@ -1,5 +1,6 @@
 tasks:
 - experimental_box:hinge_close
+- experimental_box:slider_open
 selections:
 - explore
 - success_unsolved

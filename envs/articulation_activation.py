@@ -34,7 +34,7 @@ from qdtraj_maniskill.rendering import resolve_render_backend
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 from . import pose_arrays
-from .evaluation_state import FINGER_CONTACT_FORCE, EvaluationState
+from .evaluation_state import EvaluationState
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
 from .interactions import ALL_INTERACTIONS, INTERACTION_OPTIONS, REPLAY_INTERACTION, SEARCH_INTERACTIONS, make_interaction
 from .link_geometry import carried_links, link_bounds, link_shape_points
@@ -165,8 +165,10 @@ class ArticulationActivationEnv(BaseEnv):
             self.reconfiguration_freq = 0
 
     # ------------------------------------------------------------------ public API
-    def evaluate_genotypes(self, genotypes: torch.Tensor | None, seed: int | None = None) -> EvaluationResult:
-        """``reset(options={"genotypes": genotypes})`` then ``run_evaluation()``.
+    def evaluate_genotypes(
+        self, genotypes: torch.Tensor | None, seed: int | None = None, on_control_step: Callable[[], None] | None = None
+    ) -> EvaluationResult:
+        """``reset(options={"genotypes": genotypes})`` then ``run_evaluation(on_control_step)``.
 
         ``seed`` reaches the reset only where something draws from it: the robot-driven
         baselines' paths, or random genotypes for ``genotypes=None``. ManiSkill's seeded reset
@@ -175,7 +177,7 @@ class ArticulationActivationEnv(BaseEnv):
         """
         seeded = genotypes is None or self.interaction.draws_from_episode_seed
         self.reset(seed=seed if seeded else None, options={"genotypes": genotypes})
-        return self.run_evaluation()
+        return self.run_evaluation(on_control_step)
 
     def run_evaluation(self, on_control_step: Callable[[], None] | None = None) -> EvaluationResult:
         """Runs the rest of the schedule (no observations, rewards or infos) and returns the result.
@@ -380,13 +382,13 @@ class ArticulationActivationEnv(BaseEnv):
         self._region = (low - self.region_margin, high + self.region_margin)
         self._moving_link_start = self._object_pose.inv() * self.moving_link.pose
         if getattr(self, "_surface_geometry", None) is None:  # the object is the same at every reconfiguration
-            per_link = [link_shape_points(link, self._object_pose, points_of=surface_shape_points) for link in self.moving_part]
-            first = np.cumsum([0] + [len(shapes) for shapes in per_link]).tolist()
-            self._surface_geometry = (
-                [shape for shapes in per_link for shape in shapes],
-                [list(range(first[i], first[i + 1])) for i in range(len(per_link))],
-                link_shape_points(self.object.get_links(), self._object_pose, points_of=surface_shape_points),
-            )
+            shapes, links = [], []  # the moving part's shapes, and each link's indices among them
+            for link in self.moving_part:
+                points = link_shape_points(link, self._object_pose, points_of=surface_shape_points)
+                links.append(list(range(len(shapes), len(shapes) + len(points))))
+                shapes.extend(points)
+            obstacles = link_shape_points(self.object.get_links(), self._object_pose, points_of=surface_shape_points)
+            self._surface_geometry = (shapes, links, obstacles)
             self._grasp_candidates = None
 
         self.genotypes = torch.zeros(self.num_envs, 7, device=self.device)
@@ -583,7 +585,7 @@ class ArticulationActivationEnv(BaseEnv):
             progress = torch.from_numpy(state.progress(readings.joint_pos)).to(self.device)
             unstable = torch.from_numpy(state.blown_up(readings)).to(self.device)
             success = (progress >= SUCCESS_THRESHOLD) & ~unstable
-            grasping = torch.from_numpy((readings.contact_forces[:, :2] >= FINGER_CONTACT_FORCE).all(axis=1)).to(self.device)
+            grasping = torch.from_numpy(state.fingers_touching(readings).all(axis=1)).to(self.device)
             return dict(success=success, fail=unstable, progress=progress, grasping=grasping, **evaluation)
         success = torch.from_numpy(state.success).to(self.device)
         return dict(success=success, fail=self.done & ~success, **evaluation)

@@ -92,6 +92,7 @@ class CpuContactForces(ContactForces):
         self._timestep = timestep
         self._hits: list | None = None
         self._pair_values: dict[int, float] = {}
+        self._magnitudes: dict[int, float | None] = {}  # a body pair may be in several pairs
 
     def all(self) -> np.ndarray:
         return np.array([[self.first_scene(pair) for pair in range(len(self._body_pairs_of_group))]], dtype=np.float32)
@@ -121,6 +122,11 @@ class CpuContactForces(ContactForces):
 
     def _magnitude(self, body_pair: int) -> float | None:
         """The float64 force magnitude of one body pair; None if no contact point joins them."""
+        if body_pair not in self._magnitudes:
+            self._magnitudes[body_pair] = self._summed_magnitude(body_pair)
+        return self._magnitudes[body_pair]
+
+    def _summed_magnitude(self, body_pair: int) -> float | None:
         total = None
         for index, sign, contact in self._hits:
             if index != body_pair:

@@ -96,6 +96,11 @@ class EvaluationState:
         # logical_and.reduce, not .all(axis=1): the same result at a quarter of the call's cost.
         return ~np.logical_and.reduce(np.isfinite(readings.state), axis=1) | (readings.max_speed > UNSTABLE_SPEED)
 
+    @staticmethod
+    def fingers_touching(readings: StepReadings) -> np.ndarray:
+        """``[N, 2]`` each finger's contact force on the moving part at least ``FINGER_CONTACT_FORCE``."""
+        return readings.contact_forces[:, :2] >= FINGER_CONTACT_FORCE
+
     def update(self, readings: StepReadings) -> None:
         """Bookkeeping after one control step of every sub-scene."""
         if self._single:
@@ -106,7 +111,7 @@ class EvaluationState:
         active = ~self.done
         if not active.any():
             return
-        touching = readings.contact_forces[:, :2] >= FINGER_CONTACT_FORCE
+        touching = self.fingers_touching(readings)
         unstable = active & self.blown_up(readings)
         ended = unstable
         # Each phase's rules only where some sub-scene is in that phase (one sub-scene on the

@@ -213,8 +213,8 @@ class GraspRelease:
 
 
 def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> GraspRelease:
-    """Evaluates ``genotype`` (``[7]``) as ``evaluate_genotypes`` does (the same result: reading
-    contacts changes no physics) and reports the contacts of :class:`GraspRelease`.
+    """Evaluates ``genotype`` (``[7]``) with ``evaluate_genotypes``, reading the contacts of
+    :class:`GraspRelease` after every control step (reading changes no physics: the same result).
 
     Args:
         env: an ``ArticulationActivation-v0`` (CPU backend, adaptive interaction).
@@ -222,7 +222,6 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
         seed: the reset's seed, as ``evaluate_genotypes``'.
     """
     env = _first_env(env)
-    env.reset(seed=seed, options={"genotypes": genotype.reshape(1, 7)})
     robot_bodies = {link._bodies[0].entity.name for link in env.agent.robot.get_links()}
     moving = {link._bodies[0].entity.name for link in env.moving_part}
     others = {link._bodies[0].entity.name for link in env.object.get_links()} - moving
@@ -241,7 +240,7 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
             forces[pair] = max(forces.get(pair, 0.0), force)
         per_step.append(forces)
 
-    result = env.run_evaluation(on_control_step=read_contacts)
+    result = env.evaluate_genotypes(genotype.reshape(1, 7), seed=seed, on_control_step=read_contacts)
     detach = int(result.detach_step[0])
     contacts: dict[str, float] = {}
     for forces in per_step[env.schedule.close_steps : detach]:  # control steps close_steps + 1 .. detach

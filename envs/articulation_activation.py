@@ -215,6 +215,7 @@ class ArticulationActivationEnv(BaseEnv):
         """The evaluation of the current episode, one row per sub-scene."""
         state = self.evaluation
         tensor = lambda values: torch.from_numpy(np.array(values)).to(self.device)  # noqa: E731
+        paths = state.frozen(state.state_path)  # the three paths at once: they are its columns
         return EvaluationResult(
             genotypes=self.genotypes.clone(),
             ik_success=tensor(state.ik_success),
@@ -224,9 +225,9 @@ class ArticulationActivationEnv(BaseEnv):
             success=tensor(state.success),
             detach_step=tensor(state.detach_step),
             physics_unstable=tensor(state.physics_unstable),
-            trajectory=tensor(self._to_object_frame(state.frozen(state.tcp_path))),
-            qpos=tensor(state.frozen(state.qpos_path)),
-            joint_pos=tensor(state.frozen(state.joint_path)),
+            trajectory=tensor(self._to_object_frame(paths[..., :7])),
+            qpos=tensor(paths[..., 7:-1]),
+            joint_pos=tensor(paths[..., -1]),
         )
 
     @property
@@ -554,8 +555,7 @@ class ArticulationActivationEnv(BaseEnv):
             self._gripper_targets.write(GRIPPER_CLOSED_TARGET)
         self._writes_schedule = self.interaction.follows_schedule
         if self._writes_schedule:
-            first_rows = np.minimum(self.evaluation.steps, self.schedule.total_steps - 1) * self._sim_steps_per_control
-            self._object_targets.start_control_step(first_rows)
+            self._object_targets.start_control_step(self.evaluation.schedule_rows(self._sim_steps_per_control))
 
     def _before_simulation_step(self):
         if self._writes_schedule:

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 from mani_skill.utils.structs import Articulation, ArticulationJoint
 
+from .float32_scalars import to_float32_triple
 from .sim_io import ContactForces, JointTargets, ScheduledTargets, SimulationIO, StepReadings, contact_body_pairs
 
 
@@ -44,17 +45,18 @@ class CpuJointTargets(JointTargets):
 
 class CpuScheduledTargets(ScheduledTargets):
     def __init__(self, joint: ArticulationJoint, positions: np.ndarray, velocities: np.ndarray):
-        self._px_joint = joint._objs[0]
+        self.px_joint = joint._objs[0]
+        """The PhysX joint written (``CpuSimulationIO.control_step`` writes it directly)."""
         self._positions = np.asarray(positions, dtype=np.float64).tolist()
         self._velocities = np.asarray(velocities, dtype=np.float64).tolist()
 
-    def start_control_step(self, rows: np.ndarray) -> None:
+    def start_control_step(self, rows) -> None:
         self._first_row = int(rows[0])
 
     def write(self, substep: int) -> None:
         row = self._first_row + substep
-        self._px_joint.set_drive_target(self._positions[row])
-        self._px_joint.set_drive_velocity_target(self._velocities[row])
+        self.px_joint.set_drive_target(self._positions[row])
+        self.px_joint.set_drive_velocity_target(self._velocities[row])
 
     def control_step_rows(self, substeps: int) -> zip:
         """``(position, velocity)`` of the control step's first ``substeps`` rows, as :meth:`write` writes them."""
@@ -134,10 +136,7 @@ class CpuContactForces(ContactForces):
             points = contact.points
             if not points:
                 continue
-            impulse = points[0].impulse
-            for point in points[1:]:
-                impulse = impulse + point.impulse
-            x, y, z = impulse.tolist()
+            x, y, z = summed_impulse(points)
             if total is None:
                 total = [sign * x, sign * y, sign * z]
             else:
@@ -148,6 +147,17 @@ class CpuContactForces(ContactForces):
             return None
         x, y, z = total
         return math.sqrt((x * x + z * z) + y * y) / self._timestep
+
+
+def summed_impulse(points: list) -> tuple[float, float, float]:
+    """The contact points' impulses summed in float32, in order, as numpy adds them, on Python
+    floats (``float32_scalars``): after a PhysX step a few numpy adds on 3-vectors cost more
+    than the whole sum on floats."""
+    x, y, z = points[0].impulse.tolist()
+    for point in points[1:]:
+        a, b, c = point.impulse.tolist()
+        x, y, z = to_float32_triple(x + a, y + b, z + c)
+    return x, y, z
 
 
 class CpuSimulationIO(SimulationIO):
@@ -219,11 +229,18 @@ class CpuSimulationIO(SimulationIO):
                 step()
                 physics += clock() - started
             return physics
-        joint = scheduled._px_joint
+        joint = scheduled.px_joint
         set_target, set_velocity = joint.set_drive_target, joint.set_drive_velocity_target
+        # The velocity target is constant along a phase: within the control step it is written
+        # only when it changes. Nothing else writes this joint between the control step's
+        # physics steps, and the position write of every step wakes the object as the velocity
+        # write would (PhysX's setDrive* wake the articulation).
+        written_velocity = None
         for position, velocity in scheduled.control_step_rows(substeps):
             set_target(position)
-            set_velocity(velocity)
+            if velocity != written_velocity:
+                set_velocity(velocity)
+                written_velocity = velocity
             started = clock()
             step()
             physics += clock() - started
@@ -246,15 +263,36 @@ class CpuSimulationIO(SimulationIO):
         body_pair_of, body_pairs_of_group = self._lookup(pairs)
         return CpuContactForces(self.scene.px.get_contacts(), body_pair_of, body_pairs_of_group, self.scene.px.timestep)
 
-    def read(self) -> StepReadings:
-        robot, obj, joint = self._px_robot, self._px_object, self.task_joint_index
-        pose = self._px_tcp.entity_pose
-        state = np.concatenate([pose.p, pose.q, robot.qpos, obj.qpos[joint : joint + 1]])
-        # The largest speed on Python floats: after a PhysX step each numpy call runs cold
-        # (~20-40 us), far more than the dozen values it handles.
+    def read(self) -> CpuStepReadings:
+        # Python floats throughout: after a PhysX step each numpy call runs cold (~20-40 us),
+        # far more than the dozen values it handles. A pose's pickled state is its seven floats
+        # (p, q) in one call, where .p and .q build an array each.
+        robot, obj = self._px_robot, self._px_object
+        values = [*self._px_tcp.entity_pose.__getstate__(), *robot.qpos.tolist(), obj.qpos.tolist()[self.task_joint_index]]
         fastest = 0.0
         for speed in robot.qvel.tolist() + obj.qvel.tolist():
             speed = abs(speed)
             if speed > fastest or speed != speed:  # NaN wins, as in np.maximum
                 fastest = speed
-        return StepReadings(state=state[None], max_speed=np.array([fastest], dtype=np.float32), contacts=self._contacts(self.read_pairs))
+        return CpuStepReadings(values, fastest, self._contacts(self.read_pairs))
+
+
+class CpuStepReadings(StepReadings):
+    """:class:`StepReadings` of one CPU sub-scene, kept as the Python floats read (float32
+    values); the arrays are built only when asked for, the bookkeeping takes the floats."""
+
+    def __init__(self, values: list[float], fastest: float, contacts: CpuContactForces):
+        self._values = values
+        self._fastest = fastest
+        self.contacts = contacts
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.array([self._values], dtype=np.float32)
+
+    @property
+    def max_speed(self) -> np.ndarray:
+        return np.array([self._fastest], dtype=np.float32)
+
+    def first_scene(self) -> tuple[list[float], float]:
+        return self._values, self._fastest

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from .float32_scalars import to_float32
 from .schedule import EvaluationSchedule
 from .sim_io import StepReadings
 
@@ -58,15 +59,30 @@ class EvaluationState:
         self.qpos_path = self.state_path[..., 7:-1]
         self.joint_path = self.state_path[..., -1]
         # One sub-scene (the CPU backend) takes the same rules on Python scalars: about forty
-        # numpy calls on [1]-shaped arrays per control step cost a fifth of its PhysX time.
+        # numpy calls on [1]-shaped arrays per control step cost a fifth of its PhysX time. Its
+        # rules read Python copies of steps, done, grasp_success and last_contact_step (the
+        # arrays are written alongside: start() and update() are their only writers).
         self._single = n == 1
+        self._steps_1 = 0
+        self._done_1 = False
+        self._grasped_1 = False
+        self._last_contact_1 = 0
 
     @property
     def running(self) -> bool:
         """Some sub-scene is not done and the schedule has steps left."""
         if self._single:
-            return not self.done[0] and self.steps[0] < self.schedule.total_steps
+            return not self._done_1 and self._steps_1 < self.schedule.total_steps
         return not self.done.all() and int(self.steps.max()) < self.schedule.total_steps
+
+    def schedule_rows(self, substeps: int) -> np.ndarray | list[int]:
+        """Each sub-scene's schedule-table row for the coming control step's first simulation
+        step (``substeps`` rows per control step; the last step repeats once the schedule ends):
+        ``[N]`` int64, a list of one int for one sub-scene."""
+        last = self.schedule.total_steps - 1
+        if self._single:
+            return [min(self._steps_1, last) * substeps]
+        return np.minimum(self.steps, last) * substeps
 
     def start(self, env_idx: np.ndarray, ik_success: np.ndarray, collided: np.ndarray) -> None:
         """A new episode in sub-scenes ``env_idx``; unplaceable or colliding starts are done at once."""
@@ -78,6 +94,9 @@ class EvaluationState:
         for values in (self.fitness, self.detach_step, self.last_contact_step, self.steps):
             values[env_idx] = 0
         self.joint_path[env_idx] = self._s_init
+        if self._single:
+            self._steps_1, self._done_1 = int(self.steps[0]), bool(self.done[0])
+            self._grasped_1, self._last_contact_1 = bool(self.grasp_success[0]), int(self.last_contact_step[0])
 
     def record_start(self, env_idx: np.ndarray, tcp_pose: np.ndarray, qpos: np.ndarray) -> None:
         """Entry 0 of the paths, which later entries of a done sub-scene repeat."""
@@ -150,22 +169,22 @@ class EvaluationState:
         """:meth:`update` for one sub-scene, written in place; the same values bit for bit
         (``tests/test_interactions.py`` runs both on random readings)."""
         s = self.schedule
-        k = int(self.steps[0]) + 1
+        k = self._steps_1 = self._steps_1 + 1
         self.steps[0] = k
-        if self.done[0]:
+        if self._done_1:
             return
         # A finger's contacts are summed only when a rule asks: none while the gripper closes,
         # the second finger only when the first is off the part (CpuContactForces).
         contacts = readings.contacts
-        state = readings.state[0]
+        state, fastest = readings.first_scene()
         # A sum of float32 values in float64 cannot overflow: it is finite exactly when each value is.
-        unstable = not math.isfinite(sum(state.tolist())) or float(readings.max_speed[0]) > UNSTABLE_SPEED
+        unstable = not math.isfinite(sum(state)) or fastest > UNSTABLE_SPEED
         no_grasp = False
         ended = unstable
-        grasped = bool(self.grasp_success[0])
-        last_contact = int(self.last_contact_step[0])
+        grasped = self._grasped_1
+        last_contact = self._last_contact_1
         if k == s.close_steps:
-            grasped = contacts.first_scene(0) >= FINGER_CONTACT_FORCE and contacts.first_scene(1) >= FINGER_CONTACT_FORCE
+            grasped = self._grasped_1 = contacts.first_scene(0) >= FINGER_CONTACT_FORCE and contacts.first_scene(1) >= FINGER_CONTACT_FORCE
             self.grasp_success[0] = grasped
             if grasped:
                 last_contact = k
@@ -177,7 +196,8 @@ class EvaluationState:
                 self.fitness[0] = self._progress_single(state[-1])
             ended = ended or k - last_contact >= s.detach_patience
         ended = ended or k >= s.total_steps
-        self.last_contact_step[0] = last_contact
+        if last_contact != self._last_contact_1:
+            self._last_contact_1 = self.last_contact_step[0] = last_contact
 
         self.state_path[0, min(k, s.total_steps)] = state
 
@@ -187,12 +207,14 @@ class EvaluationState:
             self.detach_step[0] = last_contact if grasped and not unstable else 0
             if unstable or no_grasp:
                 self.fitness[0] = 0
-            self.done[0] = True
+            self._done_1 = self.done[0] = True
 
-    def _progress_single(self, joint_pos: np.float32) -> np.float32:
-        """:meth:`progress` of one float32 value (numpy scalars: the same float32 operations)."""
-        fraction = (joint_pos - self._s_init) / self._travel
-        return np.float32(0) if fraction < 0 else np.float32(1) if fraction > 1 else fraction
+    def _progress_single(self, joint_pos: float) -> float:
+        """:meth:`progress` of one float32 value, on Python floats (``float32_scalars``)."""
+        if not self._travel:
+            return float(self.progress(np.float32(joint_pos)))
+        fraction = to_float32(to_float32(joint_pos - float(self._s_init)) / float(self._travel))
+        return 0.0 if fraction < 0 else 1.0 if fraction > 1 else fraction
 
     @property
     def success(self) -> np.ndarray:

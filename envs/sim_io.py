@@ -58,6 +58,10 @@ class StepReadings:
     max_speed: np.ndarray
     contacts: ContactForces
 
+    def first_scene(self) -> tuple[list[float], float]:
+        """Sub-scene 0's ``state`` row and ``max_speed``, as Python floats (the same values)."""
+        return self.state[0].tolist(), float(self.max_speed[0])
+
     @property
     def contact_forces(self) -> np.ndarray:
         """``[N, R]`` float32 contact force magnitudes (:meth:`ContactForces.all`)."""
@@ -93,7 +97,8 @@ class ScheduledTargets(ABC):
 
     @abstractmethod
     def start_control_step(self, rows: np.ndarray) -> None:
-        """``rows``: ``[N]`` int64, each sub-scene's table row for the control step's first simulation step."""
+        """``rows``: ``[N]`` ints (an array or a list), each sub-scene's table row for the
+        control step's first simulation step."""
 
     @abstractmethod
     def write(self, substep: int) -> None:

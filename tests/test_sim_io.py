@@ -41,6 +41,12 @@ def test_cpu_reads_equal_maniskill_getters(grasping_env):
     speeds = torch.cat([robot.get_qvel(), obj.get_qvel()], dim=1).abs().amax(dim=1)
     assert np.array_equal(readings.max_speed, speeds.numpy())
     assert readings.state.dtype == np.float32 and readings.contact_forces.dtype == np.float32
+    state, fastest = readings.first_scene()
+    assert _bits(state) == readings.state[0].tobytes() and _bits([fastest]) == readings.max_speed.tobytes()
+
+
+def _bits(values) -> bytes:
+    return np.asarray(values, dtype=np.float32).tobytes()
 
 
 def test_cpu_contact_forces_equal_maniskill_pairwise_forces(grasping_env):
@@ -63,6 +69,33 @@ def test_cpu_read_reports_the_finger_pairs_only(grasping_env):
     # A pair summed on its own, the second one first: the same float32 values as all pairs at once.
     alone = io.read().contacts
     assert [alone.first_scene(1), alone.first_scene(0)] == readings.contact_forces[0, ::-1].tolist()
+
+
+class _DriveRecorder:
+    def __init__(self):
+        self.writes = []
+
+    def set_drive_target(self, value):
+        self.writes.append(("position", value))
+
+    def set_drive_velocity_target(self, value):
+        self.writes.append(("velocity", value))
+
+
+def test_cpu_control_step_writes_a_velocity_target_only_when_it_changes(grasping_env):
+    """Every physics step gets its position target; the velocity target is written at the
+    control step's first physics step and then only when the table's value changes."""
+    rows = [(0.1, 0.0), (0.2, 0.5), (0.3, 0.5), (0.4, 0.5), (0.5, 0.0)]
+    joint = _DriveRecorder()
+    table = SimpleNamespace(px_joint=joint, control_step_rows=lambda substeps: iter(rows[:substeps]))
+    physics = grasping_env.sim_io.control_step(len(rows), table)
+    assert physics > 0
+    assert joint.writes == [
+        ("position", 0.1), ("velocity", 0.0), ("position", 0.2), ("velocity", 0.5),
+        ("position", 0.3), ("position", 0.4), ("position", 0.5), ("velocity", 0.0),
+    ]
+    grasping_env.sim_io.control_step(2, table)
+    assert joint.writes[-3:] == [("velocity", 0.0), ("position", 0.2), ("velocity", 0.5)], "a new control step writes it again"
 
 
 class _Recorder:

@@ -17,6 +17,7 @@ import numpy as np
 
 _ONE = struct.Struct("f")
 _THREE = struct.Struct("3f")
+_FOUR = struct.Struct("4f")
 
 
 def to_float32(value: float) -> float:
@@ -35,3 +36,12 @@ def to_float32_triple(x: float, y: float, z: float) -> tuple[float, float, float
     except OverflowError:
         with np.errstate(over="ignore"):
             return tuple(np.array([x, y, z], dtype=np.float32).tolist())
+
+
+def to_float32_quadruple(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """Four values rounded to float32 in one call."""
+    try:
+        return _FOUR.unpack(_FOUR.pack(w, x, y, z))
+    except OverflowError:
+        with np.errstate(over="ignore"):
+            return tuple(np.array([w, x, y, z], dtype=np.float32).tolist())

@@ -50,7 +50,7 @@ class CpuScheduledTargets(ScheduledTargets):
         self._positions = np.asarray(positions, dtype=np.float64).tolist()
         self._velocities = np.asarray(velocities, dtype=np.float64).tolist()
 
-    def start_control_step(self, rows) -> None:
+    def start_control_step(self, rows: np.ndarray | Sequence[int]) -> None:
         self._first_row = int(rows[0])
 
     def write(self, substep: int) -> None:

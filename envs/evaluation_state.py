@@ -63,16 +63,16 @@ class EvaluationState:
         # rules read Python copies of steps, done, grasp_success and last_contact_step (the
         # arrays are written alongside: start() and update() are their only writers).
         self._single = n == 1
-        self._steps_1 = 0
-        self._done_1 = False
-        self._grasped_1 = False
-        self._last_contact_1 = 0
+        self._single_steps = 0
+        self._single_done = False
+        self._single_grasped = False
+        self._single_last_contact = 0
 
     @property
     def running(self) -> bool:
         """Some sub-scene is not done and the schedule has steps left."""
         if self._single:
-            return not self._done_1 and self._steps_1 < self.schedule.total_steps
+            return not self._single_done and self._single_steps < self.schedule.total_steps
         return not self.done.all() and int(self.steps.max()) < self.schedule.total_steps
 
     def schedule_rows(self, substeps: int) -> np.ndarray | list[int]:
@@ -81,7 +81,7 @@ class EvaluationState:
         ``[N]`` int64, a list of one int for one sub-scene."""
         last = self.schedule.total_steps - 1
         if self._single:
-            return [min(self._steps_1, last) * substeps]
+            return [min(self._single_steps, last) * substeps]
         return np.minimum(self.steps, last) * substeps
 
     def start(self, env_idx: np.ndarray, ik_success: np.ndarray, collided: np.ndarray) -> None:
@@ -95,8 +95,8 @@ class EvaluationState:
             values[env_idx] = 0
         self.joint_path[env_idx] = self._s_init
         if self._single:
-            self._steps_1, self._done_1 = int(self.steps[0]), bool(self.done[0])
-            self._grasped_1, self._last_contact_1 = bool(self.grasp_success[0]), int(self.last_contact_step[0])
+            self._single_steps, self._single_done = int(self.steps[0]), bool(self.done[0])
+            self._single_grasped, self._single_last_contact = bool(self.grasp_success[0]), int(self.last_contact_step[0])
 
     def record_start(self, env_idx: np.ndarray, tcp_pose: np.ndarray, qpos: np.ndarray) -> None:
         """Entry 0 of the paths, which later entries of a done sub-scene repeat."""
@@ -169,9 +169,9 @@ class EvaluationState:
         """:meth:`update` for one sub-scene, written in place; the same values bit for bit
         (``tests/test_interactions.py`` runs both on random readings)."""
         s = self.schedule
-        k = self._steps_1 = self._steps_1 + 1
+        k = self._single_steps = self._single_steps + 1
         self.steps[0] = k
-        if self._done_1:
+        if self._single_done:
             return
         # A finger's contacts are summed only when a rule asks: none while the gripper closes,
         # the second finger only when the first is off the part (CpuContactForces).
@@ -181,10 +181,10 @@ class EvaluationState:
         unstable = not math.isfinite(sum(state)) or fastest > UNSTABLE_SPEED
         no_grasp = False
         ended = unstable
-        grasped = self._grasped_1
-        last_contact = self._last_contact_1
+        grasped = self._single_grasped
+        last_contact = self._single_last_contact
         if k == s.close_steps:
-            grasped = self._grasped_1 = contacts.first_scene(0) >= FINGER_CONTACT_FORCE and contacts.first_scene(1) >= FINGER_CONTACT_FORCE
+            grasped = self._single_grasped = contacts.first_scene(0) >= FINGER_CONTACT_FORCE and contacts.first_scene(1) >= FINGER_CONTACT_FORCE
             self.grasp_success[0] = grasped
             if grasped:
                 last_contact = k
@@ -196,8 +196,8 @@ class EvaluationState:
                 self.fitness[0] = self._progress_single(state[-1])
             ended = ended or k - last_contact >= s.detach_patience
         ended = ended or k >= s.total_steps
-        if last_contact != self._last_contact_1:
-            self._last_contact_1 = self.last_contact_step[0] = last_contact
+        if last_contact != self._single_last_contact:
+            self._single_last_contact = self.last_contact_step[0] = last_contact
 
         self.state_path[0, min(k, s.total_steps)] = state
 
@@ -207,7 +207,7 @@ class EvaluationState:
             self.detach_step[0] = last_contact if grasped and not unstable else 0
             if unstable or no_grasp:
                 self.fitness[0] = 0
-            self._done_1 = self.done[0] = True
+            self._single_done = self.done[0] = True
 
     def _progress_single(self, joint_pos: float) -> float:
         """:meth:`progress` of one float32 value, on Python floats (``float32_scalars``)."""

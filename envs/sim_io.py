@@ -96,7 +96,7 @@ class ScheduledTargets(ABC):
     """Per-simulation-step drive targets of one joint from precomputed tables."""
 
     @abstractmethod
-    def start_control_step(self, rows: np.ndarray) -> None:
+    def start_control_step(self, rows: np.ndarray | Sequence[int]) -> None:
         """``rows``: ``[N]`` ints (an array or a list), each sub-scene's table row for the
         control step's first simulation step."""
 

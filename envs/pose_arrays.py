@@ -37,8 +37,8 @@ def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     (a batch of one against a batch of ``B``); the quaternion's real part is made >= 0."""
     a, b = np.broadcast_arrays(a, b)
     if a.size == 7 and a.dtype == b.dtype == np.float32:
-        # One pose (each reset's start pose, root pose, IK target): some forty numpy calls on
-        # [1]-shaped arrays cost ~0.3 ms, the same float32 operations on floats ~30 us.
+        # One pose (each reset's start pose, root pose, IK target): about a hundred numpy
+        # operations on [1]-shaped arrays cost ~0.26 ms, the same float32 operations on floats ~70 us.
         return np.array(_multiply_one(a.reshape(7).tolist(), b.reshape(7).tolist()), dtype=np.float32).reshape(a.shape)
     q = _quaternion_raw_multiply(a[..., 3:], b[..., 3:])
     q = np.where(q[..., 0:1] < 0, -q, q)

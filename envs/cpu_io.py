@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 from mani_skill.utils.structs import Articulation, ArticulationJoint
 
-from .float32_scalars import to_float32_triple
+from .float32_scalars import to_float32s
 from .sim_io import ContactForces, JointTargets, ScheduledTargets, SimulationIO, StepReadings, contact_body_pairs
 
 
@@ -156,7 +156,7 @@ def summed_impulse(points: list) -> tuple[float, float, float]:
     x, y, z = points[0].impulse.tolist()
     for point in points[1:]:
         a, b, c = point.impulse.tolist()
-        x, y, z = to_float32_triple(x + a, y + b, z + c)
+        x, y, z = to_float32s(x + a, y + b, z + c)
     return x, y, z
 
 

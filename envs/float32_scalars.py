@@ -15,33 +15,20 @@ import struct
 
 import numpy as np
 
-_ONE = struct.Struct("f")
-_THREE = struct.Struct("3f")
-_FOUR = struct.Struct("4f")
+_LAYOUTS = {count: struct.Struct(f"{count}f") for count in range(1, 5)}
+"""The packings of the counts the evaluation rounds at once (a pose's quaternion: four)."""
+
+
+def to_float32s(*values: float) -> tuple[float, ...]:
+    """``values`` each rounded to float32, as Python floats, in one call."""
+    layout = _LAYOUTS.get(len(values)) or struct.Struct(f"{len(values)}f")
+    try:
+        return layout.unpack(layout.pack(*values))
+    except OverflowError:
+        with np.errstate(over="ignore"):
+            return tuple(np.array(values, dtype=np.float32).tolist())
 
 
 def to_float32(value: float) -> float:
     """``value`` rounded to float32, as a Python float."""
-    try:
-        return _ONE.unpack(_ONE.pack(value))[0]
-    except OverflowError:
-        with np.errstate(over="ignore"):
-            return float(np.float32(value))
-
-
-def to_float32_triple(x: float, y: float, z: float) -> tuple[float, float, float]:
-    """Three values rounded to float32 in one call."""
-    try:
-        return _THREE.unpack(_THREE.pack(x, y, z))
-    except OverflowError:
-        with np.errstate(over="ignore"):
-            return tuple(np.array([x, y, z], dtype=np.float32).tolist())
-
-
-def to_float32_quadruple(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
-    """Four values rounded to float32 in one call."""
-    try:
-        return _FOUR.unpack(_FOUR.pack(w, x, y, z))
-    except OverflowError:
-        with np.errstate(over="ignore"):
-            return tuple(np.array([w, x, y, z], dtype=np.float32).tolist())
+    return to_float32s(value)[0]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .float32_scalars import to_float32_quadruple, to_float32_triple
+from .float32_scalars import to_float32s
 
 _CONJUGATE = np.array([1, -1, -1, -1], dtype=np.float32)
 
@@ -56,7 +56,7 @@ def _quaternion_multiply_one(a: list[float], b: list[float]) -> tuple[float, flo
     (``float32_scalars``): every product and every sum rounded to float32, in numpy's order."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    p = to_float32_quadruple
+    p = to_float32s
     w0, x0, y0, z0 = p(aw * bw, aw * bx, aw * by, aw * bz)
     w1, x1, y1, z1 = p(ax * bx, ax * bw, ax * bz, ax * by)
     w2, x2, y2, z2 = p(ay * by, ay * bz, ay * bw, ay * bx)
@@ -74,4 +74,4 @@ def _multiply_one(a: list[float], b: list[float]) -> list[float]:
     # rotate(a_q, b_p): a_q * (0, b_p) * conjugate(a_q)
     qw, qx, qy, qz = a[3:]
     turned = _quaternion_multiply_one(_quaternion_multiply_one(a[3:], [0.0, *b[:3]]), [qw, -qx, -qy, -qz])
-    return [*to_float32_triple(a[0] + turned[1], a[1] + turned[2], a[2] + turned[3]), *q]
+    return [*to_float32s(a[0] + turned[1], a[1] + turned[2], a[2] + turned[3]), *q]

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 
 from qdtraj_maniskill.envs.cpu_io import summed_impulse
-from qdtraj_maniskill.envs.float32_scalars import to_float32, to_float32_triple
+from qdtraj_maniskill.envs.float32_scalars import to_float32, to_float32s
 
 
 def _bits(values) -> bytes:
@@ -35,7 +35,7 @@ def test_rounded_float64_operations_equal_float32_operations():
         warnings.simplefilter("ignore")
         assert np.isinf(to_float32(3.5e38)) and to_float32(-3.5e38) < 0, "beyond float32's range: inf, as numpy"
         assert np.isnan(to_float32(float("nan")))
-        assert _bits(to_float32_triple(1e39, -0.0, 0.1)) == _bits(np.array([1e39, -0.0, 0.1]).astype(np.float32))
+        assert _bits(to_float32s(1e39, -0.0, 0.1)) == _bits(np.array([1e39, -0.0, 0.1]).astype(np.float32))
 
 
 class _Point:

@@ -28,9 +28,9 @@ from mani_skill.utils.structs import Articulation, Link
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
-from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD, EvaluationResult
-from qdtraj_maniskill.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
-from qdtraj_maniskill.rendering import resolve_render_backend
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
+from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
+from qdtraj_maniskill.envs.rendering import resolve_render_backend
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 from . import pose_arrays
@@ -43,7 +43,8 @@ from .object_loading import load_task_object, object_hold_qpos
 from .placement import IKSolutions
 from .robot_setup import GRIPPER_OPEN, make_robot_setup
 from .schedule import EvaluationSchedule
-from .sim_io import make_simulation_io
+from .cpu_io import CpuSimulationIO
+from .gpu_io import GpuSimulationIO
 
 DEFAULT_SCHEDULE = EvaluationSchedule()
 START_COLLISION_FORCE = 1.0
@@ -197,7 +198,7 @@ class ArticulationActivationEnv(BaseEnv):
         if self.interaction.takes_actions:
             raise RuntimeError(
                 "ArticulationActivation-v0: interaction='replay' is driven by step(action); "
-                "qdtraj_maniskill.replay replays recorded elites"
+                "qdtraj_maniskill.uses.replay replays recorded elites"
             )
         evaluation, io, substeps = self.evaluation, self.sim_io, self._sim_steps_per_control
         steps_run = 0
@@ -358,7 +359,8 @@ class ArticulationActivationEnv(BaseEnv):
         fingers = [self.agent.finger1_link, self.agent.finger2_link]
         robot_links = [l for l in robot.get_links() if len(l._bodies[0].get_collision_shapes()) > 0]
         object_links = [l for l in self.object.get_links() if len(l._bodies[0].get_collision_shapes()) > 0]
-        self.sim_io = make_simulation_io(
+        simulation_io = GpuSimulationIO if self.scene.gpu_sim_enabled else CpuSimulationIO
+        self.sim_io = simulation_io(
             self.scene,
             robot,
             self.agent.tcp,

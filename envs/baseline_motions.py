@@ -19,7 +19,7 @@ import hashlib
 import torch
 from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
 
-from qdtraj_maniskill.genotypes import axis_angle_to_quaternion, quaternion_multiply
+from qdtraj_maniskill.core.genotypes import axis_angle_to_quaternion, quaternion_multiply
 
 WHERE2ACT_PRIMITIVES = ("push", "pull", "right", "left", "up", "down")
 _PRIMITIVE_AXES = torch.tensor([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=torch.float32)

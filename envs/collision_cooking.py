@@ -28,7 +28,7 @@ import sapien.physx as physx
 from mani_skill.utils.building.articulation_builder import ArticulationBuilder
 from scipy.spatial import ConvexHull, QhullError
 
-from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.tasks import COOK_FAILURE_MODES
 
 _CONVEX_RECORDS = ("convex_mesh", "multiple_convex_meshes")

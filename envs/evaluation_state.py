@@ -219,7 +219,7 @@ class EvaluationState:
     @property
     def success(self) -> np.ndarray:
         """``[N]`` done with a fitness of at least ``SUCCESS_THRESHOLD``."""
-        from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+        from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 
         return self.done & (self.fitness >= SUCCESS_THRESHOLD)
 

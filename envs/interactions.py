@@ -17,13 +17,13 @@ import numpy as np
 import torch
 from mani_skill.utils.structs.pose import Pose
 
-from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
+from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
 
 from . import baseline_motions
 from .placement import ArmIKSolver
 
 if TYPE_CHECKING:
-    from .articulation_activation import ArticulationActivationEnv
+    from mani_skill.envs.sapien_env import BaseEnv  # the activation env (envs/articulation_activation.py)
 
 REPLAY_INTERACTION = "replay"
 ALL_INTERACTIONS = (*SEARCH_INTERACTIONS, REPLAY_INTERACTION)
@@ -55,7 +55,7 @@ class Interaction:
         self.passive_damping = float(passive_damping)
         self.passive_friction = None if passive_friction is None else float(passive_friction)
 
-    def configure_drives(self, env: ArticulationActivationEnv) -> None:
+    def configure_drives(self, env: BaseEnv) -> None:
         """Drive gains after a scene is built: object joints held stiffly, the task joint passive
         (the robot keeps its controllers' stiff gains) unless the interaction follows the schedule."""
         for joint in env.object.get_active_joints():
@@ -64,10 +64,10 @@ class Interaction:
         if self.passive_friction is not None:
             env.task_joint.set_friction(self.passive_friction)
 
-    def start_episode(self, env: ArticulationActivationEnv, env_idx: torch.Tensor, genotypes: torch.Tensor, start_world: Pose, options: dict) -> None:
+    def start_episode(self, env: BaseEnv, env_idx: torch.Tensor, genotypes: torch.Tensor, start_world: Pose, options: dict) -> None:
         """Called at reset once the start poses of sub-scenes ``env_idx`` are known."""
 
-    def before_control_step(self, env: ArticulationActivationEnv) -> None:
+    def before_control_step(self, env: BaseEnv) -> None:
         """Called before every control step."""
 
     @property
@@ -82,7 +82,7 @@ class AdaptiveInteraction(Interaction):
     name = "adaptive"
     follows_schedule = True
 
-    def configure_drives(self, env: ArticulationActivationEnv) -> None:
+    def configure_drives(self, env: BaseEnv) -> None:
         for joint in env.object.get_active_joints():
             joint.set_drive_properties(*OBJECT_DRIVE)
         for joint in env.robot_setup.drive_joints(env.agent):
@@ -108,7 +108,7 @@ class RobotDrivenInteraction(Interaction):
     def path_targets(self, genotypes: torch.Tensor, start_world: torch.Tensor, seed: int, steps: int, options: dict) -> torch.Tensor:
         raise NotImplementedError
 
-    def configure_drives(self, env: ArticulationActivationEnv) -> None:
+    def configure_drives(self, env: BaseEnv) -> None:
         super().configure_drives(env)
         if self.tracker is None:
             # The solver only holds the kinematic chain: it survives reconfigurations.
@@ -121,7 +121,7 @@ class RobotDrivenInteraction(Interaction):
         seed = int(env._episode_seed[0]) if env._episode_seed is not None else 0
         self.paths[env_idx] = self.path_targets(genotypes, start_world.raw_pose, seed, env.schedule.move_steps, options)
 
-    def before_control_step(self, env: ArticulationActivationEnv) -> None:
+    def before_control_step(self, env: BaseEnv) -> None:
         """Joint targets that put the TCP on this control step's path target."""
         k = env.evaluation.steps - env.schedule.close_steps
         moving = (k >= 0) & ~env.evaluation.done

@@ -1,5 +1,5 @@
 """Probes of a task's object in a built ``ArticulationActivation-v0`` (CPU backend): what the
-diagnosis (:mod:`qdtraj_maniskill.diagnosis`) measures without a search.
+diagnosis (:mod:`qdtraj_maniskill.uses.diagnosis`) measures without a search.
 
 * :func:`object_shapes`: every object link's collision shapes at a task-joint position, as
   world-frame point sets whose convex hulls are the shapes PhysX collides.

@@ -191,17 +191,6 @@ class SimulationIO(ABC):
         """The state after a control step."""
 
 
-def make_simulation_io(scene: ManiSkillScene, *args, **kwargs) -> SimulationIO:
-    """The implementation for ``scene``'s backend; arguments as :class:`SimulationIO`."""
-    if scene.gpu_sim_enabled:
-        from .gpu_io import GpuSimulationIO
-
-        return GpuSimulationIO(scene, *args, **kwargs)
-    from .cpu_io import CpuSimulationIO
-
-    return CpuSimulationIO(scene, *args, **kwargs)
-
-
 def contact_body_pairs(contact_pairs) -> tuple[list, list[int]]:
     """``(body_pairs, pair_of_entry)``: one entry per (pair, link_a, link_b, sub-scene) with the
     PhysX bodies of that link pair in that sub-scene, link pair major, sub-scene minor."""

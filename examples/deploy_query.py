@@ -10,8 +10,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from qdtraj_maniskill.deploy import NothingFeasibleError, default_base_pose, deploy_run
-from qdtraj_maniskill.replay import load_run
+from qdtraj_maniskill.uses.deploy import NothingFeasibleError, default_base_pose, deploy_run
+from qdtraj_maniskill.uses.replay import load_run
 
 run_dir = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/qdtraj")
 out = Path(sys.argv[2]) if len(sys.argv) > 2 else Path(tempfile.mkdtemp(prefix="qdtraj_deploy_")) / "deploy"

@@ -9,7 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from qdtraj_maniskill.export import export_run
+from qdtraj_maniskill.uses.export import export_run
 
 parser = argparse.ArgumentParser()
 parser.add_argument("run_dir")

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from qdtraj_maniskill.export import export_run
+from qdtraj_maniskill.uses.export import export_run
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("run_dir")

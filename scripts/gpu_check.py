@@ -183,7 +183,7 @@ def main(argv: Sequence[str] | None = None, *, runner: Runner = run_command, cud
     out.parent.mkdir(parents=True, exist_ok=True)
     junit = out.with_name(out.stem + "_junit.xml")
     if not args.skip_tests:
-        summary.steps.append(Step("gpu tests", [args.python, "-m", "pytest", "-q", "-m", "gpu", "tests/test_gpu.py", f"--junitxml={junit}", "-p", "no:cacheprovider"]))
+        summary.steps.append(Step("gpu tests", [args.python, "-m", "pytest", "-q", "-m", "gpu", "tests/envs/test_gpu.py", f"--junitxml={junit}", "-p", "no:cacheprovider"]))
     if not args.skip_bench:
         summary.steps.append(Step("bench", [args.python, "-m", "qdtraj_maniskill.cli", "bench", *BENCH_ARGS]))
     for index, step in enumerate(summary.steps):

@@ -9,9 +9,12 @@ from pathlib import Path
 
 import pytest
 
-from tiny_runs import make_run
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.qd.archive import GridArchive
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+from support.tiny_runs import make_run
+
+from support.paths import EXAMPLES
 
 
 def run_example(name: str, *args: str, cwd: Path) -> str:
@@ -44,7 +47,13 @@ def test_map_elites_on_own_urdf(tmp_path):
 
 def test_pick_trajectories(door_run, tmp_path):
     out = run_example("pick_trajectories.py", str(door_run), cwd=tmp_path)
-    assert "3 elites, 2 grasping, 2 successful" in out and "best 3: fitness [1.0, 1.0, 0.0]" in out
+    # The figures come from the archive the simulator filled here: compare with it, not with literals.
+    frame = GridArchive.load(door_run / "archive.pt").as_dataframe()
+    grasping, successful = int(frame["grasp"].sum()), int((frame["fitness"] >= SUCCESS_THRESHOLD).sum())
+    assert f"{len(frame)} elites, {grasping} grasping, {successful} successful" in out
+    assert successful >= 1
+    best = GridArchive.load(door_run / "archive.pt").best(3).fitness.tolist()
+    assert f"best 3: fitness {best}" in out
 
 
 def test_deploy_query(door_run, tmp_path):

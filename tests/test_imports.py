@@ -10,10 +10,10 @@ from pathlib import Path
 
 import gymnasium as gym
 
-from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.registration import ENV_ID, MAX_EPISODE_STEPS
 
-REPO = Path(__file__).resolve().parents[1]
+from support.paths import REPO
 
 
 def run_python(code: str, cwd: Path = REPO) -> str:
@@ -36,7 +36,7 @@ def test_the_package_and_the_qd_core_import_without_the_simulator():
 def test_building_the_cli_parser_and_every_help_loads_neither_torch_nor_the_simulator():
     out = run_python(
         "import sys\n"
-        "from qdtraj_maniskill import cli\n"
+        "from qdtraj_maniskill.cli import commands as cli\n"
         "parser = cli.build_parser()\n"
         "commands = parser._subparsers._group_actions[0].choices\n"
         "helps = {name: ' '.join(command.format_help().split()) for name, command in commands.items()}\n"

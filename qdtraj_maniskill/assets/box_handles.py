@@ -32,3 +32,11 @@ def handle_genotype(task_name: str) -> torch.Tensor:
     if task_name not in HANDLE_GENOTYPES:
         raise KeyError(f"no reference handle pose for box task {task_name!r}; known: {sorted(HANDLE_GENOTYPES)}")
     return torch.tensor([HANDLE_GENOTYPES[task_name]], dtype=torch.float32)
+
+
+def genotypes_around_handle(task_name: str, n: int, seed: int, half_width: float = 0.05) -> torch.Tensor:
+    """``[n, 7]``: positions uniform within +-``half_width`` of the handle centre, uniform orientations."""
+    from qdtraj_maniskill.core.genotypes import random_genotypes
+
+    centre = handle_genotype(task_name)[0, :3]
+    return random_genotypes(n, centre - half_width, centre + half_width, generator=torch.Generator().manual_seed(seed))

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qdtraj_maniskill.errors import PathNotFoundError
+from qdtraj_maniskill.core.errors import PathNotFoundError
 
 URDF_NAME = "experimental_box.urdf"
 MESH_DIR = "meshes"

@@ -1,3 +1,2 @@
-"""Batch evaluation of genotypes in simulation: the result and its layout (:mod:`.result`), the
-evaluator on CPU workers or GPU sub-scenes (:mod:`.evaluator`, :mod:`.ray_backend`) and the
-interaction modes by name (:mod:`.interactions`, importable without torch)."""
+"""Batch evaluation of genotypes in simulation: the evaluator on CPU worker processes, Ray actors
+or GPU sub-scenes, and the env it builds in each worker."""

@@ -12,64 +12,22 @@ from typing import Any
 import numpy as np
 import torch
 
-from qdtraj_maniskill.errors import QDTrajError
-from qdtraj_maniskill.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
-from qdtraj_maniskill.registration import ENV_ID
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
 from qdtraj_maniskill.tasks import ActivationTask, load_task
-from qdtraj_maniskill.validation import QDInputError, check_int
+from qdtraj_maniskill.core.validation import QDInputError, check_int
 
-from .result import EvaluationResult, FieldLayout
+from qdtraj_maniskill.core.result import EvaluationResult, FieldLayout
+from qdtraj_maniskill.evaluation.one_env import describe_env, evaluate_in_env, evaluate_rows, make_env
 
 BACKENDS = ("local", "ray")
-
-
-def _make_env(task: dict, robot: str | None, sim_backend: str, num_envs: int, env_kwargs: dict):
-    import gymnasium as gym
-
-    import qdtraj_maniskill  # noqa: F401  (registers the env in a fresh worker process)
-
-    env = gym.make(ENV_ID, task=task, robot_uids=robot, num_envs=num_envs, sim_backend=sim_backend, **env_kwargs)
-    return env.unwrapped
-
-
-def _evaluate_rows(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult:
-    """Evaluates rows one by one in a single-sub-scene env (the CPU backend)."""
-    parts = [env.evaluate_genotypes(genotypes[i : i + 1], seed=seed) for i in range(genotypes.shape[0])]
-    return EvaluationResult.concatenate(parts)
-
-
-def _evaluate_chunks(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult:
-    """Evaluates ``num_envs`` rows at a time in a GPU env, the last chunk padded with copies of its last row."""
-    n, size = genotypes.shape[0], env.num_envs
-    parts = []
-    for start in range(0, n, size):
-        chunk = genotypes[start : start + size]
-        rows = chunk.shape[0]
-        if rows < size:
-            chunk = torch.cat([chunk, chunk[-1:].expand(size - rows, -1)])
-        result = env.evaluate_genotypes(chunk, seed=seed)
-        parts.append(result.index(slice(0, rows)))
-    return EvaluationResult.concatenate(parts)
-
-
-def evaluate_in_env(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult:
-    """Evaluates validated ``[N, 7]`` genotypes (on ``env.device``) in one env: row by row in a
-    single-scene env, in chunks of ``num_envs`` sub-scenes otherwise."""
-    if env.num_envs == 1:
-        return _evaluate_rows(env, genotypes, seed)
-    return _evaluate_chunks(env, genotypes, seed)
-
-
-def _describe_env(env) -> tuple[tuple[torch.Tensor, torch.Tensor], FieldLayout]:
-    """The env's search region and the layout of its results."""
-    return env.search_region(), EvaluationResult.layout(env.schedule.total_steps, env.agent.robot.max_dof)
 
 
 def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, seed: int):
     torch.set_num_threads(1)
     try:
-        env = _make_env(task, robot, "physx_cpu", 1, env_kwargs)
-        (low, high), layout = _describe_env(env)
+        env = make_env(task, robot, "physx_cpu", 1, env_kwargs)
+        (low, high), layout = describe_env(env)
         connection.send(("ready", ((low.numpy(), high.numpy()), layout)))
     except QDTrajError as error:  # a bad task or mesh: the parent raises the same error, without a traceback
         connection.send(("input_error", error))
@@ -91,7 +49,7 @@ def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, se
             continue
         try:
             started = time.perf_counter()
-            result = _evaluate_rows(env, torch.from_numpy(payload), seed)
+            result = evaluate_rows(env, torch.from_numpy(payload), seed)
             busy_seconds += time.perf_counter() - started
             connection.send(("result", result.as_numpy_dict()))
         except Exception:  # noqa: BLE001
@@ -185,14 +143,14 @@ class Evaluator:
             self.device = torch.device("cpu")
             num_workers = os.cpu_count() or 1 if num_workers is None else check_int(num_workers, name="num_workers", minimum=0)
             if num_workers == 0:
-                self._env = _make_env(task_dict, self.robot, "physx_cpu", 1, self._env_kwargs)
-                self._region, self._layout = _describe_env(self._env)
+                self._env = make_env(task_dict, self.robot, "physx_cpu", 1, self._env_kwargs)
+                self._region, self._layout = describe_env(self._env)
             else:
                 self._start_workers(num_workers, task_dict)
         elif sim_backend in ("physx_cuda", "cuda", "gpu"):
-            self._env = _make_env(task_dict, self.robot, "physx_cuda", num_envs, self._env_kwargs)
+            self._env = make_env(task_dict, self.robot, "physx_cuda", num_envs, self._env_kwargs)
             self.device = self._env.device
-            self._region, self._layout = _describe_env(self._env)
+            self._region, self._layout = describe_env(self._env)
         else:
             raise QDInputError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {sim_backend!r}")
 

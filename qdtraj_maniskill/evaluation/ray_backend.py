@@ -29,9 +29,10 @@ from typing import Any
 
 import torch
 
-from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.core.errors import QDTrajError
 
-from .result import EvaluationResult
+from qdtraj_maniskill.core.result import EvaluationResult
+from qdtraj_maniskill.evaluation.one_env import describe_env, evaluate_in_env, make_env
 
 ACTOR_START_TIMEOUT_S = 600.0
 """Longest wait for the pool's actors to be placed and to build their envs (a cluster without
@@ -98,11 +99,10 @@ class EnvActor:
     """
 
     def __init__(self, task: dict, robot: str, sim_backend: str, num_envs: int, env_kwargs: dict, seed: int):
-        from .evaluator import _make_env
 
         # One core per CPU actor: torch's intra-op threads would compete with the other actors.
         torch.set_num_threads(1)
-        self._env = _make_env(task, robot, sim_backend, num_envs if sim_backend == "physx_cuda" else 1, env_kwargs)
+        self._env = make_env(task, robot, sim_backend, num_envs if sim_backend == "physx_cuda" else 1, env_kwargs)
         self._seed = seed
         self._busy_seconds = 0.0
 
@@ -114,13 +114,11 @@ class EnvActor:
         return self._env.grasp_candidates().cpu().numpy()
 
     def result_layout(self) -> dict:
-        from .evaluator import _describe_env
 
-        return _describe_env(self._env)[1]
+        return describe_env(self._env)[1]
 
     def evaluate(self, genotypes) -> dict:
         """``[n, 7]`` numpy genotypes -> :meth:`EvaluationResult.as_numpy_dict` of their results."""
-        from .evaluator import evaluate_in_env
 
         started = time.perf_counter()
         # Ray hands arguments over as read-only views of its object store: copy before torch owns them.

@@ -33,12 +33,12 @@ from pathlib import Path
 import yaml
 from tqdm import tqdm
 
-from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.evaluation.evaluator import BACKENDS
-from qdtraj_maniskill.fingerprint import FingerprintMismatchError, check_resume_fingerprint
-from qdtraj_maniskill.qd.atomic import atomic_write_text
+from qdtraj_maniskill.runs.fingerprint import FingerprintMismatchError, check_resume_fingerprint
+from qdtraj_maniskill.core.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import load_checkpoint
-from qdtraj_maniskill.experiments.run_config import SIM_BACKENDS
+from qdtraj_maniskill.runs.config import SIM_BACKENDS
 from qdtraj_maniskill.experiments.run import (
     CHECKPOINT_FILE,
     SUMMARY_FILE,
@@ -49,7 +49,7 @@ from qdtraj_maniskill.experiments.run import (
     run_qd,
 )
 from qdtraj_maniskill.tasks import ActivationTask
-from qdtraj_maniskill.validation import QDInputError, check_choice, check_int
+from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int
 
 
 class BatchConfigMixin:

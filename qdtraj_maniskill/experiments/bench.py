@@ -1,4 +1,4 @@
-"""Evaluation throughput on the built-in box: ``python -m qdtraj_maniskill.experiments.bench`` or ``qdtraj bench``.
+"""Evaluation throughput on the built-in box (``qdtraj bench``).
 
 For the box hinge (Gamma_1, hinge_close) and slider (Gamma_2, slider_open) with both robots,
 using every core, it prints: evaluations per second of random genotypes around the handle
@@ -20,20 +20,12 @@ from __future__ import annotations
 import argparse
 import time
 
-import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
-from qdtraj_maniskill.command_options import add_bench_arguments
 from qdtraj_maniskill.evaluation.evaluator import Evaluator
-from qdtraj_maniskill.genotypes import random_genotypes
+from qdtraj_maniskill.assets.box_handles import genotypes_around_handle
 
 CASES = [("hinge_close", "panda"), ("slider_open", "panda"), ("hinge_close", "floating_panda_gripper"), ("slider_open", "floating_panda_gripper")]
-
-
-def genotypes_around_handle(task_name: str, n: int, seed: int, half_width: float = 0.05) -> torch.Tensor:
-    """``[n, 7]``: positions uniform within +-``half_width`` of the handle centre, uniform orientations."""
-    centre = handle_genotype(task_name)[0, :3]
-    return random_genotypes(n, centre - half_width, centre + half_width, generator=torch.Generator().manual_seed(seed))
 
 
 def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full_repeats: int) -> dict:
@@ -79,14 +71,8 @@ def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full
     }
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m qdtraj_maniskill.experiments.bench", description=__doc__.splitlines()[0])
-    add_bench_arguments(parser)
-    run(parser.parse_args(argv))
-
-
 def run(args: argparse.Namespace) -> None:
-    """Prints the benchmark table for parsed ``args`` (:func:`~qdtraj_maniskill.command_options.add_bench_arguments`)."""
+    """Prints the benchmark table for parsed ``args`` (the flags of ``qdtraj bench``)."""
     if args.sim_backend == "physx_cuda" or args.backend == "ray":
         from qdtraj_maniskill.experiments import bench_backends
 
@@ -109,6 +95,3 @@ def run(args: argparse.Namespace) -> None:
             flush=True,
         )
 
-
-if __name__ == "__main__":
-    main()

@@ -30,7 +30,7 @@ def _equal(a, b) -> bool:
 
 def compare_ray(args: argparse.Namespace) -> list[dict]:
     """Prints (and returns) the local-versus-Ray table (module docstring)."""
-    from qdtraj_maniskill.experiments.bench import genotypes_around_handle
+    from qdtraj_maniskill.assets.box_handles import genotypes_around_handle
     from qdtraj_maniskill.evaluation.evaluator import Evaluator
 
     task = f"experimental_box:{args.task}"
@@ -80,7 +80,7 @@ def compare_ray(args: argparse.Namespace) -> list[dict]:
 
 def bench_gpu(args: argparse.Namespace) -> list[dict]:
     """Prints (and returns) evaluations per second of the GPU env (module docstring)."""
-    from qdtraj_maniskill.experiments.bench import genotypes_around_handle
+    from qdtraj_maniskill.assets.box_handles import genotypes_around_handle
     from qdtraj_maniskill.evaluation.evaluator import Evaluator
 
     task = f"experimental_box:{args.task}"

@@ -19,9 +19,9 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.archive import GridArchive
-from qdtraj_maniskill.qd.atomic import atomic_write_bytes
+from qdtraj_maniskill.core.atomic import atomic_write_bytes
 from qdtraj_maniskill.qd.metrics import GenerationMetrics
 
 DEFAULT_NUM_TRAJECTORIES = 30

@@ -1,17 +1,8 @@
 """One QDTraj run from a configuration to an output folder (what ``qdtraj run`` does).
 
-Output folder layout (every file written atomically):
-
-* ``config.yaml``: the :class:`RunConfig` used (``RunConfig.load_yaml`` reads it back).
-* ``checkpoint.pt``: the run's state every ``checkpoint_every`` generations and at the end
-  (``qdtraj_maniskill.qd.checkpoint``); ``run_qd(..., resume_run=True)`` continues from it.
-* ``history.csv``: one row of :class:`GenerationMetrics` per generation, appended after each.
-* ``archive.pt``: the final archive (``GridArchive.load``).
-* ``summary.json``: final archive statistics, counts, timings, grid, task and configuration.
-* ``archive_3d.png``, ``filling_curve.png``: see ``qdtraj_maniskill.experiments.plots``.
-
-The run's settings are :class:`RunConfig` (:mod:`.run_config`, importable from here too); the
-search itself is ``qdtraj_maniskill.qd.map_elites``, the evaluators ``qdtraj_maniskill.evaluation``.
+The folder's files are listed in :mod:`qdtraj_maniskill.runs.layout`; the run's settings are
+:class:`~qdtraj_maniskill.runs.config.RunConfig` (importable from here too); the search itself
+is ``qdtraj_maniskill.qd.map_elites``, the evaluators ``qdtraj_maniskill.evaluation``.
 """
 
 from __future__ import annotations
@@ -26,9 +17,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from qdtraj_maniskill.fingerprint import check_resume_fingerprint, task_fingerprint
+from qdtraj_maniskill.runs.fingerprint import check_resume_fingerprint, task_fingerprint
 from qdtraj_maniskill.evaluation.evaluator import BACKENDS, Evaluator
-from qdtraj_maniskill.experiments.run_config import (  # noqa: F401  (the settings, importable from here too)
+from qdtraj_maniskill.runs.config import (  # noqa: F401  (the settings, importable from here too)
     DEFAULT_BATCH_SIZE,
     DEFAULT_CHECKPOINT_EVERY,
     DEFAULT_GENERATIONS,
@@ -43,7 +34,7 @@ from qdtraj_maniskill.experiments.run_config import (  # noqa: F401  (the settin
     run_config_fields,
 )
 from qdtraj_maniskill.qd.archive import ArchiveStats, GridArchive
-from qdtraj_maniskill.qd.atomic import atomic_write_text
+from qdtraj_maniskill.core.atomic import atomic_write_text
 from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
 from qdtraj_maniskill.qd.initialisation import UniformSampler
 from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites, archive_for
@@ -53,17 +44,19 @@ from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_cur
 from qdtraj_maniskill.qd.selection import make_selection
 from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
 from qdtraj_maniskill.tasks import ActivationTask, load_task
-from qdtraj_maniskill.validation import QDInputError, check_choice
-from qdtraj_maniskill.run_lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
-from qdtraj_maniskill.safe_load import MissingFileError
+from qdtraj_maniskill.core.validation import QDInputError, check_choice
+from qdtraj_maniskill.runs.lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
+from qdtraj_maniskill.core.safe_load import MissingFileError
 
-CONFIG_FILE = "config.yaml"
-CHECKPOINT_FILE = "checkpoint.pt"
-HISTORY_FILE = "history.csv"
-ARCHIVE_FILE = "archive.pt"
-SUMMARY_FILE = "summary.json"
-ARCHIVE_PLOT_FILE = "archive_3d.png"
-FILLING_PLOT_FILE = "filling_curve.png"
+from qdtraj_maniskill.runs.layout import (  # noqa: F401  (the folder's file names, importable from here too)
+    ARCHIVE_FILE,
+    ARCHIVE_PLOT_FILE,
+    CHECKPOINT_FILE,
+    CONFIG_FILE,
+    FILLING_PLOT_FILE,
+    HISTORY_FILE,
+    SUMMARY_FILE,
+)
 
 
 EvaluatorFactory = Callable[[RunConfig], EvaluatorLike]
@@ -119,7 +112,7 @@ def _check_task_moves(config: RunConfig) -> None:
         TaskError, URDFError: the task does not resolve.
         JointBlockedError: the object drive cannot move the joint (no search could succeed).
     """
-    from qdtraj_maniskill.diagnosis import check_joint_moves
+    from qdtraj_maniskill.uses.diagnosis import check_joint_moves
 
     check_evaluator_settings(config)  # the settings first: the check builds an env with the robot
     check_joint_moves(load_task(config.task, partnet_dir=config.partnet_dir), robot=config.robot)
@@ -128,7 +121,7 @@ def _check_task_moves(config: RunConfig) -> None:
 def _diagnose_run(config: RunConfig) -> str:
     """:func:`make_evaluator`'s diagnosis of a run that ended with no useful grasp: the verdict line
     (random evaluations drawn by the run's own sampler)."""
-    from qdtraj_maniskill.diagnosis import diagnose_task
+    from qdtraj_maniskill.uses.diagnosis import diagnose_task
 
     return diagnose_task(
         config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS, seed=config.seed,
@@ -165,7 +158,7 @@ def check_evaluator_settings(config: RunConfig) -> None:
     import torch
 
     from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
-    from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
+    from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
 
     try:
         check_choice(config.robot, ArticulationActivationEnv.SUPPORTED_ROBOTS, name="robot")
@@ -226,7 +219,7 @@ def run_qd(
 
     Nothing is written before the run is known to start: the settings, the folder's state and
     (on resume) the checkpoint and task fingerprint are checked and the evaluator is built
-    first. The run holds the folder's lock (:class:`~qdtraj_maniskill.run_lock.RunFolderLock`)
+    first. The run holds the folder's lock (:class:`~qdtraj_maniskill.runs.lock.RunFolderLock`)
     from before its first write to its end, so a second writer is refused.
 
     Args:
@@ -244,7 +237,7 @@ def run_qd(
             (nothing else may).
         resume_run: continue the run whose checkpoint is in ``config.out``; ``config`` may differ
             from the stored one only in :data:`RESUME_MUTABLE_FIELDS`, and the task fingerprint
-            (:mod:`qdtraj_maniskill.fingerprint`) must be the checkpoint's.
+            (:mod:`qdtraj_maniskill.runs.fingerprint`) must be the checkpoint's.
 
     Returns:
         A :class:`RunResult`.
@@ -292,7 +285,7 @@ def run_qd(
         diagnose = getattr(evaluator_factory, "diagnose", None)
         stats = algorithm.archive.stats()
         if diagnose is not None and config.interaction == "adaptive" and (stats.num_grasps == 0 or stats.obj_max <= 0.0):
-            # No grasp, or only zero-fitness ones: say why (qdtraj_maniskill.diagnosis), once.
+            # No grasp, or only zero-fitness ones: say why (qdtraj_maniskill.uses.diagnosis), once.
             summary["verdict"] = diagnose(config)
             atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
     except BaseException:
@@ -346,7 +339,7 @@ def _check_folder(out: Path, config: RunConfig, resume_run: bool) -> Checkpoint 
 
 
 def run_fingerprint(config: RunConfig, evaluator: EvaluatorLike) -> dict:
-    """The task fingerprint of ``config`` evaluated by ``evaluator`` (:func:`~qdtraj_maniskill.fingerprint.task_fingerprint`)."""
+    """The task fingerprint of ``config`` evaluated by ``evaluator`` (:func:`~qdtraj_maniskill.runs.fingerprint.task_fingerprint`)."""
     return task_fingerprint(
         evaluator.task,
         robot=config.robot,

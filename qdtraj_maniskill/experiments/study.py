@@ -81,18 +81,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from qdtraj_maniskill.command_options import (
-    DEFAULT_STUDY_BATCH_SIZE,
-    DEFAULT_STUDY_GENERATIONS,
-    DEFAULT_STUDY_OUT,
-    DEFAULT_STUDY_SAMPLER,
-    DEFAULT_STUDY_SEEDS,
-    DEFAULT_STUDY_SELECTIONS,
-    DEFAULT_STUDY_TASKS,
-)
-from qdtraj_maniskill.errors import QDTrajError
-from qdtraj_maniskill.evaluation.interactions import SEARCH_INTERACTIONS
-from qdtraj_maniskill.qd.atomic import atomic_write_text
+from qdtraj_maniskill.experiments.settings import DEFAULT_STUDY_BATCH_SIZE, DEFAULT_STUDY_GENERATIONS, DEFAULT_STUDY_OUT, DEFAULT_STUDY_SAMPLER, DEFAULT_STUDY_SEEDS, DEFAULT_STUDY_SELECTIONS, DEFAULT_STUDY_TASKS
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
+from qdtraj_maniskill.core.atomic import atomic_write_text
 from qdtraj_maniskill.experiments.batch import (
     BatchConfigMixin,
     PlannedRun,
@@ -107,7 +99,7 @@ from qdtraj_maniskill.experiments.batch import (
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.qd.selection import SELECTIONS
-from qdtraj_maniskill.validation import QDInputError, check_int, check_list, check_text
+from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.experiments.study_tables import aggregate_cells, latex_table, markdown_table, plot_filling_curves
 
 STUDY_FILE = "study.yaml"

@@ -10,20 +10,32 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.experiments.run import HISTORY_FILE
-from qdtraj_maniskill.qd.atomic import atomic_write_bytes
+from qdtraj_maniskill.core.atomic import atomic_write_bytes
 
 if TYPE_CHECKING:
     from qdtraj_maniskill.experiments.batch import PlannedRun
-    from qdtraj_maniskill.experiments.study import StudyConfig
+
+
+class StudyDesign(Protocol):
+    """What the tables read of a study's configuration (``experiments.study.StudyConfig``)."""
+
+    tasks: tuple[str, ...]
+    selections: tuple[str, ...]
+    interactions: tuple[str, ...]
+    seeds: tuple[int, ...]
+    generations: int
+    batch_size: int
+    robot: str
+    sim_backend: str
 
 FIGURE_SELECTION = "explore"
 
@@ -39,7 +51,7 @@ PAPER_TASK_LABELS = {"experimental_box:hinge_close": r"Hinge ($\Gamma_1$)", "exp
 
 
 
-def aggregate_cells(results: pd.DataFrame, config: StudyConfig) -> pd.DataFrame:
+def aggregate_cells(results: pd.DataFrame, config: StudyDesign) -> pd.DataFrame:
     """Table I's cells from ``results.csv`` rows: mean and std (ddof 0) over seeds, per task,
     selection and interaction, in ``config``'s order (columns: see :attr:`StudyResult.cells`)."""
     rows = []
@@ -75,7 +87,7 @@ class _Entry:
     bold: bool = False
 
 
-def _table_rows(cells: pd.DataFrame, config: StudyConfig) -> tuple[dict[str, list[tuple[str, list[_Entry]]]], list[_Entry]]:
+def _table_rows(cells: pd.DataFrame, config: StudyDesign) -> tuple[dict[str, list[tuple[str, list[_Entry]]]], list[_Entry]]:
     """Per task, ``(selection, [entry per interaction..., row mean])``; then the column-mean row
     (one entry per interaction, then the grand mean). Marginals: module docstring."""
 
@@ -101,7 +113,7 @@ def _table_rows(cells: pd.DataFrame, config: StudyConfig) -> tuple[dict[str, lis
     return blocks, columns
 
 
-def _caption(config: StudyConfig) -> str:
+def _caption(config: StudyDesign) -> str:
     seeds = ",".join(str(s) for s in config.seeds)
     return (
         f"{config.generations} generations x {config.batch_size} evaluations per run, robot {config.robot}, "
@@ -111,7 +123,7 @@ def _caption(config: StudyConfig) -> str:
     )
 
 
-def markdown_table(cells: pd.DataFrame, config: StudyConfig) -> str:
+def markdown_table(cells: pd.DataFrame, config: StudyDesign) -> str:
     """Table I as a markdown document: one table, a row per task and selection, then the column means."""
 
     def value(pair: tuple[float, float], bold: bool = False) -> str:
@@ -137,7 +149,7 @@ def markdown_table(cells: pd.DataFrame, config: StudyConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
-def latex_table(cells: pd.DataFrame, config: StudyConfig) -> str:
+def latex_table(cells: pd.DataFrame, config: StudyDesign) -> str:
     """Table I as a LaTeX ``tabular`` in the paper's layout (booktabs; no cell colours)."""
 
     def value(pair: tuple[float, float], bold: bool = False) -> str:
@@ -170,7 +182,7 @@ def latex_table(cells: pd.DataFrame, config: StudyConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
-def filling_curve_lines(config: StudyConfig) -> tuple[str, list[tuple[str, tuple[str, str]]]]:
+def filling_curve_lines(config: StudyDesign) -> tuple[str, list[tuple[str, tuple[str, str]]]]:
     """What the filling-curve figure draws (module docstring): the setting all its lines share,
     and per line its legend label and ``(selection, interaction)``."""
     if len(config.interactions) == 1:
@@ -180,7 +192,7 @@ def filling_curve_lines(config: StudyConfig) -> tuple[str, list[tuple[str, tuple
     return selection, [(INTERACTION_LABELS.get(i, i), (selection, i)) for i in config.interactions]
 
 
-def plot_filling_curves(runs: Sequence[PlannedRun], config: StudyConfig, path: str | os.PathLike) -> Path:
+def plot_filling_curves(runs: Sequence[PlannedRun], config: StudyDesign, path: str | os.PathLike) -> Path:
     """The filling-curve figure (module docstring) from the runs' ``history.csv``; written atomically.
 
     Returns:

@@ -48,10 +48,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.transforms import blended_transform_factory
 
-from qdtraj_maniskill.command_options import DEFAULT_SUITE_BATCH_SIZE, DEFAULT_SUITE_GENERATIONS
-from qdtraj_maniskill.errors import QDTrajError
-from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.qd.atomic import atomic_write_bytes, atomic_write_text
+from qdtraj_maniskill.experiments.settings import DEFAULT_SUITE_BATCH_SIZE, DEFAULT_SUITE_GENERATIONS
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.experiments.batch import (
     BatchConfigMixin,
     PlannedRun,
@@ -65,7 +65,7 @@ from qdtraj_maniskill.experiments.batch import (
 )
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, DEFAULT_SAMPLER, LEGACY_SAMPLER, EvaluatorFactory, RunConfig
 from qdtraj_maniskill.qd.initialisation import check_sampler
-from qdtraj_maniskill.validation import QDInputError, check_int, check_list, check_text
+from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
 
 SUITE_SELECTION = "explore"
@@ -111,7 +111,7 @@ archive numbers are the run's ``summary.json`` ``final`` (empty unless ``ok``), 
 summed generation time and ``run_dir`` its folder relative to ``out``. ``sampler_used`` is the
 sampler the run drew fresh genotypes with (its ``summary.json``'s; ``uniform`` where the suite's
 ``surface`` found no grasp candidate on the moving link, or for a run made before the setting). ``verdict`` is the
-``qdtraj inspect`` verdict line (:mod:`qdtraj_maniskill.diagnosis`) of a run that ended with no
+``qdtraj inspect`` verdict line (:mod:`qdtraj_maniskill.uses.diagnosis`) of a run that ended with no
 grasp or only zero-fitness grasps (its ``summary.json`` ``verdict``), empty otherwise."""
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.core.errors import QDTrajError
 
 MOVABLE_JOINT_TYPES = ("revolute", "continuous", "prismatic")
 _URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")

@@ -17,13 +17,13 @@ from collections.abc import Mapping, Sequence
 import pandas as pd
 import torch
 
-from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.genotypes import GENOTYPE_DIM, validate_genotypes
-from qdtraj_maniskill.qd.atomic import atomic_torch_save
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.core.genotypes import GENOTYPE_DIM, validate_genotypes
+from qdtraj_maniskill.core.atomic import atomic_torch_save
 from qdtraj_maniskill.qd.elites import AddStatus, ArchiveStats, Elites
 from qdtraj_maniskill.qd.ranking import GRASP_THEN_FITNESS, RankingKey
 from qdtraj_maniskill.qd.storage import MIN_CAPACITY, CellStorage, FieldSpec
-from qdtraj_maniskill.validation import QDInputError, check_int, check_number, check_region, check_tensor
+from qdtraj_maniskill.core.validation import QDInputError, check_int, check_number, check_region, check_tensor
 
 __all__ = ["GRASP_THEN_FITNESS", "MIN_CAPACITY", "AddStatus", "ArchiveStats", "Elites", "GridArchive", "RankingKey"]
 
@@ -511,7 +511,7 @@ class GridArchive:
             CorruptFileError: a directory, an empty, truncated or foreign file, or an archive
                 state that lacks a field or is inconsistent (the message names the file).
         """
-        from qdtraj_maniskill.safe_load import CorruptFileError, load_torch_file
+        from qdtraj_maniskill.core.safe_load import CorruptFileError, load_torch_file
 
         state = load_torch_file(path, what="qdtraj archive")
         try:

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 
-from qdtraj_maniskill.qd.atomic import atomic_torch_save
+from qdtraj_maniskill.core.atomic import atomic_torch_save
 from qdtraj_maniskill.qd.map_elites import MapElites
 from qdtraj_maniskill.qd.metrics import GenerationMetrics
-from qdtraj_maniskill.validation import check_int
-from qdtraj_maniskill.safe_load import CorruptFileError, load_torch_file, require_fields
+from qdtraj_maniskill.core.validation import check_int
+from qdtraj_maniskill.core.safe_load import CorruptFileError, load_torch_file, require_fields
 
 CHECKPOINT_FORMAT = "qdtraj_maniskill.checkpoint"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -33,7 +33,7 @@ class Checkpoint:
         state: ``MapElites.state_dict()`` at the time of saving.
         config: the run's configuration as plain data (``RunConfig.to_dict()`` for ``run_qd``).
         fingerprint: the task fingerprint the run was made with
-            (:func:`qdtraj_maniskill.fingerprint.task_fingerprint`); ``None`` in checkpoints
+            (:func:`qdtraj_maniskill.runs.fingerprint.task_fingerprint`); ``None`` in checkpoints
             written before fingerprints existed.
     """
 

@@ -9,13 +9,13 @@ from typing import Protocol
 
 import torch
 
-from qdtraj_maniskill.errors import QDTrajError
-from qdtraj_maniskill.evaluation.result import EvaluationResult, FieldLayout
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.result import EvaluationResult, FieldLayout
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, generation_metrics
 from qdtraj_maniskill.qd.mutation import Mutation
 from qdtraj_maniskill.qd.selection import SelectionStrategy
-from qdtraj_maniskill.validation import QDInputError, check_int
+from qdtraj_maniskill.core.validation import QDInputError, check_int
 
 DEFAULT_EXTRA_FIELDS = ("detach_step", "joint_pos", "qpos")
 """``EvaluationResult`` fields kept with each elite besides its trajectory (what replay needs)."""

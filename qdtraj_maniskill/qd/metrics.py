@@ -10,9 +10,9 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from qdtraj_maniskill.evaluation.result import EvaluationResult
+from qdtraj_maniskill.core.result import EvaluationResult
 from qdtraj_maniskill.qd.archive import AddStatus, ArchiveStats
-from qdtraj_maniskill.qd.atomic import atomic_write_text
+from qdtraj_maniskill.core.atomic import atomic_write_text
 
 
 @dataclass(frozen=True)

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import torch
 
-from qdtraj_maniskill.genotypes import axis_angle_to_quaternion, quaternion_multiply, validate_genotypes
+from qdtraj_maniskill.core.genotypes import axis_angle_to_quaternion, quaternion_multiply, validate_genotypes
 from qdtraj_maniskill.qd.settings import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP
-from qdtraj_maniskill.validation import check_number, check_region
+from qdtraj_maniskill.core.validation import check_number, check_region
 
 
 @dataclass(frozen=True, kw_only=True)

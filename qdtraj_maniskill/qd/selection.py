@@ -47,7 +47,7 @@ import torch
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import GenotypeSampler, UniformSampler
 from qdtraj_maniskill.qd.settings import DEFAULT_PARENT_FRACTION, SELECTIONS, check_orientation
-from qdtraj_maniskill.validation import QDInputError, check_choice, check_int, check_number, check_region
+from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int, check_number, check_region
 
 
 @dataclass(frozen=True)

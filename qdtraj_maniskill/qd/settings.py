@@ -1,11 +1,11 @@
 """The QD core's named choices and default settings, importable without torch: a run's settings
-(:class:`~qdtraj_maniskill.experiments.run_config.RunConfig`) check them and the command line's
+(:class:`~qdtraj_maniskill.runs.config.RunConfig`) check them and the command line's
 parser shows them. The modules that implement them (:mod:`.selection`, :mod:`.initialisation`,
 :mod:`.mutation`) import them from here."""
 
 from __future__ import annotations
 
-from qdtraj_maniskill.validation import check_choice
+from qdtraj_maniskill.core.validation import check_choice
 
 SELECTIONS = ("explore", "success", "success_unsolved", "random")
 """The grasp strategies (:mod:`qdtraj_maniskill.qd.selection`)."""

@@ -18,9 +18,9 @@ from typing import ClassVar
 
 import torch
 
-from qdtraj_maniskill.genotypes import GenotypeError, validate_genotypes
+from qdtraj_maniskill.core.genotypes import GenotypeError, validate_genotypes
 from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
-from qdtraj_maniskill.validation import QDInputError, check_int
+from qdtraj_maniskill.core.validation import QDInputError, check_int
 
 
 @dataclass(frozen=True, kw_only=True)

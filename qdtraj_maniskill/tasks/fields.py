@@ -8,7 +8,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-from qdtraj_maniskill.errors import QDTrajError
+from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.partnet import URDFError
 
 POSE_QUATERNION_NORM_TOLERANCE = 1e-3

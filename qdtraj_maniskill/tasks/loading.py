@@ -132,7 +132,7 @@ from qdtraj_maniskill.tasks.model import (
 __all__ = ["TaskSuite", "available_suites", "load_suite", "load_task"]
 
 AUTO_ROBOT_POSE = "auto"
-"""``robot_pose: auto``: the base placed from the moving part's geometry (:mod:`qdtraj_maniskill.robot_placement`)."""
+"""``robot_pose: auto``: the base placed from the moving part's geometry (:mod:`qdtraj_maniskill.tasks.robot_placement`)."""
 
 _SUITE_KEYS = {"suite": False, "object": False, "defaults": False, "tasks": True}
 _OBJECT_KEYS = {
@@ -232,7 +232,7 @@ class _Object:
     hold_field: str
     placed: bool = False
     """The pose comes from :meth:`ObjectDescription.placement_pose` (not given): a task may lift it
-    so that its parts clear the ground (:func:`qdtraj_maniskill.robot_placement.ground_lift`)."""
+    so that its parts clear the ground (:func:`qdtraj_maniskill.tasks.robot_placement.ground_lift`)."""
 
 
 def _parse_partnet_id(raw: Any, where: Where, field: str) -> str:
@@ -368,7 +368,7 @@ def _build_task(
     robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
     hold = _parse_hold(obj, task_hold, joint.name, where)
     if obj.placed:
-        from qdtraj_maniskill.robot_placement import ObjectMotion, ground_lift
+        from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, ground_lift
 
         try:
             lift = ground_lift(ObjectMotion(obj.description, obj.scale, obj.pose, joint.name, s_init, s_target, dict(hold)))
@@ -426,7 +426,7 @@ def _resolve_robot_pose(
     where: Where,
 ) -> tuple[float, ...]:
     """The task's ``robot_pose`` (its own, else the defaults'): seven numbers, or ``auto``
-    (:func:`qdtraj_maniskill.robot_placement.auto_robot_pose`, on a pedestal of
+    (:func:`qdtraj_maniskill.tasks.robot_placement.auto_robot_pose`, on a pedestal of
     ``robot_base_height`` metres when given)."""
     raw = spec.get("robot_pose", defaults.get("robot_pose", DEFAULT_ROBOT_POSE))
     field = "robot_pose" if "robot_pose" in spec else "defaults.robot_pose" if "robot_pose" in defaults else "robot_pose"
@@ -436,7 +436,7 @@ def _resolve_robot_pose(
         if height is not None:
             raise where.error(height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} (a given robot_pose already sets the base height)")
         return parse_pose(raw, where, field)
-    from qdtraj_maniskill.robot_placement import ObjectMotion, auto_robot_pose
+    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, auto_robot_pose
 
     try:
         return auto_robot_pose(ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)), base_height=height)

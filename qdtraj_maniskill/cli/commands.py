@@ -1,0 +1,453 @@
+"""The ``qdtraj`` command line.
+
+Subcommands live in :data:`SUBCOMMANDS`: each entry is a function that adds one subparser and
+sets its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a
+command (``bench``, ``replay``, ``export``, ``deploy``, ``study``, ``suite``), write ``_add_<name>_command`` and list it
+there (:func:`_subparser` makes its parser). Building the parser loads neither torch nor the
+simulator: they are imported inside the handlers; ``--help`` takes the commands' choices,
+defaults and shared flag groups from :mod:`qdtraj_maniskill.cli.options`, ``qdtraj run``'s
+flags from :class:`~qdtraj_maniskill.runs.config.RunConfig`, and the descriptions
+(and the success threshold) from the modules' files, read, not imported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class CommandContext:
+    """What ``main``'s caller injects into handlers.
+
+    Attributes:
+        evaluator_factory: ``RunConfig -> evaluator``; ``None`` builds the simulation evaluator
+            (``qdtraj_maniskill.experiments.run.make_evaluator``). Tests pass a fake one.
+    """
+
+    evaluator_factory: Callable[[Any], Any] | None = None
+
+
+Handler = Callable[[argparse.Namespace, CommandContext], int]
+
+
+def _subparser(subparsers: argparse._SubParsersAction, name: str, help: str, doc: tuple[str, ...]) -> argparse.ArgumentParser:
+    """The parser of command ``name``: ``help`` in ``qdtraj --help``, and as its description the
+    docstring of the package module at ``doc`` (``("uses", "deploy", "query.py")``), laid out as written."""
+    return subparsers.add_parser(name, help=help, description=_module_doc(*doc), formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def _module_source(*path: str) -> ast.Module:
+    """The parsed source of the package module at ``path``: study, suite, inspect, bench, replay,
+    export and deploy load torch or the simulator, which ``--help`` does not need."""
+    return ast.parse(Path(__file__).parents[1].joinpath(*path).read_text(encoding="utf-8"))
+
+
+def _module_doc(*path: str) -> str | None:
+    """The docstring of the package module at ``path``, read without importing it."""
+    return ast.get_docstring(_module_source(*path), clean=False)
+
+
+def _module_constant(*path: str, name: str) -> object:
+    """The literal value of the module-level constant ``name`` of the package module at ``path``,
+    read without importing it."""
+    for node in _module_source(*path).body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise LookupError(f"{'/'.join(path)} assigns no literal {name}")
+
+
+def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli.options import add_accept_version_change, add_no_progress, add_ray
+    from qdtraj_maniskill.runs.config import RunConfig, run_config_fields
+    from qdtraj_maniskill.qd.settings import ORIENTATIONS, SAMPLERS, SELECTIONS
+
+    defaults = RunConfig()
+    parser = subparsers.add_parser(
+        "run",
+        help="run QDTraj (MAP-Elites over gripper start poses) on one activation task",
+        description=(
+            "Run QDTraj and write archive.pt, history.csv, summary.json, config.yaml, checkpoint.pt and "
+            "plots to --out. Settings come from the defaults, then --config, then the flags given."
+        ),
+    )
+    # SUPPRESS: only flags given on the command line reach the namespace, so they can override
+    # a --config file or be checked against a resumed run's settings.
+    choices = {"selection": SELECTIONS, "orientation": ORIENTATIONS, "sampler": SAMPLERS}
+    for name, (kind, description) in run_config_fields().items():
+        default = getattr(defaults, name)
+        shown = "one per core" if name == "num_workers" and default is None else "none" if default is None else default
+        parser.add_argument(
+            f"--{name.replace('_', '-')}", type=kind, choices=choices.get(name), default=argparse.SUPPRESS,
+            help=f"{description} (default: {shown})",
+        )  # fmt: skip
+    parser.add_argument("--config", metavar="YAML", help="start from this run config (a config.yaml of an earlier run)")
+    parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)")
+    add_accept_version_change(parser, "with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ (nothing else may)")
+    add_no_progress(parser)
+    add_ray(parser, "evaluate through --num-workers Ray actors (default: one per CPU of the cluster)")
+    parser.set_defaults(handler=_run_command)
+
+
+def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.cli.options import execution_options
+    from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_config_fields, run_qd
+
+    overrides = {name: value for name, value in vars(args).items() if name in run_config_fields()}
+    if args.resume:
+        if args.config:
+            raise ConfigError("--resume takes the run's settings from its checkpoint: drop --config")
+        if "out" in overrides and Path(overrides["out"]).resolve() != Path(args.resume).resolve():
+            raise ConfigError("--out and --resume name different folders")
+        config = load_run_config(args.resume).replace(**{**overrides, "out": args.resume})
+    else:
+        base = RunConfig.load_yaml(args.config) if args.config else RunConfig()
+        config = base.replace(**overrides)
+    result = run_qd(config, resume_run=bool(args.resume), **execution_options(args, context.evaluator_factory))
+    stats = result.stats
+    print(
+        f"{config.task}: {result.summary['generations']} generations, {result.summary['evaluations']} evaluations; "
+        f"{stats.num_grasps} grasps, {stats.num_successes} successes, coverage {stats.coverage_percent:.2f}% "
+        f"-> {result.out_dir}"
+    )
+    if result.summary.get("verdict"):
+        print(f"verdict: {result.summary['verdict']}")
+    return 0
+
+
+def _add_bench_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli.options import add_bench_arguments
+
+    parser = _subparser(subparsers, "bench", "evaluation throughput on the built-in box", ("experiments", "bench.py"))
+    add_bench_arguments(parser)
+    parser.set_defaults(handler=_bench_command)
+
+
+def _bench_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.experiments import bench
+
+    bench.run(args)
+    return 0
+
+
+def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli import options
+    from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
+    from qdtraj_maniskill.experiments import settings
+
+    parser = _subparser(
+        subparsers, "study", "the paper's comparison study: every selection x interaction x task x seed, then Table I and filling curves",
+        ("experiments", "study.py"),
+    )  # fmt: skip
+    parser.add_argument("--tasks", default=",".join(settings.DEFAULT_STUDY_TASKS), help="comma list of task references (default: %(default)s)")
+    parser.add_argument("--selections", default=",".join(settings.DEFAULT_STUDY_SELECTIONS), help="comma list of grasp selections (default: %(default)s)")
+    parser.add_argument("--interactions", default=",".join(SEARCH_INTERACTIONS), help="comma list of interaction action spaces (default: %(default)s)")
+    parser.add_argument("--seeds", default=",".join(map(str, settings.DEFAULT_STUDY_SEEDS)), help="comma list of seeds, ranges allowed: 0-9 (default: %(default)s)")
+    options.add_batch_options(
+        parser, generations=settings.DEFAULT_STUDY_GENERATIONS, batch_size=settings.DEFAULT_STUDY_BATCH_SIZE,
+        robot="panda", robot_help="robot of every run (default: %(default)s)", out=settings.DEFAULT_STUDY_OUT, out_help="study folder (default: %(default)s)",
+        sampler=settings.DEFAULT_STUDY_SAMPLER,
+    )  # fmt: skip
+    parser.set_defaults(handler=_study_command)
+
+
+def _study_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.cli.options import batch_settings, execution_options
+    from qdtraj_maniskill.experiments.batch import parse_names
+    from qdtraj_maniskill.experiments.study import TABLE_MD_FILE, StudyConfig, StudyRunError, parse_seeds, run_study
+
+    config = StudyConfig(
+        tasks=parse_names(args.tasks),
+        selections=parse_names(args.selections),
+        interactions=parse_names(args.interactions),
+        seeds=parse_seeds(args.seeds),
+        **batch_settings(args),
+    )
+    try:
+        result = run_study(config, **execution_options(args, context.evaluator_factory))
+    except StudyRunError as error:
+        # The study's outcome, not a usage error: its table is written all the same.
+        print(f"qdtraj study: {error}", file=sys.stderr)
+        return 1
+    table = result.out_dir / TABLE_MD_FILE
+    print(table.read_text(encoding="utf-8"))
+    print(f"{len(result.runs)} runs ({len(result.executed)} run now) -> {result.out_dir}")
+    return 0
+
+
+def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli import options
+    from qdtraj_maniskill.experiments import settings
+    from qdtraj_maniskill.runs.config import DEFAULT_SAMPLER
+
+    parser = _subparser(
+        subparsers, "suite", "QDTraj on every task of a task suite (e.g. the PartNet-Mobility sample), then a per-task table and bar chart",
+        ("experiments", "suite.py"),
+    )  # fmt: skip
+    parser.add_argument("suite", metavar="SUITE", help="task suite: a .yaml file or the name of a packaged suite")
+    options.add_partnet_dir(parser, default="the suite's defaults.partnet_dir")
+    parser.add_argument("--tasks", default=None, help="comma list of the suite's tasks to run (default: all)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every run (default: %(default)s)")
+    options.add_batch_options(
+        parser, generations=settings.DEFAULT_SUITE_GENERATIONS, batch_size=settings.DEFAULT_SUITE_BATCH_SIZE,
+        robot=None, robot_help="robot of every run (default: each task's own)", out=None, out_help="output folder (default: runs/suite_<suite file stem>)",
+        sampler=DEFAULT_SAMPLER,
+    )  # fmt: skip
+    parser.set_defaults(handler=_suite_command)
+
+
+def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.cli.options import batch_settings, execution_options
+    from qdtraj_maniskill.experiments.batch import parse_names
+    from qdtraj_maniskill.experiments.suite import SUITE_TABLE_FILE, SuiteConfig, run_suite
+
+    config = SuiteConfig(
+        suite=args.suite,
+        partnet_dir=args.partnet_dir,
+        tasks=parse_names(args.tasks) if args.tasks is not None else None,
+        seed=args.seed,
+        **batch_settings(args),
+    )
+    result = run_suite(config, **execution_options(args, context.evaluator_factory))
+    print((result.out_dir / SUITE_TABLE_FILE).read_text(encoding="utf-8"))
+    print(f"{len(result.entries)} tasks ({len(result.executed)} run now) -> {result.out_dir}")
+    errors = result.errors
+    if not errors.empty:
+        print(f"qdtraj suite: {len(errors)} task(s) with errors (see the table); run the suite again to retry them", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli.options import add_run_folder_options
+    from qdtraj_maniskill.uses.settings import DEFAULT_SHOWN_EPISODES, REPLAY_VARIANTS
+
+    parser = _subparser(subparsers, "replay", "replay a run's successful elites robot-driven with the object passive; the replay success rate", ("uses", "replay.py"))
+    add_run_folder_options(parser, limit_help="replay only the K best successful elites (default: all)")
+    parser.add_argument(
+        "--variant",
+        choices=tuple(REPLAY_VARIANTS),
+        default="joint",
+        help="joint: the recorded joint path in pd_joint_pos; ee: the recorded TCP poses in pd_ee_delta_pose (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--video",
+        action="store_true",
+        help=f"also film the first {DEFAULT_SHOWN_EPISODES} replays (render device) or draw them (matplotlib figure, without one)",
+    )
+    parser.set_defaults(handler=_replay_command)
+
+
+def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+    from qdtraj_maniskill.uses.replay import replay_run
+
+    report = replay_run(args.run_dir, variant=args.variant, limit=args.limit, video=args.video, progress=not args.no_progress)
+    print(
+        f"{report.task} ({report.robot}, {report.variant} replay in {report.control_mode}): {report.replay_successes}/{report.replayed} "
+        f"successful trajectories replay to fitness >= {SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%), "
+        f"mean replay fitness {report.mean_replay_fitness:.3f} -> {args.run_dir}/summary.json"
+    )
+    if report.shown is not None:
+        print(f"replays shown in {report.shown}")
+    return 0
+
+
+def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli.options import add_run_folder_options
+    from qdtraj_maniskill.uses.settings import DEFAULT_CONTROL_MODE, DEFAULT_OBS_MODE, SUPPORTED_CONTROL_MODES, SUPPORTED_OBS_MODES
+
+    parser = _subparser(
+        subparsers, "export", "write a run's successful elites as a ManiSkill demonstration dataset (trajectory.h5 + trajectory.json)", ("uses", "export.py")
+    )
+    success_threshold = _module_constant("core", "result.py", name="SUCCESS_THRESHOLD")
+    add_run_folder_options(parser, limit_help="export only the K best successful elites (default: all)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="the dataset folder to create (absent or empty)")
+    parser.add_argument("--control-mode", choices=SUPPORTED_CONTROL_MODES, default=DEFAULT_CONTROL_MODE, help="control mode of the actions (default: %(default)s)")
+    parser.add_argument("--obs-mode", choices=SUPPORTED_OBS_MODES, default=DEFAULT_OBS_MODE, help="observations recorded (default: %(default)s, which convert_to_lerobot reads)")
+    parser.add_argument("--only-replay-successes", action="store_true", help=f"export only the elites whose replay reaches fitness >= {success_threshold}")
+    parser.set_defaults(handler=_export_command)
+
+
+def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+    from qdtraj_maniskill.uses.export import export_run
+
+    report = export_run(
+        args.run_dir,
+        args.out,
+        control_mode=args.control_mode,
+        obs_mode=args.obs_mode,
+        only_replay_successes=args.only_replay_successes,
+        limit=args.limit,
+        progress=not args.no_progress,
+    )
+    print(
+        f"{report.exported} episodes ({report.replay_successes}/{report.replayed} replays reach fitness >= {SUCCESS_THRESHOLD}), "
+        f"{report.control_mode} actions, {report.obs_mode} observations -> {report.trajectory_path}"
+    )
+    return 0
+
+
+def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli.options import add_partnet_dir
+    from qdtraj_maniskill.uses.settings import DEFAULT_INSPECT_ENOUGH_SUCCESSES, DEFAULT_INSPECT_EVALUATIONS, INSPECT_EVALUATION_ROUND
+    from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER, SAMPLERS
+
+    parser = _subparser(
+        subparsers, "inspect", "diagnose one activation task in seconds, no search: free motion, overlap, reach, random outcomes, verdict", ("uses", "diagnosis.py")
+    )
+    parser.add_argument("task", metavar="TASK", help="activation task reference (suite:name or file.yaml:name)")
+    add_partnet_dir(parser, default="the suite's")
+    parser.add_argument("--robot", default=None, help="robot (default: the task's)")
+    parser.add_argument("--evaluations", type=int, default=DEFAULT_INSPECT_EVALUATIONS, help="random evaluations at most (default: %(default)s)")
+    parser.add_argument(
+        "--enough-successes", type=int, default=DEFAULT_INSPECT_ENOUGH_SUCCESSES, metavar="K",
+        help=f"stop after the round of {INSPECT_EVALUATION_ROUND} evaluations in which K have succeeded; 0: run them all (default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    parser.add_argument(
+        "--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
+        help="what draws the random evaluations, as a run's --sampler (default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument("--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)")
+    parser.add_argument("--json", default=None, metavar="PATH", help="also write the diagnosis as JSON")
+    parser.set_defaults(handler=_inspect_command)
+
+
+def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
+    import json
+    from qdtraj_maniskill.uses.diagnosis import diagnose_task
+
+    picture = args.picture
+    if picture is None:
+        picture = str(Path("runs") / "inspect" / (args.task.replace(":", "__").replace("/", "_") + ".png"))
+    elif picture.lower() == "none":
+        picture = None
+    try:
+        result = diagnose_task(
+            args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed, picture=picture,
+            sampler=args.sampler, enough_successes=args.enough_successes,
+        )  # fmt: skip
+    except ValueError as error:
+        # The env's own argument checks raise plain ValueErrors; QDTrajErrors reach main().
+        print(f"qdtraj inspect: error: {error}", file=sys.stderr)
+        return 2
+    print(result.report())
+    print(f"({result.seconds:.1f} s)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result.to_dict(), indent=2))
+    return 0
+
+
+def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli.options import add_run_dir
+    from qdtraj_maniskill.uses.settings import DEFAULT_MIN_FITNESS, DEFAULT_PENETRATION_TOLERANCE, DEFAULT_TOP, DEPLOY_ROBOTS
+
+    parser = _subparser(
+        subparsers, "deploy", "which of a run's trajectories an arm can execute from a given base: feasible, best and most diverse first", ("uses", "deploy", "query.py")
+    )
+    add_run_dir(parser)
+    parser.add_argument(
+        "--robot-base", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"), default=None,
+        help="the robot base pose in the object frame (default: the run task's own base)",
+    )  # fmt: skip
+    parser.add_argument("--robot", choices=DEPLOY_ROBOTS, default="panda", help="the arm (default: %(default)s)")
+    parser.add_argument("--obstacles", metavar="FILE", default=None, help="obstacle boxes (YAML: frame: object|base, boxes: [{name, center, half_size, quat}])")
+    parser.add_argument("--top", type=int, default=DEFAULT_TOP, metavar="K", help="trajectories to select (default: %(default)s)")
+    parser.add_argument(
+        "--min-fitness", type=float, default=DEFAULT_MIN_FITNESS, metavar="F",
+        help="select among the feasible trajectories with at least this fitness first (0: no preference; default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument("--out", metavar="DIR", default=None, help="output folder, absent or empty (default: RUN_DIR/deploy)")
+    parser.add_argument("--penetration-tolerance", type=float, default=DEFAULT_PENETRATION_TOLERANCE, metavar="M", help="metres of interpenetration not counted as a collision (default: %(default)s)")
+    parser.add_argument("--ignore-moving-part", action="store_true", help="do not reject paths where the arm outside the gripper interpenetrates the moving part")
+    parser.add_argument("--no-verify", action="store_true", help="do not replay the selected trajectories")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_deploy_command)
+
+
+def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.uses.deploy import deploy_run
+    from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+
+    report = deploy_run(
+        args.run_dir,
+        robot_base=args.robot_base,
+        robot=args.robot,
+        obstacles=args.obstacles,
+        top=args.top,
+        min_fitness=args.min_fitness,
+        out=args.out,
+        verify=not args.no_verify,
+        penetration_tolerance=args.penetration_tolerance,
+        check_moving_part=not args.ignore_moving_part,
+        progress=not args.no_progress,
+    )
+    causes = ", ".join(f"{cause} {count}" for cause, count in report.infeasible_causes.items()) or "none"
+    print(
+        f"{report.feasible}/{report.successful_elites} successful trajectories feasible for the {report.robot} "
+        f"({100 * report.feasible_share:.1f}%; infeasible: {causes}); {report.selected} selected"
+    )
+    if report.replay_success_rate is not None:
+        print(f"replay of the selected at the base: {report.replay_successes}/{report.selected} reach fitness >= {SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%)")
+    print(f"{report.seconds:.1f} s -> {report.out_dir}/trajectories.json, trajectories.npz, deployment.png")
+    return 0
+
+
+SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
+    _add_run_command,
+    _add_bench_command,
+    _add_study_command,
+    _add_suite_command,
+    _add_replay_command,
+    _add_export_command,
+    _add_inspect_command,
+    _add_deploy_command,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``qdtraj`` parser with every command of :data:`SUBCOMMANDS`."""
+    parser = argparse.ArgumentParser(prog="qdtraj", description="QDTraj for ManiSkill3: diverse articulated-object manipulation trajectories.")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for add_command in SUBCOMMANDS:
+        add_command(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None, *, evaluator_factory: Callable[[Any], Any] | None = None) -> int:
+    """Runs ``qdtraj`` with ``argv`` (default: ``sys.argv[1:]``).
+
+    Args:
+        argv: the arguments, without the program name.
+        evaluator_factory: see :class:`CommandContext`.
+
+    Returns:
+        The exit status: 0 on success, 1 when runs of a study failed or tasks of a suite failed
+        to build or run (its table is written all the same), 2 on a usage error or any
+        :class:`~qdtraj_maniskill.core.errors.QDTrajError` (a bad setting, task, file or run folder),
+        reported as one line ``qdtraj <command>: error: <message>`` on stderr.
+    """
+    from qdtraj_maniskill.core.errors import QDTrajError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler: Handler | None = getattr(args, "handler", None)
+    if handler is None:
+        parser.print_help()
+        return 2
+    try:
+        return handler(args, CommandContext(evaluator_factory=evaluator_factory))
+    except QDTrajError as error:
+        print(f"qdtraj {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

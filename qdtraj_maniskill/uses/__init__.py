@@ -1,0 +1,2 @@
+"""What a user does with a run's archive: replay it, export it as a dataset, deploy it to a robot
+base, inspect a task (the diagnosis and its picture), and the figures these draw."""

@@ -1,0 +1,455 @@
+"""``qdtraj inspect TASK``: why a task does or does not yield trajectories, in seconds, no search.
+
+:func:`diagnose_task` builds the task's env once (CPU, in this process) and measures
+
+* **free motion**: the object drive alone, robot parked away, from ``s_init`` towards
+  ``s_target`` (:func:`~qdtraj_maniskill.envs.probes.free_motion`): the travel fraction reached
+  and the contacts that block it;
+* **overlap**: the share of the moving part's collision vertices (the moving link and the links
+  it carries) inside other links' shapes at ``s_init``
+  (:func:`~qdtraj_maniskill.envs.probes.hull_overlap`), the part a convex hull swallowed;
+* **random evaluations** (default 256) drawn like a search's first population (``sampler``
+  ``uniform``: positions uniform in ``search_region()``, orientations uniform on SO(3);
+  ``surface``: the surface sampler's varied grasp candidates), split into unreachable, start
+  collision, no grasp, grasp with fitness 0, partial and success, with the detach-step
+  histogram of the grasps; **reach** is the share of them the arm's IK places, and of those the
+  share that start touching the object. They run in rounds of ``EVALUATION_ROUND`` and stop
+  after the round in which ``enough_successes`` have succeeded: the verdict is then "ok", and
+  successful evaluations, which run the whole schedule, are what made a diagnosis of an easy
+  task slow;
+* **release**: with partial grasps and no success, the best partial grasp is evaluated again
+  with the robot's contacts on the object's other links read at every step
+  (:func:`~qdtraj_maniskill.envs.probes.grasp_release`): what the gripper pressed on before it
+  let go (a stapler arm lowered onto its base carries the fingers into the base);
+
+and condenses them into one :attr:`Diagnosis.verdict` line: the most likely cause and its
+remedy (a task setting, a collision option, a robot placement). :func:`~qdtraj_maniskill.uses.diagnosis_picture.plot_diagnosis` draws the
+collision geometry at ``s_init`` and ``s_target`` (moving link highlighted), the search region,
+the robot base and its reach (matplotlib Agg, no render device).
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from qdtraj_maniskill.uses.settings import DEFAULT_INSPECT_ENOUGH_SUCCESSES, DEFAULT_INSPECT_EVALUATIONS, INSPECT_EVALUATION_ROUND
+from qdtraj_maniskill.uses.diagnosis_picture import plot_diagnosis
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER
+
+DEFAULT_EVALUATIONS = DEFAULT_INSPECT_EVALUATIONS
+EVALUATION_ROUND = INSPECT_EVALUATION_ROUND
+BLOCKED_FRACTION = 0.05
+"""Free motion below this share of the travel: the drive cannot move the joint at all."""
+SWALLOWED_FRACTION = 0.3
+"""An overlap at least this large (moving link's vertices inside other links' shapes) hides the part."""
+LOW_REACH = 0.4
+"""Below this share of reachable region samples the placement, not the search, is at fault: with
+orientations uniform on SO(3), a region well inside the panda's workspace is 60-80 % reachable
+(the dev tasks whose search failed at 17-33 % found successes once the robot was placed by
+``robot_pose: auto``)."""
+SMALL_PART = 0.03
+"""Metres: a moving part whose largest side is below this (a push button) and whose
+starts all touch the body may leave no room for two open fingers at all: QDTraj's evaluation
+holds the part in a grasp, it does not press it."""
+OUTCOMES = ("unreachable", "start_collision", "no_grasp", "grasp_fitness_0", "partial", "success")
+
+
+class JointBlockedError(QDTrajError):
+    """The object drive alone cannot move the task joint: no search can succeed."""
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """What :func:`diagnose_task` measured on one task.
+
+    Attributes:
+        task: the task reference (``suite:name``).
+        robot: the robot uid.
+        evaluations: random evaluations run.
+        evaluations_asked: random evaluations asked for; more than ``evaluations`` when the
+            diagnosis stopped early, ``enough_successes`` having succeeded.
+        outcomes: :data:`OUTCOMES` -> count (they sum to ``evaluations``).
+        detach_steps: detach step -> count, over the grasps.
+        best_fitness: the largest fitness among the random evaluations.
+        reach: share of the evaluations whose start pose the robot reaches.
+        start_collision_share: of the reached ones, the share that touch the object at the start.
+        free_motion: joint travel fraction the drive alone reaches.
+        free_motion_contacts: ``"a <-> b"`` -> largest contact impulse (N s) during the free motion.
+        overlap: share of the moving link's vertices inside other links' shapes at ``s_init``.
+        overlap_by_link: other link -> its share.
+        region_size: ``[3]`` metres, the search region's sides.
+        moving_link_size: ``[3]`` metres, the moving link's box at ``s_init``.
+        cause: a short key for the verdict (``ok``, ``joint_blocked``, ``out_of_reach``, ...).
+        verdict: one line: the most likely cause and the remedy.
+        seconds: wall time of the diagnosis (build included).
+        picture: the figure's path, if one was written.
+        sampler: what drew the random evaluations (``uniform``, or ``surface``; ``uniform`` too
+            when ``surface`` was asked for a moving link with no grasp candidate).
+        collision: the task's collision mode as loaded (``collision: auto`` resolved), so a
+            remedy never names the decomposition the task already has.
+        release_contacts: ``"robot link <-> object link"`` -> largest force (N) the best partial
+            grasp pressed with on a link outside the moving part before letting go (only with
+            partial grasps and no success; empty otherwise).
+        robot_placement: ``auto`` when the robot base stands where ``robot_pose: auto`` puts it
+            (its position across the floor and its heading; the pedestal may differ), else
+            ``given``: a remedy never proposes the placement the task already has.
+    """
+
+    task: str
+    robot: str
+    evaluations: int
+    outcomes: dict[str, int]
+    detach_steps: dict[int, int]
+    best_fitness: float
+    reach: float
+    start_collision_share: float
+    free_motion: float
+    free_motion_contacts: dict[str, float]
+    overlap: float
+    overlap_by_link: dict[str, float]
+    region_size: tuple[float, float, float]
+    moving_link_size: tuple[float, float, float]
+    cause: str = ""
+    verdict: str = ""
+    seconds: float = 0.0
+    picture: str | None = field(default=None)
+    sampler: str = DEFAULT_SAMPLER
+    collision: str = "hull"
+    robot_placement: str = "given"
+    evaluations_asked: int = 0
+    release_contacts: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable (detach-step keys become strings)."""
+        d = asdict(self)
+        d["detach_steps"] = {str(k): v for k, v in self.detach_steps.items()}
+        return d
+
+    def _stop_note(self) -> str:
+        if self.evaluations_asked <= self.evaluations:
+            return ""
+        return f" (stopped after {self.evaluations} of {self.evaluations_asked}: enough successes for the verdict)"
+
+    def report(self) -> str:
+        """The multi-line text ``qdtraj inspect`` prints."""
+        n = max(self.evaluations, 1)
+        shares = ", ".join(f"{name.replace('_', ' ')} {count} ({100 * count / n:.0f}%)" for name, count in self.outcomes.items())
+        contacts = "; ".join(f"{pair} {impulse:.2g} N s" for pair, impulse in list(self.free_motion_contacts.items())[:4]) or "none"
+        overlap = ", ".join(f"{link} {100 * share:.0f}%" for link, share in list(self.overlap_by_link.items())[:3]) or "none"
+        detach = ", ".join(f"{step}: {count}" for step, count in sorted(self.detach_steps.items())) or "no grasp"
+        cm = lambda v: " x ".join(f"{100 * x:.0f}" for x in v) + " cm"  # noqa: E731
+        samples = "region samples" if self.sampler == "uniform" else f"{self.sampler} samples"
+        lines = [
+            f"task {self.task} ({self.robot}); region {cm(self.region_size)}, moving link {cm(self.moving_link_size)}",
+            f"free motion: the drive alone reaches {100 * self.free_motion:.0f}% of the travel; contacts: {contacts}",
+            f"overlap: {100 * self.overlap:.0f}% of the moving link's collision vertices lie inside other links' shapes ({overlap})",
+            f"reach: {100 * self.reach:.0f}% of {self.evaluations} {samples} reachable; of those {100 * self.start_collision_share:.0f}% start in collision",
+            f"outcomes: {shares}; best fitness {self.best_fitness:.2f}{self._stop_note()}",
+            f"detach steps of the grasps: {detach}",
+        ]
+        if self.release_contacts:
+            pressed = "; ".join(f"{pair} {force:.0f} N" for pair, force in list(self.release_contacts.items())[:3])
+            lines.append(f"release: the best partial grasp pressed on other links before letting go: {pressed}")
+        lines += [
+            f"verdict: {self.verdict}",
+        ]
+        if self.picture:
+            lines.append(f"picture: {self.picture}")
+        return "\n".join(lines)
+
+
+def classify(result) -> list[str]:
+    """One :data:`OUTCOMES` name per row of an ``EvaluationResult``."""
+    names = []
+    for i in range(len(result)):
+        if not bool(result.ik_success[i]):
+            names.append("unreachable")
+        elif bool(result.start_collision[i]):
+            names.append("start_collision")
+        elif not bool(result.grasp_success[i]):
+            names.append("no_grasp")
+        elif float(result.fitness[i]) <= 0.0:
+            names.append("grasp_fitness_0")
+        elif float(result.fitness[i]) < SUCCESS_THRESHOLD:
+            names.append("partial")
+        else:
+            names.append("success")
+    return names
+
+
+def _finer_collision(collision: str) -> str:
+    """The next finer collision geometry than the task's ``collision`` mode, as a remedy."""
+    if collision == "hull":
+        return "collision: coacd_overlap (decompose the body pieces around the part; what collision: auto picks when a hull swallows it) or coacd"
+    if collision in ("coacd_overlap", "coacd_moving_link"):
+        return f"collision: coacd (every mesh decomposed; the task has {collision})"
+    return "a finer decomposition than CoACD's default concavity threshold (the task's parts still cover the moving part)"
+
+
+def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
+    """``(cause, line)``: the most likely reason the task yields no (or few) successes, and the remedy."""
+    o = d.outcomes
+    grasps = o["grasp_fitness_0"] + o["partial"] + o["success"]
+    blockers = ", ".join(list(d.free_motion_contacts)[:2]) or "no contact: the drive or a joint limit"
+    if d.free_motion < BLOCKED_FRACTION:
+        return "joint_blocked", (
+            f"joint blocked: the object drive alone moves it {100 * d.free_motion:.0f}% of the way (touching: {blockers}); "
+            "remedy: hold the blocking joints elsewhere (hold:), another s_init/s_target, or lighter parts (mass_cap)"
+        )
+    if d.free_motion < SUCCESS_THRESHOLD:
+        return "joint_blocked_partway", (
+            f"joint stops at {100 * d.free_motion:.0f}% of the travel under the drive alone (touching: {blockers}), "
+            f"below the {100 * SUCCESS_THRESHOLD:.0f}% a success needs; remedy: a nearer s_target or free the blocking part (hold:)"
+        )
+    if o["success"] > 0:
+        return "ok", f"ok: {o['success']} of {d.evaluations} random evaluations succeed; the search will find more"
+    if d.reach < LOW_REACH:
+        if d.robot_placement == "auto":
+            remedy = (
+                "the base already stands where robot_pose: auto puts it, so the part is larger than one base reaches: "
+                "another pedestal (robot_base_height, or the object's pedestal_height), or a task whose part stays within reach"
+            )
+        else:
+            remedy = "place the robot from the geometry (robot_pose: auto) or set the object's pedestal_height"
+        return "out_of_reach", (
+            f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region samples (60-80% when well placed); remedy: {remedy}"
+        )
+    if grasps == 0 and d.overlap >= SWALLOWED_FRACTION:
+        inside = next(iter(d.overlap_by_link), "the body")
+        return "hull_swallows_part", (
+            f"the moving link lies {100 * d.overlap:.0f}% inside the collision hull of {inside}, so no finger reaches it; "
+            f"remedy: {_finer_collision(d.collision)}"
+        )
+    if grasps > 0 and o["partial"] == 0:
+        early = sum(c for s, c in d.detach_steps.items() if s <= close_steps + 1)
+        if early >= 0.5 * grasps:
+            return "lost_at_first_move", (
+                f"{grasps} grasps, all fitness 0, {early} lost at the first moving step: the part slips out of the "
+                "fingers as it starts (a flush or thin part); remedy: start further from the closed end (s_init), "
+                "or collision: coacd for the moving link"
+            )
+        return "zero_fitness_grasps", (
+            f"{grasps} grasps, all fitness 0: the fingers touch the part but do not move with it; "
+            "remedy: more budget, or collision: coacd for the moving link"
+        )
+    if grasps > 0:
+        pressed = ", ".join(list(d.release_contacts)[:2])
+        if pressed:
+            return "partial_only", (
+                f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet; the best one lets go after pressing "
+                f"on the object's other links ({pressed}): the part carries the gripper into them; remedy: a nearer s_target "
+                f"(it held the part for {100 * d.best_fitness:.0f}% of the travel), or more generations for a grasp that stays clear of them"
+            )
+        return "partial_only", (
+            f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet: the search should climb from them; "
+            "remedy: more generations"
+        )
+    if d.start_collision_share > 0.95:
+        small = max(d.moving_link_size) < SMALL_PART
+        note = (
+            f"; a part this small ({100 * max(d.moving_link_size):.1f} cm) and this close to the body may admit no two-finger grasp "
+            "at all (a push button): the evaluation holds a grasped part, it does not press one"
+            if small
+            else ""
+        )
+        return "start_collisions", (
+            f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object: the part is crowded by the body; "
+            f"remedy: {_finer_collision(d.collision)}, or a task state with the part further out (s_init){note}"
+        )
+    part, region = 100 * max(d.moving_link_size), 100 * max(d.region_size)
+    target = "a small target" if part < 0.5 * region else "few start poses pinch the part (an edge or a handle)"
+    sampler = ", --sampler surface (starts that straddle the part's thin edges)" if d.sampler == "uniform" else ""
+    return "no_grasp", (
+        f"no grasp in {d.evaluations} random evaluations (moving link {part:.0f} cm in a {region:.0f} cm region): {target}; "
+        f"remedy: more budget{sampler}, or robot_pose: auto if the reach is low"
+    )
+
+
+def robot_placement(task) -> str:
+    """``auto`` when ``task.robot_pose`` is, across the floor and in heading, the base that
+    ``robot_pose: auto`` computes for the task (:mod:`qdtraj_maniskill.tasks.robot_placement`), else ``given``."""
+    from qdtraj_maniskill.partnet import URDFError, describe_object
+    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, auto_robot_pose
+
+    motion = ObjectMotion(describe_object(task.urdf_path), task.scale, task.object_pose, task.joint, task.s_init, task.s_target, dict(task.hold))
+    try:
+        auto = auto_robot_pose(motion)
+    except (URDFError, ValueError):  # a task robot_pose: auto could not place is not auto-placed
+        return "given"
+    given = np.asarray(task.robot_pose, dtype=float)
+    same = np.allclose(given[:2], auto[:2], atol=1e-6) and np.allclose(given[3:], auto[3:], atol=1e-6)
+    return "auto" if same else "given"
+
+
+def _make_env(task, robot: str | None):
+    import gymnasium as gym
+
+    import qdtraj_maniskill  # noqa: F401  (registers the env)
+
+    return gym.make(
+        "ArticulationActivation-v0", task=task, robot_uids=robot, sim_backend="physx_cpu", render_backend="none", obs_mode="none"
+    ).unwrapped
+
+
+def diagnose_task(
+    task,
+    *,
+    robot: str | None = None,
+    partnet_dir: str | None = None,
+    evaluations: int = DEFAULT_EVALUATIONS,
+    seed: int = 0,
+    picture: str | Path | None = None,
+    genotype_sampler=None,
+    sampler: str = DEFAULT_SAMPLER,
+    enough_successes: int | None = DEFAULT_INSPECT_ENOUGH_SUCCESSES,
+) -> Diagnosis:
+    """Diagnoses one task (module docstring); no search.
+
+    Args:
+        task: a task reference, inline dict or ``ActivationTask``.
+        robot: the robot uid; ``None`` takes the task's.
+        partnet_dir: the PartNet-Mobility folder for a task on a PartNet object.
+        evaluations: random evaluations at most, ``>= 1``.
+        seed: seeds the random start poses and every evaluation.
+        picture: write :func:`~qdtraj_maniskill.uses.diagnosis_picture.plot_diagnosis`'s figure there (a ``.png``); None: no picture.
+        genotype_sampler: ``(env, n, generator) -> [n, 7]`` start poses; ``None``: drawn by
+            ``sampler``, as a search's random half.
+        sampler: one of :data:`~qdtraj_maniskill.qd.initialisation.SAMPLERS` (``RunConfig.sampler``):
+            ``uniform`` in the search region with orientations uniform on SO(3), or ``surface``
+            (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler` on the env's
+            ``grasp_candidates()``, ``uniform`` when there are none).
+        enough_successes: stop after the round of ``EVALUATION_ROUND`` evaluations in which
+            this many have succeeded (the first evaluations are the same either way);
+            ``None`` or ``0``: run all ``evaluations``.
+
+    Returns:
+        The :class:`Diagnosis`.
+
+    Raises:
+        TaskError, URDFError: the task does not load (the errors ``qdtraj run`` gives).
+        ValueError: ``evaluations < 1`` or ``enough_successes < 0``.
+        QDInputError: an unknown ``sampler``.
+    """
+    from qdtraj_maniskill.envs.probes import free_motion, grasp_release, hull_overlap, object_shapes
+    from qdtraj_maniskill.qd.initialisation import check_sampler, initial_population
+    from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
+    from qdtraj_maniskill.tasks import load_task
+
+    if int(evaluations) < 1:
+        raise ValueError(f"evaluations must be >= 1, got {evaluations}")
+    if enough_successes is not None and int(enough_successes) < 0:
+        raise ValueError(f"enough_successes must be >= 0, got {enough_successes}")
+    check_sampler(sampler)
+    started = time.perf_counter()
+    task = load_task(task, partnet_dir=partnet_dir)
+    env = _make_env(task, robot)
+    try:
+        env.reset(seed=seed)
+        motion = free_motion(env)
+        shapes_init = object_shapes(env, task.s_init)
+        moving_part = [link.name for link in env.moving_part]
+        overlap = hull_overlap(shapes_init, moving_part)
+        low, high = env.search_region()
+        moving = np.concatenate([points for link in moving_part for points in shapes_init.get(link, [])])
+        generator = torch.Generator().manual_seed(seed)
+        candidates = env.grasp_candidates() if genotype_sampler is None and sampler == "surface" else None
+        if candidates is not None and len(candidates):
+            genotypes = SurfaceSampler(candidates=candidates, low=low, high=high).sample(int(evaluations), generator=generator)
+        elif genotype_sampler is None:
+            sampler = "uniform"
+            genotypes = initial_population(int(evaluations), low=low, high=high, generator=generator)
+        else:
+            genotypes = genotype_sampler(env, int(evaluations), generator)
+        results, successes = [], 0
+        for first in range(0, len(genotypes), EVALUATION_ROUND):
+            for i in range(first, min(first + EVALUATION_ROUND, len(genotypes))):
+                results.append(env.evaluate_genotypes(genotypes[i : i + 1], seed=seed))
+                successes += bool(results[-1].success[0])
+            if enough_successes and successes >= enough_successes:
+                break
+        names = sum((classify(r) for r in results), [])
+        partial = [i for i, name in enumerate(names) if name == "partial"]
+        release = None
+        if partial and successes == 0:
+            best = max(partial, key=lambda i: float(results[i].fitness[0]))
+            release = grasp_release(env, genotypes[best], seed=seed)
+        shapes_target = object_shapes(env, task.s_target) if picture is not None else None
+        robot_uid = env.agent.uid
+        close_steps = env.schedule.close_steps
+    finally:
+        env.close()
+    outcomes = {name: names.count(name) for name in OUTCOMES}
+    detach = collections.Counter(int(r.detach_step[0]) for r, n in zip(results, names) if n in ("grasp_fitness_0", "partial", "success"))
+    reached = [n for n in names if n != "unreachable"]
+    diagnosis = Diagnosis(
+        task=task.ref,
+        robot=robot_uid,
+        evaluations=len(names),
+        outcomes=outcomes,
+        detach_steps=dict(sorted(detach.items())),
+        best_fitness=max(float(r.fitness[0]) for r in results),
+        reach=len(reached) / len(names),
+        start_collision_share=(reached.count("start_collision") / len(reached)) if reached else 0.0,
+        free_motion=motion.fraction,
+        free_motion_contacts={f"{a} <-> {b}": v for (a, b), v in sorted(motion.contacts.items(), key=lambda kv: -kv[1])},
+        overlap=overlap.inside_fraction,
+        overlap_by_link=overlap.by_link,
+        region_size=tuple(float(v) for v in (high - low)),
+        moving_link_size=tuple(float(v) for v in moving.max(axis=0) - moving.min(axis=0)),
+        sampler=sampler if genotype_sampler is None else "custom",
+        collision=task.collision,
+        robot_placement=robot_placement(task),
+        evaluations_asked=len(genotypes),
+        release_contacts=release.contacts if release is not None else {},
+    )
+    cause, line = verdict(diagnosis, close_steps=close_steps)
+    figure_path = None
+    if picture is not None:
+        figure_path = str(
+            plot_diagnosis(task, shapes_init, shapes_target, (low.numpy(), high.numpy()), picture, title=f"{task.ref}: {cause}", moving_part=moving_part)
+        )
+    return _replace(diagnosis, cause=cause, verdict=line, seconds=time.perf_counter() - started, picture=figure_path)
+
+
+def _replace(d: Diagnosis, **changes) -> Diagnosis:
+    from dataclasses import replace
+
+    return replace(d, **changes)
+
+
+def check_joint_moves(task, *, robot: str | None = None, partnet_dir: str | None = None) -> float:
+    """The free-motion fraction of the task's joint; raises when the drive cannot move it at all.
+
+    ``qdtraj run`` calls this before any search: with the joint blocked every evaluation scores 0.
+
+    Returns:
+        The fraction of the travel the drive alone reaches.
+
+    Raises:
+        JointBlockedError: below :data:`BLOCKED_FRACTION`, naming what touches.
+    """
+    from qdtraj_maniskill.envs.probes import free_motion
+    from qdtraj_maniskill.tasks import load_task
+
+    task = load_task(task, partnet_dir=partnet_dir)
+    env = _make_env(task, robot)
+    try:
+        env.reset(seed=0)
+        motion = free_motion(env)
+    finally:
+        env.close()
+    if motion.fraction < BLOCKED_FRACTION:
+        touching = ", ".join(f"{a} <-> {b}" for a, b in motion.contacts) or "nothing (the drive or a joint limit holds it)"
+        raise JointBlockedError(
+            f"{task.ref}: the object drive alone moves joint '{task.joint}' only {100 * motion.fraction:.1f}% of the way from "
+            f"s_init to s_target (touching: {touching}); no search can succeed. Check s_init/s_target and the held joints (hold:)."
+        )
+    return motion.fraction

@@ -1,0 +1,105 @@
+"""The picture ``qdtraj inspect`` writes: a task's collision geometry at ``s_init`` and
+``s_target``, the search region, the robot base and its reach (matplotlib Agg, no render device).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+
+from qdtraj_maniskill.core.atomic import atomic_write_bytes
+
+PANDA_REACH = 0.855
+"""Metres: the panda's reach from its shoulder (joint 2, 0.333 m above the base), for the picture."""
+PANDA_SHOULDER_HEIGHT = 0.333
+
+
+def _box_edges(low: np.ndarray, high: np.ndarray) -> list[np.ndarray]:
+    corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
+    edges = []
+    for i in range(8):
+        for j in range(i + 1, 8):
+            if np.count_nonzero(corners[i] != corners[j]) == 1:
+                edges.append(corners[[i, j]])
+    return edges
+
+
+def _hull_faces(points: np.ndarray) -> list[np.ndarray]:
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(points)
+    except QhullError:
+        return []
+    return [points[simplex] for simplex in hull.simplices]
+
+
+def plot_diagnosis(
+    task, shapes_init: dict, shapes_target: dict | None, region_object: tuple[np.ndarray, np.ndarray], path, *, title: str = "", moving_part=None
+) -> Path:
+    """Draws the object's collision geometry at ``s_init`` and ``s_target`` (the moving part in
+    red: ``moving_part``'s link names, default the task's moving link), the search region (blue
+    box), the robot base (black) and its reach (grey circle at shoulder height), world frame;
+    written atomically as PNG. Returns the path."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
+    part = {task.moving_link} if moving_part is None else set(moving_part)
+    rotation = _quat_matrix(task.object_pose[3:])
+    offset = np.asarray(task.object_pose[:3])
+    region_edges = [e @ rotation.T + offset for e in _box_edges(*region_object)]
+    base = np.asarray(task.robot_pose[:3])
+    figure = Figure(figsize=(12, 6))
+    FigureCanvasAgg(figure)
+    states = [("s_init", task.s_init, shapes_init), ("s_target", task.s_target, shapes_target or {})]
+    everything = [base[None]] + [np.concatenate(v) for v in shapes_init.values()]
+    points = np.concatenate(everything)
+    center = (points.min(axis=0) + points.max(axis=0)) / 2
+    half = float((points.max(axis=0) - points.min(axis=0)).max()) / 2 + 0.05
+    for k, (label, value, shapes) in enumerate(states):
+        axes = figure.add_subplot(1, 2, k + 1, projection="3d")
+        for link, link_shapes in shapes.items():
+            moving = link in part
+            faces = [f for shape in link_shapes for f in _hull_faces(shape)]
+            if faces:
+                axes.add_collection3d(
+                    Poly3DCollection(faces, facecolor="#d62728" if moving else "#bbbbbb", edgecolor="none", alpha=0.9 if moving else 0.25)
+                )
+        axes.add_collection3d(Line3DCollection(region_edges, colors="#1f77b4", linewidths=1.0))
+        axes.scatter(*base, color="black", s=40, marker="s")
+        angle = np.linspace(0, 2 * math.pi, 100)
+        shoulder_z = base[2] + PANDA_SHOULDER_HEIGHT
+        axes.plot(base[0] + PANDA_REACH * np.cos(angle), base[1] + PANDA_REACH * np.sin(angle), np.full_like(angle, shoulder_z), color="#777777", lw=0.8)
+        axes.plot(base[0] + PANDA_REACH * np.cos(angle), np.full_like(angle, base[1]), shoulder_z + PANDA_REACH * np.sin(angle), color="#777777", lw=0.8)
+        axes.set_xlim(center[0] - half, center[0] + half)
+        axes.set_ylim(center[1] - half, center[1] + half)
+        axes.set_zlim(max(center[2] - half, -0.05), max(center[2] - half, -0.05) + 2 * half)
+        axes.set_box_aspect((1, 1, 1))
+        axes.view_init(elev=20, azim=-150)
+        axes.set_xlabel("x (m)")
+        axes.set_ylabel("y (m)")
+        axes.set_zlabel("z (m)")
+        unit = "m" if task.joint_type == "prismatic" else "rad"
+        axes.set_title(f"{label} = {value:.3f} {unit}", fontsize=9)
+    figure.suptitle(title + "  (red: moving part, blue: search region, black: robot base, grey: reach)", fontsize=9)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=90)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, buffer.getvalue())
+    return path
+
+
+def _quat_matrix(q) -> np.ndarray:
+    w, x, y, z = (float(v) for v in q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )

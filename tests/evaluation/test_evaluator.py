@@ -1,0 +1,63 @@
+"""The batch Evaluator: worker sharding gives the same results as one in-process env."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from qdtraj_maniskill.assets.box_handles import handle_genotype
+from qdtraj_maniskill.evaluation.evaluator import Evaluator
+from qdtraj_maniskill.core.genotypes import GenotypeError, random_genotypes
+
+
+def _batch() -> torch.Tensor:
+    handle = handle_genotype("slider_open")
+    around = handle.repeat(5, 1)
+    around[:, :3] += torch.linspace(-0.02, 0.02, 5)[:, None]
+    far = handle.clone()
+    far[0, 0] -= 0.2
+    return torch.cat([around, far])
+
+
+def test_workers_match_in_process_and_order():
+    genotypes = _batch()
+    with Evaluator("experimental_box:slider_open", robot="floating_panda_gripper", num_workers=0) as local:
+        expected = local.evaluate(genotypes)
+        low, high = local.search_region()
+        layout = local.result_layout
+    with Evaluator("experimental_box:slider_open", robot="floating_panda_gripper", num_workers=2) as pool:
+        assert pool.num_workers == 2
+        got = pool.evaluate(genotypes)
+        assert all(torch.equal(a, b) for a, b in zip(pool.search_region(), (low, high)))
+        assert pool.result_layout == layout
+        single = pool.evaluate(genotypes[-1:])  # fewer rows than workers
+    assert torch.equal(got.fitness, expected.fitness)
+    assert torch.equal(got.trajectory, expected.trajectory)
+    assert torch.equal(single.fitness, expected.fitness[-1:])
+    got.check_layout(layout)
+    assert bool(got.success[0:5].any()) and not bool(got.grasp_success[-1])
+
+
+def test_evaluator_rejects_bad_batches():
+    with Evaluator("experimental_box:slider_open", num_workers=0) as local:
+        with pytest.raises(GenotypeError):
+            local.evaluate(torch.zeros(3, 6))
+        low, high = local.search_region()
+        assert torch.all(high > low)
+        result = local.evaluate(random_genotypes(2, low, high, generator=torch.Generator().manual_seed(0)))
+        assert len(result) == 2
+
+
+def test_unknown_backend():
+    with pytest.raises(ValueError, match="sim_backend"):
+        Evaluator("experimental_box:slider_open", sim_backend="mujoco")
+
+
+def test_timing_splits_busy_time_into_physics_and_ik():
+    with Evaluator("experimental_box:hinge_close", robot="panda", num_workers=1) as pool:
+        before = pool.timing()
+        pool.evaluate(_batch())
+        after = pool.timing()
+    busy, physics, ik = (after[k] - before[k] for k in ("busy_s", "physics_s", "ik_s"))
+    assert physics > 0 and ik > 0
+    assert physics + ik < busy

@@ -1,0 +1,330 @@
+"""qdtraj inspect: the verdict rules, the hull overlap, auto robot placement, the run preflight
+and an end-to-end diagnosis of the box's door."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qdtraj_maniskill.uses import diagnosis
+from qdtraj_maniskill.cli.commands import main
+from qdtraj_maniskill.uses.diagnosis import Diagnosis, JointBlockedError, verdict
+from qdtraj_maniskill.envs.probes import FreeMotion, hull_overlap
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.partnet import PARTNET_DIR_ENV
+from qdtraj_maniskill.tasks import TaskError, load_suite, load_task
+
+from support.paths import FULL_TRAVEL_TOLERANCE, SAMPLE_DIR
+needs_dev = pytest.mark.skipif(
+    not (SAMPLE_DIR / "11178" / "mobility.urdf").is_file(),
+    reason=f"the 24 PartNet-Mobility development objects not found in {SAMPLE_DIR} (set {PARTNET_DIR_ENV})",
+)
+
+
+def _diagnosis(**changes) -> Diagnosis:
+    outcomes = dict.fromkeys(diagnosis.OUTCOMES, 0)
+    outcomes.update(changes.pop("outcomes", {}))
+    base = Diagnosis(
+        task="s:t", robot="panda", evaluations=sum(outcomes.values()) or 1, outcomes=outcomes, detach_steps={},
+        best_fitness=0.0, reach=0.7, start_collision_share=0.5, free_motion=1.0, free_motion_contacts={},
+        overlap=0.0, overlap_by_link={}, region_size=(0.3, 0.3, 0.3), moving_link_size=(0.2, 0.2, 0.2),
+    )
+    return replace(base, **changes)
+
+
+@pytest.mark.parametrize(
+    "changes, cause",
+    [
+        (dict(free_motion=0.0, free_motion_contacts={"ground <-> link_0": 3.0}), "joint_blocked"),
+        (dict(free_motion=0.4), "joint_blocked_partway"),
+        (dict(outcomes={"success": 2, "no_grasp": 10}), "ok"),
+        (dict(reach=0.2, outcomes={"unreachable": 80, "no_grasp": 20}), "out_of_reach"),
+        (dict(overlap=0.5, overlap_by_link={"link_5": 0.5}, outcomes={"start_collision": 50}), "hull_swallows_part"),
+        (dict(outcomes={"grasp_fitness_0": 6, "no_grasp": 10}, detach_steps={4: 6}), "lost_at_first_move"),
+        (dict(outcomes={"grasp_fitness_0": 6, "no_grasp": 10}, detach_steps={20: 6}), "zero_fitness_grasps"),
+        (dict(outcomes={"partial": 3, "no_grasp": 10}, best_fitness=0.4), "partial_only"),
+        (dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1}), "start_collisions"),
+        (dict(outcomes={"no_grasp": 50}), "no_grasp"),
+    ],
+)
+def test_verdict_names_the_cause_and_a_remedy(changes, cause):
+    found, line = verdict(_diagnosis(**changes))
+    assert found == cause
+    assert "remedy" in line or cause == "ok"
+
+
+def test_a_remedy_never_names_the_decomposition_the_task_already_has():
+    swallowed = dict(overlap=0.5, overlap_by_link={"link_5": 0.5}, outcomes={"start_collision": 50})
+    crowded = dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1})
+    for changes in (swallowed, crowded):
+        assert "collision: coacd_overlap" in verdict(_diagnosis(**changes, collision="hull"))[1]
+        line = verdict(_diagnosis(**changes, collision="coacd_overlap"))[1]
+        assert "collision: coacd (every mesh" in line and "collision: coacd_overlap" not in line
+        assert "finer decomposition" in verdict(_diagnosis(**changes, collision="coacd"))[1]
+
+
+def test_a_reach_remedy_never_proposes_the_placement_the_task_already_has():
+    far = dict(reach=0.2, outcomes={"unreachable": 80, "no_grasp": 20})
+    assert "robot_pose: auto" in verdict(_diagnosis(**far, robot_placement="given"))[1]
+    line = verdict(_diagnosis(**far, robot_placement="auto"))[1]
+    assert "already stands where robot_pose: auto puts it" in line and "robot_base_height" in line
+
+
+def test_robot_placement_tells_an_auto_placed_base_from_a_given_one():
+    fixed = load_task("experimental_box:hinge_close")
+    placed = load_task(_auto_inline())
+    assert diagnosis.robot_placement(fixed) == "given"
+    assert diagnosis.robot_placement(placed) == "auto"
+    assert diagnosis.robot_placement(load_task(_auto_inline(robot_base_height=0.3))) == "auto"  # another pedestal, same spot
+
+
+def test_crowded_starts_on_a_tiny_part_say_it_may_not_be_graspable():
+    crowded = dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1})
+    assert "push button" in verdict(_diagnosis(**crowded, moving_link_size=(0.004, 0.02, 0.01)))[1]
+    assert "push button" not in verdict(_diagnosis(**crowded, moving_link_size=(0.02, 0.35, 0.5)))[1]
+
+
+def test_a_partial_grasp_that_presses_on_the_body_says_so():
+    plain = _diagnosis(outcomes={"partial": 3, "no_grasp": 10}, best_fitness=0.6)
+    assert "more generations" in verdict(plain)[1] and "release" not in plain.report()
+    pressed = replace(plain, release_contacts={"panda_leftfinger <-> link_2": 28.0, "panda_hand <-> link_2": 9.0})
+    cause, line = verdict(pressed)
+    assert cause == "partial_only" and "panda_leftfinger <-> link_2" in line and "nearer s_target" in line and "60%" in line
+    assert "release: the best partial grasp pressed on other links before letting go: panda_leftfinger <-> link_2 28 N" in replace(pressed, verdict=line).report()
+
+
+def test_grasp_release_runs_the_evaluation_unchanged_and_reads_what_the_robot_presses_on():
+    import gymnasium as gym
+    import torch
+
+    import qdtraj_maniskill  # noqa: F401
+    from qdtraj_maniskill.assets.box_handles import handle_genotype
+    from qdtraj_maniskill.envs.probes import grasp_release
+
+    env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids="panda", render_backend="none", obs_mode="none").unwrapped
+    try:
+        genotype = handle_genotype("hinge_close")[0]
+        expected = env.evaluate_genotypes(genotype[None], seed=0)
+        release = grasp_release(env, genotype, seed=0)
+        assert release.fitness == float(expected.fitness[0]) and release.detach_step == int(expected.detach_step[0])
+        assert release.fitness == pytest.approx(1.0, abs=FULL_TRAVEL_TOLERANCE)
+        assert release.detach_step > env.schedule.close_steps
+        assert all(" <-> " in pair and force > 0 for pair, force in release.contacts.items())
+        assert not any(pair.endswith("<-> door") for pair in release.contacts)  # the moving part is not an "other" link
+        again = env.evaluate_genotypes(torch.as_tensor(genotype)[None], seed=0)
+        assert float(again.fitness[0]) == release.fitness  # the probe left nothing behind
+    finally:
+        env.close()
+
+
+def test_a_blocked_joint_outranks_everything_else():
+    found, _ = verdict(_diagnosis(free_motion=0.01, reach=0.0, overlap=0.9, outcomes={"success": 3}))
+    assert found == "joint_blocked"
+
+
+def _cube(centre, half):
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+    return np.asarray(centre, dtype=float) + half * signs
+
+
+def test_hull_overlap_counts_vertices_inside_other_links():
+    shapes = {"button": [_cube((0, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)], "far": [_cube((1, 0, 0), 0.1)]}
+    overlap = hull_overlap(shapes, "button")
+    assert overlap.inside_fraction == 1.0
+    assert overlap.by_link == {"body": 1.0}
+    touching = {"button": [_cube((0.11, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)]}
+    assert hull_overlap(touching, "button").inside_fraction == 0.0  # on the face: not 1 mm deep
+    assert hull_overlap({"button": [_cube((0.095, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)]}, "button").inside_fraction == 0.5
+
+
+
+def test_hull_overlap_of_a_part_with_a_carried_handle():
+    # A handle overlapping its door is part of the moving part: not an obstacle, and its own
+    # vertices count (4 of its 8 corners are inside the body's hull; the door only touches it).
+    shapes = {"door": [_cube((0, 0, 0), 0.01)], "handle": [_cube((0.005, 0, 0), 0.012)], "body": [_cube((0.05, 0, 0), 0.04)]}
+    assert hull_overlap(shapes, "door").by_link == {"handle": 0.5}
+    overlap = hull_overlap(shapes, ["door", "handle"])
+    assert overlap.by_link == {"body": 0.25} and overlap.inside_fraction == 0.25
+
+
+def _auto_inline(**overrides) -> dict:
+    return {"urdf": "builtin:experimental_box", "name": "t", "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg", "robot_pose": "auto", **overrides}
+
+
+def test_auto_robot_pose_faces_the_part_and_clears_its_sweep():
+    task = load_task(_auto_inline())
+    x, y, z, *q = task.robot_pose
+    assert q == [1.0, 0.0, 0.0, 0.0]
+    from qdtraj_maniskill.tasks.robot_placement import SWEEP_CLEARANCE, _box_corners, _world
+    from qdtraj_maniskill.partnet import describe_object
+
+    description = describe_object(task.urdf_path)
+    for value in np.linspace(task.s_init, task.s_target, 5):
+        low, high = description.bounds({task.joint: float(value)}, task.scale, links=[task.moving_link])
+        assert _world(_box_corners(low, high), task.object_pose)[:, 0].min() - x >= SWEEP_CLEARANCE - 1e-9
+    assert z >= 0.0
+    opened = load_task(_auto_inline(s_init="0deg", s_target="90deg"))
+    assert opened.robot_pose == pytest.approx(task.robot_pose)  # the same range in both directions
+    raised = load_task(_auto_inline(robot_base_height=0.3))
+    assert raised.robot_pose[2] == 0.3 and raised.robot_pose[:2] == task.robot_pose[:2]
+
+
+def test_robot_base_height_needs_auto_placement():
+    with pytest.raises(TaskError, match="robot_base_height.*needs robot_pose: auto"):
+        load_task(_auto_inline(robot_pose=[-0.8, 0, 0, 1, 0, 0, 0], robot_base_height=0.2))
+    with pytest.raises(TaskError, match="robot_pose"):
+        load_task(_auto_inline(robot_pose="automatic"))
+
+
+def test_check_joint_moves_raises_before_a_search(monkeypatch):
+    from qdtraj_maniskill.envs import probes
+
+    monkeypatch.setattr(probes, "free_motion", lambda env: FreeMotion(0.0, 0.01, 1.57, {("ground", "door"): 2.0}))
+    with pytest.raises(JointBlockedError, match="only 0.0% of the way.*ground <-> door") as error:
+        diagnosis.check_joint_moves("experimental_box:hinge_close")
+    assert isinstance(error.value, QDTrajError)
+
+
+def test_run_reports_a_blocked_joint_before_writing_anything(monkeypatch, tmp_path, capsys):
+    from qdtraj_maniskill.envs import probes
+
+    monkeypatch.setattr(probes, "free_motion", lambda env: FreeMotion(0.0, 0.0, 1.57, {}))
+    out = tmp_path / "run"
+    assert main(["run", "--generations", "1", "--batch-size", "2", "--out", str(out), "--no-progress"]) == 2
+    assert "no search can succeed" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_inspect_gives_the_errors_of_run(capsys):
+    assert main(["inspect", "experimental_box:no_such_task"]) == 2
+    inspect_error = capsys.readouterr().err
+    assert "qdtraj inspect: error:" in inspect_error and "no_such_task" in inspect_error
+    assert main(["run", "--task", "experimental_box:no_such_task", "--no-progress"]) == 2
+    run_error = capsys.readouterr().err
+    assert inspect_error.split("error: ", 1)[1] == run_error.split("error: ", 1)[1]
+
+
+def test_inspect_the_box_door(tmp_path, capsys):
+    picture, report = tmp_path / "door.png", tmp_path / "door.json"
+    assert main(["inspect", "experimental_box:hinge_close", "--evaluations", "24", "--picture", str(picture), "--json", str(report)]) == 0
+    printed = capsys.readouterr().out
+    assert "free motion: the drive alone reaches 100% of the travel" in printed
+    assert "verdict:" in printed
+    data = json.loads(report.read_text())
+    assert sum(data["outcomes"].values()) == 24
+    assert data["free_motion"] == pytest.approx(1.0, abs=1e-3)
+    assert 0.0 < data["reach"] <= 1.0
+    assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_inspect_draws_with_the_surface_sampler_and_a_run_diagnoses_with_its_own(tmp_path, capsys, monkeypatch):
+    report = tmp_path / "door.json"
+    argv = ["inspect", "experimental_box:hinge_close", "--evaluations", "16", "--picture", "none", "--json", str(report)]
+    assert main([*argv, "--sampler", "surface"]) == 0
+    assert "of 16 surface samples reachable" in capsys.readouterr().out
+    data = json.loads(report.read_text())
+    assert data["sampler"] == "surface" and sum(data["outcomes"].values()) == 16
+    grasps = sum(data["outcomes"][name] for name in ("grasp_fitness_0", "partial", "success"))
+    assert grasps >= 2, data["outcomes"]  # a third of the surface sampler's starts grasp the door (README)
+    # The uniform sampler's no-grasp verdict points at the surface sampler; the surface one does not.
+    assert "--sampler surface" in verdict(_diagnosis(outcomes={"no_grasp": 50}, sampler="uniform"))[1]
+    assert "--sampler" not in verdict(_diagnosis(outcomes={"no_grasp": 50}, sampler="surface"))[1]
+
+    from qdtraj_maniskill.experiments import run
+
+    asked = []
+    monkeypatch.setattr(diagnosis, "diagnose_task", lambda task, **kwargs: asked.append(kwargs) or _diagnosis())
+    run.make_evaluator.diagnose(run.RunConfig(sampler="surface"))
+    assert asked[0]["sampler"] == "surface"
+
+
+def test_inspect_stops_once_enough_evaluations_succeed(monkeypatch):
+    monkeypatch.setattr(diagnosis, "EVALUATION_ROUND", 8)
+    classify = diagnosis.classify
+    rows: list[tuple[str, float]] = []
+    monkeypatch.setattr(diagnosis, "classify", lambda r: rows.append((classify(r)[0], float(r.fitness[0]))) or classify(r))
+    kwargs = dict(evaluations=24, sampler="surface", seed=0, picture=None)
+    stopped = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=1, **kwargs)
+    assert stopped.outcomes["success"] >= 1 and stopped.evaluations == 8 and stopped.evaluations_asked == 24
+    assert "stopped after 8 of 24" in stopped.report() and stopped.cause == "ok"
+    # The evaluations it ran are the first ones of the diagnosis that runs them all.
+    stopped_rows, rows[:] = list(rows), []
+    full = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=0, **kwargs)
+    assert full.evaluations == full.evaluations_asked == 24 and "stopped" not in full.report()
+    assert rows[:8] == stopped_rows
+    with pytest.raises(ValueError, match="enough_successes"):
+        diagnosis.diagnose_task("experimental_box:hinge_close", evaluations=8, enough_successes=-1)
+
+
+@needs_dev
+def test_dev_suite_covers_every_object():
+    tasks = load_suite("partnet_dev", partnet_dir=SAMPLE_DIR)
+    objects = {task.object_name for task in tasks.values()}
+    assert len(objects) == 24 == len([p for p in SAMPLE_DIR.iterdir() if (p / "mobility.urdf").is_file()])
+    assert all(task.description for task in tasks.values())
+    sample = load_suite("partnet_sample", partnet_dir=SAMPLE_DIR)
+    assert set(sample) <= set(tasks)
+
+
+def test_runs_without_grasps_carry_the_verdict_into_summary_and_suite_table(tmp_path):
+    from support.fake_evaluator import FakeEvaluator
+    from support.suites import table_rows, tiny_config
+
+    from qdtraj_maniskill.experiments.suite import SUITE_RESULTS_FILE, run_suite
+
+    class NoGraspEvaluator(FakeEvaluator):
+        def evaluate(self, genotypes):
+            result = super().evaluate(genotypes)
+            result.grasp_success[:] = False
+            result.fitness[:] = 0.0
+            result.success[:] = False
+            result.detach_step[:] = 0
+            return result
+
+    checked = []
+
+    def factory(config):
+        return NoGraspEvaluator(task_ref=config.task)
+
+    factory.preflight = lambda config: checked.append(config.task)
+    factory.diagnose = lambda config: f"no grasp on {config.task}; remedy: more budget"
+    config = tiny_config(tmp_path)
+    result = run_suite(config, evaluator_factory=factory, progress=False)
+    ran = result.results[result.results.status == "ok"]
+    assert len(ran) > 0 and len(checked) == len(ran)
+    assert all(v.startswith("no grasp on") for v in ran.verdict)
+    rows = table_rows(Path(config.out))
+    assert all(rows[name]["verdict"].startswith("no grasp on") for name in ran.task)
+    assert "verdict" in (Path(config.out) / SUITE_RESULTS_FILE).read_text().splitlines()[0]
+
+
+@needs_dev
+def test_a_flap_that_would_sweep_through_the_floor_lifts_its_placed_object():
+    from qdtraj_maniskill.partnet import describe_object
+    from qdtraj_maniskill.tasks.robot_placement import GROUND_CLEARANCE, _box_corners, _world
+
+    tasks = load_suite("partnet_dev", partnet_dir=SAMPLE_DIR)
+    flap, upper = tasks["cabinet_46108_lower_door0_open"], tasks["cabinet_46108_upper_door2_open"]
+    assert flap.object_pose[2] > upper.object_pose[2]  # only the task whose part dips is lifted
+    description = describe_object(flap.urdf_path)
+    low, high = description.bounds({flap.joint: flap.s_target}, flap.scale)
+    assert _world(_box_corners(low, high), flap.object_pose)[:, 2].min() >= GROUND_CLEARANCE - 1e-9
+    given = load_task({**_auto_inline(), "robot_pose": [-0.8, 0, 0, 1, 0, 0, 0]})
+    assert given.object_pose == (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)  # a given pose is never moved
+
+
+@needs_dev
+def test_coacd_overlap_picks_the_body_piece_that_swallows_a_button():
+    from qdtraj_maniskill.tasks.collision_overlap import overlapping_mesh_files
+
+    button = load_task("partnet_dev:microwave_7128_button_press", partnet_dir=SAMPLE_DIR)
+    assert [p.name for p in overlapping_mesh_files(button)] == ["original-36.obj"]  # README: the button's hull
+    assert button.collision == "coacd_overlap"  # what the default collision: auto resolves to
+    assert load_task({**_auto_inline(), "collision": "coacd_overlap"}).collision == "coacd_overlap"
+    door = load_task("experimental_box:hinge_close")
+    assert overlapping_mesh_files(door) == set()  # the box's door is in no other piece's hull
+    assert door.collision == "hull"

@@ -40,7 +40,7 @@ from qdtraj_maniskill.experiments.suite import (
     summary_lines,
 )
 
-from support.paths import SAMPLE_DIR
+from support.paths import SAMPLE_DIR, needs_sample
 from support.suites import BOX, RAN, TASKS, table_rows, tiny_config, write_suite  # noqa: F401
 
 SUITE_FILES = (SUITE_CONFIG_FILE, SUITE_RESULTS_FILE, SUITE_TABLE_FILE, SUITE_BARS_FILE)
@@ -265,10 +265,6 @@ def test_cli_suite(tmp_path, capsys):
     assert main([*argv, "--tasks", "nope"], evaluator_factory=fake_factory) == 2
 
 
-needs_sample = pytest.mark.skipif(
-    not (SAMPLE_DIR / "45213" / "mobility.urdf").is_file(),
-    reason=f"PartNet-Mobility sample objects not found in {SAMPLE_DIR} (set {PARTNET_DIR_ENV} to the dataset folder)",
-)
 
 
 @needs_sample

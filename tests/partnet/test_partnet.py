@@ -35,11 +35,7 @@ from qdtraj_maniskill.partnet import (
 )
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, URDFError, load_suite, load_task
 
-from support.paths import SAMPLE_DIR
-needs_sample = pytest.mark.skipif(
-    not (SAMPLE_DIR / "45213" / "mobility.urdf").is_file(),
-    reason=f"PartNet-Mobility sample objects not found in {SAMPLE_DIR} (set {PARTNET_DIR_ENV} to the dataset folder)",
-)
+from support.paths import SAMPLE_DIR, needs_sample
 
 # id -> (category, a task joint, the range its child link's mass must fall in, kg). Measured at
 # the default scale and density 1000 before clamping: 45213's door and drawers 3.1 kg, 44781's

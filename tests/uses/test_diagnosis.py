@@ -15,14 +15,9 @@ from qdtraj_maniskill.cli.commands import main
 from qdtraj_maniskill.uses.diagnosis import Diagnosis, JointBlockedError, verdict
 from qdtraj_maniskill.envs.probes import FreeMotion, hull_overlap
 from qdtraj_maniskill.core.errors import QDTrajError
-from qdtraj_maniskill.partnet import PARTNET_DIR_ENV
 from qdtraj_maniskill.tasks import TaskError, load_suite, load_task
 
-from support.paths import FULL_TRAVEL_TOLERANCE, SAMPLE_DIR
-needs_dev = pytest.mark.skipif(
-    not (SAMPLE_DIR / "11178" / "mobility.urdf").is_file(),
-    reason=f"the 24 PartNet-Mobility development objects not found in {SAMPLE_DIR} (set {PARTNET_DIR_ENV})",
-)
+from support.paths import FULL_TRAVEL_TOLERANCE, SAMPLE_DIR, needs_dev
 
 
 def _diagnosis(**changes) -> Diagnosis:

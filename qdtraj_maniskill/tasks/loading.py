@@ -1,74 +1,22 @@
 """Activation tasks: move one joint of an articulated object from ``s_init`` to ``s_target``.
 
-(Over 500 lines: about 130 of them are the documentation of the task format below, which stays
-with the one parser it describes.)
-
 A task names an object (a URDF, or a PartNet-Mobility object by id), one of its revolute or
 prismatic joints, the start and target joint positions, the robot, where the object and the
 robot stand in the world, and how the object is normalised (scale, masses, damping, where the
 other joints are held). Tasks are grouped in YAML *suites* (``partnet_tasks/<suite>.yaml``,
-shipped as package data) and referred to as ``"suite:task"`` (e.g.
-``"experimental_box:hinge_close"``) or ``"path/to/file.yaml:task"``.
+shipped as package data, or any file) and referred to as ``"suite:task"`` (e.g.
+``"experimental_box:hinge_close"``) or ``"path/to/file.yaml:task"``. A suite's name is its file's
+stem; its optional ``suite:`` field is a label.
 
-Suite layout::
-
-    suite: experimental_box             # optional; must equal the file name stem if given
-    object:                             # the object of every task that names none
-      urdf: builtin:experimental_box    # or a path, relative to the YAML file
-      scale: 1.0                        # optional, default 1.0
-      pose: [0, 0, 0, 1, 0, 0, 0]       # optional, x y z qw qx qy qz in the world
-    defaults:                           # optional, for every task
-      robot: panda
-      robot_pose: [-0.80, 0, 0, 1, 0, 0, 0]
-      partnet_dir: /data/partnet-mobility   # optional, relative to the YAML file
-    tasks:
-      hinge_close: {joint: door_hinge, s_init: 90deg, s_target: 0deg, description: "..."}
-      lid_open:                         # a task may bring its own object (YAML anchors share one)
-        object: {partnet: 100189}
-        joint: joint_0
-        s_init: 0%
-        s_target: 50%
-
-An object mapping has exactly one of
-
-* ``urdf:`` a URDF path or ``builtin:<name>``; defaults: ``scale`` 1, ``pose`` the identity (the
-  URDF is taken as metric and placed), no mass bounds or damping change;
-* ``partnet: <id>``: ``<partnet_dir>/<id>/mobility.urdf``. The dataset folder is, first found:
-  the ``partnet_dir`` argument of :func:`load_suite` / :func:`load_task` (the CLI's
-  ``--partnet-dir``), the suite's ``defaults.partnet_dir`` (an inline task's ``partnet_dir``),
-  the environment variable ``QDTRAJ_PARTNET_DIR``. Defaults: ``scale`` from the category table
-  (:data:`qdtraj_maniskill.partnet.CATEGORY_DEFAULTS`), ``pose`` on the ground or the category's
-  pedestal in front of the robot (:meth:`~qdtraj_maniskill.partnet.ObjectDescription.placement_pose`),
-  ``mass_cap`` / ``mass_floor`` / ``passive_damping`` from :mod:`qdtraj_maniskill.partnet`;
-
-and optionally ``name`` (for reports; default the PartNet id or the URDF's stem), ``scale``,
-``pose``, ``pedestal_height`` (metres: stand the object's body that high, front towards the
-robot; not with ``pose``), ``density`` (kg/m^3 for links without ``<inertial>``; SAPIEN's default
-1000), ``mass_cap`` / ``mass_floor`` (kg: every link's mass is clamped into them, its inertia
-scaled alike; ``null`` for none), ``passive_damping`` (joint damping, N m s/rad or N s/m),
-``hold`` (joint -> value for the joints outside the task; a task's own ``hold`` overrides it
-joint by joint), ``collision`` (``auto``, the default: ``coacd_overlap`` when another link's
-hull swallows part of the moving link at ``s_init``, else ``hull``; ``hull``: one convex hull per
-mesh file; ``coacd``: convex decomposition of every link's meshes; ``coacd_moving_link``: only
-the task's moving link and the links it carries (a handle modelled as a child link); ``coacd_overlap``: only the other links' pieces whose hulls swallow part
-of the moving link),
-``cook_failure`` (``error``: a collision mesh PhysX cannot cook is an error naming it;
-``fallback_hull``: the hull of the link's visual meshes replaces it, with a warning).
-
-Joint values (``s_init``, ``s_target``, ``hold`` values) are either
-
-* a plain number, in the URDF's own units (rad, or URDF metres): like the URDF limits, it is
-  multiplied by ``scale`` for a prismatic joint, so ``0.2`` on a drawer of a model loaded at scale
-  0.5 is 0.1 m in the world;
-* a number with a unit, a physical quantity in the world, never scaled: ``90deg``, ``1.2rad``
-  (revolute joints), ``20cm``, ``200mm``, ``0.2m`` (prismatic joints);
-* a fraction of the joint's range, ``0%`` to ``100%``: ``lower + f * (upper - lower)`` (not for
-  continuous joints, which have none).
-
-A value may exceed the limits by at most ``LIMIT_TOLERANCE`` (rounding in a URDF, e.g. ``90deg``
-against ``upper="1.5707963"``) and is then clamped onto them. Every stored value is in joint
-units after scaling: rad for revolute joints, world metres for prismatic ones. A joint that no
-``hold`` names is held at its rest position: 0 clamped into its limits.
+Every key of a suite file, its default and meaning is in the field table of
+:mod:`qdtraj_maniskill.tasks.schema`, which the key checks here are derived from (the
+documentation site's task YAML reference is generated from it too). Joint values (``s_init``,
+``s_target``, ``hold``) are a plain number in the URDF's units (a prismatic one scaled with the
+object), a number with a unit (``90deg``, ``20cm``: a world quantity, never scaled), or a
+fraction of the joint's range (``"15%"``). A value may exceed the limits by at most
+``LIMIT_TOLERANCE`` (rounding in a URDF) and is then clamped onto them. Every stored value is in
+joint units after scaling: rad for revolute joints, world metres for prismatic ones. A joint
+that no ``hold`` names is held at its rest position: 0 clamped into its limits.
 
 Everything here reads files only (the URDF with :mod:`xml.etree.ElementTree`, meshes with
 trimesh for PartNet sizes): no simulator is needed.
@@ -97,6 +45,7 @@ from qdtraj_maniskill.partnet import (
     describe_object,
     partnet_urdf,
 )
+from qdtraj_maniskill.tasks import schema
 from qdtraj_maniskill.tasks.fields import (
     TaskError,
     Where,
@@ -128,42 +77,16 @@ from qdtraj_maniskill.tasks.model import (
     INLINE_SOURCE,
     ActivationTask,
 )
+from qdtraj_maniskill.tasks.schema import AUTO_ROBOT_POSE
 
 __all__ = ["TaskSuite", "available_suites", "load_suite", "load_task"]
 
-AUTO_ROBOT_POSE = "auto"
-"""``robot_pose: auto``: the base placed from the moving part's geometry (:mod:`qdtraj_maniskill.tasks.robot_placement`)."""
-
-_SUITE_KEYS = {"suite": False, "object": False, "defaults": False, "tasks": True}
-_OBJECT_KEYS = {
-    "urdf": False,
-    "partnet": False,
-    "name": False,
-    "scale": False,
-    "pose": False,
-    "pedestal_height": False,
-    "density": False,
-    "mass_cap": False,
-    "mass_floor": False,
-    "passive_damping": False,
-    "hold": False,
-    "collision": False,
-    "cook_failure": False,
-}
-_DEFAULTS_KEYS = {"robot": False, "robot_pose": False, "robot_base_height": False, "partnet_dir": False}
-_TASK_KEYS = {
-    "joint": True,
-    "s_init": True,
-    "s_target": True,
-    "description": False,
-    "robot": False,
-    "robot_pose": False,
-    "robot_base_height": False,
-    "object": False,
-    "hold": False,
-}
+_SUITE_KEYS = schema.keys(schema.SUITE_FIELDS)
+_OBJECT_KEYS = schema.keys(schema.OBJECT_FIELDS)
+_DEFAULTS_KEYS = schema.keys(schema.DEFAULTS_FIELDS)
+_TASK_KEYS = schema.keys(schema.TASK_FIELDS)
+_INLINE_KEYS = schema.keys(schema.INLINE_FIELDS)
 _INLINE_OBJECT_KEYS = {"object_pose" if k == "pose" else k: v for k, v in _OBJECT_KEYS.items() if k not in ("name", "hold")}
-_INLINE_KEYS = {**{k: v for k, v in _TASK_KEYS.items() if k != "object"}, **_INLINE_OBJECT_KEYS, "name": False, "partnet_dir": False}
 """Required (True) and optional (False) keys of each YAML mapping and of an inline task dict."""
 
 
@@ -511,10 +434,9 @@ class TaskSuite:
         if document is None:
             raise TaskError(f"{path.name}: the file is empty")
         check_keys(document, _SUITE_KEYS, self.where, None)
-        if "suite" in document and document["suite"] != path.stem:
-            raise self.where.error(
-                "suite", f"{document['suite']!r} differs from the file name stem {path.stem!r} (references 'suite:task' name the file)"
-            )
+        if "suite" in document:
+            # A label only: the suite is named after its file, which is what the user points at.
+            parse_string(document["suite"], self.where, "suite")
         self.object_spec = None
         if "object" in document:
             self.object_spec = check_keys(document["object"], _OBJECT_KEYS, self.where, "object")

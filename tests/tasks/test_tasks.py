@@ -191,7 +191,7 @@ def test_unknown_joint_lists_the_movable_joints(tmp_path):
         ({"defaults": {"robot": "panda", "gripper": "x"}}, "defaults.gripper", "unknown key"),
         ({"defaults": {"robot_pose": [0, 0, 0, 0, 0, 0, 0]}}, "defaults.robot_pose", "has norm 0"),
         ({"extra": 1}, "extra", "unknown key; allowed keys here: ['defaults', 'object', 'suite', 'tasks']"),
-        ({"suite": "other"}, "suite", "differs from the file name stem 'bad'"),
+        ({"suite": 3}, "suite", "must be a non-empty string"),
     ],
 )
 def test_suite_level_errors_name_file_and_field(tmp_path, change, field, fragment):

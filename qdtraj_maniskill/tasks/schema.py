@@ -247,6 +247,29 @@ JOINT_VALUES = (
 """The three ways to write s_init, s_target and hold values: (kind, examples, meaning)."""
 
 
+EXAMPLE_SUITE = """
+suite: my_tasks                   # a label; the suite is named after its file
+object:                           # the object of every task that names none
+  partnet: 45213                  # or  urdf: path/to/object.urdf
+defaults:
+  robot: panda
+  partnet_dir: ../partnet-mobility
+tasks:
+  door_open:
+    joint: joint_0
+    s_init: 0%
+    s_target: 50%
+    description: Open the door halfway.
+  drawer_open:
+    joint: joint_1
+    s_init: 0cm
+    s_target: 20cm
+    hold: {joint_0: 100%}         # the door held wide open
+    robot_pose: auto
+"""
+"""A suite file using the common fields: the reference shows it, a test checks it against the table."""
+
+
 def keys(section: FieldSection) -> dict[str, bool]:
     """The section's keys -> whether each is required: what the loader checks a mapping against."""
     return {field.name: field.required for field in section.fields}

@@ -41,3 +41,14 @@ def test_a_suite_file_named_differently_from_its_suite_field_loads_under_the_fil
     task = load_suite(path)["door"]
     assert (task.suite, task.ref) == ("my_tasks", "my_tasks:door")
     assert load_task(f"{path}:door") == task
+
+
+def test_the_references_example_suite_uses_only_the_tables_keys():
+    from qdtraj_maniskill.tasks.schema import DEFAULTS_FIELDS, EXAMPLE_SUITE, OBJECT_FIELDS, SUITE_FIELDS, TASK_FIELDS
+
+    document = yaml.safe_load(EXAMPLE_SUITE)
+    assert set(document) <= set(keys(SUITE_FIELDS))
+    assert set(document["object"]) <= set(keys(OBJECT_FIELDS))
+    assert set(document["defaults"]) <= set(keys(DEFAULTS_FIELDS))
+    for task in document["tasks"].values():
+        assert set(keys(TASK_FIELDS)) >= set(task) >= {name for name, required in keys(TASK_FIELDS).items() if required}

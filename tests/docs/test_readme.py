@@ -11,8 +11,10 @@ MAX_README_LINES = 300
 
 
 def _ci_commands() -> list[str]:
+    """CI's set-up and test commands: its lines that build the venv or run from it (not its
+    shell settings, nor system packages it adds for optional tests)."""
     lines = (REPOSITORY / ".ci" / "run").read_text(encoding="utf-8").splitlines()
-    return [line for line in lines if line.strip() and not line.startswith(("#", "set ", "cd "))]
+    return [line for line in lines if line.startswith(("python3 -m venv", ".venv/"))]
 
 
 def test_the_readme_is_at_most_300_lines():

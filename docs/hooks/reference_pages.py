@@ -17,6 +17,8 @@ from mkdocs.structure.files import File
 
 CLI_PAGE = "reference/cli.md"
 TASK_YAML_PAGE = "reference/task-yaml.md"
+PAGE_COLUMNS = 80
+"""The terminal width the generated pages show the help at: a code block fits the page's column."""
 
 
 def on_files(files, config):
@@ -55,10 +57,15 @@ def _argument_name(action: argparse.Action) -> str:
     return f"{name} [{metavar}]" if action.nargs == "?" else f"{name} {metavar}"
 
 
+def _filled(parser: argparse.ArgumentParser, text: str) -> str:
+    """The text as the command's --help lays it out on an 80-column terminal."""
+    return parser.formatter_class(prog=parser.prog)._fill_text(text, PAGE_COLUMNS - 2, "").strip("\n")
+
+
 def _command_section(name: str, parser: argparse.ArgumentParser) -> str:
     lines = [f"## qdtraj {name}", ""]
     if parser.description:
-        lines += ["```text", parser.description.strip("\n"), "```", ""]
+        lines += ["```text", _filled(parser, parser.description), "```", ""]
     lines += ["Usage:", "", "```text", parser.format_usage().strip(), "```", ""]
     actions = [action for action in parser._actions if not isinstance(action, argparse._HelpAction)]
     if actions:
@@ -70,7 +77,7 @@ def _command_section(name: str, parser: argparse.ArgumentParser) -> str:
             lines.append(f"| `{_cell(_argument_name(action))}` | {_cell(help_text)} |")
         lines.append("")
     if parser.epilog:
-        lines += ["```text", parser.epilog.strip("\n"), "```", ""]
+        lines += ["```text", _filled(parser, parser.epilog), "```", ""]
     return "\n".join(lines)
 
 
@@ -89,12 +96,12 @@ def _terminal_width(columns: int):
 
 
 def cli_reference() -> str:
-    with _terminal_width(100):
+    with _terminal_width(PAGE_COLUMNS):
         return _cli_reference()
 
 
 def _cli_reference() -> str:
-    from qdtraj_maniskill.cli import build_parser
+    from qdtraj_maniskill.cli.commands import build_parser
 
     parser = build_parser()
     commands = _subcommands(parser)
@@ -136,10 +143,8 @@ def task_yaml_reference() -> str:
         lines += [f"## {section.title}", "", f"Where: {_text(section.where)}.", ""]
         lines += ["| field | required | takes | default | meaning |", "|:---|:---|:---|:---|:---|"]
         for field in section.fields:
-            required = "yes" if field.required else ""
-            lines.append(
-                f"| `{field.name}` | {required} | {_cell(field.value)} | {_cell(field.default)} | {_cell(field.meaning)} |"
-            )
+            cells = ("yes" if field.required else "", field.value, field.default, field.meaning)
+            lines.append(f"| `{field.name}` | " + " | ".join(_cell(cell) for cell in cells) + " |")
         lines.append("")
     lines += ["## Joint values", "", "`s_init`, `s_target` and `hold` values take three forms:", ""]
     lines += ["| form | examples | meaning |", "|:---|:---|:---|"]

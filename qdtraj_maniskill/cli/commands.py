@@ -1,13 +1,12 @@
 """The ``qdtraj`` command line.
 
-Subcommands live in :data:`SUBCOMMANDS`: each entry is a function that adds one subparser and
-sets its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a
-command (``bench``, ``replay``, ``export``, ``deploy``, ``study``, ``suite``), write ``_add_<name>_command`` and list it
-there (:func:`_subparser` makes its parser). Building the parser loads neither torch nor the
-simulator: they are imported inside the handlers; ``--help`` takes the commands' choices,
-defaults and shared flag groups from :mod:`qdtraj_maniskill.cli.options`, ``qdtraj run``'s
-flags from :class:`~qdtraj_maniskill.runs.config.RunConfig`, and the descriptions
-(and the success threshold) from the modules' files, read, not imported.
+Subcommands live in ``SUBCOMMANDS``: each entry is a function that adds one subparser and sets
+its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a command,
+write ``_add_<name>_command``, list it there and give it its help in ``help_texts.COMMANDS``
+(``_subparser`` makes its parser from it). Building the parser loads neither torch nor the
+simulator: they are imported inside the handlers; ``--help`` takes the commands' choices and
+defaults from the modules they configure (``qdtraj run``'s flags from ``runs.config.RunConfig``),
+the shared flag groups from ``cli.options``, and the texts people read from ``cli.help_texts``.
 """
 
 from __future__ import annotations
@@ -15,10 +14,13 @@ from __future__ import annotations
 import argparse
 import ast
 import sys
+import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from qdtraj_maniskill.cli.help_texts import COMMANDS, PROGRAM
 
 
 @dataclass(frozen=True)
@@ -36,21 +38,34 @@ class CommandContext:
 Handler = Callable[[argparse.Namespace, CommandContext], int]
 
 
-def _subparser(subparsers: argparse._SubParsersAction, name: str, help: str, doc: tuple[str, ...]) -> argparse.ArgumentParser:
-    """The parser of command ``name``: ``help`` in ``qdtraj --help``, and as its description the
-    docstring of the package module at ``doc`` (``("uses", "deploy", "query.py")``), laid out as written."""
-    return subparsers.add_parser(name, help=help, description=_module_doc(*doc), formatter_class=argparse.RawDescriptionHelpFormatter)
+class _HelpFormatter(argparse.HelpFormatter):
+    """Fills each paragraph of a description or epilog to the terminal's width, and keeps a block
+    with indented lines (a list, the examples) as written."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        blocks = []
+        for block in text.strip("\n").split("\n\n"):
+            lines = block.splitlines()
+            if any(line.startswith(" ") for line in lines):
+                blocks.append("\n".join(indent + line for line in lines))
+            else:
+                blocks.append(textwrap.fill(" ".join(lines), width, initial_indent=indent, subsequent_indent=indent))
+        return "\n\n".join(blocks)
+
+
+def _subparser(subparsers: argparse._SubParsersAction, name: str) -> argparse.ArgumentParser:
+    """The parser of command ``name`` with its help from ``help_texts.COMMANDS``: the summary in
+    ``qdtraj --help`` and as the first line of its own help, then the details and the examples."""
+    text = COMMANDS[name]
+    return subparsers.add_parser(
+        name, help=text.summary, description=text.description(), epilog=text.epilog(), formatter_class=_HelpFormatter
+    )
 
 
 def _module_source(*path: str) -> ast.Module:
-    """The parsed source of the package module at ``path``: study, suite, inspect, bench, replay,
-    export and deploy load torch or the simulator, which ``--help`` does not need."""
+    """The parsed source of the package module at ``path``, for a constant ``--help`` shows from a
+    module that loads torch or the simulator, which ``--help`` does not need."""
     return ast.parse(Path(__file__).parents[1].joinpath(*path).read_text(encoding="utf-8"))
-
-
-def _module_doc(*path: str) -> str | None:
-    """The docstring of the package module at ``path``, read without importing it."""
-    return ast.get_docstring(_module_source(*path), clean=False)
 
 
 def _module_constant(*path: str, name: str) -> object:
@@ -64,18 +79,11 @@ def _module_constant(*path: str, name: str) -> object:
 
 def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.cli.options import add_accept_version_change, add_no_progress, add_ray
-    from qdtraj_maniskill.runs.config import RunConfig, run_config_fields
     from qdtraj_maniskill.qd.settings import ORIENTATIONS, SAMPLERS, SELECTIONS
+    from qdtraj_maniskill.runs.config import RunConfig, run_config_fields
 
     defaults = RunConfig()
-    parser = subparsers.add_parser(
-        "run",
-        help="run QDTraj (MAP-Elites over gripper start poses) on one activation task",
-        description=(
-            "Run QDTraj and write archive.pt, history.csv, summary.json, config.yaml, checkpoint.pt and "
-            "plots to --out. Settings come from the defaults, then --config, then the flags given."
-        ),
-    )
+    parser = _subparser(subparsers, "run")
     # SUPPRESS: only flags given on the command line reach the namespace, so they can override
     # a --config file or be checked against a resumed run's settings.
     choices = {"selection": SELECTIONS, "orientation": ORIENTATIONS, "sampler": SAMPLERS}
@@ -123,7 +131,7 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
 def _add_bench_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.cli.options import add_bench_arguments
 
-    parser = _subparser(subparsers, "bench", "evaluation throughput on the built-in box", ("experiments", "bench.py"))
+    parser = _subparser(subparsers, "bench")
     add_bench_arguments(parser)
     parser.set_defaults(handler=_bench_command)
 
@@ -140,10 +148,7 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
     from qdtraj_maniskill.experiments import settings
 
-    parser = _subparser(
-        subparsers, "study", "the paper's comparison study: every selection x interaction x task x seed, then Table I and filling curves",
-        ("experiments", "study.py"),
-    )  # fmt: skip
+    parser = _subparser(subparsers, "study")
     parser.add_argument("--tasks", default=",".join(settings.DEFAULT_STUDY_TASKS), help="comma list of task references (default: %(default)s)")
     parser.add_argument("--selections", default=",".join(settings.DEFAULT_STUDY_SELECTIONS), help="comma list of grasp selections (default: %(default)s)")
     parser.add_argument("--interactions", default=",".join(SEARCH_INTERACTIONS), help="comma list of interaction action spaces (default: %(default)s)")
@@ -185,10 +190,7 @@ def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.experiments import settings
     from qdtraj_maniskill.runs.config import DEFAULT_SAMPLER
 
-    parser = _subparser(
-        subparsers, "suite", "QDTraj on every task of a task suite (e.g. the PartNet-Mobility sample), then a per-task table and bar chart",
-        ("experiments", "suite.py"),
-    )  # fmt: skip
+    parser = _subparser(subparsers, "suite")
     parser.add_argument("suite", metavar="SUITE", help="task suite: a .yaml file or the name of a packaged suite")
     options.add_partnet_dir(parser, default="the suite's defaults.partnet_dir")
     parser.add_argument("--tasks", default=None, help="comma list of the suite's tasks to run (default: all)")
@@ -227,7 +229,7 @@ def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.cli.options import add_run_folder_options
     from qdtraj_maniskill.uses.settings import DEFAULT_SHOWN_EPISODES, REPLAY_VARIANTS
 
-    parser = _subparser(subparsers, "replay", "replay a run's successful elites robot-driven with the object passive; the replay success rate", ("uses", "replay.py"))
+    parser = _subparser(subparsers, "replay")
     add_run_folder_options(parser, limit_help="replay only the K best successful elites (default: all)")
     parser.add_argument(
         "--variant",
@@ -260,11 +262,14 @@ def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.cli.options import add_run_folder_options
-    from qdtraj_maniskill.uses.settings import DEFAULT_CONTROL_MODE, DEFAULT_OBS_MODE, SUPPORTED_CONTROL_MODES, SUPPORTED_OBS_MODES
-
-    parser = _subparser(
-        subparsers, "export", "write a run's successful elites as a ManiSkill demonstration dataset (trajectory.h5 + trajectory.json)", ("uses", "export.py")
+    from qdtraj_maniskill.uses.settings import (
+        DEFAULT_CONTROL_MODE,
+        DEFAULT_OBS_MODE,
+        SUPPORTED_CONTROL_MODES,
+        SUPPORTED_OBS_MODES,
     )
+
+    parser = _subparser(subparsers, "export")
     success_threshold = _module_constant("core", "result.py", name="SUCCESS_THRESHOLD")
     add_run_folder_options(parser, limit_help="export only the K best successful elites (default: all)")
     parser.add_argument("--out", required=True, metavar="DIR", help="the dataset folder to create (absent or empty)")
@@ -296,12 +301,14 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.cli.options import add_partnet_dir
-    from qdtraj_maniskill.uses.settings import DEFAULT_INSPECT_ENOUGH_SUCCESSES, DEFAULT_INSPECT_EVALUATIONS, INSPECT_EVALUATION_ROUND
     from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER, SAMPLERS
-
-    parser = _subparser(
-        subparsers, "inspect", "diagnose one activation task in seconds, no search: free motion, overlap, reach, random outcomes, verdict", ("uses", "diagnosis.py")
+    from qdtraj_maniskill.uses.settings import (
+        DEFAULT_INSPECT_ENOUGH_SUCCESSES,
+        DEFAULT_INSPECT_EVALUATIONS,
+        INSPECT_EVALUATION_ROUND,
     )
+
+    parser = _subparser(subparsers, "inspect")
     parser.add_argument("task", metavar="TASK", help="activation task reference (suite:name or file.yaml:name)")
     add_partnet_dir(parser, default="the suite's")
     parser.add_argument("--robot", default=None, help="robot (default: the task's)")
@@ -322,6 +329,7 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
 
 def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     import json
+
     from qdtraj_maniskill.uses.diagnosis import diagnose_task
 
     picture = args.picture
@@ -347,11 +355,14 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.cli.options import add_run_dir
-    from qdtraj_maniskill.uses.settings import DEFAULT_MIN_FITNESS, DEFAULT_PENETRATION_TOLERANCE, DEFAULT_TOP, DEPLOY_ROBOTS
-
-    parser = _subparser(
-        subparsers, "deploy", "which of a run's trajectories an arm can execute from a given base: feasible, best and most diverse first", ("uses", "deploy", "query.py")
+    from qdtraj_maniskill.uses.settings import (
+        DEFAULT_MIN_FITNESS,
+        DEFAULT_PENETRATION_TOLERANCE,
+        DEFAULT_TOP,
+        DEPLOY_ROBOTS,
     )
+
+    parser = _subparser(subparsers, "deploy")
     add_run_dir(parser)
     parser.add_argument(
         "--robot-base", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"), default=None,
@@ -373,8 +384,8 @@ def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
-    from qdtraj_maniskill.uses.deploy import deploy_run
     from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+    from qdtraj_maniskill.uses.deploy import deploy_run
 
     report = deploy_run(
         args.run_dir,
@@ -414,7 +425,9 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``qdtraj`` parser with every command of :data:`SUBCOMMANDS`."""
-    parser = argparse.ArgumentParser(prog="qdtraj", description="QDTraj for ManiSkill3: diverse articulated-object manipulation trajectories.")
+    parser = argparse.ArgumentParser(
+        prog="qdtraj", description=PROGRAM.description(), epilog=PROGRAM.epilog(), formatter_class=_HelpFormatter
+    )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for add_command in SUBCOMMANDS:
         add_command(subparsers)

@@ -101,11 +101,14 @@ def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
     """The benchmark's options, of ``qdtraj bench``."""
     parser.add_argument("--evaluations", type=int, default=400, help="random genotypes per case (default: 400)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random genotypes (default: 0)")
     parser.add_argument("--full-repeats", type=int, default=11, help="repeats of the full-length evaluation, the median is printed (default: 11)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local", help="ray: the Ray backend beside the local one, same workers and genotypes (default: local)")
     parser.add_argument("--ray-address", default=None, help="Ray cluster of --backend ray: auto or HOST:PORT (default: start Ray here)")
-    parser.add_argument("--sim-backend", choices=SIM_BACKENDS, default="physx_cpu", help="physx_cuda: evaluations per second of the GPU env's sub-scenes")
+    parser.add_argument(
+        "--sim-backend", choices=SIM_BACKENDS, default="physx_cpu",
+        help="physx_cuda: evaluations per second of the GPU env's sub-scenes (default: %(default)s)",
+    )  # fmt: skip
     parser.add_argument("--batch-sizes", type=_int_list, default=(16, 64, 256), help="--backend ray: genotypes per generation, comma list (default: 16,64,256)")
     parser.add_argument("--generations", type=int, default=7, help="--backend ray / physx_cuda: timed generations per setting (default: 7)")
     parser.add_argument("--num-envs", type=_int_list, default=(1024, 4096), help="physx_cuda: sub-scene counts, comma list (default: 1024,4096)")

@@ -66,8 +66,8 @@ from qdtraj_maniskill.tasks.joint_values import (
     task_joint_and_limits,
 )
 from qdtraj_maniskill.tasks.model import (
-    BUILTIN_PREFIX,
     AUTO_COLLISION,
+    BUILTIN_PREFIX,
     COLLISION_MODES,
     COOK_FAILURE_MODES,
     DEFAULT_OBJECT_POSE,

@@ -9,6 +9,7 @@ constants the loader uses. ``loading.py`` derives its key checks from :func:`key
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from qdtraj_maniskill.partnet.description import (
@@ -125,7 +126,7 @@ DEFAULTS_FIELDS = FieldSection(
 )
 
 _HOLD = TaskField(
-    "hold", False, "mapping of joint name to joint value", "each joint at its rest position (0, clamped into its limits)",
+    "hold", False, "mapping of joint name to joint value", "each joint at its rest (0, clamped into its limits)",
     "Where the joints outside the task are held during the evaluation (a door held open for its drawers).",
 )  # fmt: skip
 
@@ -136,8 +137,8 @@ TASK_FIELDS = FieldSection(
     (
         TaskField(
             "joint", True, "URDF joint name", "",
-            f"The joint to move: {' or '.join(TASK_JOINT_TYPES)}, with finite limits. The moving part is its child link "
-            "and every link below it (a handle modelled as a link of its own).",
+            f"The joint to move: {' or '.join(TASK_JOINT_TYPES)}, with finite limits. The moving part is its child "
+            "link and every link below it (a handle modelled as a link of its own).",
         ),
         TaskField("s_init", True, _JOINT_VALUE, "", "Where the joint starts (see Joint values)."),
         TaskField("s_target", True, _JOINT_VALUE, "", "Where the joint must go; it must differ from s_init."),
@@ -223,7 +224,7 @@ INLINE_FIELDS = FieldSection(
     'gym.make("ArticulationActivation-v0", task={...}) or load_task({...}): one task with its object\'s keys',
     tuple(_HOLD if field.name == "hold" else field for field in TASK_FIELDS.fields if field.name != "object")
     + tuple(
-        TaskField(_INLINE_RENAMED.get(field.name, field.name), field.required, field.value, field.default, field.meaning)
+        dataclasses.replace(field, name=_INLINE_RENAMED.get(field.name, field.name))
         for field in OBJECT_FIELDS.fields
         if field.name not in _INLINE_DROPPED_OBJECT_KEYS
     )
@@ -240,7 +241,7 @@ SECTIONS = (SUITE_FIELDS, DEFAULTS_FIELDS, TASK_FIELDS, OBJECT_FIELDS, INLINE_FI
 """Every mapping a task can be written in, in the reference's order."""
 
 JOINT_VALUES = (
-    ("a plain number", "0.2", "in the URDF's own units (rad, or URDF metres scaled with the object for a prismatic joint)"),
+    ("a plain number", "0.2", "in the URDF's units: rad, or URDF metres scaled with the object (prismatic joints)"),
     ("a number with a unit", "90deg, 1.2rad, 20cm, 200mm, 0.2m", "a physical quantity in the world, never scaled"),
     ("a fraction of the joint's range", "0%, 15%, 100%", "lower + f * (upper - lower); not for continuous joints"),
 )

@@ -520,12 +520,9 @@ def load_task(ref: ActivationTask | Mapping[str, Any] | str, *, partnet_dir: str
             * an :class:`ActivationTask`, returned as is;
             * a dict from :meth:`ActivationTask.to_dict` (recognised by its ``urdf_path`` key),
               rebuilt without reading the URDF again;
-            * an inline task dict: the keys of one YAML task (``joint``, ``s_init``, ``s_target``,
-              optional ``description``, ``robot``, ``robot_pose``, ``hold``) plus the object's:
-              ``urdf`` (a path, relative to the working directory, or ``builtin:<name>``) or
-              ``partnet`` (an id, with optional ``partnet_dir``), and optional ``name`` (the
-              task's), ``scale``, ``object_pose``, ``pedestal_height``, ``density``, ``mass_cap``,
-              ``mass_floor``, ``passive_damping``, ``collision``; validated like a YAML task;
+            * an inline task dict: one YAML task's keys and its object's (``object_pose`` for the
+              object's ``pose``; paths relative to the working directory), the keys of
+              ``schema.INLINE_FIELDS``; validated like a YAML task;
             * a string ``"suite:task"`` (packaged suite) or ``"path/to/file.yaml:task"``: only
               that task of the suite is built.
         partnet_dir: the PartNet-Mobility dataset folder for a ``partnet`` object; overrides

@@ -44,7 +44,7 @@ from qdtraj_maniskill.partnet.urdf import (
     geometry_points,
     joint_motion,
     parse_urdf,
-    read_collision_geometry,
+    read_link_geometry,
     read_urdf_joints,
     root_link,
     urdf_transform,
@@ -183,6 +183,7 @@ class ObjectDescription:
         joints: every joint by URDF name, in file order.
         labels: ``semantics.txt`` by link name; empty without ``semantics.txt``.
         geometry: every collision element.
+        visuals: every visual element (what a renderer draws).
         mesh_files: every visual and collision mesh as ``(element, filename as written, path)``.
     """
 
@@ -194,6 +195,7 @@ class ObjectDescription:
     labels: Mapping[str, PartLabel]
     geometry: tuple[CollisionGeometry, ...] = field(repr=False)
     mesh_files: tuple[tuple[str, str, Path], ...] = field(repr=False)
+    visuals: tuple[CollisionGeometry, ...] = field(default=(), repr=False)
 
     def check_mesh_files(self) -> None:
         """Checks that every mesh file the URDF names still exists.
@@ -284,19 +286,40 @@ class ObjectDescription:
         Raises:
             URDFError: the selected links have no collision geometry, or a mesh cannot be read.
         """
-        poses = self.link_poses(qpos, scale)
-        points = []
-        for geometry in self.geometry:
-            if links is not None and geometry.link not in links:
-                continue
-            local = geometry_points(geometry) * scale
-            matrix = poses[geometry.link] @ urdf_transform(geometry.xyz, geometry.rpy, scale)
-            points.append(local @ matrix[:3, :3].T + matrix[:3, 3])
+        shapes = self.shape_points(qpos, scale, links)
+        points = [shape for link_shapes in shapes.values() for shape in link_shapes]
         if not points:
             which = "the object" if links is None else f"links {links}"
             raise URDFError(f"{self.urdf_path}: {which} have no collision geometry")
         stacked = np.concatenate(points)
         return stacked.min(axis=0), stacked.max(axis=0)
+
+    def shape_points(
+        self, qpos: Mapping[str, float] | None = None, scale: float = 1.0, links: list[str] | None = None
+    ) -> dict[str, list[np.ndarray]]:
+        """Every collision shape as the points whose convex hull SAPIEN builds, in the object frame.
+
+        Args:
+            qpos: joint values (see :meth:`link_poses`); rest configuration by default.
+            scale: the object's scale.
+            links: only these links' geometry; every link by default.
+
+        Returns:
+            Link name -> one ``[K, 3]`` array per collision element (metres at ``scale``); links
+            without collision geometry are left out.
+
+        Raises:
+            URDFError: a mesh cannot be read.
+        """
+        poses = self.link_poses(qpos, scale)
+        shapes: dict[str, list[np.ndarray]] = {}
+        for geometry in self.geometry:
+            if links is not None and geometry.link not in links:
+                continue
+            local = geometry_points(geometry) * scale
+            matrix = poses[geometry.link] @ urdf_transform(geometry.xyz, geometry.rpy, scale)
+            shapes.setdefault(geometry.link, []).append(local @ matrix[:3, :3].T + matrix[:3, 3])
+        return shapes
 
     @property
     def static_links(self) -> list[str]:
@@ -400,7 +423,7 @@ def describe_object(path: str | os.PathLike) -> ObjectDescription:
     if key not in _DESCRIPTION_CACHE:
         joints = read_urdf_joints(urdf_path)
         root = parse_urdf(urdf_path)
-        geometry, mesh_files = read_collision_geometry(urdf_path, root)
+        geometry, visuals, mesh_files = read_link_geometry(urdf_path, root)
         _DESCRIPTION_CACHE[key] = ObjectDescription(
             urdf_path=urdf_path,
             object_id=urdf_path.parent.name if urdf_path.name == PARTNET_URDF else urdf_path.stem,
@@ -410,6 +433,7 @@ def describe_object(path: str | os.PathLike) -> ObjectDescription:
             labels=_read_semantics(semantics) if semantics.is_file() else {},
             geometry=geometry,
             mesh_files=mesh_files,
+            visuals=visuals,
         )
     description = _DESCRIPTION_CACHE[key]
     description.check_mesh_files()

@@ -1,5 +1,5 @@
-"""A URDF reader for articulated objects, without a simulator: joints, collision geometry and
-forward kinematics of the link frames.
+"""A URDF reader for articulated objects, without a simulator: joints, collision and visual
+geometry and forward kinematics of the link frames.
 
 Geometry is read as SAPIEN builds it: one convex hull per collision mesh file, whose bounds are
 those of the file's vertices; a joint axis is normalised (PartNet 45213's ``joint_1`` has
@@ -51,7 +51,7 @@ class URDFJoint:
 
 @dataclass(frozen=True)
 class CollisionGeometry:
-    """One ``<collision>`` element of a link.
+    """One ``<collision>`` element of a link (or ``<visual>``: :func:`read_link_geometry` reads both).
 
     Attributes:
         link: the link's name.
@@ -178,10 +178,12 @@ def _find_mesh(filename: str, urdf_dir: Path) -> Path | None:
     return path.resolve() if path.is_file() else None
 
 
-def read_collision_geometry(path: Path, root: ET.Element) -> tuple[tuple[CollisionGeometry, ...], tuple[tuple[str, str, Path], ...]]:
-    """Every link's collision geometry, and every mesh file named as ``(what, filename, path)``;
-    checks that each visual and collision mesh file exists."""
-    geometry = []
+def read_link_geometry(
+    path: Path, root: ET.Element
+) -> tuple[tuple[CollisionGeometry, ...], tuple[CollisionGeometry, ...], tuple[tuple[str, str, Path], ...]]:
+    """Every link's collision geometry, its visual geometry, and every mesh file named as
+    ``(what, filename, path)``; checks that each visual and collision mesh file exists."""
+    read: dict[str, list[CollisionGeometry]] = {"visual": [], "collision": []}
     meshes = []
     for link in root.findall("link"):
         link_name = link.get("name")
@@ -210,10 +212,9 @@ def read_collision_geometry(path: Path, root: ET.Element) -> tuple[tuple[Collisi
                     size = (radius, radius, radius if shape.tag == "sphere" else length)
                 else:
                     raise URDFError(f"{path}: {what} has unsupported geometry <{shape.tag}>")
-                if tag == "collision":
-                    xyz, rpy = _origin(element, what, path)
-                    geometry.append(CollisionGeometry(link_name, shape.tag, xyz, rpy, mesh, size))
-    return tuple(geometry), tuple(meshes)
+                xyz, rpy = _origin(element, what, path)
+                read[tag].append(CollisionGeometry(link_name, shape.tag, xyz, rpy, mesh, size))
+    return tuple(read["collision"]), tuple(read["visual"]), tuple(meshes)
 
 
 

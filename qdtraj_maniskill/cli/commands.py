@@ -2,7 +2,7 @@
 
 Subcommands live in :data:`SUBCOMMANDS`: each entry is a function that adds one subparser and
 sets its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a
-command (``bench``, ``replay``, ``export``, ``deploy``, ``study``, ``suite``), write ``_add_<name>_command`` and list it
+command (``bench``, ``replay``, ``export``, ``deploy``, ``study``, ``suite``, ``view``), write ``_add_<name>_command`` and list it
 there (:func:`_subparser` makes its parser). Building the parser loads neither torch nor the
 simulator: they are imported inside the handlers; ``--help`` takes the commands' choices,
 defaults and shared flag groups from :mod:`qdtraj_maniskill.cli.options`, ``qdtraj run``'s
@@ -97,6 +97,7 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     from qdtraj_maniskill.cli.options import execution_options
     from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_config_fields, run_qd
+    from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY, family_lines
 
     overrides = {name: value for name, value in vars(args).items() if name in run_config_fields()}
     if args.resume:
@@ -115,6 +116,8 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
         f"{stats.num_grasps} grasps, {stats.num_successes} successes, coverage {stats.coverage_percent:.2f}% "
         f"-> {result.out_dir}"
     )
+    if FAMILIES_KEY in result.summary:
+        print("\n".join(family_lines(result.summary[FAMILIES_KEY])))
     if result.summary.get("verdict"):
         print(f"verdict: {result.summary['verdict']}")
     return 0
@@ -400,6 +403,25 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
+def _add_view_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.command_options import add_partnet_dir
+    from qdtraj_maniskill.uses.view.app import DEFAULT_HOST, DEFAULT_PORT
+
+    parser = _subparser(subparsers, "view", "see a run's archive in the browser: the object, the starts, the trajectories played, the grasp families", ("uses", "view", "app.py"))
+    parser.add_argument("path", metavar="RUN_DIR", help="a qdtraj run output folder, or a qdtraj suite output folder")
+    parser.add_argument("--host", default=DEFAULT_HOST, help="the address to listen on (default: %(default)s, this machine only)")
+    parser.add_argument("--port", type=int, default=DEFAULT_PORT, help="the port to listen on (default: %(default)s)")
+    add_partnet_dir(parser, default="where the run found its objects")
+    parser.set_defaults(handler=_view_command)
+
+
+def _view_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.uses.view.app import serve
+
+    serve(args.path, host=args.host, port=args.port, partnet_dir=args.partnet_dir)
+    return 0
+
+
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_run_command,
     _add_bench_command,
@@ -409,6 +431,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_export_command,
     _add_inspect_command,
     _add_deploy_command,
+    _add_view_command,
 )
 
 

@@ -1,0 +1,135 @@
+"""The run's robot as the viewer draws it: ManiSkill's own URDF and visual meshes, posed along a
+recorded path.
+
+The robot is read with the package's URDF reader (``partnet.describe_object``, which reads any
+URDF) from ManiSkill's asset folder, located without importing ManiSkill. A frame of a recorded
+path puts every link at ``tcp_world @ inv(tcp(qpos)) @ link(qpos)``: the forward kinematics of
+the recorded joint positions, anchored at the recorded TCP pose, so the gripper follows the TCP
+path exactly and, for an arm, its base stays where the task put it (up to the recording's float
+precision). Joint positions are in SAPIEN's order, the order of ``robot.get_qpos()``: a
+depth-first walk of the link tree from the root, children in file order.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from qdtraj_maniskill.partnet import ObjectDescription, describe_object
+from qdtraj_maniskill.partnet.urdf import urdf_transform
+
+ROBOT_URDFS = {
+    "panda": "robots/panda/panda_v2.urdf",
+    "floating_panda_gripper": "robots/panda/panda_v2_gripper.urdf",
+}
+"""ManiSkill agent uid -> its ``urdf_path`` under ManiSkill's asset folder (the agent classes' own)."""
+TCP_LINKS = {"panda": "panda_hand_tcp", "floating_panda_gripper": "panda_hand_tcp"}
+"""ManiSkill agent uid -> its TCP link (the agent classes' ``ee_link_name``)."""
+
+
+def maniskill_asset_dir() -> Path:
+    """ManiSkill's ``assets`` folder (``mani_skill.PACKAGE_ASSET_DIR``), found without importing ManiSkill."""
+    spec = importlib.util.find_spec("mani_skill")
+    return Path(next(iter(spec.submodule_search_locations))) / "assets"
+
+
+@dataclass(frozen=True)
+class RobotVisual:
+    """One ``<visual>`` mesh of a robot link.
+
+    Attributes:
+        link: the link.
+        path: the mesh file (a GLB for the panda), drawn as it is.
+        local: 4x4 pose of the mesh in the link's frame.
+        scale: the mesh's scale per axis.
+    """
+
+    link: str
+    path: Path
+    local: np.ndarray
+    scale: tuple[float, float, float]
+
+
+class RobotModel:
+    """A robot's links, joints and visual meshes (module docstring).
+
+    Args:
+        uid: the ManiSkill agent uid.
+        description: its URDF, read.
+        tcp_link: the link whose pose the archive records.
+    """
+
+    def __init__(self, uid: str, description: ObjectDescription, tcp_link: str) -> None:
+        self.uid = uid
+        self.description = description
+        self.tcp_link = tcp_link
+        self.joint_names = active_joint_order(description)
+        self.visuals = tuple(
+            RobotVisual(v.link, v.mesh, urdf_transform(v.xyz, v.rpy, 1.0), tuple(v.size)) for v in description.visuals if v.kind == "mesh"
+        )
+        parent = {joint.child: joint.parent for joint in description.joints.values()}
+        hand = parent.get(tcp_link, tcp_link)
+        self.gripper_links = frozenset(link for link in description.link_poses() if _descends(link, hand, parent))
+        """The TCP's parent link (the hand) and the links below it: the gripper."""
+
+    def link_poses(self, qpos: np.ndarray | None) -> dict[str, np.ndarray]:
+        """Every link's 4x4 pose in the robot's root frame at joint positions ``qpos`` (``[D]``,
+        SAPIEN's order); ``None``: the rest configuration (each joint at 0 within its limits)."""
+        values = None if qpos is None else dict(zip(self.joint_names, (float(v) for v in qpos)))
+        return self.description.link_poses(values)
+
+    def path_poses(self, tcp_world: np.ndarray, qpos: np.ndarray | None) -> dict[str, np.ndarray]:
+        """Every link's world pose at each frame of a recorded path (module docstring).
+
+        Args:
+            tcp_world: ``[F, 4, 4]`` recorded TCP poses in the world.
+            qpos: ``[F, D]`` recorded joint positions; ``None``: the rest configuration at every frame.
+
+        Returns:
+            Link name -> ``[F, 4, 4]`` world poses.
+        """
+        frames = len(tcp_world)
+        poses: dict[str, np.ndarray] = {}
+        rest = None if qpos is not None else self.link_poses(None)
+        for t in range(frames):
+            links = rest if qpos is None else self.link_poses(qpos[t])
+            anchor = tcp_world[t] @ np.linalg.inv(links[self.tcp_link])
+            for name, pose in links.items():
+                poses.setdefault(name, np.empty((frames, 4, 4)))[t] = anchor @ pose
+        return poses
+
+
+def active_joint_order(description: ObjectDescription) -> list[str]:
+    """The movable joints in SAPIEN's order: depth first from the root, children in file order."""
+    children: dict[str, list] = {}
+    for joint in description.joints.values():
+        children.setdefault(joint.parent, []).append(joint)
+    parent_joint = {joint.child: joint for joint in description.joints.values()}
+    movable = description.movable_joints
+    order, stack = [], [description.root_link]
+    while stack:
+        link = stack.pop()
+        joint = parent_joint.get(link)
+        if joint is not None and joint.name in movable:
+            order.append(joint.name)
+        stack.extend(child.child for child in reversed(children.get(link, [])))
+    return order
+
+
+def _descends(link: str, ancestor: str, parent: dict[str, str]) -> bool:
+    while link is not None:
+        if link == ancestor:
+            return True
+        link = parent.get(link)
+    return False
+
+
+def load_robot_model(uid: str) -> RobotModel | None:
+    """The robot model of a ManiSkill agent uid; ``None`` for a robot this viewer does not know
+    (the viewer then draws the TCP as a coordinate frame)."""
+    if uid not in ROBOT_URDFS:
+        return None
+    return RobotModel(uid, describe_object(maniskill_asset_dir() / ROBOT_URDFS[uid]), TCP_LINKS[uid])

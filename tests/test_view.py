@@ -1,0 +1,525 @@
+"""``qdtraj view``: the scene built from a run folder (no browser), the panel and playback driven
+from Python, the grasp families, the bad inputs, and the page in a real headless browser.
+
+The runs are tiny hand-built folders of the experimental box's door handle (``tiny_runs``): a
+panda run for the arm's frames and a floating-gripper run for the browser, whose three meshes
+keep a software-rendered page quick.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import io
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from tiny_runs import make_run
+
+from qdtraj_maniskill.cli import main
+from qdtraj_maniskill.partnet import describe_object
+from qdtraj_maniskill.safe_load import CorruptFileError
+from qdtraj_maniskill.tasks import load_task
+from qdtraj_maniskill.uses.view.archive_arrays import ARCHIVE_FORMAT, read_archive_arrays, success_threshold
+from qdtraj_maniskill.uses.view.families import (
+    FAMILY_LINK_DISTANCE,
+    SUMMARY_KEY,
+    families_summary,
+    family_lines,
+    grasp_families,
+    grasped_links,
+    task_families,
+)
+from qdtraj_maniskill.uses.view.run_data import ViewInputError, load_view_run
+from qdtraj_maniskill.uses.view.scene import GRASP, NO_GRASP, SUCCESS, ViewScene, fitness_colours, pose_matrices
+
+viser = pytest.importorskip("viser", reason="the viewer needs viser (pip install 'qdtraj-maniskill[view]'; the test extra has it)")
+
+from qdtraj_maniskill.uses.view.app import ViewApp, check_port  # noqa: E402
+from qdtraj_maniskill.uses.view.server import CONTROL_RATE_HZ, RunPage  # noqa: E402
+from qdtraj_maniskill.uses.view.suite_index import SuitePage, is_suite_folder  # noqa: E402
+
+POSE_TOLERANCE = 1e-4
+"""Metres: the archive records poses in float32, and the robot's base is recovered through the
+forward kinematics of recorded joint positions (PhysX's, read back after each step)."""
+HANDLE_OFFSETS = [(2, 0.0), (2, 0.03), (2, -0.03), (2, 0.05), (0, 0.06)]
+"""Along the door's vertical handle bar (z), and one 6 cm off it in x (no grasp)."""
+
+
+@pytest.fixture(scope="module")
+def panda_run(tmp_path_factory) -> Path:
+    return make_run(tmp_path_factory.mktemp("runs") / "panda", "hinge_close", "panda", HANDLE_OFFSETS)
+
+
+@pytest.fixture(scope="module")
+def gripper_run(tmp_path_factory) -> Path:
+    return make_run(tmp_path_factory.mktemp("runs") / "gripper", "hinge_close", "floating_panda_gripper", HANDLE_OFFSETS)
+
+
+@pytest.fixture
+def server():
+    with contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield server
+    with contextlib.redirect_stdout(io.StringIO()):
+        server.stop()
+
+
+# ---------------------------------------------------------------------- the run folder, without torch
+
+
+def test_the_archive_reads_as_numpy_as_the_archive_loads(panda_run, tmp_path):
+    from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+    from qdtraj_maniskill.qd.archive import ARCHIVE_FORMAT as FORMAT
+    from qdtraj_maniskill.qd.archive import GridArchive
+
+    assert (ARCHIVE_FORMAT, success_threshold()) == (FORMAT, SUCCESS_THRESHOLD)
+    arrays = read_archive_arrays(panda_run / "archive.pt")
+    archive = GridArchive.load(panda_run / "archive.pt")
+    elites = archive.elites
+    for name in ("cell_index", "genotype", "fitness", "grasp", "success", "generation", "trajectory"):
+        assert np.array_equal(getattr(arrays, name), getattr(elites, name).numpy()), name
+    assert set(arrays.extra) == set(elites.extra)
+    for name, values in elites.extra.items():
+        assert np.array_equal(arrays.extra[name], values.numpy()), name
+    assert arrays.dims == archive.dims and arrays.num_cells == archive.num_cells
+    assert np.array_equal(arrays.low, archive.low.numpy()) and arrays.cell_size == archive.cell_size
+
+    broken = tmp_path / "archive.pt"
+    broken.write_bytes((panda_run / "archive.pt").read_bytes()[:300])
+    with pytest.raises(CorruptFileError, match=str(broken)):
+        read_archive_arrays(broken)
+
+
+def test_the_view_imports_neither_torch_nor_the_simulator(panda_run):
+    code = (
+        "import sys; from qdtraj_maniskill.uses.view.app import ViewApp; "
+        "from qdtraj_maniskill.uses.view.scene import ViewScene; from qdtraj_maniskill.uses.view.run_data import load_view_run; "
+        f"ViewScene(load_view_run({str(panda_run)!r})).frames(0); "
+        "print(sorted(m for m in ('torch', 'mani_skill', 'sapien') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+# ---------------------------------------------------------------------- the scene
+
+
+def test_the_scene_draws_the_task_object_and_every_elite_as_the_archive_holds_them(panda_run):
+    run = load_view_run(panda_run)
+    scene = ViewScene(run)
+    task, archive = run.task, run.archive
+    assert task == load_task("experimental_box:hinge_close")
+
+    # The object: each link's visual boxes, posed at s_init; the box's visuals are its collision boxes.
+    poses = scene.object.link_poses()
+    description = describe_object(task.urdf_path)
+    meshes = {mesh.link: mesh for mesh in scene.object.meshes}
+    assert set(meshes) == {"cabinet", "door", "drawer"}
+    assert {link for link, mesh in meshes.items() if mesh.moving} == {"door"}
+    root = pose_matrices(task.object_pose)
+    for link, mesh in meshes.items():
+        vertices = mesh.triangles.transformed(poses[link]).vertices
+        low, high = description.bounds({task.joint: task.s_init}, task.scale, links=[link])
+        world_low, world_high = low + root[:3, 3], high + root[:3, 3]  # the box stands unrotated
+        assert np.allclose(vertices.min(axis=0), world_low, atol=1e-5) and np.allclose(vertices.max(axis=0), world_high, atol=1e-5), link
+        assert mesh.triangles.faces.max() < len(mesh.triangles.vertices)
+
+    # The elites: one point each at its start, coloured by kind; no grasp hidden by default.
+    assert np.allclose(scene.starts, archive.genotype[:, :3] @ root[:3, :3].T + root[:3, 3], atol=1e-6)
+    kinds = np.where(archive.success, SUCCESS, np.where(archive.grasp, GRASP, NO_GRASP))
+    assert np.array_equal(scene.kind, kinds) and (scene.kind == SUCCESS).sum() >= 3 and (scene.kind == NO_GRASP).any()
+    success = scene.kind == SUCCESS
+    assert np.array_equal(scene.colours[success], fitness_colours(archive.fitness[success], archive.threshold))
+    assert not np.array_equal(scene.colours[scene.kind == NO_GRASP][0], scene.colours[success][0])
+    assert np.array_equal(scene.shown(), scene.kind != NO_GRASP)
+    assert scene.shown(no_grasps=True).all()
+    assert np.array_equal(scene.shown(min_fitness=0.99), (scene.kind != NO_GRASP) & (archive.fitness >= 0.99))
+    best = scene.best_rows()
+    assert archive.fitness[best[0]] == archive.fitness[archive.grasp].max()
+    assert set(scene.spread_rows().tolist()) <= set(np.flatnonzero(success).tolist())
+
+
+def test_a_trajectory_plays_its_recorded_poses(panda_run, gripper_run):
+    for folder, base_link in ((panda_run, "panda_link0"), (gripper_run, "root")):
+        scene = ViewScene(load_view_run(folder))
+        archive, task = scene.archive, scene.task
+        row = int(scene.best_rows(1)[0])
+        frames = scene.frames(row)
+        assert len(frames) == archive.trajectory.shape[1]
+        root = pose_matrices(task.object_pose)
+        # The TCP is the recorded one in the world, frame by frame.
+        assert np.allclose(frames.tcp, root @ pose_matrices(archive.trajectory[row]), atol=1e-9)
+        assert np.allclose(frames.robot["panda_hand"][:, :3, 3], frames.tcp[:, :3, 3], atol=0.12)
+        # The robot's root stays where the task (panda) or the start (floating gripper) put it:
+        # the recorded joint positions, in this viewer's joint order, give the recorded TCP path.
+        poses = scene.robot.path_poses(frames.tcp, archive.extra["qpos"][row].astype(np.float64))
+        base = poses[base_link]
+        assert np.abs(base - base[0]).max() < POSE_TOLERANCE
+        if base_link == "panda_link0":
+            assert np.allclose(base[0], pose_matrices(task.robot_pose), atol=POSE_TOLERANCE)
+            assert frames.whole_arm and {"panda_link0", "panda_link7", "panda_hand"} <= set(frames.robot)
+        # The door follows the recorded joint path.
+        joint = archive.extra["joint_pos"][row]
+        assert np.array_equal(frames.joint_pos, joint.astype(np.float64))
+        for t in (0, len(frames) // 2, len(frames) - 1):
+            assert np.allclose(frames.moving_part["door"][t], scene.object.link_poses(float(joint[t]))["door"])
+        assert abs(joint[-1] - joint[0]) > 0.5  # a successful close swings the door
+
+
+def test_the_viewer_knows_the_robots_and_the_env_as_maniskill_builds_them(panda_run):
+    import gymnasium as gym
+    from mani_skill.agents.robots import FloatingPandaGripper, Panda
+
+    from qdtraj_maniskill.uses.view.robot import ROBOT_URDFS, TCP_LINKS, load_robot_model, maniskill_asset_dir
+
+    for agent in (Panda, FloatingPandaGripper):
+        assert Path(agent.urdf_path) == maniskill_asset_dir() / ROBOT_URDFS[agent.uid]
+        assert TCP_LINKS[agent.uid] == agent.ee_link_name
+        env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids=agent.uid, render_backend="none").unwrapped
+        try:
+            names = [joint.name for joint in env.agent.robot.get_active_joints()]
+            assert load_robot_model(agent.uid).joint_names == names
+            assert env.control_freq == CONTROL_RATE_HZ
+            # The door's pose at a joint value: the simulator's and the viewer's.
+            env.reset(seed=0)
+            qpos = env.object.get_qpos()
+            index = [joint.name for joint in env.object.get_active_joints()].index("door_hinge")
+            qpos[:, index] = 0.7
+            env.object.set_qpos(qpos)
+            door = next(link for link in env.object.get_links() if link.name == "door")
+            simulated = door.pose.sp.to_transformation_matrix()
+        finally:
+            env.close()
+        scene = ViewScene(load_view_run(panda_run))
+        assert np.allclose(scene.object.link_poses(0.7)["door"], simulated, atol=1e-5)
+
+
+# ---------------------------------------------------------------------- families
+
+
+def test_grasp_families_group_successful_starts_by_link_and_region():
+    bar = np.stack([np.full(8, -0.2), np.full(8, -0.17), 0.30 + 0.01 * np.arange(8)], axis=1)  # a strip of 8 cells
+    edge = bar + [0.0, 0.35, 0.0]  # another strip, 35 cm away
+    gap = bar[:2] + [0.0, 0.0, 0.071 + FAMILY_LINK_DISTANCE]  # 2 more, just beyond the distance from the strip's end
+    lone = np.array([[-0.2, -0.17, 0.9]])
+    positions = np.concatenate([bar, edge, gap, lone, bar + [0.0, 0.0, 0.001]])
+    fitness = np.linspace(0.7, 1.0, len(positions))
+    success = np.ones(len(positions), dtype=bool)
+    success[-8:] = False  # not successful: no family
+    families = grasp_families(positions, fitness, success)
+    assert [f.count for f in families] == [8, 8, 2, 1]
+    first = families[0]
+    assert first.rows.tolist() == list(range(8)) and first.link == ""
+    assert first.extent_cm == (0.0, 0.0, 7.0)
+    assert first.fitness_min == pytest.approx(fitness[0]) and first.fitness_max == pytest.approx(fitness[7])
+    assert np.allclose(first.centre, bar.mean(axis=0))
+
+    # The same strip on two links is two families.
+    links = np.array(["door"] * 4 + ["handle"] * 4 + ["door"] * (len(positions) - 8), dtype=object)
+    by_link = grasp_families(positions, fitness, success, links=links)
+    assert sorted((f.link, f.count) for f in by_link if f.rows[0] < 8) == [("door", 4), ("handle", 4)]
+
+    summary = families_summary(families)
+    assert json.loads(json.dumps(summary)) == summary
+    assert summary["families"][0] == {
+        "link": "", "count": 8, "centre_m": [-0.2, -0.17, 0.335], "extent_cm": [0.0, 0.0, 7.0],
+        "fitness_min": round(float(fitness[0]), 4), "fitness_max": round(float(fitness[7]), 4),
+    }  # fmt: skip
+    lines = family_lines(summary, shown=2)
+    assert lines[0].endswith(": 4") and lines[1].startswith("  1. 8 starts around (-0.20, -0.17, 0.3")
+    assert lines[1].endswith(f" m, 0 x 0 x 7 cm, fitness 0.70-{fitness[7]:.2f}")
+    assert lines[-1] == "  ... and 2 smaller (3 starts)"
+    assert family_lines(families_summary([])) == ["grasp families: none (no successful trajectory)"]
+
+
+def test_the_grasped_link_is_the_nearest_link_of_the_moving_part(tmp_path):
+    """A door with a handle on a child link: starts at the handle grasp the handle."""
+    urdf = tmp_path / "door.urdf"
+    urdf.write_text(
+        """<robot name="door">
+  <link name="frame"><collision><origin xyz="0 0 0.5"/><geometry><box size="0.05 0.05 1"/></geometry></collision></link>
+  <link name="panel"><collision><origin xyz="0 -0.2 0.5"/><geometry><box size="0.02 0.4 0.8"/></geometry></collision></link>
+  <link name="knob"><collision><origin xyz="-0.04 -0.35 0.5"/><geometry><box size="0.02 0.02 0.12"/></geometry></collision></link>
+  <joint name="hinge" type="revolute"><parent link="frame"/><child link="panel"/><axis xyz="0 0 1"/><limit lower="0" upper="1.5"/></joint>
+  <joint name="knob_mount" type="fixed"><parent link="panel"/><child link="knob"/></joint>
+</robot>"""
+    )
+    task = load_task({"urdf": str(urdf), "joint": "hinge", "s_init": 0.0, "s_target": 1.0})
+    starts = np.array([[-0.04, -0.35, 0.5], [-0.04, -0.35, 0.52], [-0.02, -0.1, 0.3], [-0.02, -0.1, 0.7]])
+    assert grasped_links(task, starts).tolist() == ["knob", "knob", "panel", "panel"]
+    families = task_families(task, starts, np.full(4, 0.9), np.ones(4, dtype=bool))
+    assert sorted((f.link, f.count) for f in families) == [("knob", 2), ("panel", 1), ("panel", 1)]
+
+
+def test_a_run_summary_and_its_output_name_the_families(tmp_path, capsys):
+    from fake_evaluator import fake_factory
+
+    out = tmp_path / "run"
+    assert main(["run", "--out", str(out), "--generations", "3", "--batch-size", "32", "--no-progress"], evaluator_factory=fake_factory) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    families = summary[SUMMARY_KEY]["families"]
+    assert summary[SUMMARY_KEY]["link_distance_m"] == FAMILY_LINK_DISTANCE
+    assert sum(f["count"] for f in families) == summary["final"]["num_successes"] > 0
+    assert f"grasp families (successful starts within {100 * FAMILY_LINK_DISTANCE:g} cm" in printed
+    assert "1. " + str(families[0]["count"]) + " starts around" in printed
+    assert (out / "archive_3d.png").stat().st_size > 10_000
+
+
+def test_the_archive_picture_draws_the_object_under_the_starts(panda_run, tmp_path):
+    from matplotlib.image import imread
+
+    from qdtraj_maniskill.experiments.plots import plot_archive_3d
+    from qdtraj_maniskill.qd.archive import GridArchive
+
+    archive = GridArchive.load(panda_run / "archive.pt")
+    task = load_task("experimental_box:hinge_close")
+    elites = archive.elites
+    families = task_families(task, elites.genotype[:, :3].numpy(), elites.fitness.numpy(), elites.success.numpy())
+    with_object = plot_archive_3d(archive, tmp_path / "object.png", title="t", task=task, families=families)
+    bare = plot_archive_3d(archive, tmp_path / "bare.png", title="t")
+    red = [((image[..., 0] - image[..., 1] > 0.2) & (image[..., 0] - image[..., 2] > 0.2)).sum() for image in map(imread, (with_object, bare))]
+    assert red[0] > 1000 and red[1] < 50  # the moving part is drawn, in red, only with the task
+
+
+# ---------------------------------------------------------------------- the panel and the playback, from Python
+
+
+def test_the_panel_filters_picks_and_plays(panda_run, server):
+    scene = ViewScene(load_view_run(panda_run))
+    page = RunPage(server, scene, playback_thread=False)
+    try:
+        assert page._frames.row == int(scene.best_rows(1)[0])  # the best elite is ready to play
+        assert page.shown_count.content.startswith(f"{int(scene.shown().sum())} of {len(scene.kind)}")
+        page.show_no_grasps.value = True
+        assert page.shown_count.content.startswith(f"{len(scene.kind)} of")
+        page.min_fitness.value = 0.99
+        assert page.shown_count.content.startswith(f"{int(scene.shown(min_fitness=0.99, no_grasps=True).sum())} of")
+
+        other = next(label for label, row in page._choices.items() if row != page._frames.row)
+        page.elite.value = other
+        assert page._frames.row == page._choices[other] and int(page.step.value) == 0
+
+        page.step_forward.value = True  # a click
+        page.step_forward.value = True
+        assert int(page.step.value) == 2
+        page.step_back.value = True
+        assert int(page.step.value) == 1
+        page.play.value = True
+        page.speed.value = "2x"
+        page.tick()
+        assert int(page.step.value) == 3
+        page.speed.value = "0.5x"
+        page.tick()
+        page.tick()
+        assert int(page.step.value) == 4
+        page.step.value = 10
+        door = page._object_nodes["door"]
+        expected = scene.frames(page._frames.row).moving_part["door"][10]
+        assert np.allclose(door.position, expected[:3, 3], atol=1e-6)
+        assert "step 10 (0.50 s)" in page.numbers.content and "fitness" in page.numbers.content
+
+        # A click in the scene picks the shown start nearest the ray.
+        target = scene.starts[int(np.flatnonzero(scene.shown(min_fitness=0.99, no_grasps=True))[0])]
+        origin = target + np.array([-1.0, 0.0, 0.0])
+        assert scene.nearest_to_ray(origin, target - origin, page._shown_mask()) is not None
+        assert scene.nearest_to_ray(origin, [0.0, 0.0, 1.0], page._shown_mask()) is None
+    finally:
+        page.close()
+
+
+def test_playback_runs_by_itself(gripper_run, server):
+    page = RunPage(server, ViewScene(load_view_run(gripper_run)))
+    try:
+        page.play.value = True
+        time.sleep(1.0)
+        page.play.value = False
+        shown = len(page.frame_times)
+        assert shown > 2 and int(page.step.value) > 0
+        print(f"playback: {page.playback_rate():.1f} steps/s (control rate {CONTROL_RATE_HZ} Hz)")
+    finally:
+        page.close()
+
+
+def test_a_suite_folder_lists_its_tasks_and_opens_each(panda_run, gripper_run, tmp_path, server):
+    suite = tmp_path / "suite"
+    suite.mkdir()
+    for name, run in (("door_panda", panda_run), ("door_gripper", gripper_run)):
+        shutil.copytree(run, suite / name)
+    (suite / "suite_results.csv").write_text(
+        "task,status,run_dir,error\ndoor_panda,ok,door_panda,\nbroken,build_error,,URDFError: no object\ndoor_gripper,ok,door_gripper,\n"
+    )
+    assert is_suite_folder(suite) and not is_suite_folder(suite / "door_panda")
+    page = SuitePage(server, suite)
+    try:
+        assert list(page.buttons) == ["door_panda", "broken", "door_gripper"]
+        assert page.buttons["broken"].disabled
+        page.buttons["door_gripper"].value = True  # a click
+        assert page.run_page is not None and page.run_page.scene.run.config.robot == "floating_panda_gripper"
+        page.run_page.back.value = True
+        assert page.run_page is None and list(page.buttons) == ["door_panda", "broken", "door_gripper"]
+    finally:
+        page.close()
+
+
+# ---------------------------------------------------------------------- bad input
+
+
+def _view(capsys, *args: str) -> tuple[int, str]:
+    status = main(["view", *map(str, args)])
+    return status, capsys.readouterr().err
+
+
+def test_bad_inputs_are_one_line_and_exit_2(panda_run, tmp_path, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for path, message in (
+        (tmp_path / "absent", "no such folder"),
+        (empty, "not a qdtraj run folder (no archive.pt and config.yaml) nor a suite folder"),
+        (panda_run / "archive.pt", "not a folder"),
+    ):
+        status, err = _view(capsys, path, "--port", "0")
+        assert status == 2 and err.count("\n") == 1 and message in err, err
+    unfinished = tmp_path / "unfinished"
+    unfinished.mkdir()
+    (unfinished / "checkpoint.pt").write_bytes(b"x")
+    (unfinished / "config.yaml").write_text((panda_run / "config.yaml").read_text())
+    status, err = _view(capsys, unfinished, "--port", "0")
+    assert status == 2 and "the run has not finished" in err
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        status, err = _view(capsys, panda_run, "--port", port)
+        assert status == 2 and err.count("\n") == 1 and f"port {port} on 127.0.0.1 is in use" in err
+        suggested = int(err.rsplit("--port", 1)[1])
+        assert suggested > port
+        check_port("127.0.0.1", suggested)  # free
+
+
+def test_a_run_whose_objects_moved_names_the_path_and_opens_with_partnet_dir(panda_run, tmp_path, capsys):
+    """A run on a PartNet-style object (the box's URDF in a dataset folder), whose folder moved."""
+    from qdtraj_maniskill.assets.experimental_box import SHIPPED_DIR
+
+    dataset = tmp_path / "partnet"
+    shutil.copytree(SHIPPED_DIR, dataset / "4242")
+    (dataset / "4242" / "experimental_box.urdf").rename(dataset / "4242" / "mobility.urdf")
+    suite = tmp_path / "suite.yaml"
+    suite.write_text(yaml.safe_dump({
+        "defaults": {"partnet_dir": str(dataset)},
+        "tasks": {"door": {"object": {"partnet": 4242, "scale": 1.0, "pose": [0, 0, 0, 1, 0, 0, 0]}, "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg"}},
+    }))  # fmt: skip
+    run = tmp_path / "run"
+    shutil.copytree(panda_run, run)
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    (run / "config.yaml").write_text(yaml.safe_dump({**config, "task": f"{suite}:door"}))
+    task = load_task(f"{suite}:door")
+    (run / "summary.json").write_text(json.dumps({"task_info": task.to_dict(), "final": {}}))
+    assert load_view_run(run).task == task
+
+    moved = tmp_path / "moved"
+    dataset.rename(moved)
+    status, err = _view(capsys, run, "--port", "0")
+    assert status == 2 and err.count("\n") == 1
+    assert str(dataset / "4242" / "mobility.urdf") in err and "--partnet-dir" in err
+    with pytest.raises(ViewInputError, match="--partnet-dir"):
+        load_view_run(run)
+    reopened = load_view_run(run, partnet_dir=moved)
+    assert reopened.task.urdf_path == str(moved / "4242" / "mobility.urdf")
+    app = ViewApp(run, port=0, partnet_dir=moved)
+    try:
+        assert app.url.startswith("http://127.0.0.1:") and len(app.scene.object.meshes) == 3
+    finally:
+        app.stop()
+
+
+# ---------------------------------------------------------------------- a real browser
+
+BROWSER_ARGS = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
+VIEWPORT = {"width": 960, "height": 600}
+PANEL_WIDTH = 330
+"""Pixels at the right of the window that the fixed panel takes (its text changes as a path plays)."""
+
+
+def _browser_or_skip(playwright):
+    executable = shutil.which("chromium") or shutil.which("chromium-browser")
+    if executable is None:
+        pytest.skip("no chromium on PATH: the browser test drives the system's Chromium (Debian: apt-get install chromium; .ci/run installs it)")
+    try:
+        return playwright.chromium.launch(executable_path=executable, args=BROWSER_ARGS)
+    except Exception as error:  # noqa: BLE001  (a browser without its display libraries fails in many ways)
+        pytest.skip(f"chromium does not start here (missing display libraries?): {str(error).splitlines()[0]}")
+
+
+def _canvas(path: Path) -> np.ndarray:
+    from matplotlib.image import imread
+
+    image = imread(path)[..., :3]
+    return (image[:, : VIEWPORT["width"] - PANEL_WIDTH] * 255).astype(np.int16)
+
+
+def _die_with_parent() -> None:
+    """The server stops when the test process dies (Linux prctl PR_SET_PDEATHSIG)."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+
+
+def test_the_page_renders_in_a_browser_and_plays_a_trajectory(gripper_run, tmp_path):
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright; the test extra has it)")
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    command = [sys.executable, "-c", "import sys; from qdtraj_maniskill.cli import main; sys.exit(main())", "view", str(gripper_run), "--port", str(port)]
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=_die_with_parent)
+    try:
+        line = server.stdout.readline()
+        assert f"at http://127.0.0.1:{port}/" in line, line
+        with sync_api.sync_playwright() as playwright:
+            browser = _browser_or_skip(playwright)
+            try:
+                page = browser.new_page(viewport=VIEWPORT)
+                page.goto(f"http://127.0.0.1:{port}/")
+                page.get_by_label("play").wait_for(timeout=30_000)
+                page.wait_for_timeout(1500)
+                shots = [tmp_path / f"{name}.png" for name in ("first", "still", "played")]
+                page.screenshot(path=shots[0], timeout=60_000)
+                page.wait_for_timeout(800)
+                page.screenshot(path=shots[1], timeout=60_000)
+                page.get_by_label("elite").click()
+                page.get_by_role("option").nth(1).click()  # another elite
+                page.get_by_label("play").check()
+                page.wait_for_timeout(1500)
+                page.get_by_label("play").uncheck()
+                page.wait_for_timeout(500)
+                page.screenshot(path=shots[2], timeout=60_000)
+            finally:
+                browser.close()
+    finally:
+        server.send_signal(signal.SIGINT)
+        try:
+            server.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            server.kill()
+    first, still, played = map(_canvas, shots)
+    # The scene rendered: the moving part's red and the successful starts' yellow (fitness ~1).
+    red = (first[..., 0] > 90) & (first[..., 0] > first[..., 1] + 50) & (first[..., 0] > first[..., 2] + 50)
+    yellow = (first[..., 0] > 180) & (first[..., 1] > 160) & (first[..., 2] < 110)
+    assert red.sum() > 500, "no moving part on the page"
+    assert yellow.sum() > 3, "no successful start on the page"
+    assert first.std() > 10  # not blank
+    # Nothing moves by itself; playing moves the gripper and the door.
+    assert np.abs(first - still).max(axis=2).__gt__(40).sum() < 50
+    changed = np.abs(still - played).max(axis=2) > 40
+    assert changed.sum() > 2000, "playing the trajectory changed nothing on the page"

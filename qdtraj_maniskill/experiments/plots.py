@@ -1,4 +1,4 @@
-"""PNG figures of a run: the archive in 3-D with its best trajectories, and the filling curve.
+"""PNG figures of a run: the archive over the object with its best trajectories, and the filling curve.
 
 Figures are drawn on ``matplotlib.figure.Figure`` objects with the Agg canvas directly, so no
 pyplot state or display backend is involved (headless machines, parallel runs).
@@ -17,15 +17,21 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.core.atomic import atomic_write_bytes
 from qdtraj_maniskill.qd.metrics import GenerationMetrics
+from qdtraj_maniskill.uses.view.families import GraspFamily
 
 DEFAULT_NUM_TRAJECTORIES = 30
 """The paper's "Qualitative results" figure draws the 30 best trajectories of each archive."""
+NUM_LABELLED_FAMILIES = 5
+GRASP_COLOUR = "#eb6ec8"
+"""Grasps without success: the viewer's colour (:data:`qdtraj_maniskill.uses.view.scene.GRASP_COLOUR`)."""
 
 
 def plot_archive_3d(
@@ -34,69 +40,150 @@ def plot_archive_3d(
     *,
     num_trajectories: int = DEFAULT_NUM_TRAJECTORIES,
     title: str | None = None,
+    task=None,
+    families: Sequence[GraspFamily] = (),
 ) -> Path:
-    """Start positions of the grasping elites coloured by fitness, and the best trajectories.
+    """The archive over the object: where its trajectories start and where the best ones go.
 
-    Elites that did not grasp are not drawn (they are not trajectories). Each of the
-    ``num_trajectories`` best grasping elites (``archive.best`` order) is drawn as the line of
-    its trajectory's TCP positions (``trajectory[:, :3]``), coloured by its fitness, if the
-    archive stores trajectories. Axes (metres, object frame, equal scale) span the archive's
-    region and the drawn trajectories.
+    Drawn in the world frame (metres, equal scale, the floor at z = 0): the object's collision
+    geometry at ``s_init`` with the other joints held (grey, its moving part red; the convex
+    hulls SAPIEN builds, read from the URDF), the robot base (black square), one dot per grasping
+    elite at its start (successful ones coloured by fitness, grasps without success pink), the
+    ``num_trajectories`` best trajectories as the lines of their TCP positions, and the number of
+    each of the largest grasp families at its centre. The title counts the successful
+    trajectories, the grasps and the cells they fill.
 
     Args:
         archive: the archive to draw.
         path: the PNG file to write (atomically).
         num_trajectories: how many trajectories to draw, ``>= 0``.
         title: first line of the title (counts are appended).
+        task: the run's :class:`~qdtraj_maniskill.tasks.ActivationTask`, for the object, its pose
+            and the robot base; anything else (a test's stand-in) draws the archive alone, in
+            the object frame.
+        families: the run's grasp families (:func:`~qdtraj_maniskill.uses.view.families.task_families`).
 
     Returns:
         ``path`` as a ``Path``.
     """
+    from qdtraj_maniskill.tasks import ActivationTask
+
+    has_task = isinstance(task, ActivationTask)
+    rotation, offset = (_pose_parts(task.object_pose) if has_task else (np.eye(3), np.zeros(3)))
+
+    def world(points: np.ndarray) -> np.ndarray:
+        return points @ rotation.T + offset
+
     elites = archive.elites
-    grasping = elites.grasp
-    positions = elites.genotype[grasping, :3].cpu().numpy()
-    fitness = elites.fitness[grasping].cpu().numpy()
+    positions = world(elites.genotype[:, :3].cpu().numpy().astype(np.float64))
+    fitness = elites.fitness.cpu().numpy()
+    success = elites.success.cpu().numpy()
+    grasp_only = elites.grasp.cpu().numpy() & ~success
     stats = archive.stats()
 
-    figure = Figure(figsize=(7.5, 6.5), dpi=110)
+    figure = Figure(figsize=(8.5, 7.0), dpi=110)
     FigureCanvasAgg(figure)
     axes = figure.add_subplot(projection="3d")
-    colour = Normalize(vmin=0.0, vmax=1.0)
+    colour = Normalize(vmin=SUCCESS_THRESHOLD, vmax=1.0)
     cmap = colormaps["viridis"]
-    axes.scatter(positions[:, 0], positions[:, 1], positions[:, 2], c=fitness, cmap=cmap, norm=colour, s=6, alpha=0.6, depthshade=False)
-
+    extent = [positions[elites.grasp.cpu().numpy()]] if stats.num_grasps else []
+    handles = []
+    if has_task:
+        extent += _draw_object(axes, task, rotation, offset)
+        base = np.asarray(task.robot_pose[:3])
+        axes.scatter(*base, color="black", marker="s", s=50, depthshade=False)
+        extent.append(base[None])
+        handles += [
+            Patch(facecolor="#bbbbbb", label="object at s_init"),
+            Patch(facecolor="#d62728", label=f"moving part ({task.moving_link})"),
+            Line2D([], [], color="black", marker="s", linestyle="none", label="robot base"),
+        ]
+    axes.scatter(*positions[grasp_only].T, color=GRASP_COLOUR, s=5, alpha=0.5, depthshade=False)
+    axes.scatter(*positions[success].T, c=fitness[success], cmap=cmap, norm=colour, s=6, alpha=0.7, depthshade=False)
+    handles += [
+        Line2D([], [], color=cmap(0.6), marker="o", linestyle="none", label=f"start of a successful trajectory ({stats.num_successes:,})"),
+        Line2D([], [], color=GRASP_COLOUR, marker="o", linestyle="none", label=f"start of a grasp without success ({stats.num_grasps - stats.num_successes:,})"),
+    ]
     best = archive.best(num_trajectories)
-    # The axes span the region and every drawn trajectory (a door swing leaves the region), at
-    # equal scale, so arcs look like arcs.
-    extent = [archive.low.cpu().numpy(), archive.high.cpu().numpy()]
+    drawn_count = 0
     if best.trajectory is not None:
         drawn = best.grasp.cpu().numpy()
-        paths = best.trajectory.cpu().numpy()[drawn][:, :, :3]
-        for line, value in zip(paths, best.fitness.cpu().numpy()[drawn]):
-            axes.plot(line[:, 0], line[:, 1], line[:, 2], color=cmap(colour(value)), linewidth=1.4)
-        starts = best.genotype[best.grasp, :3].cpu().numpy()
-        # Black-rimmed start points show where each drawn trajectory begins.
-        axes.scatter(starts[:, 0], starts[:, 1], starts[:, 2], facecolors="none", edgecolors="black", s=18, linewidths=0.8, depthshade=False)
-        points = paths.reshape(-1, 3)
+        paths = best.trajectory.cpu().numpy()[drawn][:, :, :3].astype(np.float64)
+        values = best.fitness.cpu().numpy()[drawn]
+        drawn_count = len(paths)
+        for line, value in zip(paths, values):
+            line = world(line)
+            axes.plot(*line.T, color=cmap(colour(value)) if value >= SUCCESS_THRESHOLD else GRASP_COLOUR, linewidth=1.4)
+        starts = world(best.genotype[best.grasp, :3].cpu().numpy().astype(np.float64))
+        axes.scatter(*starts.T, facecolors="none", edgecolors="black", s=18, linewidths=0.8, depthshade=False)
+        points = world(paths.reshape(-1, 3))
         points = points[np.isfinite(points).all(axis=1)]
         if len(points):
-            extent += [points.min(axis=0), points.max(axis=0)]
-    low, high = np.min(extent, axis=0), np.max(extent, axis=0)
-    for set_limits, axis, lo, hi in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), (axes.xaxis, axes.yaxis, axes.zaxis), low, high):
-        set_limits(lo, hi)
+            extent.append(points)
+        if drawn_count:
+            handles.append(Line2D([], [], color=cmap(0.8), linewidth=1.4, marker="o", markerfacecolor="none", markeredgecolor="black", label=f"the {drawn_count} best trajectories (TCP path from its start)"))
+    for k, family in enumerate(list(families)[:NUM_LABELLED_FAMILIES]):
+        centre = world(np.asarray(family.centre)[None])[0]
+        axes.text(*centre, f" {k + 1}", fontsize=9, fontweight="bold", color="black", zorder=10)
+    if families:
+        handles.append(Line2D([], [], linestyle="none", label=f"1, 2, ...: the largest grasp families ({len(families)} in all)"))
+    if not extent:
+        extent = [world(np.stack([archive.low.cpu().numpy(), archive.high.cpu().numpy()]).astype(np.float64))]
+    stacked = np.concatenate(extent)
+    low, high = stacked.min(axis=0), stacked.max(axis=0)
+    centre, radius = (low + high) / 2, max(float((high - low).max()) / 2, 0.05) * 1.05
+    axes.set_xlim(centre[0] - radius, centre[0] + radius)
+    axes.set_ylim(centre[1] - radius, centre[1] + radius)
+    bottom = max(centre[2] - radius, 0.0) if has_task else centre[2] - radius
+    axes.set_zlim(bottom, bottom + 2 * radius)
+    axes.set_box_aspect((1, 1, 1))
+    for axis in (axes.xaxis, axes.yaxis, axes.zaxis):
         axis.set_major_locator(MaxNLocator(5))
-    axes.set_box_aspect(high - low)
-    axes.set_xlabel("x (m)")
-    axes.set_ylabel("y (m)")
-    axes.set_zlabel("z (m)")
+    frame = "world" if has_task else "object frame"
+    axes.set_xlabel(f"x (m, {frame})")
+    axes.set_ylabel(f"y (m, {frame})")
+    axes.set_zlabel(f"z (m, {frame})")
+    axes.view_init(elev=22, azim=-135)
+    axes.legend(handles=handles, loc="upper left", fontsize=7, framealpha=0.85)
     heading = f"{title}\n" if title else ""
+    filled = int(elites.grasp.sum())
     axes.set_title(
-        f"{heading}{stats.num_grasps} grasps, {stats.num_successes} successes (f >= {SUCCESS_THRESHOLD}), "
-        f"{min(num_trajectories, stats.num_grasps)} best trajectories",
+        f"{heading}{stats.num_successes:,} successful trajectories (fitness >= {SUCCESS_THRESHOLD}) and "
+        f"{stats.num_grasps - stats.num_successes:,} other grasps, one per filled {100 * archive.cell_size:g} cm cell ({filled:,} cells)",
         fontsize=9,
     )
-    figure.colorbar(ScalarMappable(norm=colour, cmap=cmap), ax=axes, shrink=0.6, label="fitness")
+    figure.colorbar(ScalarMappable(norm=colour, cmap=cmap), ax=axes, shrink=0.5, pad=0.08, label="fitness of a successful trajectory")
     return _save_png(figure, path)
+
+
+def _pose_parts(pose: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """A ``(x, y, z, qw, qx, qy, qz)`` pose as its rotation matrix and translation."""
+    w, x, y, z = (float(v) for v in pose[3:])
+    rotation = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    return rotation, np.asarray(pose[:3], dtype=np.float64)
+
+
+def _draw_object(axes, task, rotation: np.ndarray, offset: np.ndarray) -> list[np.ndarray]:
+    """The task's collision shapes at ``s_init`` (world frame), moving part red; returns their points."""
+    from qdtraj_maniskill.figures import draw_shapes
+    from qdtraj_maniskill.partnet import describe_object
+    from qdtraj_maniskill.uses.view.families import moving_part_links
+
+    description = describe_object(task.urdf_path)
+    shapes = description.shape_points({**dict(task.hold), task.joint: task.s_init}, task.scale)
+    moving = set(moving_part_links(task))
+    points = []
+    for link, link_shapes in shapes.items():
+        world = [shape @ rotation.T + offset for shape in link_shapes]
+        draw_shapes(axes, world, colour="#d62728" if link in moving else "#bbbbbb", alpha=0.45 if link in moving else 0.18)
+        points.extend(world)
+    return points
 
 
 def plot_filling_curve(history: Sequence[GenerationMetrics], path: str | os.PathLike, *, title: str | None = None) -> Path:

@@ -67,6 +67,7 @@ from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, DEFAULT_S
 from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
+from qdtraj_maniskill.uses.view.families import FAMILY_LINK_DISTANCE, SUMMARY_KEY as FAMILIES_KEY
 
 SUITE_SELECTION = "explore"
 SUITE_INTERACTION = "adaptive"
@@ -96,6 +97,7 @@ SUITE_RESULT_COLUMNS = (
     "evaluations",
     "num_grasps",
     "num_successes",
+    "num_families",
     "coverage_percent",
     "qd_score",
     "wall_time_s",
@@ -108,7 +110,9 @@ id unless the suite names it), ``category`` and ``moving_link_label`` come from 
 ``semantics.txt`` (empty for other URDFs); ``status`` is ``ok``, ``build_error`` (the task did not
 build: no run, no task fields) or ``run_error`` (its run failed), ``error`` the message. The
 archive numbers are the run's ``summary.json`` ``final`` (empty unless ``ok``), ``wall_time_s`` its
-summed generation time and ``run_dir`` its folder relative to ``out``. ``sampler_used`` is the
+summed generation time and ``run_dir`` its folder relative to ``out``. ``num_families`` is the number of
+its grasp families (``summary.json``'s ``grasp_families``, :mod:`qdtraj_maniskill.uses.view.families`;
+empty for a run made before they were written). ``sampler_used`` is the
 sampler the run drew fresh genotypes with (its ``summary.json``'s; ``uniform`` where the suite's
 ``surface`` found no grasp candidate on the moving link, or for a run made before the setting). ``verdict`` is the
 ``qdtraj inspect`` verdict line (:mod:`qdtraj_maniskill.uses.diagnosis`) of a run that ended with no
@@ -354,6 +358,7 @@ def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], 
             evaluations=summary["evaluations"],
             num_grasps=final["num_grasps"],
             num_successes=final["num_successes"],
+            num_families=len(summary[FAMILIES_KEY]["families"]) if FAMILIES_KEY in summary else None,
             coverage_percent=final["coverage_percent"],
             qd_score=final["qd_score"],
             wall_time_s=summary["wall_time_s"],
@@ -364,10 +369,11 @@ def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], 
         rows.append(row)
     frame = pd.DataFrame(rows, columns=list(SUITE_RESULT_COLUMNS))
     # Text columns of error rows are "" rather than NaN, so the CSV and the table show them empty.
-    text = [c for c in SUITE_RESULT_COLUMNS if c not in ("generations", "evaluations", "num_grasps", "num_successes", "coverage_percent", "qd_score", "wall_time_s")]
+    counts = ("generations", "evaluations", "num_grasps", "num_successes", "num_families")
+    text = [c for c in SUITE_RESULT_COLUMNS if c not in (*counts, "coverage_percent", "qd_score", "wall_time_s")]
     frame[text] = frame[text].fillna("")
     # Counts stay integers where known (pandas would make the column float once one is missing).
-    for column in ("generations", "evaluations", "num_grasps", "num_successes"):
+    for column in counts:
         frame[column] = frame[column].astype("Int64")
     return frame
 
@@ -401,26 +407,28 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
     fallback = [row.task for row in results.itertuples(index=False) if row.status == STATUS_OK and row.sampler_used != config.sampler]
     # Only surface falls back (to uniform, on a moving link with no grasp candidate).
     fallback_note = f" (uniform on {', '.join(fallback)}: no grasp candidate on the moving link)" if fallback else ""
-    header = ["task", "object", "category", "joint", "moving link", "traj", "grasps", "evaluations", "wall time (s)", "error", "verdict"]
+    header = ["task", "object", "category", "joint", "moving link", "traj", "families", "grasps", "evaluations", "wall time (s)", "error", "verdict"]
     lines = [
         f"# QDTraj on the task suite `{suite_name}`",
         "",
         f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot {robots or '-'}, "
         f"{config.sim_backend}. traj: the final archive's successful elites (fitness >= {SUCCESS_THRESHOLD}); "
+        f"families: its grasp families (successful starts within {100 * FAMILY_LINK_DISTANCE:g} cm of each other on one link); "
         "grasps: its grasping elites; wall time: the run's summed generation time.",
         "",
         *(f"**{line}**" for line in summary_lines(results)),
         "",
         "| " + " | ".join(header) + " |",
-        "|" + "|".join([":---"] * 5 + ["---:"] * 4 + [":---"] * 2) + "|",
+        "|" + "|".join([":---"] * 5 + ["---:"] * 5 + [":---"] * 2) + "|",
     ]
     for row in results.itertuples(index=False):
         joint = f"{row.joint} ({row.joint_type})" if row.joint else ""
         link = f"{row.moving_link_label} ({row.moving_link})" if row.moving_link_label else row.moving_link
         if row.status == STATUS_OK:
-            numbers = [str(row.num_successes), str(row.num_grasps), str(row.evaluations), f"{row.wall_time_s:.1f}"]
+            families = "-" if pd.isna(row.num_families) else str(row.num_families)
+            numbers = [str(row.num_successes), families, str(row.num_grasps), str(row.evaluations), f"{row.wall_time_s:.1f}"]
         else:
-            numbers = ["-"] * 4
+            numbers = ["-"] * 5
         error = f"{row.status}: {row.error}" if row.status != STATUS_OK else ""
         lines.append("| " + " | ".join(cell(v) for v in [row.task, row.object, row.category, joint, link, *numbers, error, row.verdict]) + " |")
     return "\n".join(lines) + "\n"

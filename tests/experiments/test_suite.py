@@ -60,13 +60,14 @@ def test_tiny_suite_writes_table_csv_and_chart_with_build_errors_as_rows(tmp_pat
     by_task = results.set_index("task")
     missing = by_task.loc["missing_lid_open"]
     assert missing.status == STATUS_BUILD_ERROR and "424242" in missing.error
-    assert (missing.run_dir, missing.object, missing.num_successes) == ("", "", "")
+    assert (missing.run_dir, missing.object, missing.num_successes, missing.num_families) == ("", "", "", "")
     for name in RAN:
         row = by_task.loc[name]
         summary = read_summary(out / row.run_dir)
         assert row.status == STATUS_OK and row.error == ""
         assert (row.generations, row.evaluations) == ("2", "32")
         assert (row.num_grasps, row.num_successes) == (str(summary["final"]["num_grasps"]), str(summary["final"]["num_successes"]))
+        assert row.num_families == str(len(summary["grasp_families"]["families"]))
         assert float(row.wall_time_s) == pytest.approx(summary["wall_time_s"])
         assert summary["config"]["partnet_dir"] == str((tmp_path / "partnet").resolve())
         assert summary["config"]["task"] == f"{(tmp_path / 'tiny_suite.yaml').resolve()}:{name}"
@@ -87,6 +88,7 @@ def test_tiny_suite_writes_table_csv_and_chart_with_build_errors_as_rows(tmp_pat
     assert set(table) == set(TASKS)
     assert table["box_a_hinge_close"]["traj"] == str(successes[0]) and table["box_a_hinge_close"]["joint"] == "door_hinge (revolute)"
     assert table["box_a_hinge_close"]["grasps"] == str(by_task.loc["box_a_hinge_close"].num_grasps)
+    assert table["box_a_hinge_close"]["families"] == by_task.loc["box_a_hinge_close"].num_families
     assert table["missing_lid_open"]["traj"] == "-" and table["missing_lid_open"]["error"].startswith("build_error: URDFError")
 
     image = imread(out / SUITE_BARS_FILE)

@@ -32,9 +32,8 @@ from qdtraj_maniskill.safe_load import CorruptFileError
 from qdtraj_maniskill.tasks import load_task
 from qdtraj_maniskill.uses.view.archive_arrays import ARCHIVE_FORMAT, read_archive_arrays, success_threshold
 from qdtraj_maniskill.uses.view.families import (
-    FAMILY_LINK_DISTANCE,
+    MIN_FAMILY_CELLS,
     SUMMARY_KEY,
-    families_summary,
     family_lines,
     grasp_families,
     grasped_links,
@@ -113,6 +112,38 @@ def test_the_view_imports_neither_torch_nor_the_simulator(panda_run):
 
 
 # ---------------------------------------------------------------------- the scene
+
+
+def _triangle_soup(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """The triangles as sorted rows of corners, each triangle started at its smallest corner
+    (its winding kept), so that two readers' vertex orders do not matter."""
+    corners = np.asarray(vertices, dtype=np.float32)[np.asarray(faces)].round(5)
+    first = np.array([min(range(3), key=lambda k: tuple(triangle[k])) for triangle in corners], dtype=int)
+    rolled = np.stack([np.roll(triangle, -k, axis=0) for triangle, k in zip(corners, first)]).reshape(-1, 9)
+    return rolled[np.lexsort(rolled.T[::-1])]
+
+
+def test_obj_meshes_read_as_trimesh_reads_them(tmp_path):
+    import trimesh
+
+    from qdtraj_maniskill.assets.experimental_box import SHIPPED_DIR
+    from qdtraj_maniskill.partnet import URDFError
+    from qdtraj_maniskill.uses.view.meshes import read_obj
+
+    files = sorted((SHIPPED_DIR / "meshes").glob("*.obj"))
+    sample = Path(os.environ.get("QDTRAJ_PARTNET_DIR") or Path(__file__).resolve().parents[2] / "shared" / "partnet-mobility")
+    files += sorted(sample.glob("*/textured_objs/*.obj"))[:40]  # the dataset's "f 1//1 2//2 3//3" faces, where present
+    polygon = tmp_path / "polygon.obj"
+    polygon.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0 0.5 0.5 0.5\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1 4/1\nf -4 -2 -1\n")
+    for path in [*files, polygon]:
+        ours = read_obj(path)
+        theirs = trimesh.load(path, force="mesh", process=False, skip_materials=True)
+        assert np.allclose(_triangle_soup(ours.vertices, ours.faces), _triangle_soup(theirs.vertices, theirs.faces), atol=1e-5), path
+    broken = tmp_path / "broken.obj"
+    broken.write_text("v 0 0 0\nf 1 2 3\n")
+    with pytest.raises(URDFError, match="a face names a vertex"):
+        read_obj(broken)
+
 
 
 def test_the_scene_draws_the_task_object_and_every_elite_as_the_archive_holds_them(panda_run):
@@ -208,39 +239,39 @@ def test_the_viewer_knows_the_robots_and_the_env_as_maniskill_builds_them(panda_
 # ---------------------------------------------------------------------- families
 
 
-def test_grasp_families_group_successful_starts_by_link_and_region():
-    bar = np.stack([np.full(8, -0.2), np.full(8, -0.17), 0.30 + 0.01 * np.arange(8)], axis=1)  # a strip of 8 cells
-    edge = bar + [0.0, 0.35, 0.0]  # another strip, 35 cm away
-    gap = bar[:2] + [0.0, 0.0, 0.071 + FAMILY_LINK_DISTANCE]  # 2 more, just beyond the distance from the strip's end
-    lone = np.array([[-0.2, -0.17, 0.9]])
-    positions = np.concatenate([bar, edge, gap, lone, bar + [0.0, 0.0, 0.001]])
-    fitness = np.linspace(0.7, 1.0, len(positions))
-    success = np.ones(len(positions), dtype=bool)
-    success[-8:] = False  # not successful: no family
-    families = grasp_families(positions, fitness, success)
-    assert [f.count for f in families] == [8, 8, 2, 1]
-    first = families[0]
+def test_grasp_families_are_regions_of_successful_cells_sharing_faces():
+    bar = np.stack([np.full(8, 10), np.full(8, 4), 30 + np.arange(8)], axis=1)  # a vertical strip of 8 cells
+    edge = bar[:6] + [1, 1, 0]  # beside it, touching at edges only: another family
+    gap = bar[:6] + [0, 0, 9]  # one empty cell above the strip: another family
+    small = np.array([[30, 4, 30], [30, 4, 31], [31, 4, 31]])  # too small a region
+    failed = bar + [5, 0, 0]  # not successful
+    cells = np.concatenate([bar, edge, gap, small, failed])
+    positions = (cells + 0.5) * 0.01 + np.linspace(-0.003, 0.003, len(cells))[:, None]
+    fitness = np.linspace(0.7, 1.0, len(cells))
+    success = np.arange(len(cells)) < len(cells) - len(failed)
+    grouping = grasp_families(cells, positions, fitness, success)
+    assert [f.count for f in grouping] == [8, 6, 6] and (grouping.scattered_starts, grouping.scattered_regions) == (3, 1)
+    first = grouping[0]
     assert first.rows.tolist() == list(range(8)) and first.link == ""
-    assert first.extent_cm == (0.0, 0.0, 7.0)
+    assert first.extent_cm == pytest.approx((100 * np.ptp(positions[:8], axis=0)).round(1).tolist())
     assert first.fitness_min == pytest.approx(fitness[0]) and first.fitness_max == pytest.approx(fitness[7])
-    assert np.allclose(first.centre, bar.mean(axis=0))
+    assert np.allclose(first.centre, positions[:8].mean(axis=0))
+    assert grasp_families(cells, positions, fitness, success, min_cells=1).scattered_starts == 0
 
-    # The same strip on two links is two families.
-    links = np.array(["door"] * 4 + ["handle"] * 4 + ["door"] * (len(positions) - 8), dtype=object)
-    by_link = grasp_families(positions, fitness, success, links=links)
+    # The same strip on two links is two regions.
+    links = np.array(["door"] * 4 + ["handle"] * 4 + ["door"] * (len(cells) - 8), dtype=object)
+    by_link = grasp_families(cells, positions, fitness, success, links=links, min_cells=4)
     assert sorted((f.link, f.count) for f in by_link if f.rows[0] < 8) == [("door", 4), ("handle", 4)]
 
-    summary = families_summary(families)
+    summary = grouping.to_summary()
     assert json.loads(json.dumps(summary)) == summary
-    assert summary["families"][0] == {
-        "link": "", "count": 8, "centre_m": [-0.2, -0.17, 0.335], "extent_cm": [0.0, 0.0, 7.0],
-        "fitness_min": round(float(fitness[0]), 4), "fitness_max": round(float(fitness[7]), 4),
-    }  # fmt: skip
+    assert summary["families"][0] == first.to_dict() and set(first.to_dict()) == {"link", "count", "centre_m", "extent_cm", "fitness_min", "fitness_max"}
     lines = family_lines(summary, shown=2)
-    assert lines[0].endswith(": 4") and lines[1].startswith("  1. 8 starts around (-0.20, -0.17, 0.3")
-    assert lines[1].endswith(f" m, 0 x 0 x 7 cm, fitness 0.70-{fitness[7]:.2f}")
-    assert lines[-1] == "  ... and 2 smaller (3 starts)"
-    assert family_lines(families_summary([])) == ["grasp families: none (no successful trajectory)"]
+    assert lines[0].endswith(f"at least {MIN_FAMILY_CELLS} cells; object frame): 3")
+    assert lines[1] == f"  1. {first.describe()}" and " starts around (0.10, 0.04, 0.3" in lines[1]
+    assert lines[2:] == ["  2. " + grouping[1].describe(), "  ... and 1 smaller (6 starts)", "  scattered: 3 successful starts in 1 smaller regions"]
+    none = grasp_families(cells, positions, fitness, np.zeros(len(cells), dtype=bool)).to_summary()
+    assert family_lines(none)[1:] == [] and none["families"] == []
 
 
 def test_the_grasped_link_is_the_nearest_link_of_the_moving_part(tmp_path):
@@ -256,10 +287,11 @@ def test_the_grasped_link_is_the_nearest_link_of_the_moving_part(tmp_path):
 </robot>"""
     )
     task = load_task({"urdf": str(urdf), "joint": "hinge", "s_init": 0.0, "s_target": 1.0})
-    starts = np.array([[-0.04, -0.35, 0.5], [-0.04, -0.35, 0.52], [-0.02, -0.1, 0.3], [-0.02, -0.1, 0.7]])
+    starts = np.array([[-0.04, -0.35, 0.505], [-0.04, -0.35, 0.515], [-0.02, -0.1, 0.3], [-0.02, -0.1, 0.7]])
     assert grasped_links(task, starts).tolist() == ["knob", "knob", "panel", "panel"]
-    families = task_families(task, starts, np.full(4, 0.9), np.ones(4, dtype=bool))
-    assert sorted((f.link, f.count) for f in families) == [("knob", 2), ("panel", 1), ("panel", 1)]
+    cells = np.floor(starts / 0.01).astype(int)
+    grouping = task_families(task, cells, starts, np.full(4, 0.9), np.ones(4, dtype=bool))
+    assert grouping.families == [] and (grouping.scattered_starts, grouping.scattered_regions) == (4, 3)
 
 
 def test_a_run_summary_and_its_output_name_the_families(tmp_path, capsys):
@@ -270,10 +302,10 @@ def test_a_run_summary_and_its_output_name_the_families(tmp_path, capsys):
     printed = capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
     families = summary[SUMMARY_KEY]["families"]
-    assert summary[SUMMARY_KEY]["link_distance_m"] == FAMILY_LINK_DISTANCE
-    assert sum(f["count"] for f in families) == summary["final"]["num_successes"] > 0
-    assert f"grasp families (successful starts within {100 * FAMILY_LINK_DISTANCE:g} cm" in printed
-    assert "1. " + str(families[0]["count"]) + " starts around" in printed
+    assert summary[SUMMARY_KEY]["min_cells"] == MIN_FAMILY_CELLS
+    assert sum(f["count"] for f in families) + summary[SUMMARY_KEY]["scattered_starts"] == summary["final"]["num_successes"] > 0
+    assert family_lines(summary[SUMMARY_KEY])[0] in printed
+    assert all(line in printed for line in family_lines(summary[SUMMARY_KEY]))
     assert (out / "archive_3d.png").stat().st_size > 10_000
 
 
@@ -286,7 +318,7 @@ def test_the_archive_picture_draws_the_object_under_the_starts(panda_run, tmp_pa
     archive = GridArchive.load(panda_run / "archive.pt")
     task = load_task("experimental_box:hinge_close")
     elites = archive.elites
-    families = task_families(task, elites.genotype[:, :3].numpy(), elites.fitness.numpy(), elites.success.numpy())
+    families = task_families(task, *(v.numpy() for v in (elites.cell_index, elites.genotype[:, :3], elites.fitness, elites.success)))
     with_object = plot_archive_3d(archive, tmp_path / "object.png", title="t", task=task, families=families)
     bare = plot_archive_3d(archive, tmp_path / "bare.png", title="t")
     red = [((image[..., 0] - image[..., 1] > 0.2) & (image[..., 0] - image[..., 2] > 0.2)).sum() for image in map(imread, (with_object, bare))]

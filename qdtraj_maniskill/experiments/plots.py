@@ -29,7 +29,7 @@ from qdtraj_maniskill.uses.view.families import GraspFamily
 
 DEFAULT_NUM_TRAJECTORIES = 30
 """The paper's "Qualitative results" figure draws the 30 best trajectories of each archive."""
-NUM_LABELLED_FAMILIES = 5
+NUM_LABELLED_FAMILIES = 3
 GRASP_COLOUR = "#eb6ec8"
 """Grasps without success: the viewer's colour (:data:`qdtraj_maniskill.uses.view.scene.GRASP_COLOUR`)."""
 
@@ -81,9 +81,10 @@ def plot_archive_3d(
     grasp_only = elites.grasp.cpu().numpy() & ~success
     stats = archive.stats()
 
-    figure = Figure(figsize=(8.5, 7.0), dpi=110)
+    figure = Figure(figsize=(8.0, 7.5), dpi=110)
     FigureCanvasAgg(figure)
-    axes = figure.add_subplot(projection="3d")
+    # Drawn in order (object, starts, paths, labels), not by depth: the starts stay visible on the object.
+    axes = figure.add_subplot(projection="3d", computed_zorder=False)
     colour = Normalize(vmin=SUCCESS_THRESHOLD, vmax=1.0)
     cmap = colormaps["viridis"]
     extent = [positions[elites.grasp.cpu().numpy()]] if stats.num_grasps else []
@@ -91,15 +92,15 @@ def plot_archive_3d(
     if has_task:
         extent += _draw_object(axes, task, rotation, offset)
         base = np.asarray(task.robot_pose[:3])
-        axes.scatter(*base, color="black", marker="s", s=50, depthshade=False)
+        axes.scatter(*base, color="black", marker="s", s=50, depthshade=False, zorder=3)
         extent.append(base[None])
         handles += [
             Patch(facecolor="#bbbbbb", label="object at s_init"),
             Patch(facecolor="#d62728", label=f"moving part ({task.moving_link})"),
             Line2D([], [], color="black", marker="s", linestyle="none", label="robot base"),
         ]
-    axes.scatter(*positions[grasp_only].T, color=GRASP_COLOUR, s=5, alpha=0.5, depthshade=False)
-    axes.scatter(*positions[success].T, c=fitness[success], cmap=cmap, norm=colour, s=6, alpha=0.7, depthshade=False)
+    axes.scatter(*positions[grasp_only].T, color=GRASP_COLOUR, s=5, alpha=0.6, depthshade=False, zorder=3)
+    axes.scatter(*positions[success].T, c=fitness[success], cmap=cmap, norm=colour, s=6, alpha=0.8, depthshade=False, zorder=3)
     handles += [
         Line2D([], [], color=cmap(0.6), marker="o", linestyle="none", label=f"start of a successful trajectory ({stats.num_successes:,})"),
         Line2D([], [], color=GRASP_COLOUR, marker="o", linestyle="none", label=f"start of a grasp without success ({stats.num_grasps - stats.num_successes:,})"),
@@ -113,9 +114,9 @@ def plot_archive_3d(
         drawn_count = len(paths)
         for line, value in zip(paths, values):
             line = world(line)
-            axes.plot(*line.T, color=cmap(colour(value)) if value >= SUCCESS_THRESHOLD else GRASP_COLOUR, linewidth=1.4)
+            axes.plot(*line.T, color=cmap(colour(value)) if value >= SUCCESS_THRESHOLD else GRASP_COLOUR, linewidth=1.4, zorder=4)
         starts = world(best.genotype[best.grasp, :3].cpu().numpy().astype(np.float64))
-        axes.scatter(*starts.T, facecolors="none", edgecolors="black", s=18, linewidths=0.8, depthshade=False)
+        axes.scatter(*starts.T, facecolors="none", edgecolors="black", s=18, linewidths=0.8, depthshade=False, zorder=4)
         points = world(paths.reshape(-1, 3))
         points = points[np.isfinite(points).all(axis=1)]
         if len(points):
@@ -124,9 +125,10 @@ def plot_archive_3d(
             handles.append(Line2D([], [], color=cmap(0.8), linewidth=1.4, marker="o", markerfacecolor="none", markeredgecolor="black", label=f"the {drawn_count} best trajectories (TCP path from its start)"))
     for k, family in enumerate(list(families)[:NUM_LABELLED_FAMILIES]):
         centre = world(np.asarray(family.centre)[None])[0]
-        axes.text(*centre, f" {k + 1}", fontsize=9, fontweight="bold", color="black", zorder=10)
-    if families:
-        handles.append(Line2D([], [], linestyle="none", label=f"1, 2, ...: the largest grasp families ({len(families)} in all)"))
+        axes.text(*centre, f" {k + 1}", fontsize=10, fontweight="bold", color="black", zorder=5)
+    if len(families):
+        labelled = ", ".join(str(k + 1) for k in range(min(len(families), NUM_LABELLED_FAMILIES)))
+        handles.append(Line2D([], [], linestyle="none", label=f"{labelled}: the largest grasp families ({len(families)} in all; summary.json)"))
     if not extent:
         extent = [world(np.stack([archive.low.cpu().numpy(), archive.high.cpu().numpy()]).astype(np.float64))]
     stacked = np.concatenate(extent)
@@ -136,7 +138,7 @@ def plot_archive_3d(
     axes.set_ylim(centre[1] - radius, centre[1] + radius)
     bottom = max(centre[2] - radius, 0.0) if has_task else centre[2] - radius
     axes.set_zlim(bottom, bottom + 2 * radius)
-    axes.set_box_aspect((1, 1, 1))
+    axes.set_box_aspect((1, 1, 1), zoom=1.05)
     for axis in (axes.xaxis, axes.yaxis, axes.zaxis):
         axis.set_major_locator(MaxNLocator(5))
     frame = "world" if has_task else "object frame"
@@ -144,15 +146,15 @@ def plot_archive_3d(
     axes.set_ylabel(f"y (m, {frame})")
     axes.set_zlabel(f"z (m, {frame})")
     axes.view_init(elev=22, azim=-135)
-    axes.legend(handles=handles, loc="upper left", fontsize=7, framealpha=0.85)
+    figure.legend(handles=handles, loc="lower center", ncol=2, fontsize=7, frameon=False)
     heading = f"{title}\n" if title else ""
-    filled = int(elites.grasp.sum())
-    axes.set_title(
+    figure.suptitle(
         f"{heading}{stats.num_successes:,} successful trajectories (fitness >= {SUCCESS_THRESHOLD}) and "
-        f"{stats.num_grasps - stats.num_successes:,} other grasps, one per filled {100 * archive.cell_size:g} cm cell ({filled:,} cells)",
+        f"{stats.num_grasps - stats.num_successes:,} grasps without success, one per filled {100 * archive.cell_size:g} cm cell",
         fontsize=9,
     )
-    figure.colorbar(ScalarMappable(norm=colour, cmap=cmap), ax=axes, shrink=0.5, pad=0.08, label="fitness of a successful trajectory")
+    figure.colorbar(ScalarMappable(norm=colour, cmap=cmap), ax=axes, shrink=0.45, pad=0.1, label="fitness of a successful trajectory")
+    figure.subplots_adjust(left=0.06, right=0.9, top=0.92, bottom=0.13)
     return _save_png(figure, path)
 
 

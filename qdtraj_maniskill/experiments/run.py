@@ -44,7 +44,7 @@ from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_cur
 from qdtraj_maniskill.qd.selection import make_selection
 from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
 from qdtraj_maniskill.tasks import ActivationTask, load_task
-from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY, families_summary, task_families
+from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY, task_families
 from qdtraj_maniskill.core.validation import QDInputError, check_choice
 from qdtraj_maniskill.runs.lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
 from qdtraj_maniskill.core.safe_load import MissingFileError
@@ -434,7 +434,9 @@ def _write_outputs(
     archive = algorithm.archive
     archive.save(out / ARCHIVE_FILE)
     elites = archive.elites
-    families = task_families(evaluator.task, elites.genotype[:, :3].cpu().numpy(), elites.fitness.cpu().numpy(), elites.success.cpu().numpy())
+    families = task_families(
+        evaluator.task, *(values.cpu().numpy() for values in (elites.cell_index, elites.genotype[:, :3], elites.fitness, elites.success))
+    )
     title = f"{config.task} ({config.robot}, {config.selection}, seed {config.seed})"
     plot_archive_3d(archive, out / ARCHIVE_PLOT_FILE, title=title, task=evaluator.task, families=families)
     plot_filling_curve(algorithm.history, out / FILLING_PLOT_FILE, title=title)
@@ -462,7 +464,7 @@ def _write_outputs(
         "resumed_from_generation": checkpoint.generation if checkpoint is not None else None,
         "final": archive.stats().to_dict(),
         "grid": {"low": archive.low.tolist(), "high": archive.high.tolist(), "cell_size": archive.cell_size, "dims": list(archive.dims)},
-        FAMILIES_KEY: families_summary(families),
+        FAMILIES_KEY: families.to_summary(),
         "config": config.to_dict(),
         "fingerprint": fingerprint,
     }

@@ -67,7 +67,7 @@ from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, DEFAULT_S
 from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
-from qdtraj_maniskill.uses.view.families import FAMILY_LINK_DISTANCE, SUMMARY_KEY as FAMILIES_KEY
+from qdtraj_maniskill.uses.view.families import MIN_FAMILY_CELLS, SUMMARY_KEY as FAMILIES_KEY
 
 SUITE_SELECTION = "explore"
 SUITE_INTERACTION = "adaptive"
@@ -413,7 +413,7 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         "",
         f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot {robots or '-'}, "
         f"{config.sim_backend}. traj: the final archive's successful elites (fitness >= {SUCCESS_THRESHOLD}); "
-        f"families: its grasp families (successful starts within {100 * FAMILY_LINK_DISTANCE:g} cm of each other on one link); "
+        f"families: its grasp families (regions of at least {MIN_FAMILY_CELLS} successful cells sharing faces, on one link); "
         "grasps: its grasping elites; wall time: the run's summed generation time.",
         "",
         *(f"**{line}**" for line in summary_lines(results)),

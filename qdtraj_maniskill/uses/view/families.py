@@ -1,11 +1,14 @@
 """The families of successful grasps: where on the object an archive's successful trajectories start.
 
-A family is a set of successful starts (fitness at least the success threshold) on the same link
-of the moving part, each within :data:`FAMILY_LINK_DISTANCE` of another member: a strip of grasps
-along a handle bar, or along a door's free edge. The grasped link is the moving-part link whose
-collision geometry at ``s_init`` lies nearest the start (read from the URDF, no simulator); a
-moving part of one link needs no such test. Families are listed largest first, each with its
-count, its centre and extent (object frame) and its fitness range. ``qdtraj run`` writes them into
+A family is a region of successful cells (fitness at least the success threshold) of the archive
+grid that touch face to face, all grasping the same link of the moving part: a strip of grasps
+along a handle bar, or along a door's free edge. Cells that touch only at an edge or a corner do
+not join: a handle bar and the door edge beside it stay two families. A region of fewer than
+:data:`MIN_FAMILY_CELLS` cells is not a family; such regions are counted together as scattered
+starts. The grasped link is the moving-part link whose collision geometry at ``s_init`` lies
+nearest the start (read from the URDF, no simulator); a moving part of one link needs no such
+test. Families are listed largest first, each with its count, its centre and extent (of its
+start positions, object frame) and its fitness range. ``qdtraj run`` writes them into
 ``summary.json`` (``grasp_families``) and prints them, ``qdtraj suite`` counts them per task and
 ``qdtraj view`` draws them.
 """
@@ -13,14 +16,14 @@ count, its centre and extent (object frame) and its fitness range. ``qdtraj run`
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-FAMILY_LINK_DISTANCE = 0.03
-"""Metres: two successful starts this close (or closer) on the same link are in one family.
-Three 1 cm cells: a strip with a missing cell or two stays one family."""
+MIN_FAMILY_CELLS = 5
+"""A region of successful cells is a family from this many cells on (5 cm of a handle bar)."""
 SUMMARY_KEY = "grasp_families"
+_FACE_NEIGHBOURS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
 
 
 @dataclass(frozen=True)
@@ -29,9 +32,9 @@ class GraspFamily:
 
     Attributes:
         link: the grasped link of the moving part; ``""`` where the task's geometry is unknown.
-        count: successful starts in the family.
-        centre: their mean position, object frame, metres.
-        low, high: the corners of their bounding box, object frame, metres.
+        count: successful starts (cells) in the family.
+        centre: their mean start position, object frame, metres.
+        low, high: the corners of their start positions' bounding box, object frame, metres.
         fitness_min, fitness_max: the fitness range of its trajectories.
         rows: the members, as indices into the arrays :func:`grasp_families` was given.
     """
@@ -43,7 +46,7 @@ class GraspFamily:
     high: tuple[float, float, float]
     fitness_min: float
     fitness_max: float
-    rows: np.ndarray
+    rows: np.ndarray = field(repr=False)
 
     @property
     def extent_cm(self) -> tuple[float, float, float]:
@@ -66,6 +69,40 @@ class GraspFamily:
         return describe_family(self.to_dict())
 
 
+@dataclass(frozen=True)
+class GraspFamilies:
+    """An archive's families, largest first, and the successful starts in no family.
+
+    Attributes:
+        families: the families.
+        scattered_starts: successful starts in regions smaller than :data:`MIN_FAMILY_CELLS`.
+        scattered_regions: how many such regions.
+    """
+
+    families: list[GraspFamily]
+    scattered_starts: int = 0
+    scattered_regions: int = 0
+
+    def __len__(self) -> int:
+        return len(self.families)
+
+    def __iter__(self):
+        return iter(self.families)
+
+    def __getitem__(self, index):
+        return self.families[index]
+
+    def to_summary(self) -> dict:
+        """The ``summary.json`` value (:data:`SUMMARY_KEY`)."""
+        return {
+            "grouping": "successful cells sharing a face, on one link",
+            "min_cells": MIN_FAMILY_CELLS,
+            "families": [family.to_dict() for family in self.families],
+            "scattered_starts": self.scattered_starts,
+            "scattered_regions": self.scattered_regions,
+        }
+
+
 def describe_family(entry: dict) -> str:
     """A ``summary.json`` family entry in one line:
     ``door: 812 starts around (-0.23, -0.17, 0.35) m, 4 x 3 x 15 cm, fitness 0.65-0.99``."""
@@ -76,34 +113,42 @@ def describe_family(entry: dict) -> str:
 
 
 def grasp_families(
+    cells: np.ndarray,
     positions: np.ndarray,
     fitness: np.ndarray,
     success: np.ndarray,
     *,
     links: Sequence[str] | np.ndarray | None = None,
-    link_distance: float = FAMILY_LINK_DISTANCE,
-) -> list[GraspFamily]:
-    """Groups the successful starts into families, largest first (ties: the lower first member).
+    min_cells: int = MIN_FAMILY_CELLS,
+) -> GraspFamilies:
+    """Groups the successful starts into families (module docstring).
 
     Args:
+        cells: ``[n, 3]`` integer grid indices of the elites (one elite per cell).
         positions: ``[n, 3]`` start positions (object frame).
         fitness: ``[n]`` fitness.
         success: ``[n]`` bool, the starts to group.
         links: ``[n]`` the grasped link of each start (:func:`grasped_links`); ``None``: one link.
-        link_distance: metres, see :data:`FAMILY_LINK_DISTANCE`.
+        min_cells: the smallest family.
 
     Returns:
-        The families; :attr:`GraspFamily.rows` index ``positions``.
+        The families, largest first (ties: the lower first member); their
+        :attr:`GraspFamily.rows` index the arrays given.
     """
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     fitness = np.asarray(fitness, dtype=np.float64).reshape(-1)
     rows = np.flatnonzero(np.asarray(success, dtype=bool))
-    names = np.full(len(positions), "", dtype=object) if links is None else np.asarray(links, dtype=object)
-    families = []
+    names = np.full(len(cells), "", dtype=object) if links is None else np.asarray(links, dtype=object)
+    families, scattered_starts, scattered_regions = [], 0, 0
     for link in sorted(set(names[rows].tolist())):
         members = rows[names[rows] == link]
-        for component in _components(positions[members], link_distance):
-            chosen = members[component]
+        for region in face_connected_regions(cells[members]):
+            chosen = members[region]
+            if len(chosen) < min_cells:
+                scattered_starts += len(chosen)
+                scattered_regions += 1
+                continue
             points = positions[chosen]
             families.append(
                 GraspFamily(
@@ -118,38 +163,39 @@ def grasp_families(
                 )
             )
     families.sort(key=lambda family: (-family.count, int(family.rows[0])))
-    return families
+    return GraspFamilies(families, scattered_starts, scattered_regions)
 
 
-def _components(points: np.ndarray, distance: float) -> list[np.ndarray]:
-    """Connected components of the graph joining points at most ``distance`` apart (each sorted)."""
-    n = len(points)
-    parent = np.arange(n)
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    # Points hashed into cubes of side ``distance``: neighbours lie in the 27 cubes around.
-    buckets: dict[tuple[int, int, int], list[int]] = {}
-    keys = np.floor(points / distance).astype(np.int64)
-    for i, key in enumerate(map(tuple, keys)):
-        buckets.setdefault(key, []).append(i)
-    limit = distance * distance * (1 + 1e-9)
-    offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
-    for key, members in buckets.items():
-        near = [j for offset in offsets for j in buckets.get((key[0] + offset[0], key[1] + offset[1], key[2] + offset[2]), ())]
-        near_points = points[near]
-        for i in members:
-            close = np.asarray(near)[((near_points - points[i]) ** 2).sum(axis=1) <= limit]
-            for j in close:
-                a, b = root(i), root(int(j))
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
-    roots = np.array([root(i) for i in range(n)], dtype=np.int64)
-    return [np.flatnonzero(roots == r) for r in dict.fromkeys(roots.tolist())]
+def face_connected_regions(cells: np.ndarray) -> list[np.ndarray]:
+    """The regions of ``[n, 3]`` distinct integer cells joined through shared faces: each a
+    sorted array of row indices, in the order of their first row."""
+    n = len(cells)
+    if n == 0:
+        return []
+    shifted = cells - cells.min(axis=0) + 1
+    span = shifted.max(axis=0) + 2
+    keys = (shifted[:, 0] * span[1] + shifted[:, 1]) * span[2] + shifted[:, 2]
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    first, second = [], []
+    for step in _FACE_NEIGHBOURS[::2]:  # one direction per axis: each pair once
+        target = keys + (step[0] * span[1] + step[1]) * span[2] + step[2]
+        at = np.minimum(np.searchsorted(sorted_keys, target), n - 1)
+        found = sorted_keys[at] == target
+        first.append(np.flatnonzero(found))
+        second.append(order[at[found]])
+    first, second = np.concatenate(first), np.concatenate(second)
+    labels = np.arange(n)
+    while True:
+        # Each cell takes its neighbours' smallest label, then each label its own label's: a strip
+        # of k cells settles in about log(k) rounds.
+        before = labels.copy()
+        np.minimum.at(labels, first, labels[second])
+        np.minimum.at(labels, second, labels[first])
+        labels = labels[labels]
+        if np.array_equal(labels, before):
+            break
+    return [np.flatnonzero(labels == label) for label in dict.fromkeys(labels.tolist())]
 
 
 def moving_part_links(task) -> list[str]:
@@ -183,8 +229,9 @@ def grasped_links(task, positions: np.ndarray) -> np.ndarray:
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(links) == 1:
         return np.full(len(positions), links[0], dtype=object)
-    from qdtraj_maniskill.partnet import describe_object
     from scipy.spatial import ConvexHull, QhullError
+
+    from qdtraj_maniskill.partnet import describe_object
 
     description = describe_object(task.urdf_path)
     shapes = description.shape_points({**dict(task.hold), task.joint: task.s_init}, task.scale, links)
@@ -200,35 +247,30 @@ def grasped_links(task, positions: np.ndarray) -> np.ndarray:
     return np.asarray(links, dtype=object)[distances.argmin(axis=1)]
 
 
-def task_families(task, positions: np.ndarray, fitness: np.ndarray, success: np.ndarray) -> list[GraspFamily]:
+def task_families(task, cells: np.ndarray, positions: np.ndarray, fitness: np.ndarray, success: np.ndarray) -> GraspFamilies:
     """:func:`grasp_families` with each start's grasped link read from ``task``'s geometry
     (an :class:`~qdtraj_maniskill.tasks.ActivationTask`); any other task (a test's stand-in)
     groups by region alone."""
     from qdtraj_maniskill.tasks import ActivationTask
 
     links = None
+    success = np.asarray(success, dtype=bool)
     if isinstance(task, ActivationTask) and np.any(success):
         links = np.full(len(positions), "", dtype=object)
-        rows = np.flatnonzero(success)
-        links[rows] = grasped_links(task, np.asarray(positions)[rows])
-    return grasp_families(positions, fitness, success, links=links)
-
-
-def families_summary(families: list[GraspFamily]) -> dict:
-    """The ``summary.json`` value: the grouping distance and the families."""
-    return {"link_distance_m": FAMILY_LINK_DISTANCE, "families": [family.to_dict() for family in families]}
+        links[success] = grasped_links(task, np.asarray(positions)[success])
+    return grasp_families(cells, positions, fitness, success, links=links)
 
 
 def family_lines(summary: dict, *, shown: int = 5) -> list[str]:
-    """What ``qdtraj run`` prints from :func:`families_summary`'s value: a heading and the
-    ``shown`` largest families, one line each."""
+    """What ``qdtraj run`` prints from :meth:`GraspFamilies.to_summary`'s value: a heading, the
+    ``shown`` largest families one line each, and the scattered starts."""
     families = summary["families"]
-    if not families:
-        return ["grasp families: none (no successful trajectory)"]
-    distance = 100 * summary["link_distance_m"]
-    lines = [f"grasp families (successful starts within {distance:g} cm of each other, per grasped link, object frame): {len(families)}"]
+    heading = f"grasp families (successful cells sharing a face, on one link, at least {summary['min_cells']} cells; object frame): {len(families)}"
+    lines = [heading]
     lines += [f"  {k + 1}. {describe_family(entry)}" for k, entry in enumerate(families[:shown])]
     if len(families) > shown:
         rest = families[shown:]
         lines.append(f"  ... and {len(rest)} smaller ({sum(entry['count'] for entry in rest)} starts)")
+    if summary["scattered_starts"]:
+        lines.append(f"  scattered: {summary['scattered_starts']} successful starts in {summary['scattered_regions']} smaller regions")
     return lines

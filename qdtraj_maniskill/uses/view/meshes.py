@@ -1,12 +1,15 @@
 """URDF geometry elements (``partnet.urdf.CollisionGeometry``, visual or collision) as triangles.
 
-A mesh file is read with trimesh, once per file version; a box, sphere or cylinder is built at
-its size. :func:`element_triangles` places an element in its link's frame (its ``<origin>``, its
+A mesh file is read once per file version: a Wavefront OBJ (PartNet-Mobility's and the built-in
+box's meshes) by :func:`read_obj`, its vertex and face lines only, any other format with trimesh
+(whose import alone takes seconds, most of the viewer's start on a small machine); a box,
+sphere or cylinder is built at its size. :func:`element_triangles` places an element in its link's frame (its ``<origin>``, its
 mesh scale and the object's scale), as SAPIEN's URDF loader does.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,17 +56,67 @@ def mesh_file_triangles(path: Path) -> Triangles:
     stat = path.stat()
     key = (path, stat.st_mtime_ns, stat.st_size)
     if key not in _FILE_CACHE:
-        import trimesh
+        if path.suffix.lower() == ".obj":
+            triangles = read_obj(path)
+        else:
+            import trimesh
 
-        try:
-            mesh = trimesh.load(path, force="mesh", process=False, skip_materials=True)
-        except Exception as error:  # noqa: BLE001  (trimesh raises many types on a broken file)
-            raise URDFError(f"{path}: cannot read the mesh: {error}") from None
-        faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int32).reshape(-1, 3)
-        if len(faces) == 0:
+            try:
+                mesh = trimesh.load(path, force="mesh", process=False, skip_materials=True)
+            except Exception as error:  # noqa: BLE001  (trimesh raises many types on a broken file)
+                raise URDFError(f"{path}: cannot read the mesh: {error}") from None
+            faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int32).reshape(-1, 3)
+            triangles = Triangles(np.asarray(mesh.vertices, dtype=np.float32).reshape(-1, 3), faces)
+        if len(triangles.faces) == 0:
             raise URDFError(f"{path}: the mesh has no triangles")
-        _FILE_CACHE[key] = Triangles(np.asarray(mesh.vertices, dtype=np.float32).reshape(-1, 3), faces)
+        _FILE_CACHE[key] = triangles
     return _FILE_CACHE[key]
+
+
+def read_obj(path: Path) -> Triangles:
+    """A Wavefront OBJ file's triangles: its ``v`` and ``f`` lines (polygons split into fans,
+    negative indices counted from the last vertex), every other line ignored.
+
+    Raises:
+        URDFError: a vertex or face line that is not numbers, or a face naming a missing vertex.
+    """
+    try:
+        lines = path.read_bytes().splitlines()
+    except OSError as error:
+        raise URDFError(f"{path}: cannot read the mesh: {error.strerror or error}") from None
+    vertex_lines = [line[2:] for line in lines if line.startswith(b"v ")]
+    face_lines = [line[2:] for line in lines if line.startswith(b"f ")]
+    try:
+        tokens = b" ".join(vertex_lines).split()
+        if len(tokens) == 3 * len(vertex_lines):
+            points = np.array(tokens, dtype=np.float64).reshape(-1, 3)
+        else:  # vertex colours or weights after x y z
+            points = np.array([line.split()[:3] for line in vertex_lines], dtype=np.float64).reshape(-1, 3)
+        if all(len(line.split()) == 3 for line in face_lines):
+            corners = _SLASHED.sub(b"", b" ".join(face_lines)).split()
+            indices = np.array(corners, dtype=np.int64).reshape(-1, 3)
+            indices = np.where(indices > 0, indices - 1, indices + len(points))
+        else:
+            indices = _fan_faces(face_lines, len(points))
+    except ValueError as error:
+        raise URDFError(f"{path}: not a readable OBJ mesh ({error})") from None
+    if len(indices) and (indices.min() < 0 or indices.max() >= len(points)):
+        raise URDFError(f"{path}: a face names a vertex the file does not define")
+    return Triangles(points.astype(np.float32), indices.astype(np.int32))
+
+
+_SLASHED = re.compile(rb"/\S*")
+"""What follows a face corner's vertex index (``/texture/normal``)."""
+
+
+def _fan_faces(face_lines: list[bytes], count: int) -> np.ndarray:
+    """Faces of any number of corners, each split into a fan of triangles."""
+    faces = []
+    for line in face_lines:
+        corners = [int(item.split(b"/", 1)[0]) for item in line.split()]
+        corners = [c - 1 if c > 0 else count + c for c in corners]
+        faces.extend((corners[0], corners[k], corners[k + 1]) for k in range(1, len(corners) - 1))
+    return np.asarray(faces, dtype=np.int64).reshape(-1, 3)
 
 
 def primitive_triangles(kind: str, size: tuple[float, float, float]) -> Triangles:

@@ -178,7 +178,7 @@ class ViewScene:
         colours[self.kind == GRASP] = GRASP_COLOUR
         colours[self.kind == SUCCESS] = fitness_colours(archive.fitness[self.kind == SUCCESS], archive.threshold)
         self.colours = colours
-        self.families = task_families(run.task, positions, archive.fitness, archive.success)
+        self.families = task_families(run.task, archive.cell_index, positions, archive.fitness, archive.success)
         self.family_of = np.full(len(archive), -1, dtype=np.int64)
         """``[n]`` each elite's index in :attr:`families`, ``-1`` outside every family."""
         for k, family in enumerate(self.families):

@@ -26,8 +26,19 @@ from collections.abc import Callable
 import numpy as np
 import viser
 
-from .families import FAMILY_LINK_DISTANCE
-from .scene import GRASP, GRASP_COLOUR, NO_GRASP, NO_GRASP_COLOUR, SUCCESS, ViewScene, fitness_colours, wxyz_position
+from .families import MIN_FAMILY_CELLS
+from .scene import (
+    BODY_COLOUR,
+    GRASP,
+    GRASP_COLOUR,
+    MOVING_PART_COLOUR,
+    NO_GRASP,
+    NO_GRASP_COLOUR,
+    SUCCESS,
+    ViewScene,
+    fitness_colours,
+    wxyz_position,
+)
 
 CONTROL_RATE_HZ = 20
 """ArticulationActivation-v0's control frequency: one recorded step per 1/20 s."""
@@ -38,8 +49,12 @@ NUM_BEST_PATHS = 30
 PATH_COLOUR = (20, 200, 255)
 REPLAY_COLOUR = (255, 140, 0)
 FAMILY_COLOUR = (40, 40, 40)
+CAMERA_DIRECTION = (-0.6, -1.2, 0.8)
 CAMERA_DISTANCE = 0.9
-"""The first view's eye: this many scene sizes from the scene's centre, on the robot's side, above."""
+"""The first view's eye: this many scene sizes from the scene's centre along CAMERA_DIRECTION,
+from the robot's left (objects face the robot, which looks along +x) and above, so the arm does
+not stand between the eye and the object."""
+GHOST_OPACITY = 0.25
 AMBIENT_LIGHT = 0.9
 """Ambient light over viser's default lights (which light surfaces facing up only)."""
 ALL_FAMILIES = "all"
@@ -106,6 +121,16 @@ class RunPage:
                 f"/object/{mesh.link}", mesh.triangles.vertices, mesh.triangles.faces, color=mesh.colour, side="double", wxyz=wxyz, position=position,
                 cast_shadow=False, receive_shadow=False,
             )
+        # The moving part at s_init, drawn faintly while a path moves it away: the starts lie on it.
+        self._ghosts = [
+            server.scene.add_mesh_simple(
+                f"/ghost/{mesh.link}", mesh.triangles.vertices, mesh.triangles.faces, color=mesh.colour, opacity=GHOST_OPACITY, side="double",
+                wxyz=wxyz_position(poses[mesh.link])[0], position=wxyz_position(poses[mesh.link])[1], cast_shadow=False, receive_shadow=False,
+                visible=False,
+            )
+            for mesh in scene.object.meshes
+            if mesh.moving
+        ]
         self._robot_nodes = {}
         robot = scene.robot
         if robot is not None:
@@ -133,9 +158,9 @@ class RunPage:
             dims = high_f - low_f + scene.archive.cell_size
             box = server.scene.add_box(f"/families/{k}", color=FAMILY_COLOUR, dimensions=tuple(dims), wireframe=True, wxyz=wxyz, position=centre_f)
             top = centre_f + root[:3, :3] @ np.array([0.0, 0.0, dims[2] / 2 + 0.01])
-            label = server.scene.add_label(f"/families/{k}/label", f"family {k + 1}", position=top - centre_f, font_screen_scale=0.8)
+            label = server.scene.add_label(f"/families/{k}/label", f"{k + 1}", position=top - centre_f, font_screen_scale=0.7)
             self._family_nodes.append((box, label))
-        eye = centre + np.array([-1.1, -0.9, 0.8]) * max(size, 0.3) * CAMERA_DISTANCE
+        eye = centre + np.array(CAMERA_DIRECTION) * max(size, 0.3) * CAMERA_DISTANCE
         server.initial_camera.position = tuple(eye)
         server.initial_camera.look_at = tuple(centre)
         server.initial_camera.up = (0.0, 0.0, 1.0)
@@ -175,8 +200,8 @@ class RunPage:
             f"success, fitness {archive.threshold} to 1<br>"
             f"<span style='color:{_rgb(GRASP_COLOUR)}'>&#9679;</span> grasp, no success &nbsp; "
             f"<span style='color:{_rgb(NO_GRASP_COLOUR)}'>&#9679;</span> no grasp<br>"
-            f"<span style='color:{_rgb(scene.object.meshes[0].colour if scene.object.meshes else (0, 0, 0))}'>&#9632;</span> object, "
-            f"<span style='color:#c8553d'>&#9632;</span> moving part ({task.moving_link}, at s_init); "
+            f"<span style='color:{_rgb(BODY_COLOUR)}'>&#9632;</span> object, "
+            f"<span style='color:{_rgb(MOVING_PART_COLOUR)}'>&#9632;</span> moving part ({task.moving_link}; faint: at s_init); "
             f"<span style='color:{_rgb(PATH_COLOUR)}'>&#9644;</span> TCP path</div>"
         )
         with gui.add_folder("Starts"):
@@ -228,12 +253,14 @@ class RunPage:
         return f"fitness {archive.fitness[row]:.3f}, cell ({cell})"
 
     def _families_table(self) -> str:
-        families = self.scene.families
+        grouping = self.scene.families
+        families = grouping.families
+        scattered = f" {grouping.scattered_starts} more successful starts lie in {grouping.scattered_regions} smaller regions." if grouping.scattered_starts else ""
         if not families:
-            return "No successful trajectory: no family."
+            return f"No family: no region of {MIN_FAMILY_CELLS} successful cells.{scattered}"
         lines = [
-            f"Successful starts within {100 * FAMILY_LINK_DISTANCE:g} cm of each other, per grasped link (object frame): "
-            f"{len(families)} families.",
+            f"Regions of at least {MIN_FAMILY_CELLS} successful cells sharing faces, on one link (object frame): "
+            f"{len(families)} families.{scattered}",
             "",
             "| # | link | starts | centre (m) | extent (cm) | fitness |",
             "|---:|:---|---:|:---|:---|:---|",
@@ -346,6 +373,8 @@ class RunPage:
                     if node is not None:
                         node.wxyz, node.position = wxyz_position(poses[t])
                 self._tcp.wxyz, self._tcp.position = wxyz_position(frames.tcp[t])
+                for ghost in self._ghosts:
+                    ghost.visible = t > 0
             self.frame_times.append(time.perf_counter())
             self.numbers.content = self._numbers(frames, t)
 

@@ -50,7 +50,15 @@ def main() -> None:
         page = browser.new_page(viewport={"width": 1280, "height": 800})
 
         port = free_port()
-        command = [sys.executable, "-c", "import sys; from qdtraj_maniskill.cli import main; sys.exit(main())", "view", args.run_dir, "--port", str(port)]
+        command = [
+            sys.executable,
+            "-c",
+            "import sys; from qdtraj_maniskill.cli import main; sys.exit(main())",
+            "view",
+            args.run_dir,
+            "--port",
+            str(port),
+        ]
         started = time.perf_counter()
         server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
         try:
@@ -64,7 +72,10 @@ def main() -> None:
             server.terminate()
             server.wait(timeout=15)
         print(line.strip())
-        print(f"URL printed {printed:.2f} s after the command; page interactive (panel and scene) {interactive:.2f} s after it")
+        print(
+            f"URL printed {printed:.2f} s after the command; "
+            f"page interactive (panel and scene) {interactive:.2f} s after it"
+        )
 
         from qdtraj_maniskill.uses.view.app import ViewApp
         from qdtraj_maniskill.uses.view.server import CONTROL_RATE_HZ
@@ -87,7 +98,8 @@ def main() -> None:
             app.page.play.value = False
             print(
                 f"playback at speed 1x: the server showed {app.page.playback_rate():.1f} steps/s, "
-                f"the browser displayed {shown / (last_time - first_time):.1f} steps/s (control rate {CONTROL_RATE_HZ} Hz, {length} frames)"
+                f"the browser displayed {shown / (last_time - first_time):.1f} steps/s "
+                f"(control rate {CONTROL_RATE_HZ} Hz, {length} frames)"
             )
         finally:
             app.stop()

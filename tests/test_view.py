@@ -42,7 +42,9 @@ from qdtraj_maniskill.uses.view.families import (
 from qdtraj_maniskill.uses.view.run_data import ViewInputError, load_view_run
 from qdtraj_maniskill.uses.view.scene import GRASP, NO_GRASP, SUCCESS, ViewScene, fitness_colours, pose_matrices
 
-viser = pytest.importorskip("viser", reason="the viewer needs viser (pip install 'qdtraj-maniskill[view]'; the test extra has it)")
+viser = pytest.importorskip(
+    "viser", reason="the viewer needs viser (pip install 'qdtraj-maniskill[view]'; the test extra has it)"
+)
 
 from qdtraj_maniskill.uses.view.app import ViewApp, check_port  # noqa: E402
 from qdtraj_maniskill.uses.view.server import CONTROL_RATE_HZ, RunPage  # noqa: E402
@@ -62,7 +64,9 @@ def panda_run(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def gripper_run(tmp_path_factory) -> Path:
-    return make_run(tmp_path_factory.mktemp("runs") / "gripper", "hinge_close", "floating_panda_gripper", HANDLE_OFFSETS)
+    return make_run(
+        tmp_path_factory.mktemp("runs") / "gripper", "hinge_close", "floating_panda_gripper", HANDLE_OFFSETS
+    )
 
 
 @pytest.fixture
@@ -103,7 +107,8 @@ def test_the_archive_reads_as_numpy_as_the_archive_loads(panda_run, tmp_path):
 def test_the_view_imports_neither_torch_nor_the_simulator(panda_run):
     code = (
         "import sys; from qdtraj_maniskill.uses.view.app import ViewApp; "
-        "from qdtraj_maniskill.uses.view.scene import ViewScene; from qdtraj_maniskill.uses.view.run_data import load_view_run; "
+        "from qdtraj_maniskill.uses.view.scene import ViewScene; "
+        "from qdtraj_maniskill.uses.view.run_data import load_view_run; "
         f"ViewScene(load_view_run({str(panda_run)!r})).frames(0); "
         "print(sorted(m for m in ('torch', 'mani_skill', 'sapien') if m in sys.modules))"
     )
@@ -131,19 +136,22 @@ def test_obj_meshes_read_as_trimesh_reads_them(tmp_path):
     from qdtraj_maniskill.uses.view.meshes import read_obj
 
     files = sorted((SHIPPED_DIR / "meshes").glob("*.obj"))
-    sample = Path(os.environ.get("QDTRAJ_PARTNET_DIR") or Path(__file__).resolve().parents[2] / "shared" / "partnet-mobility")
+    sample = Path(
+        os.environ.get("QDTRAJ_PARTNET_DIR") or Path(__file__).resolve().parents[2] / "shared" / "partnet-mobility"
+    )
     files += sorted(sample.glob("*/textured_objs/*.obj"))[:40]  # the dataset's "f 1//1 2//2 3//3" faces, where present
     polygon = tmp_path / "polygon.obj"
     polygon.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0 0.5 0.5 0.5\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1 4/1\nf -4 -2 -1\n")
     for path in [*files, polygon]:
         ours = read_obj(path)
         theirs = trimesh.load(path, force="mesh", process=False, skip_materials=True)
-        assert np.allclose(_triangle_soup(ours.vertices, ours.faces), _triangle_soup(theirs.vertices, theirs.faces), atol=1e-5), path
+        assert np.allclose(
+            _triangle_soup(ours.vertices, ours.faces), _triangle_soup(theirs.vertices, theirs.faces), atol=1e-5
+        ), path
     broken = tmp_path / "broken.obj"
     broken.write_text("v 0 0 0\nf 1 2 3\n")
     with pytest.raises(URDFError, match="a face names a vertex"):
         read_obj(broken)
-
 
 
 def test_the_scene_draws_the_task_object_and_every_elite_as_the_archive_holds_them(panda_run):
@@ -163,7 +171,9 @@ def test_the_scene_draws_the_task_object_and_every_elite_as_the_archive_holds_th
         vertices = mesh.triangles.transformed(poses[link]).vertices
         low, high = description.bounds({task.joint: task.s_init}, task.scale, links=[link])
         world_low, world_high = low + root[:3, 3], high + root[:3, 3]  # the box stands unrotated
-        assert np.allclose(vertices.min(axis=0), world_low, atol=1e-5) and np.allclose(vertices.max(axis=0), world_high, atol=1e-5), link
+        assert np.allclose(vertices.min(axis=0), world_low, atol=1e-5) and np.allclose(
+            vertices.max(axis=0), world_high, atol=1e-5
+        ), link
         assert mesh.triangles.faces.max() < len(mesh.triangles.vertices)
 
     # The elites: one point each at its start, coloured by kind; no grasp hidden by default.
@@ -217,7 +227,12 @@ def test_the_viewer_knows_the_robots_and_the_env_as_maniskill_builds_them(panda_
     for agent in (Panda, FloatingPandaGripper):
         assert Path(agent.urdf_path) == maniskill_asset_dir() / ROBOT_URDFS[agent.uid]
         assert TCP_LINKS[agent.uid] == agent.ee_link_name
-        env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids=agent.uid, render_backend="none").unwrapped
+        env = gym.make(
+            "ArticulationActivation-v0",
+            task="experimental_box:hinge_close",
+            robot_uids=agent.uid,
+            render_backend="none",
+        ).unwrapped
         try:
             names = [joint.name for joint in env.agent.robot.get_active_joints()]
             assert load_robot_model(agent.uid).joint_names == names
@@ -250,7 +265,10 @@ def test_grasp_families_are_regions_of_successful_cells_sharing_faces():
     fitness = np.linspace(0.7, 1.0, len(cells))
     success = np.arange(len(cells)) < len(cells) - len(failed)
     grouping = grasp_families(cells, positions, fitness, success)
-    assert [f.count for f in grouping] == [8, 6, 6] and (grouping.scattered_starts, grouping.scattered_regions) == (3, 1)
+    assert [f.count for f in grouping] == [8, 6, 6] and (grouping.scattered_starts, grouping.scattered_regions) == (
+        3,
+        1,
+    )
     first = grouping[0]
     assert first.rows.tolist() == list(range(8)) and first.link == ""
     assert first.extent_cm == pytest.approx((100 * np.ptp(positions[:8], axis=0)).round(1).tolist())
@@ -265,11 +283,22 @@ def test_grasp_families_are_regions_of_successful_cells_sharing_faces():
 
     summary = grouping.to_summary()
     assert json.loads(json.dumps(summary)) == summary
-    assert summary["families"][0] == first.to_dict() and set(first.to_dict()) == {"link", "count", "centre_m", "extent_cm", "fitness_min", "fitness_max"}
+    assert summary["families"][0] == first.to_dict() and set(first.to_dict()) == {
+        "link",
+        "count",
+        "centre_m",
+        "extent_cm",
+        "fitness_min",
+        "fitness_max",
+    }
     lines = family_lines(summary, shown=2)
     assert lines[0].endswith(f"at least {MIN_FAMILY_CELLS} cells; object frame): 3")
     assert lines[1] == f"  1. {first.describe()}" and " starts around (0.10, 0.04, 0.3" in lines[1]
-    assert lines[2:] == ["  2. " + grouping[1].describe(), "  ... and 1 smaller (6 starts)", "  scattered: 3 successful starts in 1 smaller regions"]
+    assert lines[2:] == [
+        "  2. " + grouping[1].describe(),
+        "  ... and 1 smaller (6 starts)",
+        "  scattered: 3 successful starts in 1 smaller regions",
+    ]
     none = grasp_families(cells, positions, fitness, np.zeros(len(cells), dtype=bool)).to_summary()
     assert family_lines(none)[1:] == [] and none["families"] == []
 
@@ -280,9 +309,12 @@ def test_the_grasped_link_is_the_nearest_link_of_the_moving_part(tmp_path):
     urdf.write_text(
         """<robot name="door">
   <link name="frame"><collision><origin xyz="0 0 0.5"/><geometry><box size="0.05 0.05 1"/></geometry></collision></link>
-  <link name="panel"><collision><origin xyz="0 -0.2 0.5"/><geometry><box size="0.02 0.4 0.8"/></geometry></collision></link>
-  <link name="knob"><collision><origin xyz="-0.04 -0.35 0.5"/><geometry><box size="0.02 0.02 0.12"/></geometry></collision></link>
-  <joint name="hinge" type="revolute"><parent link="frame"/><child link="panel"/><axis xyz="0 0 1"/><limit lower="0" upper="1.5"/></joint>
+  <link name="panel"><collision><origin xyz="0 -0.2 0.5"/><geometry><box size="0.02 0.4 0.8"/></geometry>
+    </collision></link>
+  <link name="knob"><collision><origin xyz="-0.04 -0.35 0.5"/><geometry><box size="0.02 0.02 0.12"/></geometry>
+    </collision></link>
+  <joint name="hinge" type="revolute"><parent link="frame"/><child link="panel"/><axis xyz="0 0 1"/>
+    <limit lower="0" upper="1.5"/></joint>
   <joint name="knob_mount" type="fixed"><parent link="panel"/><child link="knob"/></joint>
 </robot>"""
     )
@@ -298,12 +330,22 @@ def test_a_run_summary_and_its_output_name_the_families(tmp_path, capsys):
     from fake_evaluator import fake_factory
 
     out = tmp_path / "run"
-    assert main(["run", "--out", str(out), "--generations", "3", "--batch-size", "32", "--no-progress"], evaluator_factory=fake_factory) == 0
+    assert (
+        main(
+            ["run", "--out", str(out), "--generations", "3", "--batch-size", "32", "--no-progress"],
+            evaluator_factory=fake_factory,
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
     families = summary[SUMMARY_KEY]["families"]
     assert summary[SUMMARY_KEY]["min_cells"] == MIN_FAMILY_CELLS
-    assert sum(f["count"] for f in families) + summary[SUMMARY_KEY]["scattered_starts"] == summary["final"]["num_successes"] > 0
+    assert (
+        sum(f["count"] for f in families) + summary[SUMMARY_KEY]["scattered_starts"]
+        == summary["final"]["num_successes"]
+        > 0
+    )
     assert family_lines(summary[SUMMARY_KEY])[0] in printed
     assert all(line in printed for line in family_lines(summary[SUMMARY_KEY]))
     assert (out / "archive_3d.png").stat().st_size > 10_000
@@ -318,10 +360,15 @@ def test_the_archive_picture_draws_the_object_under_the_starts(panda_run, tmp_pa
     archive = GridArchive.load(panda_run / "archive.pt")
     task = load_task("experimental_box:hinge_close")
     elites = archive.elites
-    families = task_families(task, *(v.numpy() for v in (elites.cell_index, elites.genotype[:, :3], elites.fitness, elites.success)))
+    families = task_families(
+        task, *(v.numpy() for v in (elites.cell_index, elites.genotype[:, :3], elites.fitness, elites.success))
+    )
     with_object = plot_archive_3d(archive, tmp_path / "object.png", title="t", task=task, families=families)
     bare = plot_archive_3d(archive, tmp_path / "bare.png", title="t")
-    red = [((image[..., 0] - image[..., 1] > 0.2) & (image[..., 0] - image[..., 2] > 0.2)).sum() for image in map(imread, (with_object, bare))]
+    red = [
+        ((image[..., 0] - image[..., 1] > 0.2) & (image[..., 0] - image[..., 2] > 0.2)).sum()
+        for image in map(imread, (with_object, bare))
+    ]
     assert red[0] > 1000 and red[1] < 50  # the moving part is drawn, in red, only with the task
 
 
@@ -390,7 +437,8 @@ def test_a_suite_folder_lists_its_tasks_and_opens_each(panda_run, gripper_run, t
     for name, run in (("door_panda", panda_run), ("door_gripper", gripper_run)):
         shutil.copytree(run, suite / name)
     (suite / "suite_results.csv").write_text(
-        "task,status,run_dir,error\ndoor_panda,ok,door_panda,\nbroken,build_error,,URDFError: no object\ndoor_gripper,ok,door_gripper,\n"
+        "task,status,run_dir,error\ndoor_panda,ok,door_panda,\n"
+        "broken,build_error,,URDFError: no object\ndoor_gripper,ok,door_gripper,\n"
     )
     assert is_suite_folder(suite) and not is_suite_folder(suite / "door_panda")
     page = SuitePage(server, suite)
@@ -451,7 +499,10 @@ def test_a_run_whose_objects_moved_names_the_path_and_opens_with_partnet_dir(pan
     suite = tmp_path / "suite.yaml"
     suite.write_text(yaml.safe_dump({
         "defaults": {"partnet_dir": str(dataset)},
-        "tasks": {"door": {"object": {"partnet": 4242, "scale": 1.0, "pose": [0, 0, 0, 1, 0, 0, 0]}, "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg"}},
+        "tasks": {"door": {
+            "object": {"partnet": 4242, "scale": 1.0, "pose": [0, 0, 0, 1, 0, 0, 0]},
+            "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg",
+        }},
     }))  # fmt: skip
     run = tmp_path / "run"
     shutil.copytree(panda_run, run)
@@ -488,7 +539,10 @@ PANEL_WIDTH = 330
 def _browser_or_skip(playwright):
     executable = shutil.which("chromium") or shutil.which("chromium-browser")
     if executable is None:
-        pytest.skip("no chromium on PATH: the browser test drives the system's Chromium (Debian: apt-get install chromium; .ci/run installs it)")
+        pytest.skip(
+            "no chromium on PATH: the browser test drives the system's Chromium "
+            "(Debian: apt-get install chromium; .ci/run installs it)"
+        )
     try:
         return playwright.chromium.launch(executable_path=executable, args=BROWSER_ARGS)
     except Exception as error:  # noqa: BLE001  (a browser without its display libraries fails in many ways)
@@ -509,12 +563,24 @@ def _die_with_parent() -> None:
 
 
 def test_the_page_renders_in_a_browser_and_plays_a_trajectory(gripper_run, tmp_path):
-    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright; the test extra has it)")
+    sync_api = pytest.importorskip(
+        "playwright.sync_api", reason="playwright is not installed (pip install playwright; the test extra has it)"
+    )
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    command = [sys.executable, "-c", "import sys; from qdtraj_maniskill.cli import main; sys.exit(main())", "view", str(gripper_run), "--port", str(port)]
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=_die_with_parent)
+    command = [
+        sys.executable,
+        "-c",
+        "import sys; from qdtraj_maniskill.cli import main; sys.exit(main())",
+        "view",
+        str(gripper_run),
+        "--port",
+        str(port),
+    ]
+    server = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=_die_with_parent
+    )
     try:
         line = server.stdout.readline()
         assert f"at http://127.0.0.1:{port}/" in line, line

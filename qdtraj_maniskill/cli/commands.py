@@ -2,7 +2,8 @@
 
 Subcommands live in :data:`SUBCOMMANDS`: each entry is a function that adds one subparser and
 sets its ``handler`` default, a function ``handler(args, context) -> exit status``. To add a
-command (``bench``, ``replay``, ``export``, ``deploy``, ``study``, ``suite``, ``view``), write ``_add_<name>_command`` and list it
+command (``bench``, ``replay``, ``export``, ``deploy``, ``study``, ``suite``, ``view``), write
+``_add_<name>_command`` and list it
 there (:func:`_subparser` makes its parser). Building the parser loads neither torch nor the
 simulator: they are imported inside the handlers; ``--help`` takes the commands' choices,
 defaults and shared flag groups from :mod:`qdtraj_maniskill.cli.options`, ``qdtraj run``'s
@@ -407,9 +408,10 @@ def _add_view_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.command_options import add_partnet_dir
     from qdtraj_maniskill.uses.view.app import DEFAULT_HOST, DEFAULT_PORT
 
-    parser = _subparser(subparsers, "view", "see a run's archive in the browser: the object, the starts, the trajectories played, the grasp families", ("uses", "view", "app.py"))
+    summary = "see a run's archive in the browser: the object, the starts, the trajectories played, the grasp families"
+    parser = _subparser(subparsers, "view", summary, ("uses", "view", "app.py"))
     parser.add_argument("path", metavar="RUN_DIR", help="a qdtraj run output folder, or a qdtraj suite output folder")
-    parser.add_argument("--host", default=DEFAULT_HOST, help="the address to listen on (default: %(default)s, this machine only)")
+    parser.add_argument("--host", default=DEFAULT_HOST, help="the address to listen on (default: %(default)s, loopback only)")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT, help="the port to listen on (default: %(default)s)")
     add_partnet_dir(parser, default="where the run found its objects")
     parser.set_defaults(handler=_view_command)

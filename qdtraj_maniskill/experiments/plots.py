@@ -100,10 +100,14 @@ def plot_archive_3d(
             Line2D([], [], color="black", marker="s", linestyle="none", label="robot base"),
         ]
     axes.scatter(*positions[grasp_only].T, color=GRASP_COLOUR, s=5, alpha=0.6, depthshade=False, zorder=3)
-    axes.scatter(*positions[success].T, c=fitness[success], cmap=cmap, norm=colour, s=6, alpha=0.8, depthshade=False, zorder=3)
+    axes.scatter(
+        *positions[success].T, c=fitness[success], cmap=cmap, norm=colour, s=6, alpha=0.8, depthshade=False, zorder=3
+    )
+    others = stats.num_grasps - stats.num_successes
+    dot = {"marker": "o", "linestyle": "none"}
     handles += [
-        Line2D([], [], color=cmap(0.6), marker="o", linestyle="none", label=f"start of a successful trajectory ({stats.num_successes:,})"),
-        Line2D([], [], color=GRASP_COLOUR, marker="o", linestyle="none", label=f"start of a grasp without success ({stats.num_grasps - stats.num_successes:,})"),
+        Line2D([], [], color=cmap(0.6), **dot, label=f"start of a successful trajectory ({stats.num_successes:,})"),
+        Line2D([], [], color=GRASP_COLOUR, **dot, label=f"start of a grasp without success ({others:,})"),
     ]
     best = archive.best(num_trajectories)
     drawn_count = 0
@@ -114,7 +118,8 @@ def plot_archive_3d(
         drawn_count = len(paths)
         for line, value in zip(paths, values):
             line = world(line)
-            axes.plot(*line.T, color=cmap(colour(value)) if value >= SUCCESS_THRESHOLD else GRASP_COLOUR, linewidth=1.4, zorder=4)
+            line_colour = cmap(colour(value)) if value >= SUCCESS_THRESHOLD else GRASP_COLOUR
+            axes.plot(*line.T, color=line_colour, linewidth=1.4, zorder=4)
         starts = world(best.genotype[best.grasp, :3].cpu().numpy().astype(np.float64))
         axes.scatter(*starts.T, facecolors="none", edgecolors="black", s=18, linewidths=0.8, depthshade=False, zorder=4)
         points = world(paths.reshape(-1, 3))
@@ -122,13 +127,16 @@ def plot_archive_3d(
         if len(points):
             extent.append(points)
         if drawn_count:
-            handles.append(Line2D([], [], color=cmap(0.8), linewidth=1.4, marker="o", markerfacecolor="none", markeredgecolor="black", label=f"the {drawn_count} best trajectories (TCP path from its start)"))
+            label = f"the {drawn_count} best trajectories (TCP path from its start)"
+            style = {"marker": "o", "markerfacecolor": "none", "markeredgecolor": "black"}
+            handles.append(Line2D([], [], color=cmap(0.8), linewidth=1.4, **style, label=label))
     for k, family in enumerate(list(families)[:NUM_LABELLED_FAMILIES]):
         centre = world(np.asarray(family.centre)[None])[0]
         axes.text(*centre, f" {k + 1}", fontsize=10, fontweight="bold", color="black", zorder=5)
     if len(families):
         labelled = ", ".join(str(k + 1) for k in range(min(len(families), NUM_LABELLED_FAMILIES)))
-        handles.append(Line2D([], [], linestyle="none", label=f"{labelled}: the largest grasp families ({len(families)} in all; summary.json)"))
+        label = f"{labelled}: the largest grasp families ({len(families)} in all; summary.json)"
+        handles.append(Line2D([], [], linestyle="none", label=label))
     if not extent:
         extent = [world(np.stack([archive.low.cpu().numpy(), archive.high.cpu().numpy()]).astype(np.float64))]
     stacked = np.concatenate(extent)
@@ -150,10 +158,11 @@ def plot_archive_3d(
     heading = f"{title}\n" if title else ""
     figure.suptitle(
         f"{heading}{stats.num_successes:,} successful trajectories (fitness >= {SUCCESS_THRESHOLD}) and "
-        f"{stats.num_grasps - stats.num_successes:,} grasps without success, one per filled {100 * archive.cell_size:g} cm cell",
+        f"{others:,} grasps without success, one per filled {100 * archive.cell_size:g} cm cell",
         fontsize=9,
     )
-    figure.colorbar(ScalarMappable(norm=colour, cmap=cmap), ax=axes, shrink=0.45, pad=0.1, label="fitness of a successful trajectory")
+    bar = ScalarMappable(norm=colour, cmap=cmap)
+    figure.colorbar(bar, ax=axes, shrink=0.45, pad=0.1, label="fitness of a successful trajectory")
     figure.subplots_adjust(left=0.06, right=0.9, top=0.92, bottom=0.13)
     return _save_png(figure, path)
 
@@ -183,7 +192,8 @@ def _draw_object(axes, task, rotation: np.ndarray, offset: np.ndarray) -> list[n
     points = []
     for link, link_shapes in shapes.items():
         world = [shape @ rotation.T + offset for shape in link_shapes]
-        draw_shapes(axes, world, colour="#d62728" if link in moving else "#bbbbbb", alpha=0.45 if link in moving else 0.18)
+        colour, alpha = ("#d62728", 0.45) if link in moving else ("#bbbbbb", 0.18)
+        draw_shapes(axes, world, colour=colour, alpha=alpha)
         points.extend(world)
     return points
 

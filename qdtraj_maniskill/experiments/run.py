@@ -434,9 +434,8 @@ def _write_outputs(
     archive = algorithm.archive
     archive.save(out / ARCHIVE_FILE)
     elites = archive.elites
-    families = task_families(
-        evaluator.task, *(values.cpu().numpy() for values in (elites.cell_index, elites.genotype[:, :3], elites.fitness, elites.success))
-    )
+    columns = (elites.cell_index, elites.genotype[:, :3], elites.fitness, elites.success)
+    families = task_families(evaluator.task, *(values.cpu().numpy() for values in columns))
     title = f"{config.task} ({config.robot}, {config.selection}, seed {config.seed})"
     plot_archive_3d(archive, out / ARCHIVE_PLOT_FILE, title=title, task=evaluator.task, families=families)
     plot_filling_curve(algorithm.history, out / FILLING_PLOT_FILE, title=title)

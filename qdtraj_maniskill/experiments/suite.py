@@ -407,13 +407,16 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
     fallback = [row.task for row in results.itertuples(index=False) if row.status == STATUS_OK and row.sampler_used != config.sampler]
     # Only surface falls back (to uniform, on a moving link with no grasp candidate).
     fallback_note = f" (uniform on {', '.join(fallback)}: no grasp candidate on the moving link)" if fallback else ""
-    header = ["task", "object", "category", "joint", "moving link", "traj", "families", "grasps", "evaluations", "wall time (s)", "error", "verdict"]
+    header = [
+        "task", "object", "category", "joint", "moving link", "traj", "families", "grasps", "evaluations", "wall time (s)", "error", "verdict",
+    ]  # fmt: skip
     lines = [
         f"# QDTraj on the task suite `{suite_name}`",
         "",
         f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot {robots or '-'}, "
         f"{config.sim_backend}. traj: the final archive's successful elites (fitness >= {SUCCESS_THRESHOLD}); "
-        f"families: its grasp families (regions of at least {MIN_FAMILY_CELLS} successful cells sharing faces, on one link); "
+        f"families: its grasp families (regions of at least {MIN_FAMILY_CELLS} successful cells sharing faces, "
+        "on one link); "
         "grasps: its grasping elites; wall time: the run's summed generation time.",
         "",
         *(f"**{line}**" for line in summary_lines(results)),
@@ -426,7 +429,8 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         link = f"{row.moving_link_label} ({row.moving_link})" if row.moving_link_label else row.moving_link
         if row.status == STATUS_OK:
             families = "-" if pd.isna(row.num_families) else str(row.num_families)
-            numbers = [str(row.num_successes), families, str(row.num_grasps), str(row.evaluations), f"{row.wall_time_s:.1f}"]
+            counts = [row.num_successes, families, row.num_grasps, row.evaluations]
+            numbers = [*map(str, counts), f"{row.wall_time_s:.1f}"]
         else:
             numbers = ["-"] * 5
         error = f"{row.status}: {row.error}" if row.status != STATUS_OK else ""

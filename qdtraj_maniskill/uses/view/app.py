@@ -63,8 +63,13 @@ def check_port(host: str, port: int) -> None:
         return
     for candidate in range(port + 1, min(port + PORT_SEARCH, 65535) + 1):
         if port_is_free(host, candidate):
-            raise ViewInputError(f"port {port} on {host} is in use (another qdtraj view or server?); the next free port is {candidate}: pass --port {candidate}")
-    raise ViewInputError(f"port {port} on {host} is in use, and so are the {PORT_SEARCH} after it: pass --port with a free one")
+            raise ViewInputError(
+                f"port {port} on {host} is in use (another qdtraj view or server?); "
+                f"the next free port is {candidate}: pass --port {candidate}"
+            )
+    raise ViewInputError(
+        f"port {port} on {host} is in use, and so are the {PORT_SEARCH} after it: pass --port with a free one"
+    )
 
 
 class ViewApp:
@@ -79,7 +84,14 @@ class ViewApp:
         ViewInputError: see the module docstring.
     """
 
-    def __init__(self, path: str | os.PathLike, *, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, partnet_dir: str | os.PathLike | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        host: str = DEFAULT_HOST,
+        port: int = DEFAULT_PORT,
+        partnet_dir: str | os.PathLike | None = None,
+    ) -> None:
         from .run_data import check_run_folder, load_view_run
         from .scene import ViewScene
         from .suite_index import is_suite_folder, suite_tasks
@@ -112,8 +124,13 @@ class ViewApp:
             self.server.stop()
             from .run_data import ViewInputError
 
-            raise ViewInputError(f"port {port} on {host} was taken while the page was built; the next free port is {taken}: pass --port {taken}")
-        self.page = RunPage(self.server, scene) if scene is not None else SuitePage(self.server, path, partnet_dir=partnet_dir)
+            raise ViewInputError(
+                f"port {port} on {host} was taken while the page was built; "
+                f"the next free port is {taken}: pass --port {taken}"
+            )
+        self.page = (
+            RunPage(self.server, scene) if scene is not None else SuitePage(self.server, path, partnet_dir=partnet_dir)
+        )
         self.scene = scene
 
     @property
@@ -144,7 +161,11 @@ def serve(
         ViewInputError: see the module docstring.
     """
     app = ViewApp(path, host=host, port=port, partnet_dir=partnet_dir)
-    what = f"{len(app.scene.archive):,} elites of {app.scene.run.config.task}" if app.scene is not None else f"suite {Path(path).name}"
+    what = (
+        f"{len(app.scene.archive):,} elites of {app.scene.run.config.task}"
+        if app.scene is not None
+        else f"suite {Path(path).name}"
+    )
     announce(f"qdtraj view: {what} at {app.url} (Ctrl-C stops)")
     stop = stop or threading.Event()
     try:

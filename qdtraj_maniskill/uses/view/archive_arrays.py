@@ -43,7 +43,9 @@ def success_threshold() -> float:
     """``evaluation.result.SUCCESS_THRESHOLD``, read from the module's source (it imports torch)."""
     spec = importlib.util.find_spec("qdtraj_maniskill.evaluation.result")
     for node in ast.parse(Path(spec.origin).read_text(encoding="utf-8")).body:
-        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "SUCCESS_THRESHOLD" for t in node.targets):
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "SUCCESS_THRESHOLD" for t in node.targets
+        ):
             return float(ast.literal_eval(node.value))
     raise LookupError(f"{spec.origin} assigns no SUCCESS_THRESHOLD")
 
@@ -101,7 +103,12 @@ def read_archive_arrays(path: str | os.PathLike) -> ArchiveArrays:
         state = _read_plain_state(path)
     except _OtherLayout:
         state = None
-    if state is None or not isinstance(state, dict) or state.get("format") != ARCHIVE_FORMAT or state.get("version") != ARCHIVE_FORMAT_VERSION:
+    if (
+        state is None
+        or not isinstance(state, dict)
+        or state.get("format") != ARCHIVE_FORMAT
+        or state.get("version") != ARCHIVE_FORMAT_VERSION
+    ):
         # Not this reader's layout: the archive's own loader reads it or says what is wrong.
         return _from_torch(path)
     try:
@@ -125,7 +132,9 @@ def _rebuild_tensor(storage: np.ndarray, offset: int, size: tuple, stride: tuple
     itemsize = storage.dtype.itemsize
     if not size:
         return storage[offset].copy()
-    view = np.lib.stride_tricks.as_strided(storage[offset:], shape=tuple(size), strides=tuple(s * itemsize for s in stride))
+    view = np.lib.stride_tricks.as_strided(
+        storage[offset:], shape=tuple(size), strides=tuple(s * itemsize for s in stride)
+    )
     return np.array(view)
 
 
@@ -168,7 +177,15 @@ def _read_plain_state(path: Path) -> object:
                 raise _OtherLayout("big-endian storages")
             with archive.open(pickles[0]) as handle:
                 return _PlainUnpickler(handle, archive, prefix).load()
-    except (zipfile.BadZipFile, pickle.UnpicklingError, EOFError, OSError, ValueError, KeyError, AttributeError) as error:
+    except (
+        zipfile.BadZipFile,
+        pickle.UnpicklingError,
+        EOFError,
+        OSError,
+        ValueError,
+        KeyError,
+        AttributeError,
+    ) as error:
         raise _OtherLayout(str(error)) from None
 
 
@@ -189,7 +206,9 @@ def _arrays(state: dict) -> ArchiveArrays:
         high=np.asarray(state["high"], dtype=np.float32).reshape(3),
         cell_size=float(state["cell_size"]),
         dims=dims,  # type: ignore[arg-type]
-        cell_index=np.stack([cell_id // (dims[1] * dims[2]), (cell_id // dims[2]) % dims[1], cell_id % dims[2]], axis=1),
+        cell_index=np.stack(
+            [cell_id // (dims[1] * dims[2]), (cell_id // dims[2]) % dims[1], cell_id % dims[2]], axis=1
+        ),
         genotype=genotype,
         fitness=fitness,
         grasp=grasp,
@@ -206,7 +225,10 @@ def _from_torch(path: Path) -> ArchiveArrays:
 
     archive = GridArchive.load(path)
     elites = archive.elites
-    numpy = {name: getattr(elites, name).numpy() for name in ("cell_index", "genotype", "fitness", "grasp", "success", "generation")}
+    numpy = {
+        name: getattr(elites, name).numpy()
+        for name in ("cell_index", "genotype", "fitness", "grasp", "success", "generation")
+    }
     return ArchiveArrays(
         low=archive.low.numpy(),
         high=archive.high.numpy(),

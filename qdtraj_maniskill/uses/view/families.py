@@ -109,7 +109,8 @@ def describe_family(entry: dict) -> str:
     centre = ", ".join(f"{v:.2f}" for v in entry["centre_m"])
     extent = " x ".join(f"{v:g}" for v in entry["extent_cm"])
     where = f"{entry['link']}: " if entry["link"] else ""
-    return f"{where}{entry['count']} starts around ({centre}) m, {extent} cm, fitness {entry['fitness_min']:.2f}-{entry['fitness_max']:.2f}"
+    fitness = f"{entry['fitness_min']:.2f}-{entry['fitness_max']:.2f}"
+    return f"{where}{entry['count']} starts around ({centre}) m, {extent} cm, fitness {fitness}"
 
 
 def grasp_families(
@@ -214,7 +215,9 @@ def moving_part_links(task) -> list[str]:
             link = parent.get(link)
         return False
 
-    return [task.moving_link] + [link for link in description.link_poses() if link != task.moving_link and below(link) and link in with_geometry]
+    return [task.moving_link] + [
+        link for link in description.link_poses() if link != task.moving_link and below(link) and link in with_geometry
+    ]
 
 
 def grasped_links(task, positions: np.ndarray) -> np.ndarray:
@@ -247,7 +250,9 @@ def grasped_links(task, positions: np.ndarray) -> np.ndarray:
     return np.asarray(links, dtype=object)[distances.argmin(axis=1)]
 
 
-def task_families(task, cells: np.ndarray, positions: np.ndarray, fitness: np.ndarray, success: np.ndarray) -> GraspFamilies:
+def task_families(
+    task, cells: np.ndarray, positions: np.ndarray, fitness: np.ndarray, success: np.ndarray
+) -> GraspFamilies:
     """:func:`grasp_families` with each start's grasped link read from ``task``'s geometry
     (an :class:`~qdtraj_maniskill.tasks.ActivationTask`); any other task (a test's stand-in)
     groups by region alone."""
@@ -265,12 +270,18 @@ def family_lines(summary: dict, *, shown: int = 5) -> list[str]:
     """What ``qdtraj run`` prints from :meth:`GraspFamilies.to_summary`'s value: a heading, the
     ``shown`` largest families one line each, and the scattered starts."""
     families = summary["families"]
-    heading = f"grasp families (successful cells sharing a face, on one link, at least {summary['min_cells']} cells; object frame): {len(families)}"
+    heading = (
+        f"grasp families (successful cells sharing a face, on one link, at least {summary['min_cells']} cells; "
+        f"object frame): {len(families)}"
+    )
     lines = [heading]
     lines += [f"  {k + 1}. {describe_family(entry)}" for k, entry in enumerate(families[:shown])]
     if len(families) > shown:
         rest = families[shown:]
         lines.append(f"  ... and {len(rest)} smaller ({sum(entry['count'] for entry in rest)} starts)")
     if summary["scattered_starts"]:
-        lines.append(f"  scattered: {summary['scattered_starts']} successful starts in {summary['scattered_regions']} smaller regions")
+        lines.append(
+            f"  scattered: {summary['scattered_starts']} successful starts "
+            f"in {summary['scattered_regions']} smaller regions"
+        )
     return lines

@@ -3,8 +3,8 @@
 A mesh file is read once per file version: a Wavefront OBJ (PartNet-Mobility's and the built-in
 box's meshes) by :func:`read_obj`, its vertex and face lines only, any other format with trimesh
 (whose import alone takes seconds, most of the viewer's start on a small machine); a box,
-sphere or cylinder is built at its size. :func:`element_triangles` places an element in its link's frame (its ``<origin>``, its
-mesh scale and the object's scale), as SAPIEN's URDF loader does.
+sphere or cylinder is built at its size. :func:`element_triangles` places an element in its
+link's frame (its ``<origin>``, its mesh scale and the object's scale), as SAPIEN's URDF loader does.
 """
 
 from __future__ import annotations
@@ -39,8 +39,12 @@ class Triangles:
         """One mesh holding every part's triangles."""
         offsets = np.cumsum([0] + [len(part.vertices) for part in parts[:-1]])
         return Triangles(
-            np.concatenate([part.vertices for part in parts]).astype(np.float32) if parts else np.zeros((0, 3), np.float32),
-            np.concatenate([part.faces + offset for part, offset in zip(parts, offsets)]).astype(np.int32) if parts else np.zeros((0, 3), np.int32),
+            np.concatenate([part.vertices for part in parts]).astype(np.float32)
+            if parts
+            else np.zeros((0, 3), np.float32),
+            np.concatenate([part.faces + offset for part, offset in zip(parts, offsets)]).astype(np.int32)
+            if parts
+            else np.zeros((0, 3), np.int32),
         )
 
 
@@ -126,7 +130,20 @@ def primitive_triangles(kind: str, size: tuple[float, float, float]) -> Triangle
         signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
         vertices = signs * np.asarray(size) / 2
         faces = np.array(
-            [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]
+            [
+                [0, 1, 3],
+                [0, 3, 2],
+                [4, 6, 7],
+                [4, 7, 5],
+                [0, 4, 5],
+                [0, 5, 1],
+                [2, 3, 7],
+                [2, 7, 6],
+                [0, 2, 6],
+                [0, 6, 4],
+                [1, 5, 7],
+                [1, 7, 3],
+            ]
         )
         return Triangles(vertices.astype(np.float32), faces.astype(np.int32))
     import trimesh

@@ -68,7 +68,9 @@ class RobotModel:
         self.tcp_link = tcp_link
         self.joint_names = active_joint_order(description)
         self.visuals = tuple(
-            RobotVisual(v.link, v.mesh, urdf_transform(v.xyz, v.rpy, 1.0), tuple(v.size)) for v in description.visuals if v.kind == "mesh"
+            RobotVisual(v.link, v.mesh, urdf_transform(v.xyz, v.rpy, 1.0), tuple(v.size))
+            for v in description.visuals
+            if v.kind == "mesh"
         )
         parent = {joint.child: joint.parent for joint in description.joints.values()}
         hand = parent.get(tcp_link, tcp_link)

@@ -91,12 +91,20 @@ def check_run_folder(path: Path) -> None:
     if not path.exists():
         raise ViewInputError(f"{path}: no such folder")
     if not path.is_dir():
-        raise ViewInputError(f"{path}: not a folder; give a qdtraj run folder (archive.pt, config.yaml) or a suite folder")
+        raise ViewInputError(
+            f"{path}: not a folder; give a qdtraj run folder (archive.pt, config.yaml) or a suite folder"
+        )
     if is_run_folder(path):
         return
     if (path / CHECKPOINT_FILE).is_file():
-        raise ViewInputError(f"{path}: the run has not finished (a checkpoint, no {ARCHIVE_FILE} yet); view it when qdtraj run has written {ARCHIVE_FILE}")
-    raise ViewInputError(f"{path}: not a qdtraj run folder (no {ARCHIVE_FILE} and {CONFIG_FILE}) nor a suite folder (no run folders inside)")
+        raise ViewInputError(
+            f"{path}: the run has not finished (a checkpoint, no {ARCHIVE_FILE} yet); "
+            f"view it when qdtraj run has written {ARCHIVE_FILE}"
+        )
+    raise ViewInputError(
+        f"{path}: not a qdtraj run folder (no {ARCHIVE_FILE} and {CONFIG_FILE}) "
+        "nor a suite folder (no run folders inside)"
+    )
 
 
 def load_view_run(path: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None) -> ViewRun:
@@ -117,7 +125,14 @@ def load_view_run(path: str | os.PathLike, *, partnet_dir: str | os.PathLike | N
     summary = _read_summary(path / SUMMARY_FILE)
     task = _run_task(path, config, summary, partnet_dir)
     archive_path = path / ARCHIVE_FILE
-    return ViewRun(path=path, config=config, task=task, archive=read_archive_arrays(archive_path), summary=summary, replays=_read_replays(path, archive_path))
+    return ViewRun(
+        path=path,
+        config=config,
+        task=task,
+        archive=read_archive_arrays(archive_path),
+        summary=summary,
+        replays=_read_replays(path, archive_path),
+    )
 
 
 def _read_summary(path: Path) -> dict:

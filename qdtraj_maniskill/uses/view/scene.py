@@ -128,7 +128,9 @@ class ObjectModel:
         meshes: dict[str, list[Triangles]] = {}
         for element in self.description.visuals:
             meshes.setdefault(element.link, []).append(element_triangles(element, task.scale))
-        self.meshes = [LinkMesh(link, Triangles.merged(parts), link in self.moving_links) for link, parts in meshes.items()]
+        self.meshes = [
+            LinkMesh(link, Triangles.merged(parts), link in self.moving_links) for link, parts in meshes.items()
+        ]
 
     def link_poses(self, joint_value: float | None = None) -> dict[str, np.ndarray]:
         """Every link's world pose with the task joint at ``joint_value`` (``None``: ``s_init``)
@@ -209,7 +211,9 @@ class ViewScene:
         while len(chosen) < min(k, len(candidates)):
             pick = int(np.argmax(distance))
             chosen.append(int(candidates[pick]))
-            distance = np.minimum(distance, np.linalg.norm(self.starts[candidates] - self.starts[candidates[pick]], axis=1))
+            distance = np.minimum(
+                distance, np.linalg.norm(self.starts[candidates] - self.starts[candidates[pick]], axis=1)
+            )
         return np.asarray(chosen)
 
     def nearest_to_ray(self, origin, direction, shown: np.ndarray, *, max_distance: float = 0.02) -> int | None:
@@ -241,7 +245,11 @@ class ViewScene:
         qpos = archive.extra.get("qpos")
         qpos = None if qpos is None or archive.trajectory is None else _forward_filled(qpos[row].astype(np.float64))
         joint = archive.extra.get("joint_pos")
-        joint = None if joint is None or archive.trajectory is None else _forward_filled(joint[row].astype(np.float64)[:, None])[:, 0]
+        joint = (
+            None
+            if joint is None or archive.trajectory is None
+            else _forward_filled(joint[row].astype(np.float64)[:, None])[:, 0]
+        )
         robot = {}
         if self.robot is not None:
             poses = self.robot.path_poses(tcp, qpos)
@@ -254,7 +262,9 @@ class ViewScene:
             poses = self.object.link_poses(value)
             for link in self.object.moving_links:
                 moving.setdefault(link, np.empty((len(values), 4, 4)))[t] = poses[link]
-        return TrajectoryFrames(row=int(row), tcp=tcp, robot=robot, moving_part=moving, joint_pos=joint, whole_arm=qpos is not None)
+        return TrajectoryFrames(
+            row=int(row), tcp=tcp, robot=robot, moving_part=moving, joint_pos=joint, whole_arm=qpos is not None
+        )
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """World corners around the object at ``s_init``, the shown starts and the robot base."""

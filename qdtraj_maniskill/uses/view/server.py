@@ -76,7 +76,12 @@ class RunPage:
     """
 
     def __init__(
-        self, server: viser.ViserServer, scene: ViewScene, *, back: Callable[[], None] | None = None, playback_thread: bool = True
+        self,
+        server: viser.ViserServer,
+        scene: ViewScene,
+        *,
+        back: Callable[[], None] | None = None,
+        playback_thread: bool = True,
     ) -> None:
         self.server = server
         self.scene = scene
@@ -107,7 +112,13 @@ class RunPage:
         centre = (low + high) / 2
         floor = max(2.0, 3 * size)
         server.scene.add_grid(
-            "/floor", width=floor, height=floor, cell_size=0.1, section_size=0.5, shadow_opacity=0.0, position=(float(centre[0]), float(centre[1]), 0.0)
+            "/floor",
+            width=floor,
+            height=floor,
+            cell_size=0.1,
+            section_size=0.5,
+            shadow_opacity=0.0,
+            position=(float(centre[0]), float(centre[1]), 0.0),
         )
         # Plain lights, no shadows: the page stays light on a browser without a GPU.
         server.scene.configure_environment_map(hdri=None)
@@ -118,14 +129,29 @@ class RunPage:
         for mesh in scene.object.meshes:
             wxyz, position = wxyz_position(poses[mesh.link])
             self._object_nodes[mesh.link] = server.scene.add_mesh_simple(
-                f"/object/{mesh.link}", mesh.triangles.vertices, mesh.triangles.faces, color=mesh.colour, side="double", wxyz=wxyz, position=position,
-                cast_shadow=False, receive_shadow=False,
+                f"/object/{mesh.link}",
+                mesh.triangles.vertices,
+                mesh.triangles.faces,
+                color=mesh.colour,
+                side="double",
+                wxyz=wxyz,
+                position=position,
+                cast_shadow=False,
+                receive_shadow=False,
             )
         # The moving part at s_init, drawn faintly while a path moves it away: the starts lie on it.
         self._ghosts = [
             server.scene.add_mesh_simple(
-                f"/ghost/{mesh.link}", mesh.triangles.vertices, mesh.triangles.faces, color=mesh.colour, opacity=GHOST_OPACITY, side="double",
-                wxyz=wxyz_position(poses[mesh.link])[0], position=wxyz_position(poses[mesh.link])[1], cast_shadow=False, receive_shadow=False,
+                f"/ghost/{mesh.link}",
+                mesh.triangles.vertices,
+                mesh.triangles.faces,
+                color=mesh.colour,
+                opacity=GHOST_OPACITY,
+                side="double",
+                wxyz=wxyz_position(poses[mesh.link])[0],
+                position=wxyz_position(poses[mesh.link])[1],
+                cast_shadow=False,
+                receive_shadow=False,
                 visible=False,
             )
             for mesh in scene.object.meshes
@@ -137,16 +163,28 @@ class RunPage:
             files: dict = {}
             for k, visual in enumerate(robot.visuals):
                 if visual.link not in self._robot_nodes:
-                    self._robot_nodes[visual.link] = server.scene.add_frame(f"/robot/{visual.link}", show_axes=False, visible=False)
+                    self._robot_nodes[visual.link] = server.scene.add_frame(
+                        f"/robot/{visual.link}", show_axes=False, visible=False
+                    )
                 data = files.setdefault(visual.path, visual.path.read_bytes())
                 wxyz, position = wxyz_position(visual.local)
                 server.scene.add_glb(
-                    f"/robot/{visual.link}/visual{k}", data, scale=visual.scale, wxyz=wxyz, position=position, cast_shadow=False, receive_shadow=False
+                    f"/robot/{visual.link}/visual{k}",
+                    data,
+                    scale=visual.scale,
+                    wxyz=wxyz,
+                    position=position,
+                    cast_shadow=False,
+                    receive_shadow=False,
                 )
         self._tcp = server.scene.add_frame("/tcp", axes_length=0.05, axes_radius=0.003, visible=robot is None)
-        self._starts = server.scene.add_point_cloud("/starts", np.zeros((1, 3), np.float32), (0, 0, 0), point_size=POINT_SIZE, point_shape="circle")
+        self._starts = server.scene.add_point_cloud(
+            "/starts", np.zeros((1, 3), np.float32), (0, 0, 0), point_size=POINT_SIZE, point_shape="circle"
+        )
         self._best_paths = None
-        self._picked = server.scene.add_icosphere("/picked", radius=0.012, color=(255, 255, 255), opacity=0.6, visible=False)
+        self._picked = server.scene.add_icosphere(
+            "/picked", radius=0.012, color=(255, 255, 255), opacity=0.6, visible=False
+        )
         self._path = None
         self._replay_path = None
         self._family_nodes = []
@@ -156,9 +194,18 @@ class RunPage:
             low_f, high_f = np.asarray(family.low), np.asarray(family.high)
             centre_f = root[:3, :3] @ ((low_f + high_f) / 2) + root[:3, 3]
             dims = high_f - low_f + scene.archive.cell_size
-            box = server.scene.add_box(f"/families/{k}", color=FAMILY_COLOUR, dimensions=tuple(dims), wireframe=True, wxyz=wxyz, position=centre_f)
+            box = server.scene.add_box(
+                f"/families/{k}",
+                color=FAMILY_COLOUR,
+                dimensions=tuple(dims),
+                wireframe=True,
+                wxyz=wxyz,
+                position=centre_f,
+            )
             top = centre_f + root[:3, :3] @ np.array([0.0, 0.0, dims[2] / 2 + 0.01])
-            label = server.scene.add_label(f"/families/{k}/label", f"{k + 1}", position=top - centre_f, font_screen_scale=0.7)
+            label = server.scene.add_label(
+                f"/families/{k}/label", f"{k + 1}", position=top - centre_f, font_screen_scale=0.7
+            )
             self._family_nodes.append((box, label))
         eye = centre + np.array(CAMERA_DIRECTION) * max(size, 0.3) * CAMERA_DISTANCE
         server.initial_camera.position = tuple(eye)
@@ -187,8 +234,9 @@ class RunPage:
         if back is not None:
             self.back = gui.add_button("back to the suite")
             self.back.on_click(lambda _: back())
+        config = scene.run.config
         gui.add_markdown(
-            f"**{scene.run.config.task}** ({scene.run.config.robot}, {scene.run.config.selection}, seed {scene.run.config.seed})  \n"
+            f"**{config.task}** ({config.robot}, {config.selection}, seed {config.seed})  \n"
             f"{len(archive):,} elites in {archive.num_cells:,} cells of {100 * archive.cell_size:g} cm: "
             f"{counts[SUCCESS]:,} successful trajectories (fitness >= {archive.threshold}), "
             f"{counts[GRASP]:,} grasps without success, {counts[NO_GRASP]:,} starts without a grasp."
@@ -196,12 +244,14 @@ class RunPage:
         ramp = ", ".join(_rgb(c) for c in fitness_colours(np.linspace(archive.threshold, 1.0, 5), archive.threshold))
         gui.add_html(
             "<div style='font-size:0.8em;line-height:1.6'>"
-            f"<span style='display:inline-block;width:60px;height:10px;background:linear-gradient(to right,{ramp})'></span> "
+            "<span style='display:inline-block;width:60px;height:10px;"
+            f"background:linear-gradient(to right,{ramp})'></span> "
             f"success, fitness {archive.threshold} to 1<br>"
             f"<span style='color:{_rgb(GRASP_COLOUR)}'>&#9679;</span> grasp, no success &nbsp; "
             f"<span style='color:{_rgb(NO_GRASP_COLOUR)}'>&#9679;</span> no grasp<br>"
             f"<span style='color:{_rgb(BODY_COLOUR)}'>&#9632;</span> object, "
-            f"<span style='color:{_rgb(MOVING_PART_COLOUR)}'>&#9632;</span> moving part ({task.moving_link}; faint: at s_init); "
+            f"<span style='color:{_rgb(MOVING_PART_COLOUR)}'>&#9632;</span> "
+            f"moving part ({task.moving_link}; faint: at s_init); "
             f"<span style='color:{_rgb(PATH_COLOUR)}'>&#9644;</span> TCP path</div>"
         )
         with gui.add_folder("Starts"):
@@ -222,7 +272,11 @@ class RunPage:
             self.speed = gui.add_dropdown("speed", options=list(SPEEDS), initial_value="1x")
             self.numbers = gui.add_markdown("")
         with gui.add_folder("Grasp families"):
-            self.family = gui.add_dropdown("show", options=[ALL_FAMILIES] + [f"family {k + 1}" for k in range(len(scene.families))], initial_value=ALL_FAMILIES)
+            self.family = gui.add_dropdown(
+                "show",
+                options=[ALL_FAMILIES] + [f"family {k + 1}" for k in range(len(scene.families))],
+                initial_value=ALL_FAMILIES,
+            )
             self.show_family_boxes = gui.add_checkbox("boxes", initial_value=True)
             gui.add_markdown(self._families_table())
 
@@ -255,7 +309,11 @@ class RunPage:
     def _families_table(self) -> str:
         grouping = self.scene.families
         families = grouping.families
-        scattered = f" {grouping.scattered_starts} more successful starts lie in {grouping.scattered_regions} smaller regions." if grouping.scattered_starts else ""
+        scattered = (
+            f" {grouping.scattered_starts} more successful starts lie in {grouping.scattered_regions} smaller regions."
+            if grouping.scattered_starts
+            else ""
+        )
         if not families:
             return f"No family: no region of {MIN_FAMILY_CELLS} successful cells.{scattered}"
         lines = [
@@ -268,7 +326,10 @@ class RunPage:
         for k, family in enumerate(families[:20]):
             centre = ", ".join(f"{v:.2f}" for v in family.centre)
             extent = " x ".join(f"{v:g}" for v in family.extent_cm)
-            lines.append(f"| {k + 1} | {family.link} | {family.count} | {centre} | {extent} | {family.fitness_min:.2f}-{family.fitness_max:.2f} |")
+            lines.append(
+                f"| {k + 1} | {family.link} | {family.count} | {centre} | {extent} "
+                f"| {family.fitness_min:.2f}-{family.fitness_max:.2f} |"
+            )
         if len(families) > 20:
             lines.append(f"| | {len(families) - 20} smaller | {sum(f.count for f in families[20:])} | | | |")
         return "\n".join(lines)
@@ -276,7 +337,11 @@ class RunPage:
     # ------------------------------------------------------------------ filters
 
     def _shown_mask(self) -> np.ndarray:
-        mask = self.scene.shown(min_fitness=float(self.min_fitness.value), grasps=bool(self.show_grasps.value), no_grasps=bool(self.show_no_grasps.value))
+        mask = self.scene.shown(
+            min_fitness=float(self.min_fitness.value),
+            grasps=bool(self.show_grasps.value),
+            no_grasps=bool(self.show_no_grasps.value),
+        )
         if self.family.value != ALL_FAMILIES:
             mask &= self.scene.family_of == int(self.family.value.split()[-1]) - 1
         return mask
@@ -302,11 +367,19 @@ class RunPage:
             for row in self.scene.best_rows(NUM_BEST_PATHS):
                 tcp = self.scene.frames(int(row)).tcp[:, :3, 3]
                 segments.append(np.stack([tcp[:-1], tcp[1:]], axis=1))
-                colour = fitness_colours(archive.fitness[[row]], archive.threshold)[0] if archive.success[row] else np.asarray(GRASP_COLOUR)
+                colour = (
+                    fitness_colours(archive.fitness[[row]], archive.threshold)[0]
+                    if archive.success[row]
+                    else np.asarray(GRASP_COLOUR)
+                )
                 colours.append(np.broadcast_to(colour, (len(tcp) - 1, 2, 3)))
             if segments:
                 self._best_paths = self.server.scene.add_line_segments(
-                    "/best_paths", np.concatenate(segments).astype(np.float32), np.concatenate(colours).astype(np.uint8), thickness=2.0, thickness_units="screen"
+                    "/best_paths",
+                    np.concatenate(segments).astype(np.float32),
+                    np.concatenate(colours).astype(np.uint8),
+                    thickness=2.0,
+                    thickness_units="screen",
                 )
         if self._best_paths is not None:
             self._best_paths.visible = bool(self.show_best_paths.value)
@@ -340,12 +413,18 @@ class RunPage:
             self._picked.visible = True
             tcp = frames.tcp[:, :3, 3].astype(np.float32)
             segments = np.stack([tcp[:-1], tcp[1:]], axis=1) if len(tcp) > 1 else np.repeat(tcp[:, None], 2, axis=1)
-            self._path = self.server.scene.add_line_segments("/path", segments, PATH_COLOUR, thickness=4.0, thickness_units="screen")
+            self._path = self.server.scene.add_line_segments(
+                "/path", segments, PATH_COLOUR, thickness=4.0, thickness_units="screen"
+            )
             replays = scene.run.replays_of(row)
             if replays:
                 replayed = (scene.object.root @ _pose_rows(replays[0].trajectory))[:, :3, 3].astype(np.float32)
                 self._replay_path = self.server.scene.add_line_segments(
-                    "/replay_path", np.stack([replayed[:-1], replayed[1:]], axis=1), REPLAY_COLOUR, thickness=2.0, thickness_units="screen"
+                    "/replay_path",
+                    np.stack([replayed[:-1], replayed[1:]], axis=1),
+                    REPLAY_COLOUR,
+                    thickness=2.0,
+                    thickness_units="screen",
                 )
             elif self._replay_path is not None:
                 self._replay_path.visible = False
@@ -382,19 +461,25 @@ class RunPage:
         scene, archive, row = self.scene, self.scene.archive, frames.row
         task = scene.task
         unit = "m" if task.joint_type == "prismatic" else "rad"
-        lines = [
-            f"fitness **{archive.fitness[row]:.3f}** ({'success' if archive.success[row] else 'grasp, no success' if archive.grasp[row] else 'no grasp'}), "
-            f"cell ({', '.join(str(int(v)) for v in archive.cell_index[row])}), found in generation {int(archive.generation[row])}",
-        ]
+        kind = "success" if archive.success[row] else "grasp, no success" if archive.grasp[row] else "no grasp"
+        cell = ", ".join(str(int(v)) for v in archive.cell_index[row])
+        found = f"found in generation {archive.generation[row]}"
+        lines = [f"fitness **{archive.fitness[row]:.3f}** ({kind}), cell ({cell}), {found}"]
         detach = archive.extra.get("detach_step")
         if detach is not None:
             lines.append(f"contact until step {int(detach[row])} of {len(frames) - 1}")
         if frames.joint_pos is not None:
-            lines.append(f"step {t} ({t / CONTROL_RATE_HZ:.2f} s): {task.joint} = {frames.joint_pos[t]:.3f} {unit} (s_init {task.s_init:.3f}, s_target {task.s_target:.3f})")
+            lines.append(
+                f"step {t} ({t / CONTROL_RATE_HZ:.2f} s): {task.joint} = {frames.joint_pos[t]:.3f} {unit} "
+                f"(s_init {task.s_init:.3f}, s_target {task.s_target:.3f})"
+            )
         else:
-            lines.append(f"step {t} ({t / CONTROL_RATE_HZ:.2f} s); no joint path stored: the moving part stays at s_init")
+            lines.append(
+                f"step {t} ({t / CONTROL_RATE_HZ:.2f} s); no joint path stored: the moving part stays at s_init"
+            )
         for replay in scene.run.replays_of(row):
-            lines.append(f"replay ({replay.variant}): fitness {replay.fitness:.3f}{', success' if replay.fitness >= archive.threshold else ''} (orange path)")
+            outcome = ", success" if replay.fitness >= archive.threshold else ""
+            lines.append(f"replay ({replay.variant}): fitness {replay.fitness:.3f}{outcome} (orange path)")
         family = int(scene.family_of[row])
         if family >= 0:
             lines.append(f"in family {family + 1} ({scene.families[family].link})")

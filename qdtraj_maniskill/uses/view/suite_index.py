@@ -105,7 +105,9 @@ class SuitePage:
         ViewInputError: the folder holds no task that ran.
     """
 
-    def __init__(self, server: viser.ViserServer, path: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None) -> None:
+    def __init__(
+        self, server: viser.ViserServer, path: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None
+    ) -> None:
         self.server = server
         self.path = Path(path)
         self.partnet_dir = partnet_dir
@@ -119,7 +121,9 @@ class SuitePage:
     def _show_index(self) -> None:
         gui = self.server.gui
         ran = [task for task in self.tasks if task.run_dir is not None]
-        gui.add_markdown(f"**Suite {self.path.name}**: {len(ran)} of {len(self.tasks)} tasks ran. Open one to see its archive.")
+        gui.add_markdown(
+            f"**Suite {self.path.name}**: {len(ran)} of {len(self.tasks)} tasks ran. Open one to see its archive."
+        )
         self.status = gui.add_markdown("")
         with gui.add_folder("Tasks"):
             for task in self.tasks:
@@ -133,7 +137,10 @@ class SuitePage:
             try:
                 from PIL import Image
 
-                gui.add_image(np.asarray(Image.open(bars).convert("RGB")), label="successful trajectories (dark) and grasps (light) per task")
+                gui.add_image(
+                    np.asarray(Image.open(bars).convert("RGB")),
+                    label="successful trajectories (dark) and grasps (light) per task",
+                )
             except (ImportError, OSError):
                 pass
         self.server.scene.set_up_direction("+z")

@@ -405,13 +405,13 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_view_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.command_options import add_partnet_dir
+    from qdtraj_maniskill.cli.options import add_partnet_dir
     from qdtraj_maniskill.uses.view.app import DEFAULT_HOST, DEFAULT_PORT
 
     summary = "see a run's archive in the browser: the object, the starts, the trajectories played, the grasp families"
     parser = _subparser(subparsers, "view", summary, ("uses", "view", "app.py"))
     parser.add_argument("path", metavar="RUN_DIR", help="a qdtraj run output folder, or a qdtraj suite output folder")
-    parser.add_argument("--host", default=DEFAULT_HOST, help="the address to listen on (default: %(default)s, loopback only)")
+    parser.add_argument("--host", default=DEFAULT_HOST, help="the address to listen on (default: %(default)s, loopback)")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT, help="the port to listen on (default: %(default)s)")
     add_partnet_dir(parser, default="where the run found its objects")
     parser.set_defaults(handler=_view_command)

@@ -182,7 +182,7 @@ def _pose_parts(pose: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
 
 def _draw_object(axes, task, rotation: np.ndarray, offset: np.ndarray) -> list[np.ndarray]:
     """The task's collision shapes at ``s_init`` (world frame), moving part red; returns their points."""
-    from qdtraj_maniskill.figures import draw_shapes
+    from qdtraj_maniskill.uses.figures import draw_shapes
     from qdtraj_maniskill.partnet import describe_object
     from qdtraj_maniskill.uses.view.families import moving_part_links
 

@@ -40,8 +40,8 @@ _STORAGE_DTYPES = {
 
 
 def success_threshold() -> float:
-    """``evaluation.result.SUCCESS_THRESHOLD``, read from the module's source (it imports torch)."""
-    spec = importlib.util.find_spec("qdtraj_maniskill.evaluation.result")
+    """``core.result.SUCCESS_THRESHOLD``, read from the module's source (it imports torch)."""
+    spec = importlib.util.find_spec("qdtraj_maniskill.core.result")
     for node in ast.parse(Path(spec.origin).read_text(encoding="utf-8")).body:
         if isinstance(node, ast.Assign) and any(
             isinstance(t, ast.Name) and t.id == "SUCCESS_THRESHOLD" for t in node.targets

@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from qdtraj_maniskill.command_options import REPLAY_VARIANTS
-from qdtraj_maniskill.errors import QDTrajError
-from qdtraj_maniskill.experiments.run_config import RunConfig
-from qdtraj_maniskill.fingerprint import file_sha256
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.safe_load import CorruptFileError
 from qdtraj_maniskill.partnet import PARTNET_URDF, describe_object, partnet_urdf
-from qdtraj_maniskill.safe_load import CorruptFileError
+from qdtraj_maniskill.runs.config import RunConfig
+from qdtraj_maniskill.runs.fingerprint import file_sha256
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, URDFError, load_task
+from qdtraj_maniskill.uses.settings import REPLAY_VARIANTS
 
 from .archive_arrays import ArchiveArrays, read_archive_arrays
 

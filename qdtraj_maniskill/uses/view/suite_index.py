@@ -130,7 +130,7 @@ class SuitePage:
                 button = gui.add_button(task.label(), disabled=task.run_dir is None, hint=task.error or None)
                 button.on_click(lambda _, name=task.name: self.open(name))
                 self.buttons[task.name] = button
-        bars = self.path / "suite_bars.png"
+        bars = self.path / SUITE_BARS_FILE
         if bars.is_file():
             import numpy as np
 

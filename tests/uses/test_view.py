@@ -24,11 +24,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from tiny_runs import make_run
 
 from qdtraj_maniskill.cli import main
+from qdtraj_maniskill.core.safe_load import CorruptFileError
 from qdtraj_maniskill.partnet import describe_object
-from qdtraj_maniskill.safe_load import CorruptFileError
 from qdtraj_maniskill.tasks import load_task
 from qdtraj_maniskill.uses.view.archive_arrays import ARCHIVE_FORMAT, read_archive_arrays, success_threshold
 from qdtraj_maniskill.uses.view.families import (
@@ -41,6 +40,7 @@ from qdtraj_maniskill.uses.view.families import (
 )
 from qdtraj_maniskill.uses.view.run_data import ViewInputError, load_view_run
 from qdtraj_maniskill.uses.view.scene import GRASP, NO_GRASP, SUCCESS, ViewScene, fitness_colours, pose_matrices
+from support.tiny_runs import make_run
 
 viser = pytest.importorskip(
     "viser", reason="the viewer needs viser (pip install 'qdtraj-maniskill[view]'; the test extra has it)"
@@ -82,11 +82,19 @@ def server():
 
 
 def test_the_archive_reads_as_numpy_as_the_archive_loads(panda_run, tmp_path):
-    from qdtraj_maniskill.evaluation.result import SUCCESS_THRESHOLD
+    from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+    from qdtraj_maniskill.experiments import suite
     from qdtraj_maniskill.qd.archive import ARCHIVE_FORMAT as FORMAT
     from qdtraj_maniskill.qd.archive import GridArchive
+    from qdtraj_maniskill.runs import layout
+    from qdtraj_maniskill.uses.view import run_data, suite_index
 
+    # The viewer's copies of names whose modules import torch.
     assert (ARCHIVE_FORMAT, success_threshold()) == (FORMAT, SUCCESS_THRESHOLD)
+    for name in ("CONFIG_FILE", "ARCHIVE_FILE", "SUMMARY_FILE", "CHECKPOINT_FILE"):
+        assert getattr(run_data, name) == getattr(layout, name), name
+    for name in ("SUITE_RESULTS_FILE", "SUITE_CONFIG_FILE", "SUITE_BARS_FILE"):
+        assert getattr(suite_index, name) == getattr(suite, name), name
     arrays = read_archive_arrays(panda_run / "archive.pt")
     archive = GridArchive.load(panda_run / "archive.pt")
     elites = archive.elites
@@ -327,7 +335,7 @@ def test_the_grasped_link_is_the_nearest_link_of_the_moving_part(tmp_path):
 
 
 def test_a_run_summary_and_its_output_name_the_families(tmp_path, capsys):
-    from fake_evaluator import fake_factory
+    from support.fake_evaluator import fake_factory
 
     out = tmp_path / "run"
     assert (

@@ -12,7 +12,6 @@ import contextlib
 import ctypes
 import io
 import json
-import os
 import shutil
 import signal
 import socket
@@ -40,6 +39,7 @@ from qdtraj_maniskill.uses.view.families import (
 )
 from qdtraj_maniskill.uses.view.run_data import ViewInputError, load_view_run
 from qdtraj_maniskill.uses.view.scene import GRASP, NO_GRASP, SUCCESS, ViewScene, fitness_colours, pose_matrices
+from support.paths import SAMPLE_DIR
 from support.tiny_runs import make_run
 
 viser = pytest.importorskip(
@@ -144,10 +144,8 @@ def test_obj_meshes_read_as_trimesh_reads_them(tmp_path):
     from qdtraj_maniskill.uses.view.meshes import read_obj
 
     files = sorted((SHIPPED_DIR / "meshes").glob("*.obj"))
-    sample = Path(
-        os.environ.get("QDTRAJ_PARTNET_DIR") or Path(__file__).resolve().parents[2] / "shared" / "partnet-mobility"
-    )
-    files += sorted(sample.glob("*/textured_objs/*.obj"))[:40]  # the dataset's "f 1//1 2//2 3//3" faces, where present
+    # The dataset's meshes, where present: "f 1//1 2//2 3//3" faces.
+    files += sorted(SAMPLE_DIR.glob("*/textured_objs/*.obj"))[:40]
     polygon = tmp_path / "polygon.obj"
     polygon.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0 0.5 0.5 0.5\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1 4/1\nf -4 -2 -1\n")
     for path in [*files, polygon]:

@@ -424,6 +424,25 @@ def test_the_panel_filters_picks_and_plays(panda_run, server):
         page.close()
 
 
+def test_an_archive_without_a_grasp_shows_the_robot_at_rest(panda_run, server):
+    import dataclasses
+
+    run = load_view_run(panda_run)
+    none = np.zeros(len(run.archive), dtype=bool)
+    run = dataclasses.replace(run, archive=dataclasses.replace(run.archive, grasp=none, success=none))
+    scene = ViewScene(run)
+    page = RunPage(server, scene, playback_thread=False)
+    try:
+        assert len(scene.families) == 0 and len(scene.best_rows()) == 0 and page._frames is None
+        assert page.elite.value == "(no grasp in the archive)" and page.shown_count.content.startswith("0 of")
+        base = page._robot_nodes["panda_link0"]
+        assert base.visible and np.allclose(base.position, scene.robot_base[:3, 3])
+        page.play.value = True
+        page.tick()  # nothing to play: no error
+    finally:
+        page.close()
+
+
 def test_playback_runs_by_itself(gripper_run, server):
     page = RunPage(server, ViewScene(load_view_run(gripper_run)))
     try:

@@ -37,6 +37,7 @@ from .scene import (
     SUCCESS,
     ViewScene,
     fitness_colours,
+    pose_matrices,
     wxyz_position,
 )
 
@@ -166,7 +167,9 @@ class RunPage:
                     self._robot_nodes[visual.link] = server.scene.add_frame(
                         f"/robot/{visual.link}", show_axes=False, visible=False
                     )
-                data = files.setdefault(visual.path, visual.path.read_bytes())
+                if visual.path not in files:
+                    files[visual.path] = visual.path.read_bytes()
+                data = files[visual.path]
                 wxyz, position = wxyz_position(visual.local)
                 server.scene.add_glb(
                     f"/robot/{visual.link}/visual{k}",
@@ -291,14 +294,13 @@ class RunPage:
         self._update_starts()
 
     def _elite_choices(self) -> dict[str, int]:
-        scene, archive = self.scene, self.scene.archive
+        scene = self.scene
         choices = {}
         for rank, row in enumerate(scene.best_rows(), start=1):
             choices[f"best {rank}: {self._describe(row)}"] = int(row)
         for rank, row in enumerate(scene.spread_rows(), start=1):
             if int(row) not in choices.values():
                 choices[f"spread {rank}: {self._describe(row)}"] = int(row)
-        del archive
         return choices
 
     def _describe(self, row: int) -> str:
@@ -418,7 +420,8 @@ class RunPage:
             )
             replays = scene.run.replays_of(row)
             if replays:
-                replayed = (scene.object.root @ _pose_rows(replays[0].trajectory))[:, :3, 3].astype(np.float32)
+                recorded = pose_matrices(np.nan_to_num(replays[0].trajectory.astype(np.float64)))
+                replayed = (scene.object.root @ recorded)[:, :3, 3].astype(np.float32)
                 self._replay_path = self.server.scene.add_line_segments(
                     "/replay_path",
                     np.stack([replayed[:-1], replayed[1:]], axis=1),
@@ -519,8 +522,10 @@ class RunPage:
             self._stop.wait(max(0.0, deadline - now))
 
     def _show_rest_robot(self) -> None:
+        """An arm (links outside its gripper) at its base in the rest configuration, when no elite
+        grasped; a floating gripper has no place to stand without one."""
         robot = self.scene.robot
-        if robot is None or robot.uid not in ("panda",):
+        if robot is None or {visual.link for visual in robot.visuals} <= robot.gripper_links:
             return
         poses = robot.link_poses(None)
         for link, node in self._robot_nodes.items():
@@ -540,9 +545,3 @@ class RunPage:
         self.server.scene.remove_click_callback(self._click_callback)
         self.server.scene.reset()
         self.server.gui.reset()
-
-
-def _pose_rows(poses: np.ndarray) -> np.ndarray:
-    from .scene import pose_matrices
-
-    return pose_matrices(np.nan_to_num(poses.astype(np.float64)))

@@ -105,3 +105,13 @@ def test_the_developer_tools_are_not_installed():
     assert all(p == PACKAGE or p.startswith(f"{PACKAGE}.") for p in packages)
     assert not (REPO / PACKAGE / "experiments" / "identity_check.py").exists()
     assert (REPO / "benchmarks" / "identity_check.py").is_file()
+
+
+def test_every_package_folder_is_installed():
+    config = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
+    listed = set(config["tool"]["setuptools"]["packages"])
+    folders = {
+        ".".join(init.parent.relative_to(REPO).parts) for init in (REPO / PACKAGE).rglob("__init__.py")
+    }
+    folders |= {f"{PACKAGE}.envs", f"{PACKAGE}.partnet_tasks"}
+    assert folders == listed

@@ -105,6 +105,7 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     from qdtraj_maniskill.cli.options import execution_options
     from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_config_fields, run_qd
+    from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY, family_lines
 
     overrides = {name: value for name, value in vars(args).items() if name in run_config_fields()}
     if args.resume:
@@ -123,6 +124,8 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
         f"{stats.num_grasps} grasps, {stats.num_successes} successes, coverage {stats.coverage_percent:.2f}% "
         f"-> {result.out_dir}"
     )
+    if FAMILIES_KEY in result.summary:
+        print("\n".join(family_lines(result.summary[FAMILIES_KEY])))
     if result.summary.get("verdict"):
         print(f"verdict: {result.summary['verdict']}")
     return 0
@@ -411,6 +414,25 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
+def _add_view_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli.options import add_partnet_dir
+    from qdtraj_maniskill.uses.view.app import DEFAULT_HOST, DEFAULT_PORT
+
+    parser = _subparser(subparsers, "view")
+    parser.add_argument("path", metavar="RUN_DIR", help="a qdtraj run output folder, or a qdtraj suite output folder")
+    parser.add_argument("--host", default=DEFAULT_HOST, help="the address to listen on (default: %(default)s, loopback)")
+    parser.add_argument("--port", type=int, default=DEFAULT_PORT, help="the port to listen on (default: %(default)s)")
+    add_partnet_dir(parser, default="where the run found its objects")
+    parser.set_defaults(handler=_view_command)
+
+
+def _view_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.uses.view.app import serve
+
+    serve(args.path, host=args.host, port=args.port, partnet_dir=args.partnet_dir)
+    return 0
+
+
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_run_command,
     _add_bench_command,
@@ -420,6 +442,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_export_command,
     _add_inspect_command,
     _add_deploy_command,
+    _add_view_command,
 )
 
 

@@ -1,6 +1,6 @@
 """What ``qdtraj --help`` and ``qdtraj COMMAND --help`` say, written for people: plain text, the
 first line what the command does, then how it works, the files it writes and examples. The
-options' own help, with their defaults, stays beside each option in ``main.py``."""
+options' own help, with their defaults, stays beside each option in ``commands.py``."""
 
 from __future__ import annotations
 
@@ -181,6 +181,26 @@ quat}, quat as w x y z.
         examples=(
             "qdtraj deploy runs/qdtraj",
             "qdtraj deploy runs/qdtraj --robot-base -0.85 0 0 1 0 0 0 --obstacles table.yaml --top 5",
+        ),
+    ),
+    "view": CommandHelp(
+        summary="see a run's archive in the browser: the object, the starts, the trajectories played, the grasp families",
+        details="""
+Serves a page (on viser) and prints its URL. The page shows the object as the task loads it (its
+moving part in red, posed at s_init), the floor, the robot, and one dot per elite at its start
+position: successful trajectories coloured by fitness, grasps without success in pink, starts
+without a grasp (hidden by default) in grey. The panel filters the dots by fitness, picks an
+elite (from a list of the best and of the most spread ones, or by a click next to a dot) and plays
+its trajectory at the 20 Hz control rate (play, step, speed): the robot follows the recorded
+gripper path, the moving part the recorded joint path. It lists the families of successful grasps
+(starts grouped by the link they grasp and by region), each with its count and extent.
+A suite folder (qdtraj suite) opens on the list of its tasks; each opens that run's page.
+The server listens on 127.0.0.1 until Ctrl-C; a folder that is not a run or a suite, a run whose
+object files moved (--partnet-dir) or a port in use is reported in one line before it starts.
+""",
+        examples=(
+            "qdtraj view runs/qdtraj                     (then open http://127.0.0.1:8080)",
+            "qdtraj view runs/suite_partnet_dev --port 8090",
         ),
     ),
 }

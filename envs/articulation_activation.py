@@ -1,9 +1,10 @@
 """ArticulationActivation-v0: one batched QDTraj evaluation per episode.
 
-Over 500 lines: ManiSkill wants a task's loading, reset, step hooks, evaluation, rewards and
-state dict on one ``BaseEnv`` subclass, and this is that class. What varies is elsewhere: the
-interactions (``interactions.py``), the backend I/O (``sim_io.py``), the bookkeeping
-(``evaluation_state.py``), the robot placement (``robot_setup.py``) and the object (``object_loading.py``).
+ManiSkill wants a task's loading, reset, step hooks, evaluation, rewards and state dict on one
+``BaseEnv`` subclass, and this is that class. What varies is elsewhere: the interactions
+(``interactions.py``), the backend I/O (``sim_io.py``), the evaluation's rules
+(``evaluation_state.py``; one CPU sub-scene: ``one_scene_fast_path.py``), the robot placement
+(``robot_setup.py``) and the object (``object_loading.py``).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from .interactions import ALL_INTERACTIONS, INTERACTION_OPTIONS, REPLAY_INTERACT
 from .link_geometry import carried_links, link_bounds, link_shape_points
 from .link_surface import grasp_candidates, surface_shape_points
 from .object_loading import load_task_object, object_hold_qpos
+from .one_scene_fast_path import OneSceneEvaluationState
 from .placement import IKSolutions
 from .robot_setup import GRIPPER_OPEN, make_robot_setup
 from .schedule import EvaluationSchedule
@@ -150,7 +152,7 @@ class ArticulationActivationEnv(BaseEnv):
         # Every evaluation must depend only on its genotype, and a PhysX scene remembers what it
         # simulated (fresh_physx.py): the first scene is built with ManiSkill's reconfiguration
         # at every reset, then a CPU scene without rendering moves its bodies into a new PhysX
-        # system at each reset instead (~0.1 ms, bit-identical results) unless the caller chose
+        # system at each reset instead (far cheaper, bit-identical results) unless the caller chose
         # a reconfiguration_freq. GPU and rendering scenes are rebuilt at every reset.
         requested_freq = kwargs.pop("reconfiguration_freq", None)
         super().__init__(
@@ -173,8 +175,8 @@ class ArticulationActivationEnv(BaseEnv):
 
         ``seed`` reaches the reset only where something draws from it: the robot-driven
         baselines' paths, or random genotypes for ``genotypes=None``. ManiSkill's seeded reset
-        re-creates its RNGs and forks torch's, a few ms per evaluation that change nothing in
-        an adaptive evaluation of given genotypes.
+        re-creates its RNGs and forks torch's, work that changes nothing in an adaptive
+        evaluation of given genotypes.
         """
         seeded = genotypes is None or self.interaction.draws_from_episode_seed
         self.reset(seed=seed if seeded else None, options={"genotypes": genotypes})
@@ -301,10 +303,10 @@ class ArticulationActivationEnv(BaseEnv):
     # ------------------------------------------------------------------ configuration
     @property
     def _default_sim_config(self):
-        # 200 Hz: the prototype found 100 Hz unreliable for finger contacts and 500 Hz no better.
-        # A 5 mm contact offset (ManiSkill: 2 cm) cut a full evaluation from ~123 to ~75-90 ms with
-        # the same handle outcomes and random-search grasp/success rates (README); fewer solver
-        # iterations did change outcomes, so ManiSkill's 15 stay.
+        # 200 Hz: 100 Hz is unreliable for finger contacts and 500 Hz no better. A 5 mm contact
+        # offset (ManiSkill: 2 cm) makes a full evaluation far cheaper with the same handle
+        # outcomes and random-search grasp/success rates; fewer solver iterations change
+        # outcomes, so ManiSkill's 15 stay.
         return SimConfig(
             sim_freq=200,
             control_freq=20,
@@ -397,12 +399,16 @@ class ArticulationActivationEnv(BaseEnv):
         self.genotypes = torch.zeros(self.num_envs, 7, device=self.device)
         """``[num_envs, 7]`` the start poses of the current episodes, object frame."""
         self.genotypes[:, 3] = 1
-        self.evaluation = EvaluationState(self.num_envs, self.schedule, robot.max_dof, self.task.s_init, self.task.travel)
+        rules = (self.schedule, robot.max_dof, self.task.s_init, self.task.travel)
+        if self.gpu_sim_enabled:
+            self.evaluation = EvaluationState(self.num_envs, *rules)
+        else:  # one sub-scene, read by CpuSimulationIO
+            self.evaluation = OneSceneEvaluationState(*rules)
         """The episode's ``EvaluationState`` (host numpy arrays)."""
 
     # ------------------------------------------------------------------ episode
     def _clear(self):
-        # BaseEnv._clear ends with gc.collect() to release GPU memory: 117 of the 140 ms a CPU
+        # BaseEnv._clear ends with gc.collect() to release GPU memory: most of what a CPU
         # reconfigure costs (rendering CPU scenes reconfigure at every reset). A CPU scene is
         # freed by reference counting, so there the collection only needs to look at objects
         # made since the last one: gc.freeze() sets the older ones aside for that call.
@@ -421,8 +427,8 @@ class ArticulationActivationEnv(BaseEnv):
         super()._clear_sim_state()
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
-        # The device mode intercepts every torch call (~3 us each, ~2 ms per reset); on the CPU
-        # backend the default device already is the env's.
+        # The device mode intercepts every torch call, a cost on each of a reset's many small
+        # ones; on the CPU backend the default device already is the env's.
         with torch.device(self.device) if self.gpu_sim_enabled else contextlib.nullcontext():
             genotypes = self._episode_genotypes(env_idx, options)
             start_qpos = self._episode_start_qpos(env_idx, options)

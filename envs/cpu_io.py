@@ -7,15 +7,14 @@ exceeded the physics itself. Values are the same bits as ManiSkill's (float32 Ph
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 
 import numpy as np
 from mani_skill.utils.structs import Articulation, ArticulationJoint
 
-from .float32_scalars import to_float32s
-from .sim_io import ContactForces, JointTargets, ScheduledTargets, SimulationIO, StepReadings, contact_body_pairs
+from .one_scene_fast_path import CpuContactForces, CpuStepReadings
+from .sim_io import JointTargets, ScheduledTargets, SimulationIO, contact_body_pairs
 
 
 class CpuJointTargets(JointTargets):
@@ -62,102 +61,6 @@ class CpuScheduledTargets(ScheduledTargets):
         """``(position, velocity)`` of the control step's first ``substeps`` rows, as :meth:`write` writes them."""
         first = self._first_row
         return zip(self._positions[first : first + substeps], self._velocities[first : first + substeps])
-
-
-class CpuContactForces(ContactForces):
-    """The contact force magnitudes of a CPU sub-scene's last simulation step, summed per pair
-    when first asked for.
-
-    A control step's bookkeeping needs no pair while the gripper closes and, while it holds
-    on, a second finger only when the first is off the part (``EvaluationState``): the
-    contacts' points, whose wrappers cost most of a contact read, are read for those pairs only.
-    Ask before the next simulation step: SAPIEN's contact objects point into PhysX's contact
-    buffers, which a step rewrites (``EvaluationState`` keeps none past its update).
-
-    The sums are the ones ManiSkill-style batched code computed before, bit for bit: a
-    contact's points in float32 (in order), then the contacts of a body pair in float64 (in
-    the order PhysX lists them), and the squared norm as (x^2 + z^2) + y^2, the order numpy's
-    einsum adds three terms in; a pair's magnitude is the largest of its body pairs' (NaN wins,
-    as in np.maximum), rounded to float32.
-
-    Args:
-        contacts: the scene's ``get_contacts()`` after the step.
-        body_pair_of: ``{(body_a, body_b): (index, sign)}`` of the body pairs that count.
-        body_pairs_of_group: the body pair indices of each contact pair.
-        timestep: the simulation step (s), turning impulses into forces.
-    """
-
-    def __init__(self, contacts: list, body_pair_of: dict, body_pairs_of_group: list[list[int]], timestep: float):
-        self._contacts = contacts
-        self._body_pair_of = body_pair_of
-        self._body_pairs_of_group = body_pairs_of_group
-        self._timestep = timestep
-        self._hits: list | None = None
-        self._pair_values: dict[int, float] = {}
-        self._magnitudes: dict[int, float | None] = {}  # a body pair may be in several pairs
-
-    def all(self) -> np.ndarray:
-        return np.array([[self.first_scene(pair) for pair in range(len(self._body_pairs_of_group))]], dtype=np.float32)
-
-    def first_scene(self, pair: int) -> float:
-        value = self._pair_values.get(pair)
-        if value is None:
-            if self._hits is None:
-                self._hits = self._counted_contacts()
-            value = 0.0
-            for index in self._body_pairs_of_group[pair]:
-                magnitude = self._magnitude(index)
-                if magnitude is not None and (magnitude > value or magnitude != magnitude):
-                    value = magnitude
-            value = self._pair_values[pair] = float(np.float32(value))
-        return value
-
-    def _counted_contacts(self) -> list:
-        """``[(index, sign, contact)]`` of the contacts between a counted body pair, in order."""
-        body_pair_of, hits = self._body_pair_of, []
-        for contact in self._contacts:
-            body_a, body_b = contact.bodies  # each .bodies access builds new wrappers
-            hit = body_pair_of.get((body_a, body_b))
-            if hit is not None:
-                hits.append((hit[0], hit[1], contact))
-        return hits
-
-    def _magnitude(self, body_pair: int) -> float | None:
-        """The float64 force magnitude of one body pair; None if no contact point joins them."""
-        if body_pair not in self._magnitudes:
-            self._magnitudes[body_pair] = self._summed_magnitude(body_pair)
-        return self._magnitudes[body_pair]
-
-    def _summed_magnitude(self, body_pair: int) -> float | None:
-        total = None
-        for index, sign, contact in self._hits:
-            if index != body_pair:
-                continue
-            points = contact.points
-            if not points:
-                continue
-            x, y, z = summed_impulse(points)
-            if total is None:
-                total = [sign * x, sign * y, sign * z]
-            else:
-                total[0] += sign * x
-                total[1] += sign * y
-                total[2] += sign * z
-        if total is None:
-            return None
-        x, y, z = total
-        return math.sqrt((x * x + z * z) + y * y) / self._timestep
-
-
-def summed_impulse(points: list) -> tuple[float, float, float]:
-    """The contact points' impulses summed in float32, in order, as numpy adds them, on Python
-    floats (``float32_scalars``): after a PhysX step a few numpy adds on 3-vectors cost more
-    than the whole sum on floats."""
-    x, y, z = points[0].impulse.tolist()
-    for point in points[1:]:
-        a, b, c = point.impulse.tolist()
-        x, y, z = to_float32s(x + a, y + b, z + c)
-    return x, y, z
 
 
 class CpuSimulationIO(SimulationIO):
@@ -264,35 +167,5 @@ class CpuSimulationIO(SimulationIO):
         return CpuContactForces(self.scene.px.get_contacts(), body_pair_of, body_pairs_of_group, self.scene.px.timestep)
 
     def read(self) -> CpuStepReadings:
-        # Python floats throughout: after a PhysX step each numpy call runs cold (~20-40 us),
-        # far more than the dozen values it handles. A pose's pickled state is its seven floats
-        # (p, q) in one call, where .p and .q build an array each.
-        robot, obj = self._px_robot, self._px_object
-        values = [*self._px_tcp.entity_pose.__getstate__(), *robot.qpos.tolist(), obj.qpos.tolist()[self.task_joint_index]]
-        fastest = 0.0
-        for speed in robot.qvel.tolist() + obj.qvel.tolist():
-            speed = abs(speed)
-            if speed > fastest or speed != speed:  # NaN wins, as in np.maximum
-                fastest = speed
-        return CpuStepReadings(values, fastest, self._contacts(self.read_pairs))
-
-
-class CpuStepReadings(StepReadings):
-    """:class:`StepReadings` of one CPU sub-scene, kept as the Python floats read (float32
-    values); the arrays are built only when asked for, the bookkeeping takes the floats."""
-
-    def __init__(self, values: list[float], fastest: float, contacts: CpuContactForces):
-        self._values = values
-        self._fastest = fastest
-        self.contacts = contacts
-
-    @property
-    def state(self) -> np.ndarray:
-        return np.array([self._values], dtype=np.float32)
-
-    @property
-    def max_speed(self) -> np.ndarray:
-        return np.array([self._fastest], dtype=np.float32)
-
-    def first_scene(self) -> tuple[list[float], float]:
-        return self._values, self._fastest
+        contacts = self._contacts(self.read_pairs)
+        return CpuStepReadings.read(self._px_tcp, self._px_robot, self._px_object, self.task_joint_index, contacts)

@@ -27,7 +27,7 @@ class ContactForces:
     per pair of link groups the I/O reads after a control step (its first ``read_pairs``).
 
     This class holds them as an array; an I/O may return a subclass that sums a pair's contacts
-    only when it is asked for (:class:`cpu_io.CpuContactForces`).
+    only when it is asked for (``one_scene_fast_path.CpuContactForces``).
     """
 
     def __init__(self, values: np.ndarray):
@@ -37,9 +37,9 @@ class ContactForces:
         """``[N, R]`` float32 magnitudes."""
         return self._values
 
-    def first_scene(self, pair: int) -> float:
-        """Sub-scene 0's magnitude for ``pair``, a float32 value as a Python float."""
-        return float(self._values[0, pair])
+    def column(self, pair: int) -> np.ndarray:
+        """``[N]`` float32 magnitudes of one pair."""
+        return self._values[:, pair]
 
 
 @dataclass
@@ -58,14 +58,14 @@ class StepReadings:
     max_speed: np.ndarray
     contacts: ContactForces
 
-    def first_scene(self) -> tuple[list[float], float]:
-        """Sub-scene 0's ``state`` row and ``max_speed``, as Python floats (the same values)."""
-        return self.state[0].tolist(), float(self.max_speed[0])
-
     @property
     def contact_forces(self) -> np.ndarray:
         """``[N, R]`` float32 contact force magnitudes (:meth:`ContactForces.all`)."""
         return self.contacts.all()
+
+    def contact_force(self, pair: int) -> np.ndarray:
+        """``[N]`` float32 contact force magnitudes of one pair (:meth:`ContactForces.column`)."""
+        return self.contacts.column(pair)
 
     @property
     def tcp_pose(self) -> np.ndarray:

@@ -139,9 +139,25 @@ def test_a_blown_up_step_scores_zero(bad):
     assert state.physics_unstable[0] and state.done[0] and state.fitness[0] == 0 and state.detach_step[0] == 0
 
 
-def test_one_sub_scene_bookkeeping_equals_the_batched_rules():
-    """``EvaluationState`` keeps one sub-scene on Python scalars: random readings (grasps,
-    lost contact, non-finite states, fast joints, NaN forces) give the batched result bit for bit."""
+def test_contact_regained_within_the_patience_keeps_the_evaluation_going():
+    state = _state(close_steps=1, move_steps=5, hold_steps=0, detach_patience=2)
+    touching, free = [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]
+    for forces, joint in [(touching, 0.0), (free, 0.1), ([0.0, 1.0, 1.0], 0.2), (free, 0.3), (touching, 0.45), (touching, 0.5)]:
+        state.update(_readings(forces, joint_pos=joint))
+    assert state.done[0] and state.grasp_success[0] and not state.physics_unstable[0]
+    assert state.detach_step[0] == 6 and state.fitness[0] == 1.0, "the schedule's end keeps the last contact's fitness"
+
+
+def test_a_nan_contact_force_is_no_touch():
+    state = _state(close_steps=1)
+    state.update(_readings([1.0, float("nan"), 1.0]))
+    assert state.done[0] and not state.grasp_success[0]
+
+
+def test_each_sub_scene_follows_the_rules_on_its_own():
+    """Sub-scenes updated together equal each updated alone, bit for bit, on random readings
+    (grasps, lost contact, non-finite states, fast joints, NaN forces): the rules read a
+    sub-scene's own row, and the contact reads they skip change no result."""
     rng = np.random.default_rng(0)
     schedule = EvaluationSchedule(close_steps=2, move_steps=6, hold_steps=2, detach_patience=2)
     n, dof = 64, 2
@@ -192,12 +208,12 @@ class _CountingContacts(ContactForces):
         super().__init__(np.array([values], np.float32))
         self._asked = asked
 
-    def first_scene(self, pair):
+    def column(self, pair):
         self._asked.append(pair)
-        return super().first_scene(pair)
+        return super().column(pair)
 
 
-def test_one_sub_scene_reads_only_the_finger_contacts_its_rules_need():
+def test_the_rules_read_only_the_finger_contacts_they_need():
     """No pair while the gripper closes, both at the grasp check, then the second finger only
     when the first is off the part (the CPU I/O sums a pair's contacts when first asked)."""
     state = _state(close_steps=2, move_steps=6, hold_steps=0, detach_patience=2)

@@ -41,12 +41,7 @@ def test_cpu_reads_equal_maniskill_getters(grasping_env):
     speeds = torch.cat([robot.get_qvel(), obj.get_qvel()], dim=1).abs().amax(dim=1)
     assert np.array_equal(readings.max_speed, speeds.numpy())
     assert readings.state.dtype == np.float32 and readings.contact_forces.dtype == np.float32
-    state, fastest = readings.first_scene()
-    assert _bits(state) == readings.state[0].tobytes() and _bits([fastest]) == readings.max_speed.tobytes()
-
-
-def _bits(values) -> bytes:
-    return np.asarray(values, dtype=np.float32).tobytes()
+    assert readings.state.shape == (1, 7 + robot.max_dof + 1) and readings.max_speed.shape == (1,)
 
 
 def test_cpu_contact_forces_equal_maniskill_pairwise_forces(grasping_env):
@@ -68,7 +63,8 @@ def test_cpu_read_reports_the_finger_pairs_only(grasping_env):
     assert io.contact_forces(2).tobytes() == readings.contact_forces.tobytes()
     # A pair summed on its own, the second one first: the same float32 values as all pairs at once.
     alone = io.read().contacts
-    assert [alone.first_scene(1), alone.first_scene(0)] == readings.contact_forces[0, ::-1].tolist()
+    second, first = alone.column(1), alone.column(0)
+    assert [second.tobytes(), first.tobytes()] == [readings.contact_forces[:, i].tobytes() for i in (1, 0)]
 
 
 class _DriveRecorder:

@@ -30,7 +30,7 @@ from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
-from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
+from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, unit_quaternions, validate_genotypes
 from qdtraj_maniskill.envs.rendering import resolve_render_backend
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
@@ -102,7 +102,9 @@ class ArticulationActivationEnv(BaseEnv):
 
     **Randomizations:**
     - ``reset(options={"genotypes": g})``: ``g`` is ``[num_envs, 7]`` (or ``[len(env_idx), 7]``)
-      start poses (x, y, z, qw, qx, qy, qz) in the object frame.
+      start poses (x, y, z, qw, qx, qy, qz) in the object frame, checked and their quaternions
+      normalised (``validate_genotypes``); with ``"checked": True`` they are that function's
+      output already and only their quaternions are normalised (``unit_quaternions``).
     - Without genotypes, positions are uniform in ``search_region()`` and orientations uniform
       on SO(3), from the seeded episode RNG.
 
@@ -169,17 +171,27 @@ class ArticulationActivationEnv(BaseEnv):
 
     # ------------------------------------------------------------------ public API
     def evaluate_genotypes(
-        self, genotypes: torch.Tensor | None, seed: int | None = None, on_control_step: Callable[[], None] | None = None
+        self,
+        genotypes: torch.Tensor | None,
+        seed: int | None = None,
+        on_control_step: Callable[[], None] | None = None,
+        *,
+        checked: bool = False,
     ) -> EvaluationResult:
-        """``reset(options={"genotypes": genotypes})`` then ``run_evaluation(on_control_step)``.
+        """``reset(options={"genotypes": genotypes, "checked": checked})`` then
+        ``run_evaluation(on_control_step)``.
 
         ``seed`` reaches the reset only where something draws from it: the robot-driven
         baselines' paths, or random genotypes for ``genotypes=None``. ManiSkill's seeded reset
         re-creates its RNGs and forks torch's, work that changes nothing in an adaptive
         evaluation of given genotypes.
+
+        ``checked=True``: ``genotypes`` are ``validate_genotypes``' output with one row per
+        sub-scene, on the env's device (the ``Evaluator`` validates each batch once, where it
+        is handed in); the reset takes their unit quaternions without checking them again.
         """
         seeded = genotypes is None or self.interaction.draws_from_episode_seed
-        self.reset(seed=seed if seeded else None, options={"genotypes": genotypes})
+        self.reset(seed=seed if seeded else None, options={"genotypes": genotypes, "checked": checked})
         return self.run_evaluation(on_control_step)
 
     def run_evaluation(self, on_control_step: Callable[[], None] | None = None) -> EvaluationResult:
@@ -469,6 +481,8 @@ class ArticulationActivationEnv(BaseEnv):
             quat = rng.normal(size=(4,))
             quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
             return torch.as_tensor(np.concatenate([pos, quat], axis=-1), dtype=torch.float32, device=self.device)
+        if options.get("checked"):
+            return unit_quaternions(options["genotypes"])
         name = 'reset options["genotypes"]'
         try:
             # Lists in replay only: ManiSkill's replay tool resets with the episode's JSON reset kwargs.

@@ -52,7 +52,12 @@ def validate_genotypes(
     device: torch.device | str | None = None,
     name: str = "genotypes",
 ) -> torch.Tensor:
-    """Checks a genotype batch and returns it as float32 with unit quaternions.
+    """Checks a genotype batch and returns it as float32 with unit quaternions
+    (:func:`unit_quaternions`).
+
+    The checks run where genotypes are handed in (``Evaluator.evaluate``, the env's reset, an
+    archive's add, ``Mutation.mutate``); what receives checked genotypes from them (the env from
+    the Evaluator, the mutation from the search loop) takes :func:`unit_quaternions` alone.
 
     Args:
         genotypes: ``[N, 7]`` tensor (x, y, z, qw, qx, qy, qz).
@@ -85,8 +90,7 @@ def validate_genotypes(
     if bad_rows.any():
         rows = bad_rows.nonzero().flatten()[:5].tolist()
         raise GenotypeError(f"{name} contains NaN or infinite values in rows {rows}")
-    genotypes = genotypes.to(torch.float32)
-    norms = genotypes[:, 3:].norm(dim=1)
+    norms = genotypes.to(torch.float32)[:, 3:].norm(dim=1)
     zero = norms < 1e-6
     if zero.any():
         raise GenotypeError(f"{name} has zero-norm quaternions in rows {zero.nonzero().flatten()[:5].tolist()}")
@@ -97,8 +101,20 @@ def validate_genotypes(
             f"{name} has non-unit quaternions in rows {rows} (norms {norms[off][:5].tolist()}); "
             f"normalise them first, only norms within {GENOTYPE_QUATERNION_NORM_TOLERANCE} of 1 are accepted"
         )
+    return unit_quaternions(genotypes)
+
+
+def unit_quaternions(genotypes: torch.Tensor) -> torch.Tensor:
+    """A new float32 ``[N, 7]`` tensor: ``genotypes`` with each quaternion divided by its norm.
+
+    ``genotypes`` must have passed :func:`validate_genotypes`' checks (nothing is checked here).
+    The division is not idempotent in float32 (a unit quaternion may move by an ulp), so the
+    steps that take it (the Evaluator, then the env; the archive; the mutation) are each part of
+    how a genotype's evaluated and stored values are defined.
+    """
+    genotypes = genotypes.to(torch.float32)
     out = genotypes.clone()
-    out[:, 3:] = genotypes[:, 3:] / norms[:, None]
+    out[:, 3:] = genotypes[:, 3:] / genotypes[:, 3:].norm(dim=1)[:, None]
     return out
 
 

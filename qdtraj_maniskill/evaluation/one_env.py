@@ -21,7 +21,7 @@ def make_env(task: dict, robot: str | None, sim_backend: str, num_envs: int, env
 
 def evaluate_rows(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult:
     """Evaluates rows one by one in a single-sub-scene env (the CPU backend)."""
-    parts = [env.evaluate_genotypes(genotypes[i : i + 1], seed=seed) for i in range(genotypes.shape[0])]
+    parts = [env.evaluate_genotypes(genotypes[i : i + 1], seed=seed, checked=True) for i in range(genotypes.shape[0])]
     return EvaluationResult.concatenate(parts)
 
 
@@ -34,14 +34,15 @@ def evaluate_chunks(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult
         rows = chunk.shape[0]
         if rows < size:
             chunk = torch.cat([chunk, chunk[-1:].expand(size - rows, -1)])
-        result = env.evaluate_genotypes(chunk, seed=seed)
+        result = env.evaluate_genotypes(chunk, seed=seed, checked=True)
         parts.append(result.index(slice(0, rows)))
     return EvaluationResult.concatenate(parts)
 
 
 def evaluate_in_env(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult:
-    """Evaluates validated ``[N, 7]`` genotypes (on ``env.device``) in one env: row by row in a
-    single-scene env, in chunks of ``num_envs`` sub-scenes otherwise."""
+    """Evaluates ``[N, 7]`` genotypes that ``Evaluator.evaluate`` validated (on ``env.device``) in
+    one env, which does not check them again: row by row in a single-scene env, in chunks of
+    ``num_envs`` sub-scenes otherwise."""
     if env.num_envs == 1:
         return evaluate_rows(env, genotypes, seed)
     return evaluate_chunks(env, genotypes, seed)

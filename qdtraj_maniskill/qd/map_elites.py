@@ -161,7 +161,9 @@ class MapElites:
         selection = self.selection.select(self.archive, self.batch_size, generator=self.generator)
         genotypes = selection.genotypes.clone()
         if selection.num_parents:
-            genotypes[selection.is_parent] = self.mutation.mutate(genotypes[selection.is_parent], generator=self.generator)
+            # Parents are the archive's elites, checked when they were added.
+            parents = genotypes[selection.is_parent]
+            genotypes[selection.is_parent] = self.mutation.mutate(parents, generator=self.generator, checked=True)
         return genotypes, selection.num_parents
 
     def tell(self, genotypes: torch.Tensor, result: EvaluationResult) -> torch.Tensor:

@@ -7,7 +7,12 @@ from dataclasses import dataclass
 
 import torch
 
-from qdtraj_maniskill.core.genotypes import axis_angle_to_quaternion, quaternion_multiply, validate_genotypes
+from qdtraj_maniskill.core.genotypes import (
+    axis_angle_to_quaternion,
+    quaternion_multiply,
+    unit_quaternions,
+    validate_genotypes,
+)
 from qdtraj_maniskill.qd.settings import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP
 from qdtraj_maniskill.core.validation import check_number, check_region
 
@@ -51,13 +56,15 @@ class Mutation:
         max_rotation = check_number(self.max_rotation_deg, name="max_rotation_deg", minimum=0.0, maximum=180.0)
         object.__setattr__(self, "max_rotation_deg", max_rotation)
 
-    def mutate(self, parents: torch.Tensor, *, generator: torch.Generator) -> torch.Tensor:
+    def mutate(self, parents: torch.Tensor, *, generator: torch.Generator, checked: bool = False) -> torch.Tensor:
         """One child per parent.
 
         Args:
             parents: ``[N, 7]`` genotypes (x, y, z, qw, qx, qy, qz).
             generator: the source of randomness; draws, in order: ``[N, 3]`` position noise,
                 ``[N, 3]`` rotation axes, ``[N]`` rotation angles.
+            checked: ``parents`` are ``validate_genotypes``' output (an archive's elites, a
+                sampler's candidates): only their quaternions are normalised (``unit_quaternions``).
 
         Returns:
             ``[N, 7]`` float32 children on the generator's device: positions in ``[low, high)``,
@@ -67,7 +74,7 @@ class Mutation:
             GenotypeError: invalid parents.
         """
         device = generator.device
-        parents = validate_genotypes(parents).to(device)
+        parents = (unit_quaternions(parents) if checked else validate_genotypes(parents)).to(device)
         n = parents.shape[0]
         low, high = self.low.to(device), self.high.to(device)
 

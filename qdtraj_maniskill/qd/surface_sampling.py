@@ -84,4 +84,4 @@ class SurfaceSampler:
         rows = torch.randint(self.candidates.shape[0], (n,), generator=generator, device=device)
         if n == 0:
             return torch.zeros(0, 7, device=device)
-        return self._mutation.mutate(self.candidates.to(device)[rows], generator=generator)
+        return self._mutation.mutate(self.candidates.to(device)[rows], generator=generator, checked=True)

@@ -249,3 +249,22 @@ def test_run_qd_with_the_simulation_evaluator(tmp_path):
     assert set(archive.extra_fields) == {"detach_step", "joint_pos", "qpos"}
     assert archive.extra_fields["qpos"][0] == (NUM_STEPS + 1, 9)  # the panda's 7 arm + 2 finger joints
     assert 1 <= archive.num_elites <= 8 and result.history[-1].evaluations == 8
+
+
+def test_a_generation_validates_its_genotypes_where_they_are_handed_in(monkeypatch):
+    """The evaluator (the fake one, like the real one, validates its batch) and the archive's add
+    check the genotypes; the mutation of the archive's elites, checked when added, does not."""
+    import qdtraj_maniskill.qd.archive as archive_module
+    import qdtraj_maniskill.qd.mutation as mutation_module
+
+    calls = []
+    for module in (archive_module, mutation_module):
+        original = module.validate_genotypes
+        counting = lambda g, *a, _f=original, _m=module.__name__, **k: calls.append(_m) or _f(g, *a, **k)  # noqa: E731
+        monkeypatch.setattr(module, "validate_genotypes", counting)
+    algorithm = make_algorithm()
+    for _ in range(3):
+        calls.clear()
+        algorithm.step()
+        assert calls == ["qdtraj_maniskill.qd.archive"]
+    assert algorithm.history[-1].batch_parents > 0, "the later generations mutated parents"

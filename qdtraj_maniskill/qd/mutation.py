@@ -13,8 +13,8 @@ from qdtraj_maniskill.core.genotypes import (
     unit_quaternions,
     validate_genotypes,
 )
-from qdtraj_maniskill.qd.settings import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP
 from qdtraj_maniskill.core.validation import check_number, check_region
+from qdtraj_maniskill.qd.settings import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP
 
 
 @dataclass(frozen=True, kw_only=True)

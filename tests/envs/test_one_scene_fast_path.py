@@ -18,7 +18,14 @@ from qdtraj_maniskill.envs.schedule import EvaluationSchedule
 from qdtraj_maniskill.envs.sim_io import ContactForces, StepReadings
 
 FIELDS = (
-    "grasp_success", "physics_unstable", "done", "fitness", "detach_step", "last_contact_step", "steps", "state_path",
+    "grasp_success",
+    "physics_unstable",
+    "done",
+    "fitness",
+    "detach_step",
+    "last_contact_step",
+    "steps",
+    "state_path",
 )
 
 

@@ -11,10 +11,10 @@ MAX_README_LINES = 300
 
 
 def _ci_commands() -> list[str]:
-    """CI's set-up and test commands: its lines that build the venv or run from it (not its
-    shell settings, nor system packages it adds for optional tests)."""
+    """CI's set-up and test commands: every line of .ci/run but its comments and shell settings."""
     lines = (REPOSITORY / ".ci" / "run").read_text(encoding="utf-8").splitlines()
-    return [line for line in lines if line.startswith(("python3 -m venv", ".venv/"))]
+    shell = ("#", "set -", 'cd "$(dirname')
+    return [line for line in lines if line.strip() and not line.startswith(shell)]
 
 
 def test_the_readme_is_at_most_300_lines():

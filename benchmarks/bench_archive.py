@@ -33,18 +33,26 @@ def time_add_batch(*, batch_size: int, repeats: int, prefill_batches: int, traje
         genotypes = random_genotypes(batch_size, low, high, generator=generator)
         grasp = torch.rand(batch_size, generator=generator) < 0.3
         fitness = torch.where(grasp, torch.rand(batch_size, generator=generator), torch.zeros(batch_size))
-        trajectories = torch.rand(batch_size, trajectory_steps + 1, 7, generator=generator) if trajectory_steps else None
+        trajectories = (
+            torch.rand(batch_size, trajectory_steps + 1, 7, generator=generator) if trajectory_steps else None
+        )
         return genotypes, fitness, grasp, trajectories
 
     times = []
     for _ in range(repeats):
-        archive = GridArchive(low=low, high=high, cell_size=0.01, trajectory_shape=(trajectory_steps + 1, 7) if trajectory_steps else None)
+        archive = GridArchive(
+            low=low, high=high, cell_size=0.01, trajectory_shape=(trajectory_steps + 1, 7) if trajectory_steps else None
+        )
         for generation in range(prefill_batches):
             genotypes, fitness, grasp, trajectories = batch()
-            archive.add_batch(genotypes, genotypes[:, :3], fitness, grasp, trajectories=trajectories, generation=generation)
+            archive.add_batch(
+                genotypes, genotypes[:, :3], fitness, grasp, trajectories=trajectories, generation=generation
+            )
         genotypes, fitness, grasp, trajectories = batch()
         start = time.perf_counter()
-        archive.add_batch(genotypes, genotypes[:, :3], fitness, grasp, trajectories=trajectories, generation=prefill_batches)
+        archive.add_batch(
+            genotypes, genotypes[:, :3], fitness, grasp, trajectories=trajectories, generation=prefill_batches
+        )
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
@@ -53,7 +61,9 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch-size", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=11)
-    parser.add_argument("--trajectory-steps", type=int, default=48, help="T of the stored [T + 1, 7] trajectories (0: none)")
+    parser.add_argument(
+        "--trajectory-steps", type=int, default=48, help="T of the stored [T + 1, 7] trajectories (0: none)"
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
@@ -63,7 +73,13 @@ def main(argv: list[str] | None = None) -> None:
           f"{args.threads} thread(s), median of {args.repeats}")  # fmt: skip
     for steps in sorted({0, args.trajectory_steps}):
         for prefill in (0, 10):
-            seconds = time_add_batch(batch_size=args.batch_size, repeats=args.repeats, prefill_batches=prefill, trajectory_steps=steps, seed=args.seed)
+            seconds = time_add_batch(
+                batch_size=args.batch_size,
+                repeats=args.repeats,
+                prefill_batches=prefill,
+                trajectory_steps=steps,
+                seed=args.seed,
+            )
             stored = f"trajectories [{steps + 1}, 7]" if steps else "no trajectories"
             print(f"  {stored:<24} archive prefilled with {prefill:>2} batches: {seconds * 1e3:7.2f} ms")
 

@@ -69,7 +69,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint-every", type=int, default=2)
     parser.add_argument("--folders", type=int, default=4)
     parser.add_argument("--writers", type=int, default=2, help="processes started per folder in each round")
-    parser.add_argument("--kill-probability", type=float, default=0.6, help="chance that a process of a round is killed")
+    parser.add_argument(
+        "--kill-probability", type=float, default=0.6, help="chance that a process of a round is killed"
+    )
     parser.add_argument("--max-kill-rounds", type=int, default=4, help="rounds with kills; later rounds run to the end")
     parser.add_argument("--seed", type=int, default=0, help="seeds the kill schedule")
     parser.add_argument("--dir", default=None, help="working folder (default: a temporary one, removed)")
@@ -91,8 +93,18 @@ def main(argv: list[str] | None = None) -> int:
         for out, seed in todo:
             for _ in range(args.writers):
                 resume = (out / CHECKPOINT_FILE).exists()
-                process = subprocess.Popen(_command(out, seed, args, resume), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-                kill_at = time.monotonic() + rng.uniform(1.0, 40.0) if kills_allowed and rng.random() < args.kill_probability else None
+                process = subprocess.Popen(
+                    _command(out, seed, args, resume),
+                    env=env,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                )
+                kill_at = (
+                    time.monotonic() + rng.uniform(1.0, 40.0)
+                    if kills_allowed and rng.random() < args.kill_probability
+                    else None
+                )
                 processes.append((process, kill_at))
                 started += 1
         while any(p.poll() is None for p, _ in processes):
@@ -109,8 +121,14 @@ def main(argv: list[str] | None = None) -> int:
                 refused += 1
             elif process.returncode != 0:
                 failed += 1
-                print(f"round {round_index}: exit {process.returncode}: {err.strip().splitlines()[-1] if err.strip() else ''}", file=sys.stderr)
-        print(f"round {round_index}: {len(processes)} processes, {sum(_finished(o, args.generations) for o, _ in folders)}/{len(folders)} folders finished", file=sys.stderr)
+                print(
+                    f"round {round_index}: exit {process.returncode}: {err.strip().splitlines()[-1] if err.strip() else ''}",
+                    file=sys.stderr,
+                )
+        print(
+            f"round {round_index}: {len(processes)} processes, {sum(_finished(o, args.generations) for o, _ in folders)}/{len(folders)} folders finished",
+            file=sys.stderr,
+        )
         round_index += 1
 
     references = {}

@@ -26,17 +26,31 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--num-workers", type=int, default=None)
-    parser.add_argument("--sampler", choices=SAMPLERS, default="uniform", help="fresh genotypes (default: uniform, the paper's, as the README's table)")
+    parser.add_argument(
+        "--sampler",
+        choices=SAMPLERS,
+        default="uniform",
+        help="fresh genotypes (default: uniform, the paper's, as the README's table)",
+    )
     parser.add_argument("--out", default=None, help="keep the runs here (default: a temporary folder)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as scratch:
         root = Path(args.out or scratch)
-        print(f"{args.task}, {args.robot}, seed {args.seed}, {args.sampler} sampler: {args.generations} x {args.batch_size} = {args.generations * args.batch_size} evaluations per strategy")
+        print(
+            f"{args.task}, {args.robot}, seed {args.seed}, {args.sampler} sampler: {args.generations} x {args.batch_size} = {args.generations * args.batch_size} evaluations per strategy"
+        )
         print(f"{'selection':10s} {'successes':>9s} {'grasps':>7s} {'eval/s':>7s} {'driver share':>12s}")
         for selection in SELECTIONS:
             config = RunConfig(
-                task=args.task, robot=args.robot, selection=selection, generations=args.generations,
-                batch_size=args.batch_size, seed=args.seed, num_workers=args.num_workers, out=str(root / selection), sampler=args.sampler,
+                task=args.task,
+                robot=args.robot,
+                selection=selection,
+                generations=args.generations,
+                batch_size=args.batch_size,
+                seed=args.seed,
+                num_workers=args.num_workers,
+                out=str(root / selection),
+                sampler=args.sampler,
             )
             summary = run_qd(config, progress=False).summary
             final = summary["final"]

@@ -81,7 +81,9 @@ def _facing(low: torch.Tensor, high: torch.Tensor, n: int, generator: torch.Gene
 def _mutated(seeds: torch.Tensor, n: int, generator: torch.Generator) -> torch.Tensor:
     """``n`` genotypes cycling through ``seeds``: positions +- ~1 cm, quaternions perturbed by ~0.05."""
     base = seeds[torch.arange(n) % len(seeds)]
-    noise = torch.cat([0.01 * torch.randn(n, 3, generator=generator), 0.05 * torch.randn(n, 4, generator=generator)], dim=1)
+    noise = torch.cat(
+        [0.01 * torch.randn(n, 3, generator=generator), 0.05 * torch.randn(n, 4, generator=generator)], dim=1
+    )
     return _normalised(base + noise)
 
 
@@ -106,7 +108,12 @@ def evaluate_case(task, robot: str, interaction: str, label: str) -> dict[str, t
 
     with Evaluator(task, robot=robot, num_workers=0, seed=SEED, interaction=interaction) as evaluator:
         low, high = (bound.cpu().float() for bound in evaluator.search_region())
-        first = torch.cat([_random(low, high, PER_SET, _generator(label, "random")), _facing(low, high, PER_SET, _generator(label, "facing"))])
+        first = torch.cat(
+            [
+                _random(low, high, PER_SET, _generator(label, "random")),
+                _facing(low, high, PER_SET, _generator(label, "facing")),
+            ]
+        )
         first_rows = _as_rows(evaluator.evaluate(first))
         seeds = [first[first_rows["grasp_success"]]]
         handle = _handle_seed(label.split("|")[0])
@@ -168,7 +175,9 @@ def bitwise_equal(a: torch.Tensor, b: torch.Tensor) -> bool:
     return a.contiguous().view(torch.uint8).equal(b.contiguous().view(torch.uint8)) if a.numel() else True
 
 
-def compare_cases(a: dict[str, dict[str, torch.Tensor]], b: dict[str, dict[str, torch.Tensor]]) -> tuple[dict[str, list[str]], list[str]]:
+def compare_cases(
+    a: dict[str, dict[str, torch.Tensor]], b: dict[str, dict[str, torch.Tensor]]
+) -> tuple[dict[str, list[str]], list[str]]:
     """``({field: [cases where it differs]}, [cases in only one of the two])`` over the shared cases."""
     shared = [label for label in a if label in b]
     only = sorted(set(a) ^ set(b))

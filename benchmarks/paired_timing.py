@@ -25,7 +25,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-CASES = [("hinge_close", "floating_panda_gripper"), ("slider_open", "floating_panda_gripper"), ("hinge_close", "panda"), ("slider_open", "panda")]
+CASES = [
+    ("hinge_close", "floating_panda_gripper"),
+    ("slider_open", "floating_panda_gripper"),
+    ("hinge_close", "panda"),
+    ("slider_open", "panda"),
+]
 
 
 def _child(root: str) -> None:
@@ -60,10 +65,17 @@ def _child(root: str) -> None:
 def compare(old: str, new: str, rounds: int) -> list[str]:
     """The report lines for checkouts ``old`` and ``new`` after ``rounds`` rounds."""
     for root in (old, new):
-        if not (Path(root) / "envs" / "cpu_io.py").is_file() or not (Path(root) / "qdtraj_maniskill" / "__init__.py").is_file():
-            raise SystemExit(f"paired_timing: {root} is not a qdtraj-maniskill checkout (no envs/cpu_io.py or qdtraj_maniskill/)")
+        if (
+            not (Path(root) / "envs" / "cpu_io.py").is_file()
+            or not (Path(root) / "qdtraj_maniskill" / "__init__.py").is_file()
+        ):
+            raise SystemExit(
+                f"paired_timing: {root} is not a qdtraj-maniskill checkout (no envs/cpu_io.py or qdtraj_maniskill/)"
+            )
     children = {
-        name: subprocess.Popen([sys.executable, __file__, "--child", root], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        name: subprocess.Popen(
+            [sys.executable, __file__, "--child", root], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
         for name, root in (("old", old), ("new", new))
     }
     try:

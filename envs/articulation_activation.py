@@ -29,15 +29,23 @@ from mani_skill.utils.structs import Articulation, Link
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
-from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
 from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, unit_quaternions, validate_genotypes
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
 from qdtraj_maniskill.envs.rendering import resolve_render_backend
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 from . import pose_arrays
+from .cpu_io import CpuSimulationIO
 from .evaluation_state import EvaluationState
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
-from .interactions import ALL_INTERACTIONS, INTERACTION_OPTIONS, REPLAY_INTERACTION, SEARCH_INTERACTIONS, make_interaction
+from .gpu_io import GpuSimulationIO
+from .interactions import (
+    ALL_INTERACTIONS,
+    INTERACTION_OPTIONS,
+    REPLAY_INTERACTION,
+    SEARCH_INTERACTIONS,
+    make_interaction,
+)
 from .link_geometry import carried_links, link_bounds, link_shape_points
 from .link_surface import grasp_candidates, surface_shape_points
 from .object_loading import load_task_object, object_hold_qpos
@@ -45,8 +53,6 @@ from .one_scene_fast_path import OneSceneEvaluationState
 from .placement import IKSolutions
 from .robot_setup import GRIPPER_OPEN, make_robot_setup
 from .schedule import EvaluationSchedule
-from .cpu_io import CpuSimulationIO
-from .gpu_io import GpuSimulationIO
 
 DEFAULT_SCHEDULE = EvaluationSchedule()
 START_COLLISION_FORCE = 1.0
@@ -62,7 +68,13 @@ RENDER_CAMERA_TARGET = (0.0, 0.0, 0.45)
 """Replay mode's human render camera, object frame (metres): in front of the object (its front
 faces -x), to one side and above, looking at the box's handle height."""
 
-__all__ = ["ArticulationActivationEnv", "ALL_INTERACTIONS", "REPLAY_INTERACTION", "SEARCH_INTERACTIONS", "MAX_DENSE_REWARD"]
+__all__ = [
+    "ArticulationActivationEnv",
+    "ALL_INTERACTIONS",
+    "REPLAY_INTERACTION",
+    "SEARCH_INTERACTIONS",
+    "MAX_DENSE_REWARD",
+]
 
 
 class _DropRepeatedMimicWarning(logging.Filter):
@@ -137,12 +149,16 @@ class ArticulationActivationEnv(BaseEnv):
         if robot_uids is None:
             robot_uids = self.task.robot
         if robot_uids not in self.SUPPORTED_ROBOTS:
-            raise ValueError(f"ArticulationActivation-v0: robot_uids must be one of {self.SUPPORTED_ROBOTS}, got {robot_uids!r}")
+            raise ValueError(
+                f"ArticulationActivation-v0: robot_uids must be one of {self.SUPPORTED_ROBOTS}, got {robot_uids!r}"
+            )
         if not region_margin >= 0:
             raise ValueError(f"ArticulationActivation-v0: region_margin must be >= 0 metres, got {region_margin!r}")
         if ik_starts < 1:
             raise ValueError(f"ArticulationActivation-v0: ik_starts must be >= 1, got {ik_starts}")
-        self.interaction = make_interaction(interaction, **{name: kwargs.pop(name) for name in INTERACTION_OPTIONS if name in kwargs})
+        self.interaction = make_interaction(
+            interaction, **{name: kwargs.pop(name) for name in INTERACTION_OPTIONS if name in kwargs}
+        )
         """The ``Interaction``; ``.name`` is the kwarg's value."""
         self.schedule = EvaluationSchedule(**(schedule or {}))
         self.region_margin = float(region_margin)
@@ -358,7 +374,9 @@ class ArticulationActivationEnv(BaseEnv):
         """``[1, 7]`` float32, ``task.object_pose`` for the numpy pose products (``pose_arrays``)."""
         self._object_from_world = pose_arrays.inverse(self._object_pose_raw)
         if self.robot_setup is None:
-            self.robot_setup = make_robot_setup(self.agent, _batched_pose(self.task.robot_pose, self.device), self._ik_starts)
+            self.robot_setup = make_robot_setup(
+                self.agent, _batched_pose(self.task.robot_pose, self.device), self._ik_starts
+            )
         self.robot_setup.after_reconfigure(self.agent)
         self.task_joint_index = self.object.get_active_joints().index(self.task_joint)
         """The task joint's index among the object's active joints (its column of the object's qpos)."""
@@ -387,10 +405,14 @@ class ArticulationActivationEnv(BaseEnv):
         after every control step), robot on object (the reset's collision probe)."""
         self.interaction.configure_drives(self)
         for joint in gripper_joints:
-            joint.set_drive_properties(self.agent.gripper_stiffness, self.agent.gripper_damping, self.agent.gripper_force_limit)
+            joint.set_drive_properties(
+                self.agent.gripper_stiffness, self.agent.gripper_damping, self.agent.gripper_force_limit
+            )
         self.drive_targets = self.sim_io.joint_targets(robot, drive_joints)
         self._gripper_targets = self.sim_io.joint_targets(robot, gripper_joints)
-        targets, velocities = self.schedule.joint_targets(self.task.s_init, self.task.s_target, self._sim_steps_per_control, self.sim_timestep)
+        targets, velocities = self.schedule.joint_targets(
+            self.task.s_init, self.task.s_target, self._sim_steps_per_control, self.sim_timestep
+        )
         self._object_targets = self.sim_io.scheduled_targets(self.task_joint, targets.numpy(), velocities.numpy())
 
         self._set_object_state(torch.arange(self.num_envs, device=self.device))
@@ -444,7 +466,9 @@ class ArticulationActivationEnv(BaseEnv):
         with torch.device(self.device) if self.gpu_sim_enabled else contextlib.nullcontext():
             genotypes = self._episode_genotypes(env_idx, options)
             start_qpos = self._episode_start_qpos(env_idx, options)
-            targets_world = Pose.create(torch.from_numpy(pose_arrays.multiply(self._object_pose_raw, genotypes.cpu().numpy())).to(self.device))
+            targets_world = Pose.create(
+                torch.from_numpy(pose_arrays.multiply(self._object_pose_raw, genotypes.cpu().numpy())).to(self.device)
+            )
             robot = self.agent.robot
             self._set_object_state(env_idx)
             root_poses, candidates = self.robot_setup.place(targets_world, MAX_IK_CANDIDATES)
@@ -509,7 +533,9 @@ class ArticulationActivationEnv(BaseEnv):
         values = start_qpos.to(device=self.device, dtype=torch.float32)
         shape = (len(env_idx), self.agent.robot.max_dof)
         if tuple(values.shape) != shape or not bool(torch.isfinite(values).all()):
-            raise ValueError(f'ArticulationActivation-v0: reset options["start_qpos"] must be finite with shape {list(shape)}, got {list(values.shape)}')
+            raise ValueError(
+                f'ArticulationActivation-v0: reset options["start_qpos"] must be finite with shape {list(shape)}, got {list(values.shape)}'
+            )
         return values
 
     def _choose_collision_free(self, env_idx: torch.Tensor, candidates: list[IKSolutions], probe: bool):

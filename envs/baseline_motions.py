@@ -22,7 +22,9 @@ from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
 from qdtraj_maniskill.core.genotypes import axis_angle_to_quaternion, quaternion_multiply
 
 WHERE2ACT_PRIMITIVES = ("push", "pull", "right", "left", "up", "down")
-_PRIMITIVE_AXES = torch.tensor([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=torch.float32)
+_PRIMITIVE_AXES = torch.tensor(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=torch.float32
+)
 
 
 def individual_generators(genotypes: torch.Tensor, seed: int) -> list[torch.Generator]:

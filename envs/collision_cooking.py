@@ -46,9 +46,13 @@ def _cooks(filename: str, scale: tuple[float, float, float], mtime_ns: int) -> b
     material = physx.PhysxMaterial(0.3, 0.3, 0.0)
     try:
         if filename.lower().endswith((".convex.stl", ".glb", ".gltf")):
-            physx.PhysxCollisionShapeConvexMesh.load_multiple(filename=filename, scale=np.asarray(scale, np.float32), material=material)
+            physx.PhysxCollisionShapeConvexMesh.load_multiple(
+                filename=filename, scale=np.asarray(scale, np.float32), material=material
+            )
         else:
-            physx.PhysxCollisionShapeConvexMesh(filename=filename, scale=np.asarray(scale, np.float32), material=material)
+            physx.PhysxCollisionShapeConvexMesh(
+                filename=filename, scale=np.asarray(scale, np.float32), material=material
+            )
     except RuntimeError:
         return False
     return True
@@ -92,10 +96,18 @@ def check_collision_cooking(builder: ArticulationBuilder, cook_failure: str, fal
                 )
             hull = _visual_hull_file(link_builder, fallback_dir)
             if hull is None:
-                raise MeshCookingError(f"{where}: PhysX cannot cook it, and the link's visual meshes give no fallback hull")
-            logger.warning("qdtraj_maniskill: %s: PhysX cannot cook it; using the convex hull of the link's visual meshes", where)
+                raise MeshCookingError(
+                    f"{where}: PhysX cannot cook it, and the link's visual meshes give no fallback hull"
+                )
+            logger.warning(
+                "qdtraj_maniskill: %s: PhysX cannot cook it; using the convex hull of the link's visual meshes", where
+            )
             # The hull is in the link frame, at the loader's scale already.
-            records.append(dataclasses.replace(record, type="convex_mesh", filename=str(hull), scale=(1.0, 1.0, 1.0), pose=sapien.Pose()))
+            records.append(
+                dataclasses.replace(
+                    record, type="convex_mesh", filename=str(hull), scale=(1.0, 1.0, 1.0), pose=sapien.Pose()
+                )
+            )
         link_builder.collision_records = records
 
 
@@ -116,7 +128,10 @@ def _visual_hull_file(link_builder, fallback_dir: Path) -> Path | None:
         if len(vertices):
             pose = visual.pose
             rotation = _quat_to_matrix(np.asarray(pose.q, dtype=np.float64))
-            clouds.append((vertices * np.asarray(visual.scale, dtype=np.float64)) @ rotation.T + np.asarray(pose.p, dtype=np.float64))
+            clouds.append(
+                (vertices * np.asarray(visual.scale, dtype=np.float64)) @ rotation.T
+                + np.asarray(pose.p, dtype=np.float64)
+            )
     if not clouds:
         return None
     points = np.concatenate(clouds)

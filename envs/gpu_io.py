@@ -60,13 +60,17 @@ class GpuSimulationIO(SimulationIO):
         # The query returns one impulse per body pair, ordered as built: link pair major,
         # sub-scene minor.
         self._query = scene.px.gpu_create_contact_pair_impulse_query(body_pairs)
-        self._pair_of_link_pair = torch.tensor(pair_of_entry, dtype=torch.long, device=scene.device).reshape(-1, self.num_envs)[:, 0]
+        self._pair_of_link_pair = torch.tensor(pair_of_entry, dtype=torch.long, device=scene.device).reshape(
+            -1, self.num_envs
+        )[:, 0]
 
     def joint_targets(self, articulation, joints) -> GpuJointTargets:
         return GpuJointTargets(self.scene, articulation, joints)
 
     def scheduled_targets(self, joint, positions, velocities) -> GpuScheduledTargets:
-        return GpuScheduledTargets(GpuJointTargets(self.scene, joint.articulation, [joint]), positions, velocities, self.scene.device)
+        return GpuScheduledTargets(
+            GpuJointTargets(self.scene, joint.articulation, [joint]), positions, velocities, self.scene.device
+        )
 
     def hold_object(self, root_pose, qpos, env_idx) -> None:
         obj = self.object
@@ -111,4 +115,8 @@ class GpuSimulationIO(SimulationIO):
         speeds = torch.cat([self.robot.get_qvel(), self.object.get_qvel()], dim=1).abs().amax(dim=1)
         joint = self.object.get_qpos()[:, self.task_joint_index : self.task_joint_index + 1]
         state = torch.cat([self.tcp.pose.raw_pose, self.robot.get_qpos(), joint], dim=1)
-        return StepReadings(state=state.cpu().numpy(), max_speed=speeds.cpu().numpy(), contacts=ContactForces(self.contact_forces(self.read_pairs)))
+        return StepReadings(
+            state=state.cpu().numpy(),
+            max_speed=speeds.cpu().numpy(),
+            contacts=ContactForces(self.contact_forces(self.read_pairs)),
+        )

@@ -64,7 +64,9 @@ class Interaction:
         if self.passive_friction is not None:
             env.task_joint.set_friction(self.passive_friction)
 
-    def start_episode(self, env: BaseEnv, env_idx: torch.Tensor, genotypes: torch.Tensor, start_world: Pose, options: dict) -> None:
+    def start_episode(
+        self, env: BaseEnv, env_idx: torch.Tensor, genotypes: torch.Tensor, start_world: Pose, options: dict
+    ) -> None:
         """Called at reset once the start poses of sub-scenes ``env_idx`` are known."""
 
     def before_control_step(self, env: BaseEnv) -> None:
@@ -105,7 +107,9 @@ class RobotDrivenInteraction(Interaction):
         self.paths: torch.Tensor | None = None
         """``[num_envs, move_steps, 7]`` world TCP targets of the current episodes."""
 
-    def path_targets(self, genotypes: torch.Tensor, start_world: torch.Tensor, seed: int, steps: int, options: dict) -> torch.Tensor:
+    def path_targets(
+        self, genotypes: torch.Tensor, start_world: torch.Tensor, seed: int, steps: int, options: dict
+    ) -> torch.Tensor:
         raise NotImplementedError
 
     def configure_drives(self, env: BaseEnv) -> None:
@@ -149,7 +153,9 @@ class Where2ActInteraction(RobotDrivenInteraction):
 
     name = "where2act"
 
-    def __init__(self, passive_damping: float = 1.0, passive_friction: float | None = None, primitive_length: float = 0.3):
+    def __init__(
+        self, passive_damping: float = 1.0, passive_friction: float | None = None, primitive_length: float = 0.3
+    ):
         super().__init__(passive_damping, passive_friction)
         self.primitive_length = float(primitive_length)
 
@@ -159,7 +165,9 @@ class Where2ActInteraction(RobotDrivenInteraction):
             primitives = baseline_motions.where2act_primitives(genotypes, seed)
         primitives = torch.as_tensor(primitives, dtype=torch.long, device=genotypes.device).reshape(-1)
         if primitives.shape[0] != genotypes.shape[0] or bool(((primitives < 0) | (primitives > 5)).any()):
-            raise ValueError(f'reset options["where2act_primitives"] must be {genotypes.shape[0]} indices in 0..5, got {primitives.tolist()}')
+            raise ValueError(
+                f'reset options["where2act_primitives"] must be {genotypes.shape[0]} indices in 0..5, got {primitives.tolist()}'
+            )
         return baseline_motions.where2act_paths(start_world, primitives, self.primitive_length, steps)
 
 
@@ -177,7 +185,11 @@ class VatMartInteraction(RobotDrivenInteraction):
         rotation_step_deg: float = 15.0,
     ):
         super().__init__(passive_damping, passive_friction)
-        self.options = dict(num_waypoints=int(num_waypoints), position_step=float(position_step), rotation_step_deg=float(rotation_step_deg))
+        self.options = dict(
+            num_waypoints=int(num_waypoints),
+            position_step=float(position_step),
+            rotation_step_deg=float(rotation_step_deg),
+        )
 
     def path_targets(self, genotypes, start_world, seed, steps, options) -> torch.Tensor:
         generators = baseline_motions.individual_generators(genotypes, seed)
@@ -234,6 +246,9 @@ def make_interaction(name: str, **options: Any) -> Interaction:
         return Where2ActInteraction(**passive, primitive_length=o.primitive_length)
     if name == "vatmart":
         return VatMartInteraction(
-            **passive, num_waypoints=o.vatmart_waypoints, position_step=o.vatmart_position_step, rotation_step_deg=o.vatmart_rotation_step_deg
+            **passive,
+            num_waypoints=o.vatmart_waypoints,
+            position_step=o.vatmart_position_step,
+            rotation_step_deg=o.vatmart_rotation_step_deg,
         )
     return ReplayInteraction(**passive)

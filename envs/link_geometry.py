@@ -33,7 +33,9 @@ def shape_points(shape: physx.PhysxCollisionShape) -> np.ndarray:
 
 
 def link_shape_points(
-    links: Link | Sequence[Link], frame: Pose, points_of: Callable[[physx.PhysxCollisionShape], np.ndarray] = shape_points
+    links: Link | Sequence[Link],
+    frame: Pose,
+    points_of: Callable[[physx.PhysxCollisionShape], np.ndarray] = shape_points,
 ) -> list[np.ndarray]:
     """One ``[K, 3]`` float64 array per collision shape of ``links`` (one link or several, in
     order) at their current poses: the ``points_of(shape)`` (:func:`shape_points` by default)
@@ -74,7 +76,9 @@ def carried_links(articulation, link: Link) -> list[Link]:
     below = [
         other
         for other in articulation.get_links()
-        if other._objs[0].name != name and descends_from(other._objs[0], name) and other._bodies[0].get_collision_shapes()
+        if other._objs[0].name != name
+        and descends_from(other._objs[0], name)
+        and other._bodies[0].get_collision_shapes()
     ]
     return [link, *below]
 

@@ -42,7 +42,11 @@ def surface_shape_points(shape: physx.PhysxCollisionShape) -> np.ndarray:
         return np.concatenate([ring * r + [-h, 0, 0], ring * r + [h, 0, 0]])
     if isinstance(shape, physx.PhysxCollisionShapeCapsule):
         r, h = shape.radius, shape.half_length
-        caps = [ring * r * np.sin(polar) + [side * (h + r * np.cos(polar)), 0, 0] for side in (-1, 1) for polar in np.linspace(0, np.pi / 2, 7)]
+        caps = [
+            ring * r * np.sin(polar) + [side * (h + r * np.cos(polar)), 0, 0]
+            for side in (-1, 1)
+            for polar in np.linspace(0, np.pi / 2, 7)
+        ]
         return np.concatenate(caps)
     return shape_points(shape)
 
@@ -175,7 +179,11 @@ two fingers (1 cm outside the opening, from 4 cm behind the TCP to it) and the p
 (the hand is about 20 cm wide along the closing axis)."""
 _PALM_CENTRE = np.flatnonzero((GRIPPER_PROBES[:, 1] == 0) & (GRIPPER_PROBES[:, 2] < -0.05))
 _FINGERTIPS = np.flatnonzero(GRIPPER_PROBES[:, 2] == 0)
-PROBE_GROUPS = (_PALM_CENTRE, _FINGERTIPS, np.setdiff1d(np.arange(len(GRIPPER_PROBES)), np.concatenate([_PALM_CENTRE, _FINGERTIPS])))
+PROBE_GROUPS = (
+    _PALM_CENTRE,
+    _FINGERTIPS,
+    np.setdiff1d(np.arange(len(GRIPPER_PROBES)), np.concatenate([_PALM_CENTRE, _FINGERTIPS])),
+)
 """``GRIPPER_PROBES`` rows in the order a candidate's collision test takes them: the palm's
 centre (inside the object for most rejected candidates), the fingertips, then the rest."""
 GRIPPER_CLEARANCE = 0.002
@@ -184,7 +192,9 @@ APPROACH_TRIES = 8
 """Approach directions tried per surface point before it is given up."""
 
 
-def _part_surface_samples(shapes: list[np.ndarray], links: list[list[int]] | None, count: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+def _part_surface_samples(
+    shapes: list[np.ndarray], links: list[list[int]] | None, count: int, rng: np.random.Generator
+) -> tuple[np.ndarray, ...]:
     """``hull_surface_samples(..., with_thickness=True)`` of a part: with several links, half
     of the ``count`` points by area over every shape, the rest in equal shares per link."""
     links = [link for link in links or [] if link]

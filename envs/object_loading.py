@@ -83,7 +83,9 @@ def load_task_object(scene: ManiSkillScene, task: ActivationTask) -> Articulatio
     parsed = loader.parse(task.urdf_path)
     builders = parsed["articulation_builders"]
     if len(builders) != 1 or parsed["actor_builders"]:
-        raise ValueError(f"{task.urdf_path}: expected exactly one articulation, found {len(builders)} and {len(parsed['actor_builders'])} loose actors")
+        raise ValueError(
+            f"{task.urdf_path}: expected exactly one articulation, found {len(builders)} and {len(parsed['actor_builders'])} loose actors"
+        )
     builder = builders[0]
     if task.passive_damping is not None:
         for link_builder in builder.link_builders:
@@ -93,7 +95,9 @@ def load_task_object(scene: ManiSkillScene, task: ActivationTask) -> Articulatio
 
         _decompose_collisions(builder, None, files=overlapping_mesh_files(task))
     elif task.collision != "hull":
-        _decompose_collisions(builder, None if task.collision == "coacd" else moving_part_names(builder, task.moving_link))
+        _decompose_collisions(
+            builder, None if task.collision == "coacd" else moving_part_names(builder, task.moving_link)
+        )
     check_collision_cooking(builder, task.cook_failure, decomposition_cache_dir().parent / "fallback_hulls")
     builder.initial_pose = sapien.Pose(p=task.object_pose[:3], q=task.object_pose[3:])
     builder.set_name(OBJECT_NAME)
@@ -114,7 +118,9 @@ def _bound_link_masses(articulation: Articulation, mass_floor: float | None, mas
             if not component.get_collision_shapes():
                 continue
             mass = component.mass
-            bounded = min(max(mass, mass_floor if mass_floor is not None else mass), mass_cap if mass_cap is not None else mass)
+            bounded = min(
+                max(mass, mass_floor if mass_floor is not None else mass), mass_cap if mass_cap is not None else mass
+            )
             if bounded != mass:
                 factor = bounded / mass
                 inertia = np.asarray(component.inertia) * factor
@@ -143,7 +149,9 @@ def object_hold_qpos(task: ActivationTask, articulation: Articulation) -> torch.
     values[task.joint] = task.s_init
     missing = [name for name in values if name not in names]
     if missing:
-        raise ValueError(f"{task.urdf_path}: joints {missing} of the task are not active joints of the loaded object; its active joints: {names}")
+        raise ValueError(
+            f"{task.urdf_path}: joints {missing} of the task are not active joints of the loaded object; its active joints: {names}"
+        )
     qpos = torch.zeros(articulation.max_dof, dtype=torch.float32, device=articulation.device)
     for i, joint in enumerate(joints):
         if joint.name in values:
@@ -165,7 +173,9 @@ def decomposition_cache_dir() -> Path:
 
 def moving_part_names(builder: ArticulationBuilder, moving_link: str) -> set[str]:
     """``moving_link`` and the links below it in the builder's tree (the env's ``moving_part``)."""
-    return {link_builder.name for link_builder in builder.link_builders if descends_from(link_builder, moving_link)} | {moving_link}
+    return {link_builder.name for link_builder in builder.link_builders if descends_from(link_builder, moving_link)} | {
+        moving_link
+    }
 
 
 def _decompose_collisions(builder: ArticulationBuilder, links: set[str] | None, files: set[Path] | None = None) -> None:
@@ -179,7 +189,9 @@ def _decompose_collisions(builder: ArticulationBuilder, links: set[str] | None, 
             if record.type != "convex_mesh" or (files is not None and Path(record.filename).resolve() not in files):
                 records.append(record)
                 continue
-            records.extend(dataclasses.replace(record, filename=str(part)) for part in convex_parts(Path(record.filename)))
+            records.extend(
+                dataclasses.replace(record, filename=str(part)) for part in convex_parts(Path(record.filename))
+            )
         link_builder.collision_records = records
 
 
@@ -207,7 +219,9 @@ def convex_parts(mesh_path: Path) -> list[Path]:
             "(a dependency of qdtraj-maniskill): pip install coacd; collision 'hull' needs nothing"
         ) from e
     digest = hashlib.sha256(mesh_path.read_bytes())
-    digest.update(json.dumps({"params": COACD_PARAMS, "coacd": getattr(coacd, "__version__", "")}, sort_keys=True).encode())
+    digest.update(
+        json.dumps({"params": COACD_PARAMS, "coacd": getattr(coacd, "__version__", "")}, sort_keys=True).encode()
+    )
     cache = decomposition_cache_dir()
     folder = cache / digest.hexdigest()[:32]
     manifest = folder / "parts.json"

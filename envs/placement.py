@@ -60,7 +60,11 @@ class ArmIKSolver:
         self._upper = limits[:, 1]
         rng = np.random.default_rng(seed)
         # A path tracker (num_starts=1) may have unbounded joints, e.g. a floating root's slides.
-        random_starts = rng.uniform(self._lower, self._upper, size=(num_starts - 1, len(names))) if num_starts > 1 else np.empty((0, len(names)))
+        random_starts = (
+            rng.uniform(self._lower, self._upper, size=(num_starts - 1, len(names)))
+            if num_starts > 1
+            else np.empty((0, len(names)))
+        )
         rest = np.asarray(rest_qpos, dtype=np.float64)
         random_starts[:, self._arm_mask == 0] = rest[self._arm_mask == 0]
         self._starts = np.concatenate([rest[None], random_starts], axis=0)
@@ -96,7 +100,11 @@ class ArmIKSolver:
         tolerances."""
         started = time.perf_counter()
         qpos, converged, _ = self._model.compute_inverse_kinematics(
-            self._tcp_index, target, initial_qpos=self._starts[index], active_qmask=self._arm_mask, max_iterations=self._max_iterations
+            self._tcp_index,
+            target,
+            initial_qpos=self._starts[index],
+            active_qmask=self._arm_mask,
+            max_iterations=self._max_iterations,
         )
         self.solve_seconds += time.perf_counter() - started
         if not converged:
@@ -125,7 +133,10 @@ class ArmIKSolver:
         started = time.perf_counter()
         for i in range(len(p)):
             qpos, _, _ = self._model.compute_inverse_kinematics(
-                self._tcp_index, sapien.Pose(p[i], q[i]), initial_qpos=start[i], active_qmask=self._arm_mask,
+                self._tcp_index,
+                sapien.Pose(p[i], q[i]),
+                initial_qpos=start[i],
+                active_qmask=self._arm_mask,
                 max_iterations=self._max_iterations,
             )
             out[i] = np.clip(qpos, self._lower, self._upper)

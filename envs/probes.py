@@ -171,7 +171,9 @@ def free_motion(env) -> FreeMotion:
     object_bodies = {link._bodies[0].entity.name for link in env.object.get_links()}
     contacts: dict[tuple[str, str], float] = {}
     best = 0.0
-    targets, velocities = env.schedule.joint_targets(task.s_init, task.s_target, env._sim_steps_per_control, env.sim_timestep)
+    targets, velocities = env.schedule.joint_targets(
+        task.s_init, task.s_target, env._sim_steps_per_control, env.sim_timestep
+    )
     task_joint = env.task_joint._objs[0]
     for target, velocity in zip(targets.tolist(), velocities.tolist()):
         task_joint.set_drive_target(target)
@@ -235,7 +237,9 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
             robot_link, object_link = (a, b) if a in robot_bodies else (b, a)
             if robot_link not in robot_bodies or object_link not in others:
                 continue
-            force = float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
+            force = (
+                float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
+            )
             pair = f"{robot_link} <-> {object_link}"
             forces[pair] = max(forces.get(pair, 0.0), force)
         per_step.append(forces)

@@ -87,7 +87,9 @@ class FloatingGripperSetup(RobotSetup):
 
     def place(self, targets_world: Pose, max_candidates: int) -> tuple[Pose, list[IKSolutions]]:
         rest = [np.asarray(self.rest_qpos, dtype=np.float32)]
-        return self.root_placer.root_poses(targets_world), [IKSolutions.given(rest) for _ in range(targets_world.raw_pose.shape[0])]
+        return self.root_placer.root_poses(targets_world), [
+            IKSolutions.given(rest) for _ in range(targets_world.raw_pose.shape[0])
+        ]
 
 
 def make_robot_setup(agent, base_pose: Pose, ik_starts: int) -> RobotSetup:

@@ -142,7 +142,9 @@ class SimulationIO(ABC):
         """A writer of the drive targets of ``joints``."""
 
     @abstractmethod
-    def scheduled_targets(self, joint: ArticulationJoint, positions: np.ndarray, velocities: np.ndarray) -> ScheduledTargets:
+    def scheduled_targets(
+        self, joint: ArticulationJoint, positions: np.ndarray, velocities: np.ndarray
+    ) -> ScheduledTargets:
         """A writer of ``joint``'s position and velocity targets from ``[K]`` float64 tables."""
 
     @abstractmethod

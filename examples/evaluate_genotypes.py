@@ -12,7 +12,9 @@ import torch
 import qdtraj_maniskill  # noqa: F401  (registers ArticulationActivation-v0)
 from qdtraj_maniskill.assets.box_handles import handle_genotype
 
-env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids="panda", render_backend="none")
+env = gym.make(
+    "ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids="panda", render_backend="none"
+)
 base = env.unwrapped
 
 # The door handle's own grasp pose, a copy 2 cm lower, and two random poses in the search region.
@@ -20,7 +22,13 @@ low, high = base.search_region()
 generator = torch.Generator().manual_seed(0)
 random_positions = low + torch.rand(2, 3, generator=generator) * (high - low)
 random_quaternions = torch.nn.functional.normalize(torch.randn(2, 4, generator=generator), dim=1)
-genotypes = torch.cat([handle_genotype("hinge_close"), handle_genotype("hinge_close"), torch.cat([random_positions, random_quaternions], dim=1)])
+genotypes = torch.cat(
+    [
+        handle_genotype("hinge_close"),
+        handle_genotype("hinge_close"),
+        torch.cat([random_positions, random_quaternions], dim=1),
+    ]
+)
 genotypes[1, 2] -= 0.02
 
 # The env has one sub-scene on the CPU: evaluate the rows one at a time.

@@ -1,6 +1,6 @@
 """Export a run as a ManiSkill demonstration dataset, then replay it with ManiSkill's own tool.
 
-    python examples/export_and_replay.py RUN_DIR [OUT_DIR] [--limit K]
+python examples/export_and_replay.py RUN_DIR [OUT_DIR] [--limit K]
 """
 
 import argparse
@@ -24,6 +24,13 @@ print(f"{report.exported} episodes -> {report.trajectory_path}")
 
 # ManiSkill's replay tool recreates each episode from its recorded env states and checks success.
 subprocess.run(
-    [sys.executable, "-m", "mani_skill.trajectory.replay_trajectory", "--traj-path", str(report.trajectory_path), "--use-env-states"],
+    [
+        sys.executable,
+        "-m",
+        "mani_skill.trajectory.replay_trajectory",
+        "--traj-path",
+        str(report.trajectory_path),
+        "--use-env-states",
+    ],
     check=True,
 )

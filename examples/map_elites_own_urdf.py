@@ -50,7 +50,14 @@ urdf_path.write_text(URDF)
 
 # An inline task: the URDF, its pose in the world (front at x = -0.35, facing the robot at x = -0.8),
 # and the joint travel to do: lift the lid from shut to 40 deg.
-task = dict(name="lift_lid", urdf=str(urdf_path), object_pose=[-0.2, 0, 0, 1, 0, 0, 0], joint="lid_hinge", s_init=0.0, s_target=0.7)
+task = dict(
+    name="lift_lid",
+    urdf=str(urdf_path),
+    object_pose=[-0.2, 0, 0, 1, 0, 0, 0],
+    joint="lid_hinge",
+    s_init=0.0,
+    s_target=0.7,
+)
 
 # num_workers=0 evaluates in this process; use one worker per core for real runs.
 evaluator = Evaluator(task, robot="panda", num_workers=0, seed=0)

@@ -1,6 +1,6 @@
 """Load a run's archive and pick trajectories with pandas.
 
-    python examples/pick_trajectories.py RUN_DIR   (a `qdtraj run` output folder)
+python examples/pick_trajectories.py RUN_DIR   (a `qdtraj run` output folder)
 """
 
 import sys
@@ -20,5 +20,7 @@ print("highest starts:\n", successful.nlargest(5, "z")[["x", "y", "z", "fitness"
 
 # The full records (trajectories, joint paths) of the best elites, as tensors.
 best = archive.best(3)
-print(f"best 3: fitness {best.fitness.tolist()}, trajectories {tuple(best.trajectory.shape)} (TCP poses, object frame), "
-      f"robot joint paths {tuple(best.extra['qpos'].shape)}")
+print(
+    f"best 3: fitness {best.fitness.tolist()}, trajectories {tuple(best.trajectory.shape)} (TCP poses, object frame), "
+    f"robot joint paths {tuple(best.extra['qpos'].shape)}"
+)

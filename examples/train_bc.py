@@ -43,14 +43,25 @@ parser.add_argument("--out", default=None, help="output folder (default: RUN_DIR
 parser.add_argument("--steps", type=int, default=4000, help="gradient steps per policy")
 parser.add_argument("--held-out", type=float, default=0.25, help="share of the episodes held out for testing")
 parser.add_argument("--max-test", type=int, default=None, help="test on at most this many held-out start states")
-parser.add_argument("--limit", type=int, default=None, help="export only the K best successful elites (a quicker, smaller dataset)")
+parser.add_argument(
+    "--limit", type=int, default=None, help="export only the K best successful elites (a quicker, smaller dataset)"
+)
 parser.add_argument("--seed", type=int, default=0)
 args = parser.parse_args()
 out = Path(args.out or Path(args.run_dir) / "bc")
 dataset = out / "dataset"
 if not (dataset / "trajectory.h5").is_file():
-    report = export_run(args.run_dir, dataset, control_mode="pd_joint_pos", obs_mode="state", only_replay_successes=True, limit=args.limit)
-    print(f"exported {report.exported} episodes ({report.replay_successes}/{report.replayed} replays succeed) -> {dataset}")
+    report = export_run(
+        args.run_dir,
+        dataset,
+        control_mode="pd_joint_pos",
+        obs_mode="state",
+        only_replay_successes=True,
+        limit=args.limit,
+    )
+    print(
+        f"exported {report.exported} episodes ({report.replay_successes}/{report.replayed} replays succeed) -> {dataset}"
+    )
 
 # ---------------------------------------------------------------- the dataset
 meta = json.loads((dataset / "trajectory.json").read_text())
@@ -62,7 +73,9 @@ starts = np.array([e["qdtraj"]["genotype"][:3] for e in episodes])  # start posi
 fitness = np.array([e["qdtraj"]["archive_fitness"] for e in episodes])
 arm = actions[0].shape[1] - 1  # pd_joint_pos: arm (or floating root) targets, then the gripper
 start_qpos = np.array(episodes[0]["reset_kwargs"]["options"]["start_qpos"][0])
-assert np.allclose(observations[0][0, : len(start_qpos)], start_qpos, atol=1e-4), "state observations start with the robot qpos"
+assert np.allclose(observations[0][0, : len(start_qpos)], start_qpos, atol=1e-4), (
+    "state observations start with the robot qpos"
+)
 
 rng = np.random.default_rng(args.seed)
 order = rng.permutation(len(episodes))
@@ -90,7 +103,9 @@ class Policy(nn.Module):
         self.register_buffer("target_mean", target_mean)
         self.register_buffer("target_std", target_std)
         width = obs_mean.shape[0] + 1  # the observation and the phase
-        self.net = nn.Sequential(nn.Linear(width, 256), nn.SiLU(), nn.Linear(256, 256), nn.SiLU(), nn.Linear(256, target_mean.shape[0]))
+        self.net = nn.Sequential(
+            nn.Linear(width, 256), nn.SiLU(), nn.Linear(256, 256), nn.SiLU(), nn.Linear(256, target_mean.shape[0])
+        )
 
     def forward(self, obs, phase):
         """``obs [B, D]`` state observations, ``phase [B]`` control step / T -> ``[B, A]`` actions."""

@@ -24,7 +24,16 @@ DEFAULT_OUT = "runs/gpu_check/summary.md"
 DEFAULT_BUDGET_S = 480
 TARGET_EVALS_PER_S = 2000.0
 TARGET_NUM_ENVS = 4096
-BENCH_ARGS = ("--sim-backend", "physx_cuda", "--num-envs", "1024,4096", "--reconfiguration-freq", "0,1", "--generations", "3")
+BENCH_ARGS = (
+    "--sim-backend",
+    "physx_cuda",
+    "--num-envs",
+    "1024,4096",
+    "--reconfiguration-freq",
+    "0,1",
+    "--generations",
+    "3",
+)
 TESTS_SHARE = 0.6
 """Share of the budget the tests may take when the benchmark follows."""
 EXIT_OK, EXIT_FAILED, EXIT_NO_GPU = 0, 1, 3
@@ -70,7 +79,9 @@ def run_command(command: list[str], timeout_s: float) -> tuple[int, str]:
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="scripts/gpu_check.sh", description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=DEFAULT_OUT, help="the summary file to write (default: %(default)s)")
-    parser.add_argument("--budget-s", type=float, default=DEFAULT_BUDGET_S, help="time for everything, seconds (default: %(default)s)")
+    parser.add_argument(
+        "--budget-s", type=float, default=DEFAULT_BUDGET_S, help="time for everything, seconds (default: %(default)s)"
+    )
     parser.add_argument("--skip-tests", action="store_true", help="only the benchmark")
     parser.add_argument("--skip-bench", action="store_true", help="only the gpu tests")
     parser.add_argument("--python", default=sys.executable, help="the interpreter to run them with (default: this one)")
@@ -121,7 +132,15 @@ def parse_bench(output: str) -> list[dict[str, float]]:
     for line in output.splitlines():
         words = line.split()
         if words[:2] == ["num_envs", "reconf_freq"]:
-            header = ["num_envs", "reconfiguration_freq", "build_s", "s_per_batch", "evals_per_s", "grasp_rate", "success_rate"]
+            header = [
+                "num_envs",
+                "reconfiguration_freq",
+                "build_s",
+                "s_per_batch",
+                "evals_per_s",
+                "grasp_rate",
+                "success_rate",
+            ]
             continue
         if header and len(words) == len(header):
             try:
@@ -149,14 +168,30 @@ def write_summary(path: Path, summary: Summary) -> None:
             lines.append(f"| {step.name} | {status} | {step.seconds:.0f} | `{' '.join(step.command)}` |")
         lines.append("")
     if summary.tests:
-        counts = {outcome: sum(t[1] == outcome for t in summary.tests) for outcome in ("passed", "failed", "error", "skipped")}
-        lines += ["## GPU tests", "", ", ".join(f"{n} {outcome}" for outcome, n in counts.items()), "", "| test | outcome | message |", "| --- | --- | --- |"]
-        lines += [f"| {test} | {outcome} | {message.replace('|', '/')} |" for test, outcome, message in summary.tests] + [""]
+        counts = {
+            outcome: sum(t[1] == outcome for t in summary.tests) for outcome in ("passed", "failed", "error", "skipped")
+        }
+        lines += [
+            "## GPU tests",
+            "",
+            ", ".join(f"{n} {outcome}" for outcome, n in counts.items()),
+            "",
+            "| test | outcome | message |",
+            "| --- | --- | --- |",
+        ]
+        lines += [
+            f"| {test} | {outcome} | {message.replace('|', '/')} |" for test, outcome, message in summary.tests
+        ] + [""]
     if summary.bench_rows:
         lines += ["## Throughput (qdtraj bench --sim-backend physx_cuda, panda, door hinge_close)", ""]
-        lines += ["| num_envs | reconfiguration_freq | eval/s | s/batch | build + first batch s |", "| --- | --- | --- | --- | --- |"]
+        lines += [
+            "| num_envs | reconfiguration_freq | eval/s | s/batch | build + first batch s |",
+            "| --- | --- | --- | --- | --- |",
+        ]
         for row in summary.bench_rows:
-            lines.append(f"| {int(row['num_envs'])} | {int(row['reconfiguration_freq'])} | {row['evals_per_s']:.0f} | {row['s_per_batch']:.3f} | {row['build_s']:.1f} |")
+            lines.append(
+                f"| {int(row['num_envs'])} | {int(row['reconfiguration_freq'])} | {row['evals_per_s']:.0f} | {row['s_per_batch']:.3f} | {row['build_s']:.1f} |"
+            )
         verdict = "met" if target_met(summary.bench_rows) else "NOT met"
         lines += ["", f"Target >= {TARGET_EVALS_PER_S:.0f} eval/s at {TARGET_NUM_ENVS} sub-scenes: {verdict}", ""]
     failed = [step for step in summary.steps if step.returncode not in (0, None)]
@@ -166,7 +201,9 @@ def write_summary(path: Path, summary: Summary) -> None:
     path.write_text("\n".join(lines), encoding="utf-8")
 
 
-def main(argv: Sequence[str] | None = None, *, runner: Runner = run_command, cuda_available: Callable[[], bool] | None = None) -> int:
+def main(
+    argv: Sequence[str] | None = None, *, runner: Runner = run_command, cuda_available: Callable[[], bool] | None = None
+) -> int:
     args = parse_args(argv)
     out = Path(args.out)
     if cuda_available is None:
@@ -183,7 +220,23 @@ def main(argv: Sequence[str] | None = None, *, runner: Runner = run_command, cud
     out.parent.mkdir(parents=True, exist_ok=True)
     junit = out.with_name(out.stem + "_junit.xml")
     if not args.skip_tests:
-        summary.steps.append(Step("gpu tests", [args.python, "-m", "pytest", "-q", "-m", "gpu", "tests/envs/test_gpu.py", f"--junitxml={junit}", "-p", "no:cacheprovider"]))
+        summary.steps.append(
+            Step(
+                "gpu tests",
+                [
+                    args.python,
+                    "-m",
+                    "pytest",
+                    "-q",
+                    "-m",
+                    "gpu",
+                    "tests/envs/test_gpu.py",
+                    f"--junitxml={junit}",
+                    "-p",
+                    "no:cacheprovider",
+                ],
+            )
+        )
     if not args.skip_bench:
         summary.steps.append(Step("bench", [args.python, "-m", "qdtraj_maniskill.cli", "bench", *BENCH_ARGS]))
     for index, step in enumerate(summary.steps):
@@ -195,7 +248,9 @@ def main(argv: Sequence[str] | None = None, *, runner: Runner = run_command, cud
         step_started = time.monotonic()
         step.returncode, step.output = runner(step.command, left)
         step.seconds = time.monotonic() - step_started
-        print(f"gpu_check: {step.name}: {'passed' if step.passed else 'FAILED'} in {step.seconds:.0f} s", file=sys.stderr)
+        print(
+            f"gpu_check: {step.name}: {'passed' if step.passed else 'FAILED'} in {step.seconds:.0f} s", file=sys.stderr
+        )
     summary.tests = parse_junit(junit)
     junit.unlink(missing_ok=True)  # its content is in the summary: one file
     bench = next((step for step in summary.steps if step.name == "bench"), None)

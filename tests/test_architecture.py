@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 from support.paths import REPO
 
@@ -110,8 +111,6 @@ def test_the_developer_tools_are_not_installed():
 def test_every_package_folder_is_installed():
     config = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
     listed = set(config["tool"]["setuptools"]["packages"])
-    folders = {
-        ".".join(init.parent.relative_to(REPO).parts) for init in (REPO / PACKAGE).rglob("__init__.py")
-    }
+    folders = {".".join(init.parent.relative_to(REPO).parts) for init in (REPO / PACKAGE).rglob("__init__.py")}
     folders |= {f"{PACKAGE}.envs", f"{PACKAGE}.partnet_tasks"}
     assert folders == listed

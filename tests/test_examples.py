@@ -11,14 +11,14 @@ import pytest
 
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.archive import GridArchive
-
-from support.tiny_runs import make_run
-
 from support.paths import EXAMPLES
+from support.tiny_runs import make_run
 
 
 def run_example(name: str, *args: str, cwd: Path) -> str:
-    completed = subprocess.run([sys.executable, str(EXAMPLES / name), *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    completed = subprocess.run(
+        [sys.executable, str(EXAMPLES / name), *args], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
     assert completed.returncode == 0, f"{name} failed:\n{completed.stdout[-3000:]}\n{completed.stderr[-3000:]}"
     return completed.stdout
 
@@ -30,7 +30,14 @@ def door_run(tmp_path_factory) -> Path:
 
 
 def test_every_example_is_tested():
-    tested = {"evaluate_genotypes.py", "map_elites_own_urdf.py", "pick_trajectories.py", "deploy_query.py", "export_and_replay.py", "train_bc.py"}
+    tested = {
+        "evaluate_genotypes.py",
+        "map_elites_own_urdf.py",
+        "pick_trajectories.py",
+        "deploy_query.py",
+        "export_and_replay.py",
+        "train_bc.py",
+    }
     assert {p.name for p in EXAMPLES.glob("*.py")} == tested
 
 
@@ -41,7 +48,16 @@ def test_evaluate_genotypes(tmp_path):
 
 
 def test_map_elites_on_own_urdf(tmp_path):
-    out = run_example("map_elites_own_urdf.py", "--generations", "2", "--batch-size", "8", "--out", str(tmp_path / "lid"), cwd=tmp_path)
+    out = run_example(
+        "map_elites_own_urdf.py",
+        "--generations",
+        "2",
+        "--batch-size",
+        "8",
+        "--out",
+        str(tmp_path / "lid"),
+        cwd=tmp_path,
+    )
     assert out.count("generation ") == 2 and (tmp_path / "lid" / "archive.pt").is_file()
 
 
@@ -69,7 +85,9 @@ def test_export_and_replay(door_run, tmp_path):
 
 
 def test_train_bc_reduced_budget(door_run, tmp_path):
-    out = run_example("train_bc.py", str(door_run), "--out", str(tmp_path / "bc"), "--steps", "30", "--held-out", "0.34", cwd=tmp_path)
+    out = run_example(
+        "train_bc.py", str(door_run), "--out", str(tmp_path / "bc"), "--steps", "30", "--held-out", "0.34", cwd=tmp_path
+    )
     results = json.loads((tmp_path / "bc" / "bc_results.json").read_text())
     assert results["held_out"] >= 1 and results["train_episodes"] >= 1 and "diverse:" in out and "narrow:" in out
     for name in ("diverse", "narrow"):

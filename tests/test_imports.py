@@ -12,7 +12,6 @@ import gymnasium as gym
 
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.registration import ENV_ID, MAX_EPISODE_STEPS
-
 from support.paths import REPO
 
 

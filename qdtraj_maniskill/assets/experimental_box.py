@@ -258,12 +258,18 @@ def _urdf_text() -> str:
 # Corner i of a box has x from bit 0, y from bit 1, z from bit 2 (0 = low, 1 = high).
 # Triangles are wound counter-clockwise seen from outside, so normals point outwards.
 _BOX_FACES = (
-    (0, 2, 3), (0, 3, 1),  # -z
-    (4, 5, 7), (4, 7, 6),  # +z
-    (0, 1, 5), (0, 5, 4),  # -y
-    (2, 6, 7), (2, 7, 3),  # +y
-    (0, 4, 6), (0, 6, 2),  # -x
-    (1, 3, 7), (1, 7, 5),  # +x
+    (0, 2, 3),
+    (0, 3, 1),  # -z
+    (4, 5, 7),
+    (4, 7, 6),  # +z
+    (0, 1, 5),
+    (0, 5, 4),  # -y
+    (2, 6, 7),
+    (2, 7, 3),  # +y
+    (0, 4, 6),
+    (0, 6, 2),  # -x
+    (1, 3, 7),
+    (1, 7, 5),  # +x
 )
 
 

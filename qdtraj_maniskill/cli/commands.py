@@ -95,8 +95,15 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
             help=f"{description} (default: {shown})",
         )  # fmt: skip
     parser.add_argument("--config", metavar="YAML", help="start from this run config (a config.yaml of an earlier run)")
-    parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)")
-    add_accept_version_change(parser, "with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ (nothing else may)")
+    parser.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)",
+    )
+    add_accept_version_change(
+        parser,
+        "with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ (nothing else may)",
+    )
     add_no_progress(parser)
     add_ray(parser, "evaluate through --num-workers Ray actors (default: one per CPU of the cluster)")
     parser.set_defaults(handler=_run_command)
@@ -105,7 +112,8 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
 def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     from qdtraj_maniskill.cli.options import execution_options
     from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_config_fields, run_qd
-    from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY, family_lines
+    from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY
+    from qdtraj_maniskill.uses.view.families import family_lines
 
     overrides = {name: value for name, value in vars(args).items() if name in run_config_fields()}
     if args.resume:
@@ -152,10 +160,26 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.experiments import settings
 
     parser = _subparser(subparsers, "study")
-    parser.add_argument("--tasks", default=",".join(settings.DEFAULT_STUDY_TASKS), help="comma list of task references (default: %(default)s)")
-    parser.add_argument("--selections", default=",".join(settings.DEFAULT_STUDY_SELECTIONS), help="comma list of grasp selections (default: %(default)s)")
-    parser.add_argument("--interactions", default=",".join(SEARCH_INTERACTIONS), help="comma list of interaction action spaces (default: %(default)s)")
-    parser.add_argument("--seeds", default=",".join(map(str, settings.DEFAULT_STUDY_SEEDS)), help="comma list of seeds, ranges allowed: 0-9 (default: %(default)s)")
+    parser.add_argument(
+        "--tasks",
+        default=",".join(settings.DEFAULT_STUDY_TASKS),
+        help="comma list of task references (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--selections",
+        default=",".join(settings.DEFAULT_STUDY_SELECTIONS),
+        help="comma list of grasp selections (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--interactions",
+        default=",".join(SEARCH_INTERACTIONS),
+        help="comma list of interaction action spaces (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seeds",
+        default=",".join(map(str, settings.DEFAULT_STUDY_SEEDS)),
+        help="comma list of seeds, ranges allowed: 0-9 (default: %(default)s)",
+    )
     options.add_batch_options(
         parser, generations=settings.DEFAULT_STUDY_GENERATIONS, batch_size=settings.DEFAULT_STUDY_BATCH_SIZE,
         robot="panda", robot_help="robot of every run (default: %(default)s)", out=settings.DEFAULT_STUDY_OUT, out_help="study folder (default: %(default)s)",
@@ -223,7 +247,10 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
     print(f"{len(result.entries)} tasks ({len(result.executed)} run now) -> {result.out_dir}")
     errors = result.errors
     if not errors.empty:
-        print(f"qdtraj suite: {len(errors)} task(s) with errors (see the table); run the suite again to retry them", file=sys.stderr)
+        print(
+            f"qdtraj suite: {len(errors)} task(s) with errors (see the table); run the suite again to retry them",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -252,7 +279,9 @@ def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
     from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
     from qdtraj_maniskill.uses.replay import replay_run
 
-    report = replay_run(args.run_dir, variant=args.variant, limit=args.limit, video=args.video, progress=not args.no_progress)
+    report = replay_run(
+        args.run_dir, variant=args.variant, limit=args.limit, video=args.video, progress=not args.no_progress
+    )
     print(
         f"{report.task} ({report.robot}, {report.variant} replay in {report.control_mode}): {report.replay_successes}/{report.replayed} "
         f"successful trajectories replay to fitness >= {SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%), "
@@ -276,9 +305,23 @@ def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
     success_threshold = _module_constant("core", "result.py", name="SUCCESS_THRESHOLD")
     add_run_folder_options(parser, limit_help="export only the K best successful elites (default: all)")
     parser.add_argument("--out", required=True, metavar="DIR", help="the dataset folder to create (absent or empty)")
-    parser.add_argument("--control-mode", choices=SUPPORTED_CONTROL_MODES, default=DEFAULT_CONTROL_MODE, help="control mode of the actions (default: %(default)s)")
-    parser.add_argument("--obs-mode", choices=SUPPORTED_OBS_MODES, default=DEFAULT_OBS_MODE, help="observations recorded (default: %(default)s, which convert_to_lerobot reads)")
-    parser.add_argument("--only-replay-successes", action="store_true", help=f"export only the elites whose replay reaches fitness >= {success_threshold}")
+    parser.add_argument(
+        "--control-mode",
+        choices=SUPPORTED_CONTROL_MODES,
+        default=DEFAULT_CONTROL_MODE,
+        help="control mode of the actions (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--obs-mode",
+        choices=SUPPORTED_OBS_MODES,
+        default=DEFAULT_OBS_MODE,
+        help="observations recorded (default: %(default)s, which convert_to_lerobot reads)",
+    )
+    parser.add_argument(
+        "--only-replay-successes",
+        action="store_true",
+        help=f"export only the elites whose replay reaches fitness >= {success_threshold}",
+    )
     parser.set_defaults(handler=_export_command)
 
 
@@ -315,7 +358,12 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("task", metavar="TASK", help="activation task reference (suite:name or file.yaml:name)")
     add_partnet_dir(parser, default="the suite's")
     parser.add_argument("--robot", default=None, help="robot (default: the task's)")
-    parser.add_argument("--evaluations", type=int, default=DEFAULT_INSPECT_EVALUATIONS, help="random evaluations at most (default: %(default)s)")
+    parser.add_argument(
+        "--evaluations",
+        type=int,
+        default=DEFAULT_INSPECT_EVALUATIONS,
+        help="random evaluations at most (default: %(default)s)",
+    )
     parser.add_argument(
         "--enough-successes", type=int, default=DEFAULT_INSPECT_ENOUGH_SUCCESSES, metavar="K",
         help=f"stop after the round of {INSPECT_EVALUATION_ROUND} evaluations in which K have succeeded; 0: run them all (default: %(default)s)",
@@ -325,7 +373,9 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
         "--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
         help="what draws the random evaluations, as a run's --sampler (default: %(default)s)",
     )  # fmt: skip
-    parser.add_argument("--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)")
+    parser.add_argument(
+        "--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)"
+    )
     parser.add_argument("--json", default=None, metavar="PATH", help="also write the diagnosis as JSON")
     parser.set_defaults(handler=_inspect_command)
 
@@ -372,15 +422,34 @@ def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
         help="the robot base pose in the object frame (default: the run task's own base)",
     )  # fmt: skip
     parser.add_argument("--robot", choices=DEPLOY_ROBOTS, default="panda", help="the arm (default: %(default)s)")
-    parser.add_argument("--obstacles", metavar="FILE", default=None, help="obstacle boxes (YAML: frame: object|base, boxes: [{name, center, half_size, quat}])")
-    parser.add_argument("--top", type=int, default=DEFAULT_TOP, metavar="K", help="trajectories to select (default: %(default)s)")
+    parser.add_argument(
+        "--obstacles",
+        metavar="FILE",
+        default=None,
+        help="obstacle boxes (YAML: frame: object|base, boxes: [{name, center, half_size, quat}])",
+    )
+    parser.add_argument(
+        "--top", type=int, default=DEFAULT_TOP, metavar="K", help="trajectories to select (default: %(default)s)"
+    )
     parser.add_argument(
         "--min-fitness", type=float, default=DEFAULT_MIN_FITNESS, metavar="F",
         help="select among the feasible trajectories with at least this fitness first (0: no preference; default: %(default)s)",
     )  # fmt: skip
-    parser.add_argument("--out", metavar="DIR", default=None, help="output folder, absent or empty (default: RUN_DIR/deploy)")
-    parser.add_argument("--penetration-tolerance", type=float, default=DEFAULT_PENETRATION_TOLERANCE, metavar="M", help="metres of interpenetration not counted as a collision (default: %(default)s)")
-    parser.add_argument("--ignore-moving-part", action="store_true", help="do not reject paths where the arm outside the gripper interpenetrates the moving part")
+    parser.add_argument(
+        "--out", metavar="DIR", default=None, help="output folder, absent or empty (default: RUN_DIR/deploy)"
+    )
+    parser.add_argument(
+        "--penetration-tolerance",
+        type=float,
+        default=DEFAULT_PENETRATION_TOLERANCE,
+        metavar="M",
+        help="metres of interpenetration not counted as a collision (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--ignore-moving-part",
+        action="store_true",
+        help="do not reject paths where the arm outside the gripper interpenetrates the moving part",
+    )
     parser.add_argument("--no-verify", action="store_true", help="do not replay the selected trajectories")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(handler=_deploy_command)
@@ -409,7 +478,9 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
         f"({100 * report.feasible_share:.1f}%; infeasible: {causes}); {report.selected} selected"
     )
     if report.replay_success_rate is not None:
-        print(f"replay of the selected at the base: {report.replay_successes}/{report.selected} reach fitness >= {SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%)")
+        print(
+            f"replay of the selected at the base: {report.replay_successes}/{report.selected} reach fitness >= {SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%)"
+        )
     print(f"{report.seconds:.1f} s -> {report.out_dir}/trajectories.json, trajectories.npz, deployment.png")
     return 0
 
@@ -420,7 +491,9 @@ def _add_view_command(subparsers: argparse._SubParsersAction) -> None:
 
     parser = _subparser(subparsers, "view")
     parser.add_argument("path", metavar="RUN_DIR", help="a qdtraj run output folder, or a qdtraj suite output folder")
-    parser.add_argument("--host", default=DEFAULT_HOST, help="the address to listen on (default: %(default)s, loopback)")
+    parser.add_argument(
+        "--host", default=DEFAULT_HOST, help="the address to listen on (default: %(default)s, loopback)"
+    )
     parser.add_argument("--port", type=int, default=DEFAULT_PORT, help="the port to listen on (default: %(default)s)")
     add_partnet_dir(parser, default="where the run found its objects")
     parser.set_defaults(handler=_view_command)

@@ -7,8 +7,9 @@ from __future__ import annotations
 import argparse
 import os
 
-from qdtraj_maniskill.runs.config import DEFAULT_CHECKPOINT_EVERY, SIM_BACKENDS
 from qdtraj_maniskill.qd.settings import SAMPLERS
+from qdtraj_maniskill.runs.config import DEFAULT_CHECKPOINT_EVERY, SIM_BACKENDS
+
 
 # --- the flag groups ----------------------------------------------------------------------------
 def add_no_progress(parser: argparse.ArgumentParser, help: str = "no progress bar") -> None:
@@ -41,7 +42,11 @@ def ray_options(args: argparse.Namespace) -> dict:
 
 
 def add_partnet_dir(parser: argparse.ArgumentParser, *, default: str) -> None:
-    parser.add_argument("--partnet-dir", default=None, help=f"PartNet-Mobility dataset folder (default: {default}, else $QDTRAJ_PARTNET_DIR)")
+    parser.add_argument(
+        "--partnet-dir",
+        default=None,
+        help=f"PartNet-Mobility dataset folder (default: {default}, else $QDTRAJ_PARTNET_DIR)",
+    )
 
 
 def add_run_dir(parser: argparse.ArgumentParser) -> None:
@@ -61,22 +66,45 @@ def add_batch_options(
 ) -> None:  # fmt: skip
     """The options ``qdtraj study`` and ``qdtraj suite`` share: the settings of every run of the
     batch (:data:`BATCH_SETTINGS`), how its runs execute (:func:`execution_options`)."""
-    parser.add_argument("--generations", type=int, default=generations, help="generations per run (default: %(default)s)")
-    parser.add_argument("--batch-size", type=int, default=batch_size, help="genotypes per generation (default: %(default)s)")
+    parser.add_argument(
+        "--generations", type=int, default=generations, help="generations per run (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--batch-size", type=int, default=batch_size, help="genotypes per generation (default: %(default)s)"
+    )
     parser.add_argument(
         "--sampler", choices=SAMPLERS, default=sampler,
         help="fresh genotypes: uniform in the search region (the paper's) or varied grasp candidates on the moving link's surface (default: %(default)s)",
     )  # fmt: skip
     parser.add_argument("--robot", default=robot, help=robot_help)
-    parser.add_argument("--jobs", type=int, default=None, help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)")
-    parser.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY, help="generations between a run's checkpoints (default: %(default)s)")
-    parser.add_argument("--sim-backend", choices=SIM_BACKENDS, default="physx_cpu", help="simulation backend of every run (default: %(default)s)")
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="runs at once, one process each (default: one per core; 1 with physx_cuda, which allows no other)",
+    )
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=DEFAULT_CHECKPOINT_EVERY,
+        help="generations between a run's checkpoints (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--sim-backend",
+        choices=SIM_BACKENDS,
+        default="physx_cpu",
+        help="simulation backend of every run (default: %(default)s)",
+    )
     parser.add_argument("--out", default=out, help=out_help)
     add_accept_version_change(
-        parser, "reuse finished runs and resume checkpointed ones although the package versions in their task fingerprints differ (nothing else may)"
+        parser,
+        "reuse finished runs and resume checkpointed ones although the package versions in their task fingerprints differ (nothing else may)",
     )
     add_no_progress(parser, "no progress bars or per-run lines")
-    add_ray(parser, "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,")
+    add_ray(
+        parser,
+        "run each run as a Ray task (one CPU, or one GPU with physx_cuda), resumed elsewhere if its node is lost,",
+    )
 
 
 BATCH_SETTINGS = ("generations", "batch_size", "sampler", "robot", "jobs", "checkpoint_every", "sim_backend", "out")
@@ -93,27 +121,68 @@ def execution_options(args: argparse.Namespace, evaluator_factory: object) -> di
     ``run_study`` and ``run_suite`` share (``evaluator_factory``, ``progress``,
     ``accept_version_change``, ``backend``, ``ray_address``), from ``--no-progress``,
     ``--accept-version-change`` and ``--ray``."""
-    return {"evaluator_factory": evaluator_factory, "progress": not args.no_progress, "accept_version_change": args.accept_version_change, **ray_options(args)}
+    return {
+        "evaluator_factory": evaluator_factory,
+        "progress": not args.no_progress,
+        "accept_version_change": args.accept_version_change,
+        **ray_options(args),
+    }
 
 
 # --- qdtraj bench -------------------------------------------------------------------------------
 def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
     """The benchmark's options, of ``qdtraj bench``."""
     parser.add_argument("--evaluations", type=int, default=400, help="random genotypes per case (default: 400)")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)")
+    parser.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the random genotypes (default: 0)")
-    parser.add_argument("--full-repeats", type=int, default=11, help="repeats of the full-length evaluation, the median is printed (default: 11)")
-    parser.add_argument("--backend", choices=("local", "ray"), default="local", help="ray: the Ray backend beside the local one, same workers and genotypes (default: local)")
-    parser.add_argument("--ray-address", default=None, help="Ray cluster of --backend ray: auto or HOST:PORT (default: start Ray here)")
+    parser.add_argument(
+        "--full-repeats",
+        type=int,
+        default=11,
+        help="repeats of the full-length evaluation, the median is printed (default: 11)",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="ray: the Ray backend beside the local one, same workers and genotypes (default: local)",
+    )
+    parser.add_argument(
+        "--ray-address", default=None, help="Ray cluster of --backend ray: auto or HOST:PORT (default: start Ray here)"
+    )
     parser.add_argument(
         "--sim-backend", choices=SIM_BACKENDS, default="physx_cpu",
         help="physx_cuda: evaluations per second of the GPU env's sub-scenes (default: %(default)s)",
     )  # fmt: skip
-    parser.add_argument("--batch-sizes", type=_int_list, default=(16, 64, 256), help="--backend ray: genotypes per generation, comma list (default: 16,64,256)")
-    parser.add_argument("--generations", type=int, default=7, help="--backend ray / physx_cuda: timed generations per setting (default: 7)")
-    parser.add_argument("--num-envs", type=_int_list, default=(1024, 4096), help="physx_cuda: sub-scene counts, comma list (default: 1024,4096)")
-    parser.add_argument("--reconfiguration-freq", type=_int_list, default=(0, 1), help="physx_cuda: reconfiguration_freq values, comma list (default: 0,1)")
-    parser.add_argument("--task", default="hinge_close", help="--backend ray / physx_cuda: box task (default: hinge_close, the door)")
+    parser.add_argument(
+        "--batch-sizes",
+        type=_int_list,
+        default=(16, 64, 256),
+        help="--backend ray: genotypes per generation, comma list (default: 16,64,256)",
+    )
+    parser.add_argument(
+        "--generations",
+        type=int,
+        default=7,
+        help="--backend ray / physx_cuda: timed generations per setting (default: 7)",
+    )
+    parser.add_argument(
+        "--num-envs",
+        type=_int_list,
+        default=(1024, 4096),
+        help="physx_cuda: sub-scene counts, comma list (default: 1024,4096)",
+    )
+    parser.add_argument(
+        "--reconfiguration-freq",
+        type=_int_list,
+        default=(0, 1),
+        help="physx_cuda: reconfiguration_freq values, comma list (default: 0,1)",
+    )
+    parser.add_argument(
+        "--task", default="hinge_close", help="--backend ray / physx_cuda: box task (default: hinge_close, the door)"
+    )
     parser.add_argument("--robot", default="panda", help="--backend ray / physx_cuda: robot (default: panda)")
 
 

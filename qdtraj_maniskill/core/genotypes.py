@@ -118,14 +118,18 @@ def unit_quaternions(genotypes: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def random_unit_quaternions(n: int, generator: torch.Generator | None = None, device: torch.device | str = "cpu") -> torch.Tensor:
+def random_unit_quaternions(
+    n: int, generator: torch.Generator | None = None, device: torch.device | str = "cpu"
+) -> torch.Tensor:
     """``[n, 4]`` quaternions uniform on SO(3) (normalised 4-D Gaussians), w >= 0."""
     q = torch.randn(n, 4, generator=generator, device=device)
     q = q / q.norm(dim=1, keepdim=True).clamp_min(1e-12)
     return torch.where(q[:, :1] < 0, -q, q)
 
 
-def random_box_quaternions(n: int, generator: torch.Generator | None = None, device: torch.device | str = "cpu") -> torch.Tensor:
+def random_box_quaternions(
+    n: int, generator: torch.Generator | None = None, device: torch.device | str = "cpu"
+) -> torch.Tensor:
     """``[n, 4]`` quaternions drawn uniformly in [-1, 1]^4 then normalised, as the paper writes its genotype.
 
     Not uniform on SO(3): it favours orientations near the cube's diagonals.

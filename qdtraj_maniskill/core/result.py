@@ -82,7 +82,9 @@ class EvaluationResult:
             value = getattr(self, f.name)
             if tuple(value.shape) != (n, *shape) or value.dtype != dtype:
                 want = ", ".join(map(str, (n, *shape)))
-                raise ValueError(f"EvaluationResult.{f.name} must be [{want}] {dtype}, got {list(value.shape)} {value.dtype}")
+                raise ValueError(
+                    f"EvaluationResult.{f.name} must be [{want}] {dtype}, got {list(value.shape)} {value.dtype}"
+                )
 
     def to(self, device: torch.device | str) -> EvaluationResult:
         """Returns a copy with every tensor on ``device``."""

@@ -74,7 +74,9 @@ def load_torch_file(path: str | os.PathLike, *, what: str) -> Any:
         raise CorruptFileError(f"{path}: not a torch file (unrecognised bytes; not a {what})") from None
     except Exception as error:  # noqa: BLE001  (random bytes raise anything the unpickler meets: KeyError, IndexError...)
         if _looks_like_zip(path):
-            raise CorruptFileError(f"{path}: truncated or damaged torch file ({type(error).__name__}); not a complete {what}") from None
+            raise CorruptFileError(
+                f"{path}: truncated or damaged torch file ({type(error).__name__}); not a complete {what}"
+            ) from None
         raise CorruptFileError(f"{path}: not a torch file (unrecognised bytes; not a {what})") from None
 
 

@@ -131,7 +131,12 @@ def check_number(
         QDInputError: not an int or float (bools rejected), not finite, or out of range.
     """
     is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not is_number or not math.isfinite(value) or not (minimum < value if open_minimum else minimum <= value) or value > maximum:
+    if (
+        not is_number
+        or not math.isfinite(value)
+        or not (minimum < value if open_minimum else minimum <= value)
+        or value > maximum
+    ):
         if maximum == math.inf:
             allowed = f"{'>' if open_minimum else '>='} {minimum}"
         else:

@@ -14,11 +14,10 @@ import torch
 
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
-from qdtraj_maniskill.tasks import ActivationTask, load_task
-from qdtraj_maniskill.core.validation import QDInputError, check_int
-
 from qdtraj_maniskill.core.result import EvaluationResult, FieldLayout
+from qdtraj_maniskill.core.validation import QDInputError, check_int
 from qdtraj_maniskill.evaluation.one_env import describe_env, evaluate_in_env, evaluate_rows, make_env
+from qdtraj_maniskill.tasks import ActivationTask, load_task
 
 BACKENDS = ("local", "ray")
 
@@ -42,7 +41,9 @@ def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, se
             env.close()
             return
         if message == "timing":
-            connection.send(("timing", {"busy_s": busy_seconds, "physics_s": env.physics_seconds, "ik_s": env.ik_seconds}))
+            connection.send(
+                ("timing", {"busy_s": busy_seconds, "physics_s": env.physics_seconds, "ik_s": env.ik_seconds})
+            )
             continue
         if message == "grasp_candidates":
             connection.send(("grasp_candidates", env.grasp_candidates().numpy()))
@@ -131,7 +132,12 @@ class Evaluator:
         self.seed = int(seed)
         self.sim_backend = sim_backend
         self.interaction = interaction
-        self._env_kwargs = {"interaction": interaction, "render_backend": "none", "obs_mode": "none", **(env_kwargs or {})}
+        self._env_kwargs = {
+            "interaction": interaction,
+            "render_backend": "none",
+            "obs_mode": "none",
+            **(env_kwargs or {}),
+        }
         self._workers: list[tuple[Any, Any]] = []
         self._env = None
         self._candidates: torch.Tensor | None = None
@@ -141,7 +147,9 @@ class Evaluator:
             self._start_ray_pool(task_dict, num_workers, num_envs, ray_address)
         elif sim_backend in ("physx_cpu", "cpu"):
             self.device = torch.device("cpu")
-            num_workers = os.cpu_count() or 1 if num_workers is None else check_int(num_workers, name="num_workers", minimum=0)
+            num_workers = (
+                os.cpu_count() or 1 if num_workers is None else check_int(num_workers, name="num_workers", minimum=0)
+            )
             if num_workers == 0:
                 self._env = make_env(task_dict, self.robot, "physx_cpu", 1, self._env_kwargs)
                 self._region, self._layout = describe_env(self._env)
@@ -170,7 +178,13 @@ class Evaluator:
     def _start_ray_pool(self, task_dict: dict, num_workers: int | None, num_envs: int, address: str | None):
         from .ray_backend import RayActorPool
 
-        names = {"physx_cpu": "physx_cpu", "cpu": "physx_cpu", "physx_cuda": "physx_cuda", "cuda": "physx_cuda", "gpu": "physx_cuda"}
+        names = {
+            "physx_cpu": "physx_cpu",
+            "cpu": "physx_cpu",
+            "physx_cuda": "physx_cuda",
+            "cuda": "physx_cuda",
+            "gpu": "physx_cuda",
+        }
         if self.sim_backend not in names:
             raise QDInputError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {self.sim_backend!r}")
         self.device = torch.device("cpu")  # actors send their results back as CPU arrays
@@ -256,7 +270,9 @@ class Evaluator:
         """
         on_cpu = self._env is None or self.device.type == "cpu"
         genotypes = as_genotype_tensor(genotypes, name="Evaluator.evaluate genotypes")
-        genotypes = validate_genotypes(genotypes.detach().cpu() if on_cpu else genotypes, name="Evaluator.evaluate genotypes")
+        genotypes = validate_genotypes(
+            genotypes.detach().cpu() if on_cpu else genotypes, name="Evaluator.evaluate genotypes"
+        )
         if genotypes.shape[0] == 0:
             raise GenotypeError("Evaluator.evaluate genotypes has 0 rows: nothing to evaluate")
         if self._ray_pool is not None:
@@ -268,7 +284,9 @@ class Evaluator:
             rows = [torch.arange(i, n, w) for i in range(w)]
             for (parent, _), index in zip(self._workers, rows):
                 parent.send(("evaluate", genotypes[index].numpy()))
-            parts = [EvaluationResult.from_numpy_dict(self._receive(parent)) for (parent, _), _ in zip(self._workers, rows)]
+            parts = [
+                EvaluationResult.from_numpy_dict(self._receive(parent)) for (parent, _), _ in zip(self._workers, rows)
+            ]
             order = torch.argsort(torch.cat(rows))
             return EvaluationResult.concatenate(parts).index(order)
         return evaluate_in_env(self._env, genotypes.to(self.device), self.seed)

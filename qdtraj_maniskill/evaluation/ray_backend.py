@@ -30,7 +30,6 @@ from typing import Any
 import torch
 
 from qdtraj_maniskill.core.errors import QDTrajError
-
 from qdtraj_maniskill.core.result import EvaluationResult
 from qdtraj_maniskill.evaluation.one_env import describe_env, evaluate_in_env, make_env
 
@@ -197,7 +196,9 @@ class RayActorPool:
             num_workers = cluster_count("GPU" if gpu else "CPU")
         if num_workers < 1:
             kind = "GPUs" if gpu else "CPUs"
-            raise RayBackendError(f"the Ray backend needs num_workers >= 1 (the cluster holds {cluster_count(kind[:-1])} {kind}), got {num_workers}")
+            raise RayBackendError(
+                f"the Ray backend needs num_workers >= 1 (the cluster holds {cluster_count(kind[:-1])} {kind}), got {num_workers}"
+            )
         resources = {"num_cpus": 1, "num_gpus": 1} if gpu else {"num_cpus": 1}
         # No automatic restarts: the pool re-runs a lost shard itself, so it can report it.
         self._actor_class = self._ray.remote(EnvActor).options(max_restarts=0, max_task_retries=0, **resources)
@@ -260,7 +261,9 @@ class RayActorPool:
             shard, actor = pending.pop(ref)
             load[self._key(actor)] -= 1
             try:
-                parts[shard] = EvaluationResult.from_numpy_dict({name: array.copy() for name, array in ray.get(ref).items()})
+                parts[shard] = EvaluationResult.from_numpy_dict(
+                    {name: array.copy() for name, array in ray.get(ref).items()}
+                )
             except ray.exceptions.RayActorError as error:
                 self._lose(actor)
                 target = self._rerun_target(load)
@@ -309,13 +312,17 @@ class RayActorPool:
             ready, _ = ray.wait(list(self._starting), num_returns=1, timeout=self._start_timeout_s if wait else 0)
             if not ready:
                 if wait:
-                    raise RuntimeError(f"every Ray evaluation actor died and no replacement started within {self._start_timeout_s:.0f} s")
+                    raise RuntimeError(
+                        f"every Ray evaluation actor died and no replacement started within {self._start_timeout_s:.0f} s"
+                    )
                 return
             actor = self._starting.pop(ready[0])
             try:
                 ray.get(ready[0])
             except ray.exceptions.RayError as error:
-                warnings.warn(f"a replacement Ray evaluation actor failed to start: {error}", RuntimeWarning, stacklevel=3)
+                warnings.warn(
+                    f"a replacement Ray evaluation actor failed to start: {error}", RuntimeWarning, stacklevel=3
+                )
                 continue
             self._actors.append(actor)
             wait = False

@@ -33,12 +33,10 @@ from pathlib import Path
 import yaml
 from tqdm import tqdm
 
-from qdtraj_maniskill.core.errors import QDTrajError
-from qdtraj_maniskill.evaluation.evaluator import BACKENDS
-from qdtraj_maniskill.runs.fingerprint import FingerprintMismatchError, check_resume_fingerprint
 from qdtraj_maniskill.core.atomic import atomic_write_text
-from qdtraj_maniskill.qd.checkpoint import load_checkpoint
-from qdtraj_maniskill.runs.config import SIM_BACKENDS
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int
+from qdtraj_maniskill.evaluation.evaluator import BACKENDS
 from qdtraj_maniskill.experiments.run import (
     CHECKPOINT_FILE,
     SUMMARY_FILE,
@@ -48,8 +46,10 @@ from qdtraj_maniskill.experiments.run import (
     make_evaluator,
     run_qd,
 )
+from qdtraj_maniskill.qd.checkpoint import load_checkpoint
+from qdtraj_maniskill.runs.config import SIM_BACKENDS
+from qdtraj_maniskill.runs.fingerprint import FingerprintMismatchError, check_resume_fingerprint
 from qdtraj_maniskill.tasks import ActivationTask
-from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int
 
 
 class BatchConfigMixin:
@@ -58,7 +58,9 @@ class BatchConfigMixin:
     and the runs at once."""
 
     def to_dict(self) -> dict:
-        return {name: list(value) if isinstance(value, tuple) else value for name, value in dataclasses.asdict(self).items()}
+        return {
+            name: list(value) if isinstance(value, tuple) else value for name, value in dataclasses.asdict(self).items()
+        }
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
@@ -67,6 +69,8 @@ class BatchConfigMixin:
     def resolved_jobs(self) -> int:
         """``jobs``, with ``None`` resolved (:func:`resolve_jobs`)."""
         return resolve_jobs(self.jobs, self.sim_backend)
+
+
 RUN_ACTIONS = ("skip", "resume", "start")
 FingerprintFunction = Callable[[RunConfig, "ActivationTask | None"], dict]
 """``(run, resolved task or None) -> task fingerprint`` (``run.config_fingerprint``'s signature)."""
@@ -108,7 +112,10 @@ def batch_run_config(batch: object, **per_run: object) -> RunConfig:
     Raises:
         ConfigError: an invalid setting.
     """
-    shared = {name: getattr(batch, name) for name in ("generations", "batch_size", "sampler", "checkpoint_every", "sim_backend")}
+    shared = {
+        name: getattr(batch, name)
+        for name in ("generations", "batch_size", "sampler", "checkpoint_every", "sim_backend")
+    }
     return RunConfig(**shared, num_workers=0, **per_run)
 
 
@@ -171,12 +178,23 @@ def plan_action(
         _check_same_settings(RunConfig.from_stored(summary["config"]), run, owner, task_by_content=by_content)
         done = summary["generations"]
         if done == run.generations:
-            _check_fingerprint(summary.get("fingerprint"), run, fingerprint_of, task, accept_version_change, action="reuse the finished run")
+            _check_fingerprint(
+                summary.get("fingerprint"),
+                run,
+                fingerprint_of,
+                task,
+                accept_version_change,
+                action="reuse the finished run",
+            )
             return "skip"
         if done > run.generations:
-            raise RunPlanError(f"{out} holds {done} generations, more than the requested {run.generations}: ask for {done} or use another {owner} folder")
+            raise RunPlanError(
+                f"{out} holds {done} generations, more than the requested {run.generations}: ask for {done} or use another {owner} folder"
+            )
         if not checkpoint_path.exists():
-            raise RunPlanError(f"{out} holds a finished run of {done} generations but no {CHECKPOINT_FILE} to extend it")
+            raise RunPlanError(
+                f"{out} holds a finished run of {done} generations but no {CHECKPOINT_FILE} to extend it"
+            )
     if checkpoint_path.exists():
         checkpoint = load_checkpoint(checkpoint_path)
         by_content = fingerprint_of is not None and checkpoint.fingerprint is not None
@@ -215,7 +233,9 @@ def _check_fingerprint(
         return  # a run written before fingerprints existed, or an evaluator that cannot tell
     try:
         current = fingerprint_of(run, task)
-        check_resume_fingerprint(stored, current, where=str(run.out), accept_version_change=accept_version_change, action=action)
+        check_resume_fingerprint(
+            stored, current, where=str(run.out), accept_version_change=accept_version_change, action=action
+        )
     except FingerprintMismatchError as error:
         raise RunPlanError(str(error)) from None
 
@@ -226,7 +246,9 @@ def _check_same_settings(saved: RunConfig, wanted: RunConfig, owner: str, *, tas
         for name, before, after in saved.fixed_settings_differing_from(wanted, task_by_content=task_by_content)
     ]
     if differ:
-        raise RunPlanError(f"{wanted.out} holds a run with other settings: {', '.join(differ)}; use another {owner} folder")
+        raise RunPlanError(
+            f"{wanted.out} holds a run with other settings: {', '.join(differ)}; use another {owner} folder"
+        )
 
 
 def read_summary(run_dir: str | os.PathLike) -> dict:
@@ -310,7 +332,15 @@ def start_batch(
     settings_path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(settings_path, config.to_yaml())
     jobs = config.jobs if backend == "ray" else config.resolved_jobs
-    return execute_runs(runs, jobs=jobs, evaluator_factory=evaluator_factory, progress=progress, name=name, backend=backend, ray_address=ray_address)
+    return execute_runs(
+        runs,
+        jobs=jobs,
+        evaluator_factory=evaluator_factory,
+        progress=progress,
+        name=name,
+        backend=backend,
+        ray_address=ray_address,
+    )
 
 
 def _run_on_ray(runs, todo, jobs, evaluator_factory, progress, name, ray_address) -> list[tuple[PlannedRun, str]]:
@@ -318,14 +348,23 @@ def _run_on_ray(runs, todo, jobs, evaluator_factory, progress, name, ray_address
 
     if progress:
         counts = ", ".join(f"{sum(r.action == action for r in runs)} to {action}" for action in RUN_ACTIONS)
-        print(f"{name}: {len(runs)} runs ({counts}), as Ray tasks, {jobs or 'as many as the cluster holds'} at a time", file=sys.stderr)
+        print(
+            f"{name}: {len(runs)} runs ({counts}), as Ray tasks, {jobs or 'as many as the cluster holds'} at a time",
+            file=sys.stderr,
+        )
     with tqdm(total=len(todo), disable=not progress, desc=name, unit="run") as bar:
         return execute_on_ray(
-            todo, ray_address=ray_address, jobs=jobs, evaluator_factory=evaluator_factory, on_finished=lambda run, failures: _report(bar, run, failures)
+            todo,
+            ray_address=ray_address,
+            jobs=jobs,
+            evaluator_factory=evaluator_factory,
+            on_finished=lambda run, failures: _report(bar, run, failures),
         )
 
 
-def _run_in_process(todo: Sequence[PlannedRun], factory: EvaluatorFactory, progress: bool, bar: tqdm) -> list[tuple[PlannedRun, str]]:
+def _run_in_process(
+    todo: Sequence[PlannedRun], factory: EvaluatorFactory, progress: bool, bar: tqdm
+) -> list[tuple[PlannedRun, str]]:
     failures = []
     for run in todo:
         try:
@@ -349,7 +388,10 @@ def _run_in_processes(todo: Sequence[PlannedRun], jobs: int, bar: tqdm) -> list[
     with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker) as pool:
         # The whole RunConfig crosses as a dict, so a worker sees every setting (partnet_dir
         # included) without relying on this process's environment.
-        futures = {pool.submit(_run_worker, run.config.to_dict(), run.action == "resume", run.accept_version_change): run for run in todo}
+        futures = {
+            pool.submit(_run_worker, run.config.to_dict(), run.action == "resume", run.accept_version_change): run
+            for run in todo
+        }
         for future in as_completed(futures):
             run = futures[future]
             try:
@@ -368,7 +410,9 @@ def _init_worker() -> None:
 
 
 def _run_worker(config: dict, resume_run: bool, accept_version_change: bool) -> None:
-    run_qd(RunConfig.from_dict(config), resume_run=resume_run, progress=False, accept_version_change=accept_version_change)
+    run_qd(
+        RunConfig.from_dict(config), resume_run=resume_run, progress=False, accept_version_change=accept_version_change
+    )
 
 
 def _report(bar: tqdm, run: PlannedRun, failures: Sequence[tuple[PlannedRun, str]]) -> None:

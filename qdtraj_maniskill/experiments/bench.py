@@ -20,12 +20,15 @@ from __future__ import annotations
 import argparse
 import time
 
-
-from qdtraj_maniskill.assets.box_handles import handle_genotype
+from qdtraj_maniskill.assets.box_handles import genotypes_around_handle, handle_genotype
 from qdtraj_maniskill.evaluation.evaluator import Evaluator
-from qdtraj_maniskill.assets.box_handles import genotypes_around_handle
 
-CASES = [("hinge_close", "panda"), ("slider_open", "panda"), ("hinge_close", "floating_panda_gripper"), ("slider_open", "floating_panda_gripper")]
+CASES = [
+    ("hinge_close", "panda"),
+    ("slider_open", "panda"),
+    ("hinge_close", "floating_panda_gripper"),
+    ("slider_open", "floating_panda_gripper"),
+]
 
 
 def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full_repeats: int) -> dict:
@@ -94,4 +97,3 @@ def run(args: argparse.Namespace) -> None:
             f"{row['success_rate']:7.2f} {row['full_eval_ms']:17.1f} {row['full_eval_physics_share']:12.2f} {row['full_eval_fitness']:10.2f}",
             flush=True,
         )
-

@@ -36,12 +36,18 @@ def compare_ray(args: argparse.Namespace) -> list[dict]:
     task = f"experimental_box:{args.task}"
     sizes, generations, workers = args.batch_sizes, args.generations, args.workers
     genotypes = genotypes_around_handle(args.task, max(sizes) * generations, args.seed)
-    print(f"{task} ({args.robot}): random genotypes around the handle, {workers} local workers vs {workers} Ray actors, median of {generations} generations")
-    print(f"{'batch':>6s} {'local s/gen':>11s} {'ray s/gen':>10s} {'overhead ms/gen':>15s} {'ray/local eval/s':>16s} {'local eval/s':>12s} {'ray eval/s':>10s} {'equal':>5s}")
+    print(
+        f"{task} ({args.robot}): random genotypes around the handle, {workers} local workers vs {workers} Ray actors, median of {generations} generations"
+    )
+    print(
+        f"{'batch':>6s} {'local s/gen':>11s} {'ray s/gen':>10s} {'overhead ms/gen':>15s} {'ray/local eval/s':>16s} {'local eval/s':>12s} {'ray eval/s':>10s} {'equal':>5s}"
+    )
     rows = []
     with (
         Evaluator(task, robot=args.robot, num_workers=workers, seed=args.seed) as local,
-        Evaluator(task, robot=args.robot, num_workers=workers, seed=args.seed, backend="ray", ray_address=args.ray_address) as ray_backend,
+        Evaluator(
+            task, robot=args.robot, num_workers=workers, seed=args.seed, backend="ray", ray_address=args.ray_address
+        ) as ray_backend,
     ):
         for evaluator in (local, ray_backend):
             evaluator.evaluate(genotypes[: 2 * workers])  # warm-up: first scene builds, imports
@@ -84,15 +90,24 @@ def bench_gpu(args: argparse.Namespace) -> list[dict]:
     from qdtraj_maniskill.evaluation.evaluator import Evaluator
 
     task = f"experimental_box:{args.task}"
-    print(f"{task} ({args.robot}) on physx_cuda: random genotypes around the handle, {args.generations} timed batches of num_envs after a warm-up")
-    print(f"{'num_envs':>8s} {'reconf_freq':>11s} {'build s':>8s} {'s/batch':>8s} {'eval/s':>9s} {'grasp':>6s} {'success':>7s}")
+    print(
+        f"{task} ({args.robot}) on physx_cuda: random genotypes around the handle, {args.generations} timed batches of num_envs after a warm-up"
+    )
+    print(
+        f"{'num_envs':>8s} {'reconf_freq':>11s} {'build s':>8s} {'s/batch':>8s} {'eval/s':>9s} {'grasp':>6s} {'success':>7s}"
+    )
     rows = []
     for num_envs in args.num_envs:
         genotypes = genotypes_around_handle(args.task, num_envs * (args.generations + 1), args.seed)
         for freq in args.reconfiguration_freq:
             started = time.perf_counter()
             with Evaluator(
-                task, robot=args.robot, sim_backend="physx_cuda", num_envs=num_envs, seed=args.seed, env_kwargs={"reconfiguration_freq": freq}
+                task,
+                robot=args.robot,
+                sim_backend="physx_cuda",
+                num_envs=num_envs,
+                seed=args.seed,
+                env_kwargs={"reconfiguration_freq": freq},
             ) as evaluator:
                 evaluator.evaluate(genotypes[:num_envs])
                 build = time.perf_counter() - started

@@ -21,9 +21,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
+from qdtraj_maniskill.core.atomic import atomic_write_bytes
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.archive import GridArchive
-from qdtraj_maniskill.core.atomic import atomic_write_bytes
 from qdtraj_maniskill.qd.metrics import GenerationMetrics
 from qdtraj_maniskill.uses.view.families import GraspFamily
 
@@ -69,7 +69,7 @@ def plot_archive_3d(
     from qdtraj_maniskill.tasks import ActivationTask
 
     has_task = isinstance(task, ActivationTask)
-    rotation, offset = (_pose_parts(task.object_pose) if has_task else (np.eye(3), np.zeros(3)))
+    rotation, offset = _pose_parts(task.object_pose) if has_task else (np.eye(3), np.zeros(3))
 
     def world(points: np.ndarray) -> np.ndarray:
         return points @ rotation.T + offset
@@ -182,8 +182,8 @@ def _pose_parts(pose: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
 
 def _draw_object(axes, task, rotation: np.ndarray, offset: np.ndarray) -> list[np.ndarray]:
     """The task's collision shapes at ``s_init`` (world frame), moving part red; returns their points."""
-    from qdtraj_maniskill.uses.figures import draw_shapes
     from qdtraj_maniskill.partnet import describe_object
+    from qdtraj_maniskill.uses.figures import draw_shapes
     from qdtraj_maniskill.uses.view.families import moving_part_links
 
     description = describe_object(task.urdf_path)
@@ -198,7 +198,9 @@ def _draw_object(axes, task, rotation: np.ndarray, offset: np.ndarray) -> list[n
     return points
 
 
-def plot_filling_curve(history: Sequence[GenerationMetrics], path: str | os.PathLike, *, title: str | None = None) -> Path:
+def plot_filling_curve(
+    history: Sequence[GenerationMetrics], path: str | os.PathLike, *, title: str | None = None
+) -> Path:
     """Successful trajectories (and grasps) in the archive after each generation.
 
     Args:
@@ -213,7 +215,12 @@ def plot_filling_curve(history: Sequence[GenerationMetrics], path: str | os.Path
     figure = Figure(figsize=(6.5, 4.0), dpi=110)
     FigureCanvasAgg(figure)
     axes = figure.add_subplot()
-    axes.plot(generations, [m.archive.num_successes for m in history], marker=".", label=f"successful trajectories (f >= {SUCCESS_THRESHOLD})")
+    axes.plot(
+        generations,
+        [m.archive.num_successes for m in history],
+        marker=".",
+        label=f"successful trajectories (f >= {SUCCESS_THRESHOLD})",
+    )
     axes.plot(generations, [m.archive.num_grasps for m in history], marker=".", linestyle="--", label="grasps")
     axes.set_xlabel("generation")
     axes.set_ylabel("elites in the archive")

@@ -22,14 +22,16 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from qdtraj_maniskill.evaluation.ray_backend import connect
-from qdtraj_maniskill.qd.checkpoint import load_checkpoint
 from qdtraj_maniskill.experiments.run import CHECKPOINT_FILE, EvaluatorFactory, RunConfig, run_qd
+from qdtraj_maniskill.qd.checkpoint import load_checkpoint
 
 DEFAULT_MAX_RETRIES = 3
 """Tries after the first of a run whose node or process is lost (Ray's ``max_retries``)."""
 
 
-def run_task(config: dict, cwd: str, evaluator_factory: EvaluatorFactory | None, accept_version_change: bool = False) -> dict:
+def run_task(
+    config: dict, cwd: str, evaluator_factory: EvaluatorFactory | None, accept_version_change: bool = False
+) -> dict:
     """One run inside a Ray worker (module docstring).
 
     Returns:
@@ -43,7 +45,13 @@ def run_task(config: dict, cwd: str, evaluator_factory: EvaluatorFactory | None,
     torch.set_num_threads(1)
     run = RunConfig.from_dict(config)
     resume = (Path(run.out) / CHECKPOINT_FILE).exists()
-    result = run_qd(run, evaluator_factory=evaluator_factory, progress=False, accept_version_change=accept_version_change, resume_run=resume)
+    result = run_qd(
+        run,
+        evaluator_factory=evaluator_factory,
+        progress=False,
+        accept_version_change=accept_version_change,
+        resume_run=resume,
+    )
     return {"resumed_from": result.resumed_from, "node": ray.get_runtime_context().get_node_id()}
 
 
@@ -92,7 +100,10 @@ def execute_on_ray(
         else:
             resumed = outcome["resumed_from"]
             if resumed is not None and resumed != planned_from[run.label]:
-                print(f"{run.label}: a try was lost (node or process); resumed from its checkpoint at generation {resumed}", file=sys.stderr)
+                print(
+                    f"{run.label}: a try was lost (node or process); resumed from its checkpoint at generation {resumed}",
+                    file=sys.stderr,
+                )
         on_finished(run, failures)
     return failures
 
@@ -100,4 +111,3 @@ def execute_on_ray(
 def _checkpoint_generation(run) -> int | None:
     path = run.run_dir / CHECKPOINT_FILE
     return load_checkpoint(path).generation if run.action == "resume" and path.exists() else None
-

@@ -10,15 +10,26 @@ from __future__ import annotations
 import json
 import os
 import time
-from functools import partial
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 from tqdm import tqdm
 
-from qdtraj_maniskill.runs.fingerprint import check_resume_fingerprint, task_fingerprint
+from qdtraj_maniskill.core.atomic import atomic_write_text
+from qdtraj_maniskill.core.safe_load import MissingFileError
+from qdtraj_maniskill.core.validation import QDInputError, check_choice
 from qdtraj_maniskill.evaluation.evaluator import BACKENDS, Evaluator
+from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_curve
+from qdtraj_maniskill.qd.archive import ArchiveStats, GridArchive
+from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
+from qdtraj_maniskill.qd.initialisation import UniformSampler
+from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites, archive_for
+from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv
+from qdtraj_maniskill.qd.mutation import Mutation
+from qdtraj_maniskill.qd.selection import make_selection
+from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
 from qdtraj_maniskill.runs.config import (  # noqa: F401  (the settings, importable from here too)
     DEFAULT_BATCH_SIZE,
     DEFAULT_CHECKPOINT_EVERY,
@@ -33,22 +44,7 @@ from qdtraj_maniskill.runs.config import (  # noqa: F401  (the settings, importa
     RunConfig,
     run_config_fields,
 )
-from qdtraj_maniskill.qd.archive import ArchiveStats, GridArchive
-from qdtraj_maniskill.core.atomic import atomic_write_text
-from qdtraj_maniskill.qd.checkpoint import Checkpoint, PeriodicCheckpoint, load_checkpoint, resume, save_checkpoint
-from qdtraj_maniskill.qd.initialisation import UniformSampler
-from qdtraj_maniskill.qd.map_elites import EvaluatorLike, MapElites, archive_for
-from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv
-from qdtraj_maniskill.qd.mutation import Mutation
-from qdtraj_maniskill.experiments.plots import plot_archive_3d, plot_filling_curve
-from qdtraj_maniskill.qd.selection import make_selection
-from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
-from qdtraj_maniskill.tasks import ActivationTask, load_task
-from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY, task_families
-from qdtraj_maniskill.core.validation import QDInputError, check_choice
-from qdtraj_maniskill.runs.lock import RunExistsError, RunFolderError, RunFolderLock, make_run_folder, remove_unstarted_run_folder
-from qdtraj_maniskill.core.safe_load import MissingFileError
-
+from qdtraj_maniskill.runs.fingerprint import check_resume_fingerprint, task_fingerprint
 from qdtraj_maniskill.runs.layout import (  # noqa: F401  (the folder's file names, importable from here too)
     ARCHIVE_FILE,
     ARCHIVE_PLOT_FILE,
@@ -58,7 +54,16 @@ from qdtraj_maniskill.runs.layout import (  # noqa: F401  (the folder's file nam
     HISTORY_FILE,
     SUMMARY_FILE,
 )
-
+from qdtraj_maniskill.runs.lock import (
+    RunExistsError,
+    RunFolderError,
+    RunFolderLock,
+    make_run_folder,
+    remove_unstarted_run_folder,
+)
+from qdtraj_maniskill.tasks import ActivationTask, load_task
+from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY
+from qdtraj_maniskill.uses.view.families import task_families
 
 EvaluatorFactory = Callable[[RunConfig], EvaluatorLike]
 
@@ -158,8 +163,8 @@ def check_evaluator_settings(config: RunConfig) -> None:
     """
     import torch
 
-    from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
     from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
+    from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
 
     try:
         check_choice(config.robot, ArticulationActivationEnv.SUPPORTED_ROBOTS, name="robot")
@@ -273,7 +278,9 @@ def run_qd(
             _check_sampler_support(config, evaluator)
             fingerprint = run_fingerprint(config, evaluator)
             if checkpoint is not None:
-                check_resume_fingerprint(checkpoint.fingerprint, fingerprint, where=str(out), accept_version_change=accept_version_change)
+                check_resume_fingerprint(
+                    checkpoint.fingerprint, fingerprint, where=str(out), accept_version_change=accept_version_change
+                )
             if not lock.held:
                 created = make_run_folder(out)
                 lock.acquire()
@@ -285,7 +292,11 @@ def run_qd(
             evaluator.close()
         diagnose = getattr(evaluator_factory, "diagnose", None)
         stats = algorithm.archive.stats()
-        if diagnose is not None and config.interaction == "adaptive" and (stats.num_grasps == 0 or stats.obj_max <= 0.0):
+        if (
+            diagnose is not None
+            and config.interaction == "adaptive"
+            and (stats.num_grasps == 0 or stats.obj_max <= 0.0)
+        ):
             # No grasp, or only zero-fitness ones: say why (qdtraj_maniskill.uses.diagnosis), once.
             summary["verdict"] = diagnose(config)
             atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
@@ -305,15 +316,23 @@ def run_qd(
     )
 
 
-def _evaluator_factory(evaluator_factory: EvaluatorFactory | None, backend: str, ray_address: str | None) -> EvaluatorFactory:
+def _evaluator_factory(
+    evaluator_factory: EvaluatorFactory | None, backend: str, ray_address: str | None
+) -> EvaluatorFactory:
     try:
         check_choice(backend, BACKENDS, name="backend")
     except QDInputError as error:
         raise ConfigError(str(error)) from None
     if evaluator_factory is None:
-        return make_evaluator if backend == "local" and ray_address is None else simulation_evaluator_factory(backend=backend, ray_address=ray_address)
+        return (
+            make_evaluator
+            if backend == "local" and ray_address is None
+            else simulation_evaluator_factory(backend=backend, ray_address=ray_address)
+        )
     if backend != "local" or ray_address is not None:
-        raise ConfigError("backend and ray_address choose where the simulation evaluator runs: an evaluator_factory decides that itself")
+        raise ConfigError(
+            "backend and ray_address choose where the simulation evaluator runs: an evaluator_factory decides that itself"
+        )
     return evaluator_factory
 
 
@@ -327,12 +346,15 @@ def _check_folder(out: Path, config: RunConfig, resume_run: bool) -> Checkpoint 
         # dataset folder resumes; one without is matched by where its task came from.
         task_by_content = bool(checkpoint.fingerprint)
         differ = [
-            f"{name} ({before!r} -> {after!r})" for name, before, after in saved.fixed_settings_differing_from(config, task_by_content=task_by_content)
+            f"{name} ({before!r} -> {after!r})"
+            for name, before, after in saved.fixed_settings_differing_from(config, task_by_content=task_by_content)
         ]
         if differ:
             raise ConfigError(f"cannot resume {out} with different {', '.join(differ)}")
         if checkpoint.generation > config.generations:
-            raise ConfigError(f"{out} already holds {checkpoint.generation} generations, more than generations={config.generations}")
+            raise ConfigError(
+                f"{out} already holds {checkpoint.generation} generations, more than generations={config.generations}"
+            )
         return checkpoint
     if any((out / name).exists() for name in (CHECKPOINT_FILE, ARCHIVE_FILE)):
         raise RunExistsError(f"{out} already holds a run: resume it or choose another output folder")
@@ -364,17 +386,23 @@ def _search(
     if checkpoint is not None:
         resume(algorithm, checkpoint)
     search_start = time.perf_counter()
-    checkpointer = PeriodicCheckpoint(path=checkpoint_path, every=config.checkpoint_every, config=config.to_dict(), fingerprint=fingerprint)
+    checkpointer = PeriodicCheckpoint(
+        path=checkpoint_path, every=config.checkpoint_every, config=config.to_dict(), fingerprint=fingerprint
+    )
     # history.csv may run ahead of the last checkpoint; a resumed run rewrites it here.
     history_csv = HistoryCsv(out / HISTORY_FILE, algorithm.history)
-    with tqdm(total=config.generations, initial=algorithm.generation, disable=not progress, desc=config.task, unit="gen") as bar:
+    with tqdm(
+        total=config.generations, initial=algorithm.generation, disable=not progress, desc=config.task, unit="gen"
+    ) as bar:
 
         def after_generation(algo: MapElites, metrics: GenerationMetrics) -> None:
             checkpointer(algo, metrics)
             history_csv.append(metrics)
             bar.update(1)
             stats = metrics.archive
-            bar.set_postfix(grasps=stats.num_grasps, successes=stats.num_successes, coverage=f"{stats.coverage_percent:.2f}%")
+            bar.set_postfix(
+                grasps=stats.num_grasps, successes=stats.num_successes, coverage=f"{stats.coverage_percent:.2f}%"
+            )
 
         algorithm.run(config.generations - algorithm.generation, callback=after_generation)
     if algorithm.generation % config.checkpoint_every:
@@ -386,10 +414,14 @@ def _search(
 
 def _check_sampler_support(config: RunConfig, evaluator: EvaluatorLike) -> None:
     if config.sampler == "surface" and not callable(getattr(evaluator, "grasp_candidates", None)):
-        raise ConfigError(f"sampler 'surface' needs an evaluator with grasp_candidates(); {type(evaluator).__name__} has none")
+        raise ConfigError(
+            f"sampler 'surface' needs an evaluator with grasp_candidates(); {type(evaluator).__name__} has none"
+        )
 
 
-def make_sampler(config: RunConfig, evaluator: EvaluatorLike, low: torch.Tensor, high: torch.Tensor) -> UniformSampler | SurfaceSampler:
+def make_sampler(
+    config: RunConfig, evaluator: EvaluatorLike, low: torch.Tensor, high: torch.Tensor
+) -> UniformSampler | SurfaceSampler:
     """The genotype sampler ``config.sampler`` names, over the region ``[low, high)``.
 
     ``surface`` draws from ``evaluator.grasp_candidates()`` with the run's mutation scales; a
@@ -400,7 +432,11 @@ def make_sampler(config: RunConfig, evaluator: EvaluatorLike, low: torch.Tensor,
         candidates = evaluator.grasp_candidates()
         if candidates.shape[0]:
             return SurfaceSampler(
-                candidates=candidates, low=low, high=high, position_step=config.position_step, max_rotation_deg=config.max_rotation_deg
+                candidates=candidates,
+                low=low,
+                high=high,
+                position_step=config.position_step,
+                max_rotation_deg=config.max_rotation_deg,
             )
     return UniformSampler(low=low, high=high, orientation=config.orientation)
 
@@ -409,13 +445,20 @@ def _build_algorithm(config: RunConfig, evaluator: EvaluatorLike) -> MapElites:
     low, high = (corner.detach().to("cpu") for corner in evaluator.search_region())
     sampler = make_sampler(config, evaluator, low, high)
     selection = make_selection(
-        config.selection, low=low, high=high, orientation=config.orientation, parent_fraction=config.parent_fraction, sampler=sampler
+        config.selection,
+        low=low,
+        high=high,
+        orientation=config.orientation,
+        parent_fraction=config.parent_fraction,
+        sampler=sampler,
     )
     return MapElites(
         evaluator=evaluator,
         archive=archive_for(evaluator, cell_size=config.cell_size),
         selection=selection,
-        mutation=Mutation(low=low, high=high, position_step=config.position_step, max_rotation_deg=config.max_rotation_deg),
+        mutation=Mutation(
+            low=low, high=high, position_step=config.position_step, max_rotation_deg=config.max_rotation_deg
+        ),
         batch_size=config.batch_size,
         seed=config.seed,
     )
@@ -462,7 +505,12 @@ def _write_outputs(
         "driver_share": 1.0 - session_evaluation_time / search_wall_time if search_wall_time > 0 else None,
         "resumed_from_generation": checkpoint.generation if checkpoint is not None else None,
         "final": archive.stats().to_dict(),
-        "grid": {"low": archive.low.tolist(), "high": archive.high.tolist(), "cell_size": archive.cell_size, "dims": list(archive.dims)},
+        "grid": {
+            "low": archive.low.tolist(),
+            "high": archive.high.tolist(),
+            "cell_size": archive.cell_size,
+            "dims": list(archive.dims),
+        },
         FAMILIES_KEY: families.to_summary(),
         "config": config.to_dict(),
         "fingerprint": fingerprint,
@@ -472,4 +520,3 @@ def _write_outputs(
         summary["ray_recoveries"] = [recovery.to_dict() for recovery in evaluator.recoveries]
     atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
     return summary
-

@@ -81,10 +81,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from qdtraj_maniskill.experiments.settings import DEFAULT_STUDY_BATCH_SIZE, DEFAULT_STUDY_GENERATIONS, DEFAULT_STUDY_OUT, DEFAULT_STUDY_SAMPLER, DEFAULT_STUDY_SEEDS, DEFAULT_STUDY_SELECTIONS, DEFAULT_STUDY_TASKS
+from qdtraj_maniskill.core.atomic import atomic_write_text
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
-from qdtraj_maniskill.core.atomic import atomic_write_text
+from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.experiments.batch import (
     BatchConfigMixin,
     PlannedRun,
@@ -97,10 +97,18 @@ from qdtraj_maniskill.experiments.batch import (
     start_batch,
 )
 from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.experiments.settings import (
+    DEFAULT_STUDY_BATCH_SIZE,
+    DEFAULT_STUDY_GENERATIONS,
+    DEFAULT_STUDY_OUT,
+    DEFAULT_STUDY_SAMPLER,
+    DEFAULT_STUDY_SEEDS,
+    DEFAULT_STUDY_SELECTIONS,
+    DEFAULT_STUDY_TASKS,
+)
+from qdtraj_maniskill.experiments.study_tables import aggregate_cells, latex_table, markdown_table, plot_filling_curves
 from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.qd.selection import SELECTIONS
-from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
-from qdtraj_maniskill.experiments.study_tables import aggregate_cells, latex_table, markdown_table, plot_filling_curves
 
 STUDY_FILE = "study.yaml"
 RESULTS_FILE = "results.csv"
@@ -125,6 +133,7 @@ RESULT_COLUMNS = (
 )
 """Columns of ``results.csv``; ``run_dir`` is relative to the study folder, the archive numbers
 are ``summary.json``'s ``final`` and ``wall_time_s`` is the run's summed generation time."""
+
 
 class StudyError(QDTrajError, ValueError):
     """A study configuration is invalid, or does not match the runs already in its folder."""
@@ -182,7 +191,12 @@ class StudyConfig(BatchConfigMixin):
 
     def __post_init__(self) -> None:
         try:
-            for name, known in (("tasks", None), ("selections", SELECTIONS), ("interactions", SEARCH_INTERACTIONS), ("seeds", None)):
+            for name, known in (
+                ("tasks", None),
+                ("selections", SELECTIONS),
+                ("interactions", SEARCH_INTERACTIONS),
+                ("seeds", None),
+            ):
                 object.__setattr__(self, name, check_list(getattr(self, name), name=name, choices=known))
             for task in self.tasks:
                 check_text(task, name="a task")
@@ -204,8 +218,9 @@ class StudyConfig(BatchConfigMixin):
     def run_config(self, task: str, selection: str, interaction: str, seed: int) -> RunConfig:
         """The :class:`RunConfig` of one run of the study, in its folder under ``out``."""
         out = Path(self.out) / task_folder_name(task) / f"{selection}-{interaction}" / f"seed{seed}"
-        return batch_run_config(self, task=task, selection=selection, robot=self.robot, seed=seed, out=str(out), interaction=interaction)
-
+        return batch_run_config(
+            self, task=task, selection=selection, robot=self.robot, seed=seed, out=str(out), interaction=interaction
+        )
 
 
 @dataclass(frozen=True)
@@ -261,11 +276,18 @@ def plan_study(
                 for seed in config.seeds:
                     run = config.run_config(task, selection, interaction, seed)
                     try:
-                        action = plan_action(run, owner="study", fingerprint_of=fingerprint_of, accept_version_change=accept_version_change)
+                        action = plan_action(
+                            run,
+                            owner="study",
+                            fingerprint_of=fingerprint_of,
+                            accept_version_change=accept_version_change,
+                        )
                     except RunPlanError as error:
                         raise StudyError(str(error)) from None
                     label = f"{task} {selection}-{interaction} seed{seed}"
-                    runs.append(PlannedRun(config=run, action=action, label=label, accept_version_change=accept_version_change))
+                    runs.append(
+                        PlannedRun(config=run, action=action, label=label, accept_version_change=accept_version_change)
+                    )
     return tuple(runs)
 
 
@@ -297,7 +319,14 @@ def run_study(
     out = Path(config.out)
     runs = plan_study(config, evaluator_factory=evaluator_factory, accept_version_change=accept_version_change)
     failures = start_batch(
-        config, runs, out / STUDY_FILE, name=f"study {out}", evaluator_factory=evaluator_factory, progress=progress, backend=backend, ray_address=ray_address
+        config,
+        runs,
+        out / STUDY_FILE,
+        name=f"study {out}",
+        evaluator_factory=evaluator_factory,
+        progress=progress,
+        backend=backend,
+        ray_address=ray_address,
     )
     if failures:
         raise StudyRunError(failures)

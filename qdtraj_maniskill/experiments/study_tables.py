@@ -17,9 +17,9 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from qdtraj_maniskill.core.atomic import atomic_write_bytes
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.experiments.run import HISTORY_FILE
-from qdtraj_maniskill.core.atomic import atomic_write_bytes
 
 if TYPE_CHECKING:
     from qdtraj_maniskill.experiments.batch import PlannedRun
@@ -37,6 +37,7 @@ class StudyDesign(Protocol):
     robot: str
     sim_backend: str
 
+
 FIGURE_SELECTION = "explore"
 
 SELECTION_LABELS = {
@@ -46,9 +47,11 @@ SELECTION_LABELS = {
     "random": "Random",
 }
 INTERACTION_LABELS = {"adaptive": "Adaptive-AS (ours)", "where2act": "Where2Act-AS", "vatmart": "VAT-Mart-AS"}
-PAPER_TASK_LABELS = {"experimental_box:hinge_close": r"Hinge ($\Gamma_1$)", "experimental_box:slider_open": r"Slider ($\Gamma_2$)"}
+PAPER_TASK_LABELS = {
+    "experimental_box:hinge_close": r"Hinge ($\Gamma_1$)",
+    "experimental_box:slider_open": r"Slider ($\Gamma_2$)",
+}
 """LaTeX block titles of the paper's two tasks (other tasks are titled by their reference)."""
-
 
 
 def aggregate_cells(results: pd.DataFrame, config: StudyDesign) -> pd.DataFrame:
@@ -58,7 +61,9 @@ def aggregate_cells(results: pd.DataFrame, config: StudyDesign) -> pd.DataFrame:
     for task in config.tasks:
         for selection in config.selections:
             for interaction in config.interactions:
-                runs = results[(results.task == task) & (results.selection == selection) & (results.interaction == interaction)]
+                runs = results[
+                    (results.task == task) & (results.selection == selection) & (results.interaction == interaction)
+                ]
                 grasps, successes = runs.num_grasps.to_numpy(float), runs.num_successes.to_numpy(float)
                 rows.append(
                     {
@@ -87,7 +92,9 @@ class _Entry:
     bold: bool = False
 
 
-def _table_rows(cells: pd.DataFrame, config: StudyDesign) -> tuple[dict[str, list[tuple[str, list[_Entry]]]], list[_Entry]]:
+def _table_rows(
+    cells: pd.DataFrame, config: StudyDesign
+) -> tuple[dict[str, list[tuple[str, list[_Entry]]]], list[_Entry]]:
     """Per task, ``(selection, [entry per interaction..., row mean])``; then the column-mean row
     (one entry per interaction, then the grand mean). Marginals: module docstring."""
 
@@ -104,7 +111,9 @@ def _table_rows(cells: pd.DataFrame, config: StudyDesign) -> tuple[dict[str, lis
         rows = []
         for selection in config.selections:
             in_row = in_task[in_task.selection == selection]
-            rows.append((selection, [entry(in_row[in_row.interaction == i]) for i in config.interactions] + [entry(in_row)]))
+            rows.append(
+                (selection, [entry(in_row[in_row.interaction == i]) for i in config.interactions] + [entry(in_row)])
+            )
         best_cell = max(e.successes[0] for _, entries in rows for e in entries[:-1])
         best_row = max(entries[-1].successes[0] for _, entries in rows)
         blocks[task] = [(s, bolded(entries[:-1], best_cell) + bolded(entries[-1:], best_row)) for s, entries in rows]
@@ -134,7 +143,9 @@ def markdown_table(cells: pd.DataFrame, config: StudyDesign) -> str:
         return [text for e in entries for text in (value(e.grasps), value(e.successes, e.bold))]
 
     blocks, columns = _table_rows(cells, config)
-    header = ["task", "selection"] + [f"{i} {kind}" for i in (*config.interactions, "row mean") for kind in ("grasps", "traj")]
+    header = ["task", "selection"] + [
+        f"{i} {kind}" for i in (*config.interactions, "row mean") for kind in ("grasps", "traj")
+    ]
     lines = [
         "# QDTraj comparison study (the paper's Table I)",
         "",
@@ -157,7 +168,10 @@ def latex_table(cells: pd.DataFrame, config: StudyDesign) -> str:
         return rf"${mean}\,{{\scriptstyle\pm {pair[1]:.1f}}}$"
 
     def row(label: str, entries: list[_Entry]) -> str:
-        return " & ".join([label] + [text for e in entries for text in (value(e.grasps), value(e.successes, e.bold))]) + r" \\"
+        return (
+            " & ".join([label] + [text for e in entries for text in (value(e.grasps), value(e.successes, e.bold))])
+            + r" \\"
+        )
 
     def escape(text: str) -> str:
         return re.sub(r"([_&%$#{}])", r"\\\1", text)
@@ -214,7 +228,9 @@ def plot_filling_curves(runs: Sequence[PlannedRun], config: StudyDesign, path: s
             mean, std = successes.mean(axis=0), successes.std(axis=0)
             (line,) = axes.plot(generations, mean, label=line_label)
             # Clipped at 0: the band shows spread, and a count below zero is not one.
-            axes.fill_between(generations, np.maximum(mean - std, 0.0), mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+            axes.fill_between(
+                generations, np.maximum(mean - std, 0.0), mean + std, color=line.get_color(), alpha=0.2, linewidth=0
+            )
         label = PAPER_TASK_LABELS.get(task)
         axes.set_title(f"{label}: {task} ({fixed})" if label else f"{task} ({fixed})", fontsize=9)
         axes.set_xlabel("generation")

@@ -48,10 +48,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.transforms import blended_transform_factory
 
-from qdtraj_maniskill.experiments.settings import DEFAULT_SUITE_BATCH_SIZE, DEFAULT_SUITE_GENERATIONS
+from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text
+from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.experiments.batch import (
     BatchConfigMixin,
     PlannedRun,
@@ -63,11 +63,18 @@ from qdtraj_maniskill.experiments.batch import (
     read_summary,
     start_batch,
 )
-from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, DEFAULT_SAMPLER, LEGACY_SAMPLER, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.experiments.run import (
+    DEFAULT_CHECKPOINT_EVERY,
+    DEFAULT_SAMPLER,
+    LEGACY_SAMPLER,
+    EvaluatorFactory,
+    RunConfig,
+)
+from qdtraj_maniskill.experiments.settings import DEFAULT_SUITE_BATCH_SIZE, DEFAULT_SUITE_GENERATIONS
 from qdtraj_maniskill.qd.initialisation import check_sampler
-from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
-from qdtraj_maniskill.uses.view.families import MIN_FAMILY_CELLS, SUMMARY_KEY as FAMILIES_KEY
+from qdtraj_maniskill.uses.view.families import MIN_FAMILY_CELLS
+from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY
 
 SUITE_SELECTION = "explore"
 SUITE_INTERACTION = "adaptive"
@@ -167,7 +174,9 @@ class SuiteConfig(BatchConfigMixin):
             for name in ("suite", "partnet_dir", "robot", "out"):
                 check_text(getattr(self, name), name=name, optional=name != "suite")
             if self.tasks is not None:
-                object.__setattr__(self, "tasks", check_list(self.tasks, name="tasks", empty_hint="None runs every task of the suite"))
+                object.__setattr__(
+                    self, "tasks", check_list(self.tasks, name="tasks", empty_hint="None runs every task of the suite")
+                )
             for name, minimum in (("generations", 1), ("batch_size", 1), ("seed", 0), ("checkpoint_every", 1)):
                 check_int(getattr(self, name), name=name, minimum=minimum)
             check_jobs(self.jobs, self.sim_backend)
@@ -198,7 +207,6 @@ class SuiteConfig(BatchConfigMixin):
             interaction=SUITE_INTERACTION,
             partnet_dir=partnet_dir,
         )
-
 
 
 @dataclass(frozen=True)
@@ -283,7 +291,13 @@ def plan_suite(
             continue
         run = config.run_config(suite.path, task)
         try:
-            action = plan_action(run, owner="suite", fingerprint_of=fingerprint_of, task=task, accept_version_change=accept_version_change)
+            action = plan_action(
+                run,
+                owner="suite",
+                fingerprint_of=fingerprint_of,
+                task=task,
+                accept_version_change=accept_version_change,
+            )
         except RunPlanError as error:
             raise SuiteError(str(error)) from None
         planned = PlannedRun(config=run, action=action, label=name, accept_version_change=accept_version_change)
@@ -319,7 +333,14 @@ def run_suite(
     entries = plan_suite(config, evaluator_factory=evaluator_factory, accept_version_change=accept_version_change)
     runs = [entry.run for entry in entries if entry.run is not None]
     failures = start_batch(
-        config, runs, out / SUITE_CONFIG_FILE, name=f"suite {out}", evaluator_factory=evaluator_factory, progress=progress, backend=backend, ray_address=ray_address
+        config,
+        runs,
+        out / SUITE_CONFIG_FILE,
+        name=f"suite {out}",
+        evaluator_factory=evaluator_factory,
+        progress=progress,
+        backend=backend,
+        ray_address=ray_address,
     )
     run_errors = {run.label: message for run, message in failures}
     results = _collect_results(entries, run_errors, out)
@@ -404,7 +425,11 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         return str(text).replace("|", "\\|").replace("\n", " ")
 
     robots = ", ".join(sorted({r for r in results.robot if r}))
-    fallback = [row.task for row in results.itertuples(index=False) if row.status == STATUS_OK and row.sampler_used != config.sampler]
+    fallback = [
+        row.task
+        for row in results.itertuples(index=False)
+        if row.status == STATUS_OK and row.sampler_used != config.sampler
+    ]
     # Only surface falls back (to uniform, on a moving link with no grasp candidate).
     fallback_note = f" (uniform on {', '.join(fallback)}: no grasp candidate on the moving link)" if fallback else ""
     header = [
@@ -435,7 +460,13 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         else:
             numbers = ["-"] * 5
         error = f"{row.status}: {row.error}" if row.status != STATUS_OK else ""
-        lines.append("| " + " | ".join(cell(v) for v in [row.task, row.object, row.category, joint, link, *numbers, error, row.verdict]) + " |")
+        lines.append(
+            "| "
+            + " | ".join(
+                cell(v) for v in [row.task, row.object, row.category, joint, link, *numbers, error, row.verdict]
+            )
+            + " |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -463,7 +494,13 @@ def plot_suite_bars(results: pd.DataFrame, path: str | os.PathLike, *, title: st
     axes = figure.add_subplot()
     if objects:
         axes.bar(positions, ordered.num_grasps.astype(float), width=0.8, color="#9ecae1", label="grasps")
-        successes = axes.bar(positions, ordered.num_successes.astype(float), width=0.8, color="#08519c", label=f"successful trajectories (f >= {SUCCESS_THRESHOLD})")
+        successes = axes.bar(
+            positions,
+            ordered.num_successes.astype(float),
+            width=0.8,
+            color="#08519c",
+            label=f"successful trajectories (f >= {SUCCESS_THRESHOLD})",
+        )
         axes.bar_label(successes, fontsize=6, padding=1)
         axes.set_xticks(positions)
         axes.set_xticklabels(ordered.task, rotation=60, ha="right", fontsize=7)

@@ -138,7 +138,6 @@ CATEGORY_DEFAULTS: dict[str, CategoryDefaults] = {
 """PartNet-Mobility category (``meta.json`` ``model_cat``) -> metric defaults."""
 
 
-
 @dataclass(frozen=True)
 class PartLabel:
     """A ``semantics.txt`` line: the part's kind (``hinge``, ``slider``, ``free``, ``heavy``,
@@ -146,7 +145,6 @@ class PartLabel:
 
     kind: str
     label: str
-
 
 
 def _read_semantics(path: Path) -> dict[str, PartLabel]:
@@ -168,7 +166,6 @@ def _read_category(path: Path) -> str:
         raise URDFError(f"{path}: not valid JSON: {e}") from e
     category = meta.get("model_cat", "") if isinstance(meta, dict) else ""
     return category if isinstance(category, str) else ""
-
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,7 +202,9 @@ class ObjectDescription:
         """
         for what, filename, path in self.mesh_files:
             if not path.is_file():
-                raise URDFError(f"{self.urdf_path}: {what} mesh file '{filename}' not found (looked in {self.urdf_path.parent})")
+                raise URDFError(
+                    f"{self.urdf_path}: {what} mesh file '{filename}' not found (looked in {self.urdf_path.parent})"
+                )
 
     @property
     def movable_joints(self) -> dict[str, URDFJoint]:
@@ -255,7 +254,9 @@ class ObjectDescription:
         values = self.rest_qpos(scale)
         for name, value in (qpos or {}).items():
             if name not in values:
-                raise KeyError(f"{name!r} is not a movable joint of {self.urdf_path.name}; movable joints: {list(values)}")
+                raise KeyError(
+                    f"{name!r} is not a movable joint of {self.urdf_path.name}; movable joints: {list(values)}"
+                )
             values[name] = float(value)
         children: dict[str, list[URDFJoint]] = {}
         for joint in self.joints.values():
@@ -389,7 +390,15 @@ class ObjectDescription:
             ``(x, y, z, qw, qx, qy, qz)`` in the world.
         """
         low, high = self.body_bounds(scale)
-        return (float(FRONT_X - low[0]), float(-(low[1] + high[1]) / 2), float(pedestal_height - low[2]), 1.0, 0.0, 0.0, 0.0)
+        return (
+            float(FRONT_X - low[0]),
+            float(-(low[1] + high[1]) / 2),
+            float(pedestal_height - low[2]),
+            1.0,
+            0.0,
+            0.0,
+            0.0,
+        )
 
 
 _DESCRIPTION_CACHE: dict[tuple, ObjectDescription] = {}
@@ -419,7 +428,9 @@ def describe_object(path: str | os.PathLike) -> ObjectDescription:
     if not urdf_path.is_file():
         raise URDFError(f"{urdf_path}: URDF file not found")
     # Content, not modification times: rewriting a file within one timer tick keeps its mtime.
-    key = tuple((p, hashlib.sha256(p.read_bytes()).digest() if p.is_file() else None) for p in (urdf_path, semantics, meta))
+    key = tuple(
+        (p, hashlib.sha256(p.read_bytes()).digest() if p.is_file() else None) for p in (urdf_path, semantics, meta)
+    )
     if key not in _DESCRIPTION_CACHE:
         joints = read_urdf_joints(urdf_path)
         root = parse_urdf(urdf_path)
@@ -460,5 +471,7 @@ def partnet_urdf(object_id: str | int, partnet_dir: str | os.PathLike) -> Path:
     if not urdf_path.is_file():
         present = sorted(p.name for p in directory.iterdir() if (p / PARTNET_URDF).is_file())
         shown = present[:20] + (["..."] if len(present) > 20 else [])
-        raise URDFError(f"{directory}: no PartNet-Mobility object '{object_id}' (no {object_id}/{PARTNET_URDF}); objects there: {shown}")
+        raise URDFError(
+            f"{directory}: no PartNet-Mobility object '{object_id}' (no {object_id}/{PARTNET_URDF}); objects there: {shown}"
+        )
     return urdf_path

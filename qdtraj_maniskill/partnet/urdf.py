@@ -70,7 +70,6 @@ class CollisionGeometry:
     size: tuple[float, float, float]
 
 
-
 def _floats(text: str | None, count: int, default: tuple[float, ...], what: str, path: Path) -> tuple[float, ...]:
     if text is None:
         return default
@@ -135,7 +134,9 @@ def read_urdf_joints(path: str | os.PathLike) -> dict[str, URDFJoint]:
             raise URDFError(f"{path}: joint '{name}' is defined twice")
         joint_type = element.get("type")
         if joint_type not in _URDF_JOINT_TYPES:
-            raise URDFError(f"{path}: joint '{name}' has type {joint_type!r}, expected one of {list(_URDF_JOINT_TYPES)}")
+            raise URDFError(
+                f"{path}: joint '{name}' has type {joint_type!r}, expected one of {list(_URDF_JOINT_TYPES)}"
+            )
         ends = {}
         for end in ("parent", "child"):
             end_element = element.find(end)
@@ -155,7 +156,13 @@ def read_urdf_joints(path: str | os.PathLike) -> dict[str, URDFJoint]:
                 raise URDFError(f"{path}: joint '{name}' has a non-numeric <limit>: {e}") from e
         xyz, rpy = _origin(element, f"joint '{name}'", path)
         axis_element = element.find("axis")
-        axis = _floats(axis_element.get("xyz") if axis_element is not None else None, 3, (1.0, 0.0, 0.0), f"joint '{name}' <axis xyz>", path)
+        axis = _floats(
+            axis_element.get("xyz") if axis_element is not None else None,
+            3,
+            (1.0, 0.0, 0.0),
+            f"joint '{name}' <axis xyz>",
+            path,
+        )
         norm = math.sqrt(sum(a * a for a in axis))
         # SAPIEN's loader: an axis shorter than 1e-3 becomes x.
         axis = tuple(a / norm for a in axis) if norm >= 1e-3 else (1.0, 0.0, 0.0)
@@ -215,7 +222,6 @@ def read_link_geometry(
                 xyz, rpy = _origin(element, what, path)
                 read[tag].append(CollisionGeometry(link_name, shape.tag, xyz, rpy, mesh, size))
     return tuple(read["collision"]), tuple(read["visual"]), tuple(meshes)
-
 
 
 def _rotation(rpy: tuple[float, ...]) -> np.ndarray:
@@ -286,7 +292,6 @@ def geometry_points(geometry: CollisionGeometry) -> np.ndarray:
     return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
 
 
-
 def root_link(path: Path, root: ET.Element, joints: Mapping[str, URDFJoint]) -> str:
     links = [link.get("name") for link in root.findall("link")]
     children = [j.child for j in joints.values()]
@@ -295,7 +300,9 @@ def root_link(path: Path, root: ET.Element, joints: Mapping[str, URDFJoint]) -> 
         raise URDFError(f"{path}: links {twice} are the child of more than one joint")
     roots = [name for name in links if name not in children]
     if len(roots) != 1:
-        raise URDFError(f"{path}: expected one root link (a link no joint moves), found {roots}: the object must be one articulation")
+        raise URDFError(
+            f"{path}: expected one root link (a link no joint moves), found {roots}: the object must be one articulation"
+        )
     reached, stack = {roots[0]}, [roots[0]]
     while stack:
         parent = stack.pop()
@@ -304,6 +311,7 @@ def root_link(path: Path, root: ET.Element, joints: Mapping[str, URDFJoint]) -> 
                 reached.add(joint.child)
                 stack.append(joint.child)
     if len(reached) != len(links):
-        raise URDFError(f"{path}: links {sorted(set(links) - reached)} form a loop not attached to the root link '{roots[0]}'")
+        raise URDFError(
+            f"{path}: links {sorted(set(links) - reached)} form a loop not attached to the root link '{roots[0]}'"
+        )
     return roots[0]
-

@@ -17,13 +17,13 @@ from collections.abc import Mapping, Sequence
 import pandas as pd
 import torch
 
-from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.core.genotypes import GENOTYPE_DIM, validate_genotypes
 from qdtraj_maniskill.core.atomic import atomic_torch_save
+from qdtraj_maniskill.core.genotypes import GENOTYPE_DIM, validate_genotypes
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+from qdtraj_maniskill.core.validation import QDInputError, check_int, check_number, check_region, check_tensor
 from qdtraj_maniskill.qd.elites import AddStatus, ArchiveStats, Elites
 from qdtraj_maniskill.qd.ranking import GRASP_THEN_FITNESS, RankingKey
 from qdtraj_maniskill.qd.storage import MIN_CAPACITY, CellStorage, FieldSpec
-from qdtraj_maniskill.core.validation import QDInputError, check_int, check_number, check_region, check_tensor
 
 __all__ = ["GRASP_THEN_FITNESS", "MIN_CAPACITY", "AddStatus", "ArchiveStats", "Elites", "GridArchive", "RankingKey"]
 
@@ -96,7 +96,9 @@ class GridArchive:
         self._dims = tuple(max(1, math.ceil(float(w) - _SLIVER)) for w in widths)
         self._dims_tensor = torch.tensor(self._dims, dtype=torch.int64, device=self._device)
         if trajectory_shape is not None:
-            trajectory_shape = tuple(check_int(size, name="trajectory_shape entries", minimum=1) for size in trajectory_shape)
+            trajectory_shape = tuple(
+                check_int(size, name="trajectory_shape entries", minimum=1) for size in trajectory_shape
+            )
         self._trajectory_shape: tuple[int, ...] | None = trajectory_shape
         self._extra_fields = _check_extra_fields(extra_fields or {})
         if not isinstance(ranking, RankingKey) or not ranking.fields or not set(ranking.fields) <= {"grasp", "fitness"}:
@@ -203,7 +205,9 @@ class GridArchive:
         return self._unravel(ids), in_bounds
 
     def _check_measures(self, measures: object, n: int | None) -> torch.Tensor:
-        return check_tensor(_as_tensor(measures, "measures"), name="measures", shape=(n, 3), kind="float", device=self._device)
+        return check_tensor(
+            _as_tensor(measures, "measures"), name="measures", shape=(n, 3), kind="float", device=self._device
+        )
 
     def _cell_ids(self, measures: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         # float64 so that the cell of a float32 position never depends on rounding of (m - low).
@@ -312,7 +316,9 @@ class GridArchive:
                 raise QDInputError("this archive stores no trajectories (trajectory_shape=None): pass none")
         else:
             if trajectories is None:
-                raise QDInputError(f"this archive stores trajectories of shape {list(self._trajectory_shape)}: pass them")
+                raise QDInputError(
+                    f"this archive stores trajectories of shape {list(self._trajectory_shape)}: pass them"
+                )
             trajectories = self._check_rows(trajectories, name="trajectories", n=n, kind="float")
             if tuple(trajectories.shape[1:]) != self._trajectory_shape:
                 want = ", ".join(map(str, self._trajectory_shape))
@@ -320,11 +326,15 @@ class GridArchive:
             payload["trajectory"] = trajectories.to(torch.float32)
         extra = dict(extra or {})
         if set(extra) != set(self._extra_fields):
-            raise QDInputError(f"extra must hold exactly the declared fields {sorted(self._extra_fields)}, got {sorted(extra)}")
+            raise QDInputError(
+                f"extra must hold exactly the declared fields {sorted(self._extra_fields)}, got {sorted(extra)}"
+            )
         for name, (shape, dtype) in self._extra_fields.items():
             values = self._check_rows(extra[name], name=f"extra[{name!r}]", n=n)
             if tuple(values.shape[1:]) != shape or values.dtype != dtype:
-                raise QDInputError(f"extra[{name!r}] must be [N, {', '.join(map(str, shape))}] {dtype}, got {list(values.shape)} {values.dtype}")
+                raise QDInputError(
+                    f"extra[{name!r}] must be [N, {', '.join(map(str, shape))}] {dtype}, got {list(values.shape)} {values.dtype}"
+                )
             payload[name] = values
         return payload
 
@@ -423,7 +433,12 @@ class GridArchive:
         elites = self.elites
         genotype = elites.genotype.cpu().numpy()
         index = elites.cell_index.cpu().numpy()
-        columns: dict[str, object] = {"cell_x": index[:, 0], "cell_y": index[:, 1], "cell_z": index[:, 2], "cell_id": elites.cell_id.cpu().numpy()}
+        columns: dict[str, object] = {
+            "cell_x": index[:, 0],
+            "cell_y": index[:, 1],
+            "cell_z": index[:, 2],
+            "cell_id": elites.cell_id.cpu().numpy(),
+        }
         columns.update({name: genotype[:, i] for i, name in enumerate(("x", "y", "z", "qw", "qx", "qy", "qz"))})
         columns.update(
             fitness=elites.fitness.cpu().numpy(),
@@ -462,7 +477,7 @@ class GridArchive:
             "has_trajectory": self._trajectory_shape is not None,
             "trajectory_shape": list(self._trajectory_shape) if self._trajectory_shape is not None else None,
             "elites": {
-                **{name: rows[name] for name in ("cell_id", *_CORE_FIELDS) },
+                **{name: rows[name] for name in ("cell_id", *_CORE_FIELDS)},
                 **({"trajectory": rows["trajectory"]} if "trajectory" in rows else {}),
                 "extra": {name: rows[name] for name in self._extra_fields},
             },
@@ -479,7 +494,9 @@ class GridArchive:
         if not isinstance(state, Mapping) or state.get("format") != ARCHIVE_FORMAT:
             raise QDInputError(f"not a {ARCHIVE_FORMAT} state")
         if state.get("version") != ARCHIVE_FORMAT_VERSION:
-            raise QDInputError(f"unsupported archive format version {state.get('version')!r} (this code reads {ARCHIVE_FORMAT_VERSION})")
+            raise QDInputError(
+                f"unsupported archive format version {state.get('version')!r} (this code reads {ARCHIVE_FORMAT_VERSION})"
+            )
         elites = state["elites"]
         archive = cls(
             low=state["low"], high=state["high"], cell_size=state["cell_size"], device=device,

@@ -14,12 +14,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-
 from qdtraj_maniskill.core.atomic import atomic_torch_save
+from qdtraj_maniskill.core.safe_load import CorruptFileError, load_torch_file, require_fields
+from qdtraj_maniskill.core.validation import check_int
 from qdtraj_maniskill.qd.map_elites import MapElites
 from qdtraj_maniskill.qd.metrics import GenerationMetrics
-from qdtraj_maniskill.core.validation import check_int
-from qdtraj_maniskill.core.safe_load import CorruptFileError, load_torch_file, require_fields
 
 CHECKPOINT_FORMAT = "qdtraj_maniskill.checkpoint"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -47,7 +46,9 @@ class Checkpoint:
         return int(self.state["generation"])
 
 
-def save_checkpoint(path: str | os.PathLike, *, algorithm: MapElites, config: Mapping, fingerprint: Mapping | None = None) -> Path:
+def save_checkpoint(
+    path: str | os.PathLike, *, algorithm: MapElites, config: Mapping, fingerprint: Mapping | None = None
+) -> Path:
     """Writes the state of ``algorithm``, ``config`` and ``fingerprint`` to ``path`` atomically.
 
     File format: ``torch.save`` of ``{"format": CHECKPOINT_FORMAT, "version":
@@ -81,11 +82,20 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     if not isinstance(payload, Mapping) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CorruptFileError(f"{path}: not a {what} (a torch file of another kind)")
     if payload.get("version") != CHECKPOINT_FORMAT_VERSION:
-        raise CorruptFileError(f"{path}: unsupported checkpoint version {payload.get('version')!r} (this code reads {CHECKPOINT_FORMAT_VERSION})")
+        raise CorruptFileError(
+            f"{path}: unsupported checkpoint version {payload.get('version')!r} (this code reads {CHECKPOINT_FORMAT_VERSION})"
+        )
     require_fields(payload, ("state", "config"), path=path, what=what)
-    require_fields(payload["state"], ("format", "archive", "generator_state", "generation", "evaluations", "history"), path=path, what=f"{what} state")
+    require_fields(
+        payload["state"],
+        ("format", "archive", "generator_state", "generation", "evaluations", "history"),
+        path=path,
+        what=f"{what} state",
+    )
     if not isinstance(payload["config"], Mapping):
-        raise CorruptFileError(f"{path}: not a complete {what}: its config is a {type(payload['config']).__name__}, not a mapping")
+        raise CorruptFileError(
+            f"{path}: not a complete {what}: its config is a {type(payload['config']).__name__}, not a mapping"
+        )
     return Checkpoint(state=payload["state"], config=payload["config"], fingerprint=payload.get("fingerprint"))
 
 
@@ -118,7 +128,9 @@ class PeriodicCheckpoint:
         QDInputError: ``every < 1``.
     """
 
-    def __init__(self, *, path: str | os.PathLike, every: int, config: Mapping, fingerprint: Mapping | None = None) -> None:
+    def __init__(
+        self, *, path: str | os.PathLike, every: int, config: Mapping, fingerprint: Mapping | None = None
+    ) -> None:
         self.path = Path(path)
         self.every = check_int(every, name="every", minimum=1)
         self.config = dict(config)

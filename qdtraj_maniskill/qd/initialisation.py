@@ -8,10 +8,19 @@ from typing import ClassVar, Protocol
 import torch
 
 from qdtraj_maniskill.core.genotypes import random_genotypes
-from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER, ORIENTATIONS, SAMPLERS, check_orientation, check_sampler
 from qdtraj_maniskill.core.validation import check_int, check_region
+from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER, ORIENTATIONS, SAMPLERS, check_orientation, check_sampler
 
-__all__ = ["DEFAULT_SAMPLER", "ORIENTATIONS", "SAMPLERS", "GenotypeSampler", "UniformSampler", "check_orientation", "check_sampler", "initial_population"]
+__all__ = [
+    "DEFAULT_SAMPLER",
+    "ORIENTATIONS",
+    "SAMPLERS",
+    "GenotypeSampler",
+    "UniformSampler",
+    "check_orientation",
+    "check_sampler",
+    "initial_population",
+]
 """The sampler names and their check live in :mod:`qdtraj_maniskill.qd.settings` (no torch); here too."""
 
 

@@ -11,11 +11,11 @@ import torch
 
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.result import EvaluationResult, FieldLayout
+from qdtraj_maniskill.core.validation import QDInputError, check_int
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, generation_metrics
 from qdtraj_maniskill.qd.mutation import Mutation
 from qdtraj_maniskill.qd.selection import SelectionStrategy
-from qdtraj_maniskill.core.validation import QDInputError, check_int
 
 DEFAULT_EXTRA_FIELDS = ("detach_step", "joint_pos", "qpos")
 """``EvaluationResult`` fields kept with each elite besides its trajectory (what replay needs)."""
@@ -139,7 +139,9 @@ class MapElites:
             raise QDInputError("give exactly one of seed and generator")
         if generator is None:
             generator = torch.Generator().manual_seed(check_int(seed, name="seed"))
-        _check_extra_fields(archive.extra_fields, {f.name for f in fields(EvaluationResult)}, name="the archive's extra_fields")
+        _check_extra_fields(
+            archive.extra_fields, {f.name for f in fields(EvaluationResult)}, name="the archive's extra_fields"
+        )
         self.evaluator = evaluator
         self.archive = archive
         self.selection = selection
@@ -288,7 +290,9 @@ def _check_result(result: EvaluationResult, genotypes: torch.Tensor) -> None:
     mismatch = ~(same_position & same_rotation)
     if bool(mismatch.any()):
         rows = mismatch.nonzero().flatten()[:5].tolist()
-        raise EvaluatorContractError(f"result.genotypes differ from the genotypes sent in rows {rows}: rows out of order?")
+        raise EvaluatorContractError(
+            f"result.genotypes differ from the genotypes sent in rows {rows}: rows out of order?"
+        )
 
 
 def _check_extra_fields(names: Iterable[str], known: Container[str], *, name: str) -> None:

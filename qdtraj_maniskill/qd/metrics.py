@@ -10,9 +10,9 @@ from pathlib import Path
 import pandas as pd
 import torch
 
+from qdtraj_maniskill.core.atomic import atomic_write_text
 from qdtraj_maniskill.core.result import EvaluationResult
 from qdtraj_maniskill.qd.archive import AddStatus, ArchiveStats
-from qdtraj_maniskill.core.atomic import atomic_write_text
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,9 @@ class GenerationMetrics:
 
 _ARCHIVE_COLUMNS = tuple(f.name for f in fields(ArchiveStats) if f.name != "num_cells")
 """The archive's statistics in a history row; the grid's size is the run's, in ``summary.json``."""
-_OWN_COLUMNS = tuple(f.name for f in fields(GenerationMetrics) if f.name not in ("generation", "evaluations", "archive"))
+_OWN_COLUMNS = tuple(
+    f.name for f in fields(GenerationMetrics) if f.name not in ("generation", "evaluations", "archive")
+)
 _LEGACY_COLUMNS = {"max_fitness": "obj_max", "mean_fitness": "obj_mean"}
 HISTORY_COLUMNS = ("generation", "evaluations", *_ARCHIVE_COLUMNS, *_OWN_COLUMNS)
 """The columns of ``history.csv``, in order."""

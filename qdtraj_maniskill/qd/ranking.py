@@ -33,7 +33,9 @@ class RankingKey:
         order = start
         for name in reversed(self.fields):
             key = values[name][order]
-            order = order[torch.argsort(key.to(torch.uint8) if key.dtype == torch.bool else key, descending=True, stable=True)]
+            order = order[
+                torch.argsort(key.to(torch.uint8) if key.dtype == torch.bool else key, descending=True, stable=True)
+            ]
         return order
 
     def beats(self, new: Mapping[str, torch.Tensor], old: Mapping[str, torch.Tensor]) -> torch.Tensor:

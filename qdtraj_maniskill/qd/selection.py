@@ -44,10 +44,10 @@ from typing import ClassVar, Protocol
 
 import torch
 
+from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int, check_number, check_region
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import GenotypeSampler, UniformSampler
 from qdtraj_maniskill.qd.settings import DEFAULT_PARENT_FRACTION, SELECTIONS, check_orientation
-from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int, check_number, check_region
 
 
 @dataclass(frozen=True)
@@ -98,9 +98,13 @@ class _RegionSampling:
         if self.sampler is None:
             object.__setattr__(self, "sampler", UniformSampler(low=low, high=high, orientation=self.orientation))
         elif not callable(getattr(self.sampler, "sample", None)):
-            raise QDInputError(f"sampler must have a sample(n, generator=...) method, got {type(self.sampler).__name__}")
+            raise QDInputError(
+                f"sampler must have a sample(n, generator=...) method, got {type(self.sampler).__name__}"
+            )
 
-    def _compose(self, parents: torch.Tensor, parent_cell_id: torch.Tensor, batch_size: int, generator: torch.Generator) -> Selection:
+    def _compose(
+        self, parents: torch.Tensor, parent_cell_id: torch.Tensor, batch_size: int, generator: torch.Generator
+    ) -> Selection:
         device = generator.device
         fresh = self.sampler.sample(batch_size - parents.shape[0], generator=generator)
         is_parent = torch.zeros(batch_size, dtype=torch.bool, device=device)
@@ -161,7 +165,7 @@ class SuccessSelection(_ArchiveSampling):
 
 @dataclass(frozen=True, kw_only=True)
 class SuccessUnsolvedSelection(_ArchiveSampling):
-    """"MAP-Elites Success" read as "successful individuals are never parents": the best grasping
+    """ "MAP-Elites Success" read as "successful individuals are never parents": the best grasping
     elites that are not successes, cycled like explore's (module docstring)."""
 
     name: ClassVar[str] = "success_unsolved"
@@ -192,7 +196,9 @@ class RandomSelection(_RegionSampling):
         """
         _check_batch_size(batch_size)
         device = generator.device
-        return self._compose(torch.empty(0, 7, device=device), torch.empty(0, dtype=torch.int64, device=device), batch_size, generator)
+        return self._compose(
+            torch.empty(0, 7, device=device), torch.empty(0, dtype=torch.int64, device=device), batch_size, generator
+        )
 
 
 def make_selection(
@@ -222,7 +228,11 @@ def make_selection(
     shared = {"low": low, "high": high, "orientation": orientation, "sampler": sampler}
     if name == "random":
         return RandomSelection(**shared)
-    strategies = {"explore": ExploreSelection, "success": SuccessSelection, "success_unsolved": SuccessUnsolvedSelection}
+    strategies = {
+        "explore": ExploreSelection,
+        "success": SuccessSelection,
+        "success_unsolved": SuccessUnsolvedSelection,
+    }
     return strategies[name](**shared, parent_fraction=parent_fraction)
 
 

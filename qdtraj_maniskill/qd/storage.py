@@ -30,7 +30,10 @@ class CellStorage:
 
     def __init__(self, fields: Mapping[str, FieldSpec], *, device: torch.device | str = "cpu") -> None:
         self._device = torch.device(device)
-        self._fields: dict[str, FieldSpec] = {"cell_id": ((), torch.int64), **{n: (tuple(s), d) for n, (s, d) in fields.items()}}
+        self._fields: dict[str, FieldSpec] = {
+            "cell_id": ((), torch.int64),
+            **{n: (tuple(s), d) for n, (s, d) in fields.items()},
+        }
         self._size = 0
         self._capacity = 0
         self._columns: dict[str, torch.Tensor] = {}

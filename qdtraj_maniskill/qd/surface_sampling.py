@@ -19,8 +19,8 @@ from typing import ClassVar
 import torch
 
 from qdtraj_maniskill.core.genotypes import GenotypeError, validate_genotypes
-from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
 from qdtraj_maniskill.core.validation import QDInputError, check_int
+from qdtraj_maniskill.qd.mutation import DEFAULT_MAX_ROTATION_DEG, DEFAULT_POSITION_STEP, Mutation
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -49,18 +49,24 @@ class SurfaceSampler:
 
     def __post_init__(self) -> None:
         # The mutation checks the region and the scales; the sampler keeps its checked corners.
-        mutation = Mutation(low=self.low, high=self.high, position_step=self.position_step, max_rotation_deg=self.max_rotation_deg)
+        mutation = Mutation(
+            low=self.low, high=self.high, position_step=self.position_step, max_rotation_deg=self.max_rotation_deg
+        )
         low = mutation.low
         object.__setattr__(self, "low", low)
         object.__setattr__(self, "high", mutation.high)
         if not isinstance(self.candidates, torch.Tensor):
-            raise QDInputError(f"candidates must be a torch.Tensor of shape [G, 7], got {type(self.candidates).__name__}")
+            raise QDInputError(
+                f"candidates must be a torch.Tensor of shape [G, 7], got {type(self.candidates).__name__}"
+            )
         try:
             candidates = validate_genotypes(self.candidates.detach().cpu(), name="candidates")
         except GenotypeError as error:
             raise QDInputError(str(error)) from None
         if candidates.shape[0] == 0:
-            raise QDInputError("candidates is empty: the moving link offers no grasp candidate, use the uniform sampler")
+            raise QDInputError(
+                "candidates is empty: the moving link offers no grasp candidate, use the uniform sampler"
+            )
         object.__setattr__(self, "candidates", candidates.to(low.device))
         object.__setattr__(self, "_mutation", mutation)
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import yaml
 
 from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.safe_load import CorruptFileError, load_yaml_file, parse_yaml_text
+from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int, check_number, check_text
 from qdtraj_maniskill.qd.settings import (
     DEFAULT_MAX_ROTATION_DEG,
     DEFAULT_PARENT_FRACTION,
@@ -22,9 +24,7 @@ from qdtraj_maniskill.qd.settings import (
     check_orientation,
     check_sampler,
 )
-from qdtraj_maniskill.core.safe_load import CorruptFileError, load_yaml_file, parse_yaml_text
 from qdtraj_maniskill.tasks import DEFAULT_TASK
-from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int, check_number, check_text
 
 DEFAULT_GENERATIONS = 100
 DEFAULT_BATCH_SIZE = 64
@@ -119,7 +119,9 @@ class RunConfig:
             # float(): YAML writes 1 and 1.0 differently, and round trips must compare equal.
             numbers = {
                 "position_step": check_number(self.position_step, name="position_step", minimum=0.0),
-                "max_rotation_deg": check_number(self.max_rotation_deg, name="max_rotation_deg", minimum=0.0, maximum=180.0),
+                "max_rotation_deg": check_number(
+                    self.max_rotation_deg, name="max_rotation_deg", minimum=0.0, maximum=180.0
+                ),
                 "parent_fraction": check_number(self.parent_fraction, name="parent_fraction", minimum=0.0, maximum=1.0),
                 "cell_size": check_number(self.cell_size, name="cell_size", minimum=0.0, open_minimum=True),
             }
@@ -128,7 +130,9 @@ class RunConfig:
         for name, value in numbers.items():
             object.__setattr__(self, name, value)
 
-    def fixed_settings_differing_from(self, other: RunConfig, *, task_by_content: bool = False) -> list[tuple[str, object, object]]:
+    def fixed_settings_differing_from(
+        self, other: RunConfig, *, task_by_content: bool = False
+    ) -> list[tuple[str, object, object]]:
         """``(field, self's value, other's value)`` for each field a resumed run may not change
         (all but :data:`RESUME_MUTABLE_FIELDS`) whose values differ.
 

@@ -139,7 +139,11 @@ def task_fingerprint(
     # Through JSON: only plain data goes into checkpoints (weights_only loading) and summary.json.
     fields = json.loads(json.dumps(fields, default=str))
     canonical = json.dumps(fields, sort_keys=True, separators=(",", ":"))
-    return {"format": FINGERPRINT_FORMAT, "digest": hashlib.sha256(canonical.encode("utf-8")).hexdigest(), "fields": fields}
+    return {
+        "format": FINGERPRINT_FORMAT,
+        "digest": hashlib.sha256(canonical.encode("utf-8")).hexdigest(),
+        "fields": fields,
+    }
 
 
 def _urdf_hashes(urdf_path: Path) -> dict[str, str]:

@@ -54,7 +54,9 @@ class RunFolderLock:
         RunFolderError: the lock file cannot be created (unwritable folder).
     """
 
-    def __init__(self, folder: str | os.PathLike, *, purpose: str = "qdtraj run", lock_file: str | os.PathLike | None = None) -> None:
+    def __init__(
+        self, folder: str | os.PathLike, *, purpose: str = "qdtraj run", lock_file: str | os.PathLike | None = None
+    ) -> None:
         self.folder = Path(folder)
         self.path = self.folder / LOCK_FILE if lock_file is None else Path(lock_file)
         self.purpose = purpose
@@ -78,8 +80,15 @@ class RunFolderLock:
             os.close(fd)
             if error.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                 raise RunFolderError(f"{self.folder}: cannot lock {LOCK_FILE}: {error.strerror}") from None
-            raise RunLockedError(f"{self.folder} is in use by another writer ({describe_holder(self.path)}): wait for it or choose another folder") from None
-        holder = {"pid": os.getpid(), "host": socket.gethostname(), "purpose": self.purpose, "since": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+            raise RunLockedError(
+                f"{self.folder} is in use by another writer ({describe_holder(self.path)}): wait for it or choose another folder"
+            ) from None
+        holder = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "purpose": self.purpose,
+            "since": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
         os.ftruncate(fd, 0)
         os.pwrite(fd, (json.dumps(holder) + "\n").encode("utf-8"), 0)
         self._fd = fd

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import torch
 
-from qdtraj_maniskill.runs.fingerprint import file_sha256
 from qdtraj_maniskill.core.atomic import atomic_write_text
+from qdtraj_maniskill.runs.fingerprint import file_sha256
 
 LOG_FORMAT = "qdtraj_maniskill.runs.replay_log"
 LOG_VERSION = 1
@@ -43,7 +43,13 @@ class ReplayLog:
 
     def __init__(self, run_dir: str | os.PathLike, *, archive_path: str | os.PathLike, variant: str, seed: int) -> None:
         self.path = replay_log_path(run_dir, variant)
-        self.header = {"format": LOG_FORMAT, "version": LOG_VERSION, "archive_sha256": file_sha256(archive_path), "variant": variant, "seed": int(seed)}
+        self.header = {
+            "format": LOG_FORMAT,
+            "version": LOG_VERSION,
+            "archive_sha256": file_sha256(archive_path),
+            "variant": variant,
+            "seed": int(seed),
+        }
         self.rows: dict[int, dict] = {}
         if not self._read_existing():
             atomic_write_text(self.path, json.dumps(self.header) + "\n")
@@ -79,8 +85,16 @@ class ReplayLog:
             return None
         return row
 
-    def append(self, index: int, genotype: torch.Tensor, *, fitness: float, final_success: bool, trajectory: torch.Tensor) -> None:
-        row = {"index": int(index), "genotype": genotype.tolist(), "fitness": float(fitness), "final_success": bool(final_success), "trajectory": trajectory.tolist()}
+    def append(
+        self, index: int, genotype: torch.Tensor, *, fitness: float, final_success: bool, trajectory: torch.Tensor
+    ) -> None:
+        row = {
+            "index": int(index),
+            "genotype": genotype.tolist(),
+            "fitness": float(fitness),
+            "final_success": bool(final_success),
+            "trajectory": trajectory.tolist(),
+        }
         with open(self.path, "a", encoding="utf-8") as handle:
             handle.write(json.dumps(row) + "\n")
             handle.flush()

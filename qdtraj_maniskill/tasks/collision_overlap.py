@@ -23,7 +23,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from qdtraj_maniskill.partnet import describe_object
 from qdtraj_maniskill.partnet.urdf import URDFError, geometry_points, urdf_transform
-from qdtraj_maniskill.tasks.model import AUTO_COLLISION, ActivationTask
+from qdtraj_maniskill.tasks.model import ActivationTask
 
 SWALLOW_DEPTH = 1e-3
 """Metres: a moving-link vertex at least this deep inside another piece's hull is hidden by it."""
@@ -59,7 +59,9 @@ def overlapping_mesh_files(task: ActivationTask) -> set[Path]:
     Returns:
         Resolved mesh paths (a file used by several links counts once).
     """
-    return set(_overlapping_mesh_files(dataclasses.replace(task, collision="hull"), Path(task.urdf_path).stat().st_mtime_ns))
+    return set(
+        _overlapping_mesh_files(dataclasses.replace(task, collision="hull"), Path(task.urdf_path).stat().st_mtime_ns)
+    )
 
 
 @functools.lru_cache(maxsize=16)

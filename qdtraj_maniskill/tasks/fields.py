@@ -106,11 +106,12 @@ def parse_string(raw: Any, where: Where, field: str, *, allow_empty: bool = Fals
 def parse_task_name(raw: Any, where: Where) -> str:
     # ':' separates suite and task in references, so names keep to identifier-like characters.
     if not isinstance(raw, str) or not _TASK_NAME.fullmatch(raw):
-        raise where.error(None, f"task name {raw!r} must be a string of letters, digits, '_' or '-', not starting with a digit")
+        raise where.error(
+            None, f"task name {raw!r} must be a string of letters, digits, '_' or '-', not starting with a digit"
+        )
     return raw
 
 
 def check_mass_bounds(mass_floor: float | None, mass_cap: float | None, where: Where, field: str) -> None:
     if mass_floor is not None and mass_cap is not None and mass_floor > mass_cap:
         raise where.error(field, f"mass_floor {mass_floor:g} kg exceeds mass_cap {mass_cap:g} kg")
-

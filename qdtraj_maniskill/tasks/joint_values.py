@@ -39,7 +39,8 @@ def task_joint_and_limits(
     joint = joints[raw]
     if joint.type == "continuous":
         raise where.error(
-            "joint", f"'{raw}' is a continuous joint (no range); a task needs a revolute or prismatic joint with finite limits"
+            "joint",
+            f"'{raw}' is a continuous joint (no range); a task needs a revolute or prismatic joint with finite limits",
         )
     if joint.type not in TASK_JOINT_TYPES:
         raise where.error("joint", f"'{raw}' is a {joint.type} joint, not movable by a task; movable joints: {movable}")
@@ -47,7 +48,9 @@ def task_joint_and_limits(
         raise where.error("joint", f"'{raw}' ({joint.type}) has no <limit lower upper> in {urdf_path.name}")
     lower, upper = scaled_limits(joint, scale)
     if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
-        raise where.error("joint", f"'{raw}' has no usable range: limits [{lower:.6g}, {upper:.6g}] in {urdf_path.name}")
+        raise where.error(
+            "joint", f"'{raw}' has no usable range: limits [{lower:.6g}, {upper:.6g}] in {urdf_path.name}"
+        )
     return joint, (lower, upper)
 
 
@@ -84,7 +87,9 @@ def parse_joint_value(
         value = number * (scale if joint_type == "prismatic" else 1.0)
     elif unit == "%":
         if joint_type == "continuous":
-            raise where.error(field, f"{raw!r} is a fraction of the range, but a continuous joint has none; use {forms}")
+            raise where.error(
+                field, f"{raw!r} is a fraction of the range, but a continuous joint has none; use {forms}"
+            )
         value = lower + number / 100.0 * (upper - lower)
     elif angular and unit in _ANGLE_UNITS:
         value = number * _ANGLE_UNITS[unit]
@@ -100,4 +105,3 @@ def parse_joint_value(
         scaled = f" (scaled by {scale:g})" if joint_type == "prismatic" and scale != 1.0 else ""
         raise where.error(field, f"{shown} is outside the joint's limits [{lower:.6g}, {upper:.6g}]{scaled}")
     return min(max(value, lower), upper)
-

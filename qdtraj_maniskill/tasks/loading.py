@@ -86,7 +86,9 @@ _OBJECT_KEYS = schema.keys(schema.OBJECT_FIELDS)
 _DEFAULTS_KEYS = schema.keys(schema.DEFAULTS_FIELDS)
 _TASK_KEYS = schema.keys(schema.TASK_FIELDS)
 _INLINE_KEYS = schema.keys(schema.INLINE_FIELDS)
-_INLINE_OBJECT_KEYS = {"object_pose" if k == "pose" else k: v for k, v in _OBJECT_KEYS.items() if k not in ("name", "hold")}
+_INLINE_OBJECT_KEYS = {
+    "object_pose" if k == "pose" else k: v for k, v in _OBJECT_KEYS.items() if k not in ("name", "hold")
+}
 """Required (True) and optional (False) keys of each YAML mapping and of an inline task dict."""
 
 
@@ -181,7 +183,9 @@ def _resolve_object(
     if "urdf" in spec and "partnet" in spec:
         raise where.error(names["partnet"], f"give either '{names['urdf']}' or '{names['partnet']}', not both")
     if "urdf" not in spec and "partnet" not in spec:
-        raise where.error(names["urdf"], f"is required but missing (or give '{names['partnet']}: <id>' for a PartNet-Mobility object)")
+        raise where.error(
+            names["urdf"], f"is required but missing (or give '{names['partnet']}: <id>' for a PartNet-Mobility object)"
+        )
     is_partnet = "partnet" in spec
     if is_partnet:
         object_id = _parse_partnet_id(spec["partnet"], where, names["partnet"])
@@ -208,19 +212,29 @@ def _resolve_object(
             scale = default
         else:
             scale = 1.0
-        pedestal = parse_optional_quantity(spec.get("pedestal_height"), where, names["pedestal_height"], allow_zero=True)
+        pedestal = parse_optional_quantity(
+            spec.get("pedestal_height"), where, names["pedestal_height"], allow_zero=True
+        )
         if "pose" in spec:
             if pedestal is not None:
-                raise where.error(names["pedestal_height"], f"give either '{names['pose']}' or '{names['pedestal_height']}', not both")
+                raise where.error(
+                    names["pedestal_height"], f"give either '{names['pose']}' or '{names['pedestal_height']}', not both"
+                )
             pose = parse_pose(spec["pose"], where, names["pose"])
         elif is_partnet or pedestal is not None:
-            pose = description.placement_pose(scale, description.default_pedestal_height() if pedestal is None else pedestal)
+            pose = description.placement_pose(
+                scale, description.default_pedestal_height() if pedestal is None else pedestal
+            )
         else:
             pose = DEFAULT_OBJECT_POSE
     except URDFError as e:
         raise where.urdf_error(source_field, e) from e
-    mass_cap = parse_optional_quantity(spec.get("mass_cap", PARTNET_MASS_CAP if is_partnet else None), where, names["mass_cap"])
-    mass_floor = parse_optional_quantity(spec.get("mass_floor", PARTNET_MASS_FLOOR if is_partnet else None), where, names["mass_floor"])
+    mass_cap = parse_optional_quantity(
+        spec.get("mass_cap", PARTNET_MASS_CAP if is_partnet else None), where, names["mass_cap"]
+    )
+    mass_floor = parse_optional_quantity(
+        spec.get("mass_floor", PARTNET_MASS_FLOOR if is_partnet else None), where, names["mass_floor"]
+    )
     check_mass_bounds(mass_floor, mass_cap, where, names["mass_floor"])
     collision = spec.get("collision", AUTO_COLLISION)
     if collision not in (AUTO_COLLISION, *COLLISION_MODES):
@@ -241,7 +255,10 @@ def _resolve_object(
         mass_cap=mass_cap,
         mass_floor=mass_floor,
         passive_damping=parse_optional_quantity(
-            spec.get("passive_damping", PARTNET_PASSIVE_DAMPING if is_partnet else None), where, names["passive_damping"], allow_zero=True
+            spec.get("passive_damping", PARTNET_PASSIVE_DAMPING if is_partnet else None),
+            where,
+            names["passive_damping"],
+            allow_zero=True,
         ),
         collision=collision,
         cook_failure=cook_failure,
@@ -251,7 +268,9 @@ def _resolve_object(
     )
 
 
-def _parse_hold(obj: _Object, task_hold: Mapping[str, Any], task_joint: str, where: Where) -> tuple[tuple[str, float], ...]:
+def _parse_hold(
+    obj: _Object, task_hold: Mapping[str, Any], task_joint: str, where: Where
+) -> tuple[tuple[str, float], ...]:
     """Every movable joint but the task's, with its hold value: the task's ``hold``, else the
     object's, else the rest position."""
     joints = obj.description.joints
@@ -262,21 +281,36 @@ def _parse_hold(obj: _Object, task_hold: Mapping[str, Any], task_joint: str, whe
     given += [("hold", name, value) for name, value in task_hold.items()]
     for field, name, value in given:
         if not isinstance(name, str) or name not in joints or joints[name].type not in MOVABLE_JOINT_TYPES:
-            raise where.error(f"{field}.{name}", f"is not a movable joint of {obj.urdf_path.name}; its movable joints: {movable}")
+            raise where.error(
+                f"{field}.{name}", f"is not a movable joint of {obj.urdf_path.name}; its movable joints: {movable}"
+            )
         if name == task_joint:
             raise where.error(f"{field}.{name}", "is the task's own joint, which starts at s_init: it cannot be held")
         joint = joints[name]
         if joint.type == "continuous":
-            values[name] = parse_joint_value(value, "continuous", (-math.inf, math.inf), obj.scale, where, f"{field}.{name}")
+            values[name] = parse_joint_value(
+                value, "continuous", (-math.inf, math.inf), obj.scale, where, f"{field}.{name}"
+            )
         elif joint.lower is None or joint.upper is None:
-            raise where.error(f"{field}.{name}", f"'{name}' ({joint.type}) has no <limit lower upper> in {obj.urdf_path.name}")
+            raise where.error(
+                f"{field}.{name}", f"'{name}' ({joint.type}) has no <limit lower upper> in {obj.urdf_path.name}"
+            )
         else:
-            values[name] = parse_joint_value(value, joint.type, scaled_limits(joint, obj.scale), obj.scale, where, f"{field}.{name}")
+            values[name] = parse_joint_value(
+                value, joint.type, scaled_limits(joint, obj.scale), obj.scale, where, f"{field}.{name}"
+            )
     return tuple(values.items())
 
 
 def _build_task(
-    spec: Mapping[str, Any], *, name: str, suite: str, source: str, obj: _Object, defaults: Mapping[str, Any], where: Where
+    spec: Mapping[str, Any],
+    *,
+    name: str,
+    suite: str,
+    source: str,
+    obj: _Object,
+    defaults: Mapping[str, Any],
+    where: Where,
 ) -> ActivationTask:
     """Resolves one task's fields (already key-checked) against its object."""
     joints = obj.description.joints
@@ -294,7 +328,9 @@ def _build_task(
         from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, ground_lift
 
         try:
-            lift = ground_lift(ObjectMotion(obj.description, obj.scale, obj.pose, joint.name, s_init, s_target, dict(hold)))
+            lift = ground_lift(
+                ObjectMotion(obj.description, obj.scale, obj.pose, joint.name, s_init, s_target, dict(hold))
+            )
         except URDFError as e:
             raise where.urdf_error("object", e) from e
         if lift > 0:
@@ -352,17 +388,25 @@ def _resolve_robot_pose(
     (:func:`qdtraj_maniskill.tasks.robot_placement.auto_robot_pose`, on a pedestal of
     ``robot_base_height`` metres when given)."""
     raw = spec.get("robot_pose", defaults.get("robot_pose", DEFAULT_ROBOT_POSE))
-    field = "robot_pose" if "robot_pose" in spec else "defaults.robot_pose" if "robot_pose" in defaults else "robot_pose"
+    field = (
+        "robot_pose" if "robot_pose" in spec else "defaults.robot_pose" if "robot_pose" in defaults else "robot_pose"
+    )
     height_field = "robot_base_height" if "robot_base_height" in spec else "defaults.robot_base_height"
-    height = parse_optional_quantity(spec.get("robot_base_height", defaults.get("robot_base_height")), where, height_field, allow_zero=True)
+    height = parse_optional_quantity(
+        spec.get("robot_base_height", defaults.get("robot_base_height")), where, height_field, allow_zero=True
+    )
     if raw != AUTO_ROBOT_POSE:
         if height is not None:
-            raise where.error(height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} (a given robot_pose already sets the base height)")
+            raise where.error(
+                height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} (a given robot_pose already sets the base height)"
+            )
         return parse_pose(raw, where, field)
     from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, auto_robot_pose
 
     try:
-        return auto_robot_pose(ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)), base_height=height)
+        return auto_robot_pose(
+            ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)), base_height=height
+        )
     except URDFError as e:
         raise where.urdf_error(field, e) from e
 
@@ -405,7 +449,9 @@ def _suite_path(path_or_name: str | os.PathLike) -> Path:
         return path
     path = _packaged_suite_dir() / f"{text}.yaml"
     if not path.is_file():
-        raise TaskError(f"unknown task suite '{text}'; packaged suites: {available_suites()} (or pass a path to a .yaml file)")
+        raise TaskError(
+            f"unknown task suite '{text}'; packaged suites: {available_suites()} (or pass a path to a .yaml file)"
+        )
     return path
 
 
@@ -457,7 +503,9 @@ class TaskSuite:
         self._shared_object: _Object | None = None
         if self.object_spec is not None:
             # The suite's object is resolved once, and up front so that its errors name no task.
-            self._shared_object = _resolve_object(self.object_spec, _object_names("object"), path.parent, self.partnet_dir, self.where)
+            self._shared_object = _resolve_object(
+                self.object_spec, _object_names("object"), path.parent, self.partnet_dir, self.where
+            )
 
     def names(self) -> list[str]:
         return [parse_task_name(name, self.where) for name in self.task_specs]
@@ -472,10 +520,14 @@ class TaskSuite:
             obj = self._shared_object
         else:
             raise where.error("object", "is required: the suite has no top-level 'object:' for its tasks")
-        return _build_task(spec, name=name, suite=self.path.stem, source=str(self.path), obj=obj, defaults=self.defaults, where=where)
+        return _build_task(
+            spec, name=name, suite=self.path.stem, source=str(self.path), obj=obj, defaults=self.defaults, where=where
+        )
 
 
-def load_suite(path_or_name: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None) -> dict[str, ActivationTask]:
+def load_suite(
+    path_or_name: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None
+) -> dict[str, ActivationTask]:
     """Loads and validates every task of a YAML suite.
 
     Args:
@@ -511,7 +563,9 @@ def _inline_task(spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None)
     return _build_task(task_spec, name=name, suite="inline", source=INLINE_SOURCE, obj=obj, defaults={}, where=where)
 
 
-def load_task(ref: ActivationTask | Mapping[str, Any] | str, *, partnet_dir: str | os.PathLike | None = None) -> ActivationTask:
+def load_task(
+    ref: ActivationTask | Mapping[str, Any] | str, *, partnet_dir: str | os.PathLike | None = None
+) -> ActivationTask:
     """Resolves a task reference.
 
     Args:
@@ -541,10 +595,14 @@ def load_task(ref: ActivationTask | Mapping[str, Any] | str, *, partnet_dir: str
     if isinstance(ref, Mapping):
         return ActivationTask.from_dict(ref) if "urdf_path" in ref else _inline_task(ref, partnet_dir)
     if not isinstance(ref, str):
-        raise TaskError(f"a task reference must be an ActivationTask, a dict or a 'suite:task' string, got {type(ref).__name__}")
+        raise TaskError(
+            f"a task reference must be an ActivationTask, a dict or a 'suite:task' string, got {type(ref).__name__}"
+        )
     suite_ref, sep, name = ref.rpartition(":")
     if not sep or not suite_ref or not name:
-        raise TaskError(f"task reference {ref!r} must be 'suite:task' or 'path/to/file.yaml:task' (default {DEFAULT_TASK!r})")
+        raise TaskError(
+            f"task reference {ref!r} must be 'suite:task' or 'path/to/file.yaml:task' (default {DEFAULT_TASK!r})"
+        )
     suite = TaskSuite(suite_ref, partnet_dir)
     names = suite.names()
     if name not in names:

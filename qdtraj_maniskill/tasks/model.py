@@ -61,7 +61,6 @@ def _normalise_hold(raw: Any, task_joint: str, where: Where) -> tuple[tuple[str,
     return tuple((name, float(value)) for name, value in pairs)
 
 
-
 @dataclass(frozen=True)
 class ActivationTask:
     """One activation task, fully resolved: every value in joint units after scaling.
@@ -164,7 +163,11 @@ class ActivationTask:
         for field in ("density", "mass_cap", "mass_floor"):
             object.__setattr__(self, field, parse_optional_quantity(getattr(self, field), where, field))
         check_mass_bounds(self.mass_floor, self.mass_cap, where, "mass_floor")
-        object.__setattr__(self, "passive_damping", parse_optional_quantity(self.passive_damping, where, "passive_damping", allow_zero=True))
+        object.__setattr__(
+            self,
+            "passive_damping",
+            parse_optional_quantity(self.passive_damping, where, "passive_damping", allow_zero=True),
+        )
         if self.collision not in COLLISION_MODES:
             raise where.error("collision", f"{self.collision!r} is not one of {list(COLLISION_MODES)}")
         if self.cook_failure not in COOK_FAILURE_MODES:
@@ -203,4 +206,3 @@ class ActivationTask:
         spec = {f.name: f.default is MISSING for f in fields(cls)}
         where = Where(INLINE_SOURCE, d.get("name") if isinstance(d, Mapping) else None)
         return cls(**check_keys(d, spec, where, None))
-

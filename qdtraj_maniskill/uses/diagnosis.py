@@ -38,11 +38,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from qdtraj_maniskill.uses.settings import DEFAULT_INSPECT_ENOUGH_SUCCESSES, DEFAULT_INSPECT_EVALUATIONS, INSPECT_EVALUATION_ROUND
-from qdtraj_maniskill.uses.diagnosis_picture import plot_diagnosis
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER
+from qdtraj_maniskill.uses.diagnosis_picture import plot_diagnosis
+from qdtraj_maniskill.uses.settings import (
+    DEFAULT_INSPECT_ENOUGH_SUCCESSES,
+    DEFAULT_INSPECT_EVALUATIONS,
+    INSPECT_EVALUATION_ROUND,
+)
 
 DEFAULT_EVALUATIONS = DEFAULT_INSPECT_EVALUATIONS
 EVALUATION_ROUND = INSPECT_EVALUATION_ROUND
@@ -141,9 +145,16 @@ class Diagnosis:
     def report(self) -> str:
         """The multi-line text ``qdtraj inspect`` prints."""
         n = max(self.evaluations, 1)
-        shares = ", ".join(f"{name.replace('_', ' ')} {count} ({100 * count / n:.0f}%)" for name, count in self.outcomes.items())
-        contacts = "; ".join(f"{pair} {impulse:.2g} N s" for pair, impulse in list(self.free_motion_contacts.items())[:4]) or "none"
-        overlap = ", ".join(f"{link} {100 * share:.0f}%" for link, share in list(self.overlap_by_link.items())[:3]) or "none"
+        shares = ", ".join(
+            f"{name.replace('_', ' ')} {count} ({100 * count / n:.0f}%)" for name, count in self.outcomes.items()
+        )
+        contacts = (
+            "; ".join(f"{pair} {impulse:.2g} N s" for pair, impulse in list(self.free_motion_contacts.items())[:4])
+            or "none"
+        )
+        overlap = (
+            ", ".join(f"{link} {100 * share:.0f}%" for link, share in list(self.overlap_by_link.items())[:3]) or "none"
+        )
         detach = ", ".join(f"{step}: {count}" for step, count in sorted(self.detach_steps.items())) or "no grasp"
         cm = lambda v: " x ".join(f"{100 * x:.0f}" for x in v) + " cm"  # noqa: E731
         samples = "region samples" if self.sampler == "uniform" else f"{self.sampler} samples"
@@ -191,7 +202,9 @@ def _finer_collision(collision: str) -> str:
         return "collision: coacd_overlap (decompose the body pieces around the part; what collision: auto picks when a hull swallows it) or coacd"
     if collision in ("coacd_overlap", "coacd_moving_link"):
         return f"collision: coacd (every mesh decomposed; the task has {collision})"
-    return "a finer decomposition than CoACD's default concavity threshold (the task's parts still cover the moving part)"
+    return (
+        "a finer decomposition than CoACD's default concavity threshold (the task's parts still cover the moving part)"
+    )
 
 
 def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
@@ -279,7 +292,15 @@ def robot_placement(task) -> str:
     from qdtraj_maniskill.partnet import URDFError, describe_object
     from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, auto_robot_pose
 
-    motion = ObjectMotion(describe_object(task.urdf_path), task.scale, task.object_pose, task.joint, task.s_init, task.s_target, dict(task.hold))
+    motion = ObjectMotion(
+        describe_object(task.urdf_path),
+        task.scale,
+        task.object_pose,
+        task.joint,
+        task.s_init,
+        task.s_target,
+        dict(task.hold),
+    )
     try:
         auto = auto_robot_pose(motion)
     except (URDFError, ValueError):  # a task robot_pose: auto could not place is not auto-placed
@@ -295,7 +316,12 @@ def _make_env(task, robot: str | None):
     import qdtraj_maniskill  # noqa: F401  (registers the env)
 
     return gym.make(
-        "ArticulationActivation-v0", task=task, robot_uids=robot, sim_backend="physx_cpu", render_backend="none", obs_mode="none"
+        "ArticulationActivation-v0",
+        task=task,
+        robot_uids=robot,
+        sim_backend="physx_cpu",
+        render_backend="none",
+        obs_mode="none",
     ).unwrapped
 
 
@@ -362,7 +388,9 @@ def diagnose_task(
         generator = torch.Generator().manual_seed(seed)
         candidates = env.grasp_candidates() if genotype_sampler is None and sampler == "surface" else None
         if candidates is not None and len(candidates):
-            genotypes = SurfaceSampler(candidates=candidates, low=low, high=high).sample(int(evaluations), generator=generator)
+            genotypes = SurfaceSampler(candidates=candidates, low=low, high=high).sample(
+                int(evaluations), generator=generator
+            )
         elif genotype_sampler is None:
             sampler = "uniform"
             genotypes = initial_population(int(evaluations), low=low, high=high, generator=generator)
@@ -387,7 +415,9 @@ def diagnose_task(
     finally:
         env.close()
     outcomes = {name: names.count(name) for name in OUTCOMES}
-    detach = collections.Counter(int(r.detach_step[0]) for r, n in zip(results, names) if n in ("grasp_fitness_0", "partial", "success"))
+    detach = collections.Counter(
+        int(r.detach_step[0]) for r, n in zip(results, names) if n in ("grasp_fitness_0", "partial", "success")
+    )
     reached = [n for n in names if n != "unreachable"]
     diagnosis = Diagnosis(
         task=task.ref,
@@ -399,7 +429,9 @@ def diagnose_task(
         reach=len(reached) / len(names),
         start_collision_share=(reached.count("start_collision") / len(reached)) if reached else 0.0,
         free_motion=motion.fraction,
-        free_motion_contacts={f"{a} <-> {b}": v for (a, b), v in sorted(motion.contacts.items(), key=lambda kv: -kv[1])},
+        free_motion_contacts={
+            f"{a} <-> {b}": v for (a, b), v in sorted(motion.contacts.items(), key=lambda kv: -kv[1])
+        },
         overlap=overlap.inside_fraction,
         overlap_by_link=overlap.by_link,
         region_size=tuple(float(v) for v in (high - low)),
@@ -414,7 +446,15 @@ def diagnose_task(
     figure_path = None
     if picture is not None:
         figure_path = str(
-            plot_diagnosis(task, shapes_init, shapes_target, (low.numpy(), high.numpy()), picture, title=f"{task.ref}: {cause}", moving_part=moving_part)
+            plot_diagnosis(
+                task,
+                shapes_init,
+                shapes_target,
+                (low.numpy(), high.numpy()),
+                picture,
+                title=f"{task.ref}: {cause}",
+                moving_part=moving_part,
+            )
         )
     return _replace(diagnosis, cause=cause, verdict=line, seconds=time.perf_counter() - started, picture=figure_path)
 
@@ -447,7 +487,9 @@ def check_joint_moves(task, *, robot: str | None = None, partnet_dir: str | None
     finally:
         env.close()
     if motion.fraction < BLOCKED_FRACTION:
-        touching = ", ".join(f"{a} <-> {b}" for a, b in motion.contacts) or "nothing (the drive or a joint limit holds it)"
+        touching = (
+            ", ".join(f"{a} <-> {b}" for a, b in motion.contacts) or "nothing (the drive or a joint limit holds it)"
+        )
         raise JointBlockedError(
             f"{task.ref}: the object drive alone moves joint '{task.joint}' only {100 * motion.fraction:.1f}% of the way from "
             f"s_init to s_target (touching: {touching}); no search can succeed. Check s_init/s_target and the held joints (hold:)."

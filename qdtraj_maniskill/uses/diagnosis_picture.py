@@ -38,7 +38,14 @@ def _hull_faces(points: np.ndarray) -> list[np.ndarray]:
 
 
 def plot_diagnosis(
-    task, shapes_init: dict, shapes_target: dict | None, region_object: tuple[np.ndarray, np.ndarray], path, *, title: str = "", moving_part=None
+    task,
+    shapes_init: dict,
+    shapes_target: dict | None,
+    region_object: tuple[np.ndarray, np.ndarray],
+    path,
+    *,
+    title: str = "",
+    moving_part=None,
 ) -> Path:
     """Draws the object's collision geometry at ``s_init`` and ``s_target`` (the moving part in
     red: ``moving_part``'s link names, default the task's moving link), the search region (blue
@@ -67,14 +74,31 @@ def plot_diagnosis(
             faces = [f for shape in link_shapes for f in _hull_faces(shape)]
             if faces:
                 axes.add_collection3d(
-                    Poly3DCollection(faces, facecolor="#d62728" if moving else "#bbbbbb", edgecolor="none", alpha=0.9 if moving else 0.25)
+                    Poly3DCollection(
+                        faces,
+                        facecolor="#d62728" if moving else "#bbbbbb",
+                        edgecolor="none",
+                        alpha=0.9 if moving else 0.25,
+                    )
                 )
         axes.add_collection3d(Line3DCollection(region_edges, colors="#1f77b4", linewidths=1.0))
         axes.scatter(*base, color="black", s=40, marker="s")
         angle = np.linspace(0, 2 * math.pi, 100)
         shoulder_z = base[2] + PANDA_SHOULDER_HEIGHT
-        axes.plot(base[0] + PANDA_REACH * np.cos(angle), base[1] + PANDA_REACH * np.sin(angle), np.full_like(angle, shoulder_z), color="#777777", lw=0.8)
-        axes.plot(base[0] + PANDA_REACH * np.cos(angle), np.full_like(angle, base[1]), shoulder_z + PANDA_REACH * np.sin(angle), color="#777777", lw=0.8)
+        axes.plot(
+            base[0] + PANDA_REACH * np.cos(angle),
+            base[1] + PANDA_REACH * np.sin(angle),
+            np.full_like(angle, shoulder_z),
+            color="#777777",
+            lw=0.8,
+        )
+        axes.plot(
+            base[0] + PANDA_REACH * np.cos(angle),
+            np.full_like(angle, base[1]),
+            shoulder_z + PANDA_REACH * np.sin(angle),
+            color="#777777",
+            lw=0.8,
+        )
         axes.set_xlim(center[0] - half, center[0] + half)
         axes.set_ylim(center[1] - half, center[1] + half)
         axes.set_zlim(max(center[2] - half, -0.05), max(center[2] - half, -0.05) + 2 * half)

@@ -54,7 +54,6 @@ from mani_skill.utils.io_utils import dump_json, load_json
 from mani_skill.utils.wrappers import RecordEpisode
 from tqdm import tqdm
 
-from qdtraj_maniskill.uses.settings import DEFAULT_CONTROL_MODE, DEFAULT_OBS_MODE, SUPPORTED_OBS_MODES
 from qdtraj_maniskill.core.errors import PathExistsError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.runs.lock import RunFolderLock, is_locked
@@ -68,6 +67,7 @@ from qdtraj_maniskill.uses.replay import (
     replay_episode,
     successful_recordings,
 )
+from qdtraj_maniskill.uses.settings import DEFAULT_CONTROL_MODE, DEFAULT_OBS_MODE, SUPPORTED_OBS_MODES
 
 TRAJECTORY_NAME = "trajectory"
 SOURCE_TYPE = "qdtraj"
@@ -151,7 +151,9 @@ def export_run(
     # this staging folder is in use (one left by a killed export is not, and is removed).
     token = uuid.uuid4().hex
     staging = out.parent / f".{out.name}.{token}.tmp"
-    staging_lock = RunFolderLock(staging, purpose="qdtraj export", lock_file=out.parent / f".{out.name}.{token}.lock").acquire()
+    staging_lock = RunFolderLock(
+        staging, purpose="qdtraj export", lock_file=out.parent / f".{out.name}.{token}.lock"
+    ).acquire()
     try:
         staging.mkdir()
         env = gym.make(ENV_ID, **replay_env_kwargs(run, control_mode, obs_mode))

@@ -36,7 +36,10 @@ def draw_shapes(axes: object, shapes: Iterable[np.ndarray], *, colour: str, alph
 def frame_3d(axes: object, points: np.ndarray, *, frame: str, legend_size: float, min_radius: float = 0.0) -> None:
     """Equal axes (a cube, at least ``min_radius`` metres half-wide) around ``[P, 3]`` ``points``,
     axis labels in metres of ``frame`` (``"base"``; ``""``: unnamed) and the legend, top left."""
-    centre, radius = (points.max(axis=0) + points.min(axis=0)) / 2, max((points.max(axis=0) - points.min(axis=0)).max() / 2, min_radius)
+    centre, radius = (
+        (points.max(axis=0) + points.min(axis=0)) / 2,
+        max((points.max(axis=0) - points.min(axis=0)).max() / 2, min_radius),
+    )
     for set_limits, c in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), centre):
         set_limits(c - radius, c + radius)
     axes.set_box_aspect((1, 1, 1))

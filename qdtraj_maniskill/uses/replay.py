@@ -32,8 +32,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
-from matplotlib import colormaps
-from tqdm import tqdm
 from mani_skill.agents.controllers import PDEEPoseController, PDJointPosController
 from mani_skill.agents.controllers.base_controller import CombinedController
 from mani_skill.utils.geometry.rotation_conversions import (
@@ -44,19 +42,21 @@ from mani_skill.utils.geometry.rotation_conversions import (
 )
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.wrappers import RecordEpisode
+from matplotlib import colormaps
+from tqdm import tqdm
 
-from qdtraj_maniskill.uses.settings import DEFAULT_SHOWN_EPISODES, REPLAY_VARIANTS, SUPPORTED_CONTROL_MODES
-from qdtraj_maniskill.core.errors import QDTrajError
-from qdtraj_maniskill.envs.articulation_activation import REPLAY_INTERACTION, ArticulationActivationEnv
-from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.uses.figures import draw_shapes, figure_3d, frame_3d, png_bytes
 from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text
-from qdtraj_maniskill.runs.layout import ARCHIVE_FILE, SUMMARY_FILE, RunFolder, load_run  # noqa: F401  (load_run: re-exported for the uses)
-from qdtraj_maniskill.registration import ENV_ID
-from qdtraj_maniskill.envs.rendering import available_render_backend
-from qdtraj_maniskill.runs.replay_log import ReplayLog
-from qdtraj_maniskill.runs.lock import RunFolderLock
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.core.safe_load import CorruptFileError
+from qdtraj_maniskill.envs.articulation_activation import REPLAY_INTERACTION, ArticulationActivationEnv
+from qdtraj_maniskill.envs.rendering import available_render_backend
+from qdtraj_maniskill.registration import ENV_ID
+from qdtraj_maniskill.runs.layout import ARCHIVE_FILE, SUMMARY_FILE, RunFolder, load_run  # noqa: F401  (load_run: re-exported for the uses)
+from qdtraj_maniskill.runs.lock import RunFolderLock
+from qdtraj_maniskill.runs.replay_log import ReplayLog
+from qdtraj_maniskill.uses.figures import draw_shapes, figure_3d, frame_3d, png_bytes
+from qdtraj_maniskill.uses.settings import DEFAULT_SHOWN_EPISODES, REPLAY_VARIANTS, SUPPORTED_CONTROL_MODES
 
 GYM_ENV_ID = f"qdtraj_maniskill:{ENV_ID}"
 """The id under which ``gym.make`` finds the env without the caller importing this package first
@@ -162,10 +162,14 @@ def successful_recordings(run: RunFolder, limit: int | None = None, *, purpose: 
         raise ReplayInputError(f"{run.path}: the archive is empty: nothing to {purpose}")
     elites = archive.best(archive.num_elites)
     if elites.trajectory is None or "qpos" not in elites.extra:
-        raise ReplayInputError(f"{run.path}: the archive stores no trajectories and robot joint paths (qpos) to {purpose}")
+        raise ReplayInputError(
+            f"{run.path}: the archive stores no trajectories and robot joint paths (qpos) to {purpose}"
+        )
     rows = elites.success.nonzero().flatten()
     if rows.numel() == 0:
-        raise ReplayInputError(f"{run.path}: the archive holds no successful trajectory (fitness >= {SUCCESS_THRESHOLD}): nothing to {purpose}")
+        raise ReplayInputError(
+            f"{run.path}: the archive holds no successful trajectory (fitness >= {SUCCESS_THRESHOLD}): nothing to {purpose}"
+        )
     rows = rows[:limit]
     joint_pos = elites.extra.get("joint_pos")
     return Recordings(
@@ -185,7 +189,9 @@ def check_control_mode(control_mode: str) -> str:
         ReplayInputError: any other mode.
     """
     if control_mode not in SUPPORTED_CONTROL_MODES:
-        raise ReplayInputError(f"unknown control mode {control_mode!r}: replays run in one of {list(SUPPORTED_CONTROL_MODES)}")
+        raise ReplayInputError(
+            f"unknown control mode {control_mode!r}: replays run in one of {list(SUPPORTED_CONTROL_MODES)}"
+        )
     return control_mode
 
 
@@ -222,31 +228,55 @@ class PathFollower:
 
     def __init__(self, env: ArticulationActivationEnv, trajectory: torch.Tensor, qpos: torch.Tensor):
         controller = env.agent.controller
-        arm_keys = [key for key in controller.controllers if key != "gripper"] if isinstance(controller, CombinedController) else []
+        arm_keys = (
+            [key for key in controller.controllers if key != "gripper"]
+            if isinstance(controller, CombinedController)
+            else []
+        )
         if len(arm_keys) != 1 or "gripper" not in controller.controllers:
-            raise ReplayInputError(f"cannot follow a path with controller {controller!r}: expected one arm (or root) and one gripper controller")
+            raise ReplayInputError(
+                f"cannot follow a path with controller {controller!r}: expected one arm (or root) and one gripper controller"
+            )
         self._controller = controller
         self._arm_key = arm_keys[0]
         self._arm = controller.controllers[self._arm_key]
         gripper = controller.controllers["gripper"]
         device = env.device
-        self._gripper_closed = torch.as_tensor(gripper.single_action_space.low, dtype=torch.float32, device=device)[None]
+        self._gripper_closed = torch.as_tensor(gripper.single_action_space.low, dtype=torch.float32, device=device)[
+            None
+        ]
         self._mode = env.control_mode
         if self._mode == "pd_joint_pos":
-            if type(self._arm) is not PDJointPosController or self._arm.config.use_delta or self._arm.config.normalize_action:
-                raise ReplayInputError(f"pd_joint_pos replays need absolute, unnormalised joint targets, got {self._arm!r}")
+            if (
+                type(self._arm) is not PDJointPosController
+                or self._arm.config.use_delta
+                or self._arm.config.normalize_action
+            ):
+                raise ReplayInputError(
+                    f"pd_joint_pos replays need absolute, unnormalised joint targets, got {self._arm!r}"
+                )
             self._joint_targets = qpos[:, self._arm.active_joint_indices.cpu()].to(device, torch.float32)
         elif self._mode == "pd_ee_delta_pose":
             config = self._arm.config
-            if not isinstance(self._arm, PDEEPoseController) or not config.use_delta or config.use_target or not config.normalize_action or config.frame != "root_translation:root_aligned_body_rotation":
-                raise ReplayInputError(f"pd_ee_delta_pose replays need ManiSkill's default delta EE pose controller, got {self._arm!r}")
+            if (
+                not isinstance(self._arm, PDEEPoseController)
+                or not config.use_delta
+                or config.use_target
+                or not config.normalize_action
+                or config.frame != "root_translation:root_aligned_body_rotation"
+            ):
+                raise ReplayInputError(
+                    f"pd_ee_delta_pose replays need ManiSkill's default delta EE pose controller, got {self._arm!r}"
+                )
             low, high = (_vector3(bound, device) for bound in (config.pos_lower, config.pos_upper))
             self._pos_mid, self._pos_half = (high + low) / 2, (high - low) / 2
             # The controller turns a rotation action a (norm clipped to 1) into Euler XYZ angles a * rot_lower.
             self._rot_scale = _vector3(config.rot_lower, device)
             self._tcp_targets = (env.object_pose * Pose.create(trajectory.to(device, torch.float32))).raw_pose
         else:
-            raise ReplayInputError(f"cannot follow a path in control mode {self._mode!r}: one of {list(SUPPORTED_CONTROL_MODES)}")
+            raise ReplayInputError(
+                f"cannot follow a path in control mode {self._mode!r}: one of {list(SUPPORTED_CONTROL_MODES)}"
+            )
 
     def action(self, t: int) -> torch.Tensor:
         """``[1, A]`` action of control step ``t`` (0-based), toward the recorded state at ``t + 1``."""
@@ -294,7 +324,9 @@ def replay_episode(env: gym.Env, recordings: Recordings, index: int, *, seed: in
     for t in range(steps):
         _, _, _, _, info = env.step(follower.action(t))
     result = base.result()
-    return EpisodeOutcome(fitness=float(result.fitness[0]), final_success=bool(info["success"][0]), trajectory=result.trajectory[0].cpu())
+    return EpisodeOutcome(
+        fitness=float(result.fitness[0]), final_success=bool(info["success"][0]), trajectory=result.trajectory[0].cpu()
+    )
 
 
 def replay_run(
@@ -343,10 +375,20 @@ def replay_run(
             for i in tqdm(range(len(recordings)), disable=not progress, desc=f"replay {variant}", unit="elite"):
                 row = log.matching(i, recordings.genotype[i])
                 if row is not None:
-                    outcome = EpisodeOutcome(fitness=row["fitness"], final_success=row["final_success"], trajectory=torch.tensor(row["trajectory"], dtype=torch.float32))
+                    outcome = EpisodeOutcome(
+                        fitness=row["fitness"],
+                        final_success=row["final_success"],
+                        trajectory=torch.tensor(row["trajectory"], dtype=torch.float32),
+                    )
                 else:
                     outcome = replay_episode(env, recordings, i, seed=run.config.seed)
-                    log.append(i, recordings.genotype[i], fitness=outcome.fitness, final_success=outcome.final_success, trajectory=outcome.trajectory)
+                    log.append(
+                        i,
+                        recordings.genotype[i],
+                        fitness=outcome.fitness,
+                        final_success=outcome.final_success,
+                        trajectory=outcome.trajectory,
+                    )
                 outcomes.append(outcome)
             shown = None
             if video:
@@ -362,7 +404,9 @@ def replay_run(
     return report
 
 
-def _report(run: RunFolder, variant: str, control_mode: str, outcomes: list[EpisodeOutcome], shown: Path | None) -> ReplayReport:
+def _report(
+    run: RunFolder, variant: str, control_mode: str, outcomes: list[EpisodeOutcome], shown: Path | None
+) -> ReplayReport:
     successes = sum(outcome.success for outcome in outcomes)
     return ReplayReport(
         task=run.config.task,
@@ -381,9 +425,15 @@ def _report(run: RunFolder, variant: str, control_mode: str, outcomes: list[Epis
 def _write_summary(run_dir: Path, report: ReplayReport) -> None:
     path = run_dir / SUMMARY_FILE
     try:
-        summary = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {"task": report.task, "robot": report.robot}
+        summary = (
+            json.loads(path.read_text(encoding="utf-8"))
+            if path.is_file()
+            else {"task": report.task, "robot": report.robot}
+        )
     except (UnicodeDecodeError, ValueError):
-        raise CorruptFileError(f"{path}: not valid JSON; the replay results are in {run_dir}/replay_{report.variant}.jsonl") from None
+        raise CorruptFileError(
+            f"{path}: not valid JSON; the replay results are in {run_dir}/replay_{report.variant}.jsonl"
+        ) from None
     summary.setdefault(SUMMARY_KEY, {})[report.variant] = report.to_dict()
     atomic_write_text(path, json.dumps(summary, indent=2, default=str) + "\n")
 
@@ -391,8 +441,15 @@ def _write_summary(run_dir: Path, report: ReplayReport) -> None:
 def _film_replays(run: RunFolder, recordings: Recordings, count: int, control_mode: str) -> Path:
     """Replays the first ``count`` elites again in a rendering env, one ManiSkill video each."""
     out = run.path / VIDEO_DIR
-    env = gym.make(ENV_ID, **replay_env_kwargs(run, control_mode), render_backend=available_render_backend(), render_mode="rgb_array")
-    recorder = RecordEpisode(env, str(out), save_trajectory=False, save_video=True, save_on_reset=False, video_fps=env.unwrapped.control_freq)
+    env = gym.make(
+        ENV_ID,
+        **replay_env_kwargs(run, control_mode),
+        render_backend=available_render_backend(),
+        render_mode="rgb_array",
+    )
+    recorder = RecordEpisode(
+        env, str(out), save_trajectory=False, save_video=True, save_on_reset=False, video_fps=env.unwrapped.control_freq
+    )
     try:
         for i in range(count):
             replay_episode(recorder, recordings, i, seed=run.config.seed)
@@ -402,7 +459,9 @@ def _film_replays(run: RunFolder, recordings: Recordings, count: int, control_mo
     return out
 
 
-def _draw_replays(env: ArticulationActivationEnv, run: RunFolder, recordings: Recordings, outcomes: list[EpisodeOutcome], variant: str) -> Path:
+def _draw_replays(
+    env: ArticulationActivationEnv, run: RunFolder, recordings: Recordings, outcomes: list[EpisodeOutcome], variant: str
+) -> Path:
     """A 3-D figure of the recorded (dashed) and replayed (solid) TCP paths of ``outcomes`` over
     the moving part's collision shapes at ``s_init`` (grey) and ``s_target`` (blue)."""
     figure, axes = figure_3d((7.5, 6.5))
@@ -418,7 +477,12 @@ def _draw_replays(env: ArticulationActivationEnv, run: RunFolder, recordings: Re
         points.extend([recorded, replayed])
         colour = cycle(i % 10)
         axes.plot(*recorded.T, color=colour, linestyle="--", linewidth=1.2)
-        axes.plot(*replayed.T, color=colour, linewidth=1.6, label=f"elite {i}: fitness {float(recordings.fitness[i]):.2f} -> replay {outcome.fitness:.2f}")
+        axes.plot(
+            *replayed.T,
+            color=colour,
+            linewidth=1.6,
+            label=f"elite {i}: fitness {float(recordings.fitness[i]):.2f} -> replay {outcome.fitness:.2f}",
+        )
     frame_3d(axes, np.concatenate(points, axis=0), frame="", legend_size=7)
     axes.set_title(
         f"{run.config.task} ({run.config.robot}), {variant} replay\nTCP recorded (dashed), replayed (solid); "

@@ -103,7 +103,9 @@ def test_handles_leave_a_gap_for_the_fingers(link_name, joint_name, bar, gap):
     origin = _joint_origin(joint_name)
     boxes = {name: (lo + origin, hi + origin) for name, (lo, hi) in _collision_boxes(link_name).items()}
     bar_lo, bar_hi = boxes[bar]
-    np.testing.assert_allclose(bar_hi - bar_lo, [0.02, 0.02, 0.14] if link_name == "door" else [0.02, 0.14, 0.02], atol=1e-9)
+    np.testing.assert_allclose(
+        bar_hi - bar_lo, [0.02, 0.02, 0.14] if link_name == "door" else [0.02, 0.14, 0.02], atol=1e-9
+    )
     np.testing.assert_allclose([bar_lo[0], bar_hi[0]], [-0.27, -0.25], atol=1e-9)
     gap_lo, gap_hi = np.array(gap[0]), np.array(gap[1])
     for name, (lo, hi) in boxes.items():
@@ -117,7 +119,9 @@ def test_inertials_are_explicit_and_plausible():
         inertial = link.find("inertial")
         masses[link.get("name")] = float(inertial.find("mass").get("value"))
         i = {k: float(v) for k, v in inertial.find("inertia").attrib.items()}
-        tensor = np.array([[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]], [i["ixz"], i["iyz"], i["izz"]]])
+        tensor = np.array(
+            [[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]], [i["ixz"], i["iyz"], i["izz"]]]
+        )
         eig = np.linalg.eigvalsh(tensor)
         assert (eig > 0).all(), link.get("name")
         # Principal moments of any real body satisfy the triangle inequality.

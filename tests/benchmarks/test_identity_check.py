@@ -6,7 +6,11 @@ from benchmarks import identity_check
 
 
 def _case(fitness):
-    return {"genotypes": torch.zeros(2, 7), "fitness": torch.tensor(fitness, dtype=torch.float32), "success": torch.tensor([True, False])}
+    return {
+        "genotypes": torch.zeros(2, 7),
+        "fitness": torch.tensor(fitness, dtype=torch.float32),
+        "success": torch.tensor([True, False]),
+    }
 
 
 def test_bitwise_equal_tells_bits_dtypes_and_shapes_apart():
@@ -33,5 +37,7 @@ def test_compare_names_the_field_and_case_that_differ(tmp_path, capsys):
 
 
 def test_a_case_in_one_file_only_is_reported():
-    differing, only = identity_check.compare_cases({"x": _case([0.0, 0.0])}, {"x": _case([0.0, 0.0]), "y": _case([0.0, 0.0])})
+    differing, only = identity_check.compare_cases(
+        {"x": _case([0.0, 0.0])}, {"x": _case([0.0, 0.0]), "y": _case([0.0, 0.0])}
+    )
     assert only == ["y"] and not any(differing.values())

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-
 import pytest
 
 from benchmarks import paired_timing
-
 from support.paths import REPO
 
 

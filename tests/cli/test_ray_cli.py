@@ -34,7 +34,12 @@ def calls(monkeypatch):
 
 @pytest.mark.parametrize(
     "flags, backend, address",
-    [([], "local", None), (["--ray"], "ray", None), (["--ray", "auto"], "ray", "auto"), (["--ray", "10.0.0.1:6379"], "ray", "10.0.0.1:6379")],
+    [
+        ([], "local", None),
+        (["--ray"], "ray", None),
+        (["--ray", "auto"], "ray", "auto"),
+        (["--ray", "10.0.0.1:6379"], "ray", "10.0.0.1:6379"),
+    ],
 )
 def test_ray_flag_reaches_run_study_and_suite_as_the_same_keywords(calls, tmp_path, flags, backend, address):
     commands = (
@@ -60,7 +65,9 @@ def test_run_qd_on_ray_builds_a_ray_evaluator_and_an_injected_factory_takes_no_b
     monkeypatch.setattr(run_module, "make_evaluator", record)
     monkeypatch.setattr(run_module, "_check_task_moves", lambda config: None)  # no env built
     with pytest.raises(Stop):
-        run_module.run_qd(run_module.RunConfig(out=str(tmp_path / "run")), backend="ray", ray_address="auto", progress=False)
+        run_module.run_qd(
+            run_module.RunConfig(out=str(tmp_path / "run")), backend="ray", ray_address="auto", progress=False
+        )
     assert built == [{"backend": "ray", "ray_address": "auto"}]
     with pytest.raises(run_module.ConfigError, match="an evaluator_factory decides that itself"):
         run_module.run_qd(run_module.RunConfig(out=str(tmp_path / "other")), evaluator_factory=record, backend="ray")

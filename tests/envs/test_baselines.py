@@ -8,8 +8,8 @@ import torch
 
 import qdtraj_maniskill  # noqa: F401
 from qdtraj_maniskill.assets.box_handles import handle_genotype
-from qdtraj_maniskill.envs import baseline_motions
 from qdtraj_maniskill.core.genotypes import random_genotypes
+from qdtraj_maniskill.envs import baseline_motions
 
 PULL = baseline_motions.WHERE2ACT_PRIMITIVES.index("pull")
 

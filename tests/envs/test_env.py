@@ -27,7 +27,11 @@ def make_env(task: str, robot: str):
     key = (task, robot)
     if key not in _envs:
         _envs[key] = gym.make(
-            "ArticulationActivation-v0", task=f"experimental_box:{task}", robot_uids=robot, num_envs=1, sim_backend="physx_cpu"
+            "ArticulationActivation-v0",
+            task=f"experimental_box:{task}",
+            robot_uids=robot,
+            num_envs=1,
+            sim_backend="physx_cpu",
         ).unwrapped
     return _envs[key]
 
@@ -223,8 +227,18 @@ def test_nearly_unit_quaternion_is_normalised():
 
 def test_maniskill_demo_random_action_runs():
     command = [
-        sys.executable, "-m", "mani_skill.examples.demo_random_action",
-        "-e", "qdtraj_maniskill:ArticulationActivation-v0", "-b", "cpu", "-rb", "none", "--render-mode", "none", "--quiet",
+        sys.executable,
+        "-m",
+        "mani_skill.examples.demo_random_action",
+        "-e",
+        "qdtraj_maniskill:ArticulationActivation-v0",
+        "-b",
+        "cpu",
+        "-rb",
+        "none",
+        "--render-mode",
+        "none",
+        "--quiet",
     ]
     completed = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert completed.returncode == 0, completed.stderr[-3000:]
@@ -260,7 +274,12 @@ def test_evaluate_genotypes_seeds_only_what_draws_from_the_seed():
     assert not torch.equal(first.genotypes, adaptive.evaluate_genotypes(None, seed=4).genotypes)
 
     other = next(s for s in range(1, 50) if not torch.equal(where2act_primitives(g, s), where2act_primitives(g, 0)))
-    env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids="floating_panda_gripper", interaction="where2act").unwrapped
+    env = gym.make(
+        "ArticulationActivation-v0",
+        task="experimental_box:hinge_close",
+        robot_uids="floating_panda_gripper",
+        interaction="where2act",
+    ).unwrapped
     try:
         same, repeat, moved = (env.evaluate_genotypes(g, seed=s) for s in (0, 0, other))
     finally:

@@ -27,13 +27,15 @@ import sys
 import pytest
 import torch
 
-from qdtraj_maniskill.assets.box_handles import handle_genotype
-from qdtraj_maniskill.assets.box_handles import genotypes_around_handle
+from qdtraj_maniskill.assets.box_handles import genotypes_around_handle, handle_genotype
 from qdtraj_maniskill.evaluation.evaluator import Evaluator
 
 pytestmark = [
     pytest.mark.gpu,
-    pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device for physx_cuda (run scripts/gpu_check.sh on a GPU machine)"),
+    pytest.mark.skipif(
+        not torch.cuda.is_available(),
+        reason="needs a CUDA device for physx_cuda (run scripts/gpu_check.sh on a GPU machine)",
+    ),
 ]
 
 NUM_ENVS = 1024
@@ -58,7 +60,9 @@ def gpu_physx():
         if not sapien.physx.is_gpu_enabled():
             sapien.physx.enable_gpu()
     except RuntimeError as error:
-        pytest.skip(f"GPU PhysX cannot be enabled in this process ({error}): run `python -m pytest -m gpu tests/envs/test_gpu.py` on its own")
+        pytest.skip(
+            f"GPU PhysX cannot be enabled in this process ({error}): run `python -m pytest -m gpu tests/envs/test_gpu.py` on its own"
+        )
     yield
     _close_current()
 
@@ -74,7 +78,13 @@ def gpu_evaluator(task: str, robot: str, interaction: str = "adaptive") -> Evalu
     key = (task, robot, interaction)
     if _current.get("key") != key:
         _close_current()
-        evaluator = Evaluator(f"experimental_box:{task}", robot=robot, interaction=interaction, sim_backend="physx_cuda", num_envs=NUM_ENVS)
+        evaluator = Evaluator(
+            f"experimental_box:{task}",
+            robot=robot,
+            interaction=interaction,
+            sim_backend="physx_cuda",
+            num_envs=NUM_ENVS,
+        )
         _current.update(key=key, evaluator=evaluator)
     return _current["evaluator"]
 
@@ -90,7 +100,9 @@ def test_handle_genotypes_succeed_in_every_sub_scene(task, robot):
     result = gpu_evaluator(task, robot).evaluate(handle_genotype(task).expand(NUM_ENVS, -1))
     assert len(result) == NUM_ENVS
     assert result.ik_success.all() and not result.start_collision.any() and not result.physics_unstable.any()
-    assert result.grasp_success.all() and result.success.all(), f"{int(result.success.sum())}/{NUM_ENVS} sub-scenes succeed"
+    assert result.grasp_success.all() and result.success.all(), (
+        f"{int(result.success.sum())}/{NUM_ENVS} sub-scenes succeed"
+    )
 
 
 @pytest.mark.parametrize("interaction", BASELINES)
@@ -141,7 +153,9 @@ def test_history_and_neighbour_independence_on_gpu(robot):
 
 def _qdtraj(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     command = [sys.executable, "-m", "qdtraj_maniskill.cli", *args]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    done = subprocess.run(
+        command, capture_output=True, text=True, timeout=timeout, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+    )
     assert done.returncode == 0, f"{' '.join(args)} failed:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
     return done
 

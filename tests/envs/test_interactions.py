@@ -52,7 +52,12 @@ def _fake_env():
 def test_names_and_flags():
     assert ALL_INTERACTIONS == (*SEARCH_INTERACTIONS, "replay")
     kinds = {name: type(make_interaction(name)) for name in ALL_INTERACTIONS}
-    assert kinds == {"adaptive": AdaptiveInteraction, "where2act": Where2ActInteraction, "vatmart": VatMartInteraction, "replay": ReplayInteraction}
+    assert kinds == {
+        "adaptive": AdaptiveInteraction,
+        "where2act": Where2ActInteraction,
+        "vatmart": VatMartInteraction,
+        "replay": ReplayInteraction,
+    }
     assert [make_interaction(n).follows_schedule for n in ALL_INTERACTIONS] == [True, False, False, False]
     assert [make_interaction(n).takes_actions for n in ALL_INTERACTIONS] == [False, False, False, True]
     with pytest.raises(ValueError, match="interaction must be one of"):
@@ -103,7 +108,9 @@ def test_vatmart_paths_are_reproducible_per_genotype():
 def _readings(forces, joint_pos=0.0, speed=0.0, tcp_x=0.0):
     state = np.zeros((1, 7 + 2 + 1), dtype=np.float32)
     state[0, 0], state[0, 3], state[0, -1] = tcp_x, 1.0, joint_pos
-    return StepReadings(state=state, max_speed=np.array([speed], np.float32), contacts=ContactForces(np.array([forces], np.float32)))
+    return StepReadings(
+        state=state, max_speed=np.array([speed], np.float32), contacts=ContactForces(np.array([forces], np.float32))
+    )
 
 
 def _state(**schedule):
@@ -115,7 +122,9 @@ def _state(**schedule):
 def test_grasp_then_detachment_keeps_the_fitness_at_the_last_contact():
     state = _state(close_steps=2, move_steps=6, hold_steps=0, detach_patience=2)
     touching, free = [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]
-    for step, (forces, joint) in enumerate([(touching, 0.0), (touching, 0.0), (touching, 0.1), (touching, 0.2), (free, 0.3), (free, 0.4)], 1):
+    for step, (forces, joint) in enumerate(
+        [(touching, 0.0), (touching, 0.0), (touching, 0.1), (touching, 0.2), (free, 0.3), (free, 0.4)], 1
+    ):
         state.update(_readings(forces, joint_pos=joint, tcp_x=step))
     assert state.grasp_success[0] and state.done[0]
     assert state.detach_step[0] == 4 and state.fitness[0] == pytest.approx(0.4)
@@ -142,7 +151,14 @@ def test_a_blown_up_step_scores_zero(bad):
 def test_contact_regained_within_the_patience_keeps_the_evaluation_going():
     state = _state(close_steps=1, move_steps=5, hold_steps=0, detach_patience=2)
     touching, free = [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]
-    for forces, joint in [(touching, 0.0), (free, 0.1), ([0.0, 1.0, 1.0], 0.2), (free, 0.3), (touching, 0.45), (touching, 0.5)]:
+    for forces, joint in [
+        (touching, 0.0),
+        (free, 0.1),
+        ([0.0, 1.0, 1.0], 0.2),
+        (free, 0.3),
+        (touching, 0.45),
+        (touching, 0.5),
+    ]:
         state.update(_readings(forces, joint_pos=joint))
     assert state.done[0] and state.grasp_success[0] and not state.physics_unstable[0]
     assert state.detach_step[0] == 6 and state.fitness[0] == 1.0, "the schedule's end keeps the last contact's fitness"
@@ -178,10 +194,25 @@ def test_each_sub_scene_follows_the_rules_on_its_own():
         forces[rng.random((n, 3)) < 0.01] = np.nan
         batched.update(StepReadings(state=state, max_speed=speed, contacts=ContactForces(forces)))
         for i, single in enumerate(singles):
-            single.update(StepReadings(state=state[i : i + 1], max_speed=speed[i : i + 1], contacts=ContactForces(forces[i : i + 1])))
+            single.update(
+                StepReadings(
+                    state=state[i : i + 1], max_speed=speed[i : i + 1], contacts=ContactForces(forces[i : i + 1])
+                )
+            )
     assert batched.grasp_success.any() and batched.physics_unstable.any() and (batched.detach_step > 0).any()
     assert batched.fitness.any() and batched.done.all()
-    for name in ("grasp_success", "physics_unstable", "done", "fitness", "detach_step", "last_contact_step", "steps", "tcp_path", "qpos_path", "joint_path"):
+    for name in (
+        "grasp_success",
+        "physics_unstable",
+        "done",
+        "fitness",
+        "detach_step",
+        "last_contact_step",
+        "steps",
+        "tcp_path",
+        "qpos_path",
+        "joint_path",
+    ):
         together = np.concatenate([getattr(single, name) for single in singles])
         assert getattr(batched, name).tobytes() == together.tobytes(), name
 
@@ -194,7 +225,14 @@ def test_the_env_passes_its_interaction_options_through():
     assert INTERACTION_OPTIONS[:2] == ("passive_damping", "passive_friction")
     with pytest.raises(TypeError):
         make_interaction("adaptive", stiffness=1.0)
-    env = gym.make("ArticulationActivation-v0", interaction="vatmart", vatmart_waypoints=3, passive_damping=2.0, obs_mode="none", render_backend="none").unwrapped
+    env = gym.make(
+        "ArticulationActivation-v0",
+        interaction="vatmart",
+        vatmart_waypoints=3,
+        passive_damping=2.0,
+        obs_mode="none",
+        render_backend="none",
+    ).unwrapped
     try:
         assert env.interaction.options["num_waypoints"] == 3 and env.interaction.passive_damping == 2.0
     finally:
@@ -220,7 +258,13 @@ def test_the_rules_read_only_the_finger_contacts_they_need():
     asked_per_step = []
     for forces in ([1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]):
         asked = []
-        state.update(StepReadings(state=np.array([[0, 0, 0, 1, 0, 0, 0, 0, 0, 0.1]], np.float32), max_speed=np.zeros(1, np.float32), contacts=_CountingContacts(forces, asked)))
+        state.update(
+            StepReadings(
+                state=np.array([[0, 0, 0, 1, 0, 0, 0, 0, 0, 0.1]], np.float32),
+                max_speed=np.zeros(1, np.float32),
+                contacts=_CountingContacts(forces, asked),
+            )
+        )
         asked_per_step.append(asked)
     assert asked_per_step == [[], [0, 1], [0], [0, 1], [0, 1]]
     assert state.grasp_success[0] and state.last_contact_step[0] == 4

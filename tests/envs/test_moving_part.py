@@ -45,7 +45,15 @@ def handle_link_urdf(tmp_path_factory):
 @pytest.fixture(scope="module")
 def handle_link_env(handle_link_urdf):
     urdf = handle_link_urdf
-    task = load_task({"urdf": str(urdf), "joint": "door_hinge", "s_init": "0deg", "s_target": "90deg", "robot_pose": [-0.8, 0, 0, 1, 0, 0, 0]})
+    task = load_task(
+        {
+            "urdf": str(urdf),
+            "joint": "door_hinge",
+            "s_init": "0deg",
+            "s_target": "90deg",
+            "robot_pose": [-0.8, 0, 0, 1, 0, 0, 0],
+        }
+    )
     env = gym.make("ArticulationActivation-v0", task=task, robot_uids="panda").unwrapped
     yield env
     env.close()
@@ -69,7 +77,9 @@ def test_surface_candidates_lie_on_the_handle_link_too(handle_link_env):
     candidates = handle_link_env.grasp_candidates()
     assert candidates.shape[0] > 0
     # The bar, shut: x -0.27..-0.25, y = -0.17, z 0.28..0.42 (the panel's front face is at x = -0.22).
-    on_the_bar = (candidates[:, 0] < -0.235) & ((candidates[:, 1] + 0.17).abs() < 0.03) & ((candidates[:, 2] - 0.35).abs() < 0.1)
+    on_the_bar = (
+        (candidates[:, 0] < -0.235) & ((candidates[:, 1] + 0.17).abs() < 0.03) & ((candidates[:, 2] - 0.35).abs() < 0.1)
+    )
     assert bool(on_the_bar.any())
 
 

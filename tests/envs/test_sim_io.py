@@ -87,11 +87,19 @@ def test_cpu_control_step_writes_a_velocity_target_only_when_it_changes(grasping
     physics = grasping_env.sim_io.control_step(len(rows), table)
     assert physics > 0
     assert joint.writes == [
-        ("position", 0.1), ("velocity", 0.0), ("position", 0.2), ("velocity", 0.5),
-        ("position", 0.3), ("position", 0.4), ("position", 0.5), ("velocity", 0.0),
+        ("position", 0.1),
+        ("velocity", 0.0),
+        ("position", 0.2),
+        ("velocity", 0.5),
+        ("position", 0.3),
+        ("position", 0.4),
+        ("position", 0.5),
+        ("velocity", 0.0),
     ]
     grasping_env.sim_io.control_step(2, table)
-    assert joint.writes[-3:] == [("velocity", 0.0), ("position", 0.2), ("velocity", 0.5)], "a new control step writes it again"
+    assert joint.writes[-3:] == [("velocity", 0.0), ("position", 0.2), ("velocity", 0.5)], (
+        "a new control step writes it again"
+    )
 
 
 class _Recorder:
@@ -108,7 +116,9 @@ class _Recorder:
             timestep=0.5,
             step=record("px.step"),
             gpu_update_articulation_kinematics=record("px.gpu_update_articulation_kinematics"),
-            gpu_create_contact_pair_impulse_query=lambda pairs: SimpleNamespace(cuda_impulses=SimpleNamespace(torch=lambda: self.impulses)),
+            gpu_create_contact_pair_impulse_query=lambda pairs: SimpleNamespace(
+                cuda_impulses=SimpleNamespace(torch=lambda: self.impulses)
+            ),
             gpu_query_contact_pair_impulses=record("px.gpu_query_contact_pair_impulses"),
             cuda_articulation_target_qpos=SimpleNamespace(torch=lambda: self.target_qpos),
             cuda_articulation_target_qvel=SimpleNamespace(torch=lambda: self.target_qvel),
@@ -116,8 +126,12 @@ class _Recorder:
             gpu_apply_articulation_target_velocity=record("px.gpu_apply_articulation_target_velocity"),
         )
         self.scene = SimpleNamespace(
-            px=px, device=torch.device("cpu"), num_envs=num_envs, gpu_sim_enabled=True,
-            _gpu_apply_all=record("scene._gpu_apply_all"), _gpu_fetch_all=record("scene._gpu_fetch_all"),
+            px=px,
+            device=torch.device("cpu"),
+            num_envs=num_envs,
+            gpu_sim_enabled=True,
+            _gpu_apply_all=record("scene._gpu_apply_all"),
+            _gpu_fetch_all=record("scene._gpu_fetch_all"),
         )
         self.robot = self._articulation("robot", dof)
         self.object = self._articulation("object", 2)
@@ -133,10 +147,13 @@ class _Recorder:
             def getter():
                 self.log.append(f"{name}.{kind}")
                 return torch.ones(self.num_envs, dof)
+
             return getter
 
         grid = torch.meshgrid(torch.arange(self.num_envs), torch.arange(1), indexing="ij")
-        return SimpleNamespace(get_qpos=read("get_qpos"), get_qvel=read("get_qvel"), get_joint_target_indices=lambda joints: grid)
+        return SimpleNamespace(
+            get_qpos=read("get_qpos"), get_qvel=read("get_qvel"), get_joint_target_indices=lambda joints: grid
+        )
 
     def io(self) -> GpuSimulationIO:
         return GpuSimulationIO(self.scene, self.robot, self.tcp, self.object, 1, self.pairs)

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
-from qdtraj_maniskill.evaluation.evaluator import Evaluator
 from qdtraj_maniskill.core.genotypes import GenotypeError, random_genotypes
+from qdtraj_maniskill.evaluation.evaluator import Evaluator
 
 
 def _batch() -> torch.Tensor:

@@ -14,12 +14,12 @@ import pytest
 import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
-from qdtraj_maniskill.envs.collision_cooking import MeshCookingError
 from qdtraj_maniskill.core.errors import QDTrajError
-from qdtraj_maniskill.evaluation.evaluator import Evaluator
 from qdtraj_maniskill.core.genotypes import GenotypeError
-
+from qdtraj_maniskill.envs.collision_cooking import MeshCookingError
+from qdtraj_maniskill.evaluation.evaluator import Evaluator
 from support.paths import REPO
+
 BOX_MESH = REPO / "qdtraj_maniskill" / "assets" / "experimental_box" / "meshes" / "door.obj"
 
 
@@ -41,18 +41,33 @@ def hinge_urdf(folder: Path, collision_mesh: str) -> Path:
 def test_an_uncookable_collision_mesh_is_an_error_naming_it_or_an_explicit_fallback(tmp_path, caplog):
     (tmp_path / "broken.obj").write_text("this is not a mesh\n")
     task = {"urdf": str(hinge_urdf(tmp_path, "broken.obj")), "joint": "hinge", "s_init": 0.0, "s_target": 1.0}
-    with pytest.raises(MeshCookingError, match=r"link 'door': collision mesh .*broken\.obj: PhysX cannot cook it") as caught:
+    with pytest.raises(
+        MeshCookingError, match=r"link 'door': collision mesh .*broken\.obj: PhysX cannot cook it"
+    ) as caught:
         gym.make("ArticulationActivation-v0", task=task, robot_uids="floating_panda_gripper", render_backend="none")
     assert isinstance(caught.value, QDTrajError)
     with caplog.at_level(logging.WARNING, logger="qdtraj_maniskill"):
-        env = gym.make("ArticulationActivation-v0", task={**task, "cook_failure": "fallback_hull"}, robot_uids="floating_panda_gripper", render_backend="none")
+        env = gym.make(
+            "ArticulationActivation-v0",
+            task={**task, "cook_failure": "fallback_hull"},
+            robot_uids="floating_panda_gripper",
+            render_backend="none",
+        )
     try:
-        assert any("broken.obj" in record.getMessage() and "convex hull" in record.getMessage() for record in caplog.records)
+        assert any(
+            "broken.obj" in record.getMessage() and "convex hull" in record.getMessage() for record in caplog.records
+        )
         door = next(link for link in env.unwrapped.object.links if link.name == "door")
         shapes = door._objs[0].get_collision_shapes()
         assert len(shapes) == 1, "the door keeps a collision shape"
         extent = np.ptp(shapes[0].get_vertices(), axis=0)
-        visual = np.array([[float(v) for v in line.split()[1:4]] for line in BOX_MESH.read_text().splitlines() if line.startswith("v ")])
+        visual = np.array(
+            [
+                [float(v) for v in line.split()[1:4]]
+                for line in BOX_MESH.read_text().splitlines()
+                if line.startswith("v ")
+            ]
+        )
         np.testing.assert_allclose(extent, np.ptp(visual, axis=0), rtol=1e-4)
     finally:
         env.close()
@@ -66,7 +81,9 @@ def test_evaluator_takes_numpy_and_lists_and_names_bad_input():
         reference = evaluator.evaluate(genotypes)
         for given in (genotypes.numpy(), genotypes.numpy().astype(np.float64), genotypes.tolist()):
             result = evaluator.evaluate(given)
-            assert torch.equal(result.fitness, reference.fitness) and torch.equal(result.trajectory, reference.trajectory)
+            assert torch.equal(result.fitness, reference.fitness) and torch.equal(
+                result.trajectory, reference.trajectory
+            )
         with pytest.raises(GenotypeError, match="0 rows"):
             evaluator.evaluate(np.zeros((0, 7), dtype=np.float32))
         with pytest.raises(GenotypeError, match="0 rows"):

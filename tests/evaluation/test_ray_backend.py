@@ -14,14 +14,14 @@ from pathlib import Path
 
 import pytest
 import torch
-from support.ray_start import with_retries
 
 from qdtraj_maniskill.cli.commands import main
-from qdtraj_maniskill.evaluation.evaluator import Evaluator, EvaluatorSettingsError
 from qdtraj_maniskill.core.errors import QDTrajError
-from qdtraj_maniskill.qd.archive import GridArchive
+from qdtraj_maniskill.evaluation.evaluator import Evaluator, EvaluatorSettingsError
 from qdtraj_maniskill.experiments.batch import read_summary
 from qdtraj_maniskill.experiments.run import ARCHIVE_FILE, HISTORY_FILE, RunConfig, make_evaluator, run_qd
+from qdtraj_maniskill.qd.archive import GridArchive
+from support.ray_start import with_retries
 
 ray = pytest.importorskip("ray", reason="the Ray backend needs the [ray] extra")
 
@@ -81,7 +81,20 @@ def test_bad_backend_settings_are_named_before_anything_starts():
 @pytest.mark.slow  # minutes on the 2-core CI machine (Ray start-up, real simulator): -m slow
 def test_cli_run_with_ray_leaves_the_local_archive(ray_session, local_run, tmp_path):
     out = tmp_path / "ray"
-    flags = ["--task", RUN["task"], "--generations", "3", "--batch-size", "31", "--seed", "3", "--num-workers", "2", "--checkpoint-every", "1"]
+    flags = [
+        "--task",
+        RUN["task"],
+        "--generations",
+        "3",
+        "--batch-size",
+        "31",
+        "--seed",
+        "3",
+        "--num-workers",
+        "2",
+        "--checkpoint-every",
+        "1",
+    ]
     assert main(["run", *flags, "--out", str(out), "--no-progress", "--ray"]) == 0
     assert_same_archive(local_run, out)
     assert history_rows(local_run) == history_rows(out)
@@ -125,4 +138,3 @@ def test_actor_killed_mid_generation_leaves_the_unkilled_archive(ray_session, lo
     (recovery,) = result.summary["ray_recoveries"]
     assert recovery["batch"] == KILL_IN_GENERATION - 1 and recovery["rows"] == 16
     assert recovery["lost_actor"] != recovery["rerun_actor"]
-

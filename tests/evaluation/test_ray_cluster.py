@@ -16,12 +16,12 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from support.fake_evaluator import SlowFakeFactory, fake_factory
-from support.ray_start import with_retries
 
 from qdtraj_maniskill.experiments.batch import read_summary
 from qdtraj_maniskill.experiments.run import CHECKPOINT_FILE, HISTORY_FILE, SUMMARY_FILE
 from qdtraj_maniskill.experiments.suite import SUITE_RESULTS_FILE, SuiteConfig, run_suite
+from support.fake_evaluator import SlowFakeFactory, fake_factory
+from support.ray_start import with_retries
 
 ray = pytest.importorskip("ray", reason="the Ray backend needs the [ray] extra")
 
@@ -30,10 +30,15 @@ pytestmark = pytest.mark.slow
 from ray.cluster_utils import Cluster  # noqa: E402
 
 from support.paths import TESTS as TESTS_DIR
+
 GENERATIONS = 8
 STEP_DELAY_S = 0.4
 # Node death is noticed after a few missed health checks; the defaults take about 30 s.
-FAST_FAILURE_DETECTION = {"health_check_initial_delay_ms": 0, "health_check_period_ms": 500, "health_check_failure_threshold": 3}
+FAST_FAILURE_DETECTION = {
+    "health_check_initial_delay_ms": 0,
+    "health_check_period_ms": 500,
+    "health_check_failure_threshold": 3,
+}
 RESULT_COLUMNS = ["task", "status", "generations", "evaluations", "num_grasps", "num_successes", "coverage_percent"]
 
 
@@ -46,7 +51,9 @@ def cluster():
 
         def start():
             clusters.append(Cluster())
-            clusters[-1].add_node(num_cpus=1, include_dashboard=False, _system_config=FAST_FAILURE_DETECTION)  # the head
+            clusters[-1].add_node(
+                num_cpus=1, include_dashboard=False, _system_config=FAST_FAILURE_DETECTION
+            )  # the head
             worker = clusters[-1].add_node(num_cpus=1)
             ray.init(address=clusters[-1].address, configure_logging=False)
             clusters[-1].wait_for_nodes()
@@ -74,7 +81,9 @@ def test_suite_survives_a_lost_node_with_every_result_once(cluster, tmp_path):
     outcome = {}
 
     def run():
-        outcome["result"] = run_suite(config, evaluator_factory=SlowFakeFactory(STEP_DELAY_S), progress=False, backend="ray")
+        outcome["result"] = run_suite(
+            config, evaluator_factory=SlowFakeFactory(STEP_DELAY_S), progress=False, backend="ray"
+        )
 
     thread = threading.Thread(target=run)
     thread.start()
@@ -103,8 +112,12 @@ def test_suite_survives_a_lost_node_with_every_result_once(cluster, tmp_path):
     assert len(resumed) == 1, f"exactly the run on the removed node is resumed, got {resumed}"
     assert len(result.entries) == len(tasks)
 
-    local = run_suite(SuiteConfig(**settings, out=str(tmp_path / "local")), evaluator_factory=fake_factory, progress=False)
+    local = run_suite(
+        SuiteConfig(**settings, out=str(tmp_path / "local")), evaluator_factory=fake_factory, progress=False
+    )
     columns = [c for c in RESULT_COLUMNS if c in results.columns]
     assert len(columns) >= 4
     expected = local.results.sort_values("task")[columns].reset_index(drop=True)
-    pd.testing.assert_frame_equal(results.sort_values("task")[columns].reset_index(drop=True), expected, check_dtype=False)
+    pd.testing.assert_frame_equal(
+        results.sort_values("task")[columns].reset_index(drop=True), expected, check_dtype=False
+    )

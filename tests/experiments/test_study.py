@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from support.fake_evaluator import fake_factory
 from matplotlib.image import imread
 
 from qdtraj_maniskill.cli.commands import main
@@ -31,6 +30,7 @@ from qdtraj_maniskill.experiments.study import (
     task_folder_name,
 )
 from qdtraj_maniskill.experiments.study_tables import filling_curve_lines
+from support.fake_evaluator import fake_factory
 
 TASKS = ("fake:hinge", "fake:slider")
 SELECTIONS = ("explore", "random")
@@ -40,7 +40,15 @@ STUDY_FILES = (RESULTS_FILE, TABLE_MD_FILE, TABLE_TEX_FILE, FILLING_CURVES_FILE,
 
 
 def tiny_config(out: Path, **changes) -> StudyConfig:
-    settings = dict(tasks=TASKS, selections=SELECTIONS, interactions=INTERACTIONS, seeds=SEEDS, generations=2, batch_size=8, out=str(out))
+    settings = dict(
+        tasks=TASKS,
+        selections=SELECTIONS,
+        interactions=INTERACTIONS,
+        seeds=SEEDS,
+        generations=2,
+        batch_size=8,
+        out=str(out),
+    )
     return StudyConfig(**{**settings, **changes})
 
 
@@ -48,8 +56,12 @@ def run_dir(out: Path, task: str, selection: str, interaction: str, seed: int) -
     return out / task_folder_name(task) / f"{selection}-{interaction}" / f"seed{seed}"
 
 
-def summary_finals(out: Path, task: str, selection: str, interaction: str, seeds=SEEDS) -> tuple[np.ndarray, np.ndarray]:
-    finals = [json.loads((run_dir(out, task, selection, interaction, s) / "summary.json").read_text())["final"] for s in seeds]
+def summary_finals(
+    out: Path, task: str, selection: str, interaction: str, seeds=SEEDS
+) -> tuple[np.ndarray, np.ndarray]:
+    finals = [
+        json.loads((run_dir(out, task, selection, interaction, s) / "summary.json").read_text())["final"] for s in seeds
+    ]
     return np.array([f["num_grasps"] for f in finals], float), np.array([f["num_successes"] for f in finals], float)
 
 
@@ -72,7 +84,12 @@ def test_tiny_study_writes_tables_figure_and_results(tmp_path):
     results = pd.read_csv(out / RESULTS_FILE)
     assert list(results.columns) == list(RESULT_COLUMNS) and len(results) == 16
     assert (results.generations == 2).all() and (results.evaluations == 64).all()
-    row = results[(results.task == "fake:slider") & (results.selection == "random") & (results.interaction == "vatmart") & (results.seed == 1)].iloc[0]
+    row = results[
+        (results.task == "fake:slider")
+        & (results.selection == "random")
+        & (results.interaction == "vatmart")
+        & (results.seed == 1)
+    ].iloc[0]
     final = json.loads((out / row.run_dir / "summary.json").read_text())["final"]
     assert (row.num_grasps, row.num_successes) == (final["num_grasps"], final["num_successes"])
 
@@ -96,12 +113,22 @@ def test_tiny_study_writes_tables_figure_and_results(tmp_path):
     assert explore["row mean traj"] == f"{in_row.successes_mean.mean():.1f} ± {in_row.successes_std.mean():.1f}"
     in_column = cells[cells.interaction == "vatmart"]
     assert len(in_column) == 4
-    assert table[("column mean", "")]["vatmart grasps"] == f"{in_column.grasps_mean.mean():.1f} ± {in_column.grasps_std.mean():.1f}"
-    assert table[("column mean", "")]["row mean traj"] == f"{cells.successes_mean.mean():.1f} ± {cells.successes_std.mean():.1f}"
+    assert (
+        table[("column mean", "")]["vatmart grasps"]
+        == f"{in_column.grasps_mean.mean():.1f} ± {in_column.grasps_std.mean():.1f}"
+    )
+    assert (
+        table[("column mean", "")]["row mean traj"]
+        == f"{cells.successes_mean.mean():.1f} ± {cells.successes_std.mean():.1f}"
+    )
 
     tex = (out / TABLE_TEX_FILE).read_text()
     assert tex.count(r"\begin{tabular}{lcccccc}") == 1 and tex.rstrip().endswith(r"\end{tabular}")
-    assert r"\multicolumn{7}{c}{\textbf{fake:hinge}}" in tex and "MAP-Elites-Explore" in tex and r"\textbf{Column Mean}" in tex
+    assert (
+        r"\multicolumn{7}{c}{\textbf{fake:hinge}}" in tex
+        and "MAP-Elites-Explore" in tex
+        and r"\textbf{Column Mean}" in tex
+    )
     assert rf"${successes.mean():.1f}" in tex or rf"$\mathbf{{{successes.mean():.1f}}}" in tex
 
     image = imread(out / FILLING_CURVES_FILE)
@@ -147,7 +174,9 @@ def test_finished_runs_are_tabulated_again_from_their_small_files_alone(tmp_path
     # What a commit keeps of a study (summary.json, history.csv, config.yaml per run) is enough
     # for a fresh copy to recognise every run as finished and rewrite the same tables.
     out, copy = tmp_path / "study", tmp_path / "copy"
-    config = tiny_config(out, tasks=("fake:hinge",), selections=("explore", "success_unsolved"), interactions=("adaptive",))
+    config = tiny_config(
+        out, tasks=("fake:hinge",), selections=("explore", "success_unsolved"), interactions=("adaptive",)
+    )
     run_study(config, evaluator_factory=fake_factory, progress=False)
     kept = ("summary.json", "history.csv", "config.yaml")
     for path in out.rglob("*"):
@@ -172,9 +201,27 @@ def test_a_study_refuses_runs_made_with_other_settings(tmp_path):
     config = tiny_config(out, tasks=("fake:hinge",), selections=("explore",), interactions=("adaptive",), seeds=(0,))
     run_study(config, evaluator_factory=fake_factory, progress=False)
     with pytest.raises(StudyError, match="batch_size 8 .study: 16."):
-        plan_study(tiny_config(out, tasks=("fake:hinge",), selections=("explore",), interactions=("adaptive",), seeds=(0,), batch_size=16))
+        plan_study(
+            tiny_config(
+                out,
+                tasks=("fake:hinge",),
+                selections=("explore",),
+                interactions=("adaptive",),
+                seeds=(0,),
+                batch_size=16,
+            )
+        )
     with pytest.raises(StudyError, match="more than the requested 1"):
-        plan_study(tiny_config(out, tasks=("fake:hinge",), selections=("explore",), interactions=("adaptive",), seeds=(0,), generations=1))
+        plan_study(
+            tiny_config(
+                out,
+                tasks=("fake:hinge",),
+                selections=("explore",),
+                interactions=("adaptive",),
+                seeds=(0,),
+                generations=1,
+            )
+        )
 
 
 def test_a_study_refuses_finished_runs_of_another_task_definition_or_version(tmp_path, capsys):
@@ -196,7 +243,9 @@ def test_a_study_refuses_finished_runs_of_another_task_definition_or_version(tmp
     summary_path.write_text(json.dumps(summary))
     with pytest.raises(StudyError, match="--accept-version-change"):
         plan_study(config, evaluator_factory=fake_factory)
-    assert [run.action for run in plan_study(config, evaluator_factory=fake_factory, accept_version_change=True)] == ["skip"]
+    assert [run.action for run in plan_study(config, evaluator_factory=fake_factory, accept_version_change=True)] == [
+        "skip"
+    ]
     argv = ["study", "--tasks", "fake:hinge", "--selections", "explore", "--interactions", "adaptive", "--seeds", "0",
             "--generations", "2", "--batch-size", "8", "--out", str(out), "--no-progress"]  # fmt: skip
     assert main(argv, evaluator_factory=fake_factory) == 2
@@ -227,7 +276,9 @@ def test_the_filling_curves_compare_interactions_or_with_one_interaction_selecti
     assert fixed == "explore" and [key for _, key in lines] == [("explore", "adaptive"), ("explore", "vatmart")]
     fixed, lines = filling_curve_lines(tiny_config(Path("unused"), selections=("random", "success")))
     assert fixed == "random" and [key for _, key in lines] == [("random", "adaptive"), ("random", "vatmart")]
-    one = tiny_config(Path("unused"), selections=("explore", "success", "success_unsolved", "random"), interactions=("adaptive",))
+    one = tiny_config(
+        Path("unused"), selections=("explore", "success", "success_unsolved", "random"), interactions=("adaptive",)
+    )
     fixed, lines = filling_curve_lines(one)
     assert fixed == "adaptive" and [key for _, key in lines] == [(s, "adaptive") for s in one.selections]
     assert len({label for label, _ in lines}) == 4  # the two success readings are told apart

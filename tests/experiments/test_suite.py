@@ -16,14 +16,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
-from support.fake_evaluator import fake_factory
 from matplotlib.image import imread
 
 from qdtraj_maniskill.cli.commands import main
-from qdtraj_maniskill.partnet import PARTNET_DIR_ENV
 from qdtraj_maniskill.experiments.batch import read_summary
 from qdtraj_maniskill.experiments.run import config_fingerprint
-from qdtraj_maniskill.tasks import load_task
 from qdtraj_maniskill.experiments.suite import (
     STATUS_BUILD_ERROR,
     STATUS_OK,
@@ -39,11 +36,15 @@ from qdtraj_maniskill.experiments.suite import (
     run_suite,
     summary_lines,
 )
-
+from qdtraj_maniskill.partnet import PARTNET_DIR_ENV
+from qdtraj_maniskill.tasks import load_task
+from support.fake_evaluator import fake_factory
 from support.paths import SAMPLE_DIR, needs_sample
 from support.suites import BOX, RAN, TASKS, table_rows, tiny_config, write_suite  # noqa: F401
 
 SUITE_FILES = (SUITE_CONFIG_FILE, SUITE_RESULTS_FILE, SUITE_TABLE_FILE, SUITE_BARS_FILE)
+
+
 def test_tiny_suite_writes_table_csv_and_chart_with_build_errors_as_rows(tmp_path):
     config = tiny_config(tmp_path)
     out = Path(config.out)
@@ -66,13 +67,22 @@ def test_tiny_suite_writes_table_csv_and_chart_with_build_errors_as_rows(tmp_pat
         summary = read_summary(out / row.run_dir)
         assert row.status == STATUS_OK and row.error == ""
         assert (row.generations, row.evaluations) == ("2", "32")
-        assert (row.num_grasps, row.num_successes) == (str(summary["final"]["num_grasps"]), str(summary["final"]["num_successes"]))
+        assert (row.num_grasps, row.num_successes) == (
+            str(summary["final"]["num_grasps"]),
+            str(summary["final"]["num_successes"]),
+        )
         assert row.num_families == str(len(summary["grasp_families"]["families"]))
         assert float(row.wall_time_s) == pytest.approx(summary["wall_time_s"])
         assert summary["config"]["partnet_dir"] == str((tmp_path / "partnet").resolve())
         assert summary["config"]["task"] == f"{(tmp_path / 'tiny_suite.yaml').resolve()}:{name}"
     slider = by_task.loc["box_a_slider_open"]
-    assert (slider.object, slider.category, slider.joint, slider.joint_type, slider.robot) == ("box_a", "", "drawer_slider", "prismatic", "panda")
+    assert (slider.object, slider.category, slider.joint, slider.joint_type, slider.robot) == (
+        "box_a",
+        "",
+        "drawer_slider",
+        "prismatic",
+        "panda",
+    )
     assert by_task.loc["box_b_hinge_open"].joint_type == "revolute"
 
     successes = [int(by_task.loc[name].num_successes) for name in RAN]
@@ -86,17 +96,24 @@ def test_tiny_suite_writes_table_csv_and_chart_with_build_errors_as_rows(tmp_pat
     assert all(f"**{line}**" in text for line in lines)
     table = table_rows(out)
     assert set(table) == set(TASKS)
-    assert table["box_a_hinge_close"]["traj"] == str(successes[0]) and table["box_a_hinge_close"]["joint"] == "door_hinge (revolute)"
+    assert (
+        table["box_a_hinge_close"]["traj"] == str(successes[0])
+        and table["box_a_hinge_close"]["joint"] == "door_hinge (revolute)"
+    )
     assert table["box_a_hinge_close"]["grasps"] == str(by_task.loc["box_a_hinge_close"].num_grasps)
     assert table["box_a_hinge_close"]["families"] == by_task.loc["box_a_hinge_close"].num_families
-    assert table["missing_lid_open"]["traj"] == "-" and table["missing_lid_open"]["error"].startswith("build_error: URDFError")
+    assert table["missing_lid_open"]["traj"] == "-" and table["missing_lid_open"]["error"].startswith(
+        "build_error: URDFError"
+    )
 
     image = imread(out / SUITE_BARS_FILE)
     assert image.ndim == 3 and image.shape[1] >= image.shape[0] > 100
 
 
 def test_suite_resumes_skips_and_retries_a_failed_run(tmp_path):
-    config = tiny_config(tmp_path, checkpoint_every=1, tasks=("box_a_hinge_close", "box_a_slider_open", "box_b_hinge_open"))
+    config = tiny_config(
+        tmp_path, checkpoint_every=1, tasks=("box_a_hinge_close", "box_a_slider_open", "box_b_hinge_open")
+    )
     out = Path(config.out)
 
     def failing_factory(run_config):
@@ -121,7 +138,10 @@ def test_suite_resumes_skips_and_retries_a_failed_run(tmp_path):
 
     result = run_suite(config, evaluator_factory=counting_factory, progress=False)
     assert sorted(started) == ["box_a_hinge_close", "box_b_hinge_open"]
-    assert {run.label: run.action for run in result.executed} == {"box_a_hinge_close": "resume", "box_b_hinge_open": "start"}
+    assert {run.label: run.action for run in result.executed} == {
+        "box_a_hinge_close": "resume",
+        "box_b_hinge_open": "start",
+    }
     assert read_summary(interrupted)["resumed_from_generation"] == 2
     assert (untouched / "summary.json").stat().st_mtime_ns == untouched_mtime
     assert (result.results.status == STATUS_OK).all() and result.errors.empty
@@ -131,7 +151,10 @@ def test_suite_resumes_skips_and_retries_a_failed_run(tmp_path):
         plan_suite(dataclasses.replace(config, batch_size=8))
     # (An evaluator without fingerprints cannot tell the dataset's content: its location counts.)
     with pytest.raises(SuiteError, match="partnet_dir"):
-        plan_suite(dataclasses.replace(config, partnet_dir=str(tmp_path)), evaluator_factory=lambda run_config: fake_factory(run_config))
+        plan_suite(
+            dataclasses.replace(config, partnet_dir=str(tmp_path)),
+            evaluator_factory=lambda run_config: fake_factory(run_config),
+        )
     with pytest.raises(SuiteError, match="no task \\['nope'\\]"):
         plan_suite(dataclasses.replace(config, tasks=("nope",)))
     shutil.rmtree(out / "box_b_hinge_open")
@@ -164,7 +187,9 @@ def test_a_suite_refuses_finished_and_checkpointed_runs_of_an_edited_task(tmp_pa
 
     # A finished run whose task was edited is refused, not tabulated (nor skipped silently).
     edit_task(Path(config.suite), "box_a_hinge_close", s_target="10deg")
-    with pytest.raises(SuiteError, match=r"cannot reuse the finished run .*box_a_hinge_close.*task\.s_target \(0\.0 -> 0\.17"):
+    with pytest.raises(
+        SuiteError, match=r"cannot reuse the finished run .*box_a_hinge_close.*task\.s_target \(0\.0 -> 0\.17"
+    ):
         run_suite(config, evaluator_factory=real_task_factory, progress=False)
     assert {name: (out / name).read_bytes() for name in tables} == tables  # refused before anything was written
     edit_task(Path(config.suite), "box_a_hinge_close", s_target="0deg")
@@ -231,7 +256,11 @@ def test_the_table_names_the_sampler_and_the_tasks_that_fell_back_to_uniform(tmp
 
     config = tiny_config(tmp_path, sampler="surface", generations=1, tasks=RAN)
     out = Path(config.out)
-    run_suite(config, evaluator_factory=lambda c: NoCandidatesOnTheSlider(task_ref=c.task, interaction=c.interaction), progress=False)
+    run_suite(
+        config,
+        evaluator_factory=lambda c: NoCandidatesOnTheSlider(task_ref=c.task, interaction=c.interaction),
+        progress=False,
+    )
     results = pd.read_csv(out / SUITE_RESULTS_FILE).set_index("task")
     assert list(results.sampler_used) == ["surface", "uniform", "surface"]
     text = (out / SUITE_TABLE_FILE).read_text()
@@ -256,7 +285,19 @@ def test_suite_config_validation(tmp_path):
 def test_cli_suite(tmp_path, capsys):
     path, partnet_dir = write_suite(tmp_path)
     out = tmp_path / "out"
-    argv = ["suite", str(path), "--partnet-dir", str(partnet_dir), "--generations", "1", "--batch-size", "8", "--out", str(out), "--no-progress"]
+    argv = [
+        "suite",
+        str(path),
+        "--partnet-dir",
+        str(partnet_dir),
+        "--generations",
+        "1",
+        "--batch-size",
+        "8",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     assert main([*argv, "--tasks", "box_a_hinge_close"], evaluator_factory=fake_factory) == 0
     printed = capsys.readouterr().out
     assert "| box_a_hinge_close | box_a |" in printed and "1 tasks (1 run now)" in printed
@@ -265,8 +306,6 @@ def test_cli_suite(tmp_path, capsys):
     assert "4 tasks (2 run now)" in captured.out and "Tasks with at least one successful trajectory" in captured.out
     assert "1 task(s) with errors" in captured.err
     assert main([*argv, "--tasks", "nope"], evaluator_factory=fake_factory) == 2
-
-
 
 
 @needs_sample
@@ -280,5 +319,11 @@ def test_suite_on_a_partnet_task_with_the_simulator(tmp_path, monkeypatch):
     )  # fmt: skip
     result = run_suite(config, progress=False)
     row = result.results.iloc[0]
-    assert (row.status, row.object, row.category, row.joint_type, row.evaluations) == (STATUS_OK, "45213", "StorageFurniture", "revolute", 4)
+    assert (row.status, row.object, row.category, row.joint_type, row.evaluations) == (
+        STATUS_OK,
+        "45213",
+        "StorageFurniture",
+        "revolute",
+        4,
+    )
     assert row.moving_link_label and (tmp_path / "out" / SUITE_BARS_FILE).is_file()

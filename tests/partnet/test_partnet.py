@@ -34,7 +34,6 @@ from qdtraj_maniskill.partnet import (
     describe_object,
 )
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, URDFError, load_suite, load_task
-
 from support.paths import SAMPLE_DIR, needs_sample
 
 # id -> (category, a task joint, the range its child link's mass must fall in, kg). Measured at
@@ -76,7 +75,14 @@ def test_sample_objects_load_at_metric_scale_with_plausible_masses(object_id):
     category, joint, (mass_low, mass_high) = OBJECTS[object_id]
     # Hulls: the placement is computed from the mesh vertices, which a hull keeps and CoACD's
     # parts (collision: auto on some objects) approximate to a few millimetres.
-    spec = {"partnet": object_id, "partnet_dir": str(SAMPLE_DIR), "joint": joint, "s_init": "0%", "s_target": "100%", "collision": "hull"}
+    spec = {
+        "partnet": object_id,
+        "partnet_dir": str(SAMPLE_DIR),
+        "joint": joint,
+        "s_init": "0%",
+        "s_target": "100%",
+        "collision": "hull",
+    }
     task = load_task(spec)
     assert task.category == category and task.object_name == object_id
     target = CATEGORY_DEFAULTS[category]
@@ -186,7 +192,20 @@ def test_hand_placed_genotype_succeeds(task, robot, genotype):
 def _box_obj(path: Path, low, high) -> None:
     (x0, y0, z0), (x1, y1, z1) = low, high
     corners = [(x, y, z) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]
-    faces = [(1, 2, 4), (1, 4, 3), (5, 7, 8), (5, 8, 6), (1, 5, 6), (1, 6, 2), (3, 4, 8), (3, 8, 7), (1, 3, 7), (1, 7, 5), (2, 6, 8), (2, 8, 4)]
+    faces = [
+        (1, 2, 4),
+        (1, 4, 3),
+        (5, 7, 8),
+        (5, 8, 6),
+        (1, 5, 6),
+        (1, 6, 2),
+        (3, 4, 8),
+        (3, 8, 7),
+        (1, 3, 7),
+        (1, 7, 5),
+        (2, 6, 8),
+        (2, 8, 4),
+    ]
     lines = [f"v {x} {y} {z}" for x, y, z in corners] + [f"f {a} {b} {c}" for a, b, c in faces]
     path.write_text("\n".join(lines) + "\n")
 
@@ -218,7 +237,9 @@ _URDF = """<?xml version="1.0"?>
 """
 
 
-def _partnet_object(root: Path, object_id: str = "900", *, category: str = "Box", lid: str = "lid.obj", semantics: bool = True) -> Path:
+def _partnet_object(
+    root: Path, object_id: str = "900", *, category: str = "Box", lid: str = "lid.obj", semantics: bool = True
+) -> Path:
     """A PartNet-like folder: a 1-unit cube body (Y-up mesh, turned Z-up by the root joint) and a
     lid slab on a hinge; also a continuous knob without geometry."""
     folder = root / object_id
@@ -257,7 +278,9 @@ def test_synthetic_partnet_object_description_scale_and_placement(tmp_path):
     scale = CATEGORY_DEFAULTS["Box"].largest_dimension
     assert task.scale == pytest.approx(scale) and task.moving_link_label == "rotation_lid"
     # Body 1 unit cube centred on the origin: front at FRONT_X, bottom on the pedestal.
-    assert task.object_pose == pytest.approx((FRONT_X + scale / 2, 0.0, CATEGORY_DEFAULTS["Box"].pedestal_height + scale / 2, 1, 0, 0, 0))
+    assert task.object_pose == pytest.approx(
+        (FRONT_X + scale / 2, 0.0, CATEGORY_DEFAULTS["Box"].pedestal_height + scale / 2, 1, 0, 0, 0)
+    )
     assert dict(task.hold) == {"joint_2": 0.0}
     assert (task.mass_cap, task.mass_floor) == (PARTNET_MASS_CAP, PARTNET_MASS_FLOOR)
 
@@ -296,13 +319,21 @@ def test_malformed_urdf_missing_mesh_and_unknown_joint_are_named(tmp_path):
     urdf = folder / "mobility.urdf"
     good = urdf.read_text()
     urdf.write_text(good.replace("</robot>", ""))
-    with pytest.raises(URDFError, match=r"suite\.yaml: task 'lid': field 'object\.partnet': .*mobility\.urdf: not valid XML"):
+    with pytest.raises(
+        URDFError, match=r"suite\.yaml: task 'lid': field 'object\.partnet': .*mobility\.urdf: not valid XML"
+    ):
         load_suite(_suite(tmp_path, {"partnet": 900}, {"lid": _LID}, partnet_dir=str(tmp_path)))
     urdf.write_text(good.replace("textured_objs/lid.obj", "textured_objs/gone.obj"))
-    with pytest.raises(URDFError, match=r"field 'object\.partnet': .*link 'link_0' <collision> mesh file 'textured_objs/gone\.obj' not found"):
+    with pytest.raises(
+        URDFError,
+        match=r"field 'object\.partnet': .*link 'link_0' <collision> mesh file 'textured_objs/gone\.obj' not found",
+    ):
         load_suite(_suite(tmp_path, {"partnet": 900}, {"lid": _LID}, partnet_dir=str(tmp_path)))
     urdf.write_text(good)
-    with pytest.raises(TaskError, match=r"task 'lid': field 'joint': 'joint_9' is not a joint of mobility\.urdf; .*\['joint_0 \(revolute\)', 'joint_2 \(continuous\)'\]"):
+    with pytest.raises(
+        TaskError,
+        match=r"task 'lid': field 'joint': 'joint_9' is not a joint of mobility\.urdf; .*\['joint_0 \(revolute\)', 'joint_2 \(continuous\)'\]",
+    ):
         load_suite(_suite(tmp_path, {"partnet": 900}, {"lid": {**_LID, "joint": "joint_9"}}, partnet_dir=str(tmp_path)))
     # A mesh deleted after validation is still named when the env loads the object.
     task = load_task({"partnet": 900, "partnet_dir": str(tmp_path), **_LID})
@@ -358,7 +389,9 @@ def test_masses_damping_and_holds_are_applied(tmp_path):
         lid = art.links_map["link_0"]._objs[0]
         assert lid.mass == pytest.approx(5.0) and art.links_map["link_1"]._objs[0].mass == pytest.approx(5.0)
         # The inertia of a 1 x 0.1 x 1 slab, scaled with the mass.
-        np.testing.assert_allclose(sorted(lid.inertia), sorted([5.0 * (1 + 0.01) / 12, 5.0 * 2 / 12, 5.0 * (1 + 0.01) / 12]), rtol=1e-4)
+        np.testing.assert_allclose(
+            sorted(lid.inertia), sorted([5.0 * (1 + 0.01) / 12, 5.0 * 2 / 12, 5.0 * (1 + 0.01) / 12]), rtol=1e-4
+        )
         assert [float(j._objs[0].damping) for j in art.get_active_joints()] == [2.5, 2.5]
         by_name = dict(zip([j.name for j in art.get_active_joints()], object_hold_qpos(task, art).tolist()))
         assert by_name == pytest.approx({"joint_0": task.s_init, "joint_2": math.radians(30)})
@@ -375,7 +408,13 @@ def test_collision_auto_decomposes_only_where_a_hull_hides_the_moving_part(tmp_p
     # in the body's y at the hinge angle 0.
     folder = _partnet_object(tmp_path / "sunk", lid="sunk.obj")
     _box_obj(folder / "textured_objs" / "sunk.obj", (-0.7, -0.2, -0.2), (-0.3, -0.05, 0.2))
-    sunk = {"partnet": 900, "partnet_dir": str(tmp_path / "sunk"), "joint": "joint_0", "s_init": "0rad", "s_target": "100%"}
+    sunk = {
+        "partnet": 900,
+        "partnet_dir": str(tmp_path / "sunk"),
+        "joint": "joint_0",
+        "s_init": "0rad",
+        "s_target": "100%",
+    }
     assert load_task(sunk).collision == "coacd_overlap"
     assert load_task({**sunk, "collision": "hull"}).collision == "hull"  # an explicit mode is kept
     with pytest.raises(TaskError, match="'vhacd' is not one of \\['auto', 'hull'"):
@@ -390,11 +429,16 @@ def test_coacd_parts_replace_the_hull_and_are_cached(tmp_path, monkeypatch):
     def run_coacd(mesh, **params):
         calls.append(params)
         # Two halves of the lid slab (x < 0 and x > 0), plus a flat part that must be dropped.
-        halves = [(np.array([[x0, y, z] for x0 in (lo, hi) for y in (0.5, 0.6) for z in (-0.5, 0.5)]), _BOX_FACES) for lo, hi in ((-0.5, 0.0), (0.0, 0.5))]
+        halves = [
+            (np.array([[x0, y, z] for x0 in (lo, hi) for y in (0.5, 0.6) for z in (-0.5, 0.5)]), _BOX_FACES)
+            for lo, hi in ((-0.5, 0.0), (0.0, 0.5))
+        ]
         flat = (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], dtype=float), np.array([[0, 1, 2], [1, 3, 2]]))
         return [*halves, flat]
 
-    fake = types.SimpleNamespace(Mesh=lambda vertices, faces: (vertices, faces), run_coacd=run_coacd, set_log_level=lambda level: None)
+    fake = types.SimpleNamespace(
+        Mesh=lambda vertices, faces: (vertices, faces), run_coacd=run_coacd, set_log_level=lambda level: None
+    )
     monkeypatch.setitem(sys.modules, "coacd", fake)
     monkeypatch.setenv("QDTRAJ_CACHE_DIR", str(tmp_path / "cache"))
     for _ in range(2):
@@ -415,5 +459,20 @@ def test_coacd_parts_replace_the_hull_and_are_cached(tmp_path, monkeypatch):
         env.close()
 
 
-_BOX_FACES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+_BOX_FACES = np.array(
+    [
+        [0, 1, 3],
+        [0, 3, 2],
+        [4, 6, 7],
+        [4, 7, 5],
+        [0, 4, 5],
+        [0, 5, 1],
+        [2, 3, 7],
+        [2, 7, 6],
+        [0, 2, 6],
+        [0, 6, 4],
+        [1, 5, 7],
+        [1, 7, 3],
+    ]
+)
 """Triangles of the 8 corners ``[(x, y, z) for x in (lo, hi) for y in ... for z in ...]``."""

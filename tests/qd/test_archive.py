@@ -8,10 +8,10 @@ import pandas as pd
 import pytest
 import torch
 
-from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.core.genotypes import random_genotypes, validate_genotypes
-from qdtraj_maniskill.qd.archive import GRASP_THEN_FITNESS, MIN_CAPACITY, AddStatus, GridArchive, RankingKey
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.core.validation import QDInputError
+from qdtraj_maniskill.qd.archive import GRASP_THEN_FITNESS, MIN_CAPACITY, AddStatus, GridArchive, RankingKey
 
 LOW, HIGH = (0.0, 0.0, 0.0), (0.1, 0.1, 0.1)
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
@@ -25,7 +25,9 @@ def small_archive(**kwargs) -> GridArchive:
     return GridArchive(low=LOW, high=HIGH, cell_size=0.01, **kwargs)
 
 
-def add(archive: GridArchive, genotypes: torch.Tensor, fitness: torch.Tensor, grasp: torch.Tensor, **kwargs) -> torch.Tensor:
+def add(
+    archive: GridArchive, genotypes: torch.Tensor, fitness: torch.Tensor, grasp: torch.Tensor, **kwargs
+) -> torch.Tensor:
     """``add_batch`` with QDTraj's measures: the start positions."""
     return archive.add_batch(genotypes, genotypes[:, :3], fitness, grasp, **kwargs)
 
@@ -33,7 +35,9 @@ def add(archive: GridArchive, genotypes: torch.Tensor, fitness: torch.Tensor, gr
 def test_grid_geometry_and_cell_index():
     archive = small_archive()
     assert archive.dims == (10, 10, 10) and archive.num_cells == 1000
-    index, inside = archive.cell_index(torch.tensor([[0.0, 0.0, 0.0], [0.0999, 0.015, 0.05], [0.1, 0.05, 0.05], [-1e-6, 0.05, 0.05]]))
+    index, inside = archive.cell_index(
+        torch.tensor([[0.0, 0.0, 0.0], [0.0999, 0.015, 0.05], [0.1, 0.05, 0.05], [-1e-6, 0.05, 0.05]])
+    )
     assert inside.tolist() == [True, True, False, False]
     assert index[:2].tolist() == [[0, 0, 0], [9, 1, 5]]
 
@@ -88,7 +92,12 @@ def test_competition_across_batches_needs_strictly_better():
 
 def test_mixed_batch_statuses_against_existing_elites():
     archive = small_archive()
-    add(archive, genotypes_at((0.011, 0.011, 0.011), (0.031, 0.031, 0.031)), torch.tensor([0.5, 0.5]), torch.ones(2, dtype=torch.bool))
+    add(
+        archive,
+        genotypes_at((0.011, 0.011, 0.011), (0.031, 0.031, 0.031)),
+        torch.tensor([0.5, 0.5]),
+        torch.ones(2, dtype=torch.bool),
+    )
     g = genotypes_at((0.012, 0.012, 0.012), (0.032, 0.032, 0.032), (0.071, 0.071, 0.071), (0.072, 0.072, 0.072))
     status = add(archive, g, torch.tensor([0.8, 0.2, 0.3, 0.4]), torch.ones(4, dtype=torch.bool))
     assert status.tolist() == [AddStatus.IMPROVED, AddStatus.NOT_ADDED, AddStatus.NOT_ADDED, AddStatus.NEW]
@@ -97,7 +106,9 @@ def test_mixed_batch_statuses_against_existing_elites():
 
 def test_individuals_outside_the_region_are_not_added():
     archive = small_archive()
-    g = genotypes_at((-0.001, 0.05, 0.05), (0.1, 0.05, 0.05), (0.05, 0.05, 0.2), (0.0999, 0.0999, 0.0999), (0.0, 0.0, 0.0))
+    g = genotypes_at(
+        (-0.001, 0.05, 0.05), (0.1, 0.05, 0.05), (0.05, 0.05, 0.2), (0.0999, 0.0999, 0.0999), (0.0, 0.0, 0.0)
+    )
     status = add(archive, g, torch.full((5,), 0.9), torch.ones(5, dtype=torch.bool))
     assert status.tolist() == [0, 0, 0, 2, 2]
     assert archive.cell_indices.tolist() == [[0, 0, 0], [9, 9, 9]]
@@ -105,7 +116,12 @@ def test_individuals_outside_the_region_are_not_added():
 
 def test_require_grasp_refuses_non_grasping_individuals():
     archive = small_archive(require_grasp=True)
-    status = add(archive, genotypes_at((0.011, 0.011, 0.011), (0.05, 0.05, 0.05)), torch.tensor([0.0, 0.3]), torch.tensor([False, True]))
+    status = add(
+        archive,
+        genotypes_at((0.011, 0.011, 0.011), (0.05, 0.05, 0.05)),
+        torch.tensor([0.0, 0.3]),
+        torch.tensor([False, True]),
+    )
     assert status.tolist() == [0, 2] and archive.num_elites == 1
 
 
@@ -154,7 +170,10 @@ def test_vectorised_insertion_matches_a_python_reference():
     for (g, fitness, grasp), expected in zip(batches, expected_statuses):
         assert add(archive, g, fitness, grasp).tolist() == expected
     elites = archive.elites
-    got = {tuple(c): (gen.tolist(), float(f), bool(gr)) for c, gen, f, gr in zip(elites.cell_index.tolist(), elites.genotype, elites.fitness, elites.grasp)}
+    got = {
+        tuple(c): (gen.tolist(), float(f), bool(gr))
+        for c, gen, f, gr in zip(elites.cell_index.tolist(), elites.genotype, elites.fitness, elites.grasp)
+    }
     assert got == expected_cells
 
 
@@ -177,7 +196,12 @@ def test_storage_grows_by_doubling():
     archive = small_archive()
     capacities = []
     for i in range(40):
-        add(archive, genotypes_at((0.005 + 0.01 * (i % 10), 0.005 + 0.01 * (i // 10), 0.005)), torch.tensor([0.5]), torch.tensor([True]))
+        add(
+            archive,
+            genotypes_at((0.005 + 0.01 * (i % 10), 0.005 + 0.01 * (i // 10), 0.005)),
+            torch.tensor([0.5]),
+            torch.tensor([True]),
+        )
         capacities.append(archive.capacity)
     assert sorted(set(capacities)) == [MIN_CAPACITY, 2 * MIN_CAPACITY, 4 * MIN_CAPACITY]
 
@@ -202,7 +226,15 @@ def test_stats_of_an_archive_without_grasps():
     archive = small_archive()
     add(archive, genotypes_at((0.05, 0.05, 0.05)), torch.tensor([0.0]), torch.tensor([False]))
     stats = archive.stats()
-    assert (stats.num_elites, stats.num_grasps, stats.num_successes, stats.coverage, stats.qd_score, stats.obj_max, stats.obj_mean) == (1, 0, 0, 0.0, 0.0, 0.0, 0.0)
+    assert (
+        stats.num_elites,
+        stats.num_grasps,
+        stats.num_successes,
+        stats.coverage,
+        stats.qd_score,
+        stats.obj_max,
+        stats.obj_mean,
+    ) == (1, 0, 0, 0.0, 0.0, 0.0, 0.0)
 
 
 EXTRA_FIELDS = {"detach_step": ((), torch.int64), "joint_pos": ((5,), torch.float32)}
@@ -252,7 +284,10 @@ def test_save_load_round_trip(tmp_path):
     generator = torch.Generator().manual_seed(9)
     g = random_genotypes(100, torch.tensor(LOW), torch.tensor(HIGH), generator=generator)
     f, grasp = torch.rand(100, generator=generator), torch.rand(100, generator=generator) < 0.5
-    traj, extra = torch.rand(100, 5, 7), {"detach_step": torch.zeros(100, dtype=torch.int64), "joint_pos": torch.rand(100, 5)}
+    traj, extra = (
+        torch.rand(100, 5, 7),
+        {"detach_step": torch.zeros(100, dtype=torch.int64), "joint_pos": torch.rand(100, 5)},
+    )
     kwargs = dict(trajectories=traj, generation=3, extra=extra)
     assert torch.equal(add(archive, g, f, grasp, **kwargs), add(loaded, g, f, grasp, **kwargs))
     assert_same_elites(loaded, archive)
@@ -294,7 +329,14 @@ def test_payload_must_match_the_declared_fields():
     g, f, grasp = genotypes_at((0.05, 0.05, 0.05)), torch.tensor([0.5]), torch.tensor([True])
     add(archive, g, f, grasp, trajectories=torch.zeros(1, 4, 7), extra={"joint_pos": torch.zeros(1, 4)})
     with pytest.raises(QDInputError, match="extra"):
-        add(archive, g, f, grasp, trajectories=torch.zeros(1, 4, 7), extra={"joint_pos": torch.zeros(1, 4, dtype=torch.float64)})
+        add(
+            archive,
+            g,
+            f,
+            grasp,
+            trajectories=torch.zeros(1, 4, 7),
+            extra={"joint_pos": torch.zeros(1, 4, dtype=torch.float64)},
+        )
     with pytest.raises(QDInputError, match="no trajectories"):
         add(small_archive(), g, f, grasp, trajectories=torch.zeros(1, 4, 7))
     with pytest.raises(QDInputError, match="trajectories"):
@@ -355,7 +397,12 @@ def test_measures_place_individuals_not_genotypes():
 
 def test_random_tie_break_ranking_is_drawn_from_the_generator():
     archive = small_archive()
-    add(archive, genotypes_at(*[(0.005 + 0.01 * i, 0.005, 0.005) for i in range(8)]), torch.tensor([1.0] * 6 + [0.5, 0.0]), torch.tensor([True] * 7 + [False]))
+    add(
+        archive,
+        genotypes_at(*[(0.005 + 0.01 * i, 0.005, 0.005) for i in range(8)]),
+        torch.tensor([1.0] * 6 + [0.5, 0.0]),
+        torch.tensor([True] * 7 + [False]),
+    )
     assert archive.ranking().tolist() == [0, 1, 2, 3, 4, 5, 6, 7]
     shuffled = archive.ranking(torch.Generator().manual_seed(3))
     assert sorted(shuffled[:6].tolist()) == [0, 1, 2, 3, 4, 5] and shuffled[6:].tolist() == [6, 7]

@@ -13,21 +13,29 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
-from support.fake_evaluator import NUM_STEPS, FakeEvaluator, fake_factory
 from matplotlib.image import imread
 
 from qdtraj_maniskill.cli.commands import main
 from qdtraj_maniskill.core.result import EvaluationResult
+from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, run_qd
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.checkpoint import PeriodicCheckpoint, load_checkpoint, resume
 from qdtraj_maniskill.qd.map_elites import EvaluatorContractError, MapElites, archive_for
 from qdtraj_maniskill.qd.metrics import HISTORY_COLUMNS, HistoryCsv, history_dataframe
 from qdtraj_maniskill.qd.mutation import Mutation
-from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, run_qd
 from qdtraj_maniskill.qd.selection import make_selection
-
+from support.fake_evaluator import NUM_STEPS, FakeEvaluator, fake_factory
 from support.paths import REPO
-OUTPUT_FILES = ("archive.pt", "history.csv", "summary.json", "config.yaml", "checkpoint.pt", "archive_3d.png", "filling_curve.png")
+
+OUTPUT_FILES = (
+    "archive.pt",
+    "history.csv",
+    "summary.json",
+    "config.yaml",
+    "checkpoint.pt",
+    "archive_3d.png",
+    "filling_curve.png",
+)
 
 
 def make_algorithm(selection: str = "explore", seed: int = 0, batch_size: int = 32, evaluator=None) -> MapElites:
@@ -45,7 +53,9 @@ def make_algorithm(selection: str = "explore", seed: int = 0, batch_size: int = 
 
 def archive_tensors(archive: GridArchive) -> dict[str, torch.Tensor]:
     elites = archive.elites
-    tensors = {name: getattr(elites, name) for name in ("cell_id", "genotype", "fitness", "grasp", "generation", "trajectory")}
+    tensors = {
+        name: getattr(elites, name) for name in ("cell_id", "genotype", "fitness", "grasp", "generation", "trajectory")
+    }
     tensors.update({f"extra.{name}": values for name, values in elites.extra.items()})
     return tensors
 
@@ -131,7 +141,9 @@ def test_history_csv_appends_what_a_whole_rewrite_writes(tmp_path):
 
 
 def test_run_config_yaml_round_trip(tmp_path):
-    config = RunConfig(task="fake:handle", generations=3, batch_size=8, selection="success", seed=4, out=str(tmp_path), num_workers=2)
+    config = RunConfig(
+        task="fake:handle", generations=3, batch_size=8, selection="success", seed=4, out=str(tmp_path), num_workers=2
+    )
     assert RunConfig.from_yaml(config.to_yaml()) == config
     assert RunConfig.from_yaml(RunConfig().to_yaml()) == RunConfig()
     with pytest.raises(ConfigError, match="unknown"):
@@ -165,7 +177,20 @@ def check_outputs(out: Path, generations: int, batch_size: int) -> None:
 
 def test_cli_run_writes_every_output(tmp_path, capsys):
     out = tmp_path / "run"
-    argv = ["run", "--task", "fake:handle", "--generations", "3", "--batch-size", "16", "--seed", "2", "--out", str(out), "--no-progress"]
+    argv = [
+        "run",
+        "--task",
+        "fake:handle",
+        "--generations",
+        "3",
+        "--batch-size",
+        "16",
+        "--seed",
+        "2",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     assert main(argv, evaluator_factory=fake_factory) == 0
     assert "3 generations, 48 evaluations" in capsys.readouterr().out
     check_outputs(out, 3, 16)
@@ -175,15 +200,25 @@ def test_cli_run_writes_every_output(tmp_path, capsys):
     # Resuming with a changed setting that alters results is refused too.
     assert main(["run", "--resume", str(out), "--seed", "3", "--no-progress"], evaluator_factory=fake_factory) == 2
     # Extending the run is allowed.
-    assert main(["run", "--resume", str(out), "--generations", "4", "--no-progress"], evaluator_factory=fake_factory) == 0
+    assert (
+        main(["run", "--resume", str(out), "--generations", "4", "--no-progress"], evaluator_factory=fake_factory) == 0
+    )
     check_outputs(out, 4, 16)
 
 
 def test_cli_flags_override_a_config_file(tmp_path):
     base = tmp_path / "base.yaml"
-    base.write_text(RunConfig(task="fake:handle", batch_size=8, selection="success", out=str(tmp_path / "ignored")).to_yaml())
+    base.write_text(
+        RunConfig(task="fake:handle", batch_size=8, selection="success", out=str(tmp_path / "ignored")).to_yaml()
+    )
     out = tmp_path / "run"
-    assert main(["run", "--config", str(base), "--generations", "2", "--out", str(out), "--no-progress"], evaluator_factory=fake_factory) == 0
+    assert (
+        main(
+            ["run", "--config", str(base), "--generations", "2", "--out", str(out), "--no-progress"],
+            evaluator_factory=fake_factory,
+        )
+        == 0
+    )
     used = RunConfig.load_yaml(out / "config.yaml")
     assert (used.batch_size, used.selection, used.generations, used.out) == (8, "success", 2, str(out))
 
@@ -195,7 +230,11 @@ def test_run_qd_closes_the_evaluator(tmp_path):
         evaluators.append(FakeEvaluator(task_ref=config.task))
         return evaluators[-1]
 
-    result = run_qd(RunConfig(task="fake:handle", generations=2, batch_size=8, out=str(tmp_path / "r")), evaluator_factory=factory, progress=False)
+    result = run_qd(
+        RunConfig(task="fake:handle", generations=2, batch_size=8, out=str(tmp_path / "r")),
+        evaluator_factory=factory,
+        progress=False,
+    )
     assert evaluators[0].closed and result.resumed_from is None and len(result.history) == 2
 
 
@@ -206,7 +245,19 @@ def run_fake_cli(args: list[str], delay_s: float) -> subprocess.Popen:
 
 
 def test_sigkilled_run_resumes_to_the_uninterrupted_archive(tmp_path):
-    common = ["--task", "fake:handle", "--generations", "12", "--batch-size", "24", "--seed", "5", "--checkpoint-every", "3", "--no-progress"]
+    common = [
+        "--task",
+        "fake:handle",
+        "--generations",
+        "12",
+        "--batch-size",
+        "24",
+        "--seed",
+        "5",
+        "--checkpoint-every",
+        "3",
+        "--no-progress",
+    ]
     killed = tmp_path / "killed"
     process = run_fake_cli([*common, "--out", str(killed)], delay_s=0.25)
     checkpoint = killed / "checkpoint.pt"
@@ -241,7 +292,14 @@ def test_sigkilled_run_resumes_to_the_uninterrupted_archive(tmp_path):
 def test_run_qd_with_the_simulation_evaluator(tmp_path):
     # Small enough for every test run: 2 generations of 4 genotypes, in this process.
     out = tmp_path / "sim"
-    config = RunConfig(task="experimental_box:hinge_close", generations=2, batch_size=4, num_workers=0, checkpoint_every=1, out=str(out))
+    config = RunConfig(
+        task="experimental_box:hinge_close",
+        generations=2,
+        batch_size=4,
+        num_workers=0,
+        checkpoint_every=1,
+        out=str(out),
+    )
     result = run_qd(config, progress=False)
     check_outputs(out, 2, 4)
     archive = result.archive

@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 import torch
 
+from qdtraj_maniskill.core.validation import QDInputError
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import initial_population
 from qdtraj_maniskill.qd.mutation import Mutation, rotation_angle_deg
-from qdtraj_maniskill.core.validation import QDInputError
 
 LOW, HIGH = torch.tensor([-0.1, -0.2, 0.0]), torch.tensor([0.1, 0.2, 0.3])
 
@@ -22,7 +22,9 @@ def parents(n: int = 4000, seed: int = 0) -> torch.Tensor:
 
 
 def test_children_stay_in_the_region_and_in_the_archive():
-    children = Mutation(low=LOW, high=HIGH, position_step=0.05).mutate(parents(), generator=torch.Generator().manual_seed(1))
+    children = Mutation(low=LOW, high=HIGH, position_step=0.05).mutate(
+        parents(), generator=torch.Generator().manual_seed(1)
+    )
     assert ((children[:, :3] >= LOW) & (children[:, :3] < HIGH)).all()
     _, inside = GridArchive(low=LOW, high=HIGH).cell_index(children[:, :3])
     assert inside.all()
@@ -49,7 +51,9 @@ def test_rotation_and_position_steps_are_bounded(max_rotation_deg):
 
 def test_zero_scales_leave_genotypes_unchanged():
     p = parents(100)
-    children = Mutation(low=LOW, high=HIGH, position_step=0.0, max_rotation_deg=0.0).mutate(p, generator=torch.Generator())
+    children = Mutation(low=LOW, high=HIGH, position_step=0.0, max_rotation_deg=0.0).mutate(
+        p, generator=torch.Generator()
+    )
     assert torch.equal(children[:, :3], p[:, :3])
     assert rotation_angle_deg(p[:, 3:], children[:, 3:]).max() < 0.05
 

@@ -7,6 +7,7 @@ from collections import Counter
 import pytest
 import torch
 
+from qdtraj_maniskill.core.validation import QDInputError
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import initial_population
 from qdtraj_maniskill.qd.selection import (
@@ -17,7 +18,6 @@ from qdtraj_maniskill.qd.selection import (
     SuccessUnsolvedSelection,
     make_selection,
 )
-from qdtraj_maniskill.core.validation import QDInputError
 
 LOW, HIGH = torch.zeros(3), torch.full((3,), 0.1)
 
@@ -45,7 +45,9 @@ def check_fresh_rows(selection) -> None:
 
 @pytest.mark.parametrize("strategy", [ExploreSelection, SuccessSelection, SuccessUnsolvedSelection, RandomSelection])
 def test_an_empty_archive_gives_a_random_population(strategy):
-    selection = strategy(low=LOW, high=HIGH).select(GridArchive(low=LOW, high=HIGH), 16, generator=torch.Generator().manual_seed(0))
+    selection = strategy(low=LOW, high=HIGH).select(
+        GridArchive(low=LOW, high=HIGH), 16, generator=torch.Generator().manual_seed(0)
+    )
     assert selection.genotypes.shape == (16, 7) and selection.num_parents == 0
     check_fresh_rows(selection)
 
@@ -60,7 +62,9 @@ def test_explore_clones_few_elites_to_fill_half_the_population():
     assert cells(selection) == [ids[0], ids[1], ids[2]] * 2 + [ids[0], ids[1]]
     assert Counter(cells(selection)) == {ids[0]: 3, ids[1]: 3, ids[2]: 2}
     elites = archive.elites
-    assert torch.equal(selection.genotypes[0], elites.genotype[0]) and torch.equal(selection.genotypes[3], elites.genotype[0])
+    assert torch.equal(selection.genotypes[0], elites.genotype[0]) and torch.equal(
+        selection.genotypes[3], elites.genotype[0]
+    )
     check_fresh_rows(selection)
 
 
@@ -103,12 +107,16 @@ def test_success_unsolved_clones_the_best_grasps_that_are_not_successes():
     # cells 0..5: two successes, three grasps below the threshold, one non-grasp.
     archive = archive_with([1.0, 0.8, 0.6, 0.4, 0.2, 0.0], [True, True, True, True, True, False])
     ids = archive.elites.cell_id.tolist()
-    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(archive, 16, generator=torch.Generator().manual_seed(0))
+    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(
+        archive, 16, generator=torch.Generator().manual_seed(0)
+    )
     assert selection.num_parents == 8 and selection.is_parent[:8].all()
     # Ranked best first and cycled as explore's, but the two successes are never parents.
     assert cells(selection) == [ids[2], ids[3], ids[4]] * 2 + [ids[2], ids[3]]
     elites = archive.elites
-    assert torch.equal(selection.genotypes[0], elites.genotype[2]) and torch.equal(selection.genotypes[3], elites.genotype[2])
+    assert torch.equal(selection.genotypes[0], elites.genotype[2]) and torch.equal(
+        selection.genotypes[3], elites.genotype[2]
+    )
     check_fresh_rows(selection)
 
 
@@ -116,13 +124,17 @@ def test_success_unsolved_with_enough_unsolved_grasps_takes_the_best_once_each()
     fitness = [0.05 * i for i in range(10)] + [0.9, 0.95]  # 0.0 .. 0.45, then two successes
     archive = archive_with(fitness, [True] * 12)
     ids = archive.elites.cell_id.tolist()
-    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(archive, 8, generator=torch.Generator().manual_seed(0))
+    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(
+        archive, 8, generator=torch.Generator().manual_seed(0)
+    )
     assert cells(selection) == [ids[9], ids[8], ids[7], ids[6]]
 
 
 def test_success_unsolved_with_only_successes_is_random():
     archive = archive_with([0.7, 0.8, 1.0], [True, True, True])
-    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(archive, 16, generator=torch.Generator().manual_seed(3))
+    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(
+        archive, 16, generator=torch.Generator().manual_seed(3)
+    )
     assert selection.num_parents == 0
     check_fresh_rows(selection)
 
@@ -135,7 +147,9 @@ def test_the_two_success_readings_take_disjoint_parents():
     )
     ids = archive.elites.cell_id.tolist()
     assert success == set(ids[:3]) and unsolved == set(ids[3:6])
-    explore = set(cells(ExploreSelection(low=LOW, high=HIGH).select(archive, 32, generator=torch.Generator().manual_seed(1))))
+    explore = set(
+        cells(ExploreSelection(low=LOW, high=HIGH).select(archive, 32, generator=torch.Generator().manual_seed(1)))
+    )
     assert explore == success | unsolved
 
 
@@ -151,8 +165,18 @@ def test_random_ignores_the_archive():
 def test_parent_fraction_and_odd_batch_sizes():
     archive = archive_with([0.9] * 10, [True] * 10)
     assert ExploreSelection(low=LOW, high=HIGH).select(archive, 7, generator=torch.Generator()).num_parents == 3
-    assert ExploreSelection(low=LOW, high=HIGH, parent_fraction=0.75).select(archive, 8, generator=torch.Generator()).num_parents == 6
-    assert ExploreSelection(low=LOW, high=HIGH, parent_fraction=0.0).select(archive, 8, generator=torch.Generator()).num_parents == 0
+    assert (
+        ExploreSelection(low=LOW, high=HIGH, parent_fraction=0.75)
+        .select(archive, 8, generator=torch.Generator())
+        .num_parents
+        == 6
+    )
+    assert (
+        ExploreSelection(low=LOW, high=HIGH, parent_fraction=0.0)
+        .select(archive, 8, generator=torch.Generator())
+        .num_parents
+        == 0
+    )
 
 
 def test_box_orientation_sampling():

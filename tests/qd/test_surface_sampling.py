@@ -7,16 +7,23 @@ import math
 import numpy as np
 import pytest
 import torch
-from support.fake_evaluator import FakeEvaluator, fake_factory
 
+from qdtraj_maniskill.core.validation import QDInputError
+from qdtraj_maniskill.envs.link_surface import (
+    GRIPPER_PROBES,
+    MAX_PINCH,
+    ConvexSet,
+    grasp_candidates,
+    hull_surface_samples,
+    surface_shape_points,
+)
 from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, load_run_config, run_qd
-from qdtraj_maniskill.envs.link_surface import GRIPPER_PROBES, MAX_PINCH, ConvexSet, grasp_candidates, hull_surface_samples, surface_shape_points
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.initialisation import SAMPLERS, UniformSampler, check_sampler, initial_population
 from qdtraj_maniskill.qd.mutation import rotation_angle_deg
 from qdtraj_maniskill.qd.selection import ExploreSelection, RandomSelection, make_selection
 from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
-from qdtraj_maniskill.core.validation import QDInputError
+from support.fake_evaluator import FakeEvaluator, fake_factory
 
 LOW, HIGH = torch.full((3,), -0.3), torch.full((3,), 0.3)
 
@@ -90,7 +97,9 @@ def test_candidates_straddle_the_thin_panel_from_its_rim_without_touching_it():
     probes = poses[:, None, :3].astype(np.float64) + GRIPPER_PROBES @ frames.transpose(0, 2, 1)
     assert not ConvexSet([PANEL]).inside(probes.reshape(-1, 3), 0.002).any()
     again = grasp_candidates([PANEL], [PANEL], count=400, seed=0)
-    assert np.array_equal(poses, again) and not np.array_equal(poses, grasp_candidates([PANEL], [PANEL], count=400, seed=1))
+    assert np.array_equal(poses, again) and not np.array_equal(
+        poses, grasp_candidates([PANEL], [PANEL], count=400, seed=1)
+    )
 
 
 def test_probe_groups_reject_the_candidates_that_all_probes_at_once_reject(monkeypatch):
@@ -134,7 +143,9 @@ def test_inside_matches_the_full_plane_test_and_each_point_is_judged_alone():
     rng = np.random.default_rng(3)
     shapes = [cube(0.05), box((0.08, 0.02, 0.03), (0.06, 0.0, 0.0)), rng.normal(size=(60, 3)) * 0.04 + [0.0, 0.05, 0.0]]
     solids = ConvexSet(shapes)
-    points = np.concatenate([rng.uniform(-0.15, 0.15, size=(3000, 3)), shapes[0] * rng.uniform(0.98, 1.02, size=(8, 1))])
+    points = np.concatenate(
+        [rng.uniform(-0.15, 0.15, size=(3000, 3)), shapes[0] * rng.uniform(0.98, 1.02, size=(8, 1))]
+    )
     tolerance = 0.002
     reference = np.zeros(len(points), dtype=bool)
     for planes in solids.planes:  # every plane of every shape, no box or batch
@@ -154,7 +165,9 @@ def test_primitive_shapes_are_drawn_on_their_surface():
     sphere = surface_shape_points(physx.PhysxCollisionShapeSphere(0.03, material))
     assert np.allclose(np.linalg.norm(sphere, axis=1), 0.03, atol=1e-6) and np.ptp(sphere, axis=0).min() > 0.059
     cylinder = surface_shape_points(physx.PhysxCollisionShapeCylinder(0.02, 0.1, material))  # axis along x
-    assert np.allclose(np.abs(cylinder[:, 0]), 0.1, atol=1e-6) and np.allclose(np.linalg.norm(cylinder[:, 1:], axis=1), 0.02, atol=1e-6)
+    assert np.allclose(np.abs(cylinder[:, 0]), 0.1, atol=1e-6) and np.allclose(
+        np.linalg.norm(cylinder[:, 1:], axis=1), 0.02, atol=1e-6
+    )
     capsule = surface_shape_points(physx.PhysxCollisionShapeCapsule(0.02, 0.1, material))
     to_axis = np.linalg.norm(capsule - np.clip(capsule[:, :1], -0.1, 0.1) * [1, 0, 0], axis=1)
     assert np.allclose(to_axis, 0.02, atol=1e-6) and np.isclose(np.abs(capsule[:, 0]).max(), 0.12, atol=1e-6)
@@ -185,7 +198,7 @@ def test_samples_are_candidates_varied_by_the_mutation_and_stay_in_the_region():
     assert ((genotypes[:, :3] >= LOW) & (genotypes[:, :3] < high)).all()
     # The first draw picks the candidate rows (the documented order); the rest is the mutation.
     parents = candidates[torch.randint(len(candidates), (500,), generator=torch.Generator().manual_seed(0))]
-    inside = (parents[:, 2] < 0.13)
+    inside = parents[:, 2] < 0.13
     step = (genotypes[:, :3] - parents[:, :3])[inside].abs()
     assert step.max() <= 0.01 + 1e-6 and step.max() > 0.009
     angle = rotation_angle_deg(parents[:, 3:], genotypes[:, 3:])
@@ -229,7 +242,9 @@ def test_a_negative_count_is_refused():
 
 
 def test_the_default_sampler_draws_the_papers_uniform_genotypes_unchanged():
-    selection = ExploreSelection(low=LOW, high=HIGH).select(GridArchive(low=LOW, high=HIGH), 32, generator=torch.Generator().manual_seed(3))
+    selection = ExploreSelection(low=LOW, high=HIGH).select(
+        GridArchive(low=LOW, high=HIGH), 32, generator=torch.Generator().manual_seed(3)
+    )
     expected = initial_population(32, low=LOW, high=HIGH, generator=torch.Generator().manual_seed(3))
     assert torch.equal(selection.genotypes, expected)
     assert check_sampler("surface") == "surface" and SAMPLERS == ("uniform", "surface")
@@ -248,7 +263,9 @@ def test_surface_sampling_grasps_far_more_often_on_the_fake_handle():
         "surface": SurfaceSampler(candidates=evaluator.grasp_candidates(), low=low, high=high),
     }.items():
         selection = make_selection("random", low=low, high=high, sampler=sampler)
-        genotypes = selection.select(GridArchive(low=low, high=high), 512, generator=torch.Generator().manual_seed(0)).genotypes
+        genotypes = selection.select(
+            GridArchive(low=low, high=high), 512, generator=torch.Generator().manual_seed(0)
+        ).genotypes
         rates[name] = float(evaluator.evaluate(genotypes).grasp_success.float().mean())
     assert rates["surface"] > 0.9 and rates["uniform"] < 0.2, rates
 
@@ -266,14 +283,23 @@ class NoGeometry(FakeEvaluator):
 
 
 def test_a_surface_run_records_its_sampler_and_cannot_resume_as_another(tmp_path):
-    config = RunConfig(task="fake:handle", generations=2, batch_size=32, sampler="surface", out=str(tmp_path / "run"), num_workers=0)
+    config = RunConfig(
+        task="fake:handle", generations=2, batch_size=32, sampler="surface", out=str(tmp_path / "run"), num_workers=0
+    )
     result = run_qd(config, evaluator_factory=fake_factory, progress=False)
     assert result.summary["config"]["sampler"] == "surface" and result.summary["sampler_used"] == "surface"
     assert RunConfig.load_yaml(tmp_path / "run" / "config.yaml").sampler == "surface"
-    uniform = run_qd(config.replace(sampler="uniform", out=str(tmp_path / "uniform")), evaluator_factory=fake_factory, progress=False)
+    uniform = run_qd(
+        config.replace(sampler="uniform", out=str(tmp_path / "uniform")), evaluator_factory=fake_factory, progress=False
+    )
     assert result.stats.num_successes > 3 * uniform.stats.num_successes
     with pytest.raises(ConfigError, match="sampler"):
-        run_qd(config.replace(sampler="uniform", generations=3), evaluator_factory=fake_factory, resume_run=True, progress=False)
+        run_qd(
+            config.replace(sampler="uniform", generations=3),
+            evaluator_factory=fake_factory,
+            resume_run=True,
+            progress=False,
+        )
 
 
 def test_a_checkpoint_from_before_the_sampler_setting_resumes_as_uniform(tmp_path):
@@ -286,11 +312,18 @@ def test_a_checkpoint_from_before_the_sampler_setting_resumes_as_uniform(tmp_pat
     assert load_run_config(out).sampler == "uniform"
     assert RunConfig.from_stored({"task": "fake:handle"}).sampler == "uniform"
     with pytest.raises(ConfigError, match="sampler"):
-        run_qd(config.replace(sampler="surface", generations=3), evaluator_factory=fake_factory, resume_run=True, progress=False)
+        run_qd(
+            config.replace(sampler="surface", generations=3),
+            evaluator_factory=fake_factory,
+            resume_run=True,
+            progress=False,
+        )
 
 
 def test_a_link_without_candidates_falls_back_to_uniform_and_an_evaluator_without_geometry_is_refused(tmp_path):
-    config = RunConfig(task="fake:handle", generations=1, batch_size=8, sampler="surface", out=str(tmp_path / "a"), num_workers=0)
+    config = RunConfig(
+        task="fake:handle", generations=1, batch_size=8, sampler="surface", out=str(tmp_path / "a"), num_workers=0
+    )
     result = run_qd(config, evaluator_factory=lambda c: NoCandidates(), progress=False)
     assert result.summary["sampler_used"] == "uniform"
     with pytest.raises(ConfigError, match="grasp_candidates"):

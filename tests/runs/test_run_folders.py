@@ -15,22 +15,22 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
-from support.fake_evaluator import FakeEvaluator, fake_factory
 
-from qdtraj_maniskill.runs import fingerprint as fingerprint_module
 from qdtraj_maniskill.cli.commands import main
 from qdtraj_maniskill.core.errors import QDTrajError
-from qdtraj_maniskill.uses.export import remove_stale_staging
-from qdtraj_maniskill.runs.fingerprint import FingerprintMismatchError, task_fingerprint
-from qdtraj_maniskill.qd.archive import GridArchive
-from qdtraj_maniskill.qd.checkpoint import load_checkpoint
+from qdtraj_maniskill.core.safe_load import CorruptFileError
 from qdtraj_maniskill.experiments.run import ConfigError, RunConfig, run_qd
 from qdtraj_maniskill.experiments.study import StudyConfig, StudyRunError, run_study
+from qdtraj_maniskill.qd.archive import GridArchive
+from qdtraj_maniskill.qd.checkpoint import load_checkpoint
+from qdtraj_maniskill.runs import fingerprint as fingerprint_module
+from qdtraj_maniskill.runs.fingerprint import FingerprintMismatchError, task_fingerprint
 from qdtraj_maniskill.runs.lock import LOCK_FILE, RunFolderLock, RunLockedError
-from qdtraj_maniskill.core.safe_load import CorruptFileError
 from qdtraj_maniskill.tasks import load_task
-
+from qdtraj_maniskill.uses.export import remove_stale_staging
+from support.fake_evaluator import FakeEvaluator, fake_factory
 from support.paths import REPO
+
 FAKE = dict(task="fake:handle", batch_size=16, checkpoint_every=2, num_workers=0)
 
 
@@ -51,7 +51,9 @@ def wait_for(condition, process: subprocess.Popen, what: str, timeout_s: float =
 def snapshot(folder: Path) -> dict[str, tuple[int, int]]:
     """``name -> (mtime, size)`` of the folder's files, leaving out the lock and the running
     writer's atomic-write temporaries (``.<name>.*.tmp``, renamed onto ``<name>`` when complete)."""
-    names = [p for p in folder.iterdir() if p.name != LOCK_FILE and not (p.name.startswith(".") and p.name.endswith(".tmp"))]
+    names = [
+        p for p in folder.iterdir() if p.name != LOCK_FILE and not (p.name.startswith(".") and p.name.endswith(".tmp"))
+    ]
     return {p.name: (p.stat().st_mtime_ns, p.stat().st_size) for p in names}
 
 
@@ -65,14 +67,42 @@ def test_a_second_writer_is_refused_and_the_first_run_stays_intact(tmp_path, cap
         before = snapshot(out)
         # In this process (the same package, another pid): refused before it writes anything.
         with pytest.raises(RunLockedError, match=rf"pid {first.pid} on host "):
-            run_qd(RunConfig(out=str(out), generations=3, seed=2, **FAKE), evaluator_factory=fake_factory, progress=False)
-        assert main(["run", "--task", "fake:handle", "--out", str(out), "--generations", "3", "--seed", "2", "--no-progress"], evaluator_factory=fake_factory) == 2
+            run_qd(
+                RunConfig(out=str(out), generations=3, seed=2, **FAKE), evaluator_factory=fake_factory, progress=False
+            )
+        assert (
+            main(
+                [
+                    "run",
+                    "--task",
+                    "fake:handle",
+                    "--out",
+                    str(out),
+                    "--generations",
+                    "3",
+                    "--seed",
+                    "2",
+                    "--no-progress",
+                ],
+                evaluator_factory=fake_factory,
+            )
+            == 2
+        )
         error = capsys.readouterr().err.strip()
         assert error.startswith("qdtraj run: error:") and f"pid {first.pid}" in error and len(error.splitlines()) == 1
-        assert main(["run", "--resume", str(out), "--no-progress"], evaluator_factory=fake_factory) == 2, "a resume is a writer too"
+        assert main(["run", "--resume", str(out), "--no-progress"], evaluator_factory=fake_factory) == 2, (
+            "a resume is a writer too"
+        )
         assert "in use by another writer" in capsys.readouterr().err
         changed = {name for name, stat in snapshot(out).items() if before.get(name) != stat}
-        assert changed <= {"history.csv", "checkpoint.pt", "archive.pt", "summary.json", "archive_3d.png", "filling_curve.png"}, changed
+        assert changed <= {
+            "history.csv",
+            "checkpoint.pt",
+            "archive.pt",
+            "summary.json",
+            "archive_3d.png",
+            "filling_curve.png",
+        }, changed
         assert first.wait(timeout=120) == 0, first.communicate()[1][-2000:]
     finally:
         first.kill()
@@ -96,7 +126,12 @@ def test_a_lock_left_by_a_killed_run_is_stale(tmp_path):
         process.kill()
         process.communicate()
     assert json.loads((out / LOCK_FILE).read_text())["pid"] == process.pid, "the dead holder's record stays behind"
-    result = run_qd(RunConfig(out=str(out), generations=6, **{**FAKE, "checkpoint_every": 2}), evaluator_factory=fake_factory, resume_run=True, progress=False)
+    result = run_qd(
+        RunConfig(out=str(out), generations=6, **{**FAKE, "checkpoint_every": 2}),
+        evaluator_factory=fake_factory,
+        resume_run=True,
+        progress=False,
+    )
     assert result.resumed_from >= 2 and len(result.history) == 6
 
 
@@ -110,10 +145,16 @@ def test_the_lock_is_released_when_a_run_fails(tmp_path):
             return super().evaluate(genotypes)
 
     with pytest.raises(RuntimeError, match="simulated crash"):
-        run_qd(RunConfig(out=str(out), generations=5, **FAKE), evaluator_factory=lambda c: Failing(task_ref=c.task), progress=False)
+        run_qd(
+            RunConfig(out=str(out), generations=5, **FAKE),
+            evaluator_factory=lambda c: Failing(task_ref=c.task),
+            progress=False,
+        )
     with RunFolderLock(out):  # free again
         pass
-    result = run_qd(RunConfig(out=str(out), generations=5, **FAKE), evaluator_factory=fake_factory, resume_run=True, progress=False)
+    result = run_qd(
+        RunConfig(out=str(out), generations=5, **FAKE), evaluator_factory=fake_factory, resume_run=True, progress=False
+    )
     assert len(result.history) == 5
 
 
@@ -134,7 +175,11 @@ def test_study_runs_take_the_lock_per_run(tmp_path):
 @pytest.fixture()
 def suite_copy(tmp_path) -> Path:
     path = tmp_path / "box_tasks.yaml"
-    text = (REPO / "partnet_tasks" / "experimental_box.yaml").read_text().replace("suite: experimental_box", "suite: box_tasks")
+    text = (
+        (REPO / "partnet_tasks" / "experimental_box.yaml")
+        .read_text()
+        .replace("suite: experimental_box", "suite: box_tasks")
+    )
     path.write_text(text)
     return path
 
@@ -154,14 +199,19 @@ def test_resume_refuses_an_edited_task_and_names_the_field(suite_copy, tmp_path,
     summary = json.loads((out / "summary.json").read_text())
     assert summary["fingerprint"] == stored and stored["fields"]["task.s_target"] == 0.0
     assert {"urdf", "schedule.move_steps", "sim.sim_freq", "robot", "version.qdtraj-maniskill"} <= set(stored["fields"])
-    assert not any(name.startswith("mesh:") for name in stored["fields"]), "the box collides with primitives; its meshes are visual only"
+    assert not any(name.startswith("mesh:") for name in stored["fields"]), (
+        "the box collides with primitives; its meshes are visual only"
+    )
 
     suite_copy.write_text(suite_copy.read_text().replace("s_target: 0deg", "s_target: 10deg", 1))
     before = snapshot(out)
     with pytest.raises(FingerprintMismatchError, match=r"task\.s_target \(0\.0 -> 0\.174") as caught:
         run_qd(config.replace(generations=4), evaluator_factory=real_task_factory, resume_run=True, progress=False)
     assert [name for name, _, _ in caught.value.differences] == ["task.s_target"]
-    assert main(["run", "--resume", str(out), "--generations", "4", "--no-progress"], evaluator_factory=real_task_factory) == 2
+    assert (
+        main(["run", "--resume", str(out), "--generations", "4", "--no-progress"], evaluator_factory=real_task_factory)
+        == 2
+    )
     assert "task.s_target" in capsys.readouterr().err
     assert snapshot(out) == before, "a refused resume writes nothing"
 
@@ -171,11 +221,21 @@ def test_a_version_only_change_needs_the_flag(tmp_path, monkeypatch, capsys):
     config = RunConfig(out=str(out), generations=2, **FAKE)
     run_qd(config, evaluator_factory=fake_factory, progress=False)
     real_version = fingerprint_module.package_version
-    monkeypatch.setattr(fingerprint_module, "package_version", lambda name: "9.9.9" if name == "qdtraj-maniskill" else real_version(name))
+    monkeypatch.setattr(
+        fingerprint_module,
+        "package_version",
+        lambda name: "9.9.9" if name == "qdtraj-maniskill" else real_version(name),
+    )
     with pytest.raises(FingerprintMismatchError, match="version.qdtraj-maniskill.*--accept-version-change") as caught:
         run_qd(config.replace(generations=3), evaluator_factory=fake_factory, resume_run=True, progress=False)
     assert caught.value.version_only
-    assert main(["run", "--resume", str(out), "--generations", "4", "--no-progress", "--accept-version-change"], evaluator_factory=fake_factory) == 0
+    assert (
+        main(
+            ["run", "--resume", str(out), "--generations", "4", "--no-progress", "--accept-version-change"],
+            evaluator_factory=fake_factory,
+        )
+        == 0
+    )
     assert load_checkpoint(out / "checkpoint.pt").fingerprint["fields"]["version.qdtraj-maniskill"] == "9.9.9"
 
 
@@ -183,7 +243,15 @@ def test_fingerprint_counts_mesh_content_not_paths(tmp_path):
     urdf_dir = tmp_path / "obj"
     urdf_dir.mkdir()
     for name in ("box.obj", "door.obj"):
-        shutil.copy(REPO / "qdtraj_maniskill" / "assets" / "experimental_box" / "meshes" / ("cabinet.obj" if name == "box.obj" else "door.obj"), urdf_dir / name)
+        shutil.copy(
+            REPO
+            / "qdtraj_maniskill"
+            / "assets"
+            / "experimental_box"
+            / "meshes"
+            / ("cabinet.obj" if name == "box.obj" else "door.obj"),
+            urdf_dir / name,
+        )
     (urdf_dir / "thing.urdf").write_text(
         '<robot name="thing"><link name="base"><collision><geometry><mesh filename="box.obj"/></geometry></collision></link>'
         '<link name="door"><collision><geometry><mesh filename="door.obj"/></geometry></collision></link>'
@@ -195,7 +263,10 @@ def test_fingerprint_counts_mesh_content_not_paths(tmp_path):
     first = task_fingerprint(load_task(spec), **settings)
     moved = tmp_path / "moved"
     shutil.copytree(urdf_dir, moved)
-    assert task_fingerprint(load_task({**spec, "urdf": str(moved / "thing.urdf")}), **settings)["digest"] == first["digest"]
+    assert (
+        task_fingerprint(load_task({**spec, "urdf": str(moved / "thing.urdf")}), **settings)["digest"]
+        == first["digest"]
+    )
     with open(moved / "door.obj", "a") as handle:
         handle.write("v 0 0 0.5\n")
     changed = task_fingerprint(load_task({**spec, "urdf": str(moved / "thing.urdf")}), **settings)
@@ -240,9 +311,18 @@ def test_an_evaluator_that_fails_to_start_leaves_no_folder_and_an_unwritable_one
     assert not out.exists()
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    assert main(["run", "--task", "fake:handle", "--out", str(blocker / "run"), "--no-progress"], evaluator_factory=fake_factory) == 2
+    assert (
+        main(
+            ["run", "--task", "fake:handle", "--out", str(blocker / "run"), "--no-progress"],
+            evaluator_factory=fake_factory,
+        )
+        == 2
+    )
     assert f"cannot create the run folder {blocker / 'run'}" in capsys.readouterr().err
-    assert main(["run", "--task", "fake:handle", "--out", str(blocker), "--no-progress"], evaluator_factory=fake_factory) == 2
+    assert (
+        main(["run", "--task", "fake:handle", "--out", str(blocker), "--no-progress"], evaluator_factory=fake_factory)
+        == 2
+    )
     assert "exists and is not a folder" in capsys.readouterr().err
 
 
@@ -307,7 +387,10 @@ def test_damaged_torch_files_are_named_with_what_is_wrong(finished_run, tmp_path
     assert "weights_only" not in message
     assert isinstance(caught.value, QDTrajError)
     if name == "checkpoint.pt":
-        assert main(["run", "--resume", str(run), "--generations", "3", "--no-progress"], evaluator_factory=fake_factory) == 2
+        assert (
+            main(["run", "--resume", str(run), "--generations", "3", "--no-progress"], evaluator_factory=fake_factory)
+            == 2
+        )
         error = capsys.readouterr().err.strip()
         assert len(error.splitlines()) == 1 and str(run / name) in error and "weights_only" not in error
 
@@ -317,7 +400,13 @@ def test_yaml_errors_name_the_file_and_line(tmp_path, capsys):
     config.write_text("task: fake:handle\ngenerations: [3\n")
     with pytest.raises(CorruptFileError, match=rf"{config}: invalid YAML at line \d+, column \d+"):
         RunConfig.load_yaml(config)
-    assert main(["run", "--config", str(config), "--out", str(tmp_path / "run"), "--no-progress"], evaluator_factory=fake_factory) == 2
+    assert (
+        main(
+            ["run", "--config", str(config), "--out", str(tmp_path / "run"), "--no-progress"],
+            evaluator_factory=fake_factory,
+        )
+        == 2
+    )
     assert str(config) in capsys.readouterr().err and not (tmp_path / "run").exists()
     config.write_text("")
     with pytest.raises(CorruptFileError, match="the file is empty"):
@@ -337,7 +426,15 @@ def test_run_outputs_are_readable_as_the_umask_allows(tmp_path, umask, mode):
     finally:
         os.umask(old)
     modes = {path.name: path.stat().st_mode & 0o777 for path in out.iterdir()}
-    assert {"checkpoint.pt", "archive.pt", "history.csv", "summary.json", "config.yaml", "archive_3d.png", "filling_curve.png"} <= set(modes)
+    assert {
+        "checkpoint.pt",
+        "archive.pt",
+        "history.csv",
+        "summary.json",
+        "config.yaml",
+        "archive_3d.png",
+        "filling_curve.png",
+    } <= set(modes)
     assert modes == dict.fromkeys(modes, mode), modes
 
 

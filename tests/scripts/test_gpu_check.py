@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from support.paths import SCRIPTS
+
 _spec = importlib.util.spec_from_file_location("gpu_check", SCRIPTS / "gpu_check.py")
 gpu_check = importlib.util.module_from_spec(_spec)
 sys.modules["gpu_check"] = gpu_check  # dataclasses look their module up there
@@ -68,7 +69,10 @@ def test_without_cuda_nothing_runs_and_the_summary_says_so(tmp_path):
 def test_summary_holds_tests_bench_and_target(tmp_path, rate):
     runner = FakeRunner(rate)
     out = tmp_path / "check" / "summary.md"
-    assert gpu_check.main(["--out", str(out), "--budget-s", "100"], runner=runner, cuda_available=lambda: True) == gpu_check.EXIT_FAILED
+    assert (
+        gpu_check.main(["--out", str(out), "--budget-s", "100"], runner=runner, cuda_available=lambda: True)
+        == gpu_check.EXIT_FAILED
+    )
     (tests, tests_timeout), (bench, bench_timeout) = runner.calls
     assert "tests/envs/test_gpu.py" in tests and tests_timeout <= 100 * gpu_check.TESTS_SHARE
     assert bench[-len(gpu_check.BENCH_ARGS) :] == list(gpu_check.BENCH_ARGS) and bench_timeout <= 100
@@ -81,13 +85,22 @@ def test_summary_holds_tests_bench_and_target(tmp_path, rate):
 
 def test_bench_only_meeting_the_target_passes(tmp_path):
     out = tmp_path / "summary.md"
-    assert gpu_check.main(["--out", str(out), "--skip-tests"], runner=FakeRunner(2500), cuda_available=lambda: True) == gpu_check.EXIT_OK
+    assert (
+        gpu_check.main(["--out", str(out), "--skip-tests"], runner=FakeRunner(2500), cuda_available=lambda: True)
+        == gpu_check.EXIT_OK
+    )
     assert "All passed" in out.read_text()
 
 
 def test_shell_script_on_this_machine(tmp_path):
     out = tmp_path / "summary.md"
-    done = subprocess.run(["bash", str(SCRIPTS / "gpu_check.sh"), "--out", str(out)], env={"PYTHON": sys.executable, "PATH": "/usr/bin:/bin"}, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        ["bash", str(SCRIPTS / "gpu_check.sh"), "--out", str(out)],
+        env={"PYTHON": sys.executable, "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     import torch
 
     if torch.cuda.is_available():

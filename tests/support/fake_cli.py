@@ -10,9 +10,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/, where support/ is
 
-from support.fake_evaluator import FakeEvaluator  # noqa: E402
-
 from qdtraj_maniskill.cli.commands import main  # noqa: E402
+from support.fake_evaluator import FakeEvaluator  # noqa: E402
 
 
 def slow_factory(config) -> FakeEvaluator:

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import torch
 
-from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
 from qdtraj_maniskill.core.genotypes import validate_genotypes
+from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
 from qdtraj_maniskill.registration import MAX_EPISODE_STEPS
 
 REGION_LOW = (-0.06, -0.06, -0.06)
@@ -53,7 +53,9 @@ class FakeTask:
 class FakeEvaluator:
     """Evaluator protocol over a closed-form fitness; ``step_delay_s`` slows each batch down."""
 
-    def __init__(self, *, task_ref: str = "fake:handle", step_delay_s: float = 0.0, interaction: str = "adaptive") -> None:
+    def __init__(
+        self, *, task_ref: str = "fake:handle", step_delay_s: float = 0.0, interaction: str = "adaptive"
+    ) -> None:
         self.task = FakeTask(ref=task_ref)
         self.step_delay_s = step_delay_s
         self.gain = FITNESS_GAIN[interaction]
@@ -68,7 +70,15 @@ class FakeEvaluator:
         evaluator's ``grasp_candidates()``."""
         z = torch.linspace(-HANDLE_HALF_LENGTH, HANDLE_HALF_LENGTH, 33)
         half = math.sqrt(0.5)
-        return torch.stack([torch.full_like(z, HANDLE_X), torch.zeros_like(z), z, *(torch.full_like(z, q) for q in (half, 0.0, half, 0.0))], dim=1)
+        return torch.stack(
+            [
+                torch.full_like(z, HANDLE_X),
+                torch.zeros_like(z),
+                z,
+                *(torch.full_like(z, q) for q in (half, 0.0, half, 0.0)),
+            ],
+            dim=1,
+        )
 
     @property
     def result_layout(self) -> dict:
@@ -86,7 +96,8 @@ class FakeEvaluator:
         n = genotypes.shape[0]
         pos, quat = genotypes[:, :3], genotypes[:, 3:] / genotypes[:, 3:].norm(dim=1, keepdim=True)
         nearest = torch.stack(
-            [torch.full((n,), HANDLE_X), torch.zeros(n), pos[:, 2].clamp(-HANDLE_HALF_LENGTH, HANDLE_HALF_LENGTH)], dim=1
+            [torch.full((n,), HANDLE_X), torch.zeros(n), pos[:, 2].clamp(-HANDLE_HALF_LENGTH, HANDLE_HALF_LENGTH)],
+            dim=1,
         )
         distance = (pos - nearest).norm(dim=1)
         w, x, y, z = quat.unbind(1)
@@ -96,7 +107,9 @@ class FakeEvaluator:
         quality = (1 - distance / GRASP_RADIUS) * (approach_x - MIN_ALIGNMENT) / (1 - MIN_ALIGNMENT)
         fitness = torch.where(grasp, (self.gain * quality).clamp(0, 1), torch.zeros(n))
 
-        detach_step = torch.where(grasp, (fitness * NUM_STEPS).round().long().clamp(min=1), torch.zeros(n, dtype=torch.long))
+        detach_step = torch.where(
+            grasp, (fitness * NUM_STEPS).round().long().clamp(min=1), torch.zeros(n, dtype=torch.long)
+        )
         # Progress along the motion at each recorded step, frozen from the detach step on.
         steps = torch.arange(NUM_STEPS + 1)
         progress = torch.minimum(steps[None, :], detach_step[:, None]).float() / NUM_STEPS
@@ -104,7 +117,9 @@ class FakeEvaluator:
         trajectory = genotypes[:, None, :].repeat(1, NUM_STEPS + 1, 1)
         trajectory[:, :, :3] += progress[:, :, None] * motion
         joint_pos = progress * 1.57
-        qpos = torch.sin(genotypes[:, None, :1] * 10 + torch.arange(NUM_ROBOT_JOINTS)[None, None, :] + progress[:, :, None])
+        qpos = torch.sin(
+            genotypes[:, None, :1] * 10 + torch.arange(NUM_ROBOT_JOINTS)[None, None, :] + progress[:, :, None]
+        )
         result = EvaluationResult(
             genotypes=genotypes.clone(),
             ik_success=reachable,
@@ -135,7 +150,9 @@ def _fake_fingerprint(config, task=None) -> dict:
     a study or suite compares existing runs with; the fake task is named by ``config.task`` only)."""
     from qdtraj_maniskill.runs.fingerprint import task_fingerprint
 
-    return task_fingerprint(FakeTask(ref=config.task), robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
+    return task_fingerprint(
+        FakeTask(ref=config.task), robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend
+    )
 
 
 fake_factory.fingerprint = _fake_fingerprint

@@ -11,9 +11,24 @@ from qdtraj_maniskill.experiments.suite import SUITE_TABLE_FILE, SuiteConfig
 
 BOX = {"urdf": "builtin:experimental_box", "pose": [0, 0, 0, 1, 0, 0, 0]}
 TASKS = {
-    "box_a_hinge_close": {"object": {**BOX, "name": "box_a"}, "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg"},
-    "box_a_slider_open": {"object": {**BOX, "name": "box_a"}, "joint": "drawer_slider", "s_init": "0cm", "s_target": "20cm"},
-    "box_b_hinge_open": {"object": {**BOX, "name": "box_b"}, "joint": "door_hinge", "s_init": "0deg", "s_target": "90deg"},
+    "box_a_hinge_close": {
+        "object": {**BOX, "name": "box_a"},
+        "joint": "door_hinge",
+        "s_init": "90deg",
+        "s_target": "0deg",
+    },
+    "box_a_slider_open": {
+        "object": {**BOX, "name": "box_a"},
+        "joint": "drawer_slider",
+        "s_init": "0cm",
+        "s_target": "20cm",
+    },
+    "box_b_hinge_open": {
+        "object": {**BOX, "name": "box_b"},
+        "joint": "door_hinge",
+        "s_init": "0deg",
+        "s_target": "90deg",
+    },
     "missing_lid_open": {"object": {"partnet": 424242}, "joint": "joint_0", "s_init": "0%", "s_target": "50%"},
 }
 RAN = ("box_a_hinge_close", "box_a_slider_open", "box_b_hinge_open")
@@ -30,7 +45,9 @@ def write_suite(tmp_path: Path) -> tuple[Path, Path]:
 
 def tiny_config(tmp_path: Path, **changes) -> SuiteConfig:
     path, partnet_dir = write_suite(tmp_path)
-    settings = dict(suite=str(path), partnet_dir=str(partnet_dir), generations=2, batch_size=16, out=str(tmp_path / "out"))
+    settings = dict(
+        suite=str(path), partnet_dir=str(partnet_dir), generations=2, batch_size=16, out=str(tmp_path / "out")
+    )
     return SuiteConfig(**{**settings, **changes})
 
 

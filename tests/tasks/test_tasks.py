@@ -123,7 +123,9 @@ def test_values_at_the_limit_within_tolerance_are_clamped():
 
 def test_inline_task_fields():
     task = load_task(
-        _inline(robot="floating_panda_gripper", robot_pose=[-1, 0.1, 0, 0, 0, 0, 1], object_pose=[0.5, 0, 0.2, 1, 0, 0, 0])
+        _inline(
+            robot="floating_panda_gripper", robot_pose=[-1, 0.1, 0, 0, 0, 0, 1], object_pose=[0.5, 0, 0.2, 1, 0, 0, 0]
+        )
     )
     assert (task.name, task.suite, task.source) == ("t", "inline", "<inline>")
     assert task.robot == "floating_panda_gripper"
@@ -155,7 +157,11 @@ def _assert_message(error: pytest.ExceptionInfo, *parts: str) -> None:
         (_door_task(s_target="0deg"), "s_target", "equals s_init"),
         (_door_task(s_target="0%"), "s_target", "equals s_init"),
         (_door_task(s_init="20cm"), "s_init", "is a length, but the joint is revolute"),
-        ({"joint": "drawer_slider", "s_init": "0cm", "s_target": "10deg"}, "s_target", "is an angle, but the joint is prismatic"),
+        (
+            {"joint": "drawer_slider", "s_init": "0cm", "s_target": "10deg"},
+            "s_target",
+            "is an angle, but the joint is prismatic",
+        ),
         (_door_task(s_init="ninety"), "s_init", "is not a joint value"),
         (_door_task(s_init=True), "s_init", "is not a joint value"),
         (_door_task(s_int="0deg"), "s_int", "unknown key"),
@@ -208,8 +214,10 @@ def test_empty_tasks_bad_names_duplicates_and_invalid_yaml(tmp_path):
     with pytest.raises(TaskError, match=r"bad\.yaml: task name 'a:b' must be"):
         load_suite(_write_suite(tmp_path, {"a:b": _door_task()}))
     path = tmp_path / "dup.yaml"
-    path.write_text("object: {urdf: 'builtin:experimental_box'}\ntasks:\n  t: {joint: door_hinge, s_init: 0, s_target: 1}\n"
-                    "  t: {joint: door_hinge, s_init: 1, s_target: 0}\n")
+    path.write_text(
+        "object: {urdf: 'builtin:experimental_box'}\ntasks:\n  t: {joint: door_hinge, s_init: 0, s_target: 1}\n"
+        "  t: {joint: door_hinge, s_init: 1, s_target: 0}\n"
+    )
     with pytest.raises(TaskError, match=r"dup\.yaml: invalid YAML: .*duplicate key 't'"):
         load_suite(path)
     path.write_text("object: [unclosed\n")
@@ -272,7 +280,10 @@ def test_missing_urdf(tmp_path):
     ],
 )
 def test_unusable_joints(tmp_path, joint_xml, fragment):
-    _write_urdf(tmp_path, f'<robot name="x">{_TWO_LINKS}<joint name="j" {joint_xml}<parent link="base"/><child link="lid"/></joint></robot>')
+    _write_urdf(
+        tmp_path,
+        f'<robot name="x">{_TWO_LINKS}<joint name="j" {joint_xml}<parent link="base"/><child link="lid"/></joint></robot>',
+    )
     path = _write_suite(tmp_path, {"my_task": {"joint": "j", "s_init": 0, "s_target": 1}}, obj={"urdf": "thing.urdf"})
     with pytest.raises(TaskError) as error:
         load_suite(path)
@@ -285,7 +296,9 @@ def test_urdf_relative_to_the_yaml_and_scale(tmp_path):
         f'<robot name="x">{_TWO_LINKS}<joint name="j" type="prismatic"><parent link="base"/><child link="lid"/>'
         '<limit lower="-0.1" upper="0.4"/></joint></robot>',
     )
-    path = _write_suite(tmp_path, {"t": {"joint": "j", "s_init": 0.4, "s_target": "25%"}}, obj={"urdf": "thing.urdf", "scale": 2.0})
+    path = _write_suite(
+        tmp_path, {"t": {"joint": "j", "s_init": 0.4, "s_target": "25%"}}, obj={"urdf": "thing.urdf", "scale": 2.0}
+    )
     task = load_suite(path)["t"]
     assert task.urdf_path == str(tmp_path / "thing.urdf")
     assert task.joint_limits == (-0.2, 0.8)
@@ -296,7 +309,10 @@ def test_urdf_relative_to_the_yaml_and_scale(tmp_path):
 def test_reference_errors_list_what_exists(tmp_path):
     with pytest.raises(TaskError, match=r"unknown task suite 'nope'; packaged suites: \[.*'experimental_box'"):
         load_task("nope:hinge_close")
-    with pytest.raises(TaskError, match=r"experimental_box\.yaml: unknown task 'hinge_slam'; tasks in this suite: \['hinge_close', 'hinge_open'"):
+    with pytest.raises(
+        TaskError,
+        match=r"experimental_box\.yaml: unknown task 'hinge_slam'; tasks in this suite: \['hinge_close', 'hinge_open'",
+    ):
         load_task("experimental_box:hinge_slam")
     with pytest.raises(TaskError, match=r"must be 'suite:task'"):
         load_task("hinge_close")

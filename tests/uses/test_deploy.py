@@ -12,6 +12,8 @@ import sapien
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
 from qdtraj_maniskill.cli.commands import main
+from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.tasks import load_task
 from qdtraj_maniskill.uses.deploy import (
     DeployError,
     NothingFeasibleError,
@@ -22,8 +24,6 @@ from qdtraj_maniskill.uses.deploy import (
     farthest_point_selection,
     load_obstacles,
 )
-from qdtraj_maniskill.core.errors import QDTrajError
-from qdtraj_maniskill.tasks import load_task
 from support.tiny_runs import make_run
 
 TASK = "experimental_box:hinge_close"
@@ -52,14 +52,22 @@ def test_farthest_point_selection_starts_with_the_fittest_and_spreads():
     with pytest.raises(ValueError):
         farthest_point_selection(positions, fitness[:2], 2)
     floor = farthest_point_selection(positions, fitness, 4, min_fitness=0.8)
-    assert floor.tolist() == [4, 2, 1, 3], "the rows at or above the floor first (however close), then the others, farthest first"
+    assert floor.tolist() == [4, 2, 1, 3], (
+        "the rows at or above the floor first (however close), then the others, farthest first"
+    )
 
 
 def test_obstacle_file_is_validated(tmp_path):
     good = tmp_path / "good.yaml"
-    good.write_text("frame: base\nboxes:\n  - {name: wall, center: [0.5, 0, 0.3], half_size: [0.01, 0.5, 0.3], quat: [2, 0, 0, 0]}\n  - {center: [0, 0, -0.1], half_size: [1, 1, 0.1]}\n")
+    good.write_text(
+        "frame: base\nboxes:\n  - {name: wall, center: [0.5, 0, 0.3], half_size: [0.01, 0.5, 0.3], quat: [2, 0, 0, 0]}\n  - {center: [0, 0, -0.1], half_size: [1, 1, 0.1]}\n"
+    )
     boxes = load_obstacles(good)
-    assert [b.name for b in boxes] == ["wall", "box1"] and boxes[0].frame == "base" and boxes[0].pose[3:] == (1.0, 0.0, 0.0, 0.0)
+    assert (
+        [b.name for b in boxes] == ["wall", "box1"]
+        and boxes[0].frame == "base"
+        and boxes[0].pose[3:] == (1.0, 0.0, 0.0, 0.0)
+    )
     for text, match in [
         ("boxes:\n  - {center: [0, 0], half_size: [1, 1, 1]}\n", "center must be 3"),
         ("boxes:\n  - {center: [0, 0, 0], half_size: [1, 0, 1]}\n", "half_size must be > 0"),
@@ -71,12 +79,21 @@ def test_obstacle_file_is_validated(tmp_path):
         bad.write_text(text)
         with pytest.raises(ObstacleFileError, match=match):
             load_obstacles(bad)
-    assert issubclass(ObstacleFileError, QDTrajError) and issubclass(NothingFeasibleError, DeployError) and issubclass(DeployError, QDTrajError)
+    assert (
+        issubclass(ObstacleFileError, QDTrajError)
+        and issubclass(NothingFeasibleError, DeployError)
+        and issubclass(DeployError, QDTrajError)
+    )
 
 
 def test_deploy_at_the_runs_own_base(deployed):
     report, out = deployed
-    assert report.successful_elites == 2 and report.feasible == 2 and report.selected == 2 and report.infeasible_causes == {}
+    assert (
+        report.successful_elites == 2
+        and report.feasible == 2
+        and report.selected == 2
+        and report.infeasible_causes == {}
+    )
     assert report.replay_successes == 2 and report.replay_success_rate == 1.0
     assert report.base_pose == pytest.approx(default_base_pose(load_task(TASK)))
     assert {p.name for p in out.iterdir()} == {"trajectories.json", "trajectories.npz", "deployment.png"}
@@ -120,7 +137,9 @@ def test_a_moved_base_replays_like_the_runs_own(panda_run, tmp_path):
     # 2 cm sideways the start configurations put panda_link4 ~2 cm into the open door; their
     # replays lost the grasp when PhysX pushed the two apart (0 of 2), now the check says so.
     with pytest.raises(NothingFeasibleError, match="moving_part_collision: 2") as caught:
-        deploy_run(panda_run, robot_base=(default[0], default[1] - 0.02, *default[2:]), out=tmp_path / "side", verify=False)
+        deploy_run(
+            panda_run, robot_base=(default[0], default[1] - 0.02, *default[2:]), out=tmp_path / "side", verify=False
+        )
     assert "moving:" in str(caught.value) and "at control step 0" in str(caught.value)
 
 
@@ -129,7 +148,9 @@ def test_the_gripper_may_touch_the_moving_part():
     names carry a scene prefix, the URDF's do not)."""
     from qdtraj_maniskill.uses.deploy.collision import CollisionWorld
 
-    env = gym.make("ArticulationActivation-v0", task=TASK, robot_uids="panda", interaction="replay", render_backend="none").unwrapped
+    env = gym.make(
+        "ArticulationActivation-v0", task=TASK, robot_uids="panda", interaction="replay", render_backend="none"
+    ).unwrapped
     try:
         env.reset(seed=0)
         world = CollisionWorld(env, [])
@@ -192,7 +213,15 @@ def test_floating_gripper_archive_deploys_to_the_panda_or_says_why(tmp_path):
     try:
         report = deploy_run(run, robot_base=(-0.8, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0), out=tmp_path / "out")
     except NothingFeasibleError as error:
-        assert sum(error.counts.values()) == 1 and set(error.counts) <= {"out_of_reach", "joint_limits", "discontinuity", "self_collision", "object_collision", "moving_part_collision", "obstacle_collision"}
+        assert sum(error.counts.values()) == 1 and set(error.counts) <= {
+            "out_of_reach",
+            "joint_limits",
+            "discontinuity",
+            "self_collision",
+            "object_collision",
+            "moving_part_collision",
+            "obstacle_collision",
+        }
     else:
         assert report.extra["source_robot"] == "floating_panda_gripper" and report.selected == 1
         assert np.load(tmp_path / "out" / "trajectories.npz")["joint_paths"].shape == (1, 49, 9)

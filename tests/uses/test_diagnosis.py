@@ -10,13 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qdtraj_maniskill.uses import diagnosis
 from qdtraj_maniskill.cli.commands import main
-from qdtraj_maniskill.uses.diagnosis import Diagnosis, JointBlockedError, verdict
-from qdtraj_maniskill.envs.probes import FreeMotion, hull_overlap
 from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.envs.probes import FreeMotion, hull_overlap
 from qdtraj_maniskill.tasks import TaskError, load_suite, load_task
-
+from qdtraj_maniskill.uses import diagnosis
+from qdtraj_maniskill.uses.diagnosis import Diagnosis, JointBlockedError, verdict
 from support.paths import FULL_TRAVEL_TOLERANCE, SAMPLE_DIR, needs_dev
 
 
@@ -24,9 +23,20 @@ def _diagnosis(**changes) -> Diagnosis:
     outcomes = dict.fromkeys(diagnosis.OUTCOMES, 0)
     outcomes.update(changes.pop("outcomes", {}))
     base = Diagnosis(
-        task="s:t", robot="panda", evaluations=sum(outcomes.values()) or 1, outcomes=outcomes, detach_steps={},
-        best_fitness=0.0, reach=0.7, start_collision_share=0.5, free_motion=1.0, free_motion_contacts={},
-        overlap=0.0, overlap_by_link={}, region_size=(0.3, 0.3, 0.3), moving_link_size=(0.2, 0.2, 0.2),
+        task="s:t",
+        robot="panda",
+        evaluations=sum(outcomes.values()) or 1,
+        outcomes=outcomes,
+        detach_steps={},
+        best_fitness=0.0,
+        reach=0.7,
+        start_collision_share=0.5,
+        free_motion=1.0,
+        free_motion_contacts={},
+        overlap=0.0,
+        overlap_by_link={},
+        region_size=(0.3, 0.3, 0.3),
+        moving_link_size=(0.2, 0.2, 0.2),
     )
     return replace(base, **changes)
 
@@ -74,7 +84,9 @@ def test_robot_placement_tells_an_auto_placed_base_from_a_given_one():
     placed = load_task(_auto_inline())
     assert diagnosis.robot_placement(fixed) == "given"
     assert diagnosis.robot_placement(placed) == "auto"
-    assert diagnosis.robot_placement(load_task(_auto_inline(robot_base_height=0.3))) == "auto"  # another pedestal, same spot
+    assert (
+        diagnosis.robot_placement(load_task(_auto_inline(robot_base_height=0.3))) == "auto"
+    )  # another pedestal, same spot
 
 
 def test_crowded_starts_on_a_tiny_part_say_it_may_not_be_graspable():
@@ -88,8 +100,16 @@ def test_a_partial_grasp_that_presses_on_the_body_says_so():
     assert "more generations" in verdict(plain)[1] and "release" not in plain.report()
     pressed = replace(plain, release_contacts={"panda_leftfinger <-> link_2": 28.0, "panda_hand <-> link_2": 9.0})
     cause, line = verdict(pressed)
-    assert cause == "partial_only" and "panda_leftfinger <-> link_2" in line and "nearer s_target" in line and "60%" in line
-    assert "release: the best partial grasp pressed on other links before letting go: panda_leftfinger <-> link_2 28 N" in replace(pressed, verdict=line).report()
+    assert (
+        cause == "partial_only"
+        and "panda_leftfinger <-> link_2" in line
+        and "nearer s_target" in line
+        and "60%" in line
+    )
+    assert (
+        "release: the best partial grasp pressed on other links before letting go: panda_leftfinger <-> link_2 28 N"
+        in replace(pressed, verdict=line).report()
+    )
 
 
 def test_grasp_release_runs_the_evaluation_unchanged_and_reads_what_the_robot_presses_on():
@@ -100,7 +120,13 @@ def test_grasp_release_runs_the_evaluation_unchanged_and_reads_what_the_robot_pr
     from qdtraj_maniskill.assets.box_handles import handle_genotype
     from qdtraj_maniskill.envs.probes import grasp_release
 
-    env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids="panda", render_backend="none", obs_mode="none").unwrapped
+    env = gym.make(
+        "ArticulationActivation-v0",
+        task="experimental_box:hinge_close",
+        robot_uids="panda",
+        render_backend="none",
+        obs_mode="none",
+    ).unwrapped
     try:
         genotype = handle_genotype("hinge_close")[0]
         expected = env.evaluate_genotypes(genotype[None], seed=0)
@@ -133,29 +159,45 @@ def test_hull_overlap_counts_vertices_inside_other_links():
     assert overlap.by_link == {"body": 1.0}
     touching = {"button": [_cube((0.11, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)]}
     assert hull_overlap(touching, "button").inside_fraction == 0.0  # on the face: not 1 mm deep
-    assert hull_overlap({"button": [_cube((0.095, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)]}, "button").inside_fraction == 0.5
-
+    assert (
+        hull_overlap(
+            {"button": [_cube((0.095, 0, 0), 0.01)], "body": [_cube((0, 0, 0), 0.1)]}, "button"
+        ).inside_fraction
+        == 0.5
+    )
 
 
 def test_hull_overlap_of_a_part_with_a_carried_handle():
     # A handle overlapping its door is part of the moving part: not an obstacle, and its own
     # vertices count (4 of its 8 corners are inside the body's hull; the door only touches it).
-    shapes = {"door": [_cube((0, 0, 0), 0.01)], "handle": [_cube((0.005, 0, 0), 0.012)], "body": [_cube((0.05, 0, 0), 0.04)]}
+    shapes = {
+        "door": [_cube((0, 0, 0), 0.01)],
+        "handle": [_cube((0.005, 0, 0), 0.012)],
+        "body": [_cube((0.05, 0, 0), 0.04)],
+    }
     assert hull_overlap(shapes, "door").by_link == {"handle": 0.5}
     overlap = hull_overlap(shapes, ["door", "handle"])
     assert overlap.by_link == {"body": 0.25} and overlap.inside_fraction == 0.25
 
 
 def _auto_inline(**overrides) -> dict:
-    return {"urdf": "builtin:experimental_box", "name": "t", "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg", "robot_pose": "auto", **overrides}
+    return {
+        "urdf": "builtin:experimental_box",
+        "name": "t",
+        "joint": "door_hinge",
+        "s_init": "90deg",
+        "s_target": "0deg",
+        "robot_pose": "auto",
+        **overrides,
+    }
 
 
 def test_auto_robot_pose_faces_the_part_and_clears_its_sweep():
     task = load_task(_auto_inline())
     x, y, z, *q = task.robot_pose
     assert q == [1.0, 0.0, 0.0, 0.0]
-    from qdtraj_maniskill.tasks.robot_placement import SWEEP_CLEARANCE, _box_corners, _world
     from qdtraj_maniskill.partnet import describe_object
+    from qdtraj_maniskill.tasks.robot_placement import SWEEP_CLEARANCE, _box_corners, _world
 
     description = describe_object(task.urdf_path)
     for value in np.linspace(task.s_init, task.s_target, 5):
@@ -205,7 +247,21 @@ def test_inspect_gives_the_errors_of_run(capsys):
 
 def test_inspect_the_box_door(tmp_path, capsys):
     picture, report = tmp_path / "door.png", tmp_path / "door.json"
-    assert main(["inspect", "experimental_box:hinge_close", "--evaluations", "24", "--picture", str(picture), "--json", str(report)]) == 0
+    assert (
+        main(
+            [
+                "inspect",
+                "experimental_box:hinge_close",
+                "--evaluations",
+                "24",
+                "--picture",
+                str(picture),
+                "--json",
+                str(report),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "free motion: the drive alone reaches 100% of the travel" in printed
     assert "verdict:" in printed
@@ -218,7 +274,16 @@ def test_inspect_the_box_door(tmp_path, capsys):
 
 def test_inspect_draws_with_the_surface_sampler_and_a_run_diagnoses_with_its_own(tmp_path, capsys, monkeypatch):
     report = tmp_path / "door.json"
-    argv = ["inspect", "experimental_box:hinge_close", "--evaluations", "16", "--picture", "none", "--json", str(report)]
+    argv = [
+        "inspect",
+        "experimental_box:hinge_close",
+        "--evaluations",
+        "16",
+        "--picture",
+        "none",
+        "--json",
+        str(report),
+    ]
     assert main([*argv, "--sampler", "surface"]) == 0
     assert "of 16 surface samples reachable" in capsys.readouterr().out
     data = json.loads(report.read_text())
@@ -241,7 +306,9 @@ def test_inspect_stops_once_enough_evaluations_succeed(monkeypatch):
     monkeypatch.setattr(diagnosis, "EVALUATION_ROUND", 8)
     classify = diagnosis.classify
     rows: list[tuple[str, float]] = []
-    monkeypatch.setattr(diagnosis, "classify", lambda r: rows.append((classify(r)[0], float(r.fitness[0]))) or classify(r))
+    monkeypatch.setattr(
+        diagnosis, "classify", lambda r: rows.append((classify(r)[0], float(r.fitness[0]))) or classify(r)
+    )
     kwargs = dict(evaluations=24, sampler="surface", seed=0, picture=None)
     stopped = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=1, **kwargs)
     assert stopped.outcomes["success"] >= 1 and stopped.evaluations == 8 and stopped.evaluations_asked == 24
@@ -266,10 +333,9 @@ def test_dev_suite_covers_every_object():
 
 
 def test_runs_without_grasps_carry_the_verdict_into_summary_and_suite_table(tmp_path):
+    from qdtraj_maniskill.experiments.suite import SUITE_RESULTS_FILE, run_suite
     from support.fake_evaluator import FakeEvaluator
     from support.suites import table_rows, tiny_config
-
-    from qdtraj_maniskill.experiments.suite import SUITE_RESULTS_FILE, run_suite
 
     class NoGraspEvaluator(FakeEvaluator):
         def evaluate(self, genotypes):

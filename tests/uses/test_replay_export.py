@@ -7,7 +7,6 @@ through what this package expects.
 
 from __future__ import annotations
 
-from support.paths import REPO
 import importlib.util
 import json
 import os
@@ -29,14 +28,15 @@ from mani_skill.utils.io_utils import load_json
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
 from qdtraj_maniskill.cli.commands import main
-from qdtraj_maniskill.envs.articulation_activation import MAX_DENSE_REWARD
 from qdtraj_maniskill.core.result import EvaluationResult
-from qdtraj_maniskill.uses.export import export_run
+from qdtraj_maniskill.envs.articulation_activation import MAX_DENSE_REWARD
+from qdtraj_maniskill.envs.rendering import available_render_backend
+from qdtraj_maniskill.experiments.run import RunConfig
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.map_elites import DEFAULT_EXTRA_FIELDS
-from qdtraj_maniskill.experiments.run import RunConfig
-from qdtraj_maniskill.envs.rendering import available_render_backend
+from qdtraj_maniskill.uses.export import export_run
 from qdtraj_maniskill.uses.replay import GYM_ENV_ID, ReplayInputError, replay_run
+from support.paths import REPO
 
 TASK = "experimental_box:slider_open"
 ROBOT = "floating_panda_gripper"
@@ -76,7 +76,10 @@ def archive_of(evaluated, rows: slice = slice(None), *, frozen: int | None = Non
             path[frozen] = path[frozen, :1].clone()
     layout = EvaluationResult.layout(result.trajectory.shape[1] - 1, result.qpos.shape[2])
     archive = GridArchive(
-        low=low, high=high, trajectory_shape=layout["trajectory"][0], extra_fields={n: layout[n] for n in DEFAULT_EXTRA_FIELDS}
+        low=low,
+        high=high,
+        trajectory_shape=layout["trajectory"][0],
+        extra_fields={n: layout[n] for n in DEFAULT_EXTRA_FIELDS},
     )
     archive.add_batch(
         result.genotypes,
@@ -98,16 +101,30 @@ def tiny_run(evaluated, tmp_path_factory) -> Path:
 def test_replay_env_is_an_ordinary_task(evaluated):
     result, _ = evaluated
     env = gym.make(
-        "ArticulationActivation-v0", task=TASK, robot_uids=ROBOT, interaction="replay", control_mode="pd_joint_pos", passive_friction=0.3, render_backend="none"
+        "ArticulationActivation-v0",
+        task=TASK,
+        robot_uids=ROBOT,
+        interaction="replay",
+        control_mode="pd_joint_pos",
+        passive_friction=0.3,
+        render_backend="none",
     )
     u = env.unwrapped
     joint = u.task_joint._objs[0]
-    assert joint.stiffness == 0.0 and joint.damping == pytest.approx(u.interaction.passive_damping) and joint.friction == pytest.approx(0.3)
-    assert u._default_human_render_camera_configs.uid == "render_camera", "replays can be filmed where a render device exists"
+    assert (
+        joint.stiffness == 0.0
+        and joint.damping == pytest.approx(u.interaction.passive_damping)
+        and joint.friction == pytest.approx(0.3)
+    )
+    assert u._default_human_render_camera_configs.uid == "render_camera", (
+        "replays can be filmed where a render device exists"
+    )
     # No start_qpos: placed like any other reset; holding still with the gripper open moves nothing.
     env.reset(seed=0, options={"genotypes": result.genotypes[:1]})
     root = u.agent.controller.controllers["root"]
-    hold = u.agent.controller.from_action_dict({"root": u.agent.robot.get_qpos()[:, root.active_joint_indices], "gripper": torch.ones(1, 1)})
+    hold = u.agent.controller.from_action_dict(
+        {"root": u.agent.robot.get_qpos()[:, root.active_joint_indices], "gripper": torch.ones(1, 1)}
+    )
     _, reward, terminated, _, info = env.step(hold)
     assert {"success", "fail", "progress", "grasping"} <= set(info)
     assert not bool(info["success"]) and not bool(terminated) and float(info["progress"]) < 0.01
@@ -179,13 +196,20 @@ def test_export_is_a_maniskill_dataset_its_replay_tool_replays(tiny_run, tmp_pat
             # The genotype travels in the env state and in the reset kwargs.
             genotype = np.asarray(episode["qdtraj"]["genotype"], dtype=np.float32)
             assert np.array_equal(states[0]["genotype"], genotype)
-            assert np.array_equal(np.asarray(episode["reset_kwargs"]["options"]["genotypes"][0], dtype=np.float32), genotype)
+            assert np.array_equal(
+                np.asarray(episode["reset_kwargs"]["options"]["genotypes"][0], dtype=np.float32), genotype
+            )
             assert episode["success"] == bool(traj["success"][-1]) and traj["rewards"].shape == (48,)
 
     # From its env states and from its reset kwargs and actions alike, every episode replays to
     # the outcome it records: the two successes succeed, the failed replay fails.
     for flags in (["--use-env-states"], []):
-        completed = subprocess.run([*REPLAY_TOOL, "--traj-path", str(h5_path), "-b", "physx_cpu", *flags], capture_output=True, text=True, timeout=300)
+        completed = subprocess.run(
+            [*REPLAY_TOOL, "--traj-path", str(h5_path), "-b", "physx_cpu", *flags],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert completed.returncode == 0, completed.stderr[-3000:]
         assert re.search(r"Replayed 3 episodes, 2/3=66\.67% demos saved", completed.stdout), completed.stdout[-2000:]
 
@@ -244,7 +268,9 @@ def test_bad_inputs_raise_and_leave_nothing(evaluated, tiny_run, tmp_path, capsy
     with pytest.raises(FileExistsError, match="not an empty folder"):
         export_run(tiny_run, tmp_path / "taken")
     assert not out.exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "failures", "no_archive", "taken"], "no staging folder left"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "failures", "no_archive", "taken"], (
+        "no staging folder left"
+    )
 
     assert main(["export", str(empty), "--out", str(out)]) == 2
     assert main(["replay", str(tmp_path / "no_archive")]) == 2
@@ -273,7 +299,9 @@ def test_replay_resumes_after_a_kill_with_the_uninterrupted_result(tiny_run, tmp
     for folder in (killed, straight):
         shutil.copytree(tiny_run, folder, ignore=shutil.ignore_patterns("summary.json", "replay_*"))
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    process = subprocess.run([sys.executable, "-c", KILLED_REPLAY, str(killed)], env=env, capture_output=True, text=True, timeout=600)
+    process = subprocess.run(
+        [sys.executable, "-c", KILLED_REPLAY, str(killed)], env=env, capture_output=True, text=True, timeout=600
+    )
     assert process.returncode == -signal.SIGKILL, process.stderr[-2000:]
     lines = (killed / "replay_joint.jsonl").read_text().splitlines()
     assert len(lines) == 2, "the header and the one replay finished before the kill"
@@ -288,4 +316,3 @@ def test_replay_resumes_after_a_kill_with_the_uninterrupted_result(tiny_run, tmp
     uninterrupted = replay_run(straight, variant="joint")
     assert resumed.to_dict() == uninterrupted.to_dict()
     assert (killed / "replay_joint.jsonl").read_text() == (straight / "replay_joint.jsonl").read_text()
-

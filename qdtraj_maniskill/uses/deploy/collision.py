@@ -32,9 +32,9 @@ import numpy as np
 import sapien
 from sapien import physx
 
-from qdtraj_maniskill.uses.settings import DEFAULT_PENETRATION_TOLERANCE
 from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
 from qdtraj_maniskill.envs.link_geometry import descends_from
+from qdtraj_maniskill.uses.settings import DEFAULT_PENETRATION_TOLERANCE
 
 from .obstacles import ObstacleBox
 
@@ -86,9 +86,16 @@ class CollisionWorld:
         self._object_qpos = env.object.get_qpos()[0].cpu().numpy().astype(np.float64)
         self._task_joint_index = env.object.get_active_joints().index(env.task_joint)
         for i, component in enumerate(env.scene.px.get_rigid_static_components()):
-            self._add_static(f"{_OBSTACLE}:scene_{component.entity.name or i}", component.entity_pose, component.get_collision_shapes(), _OBSTACLE)
+            self._add_static(
+                f"{_OBSTACLE}:scene_{component.entity.name or i}",
+                component.entity_pose,
+                component.get_collision_shapes(),
+                _OBSTACLE,
+            )
         for box, pose in obstacles:
-            shape = physx.PhysxCollisionShapeBox(np.asarray(box.half_size, dtype=np.float32), physx.PhysxMaterial(0.3, 0.3, 0.0))
+            shape = physx.PhysxCollisionShapeBox(
+                np.asarray(box.half_size, dtype=np.float32), physx.PhysxMaterial(0.3, 0.3, 0.0)
+            )
             self._add_entity(f"{_OBSTACLE}:{box.name}", pose, [shape], _OBSTACLE, static=True)
 
     # ------------------------------------------------------------------ building
@@ -131,7 +138,9 @@ class CollisionWorld:
                 if not self.check_moving_part:
                     continue
                 copies = [copy for copy in (_copy_shape(shape) for shape in shapes) if copy is not None]
-                entity = self._add_entity(f"{_MOVING_OBJECT}:{link.name}", link.entity_pose, copies, _MOVING_OBJECT, static=False)
+                entity = self._add_entity(
+                    f"{_MOVING_OBJECT}:{link.name}", link.entity_pose, copies, _MOVING_OBJECT, static=False
+                )
                 moving.append((index, entity))
             else:
                 self._add_static(f"{_STATIC_OBJECT}:{link.name}", link.entity_pose, shapes, _STATIC_OBJECT)
@@ -142,7 +151,9 @@ class CollisionWorld:
         if copies:
             self._add_entity(name, pose, copies, kind, static=True)
 
-    def _add_entity(self, name: str, pose: sapien.Pose, shapes: list[physx.PhysxCollisionShape], kind: str, *, static: bool) -> sapien.Entity:
+    def _add_entity(
+        self, name: str, pose: sapien.Pose, shapes: list[physx.PhysxCollisionShape], kind: str, *, static: bool
+    ) -> sapien.Entity:
         entity = sapien.Entity()
         entity.name = name
         component = physx.PhysxRigidStaticComponent() if static else physx.PhysxRigidDynamicComponent()
@@ -213,10 +224,15 @@ def _copy_shape(shape: physx.PhysxCollisionShape) -> physx.PhysxCollisionShape |
     if isinstance(shape, physx.PhysxCollisionShapeBox):
         copy = physx.PhysxCollisionShapeBox(np.asarray(shape.half_size, dtype=np.float32), material)
     elif isinstance(shape, physx.PhysxCollisionShapeConvexMesh):
-        copy = physx.PhysxCollisionShapeConvexMesh(np.asarray(shape.vertices, dtype=np.float32), np.asarray(shape.scale, dtype=np.float32), material)
+        copy = physx.PhysxCollisionShapeConvexMesh(
+            np.asarray(shape.vertices, dtype=np.float32), np.asarray(shape.scale, dtype=np.float32), material
+        )
     elif isinstance(shape, physx.PhysxCollisionShapeTriangleMesh):
         copy = physx.PhysxCollisionShapeTriangleMesh(
-            np.asarray(shape.vertices, dtype=np.float32), np.asarray(shape.triangles, dtype=np.uint32), np.asarray(shape.scale, dtype=np.float32), material
+            np.asarray(shape.vertices, dtype=np.float32),
+            np.asarray(shape.triangles, dtype=np.uint32),
+            np.asarray(shape.scale, dtype=np.float32),
+            material,
         )
     elif isinstance(shape, physx.PhysxCollisionShapeSphere):
         copy = physx.PhysxCollisionShapeSphere(float(shape.radius), material)

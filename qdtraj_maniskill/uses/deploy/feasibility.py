@@ -106,7 +106,14 @@ class PathChecker:
         rest = agent.keyframes["rest"].qpos.astype(np.float64).copy()
         rest[self._fingers] = 0.04
         self._rest = rest
-        self._starts = ArmIKSolver(robot, agent.tcp, agent.arm_joint_names, rest, position_tolerance=position_tolerance, rotation_tolerance=rotation_tolerance)
+        self._starts = ArmIKSolver(
+            robot,
+            agent.tcp,
+            agent.arm_joint_names,
+            rest,
+            position_tolerance=position_tolerance,
+            rotation_tolerance=rotation_tolerance,
+        )
         self._position_tolerance = position_tolerance
         self._rotation_tolerance = rotation_tolerance
         self._max_iterations = max_iterations
@@ -148,7 +155,11 @@ class PathChecker:
         """
         steps = len(tcp_path)
         targets = [sapien.Pose(p[:3], p[3:]) for p in np.asarray(tcp_path, dtype=np.float64)]
-        fingers = np.full((steps, len(self._fingers)), 0.04) if finger_path is None else np.asarray(finger_path, dtype=np.float64)
+        fingers = (
+            np.full((steps, len(self._fingers)), 0.04)
+            if finger_path is None
+            else np.asarray(finger_path, dtype=np.float64)
+        )
         if recorded_joint_path is not None:
             verdict = self._follow_recorded(np.asarray(recorded_joint_path, dtype=np.float64), targets, joint_positions)
             if verdict is not None:
@@ -205,7 +216,9 @@ class PathChecker:
             guess[self._arm] = rng.uniform(self._lower[self._arm], self._upper[self._arm])
         return guess
 
-    def _follow_recorded(self, path: np.ndarray, targets: list[sapien.Pose], joint_positions: np.ndarray | None) -> PathCheck | None:
+    def _follow_recorded(
+        self, path: np.ndarray, targets: list[sapien.Pose], joint_positions: np.ndarray | None
+    ) -> PathCheck | None:
         """The verdict on a recorded joint path, or None when it does not put the TCP on the
         poses (then IK decides)."""
         for t in range(len(targets)):
@@ -223,7 +236,9 @@ class PathChecker:
         # that moved the part (and the grasp held): only new configurations are checked for them.
         return self._check_collisions(path, joint_positions, moving_part=False)
 
-    def _follow(self, start: np.ndarray, targets: list[sapien.Pose], fingers: np.ndarray, joint_positions: np.ndarray | None) -> PathCheck:
+    def _follow(
+        self, start: np.ndarray, targets: list[sapien.Pose], fingers: np.ndarray, joint_positions: np.ndarray | None
+    ) -> PathCheck:
         path = np.empty((len(targets), self.num_joints))
         path[0] = start
         path[0, self._fingers] = fingers[0]
@@ -241,8 +256,16 @@ class PathChecker:
                 qpos, limited = self._solve_within_limits(targets[t], previous)
                 if not self._reaches(qpos, targets[t]):
                     if limited is not None:
-                        return PathCheck(False, JOINT_LIMITS, t, f"the pose at control step {t} needs {limited} beyond its limits", None)
-                    return PathCheck(False, OUT_OF_REACH, t, f"IK along the path loses the pose at control step {t}", None)
+                        return PathCheck(
+                            False,
+                            JOINT_LIMITS,
+                            t,
+                            f"the pose at control step {t} needs {limited} beyond its limits",
+                            None,
+                        )
+                    return PathCheck(
+                        False, OUT_OF_REACH, t, f"IK along the path loses the pose at control step {t}", None
+                    )
             qpos[self._fingers] = fingers[t]
             broken = self._discontinuity(previous, qpos, targets[t - 1], targets[t])
             if broken is not None:
@@ -250,16 +273,26 @@ class PathChecker:
             path[t] = qpos
         return self._check_collisions(path, joint_positions, first=1)  # the start was checked above
 
-    def _check_collisions(self, path: np.ndarray, joint_positions: np.ndarray | None, *, moving_part: bool = True, first: int = 0) -> PathCheck:
+    def _check_collisions(
+        self, path: np.ndarray, joint_positions: np.ndarray | None, *, moving_part: bool = True, first: int = 0
+    ) -> PathCheck:
         for t in range(first, len(path)):
-            if t > 0 and np.array_equal(path[t], path[t - 1]) and (joint_positions is None or joint_positions[t] == joint_positions[t - 1]):
+            if (
+                t > 0
+                and np.array_equal(path[t], path[t - 1])
+                and (joint_positions is None or joint_positions[t] == joint_positions[t - 1])
+            ):
                 continue  # the same configuration as the step before: already checked
-            collided = self._collision_at(path[t], None if joint_positions is None else float(joint_positions[t]), t, moving_part=moving_part)
+            collided = self._collision_at(
+                path[t], None if joint_positions is None else float(joint_positions[t]), t, moving_part=moving_part
+            )
             if collided is not None:
                 return collided
         return PathCheck(True, None, None, "", path)
 
-    def _collision_at(self, qpos: np.ndarray, joint_position: float | None, t: int, *, moving_part: bool = True) -> PathCheck | None:
+    def _collision_at(
+        self, qpos: np.ndarray, joint_position: float | None, t: int, *, moving_part: bool = True
+    ) -> PathCheck | None:
         """The verdict on the deepest collision of configuration ``qpos`` at control step ``t``,
         or None (``moving_part=False``: the arm touching the moving part is not counted)."""
         found = self._collisions.collisions(qpos, joint_position)
@@ -268,7 +301,13 @@ class PathChecker:
         if not found:
             return None
         worst = max(found, key=lambda c: c.depth)
-        return PathCheck(False, worst.cause, t, f"{worst.first} / {worst.second} interpenetrate by {1000 * worst.depth:.1f} mm at control step {t}", None)
+        return PathCheck(
+            False,
+            worst.cause,
+            t,
+            f"{worst.first} / {worst.second} interpenetrate by {1000 * worst.depth:.1f} mm at control step {t}",
+            None,
+        )
 
     # ------------------------------------------------------------------ kinematics
     def _solve_within_limits(self, target: sapien.Pose, initial: np.ndarray) -> tuple[np.ndarray, str | None]:
@@ -289,7 +328,9 @@ class PathChecker:
         qpos[self._arm] = np.clip(qpos, self._lower, self._upper)[self._arm]
         return qpos, first_locked
 
-    def _discontinuity(self, before: np.ndarray, after: np.ndarray, target_before: sapien.Pose, target_after: sapien.Pose) -> str | None:
+    def _discontinuity(
+        self, before: np.ndarray, after: np.ndarray, target_before: sapien.Pose, target_after: sapien.Pose
+    ) -> str | None:
         """Why moving the joints linearly from ``before`` to ``after`` leaves the TCP path, or None.
 
         A joint step is fine when the configuration halfway puts the TCP within
@@ -325,10 +366,16 @@ class PathChecker:
         nudged[near] += np.sign(centre[near] - qpos[near]) * LIMIT_NUDGE * (1 - margin[near] / LIMIT_MARGIN)
         return nudged
 
-    def _solve(self, target: sapien.Pose, initial: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, bool, np.ndarray]:
+    def _solve(
+        self, target: sapien.Pose, initial: np.ndarray, mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, bool, np.ndarray]:
         mask = self._arm if mask is None else mask
         qpos, converged, error = self._model.compute_inverse_kinematics(
-            self._tcp_index, target, initial_qpos=initial, active_qmask=mask.astype(np.int32), max_iterations=self._max_iterations
+            self._tcp_index,
+            target,
+            initial_qpos=initial,
+            active_qmask=mask.astype(np.int32),
+            max_iterations=self._max_iterations,
         )
         return np.asarray(qpos, dtype=np.float64), bool(converged), error
 

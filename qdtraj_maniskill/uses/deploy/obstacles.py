@@ -75,8 +75,14 @@ def load_obstacles(path: str | os.PathLike) -> list[ObstacleBox]:
     out = []
     for i, box in enumerate(boxes):
         where = f"{path}: boxes[{i}]"
-        if not isinstance(box, dict) or set(box) - {"name", "center", "half_size", "quat"} or not {"center", "half_size"} <= set(box):
-            raise ObstacleFileError(f"{where}: expected keys center, half_size and optionally name, quat; got {box!r:.200}")
+        if (
+            not isinstance(box, dict)
+            or set(box) - {"name", "center", "half_size", "quat"}
+            or not {"center", "half_size"} <= set(box)
+        ):
+            raise ObstacleFileError(
+                f"{where}: expected keys center, half_size and optionally name, quat; got {box!r:.200}"
+            )
         center = _vector(box["center"], 3, f"{where}.center")
         half_size = _vector(box["half_size"], 3, f"{where}.half_size")
         if np.any(half_size <= 0):
@@ -86,7 +92,14 @@ def load_obstacles(path: str | os.PathLike) -> list[ObstacleBox]:
         if norm < 1e-6:
             raise ObstacleFileError(f"{where}.quat is zero")
         name = str(box.get("name", f"box{i}"))
-        out.append(ObstacleBox(name=name, pose=tuple(center.tolist() + (quat / norm).tolist()), half_size=tuple(half_size.tolist()), frame=frame))
+        out.append(
+            ObstacleBox(
+                name=name,
+                pose=tuple(center.tolist() + (quat / norm).tolist()),
+                half_size=tuple(half_size.tolist()),
+                frame=frame,
+            )
+        )
     return out
 
 

@@ -60,7 +60,22 @@ def check_out_dir(out: Path) -> Path:
     return out
 
 
-def write_outputs(out: Path, *, report, elites, selected, verdicts, tcp_in_base, joint_paths, joint_names, peak_speed, outcomes, boxes, moving_part, started: float) -> None:
+def write_outputs(
+    out: Path,
+    *,
+    report,
+    elites,
+    selected,
+    verdicts,
+    tcp_in_base,
+    joint_paths,
+    joint_names,
+    peak_speed,
+    outcomes,
+    boxes,
+    moving_part,
+    started: float,
+) -> None:
     """Writes the three files (see the module docstring) atomically into ``out``."""
     timestamps = np.arange(tcp_in_base.shape[1], dtype=np.float64) / report.extra["control_freq"]
     k = len(selected)
@@ -78,7 +93,8 @@ def write_outputs(out: Path, *, report, elites, selected, verdicts, tcp_in_base,
         peak_speed_ratio=np.asarray(peak_speed, dtype=np.float64),
     )
     obstacles = [
-        dict(name=box.name, center_base=pose.p.tolist(), quat_base=pose.q.tolist(), half_size=list(box.half_size)) for box, pose in boxes
+        dict(name=box.name, center_base=pose.p.tolist(), quat_base=pose.q.tolist(), half_size=list(box.half_size))
+        for box, pose in boxes
     ]
     trajectories = [
         dict(
@@ -95,8 +111,19 @@ def write_outputs(out: Path, *, report, elites, selected, verdicts, tcp_in_base,
         )
         for order, i in enumerate(selected)
     ]
-    infeasible = [dict(rank=i, cause=v.cause, step=v.step, detail=v.detail) for i, v in enumerate(verdicts) if not v.feasible]
-    figure = _draw(report, elites, selected, verdicts, tcp_in_base, replay_success if outcomes is not None else None, boxes, moving_part)
+    infeasible = [
+        dict(rank=i, cause=v.cause, step=v.step, detail=v.detail) for i, v in enumerate(verdicts) if not v.feasible
+    ]
+    figure = _draw(
+        report,
+        elites,
+        selected,
+        verdicts,
+        tcp_in_base,
+        replay_success if outcomes is not None else None,
+        boxes,
+        moving_part,
+    )
 
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = out.parent / f".{out.name}.{uuid.uuid4().hex}.tmp"
@@ -105,7 +132,15 @@ def write_outputs(out: Path, *, report, elites, selected, verdicts, tcp_in_base,
         np.savez_compressed(staging / NPZ_NAME, **arrays)
         (staging / FIGURE_NAME).write_bytes(figure)
         summary = {**report.to_dict(), "seconds": time.perf_counter() - started}
-        document = dict(schema=SCHEMA, report=summary, joint_names=joint_names, timestamps=timestamps.tolist(), obstacles=obstacles, infeasible=infeasible, trajectories=trajectories)
+        document = dict(
+            schema=SCHEMA,
+            report=summary,
+            joint_names=joint_names,
+            timestamps=timestamps.tolist(),
+            obstacles=obstacles,
+            infeasible=infeasible,
+            trajectories=trajectories,
+        )
         (staging / JSON_NAME).write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
         if out.exists():
             if any(out.iterdir()):
@@ -126,7 +161,9 @@ def _draw(report, elites, selected, verdicts, tcp_in_base, replay_success, boxes
     points = [np.zeros((1, 3)), *moving_part]
     draw_shapes(axes, moving_part, colour="0.55", alpha=0.2)
     for box, pose in boxes:
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(box.half_size)
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(
+            box.half_size
+        )
         matrix = pose.to_transformation_matrix()
         corners = corners @ matrix[:3, :3].T + matrix[:3, 3]
         points.append(corners)
@@ -142,7 +179,12 @@ def _draw(report, elites, selected, verdicts, tcp_in_base, replay_success, boxes
     cycle = colormaps["tab10"]
     for order, i in enumerate(selected):
         status = "" if replay_success is None else (" replay ok" if replay_success[order] else " replay failed")
-        axes.plot(*tcp_in_base[i, :, :3].T, color=cycle(order % 10), linewidth=1.5, label=f"#{order}: fitness {float(elites.fitness[i]):.2f}{status}" if order < 10 else None)
+        axes.plot(
+            *tcp_in_base[i, :, :3].T,
+            color=cycle(order % 10),
+            linewidth=1.5,
+            label=f"#{order}: fitness {float(elites.fitness[i]):.2f}{status}" if order < 10 else None,
+        )
     axes.scatter([0], [0], [0], color="k", marker="^", s=40, label="robot base")
     frame_3d(axes, np.concatenate(points, axis=0), frame="base", legend_size=6, min_radius=0.1)
     rate = "" if report.replay_success_rate is None else f", replay success {report.replay_successes}/{report.selected}"

@@ -38,8 +38,15 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 from tqdm import tqdm
 
+from qdtraj_maniskill.uses.replay import (
+    ENV_ID,
+    Recordings,
+    ReplayInputError,
+    load_run,
+    replay_episode,
+    successful_recordings,
+)
 from qdtraj_maniskill.uses.settings import DEFAULT_MIN_FITNESS, DEFAULT_TOP, DEPLOY_ROBOTS
-from qdtraj_maniskill.uses.replay import ENV_ID, Recordings, ReplayInputError, load_run, replay_episode, successful_recordings
 
 from .collision import DEFAULT_PENETRATION_TOLERANCE, CollisionWorld
 from .errors import DeployError, NothingFeasibleError
@@ -170,16 +177,31 @@ def deploy_run(
     task = {**run.task.to_dict(), "robot": robot, "robot_pose": [*base_world.p.tolist(), *base_world.q.tolist()]}
     # The replays read only the env's evaluation: no observations or rewards to compute each step.
     env = gym.make(
-        ENV_ID, task=task, robot_uids=robot, interaction="replay", control_mode="pd_joint_pos", obs_mode="none", reward_mode="none", sim_backend="physx_cpu", render_backend="none"
+        ENV_ID,
+        task=task,
+        robot_uids=robot,
+        interaction="replay",
+        control_mode="pd_joint_pos",
+        obs_mode="none",
+        reward_mode="none",
+        sim_backend="physx_cpu",
+        render_backend="none",
     )
     try:
         base_env = env.unwrapped
         steps = base_env.schedule.total_steps
         if elites.trajectory.shape[1] != steps + 1:
-            raise DeployError(f"{run.path}: its trajectories have {elites.trajectory.shape[1] - 1} control steps, the env's schedule {steps}")
+            raise DeployError(
+                f"{run.path}: its trajectories have {elites.trajectory.shape[1] - 1} control steps, the env's schedule {steps}"
+            )
         env.reset(seed=run.config.seed, options={"genotypes": elites.genotype[:1].numpy()})
         world_boxes = [(box, _box_world_pose(box, object_pose, base_world)) for box in boxes]
-        checker = PathChecker(base_env, CollisionWorld(base_env, world_boxes, penetration_tolerance=penetration_tolerance, check_moving_part=check_moving_part))
+        checker = PathChecker(
+            base_env,
+            CollisionWorld(
+                base_env, world_boxes, penetration_tolerance=penetration_tolerance, check_moving_part=check_moving_part
+            ),
+        )
 
         tcp_in_base = _to_base_frame(elites.trajectory, base_in_object)
         same_arm = run.config.robot == robot
@@ -207,7 +229,9 @@ def deploy_run(
                 f"{[round(v, 4) for v in base_pose]} (object frame): {listed} (e.g. {example})",
                 causes,
             )
-        chosen = farthest_point_selection(elites.genotype[feasible, :3].numpy(), elites.fitness[feasible].numpy(), top, min_fitness=float(min_fitness))
+        chosen = farthest_point_selection(
+            elites.genotype[feasible, :3].numpy(), elites.fitness[feasible].numpy(), top, min_fitness=float(min_fitness)
+        )
         selected = [feasible[j] for j in chosen.tolist()]
         joint_paths = np.stack([verdicts[i].joint_path for i in selected]).astype(np.float32)
         outcomes = None
@@ -220,7 +244,9 @@ def deploy_run(
                 qpos=torch.from_numpy(joint_paths),
             )
             outcomes = [replay_episode(env, recordings, j, seed=run.config.seed) for j in range(len(selected))]
-        geometry = [_transform_points(shape, base_in_object.inv()) for shape in base_env.moving_part_geometry(run.task.s_init)]
+        geometry = [
+            _transform_points(shape, base_in_object.inv()) for shape in base_env.moving_part_geometry(run.task.s_init)
+        ]
     finally:
         env.close()
 
@@ -237,7 +263,13 @@ def deploy_run(
         replay_success_rate=None if outcomes is None else replay_successes / len(selected),
         seconds=0.0,
         check_seconds=check_seconds,
-        extra=dict(run_dir=str(run.path.resolve()), min_fitness=float(min_fitness), source_robot=run.config.robot, task=run.config.task, control_freq=float(base_env.control_freq)),
+        extra=dict(
+            run_dir=str(run.path.resolve()),
+            min_fitness=float(min_fitness),
+            source_robot=run.config.robot,
+            task=run.config.task,
+            control_freq=float(base_env.control_freq),
+        ),
     )
     write_outputs(
         out_dir,
@@ -260,7 +292,9 @@ def deploy_run(
 def _check_base_pose(pose) -> tuple[float, ...]:
     values = np.asarray(pose, dtype=np.float64) if not isinstance(pose, str) else np.array([])
     if values.shape != (7,) or not np.all(np.isfinite(values)):
-        raise DeployError(f"the robot base pose must be 7 finite numbers x y z qw qx qy qz (object frame), got {pose!r}")
+        raise DeployError(
+            f"the robot base pose must be 7 finite numbers x y z qw qx qy qz (object frame), got {pose!r}"
+        )
     norm = float(np.linalg.norm(values[3:]))
     if norm < 1e-6:
         raise DeployError(f"the robot base pose's quaternion is zero: {list(values[3:])}")
@@ -278,7 +312,10 @@ def _box_world_pose(box: ObstacleBox, object_pose: sapien.Pose, base_world: sapi
 def _to_base_frame(trajectory: torch.Tensor, base_in_object: sapien.Pose) -> np.ndarray:
     """``[n, T + 1, 7]`` object-frame poses -> the same in the base frame (float64)."""
     n, steps, _ = trajectory.shape
-    base = Pose.create_from_pq(p=torch.tensor(base_in_object.p, dtype=torch.float64)[None], q=torch.tensor(base_in_object.q, dtype=torch.float64)[None])
+    base = Pose.create_from_pq(
+        p=torch.tensor(base_in_object.p, dtype=torch.float64)[None],
+        q=torch.tensor(base_in_object.q, dtype=torch.float64)[None],
+    )
     poses = Pose.create(trajectory.reshape(-1, 7).double())
     out = (base.inv() * poses).raw_pose.reshape(n, steps, 7).numpy()
     # One hemisphere per path: q and -q are the same rotation, and a sign flip mid-path would

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def farthest_point_selection(positions: np.ndarray, fitness: np.ndarray, k: int, *, min_fitness: float | None = None) -> np.ndarray:
+def farthest_point_selection(
+    positions: np.ndarray, fitness: np.ndarray, k: int, *, min_fitness: float | None = None
+) -> np.ndarray:
     """Indices of ``min(k, n)`` rows: the fittest first, then each time the row farthest from
     those already chosen (largest distance to its nearest chosen start), the fitter one on ties.
 

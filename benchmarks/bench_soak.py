@@ -38,8 +38,10 @@ def _command(out: Path, seed: int, args: argparse.Namespace, resume: bool) -> li
     base = [sys.executable, "-m", "qdtraj_maniskill.cli", "run", "--no-progress"]
     if resume:
         return [*base, "--resume", str(out)]
-    return [*base, "--task", args.task, "--robot", args.robot, "--generations", str(args.generations), "--batch-size", str(args.batch_size),
-            "--checkpoint-every", str(args.checkpoint_every), "--num-workers", "0", "--seed", str(seed), "--out", str(out)]  # fmt: skip
+    return [*base, "--task", args.task, "--robot", args.robot,
+            "--generations", str(args.generations), "--batch-size", str(args.batch_size),
+            "--checkpoint-every", str(args.checkpoint_every), "--num-workers", "0", "--seed", str(seed),
+            "--out", str(out)]  # fmt: skip
 
 
 def _finished(out: Path, generations: int) -> bool:
@@ -122,11 +124,13 @@ def main(argv: list[str] | None = None) -> int:
             elif process.returncode != 0:
                 failed += 1
                 print(
-                    f"round {round_index}: exit {process.returncode}: {err.strip().splitlines()[-1] if err.strip() else ''}",
+                    f"round {round_index}: exit {process.returncode}: "
+                    f"{err.strip().splitlines()[-1] if err.strip() else ''}",
                     file=sys.stderr,
                 )
         print(
-            f"round {round_index}: {len(processes)} processes, {sum(_finished(o, args.generations) for o, _ in folders)}/{len(folders)} folders finished",
+            f"round {round_index}: {len(processes)} processes, "
+            f"{sum(_finished(o, args.generations) for o, _ in folders)}/{len(folders)} folders finished",
             file=sys.stderr,
         )
         round_index += 1
@@ -149,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
         if not _same_archive(GridArchive.load(out / ARCHIVE_FILE), references[seed]):
             problems.append(f"{out.name}: archive differs from the uninterrupted run of seed {seed}")
     print(
-        f"{started} processes started ({killed} killed with SIGKILL, {refused} refused by the folder lock, {failed} other failures) "
+        f"{started} processes started ({killed} killed with SIGKILL, {refused} refused by the folder lock, {failed} "
+        "other failures) "
         f"over {round_index} rounds into {len(folders)} folders in {time.monotonic() - started_at:.0f} s; "
         f"{len(folders) - len({p.split(':')[0] for p in problems})}/{len(folders)} folders consistent"
     )

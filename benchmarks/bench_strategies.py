@@ -37,7 +37,8 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as scratch:
         root = Path(args.out or scratch)
         print(
-            f"{args.task}, {args.robot}, seed {args.seed}, {args.sampler} sampler: {args.generations} x {args.batch_size} = {args.generations * args.batch_size} evaluations per strategy"
+            f"{args.task}, {args.robot}, seed {args.seed}, {args.sampler} sampler: {args.generations} x "
+            f"{args.batch_size} = {args.generations * args.batch_size} evaluations per strategy"
         )
         print(f"{'selection':10s} {'successes':>9s} {'grasps':>7s} {'eval/s':>7s} {'driver share':>12s}")
         for selection in SELECTIONS:

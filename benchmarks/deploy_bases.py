@@ -62,7 +62,8 @@ def main(argv: list[str] | None = None) -> None:
     default = default_base_pose(run.task)
     bases = base_grid(default, numbers(args.dx), numbers(args.dy), numbers(args.dz), numbers(args.yaw_deg))
     print(
-        f"{run.config.task} ({run.config.robot} archive), {args.limit} best successful elites, default base {[round(v, 3) for v in default]}"
+        f"{run.config.task} ({run.config.robot} archive), {args.limit} best successful elites, default base "
+        f"{[round(v, 3) for v in default]}"
     )
     print("| base x y z (object frame) | yaw deg | feasible | infeasible causes |")
     print("|---|---|---|---|")
@@ -84,7 +85,8 @@ def main(argv: list[str] | None = None) -> None:
             if best is None or feasible > best[0]:
                 best = (feasible, base)
     print(
-        f"most feasible: {best[0]} from --robot-base {' '.join(f'{v:.4f}' for v in best[1])} ({time.perf_counter() - started:.0f} s)"
+        f"most feasible: {best[0]} from --robot-base {' '.join(f'{v:.4f}' for v in best[1])} "
+        f"({time.perf_counter() - started:.0f} s)"
     )
 
 

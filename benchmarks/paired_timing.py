@@ -101,10 +101,13 @@ def compare(old: str, new: str, rounds: int) -> list[str]:
         outside = {name: [(wall - physics) * 1e3 for wall, physics in samples[(name, case)]] for name in children}
         gain = statistics.median(b - a for a, b in zip(shares["old"], shares["new"]))
         lines.append(
-            f"{task}/{robot}: PhysX share old {statistics.median(shares['old']):.3f} new {statistics.median(shares['new']):.3f} "
+            f"{task}/{robot}: PhysX share old {statistics.median(shares['old']):.3f} new "
+            f"{statistics.median(shares['new']):.3f} "
             f"(median paired difference {gain:+.3f}; >= 0.8 in {sum(s >= 0.8 for s in shares['old'])}/{rounds} old, "
-            f"{sum(s >= 0.8 for s in shares['new'])}/{rounds} new) | outside PhysX, ms: old min {min(outside['old']):.1f} "
-            f"median {statistics.median(outside['old']):.1f}, new min {min(outside['new']):.1f} median {statistics.median(outside['new']):.1f}"
+            f"{sum(s >= 0.8 for s in shares['new'])}/{rounds} new) | outside PhysX, ms: old min "
+            f"{min(outside['old']):.1f} "
+            f"median {statistics.median(outside['old']):.1f}, new min {min(outside['new']):.1f} median "
+            f"{statistics.median(outside['new']):.1f}"
         )
     return lines
 

@@ -263,12 +263,14 @@ class ArticulationActivationEnv(BaseEnv):
 
     @property
     def trajectories(self) -> torch.Tensor:
-        """``[num_envs, T + 1, 7]`` TCP poses in the object frame; entries after ``detach_step`` repeat the pose there."""
+        """``[num_envs, T + 1, 7]`` TCP poses in the object frame; entries after ``detach_step`` repeat the
+        pose there."""
         state = self.evaluation
         return torch.from_numpy(self._to_object_frame(state.frozen(state.tcp_path))).to(self.device)
 
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(low, high)``, ``[3]`` each: the moving link's bounding box at s_init in the object frame, plus the margin."""
+        """``(low, high)``, ``[3]`` each: the moving link's bounding box at s_init in the object frame, plus
+        the margin."""
         return self._region[0].clone(), self._region[1].clone()
 
     def grasp_candidates(self) -> torch.Tensor:
@@ -389,8 +391,8 @@ class ArticulationActivationEnv(BaseEnv):
         """Columns of the robot's qpos that ``drive_targets`` writes (arm or floating-root joints)."""
 
         fingers = [self.agent.finger1_link, self.agent.finger2_link]
-        robot_links = [l for l in robot.get_links() if len(l._bodies[0].get_collision_shapes()) > 0]
-        object_links = [l for l in self.object.get_links() if len(l._bodies[0].get_collision_shapes()) > 0]
+        robot_links = [link for link in robot.get_links() if len(link._bodies[0].get_collision_shapes()) > 0]
+        object_links = [link for link in self.object.get_links() if len(link._bodies[0].get_collision_shapes()) > 0]
         simulation_io = GpuSimulationIO if self.scene.gpu_sim_enabled else CpuSimulationIO
         self.sim_io = simulation_io(
             self.scene,
@@ -534,7 +536,8 @@ class ArticulationActivationEnv(BaseEnv):
         shape = (len(env_idx), self.agent.robot.max_dof)
         if tuple(values.shape) != shape or not bool(torch.isfinite(values).all()):
             raise ValueError(
-                f'ArticulationActivation-v0: reset options["start_qpos"] must be finite with shape {list(shape)}, got {list(values.shape)}'
+                f'ArticulationActivation-v0: reset options["start_qpos"] must be finite with shape {list(shape)}, got '
+                f"{list(values.shape)}"
             )
         return values
 

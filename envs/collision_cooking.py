@@ -92,7 +92,8 @@ def check_collision_cooking(builder: ArticulationBuilder, cook_failure: str, fal
             if cook_failure != "fallback_hull":
                 raise MeshCookingError(
                     f"{where}: PhysX cannot cook it (no usable vertices: an empty, damaged or unsupported mesh file); "
-                    "fix the mesh, or set the object's cook_failure: fallback_hull to use the hull of the link's visual meshes"
+                    "fix the mesh, or set the object's cook_failure: fallback_hull to use the hull of the link's "
+                    "visual meshes"
                 )
             hull = _visual_hull_file(link_builder, fallback_dir)
             if hull is None:

@@ -166,7 +166,8 @@ class Where2ActInteraction(RobotDrivenInteraction):
         primitives = torch.as_tensor(primitives, dtype=torch.long, device=genotypes.device).reshape(-1)
         if primitives.shape[0] != genotypes.shape[0] or bool(((primitives < 0) | (primitives > 5)).any()):
             raise ValueError(
-                f'reset options["where2act_primitives"] must be {genotypes.shape[0]} indices in 0..5, got {primitives.tolist()}'
+                f'reset options["where2act_primitives"] must be {genotypes.shape[0]} indices in 0..5, got '
+                f"{primitives.tolist()}"
             )
         return baseline_motions.where2act_paths(start_world, primitives, self.primitive_length, steps)
 
@@ -228,7 +229,8 @@ INTERACTION_OPTIONS = tuple(f.name for f in fields(InteractionOptions))
 
 
 def make_interaction(name: str, **options: Any) -> Interaction:
-    """The interaction called ``name`` (one of ``ALL_INTERACTIONS``) with ``options`` (:class:`InteractionOptions`' fields)."""
+    """The interaction called ``name`` (one of ``ALL_INTERACTIONS``) with ``options``
+    (:class:`InteractionOptions`' fields)."""
     if name not in ALL_INTERACTIONS:
         raise ValueError(f"ArticulationActivation-v0: interaction must be one of {ALL_INTERACTIONS}, got {name!r}")
     o = InteractionOptions(**options)

@@ -7,10 +7,11 @@ gives the joint configuration the object starts in and is held at.
 Collision: with ``collision="hull"`` SAPIEN builds one convex hull per collision mesh file, which
 fills concave pieces (a handle's grip, a recessed panel). ``"coacd"`` / ``"coacd_moving_link"``
 split each mesh file of every link / of the moving link into convex parts with CoACD;
-``"coacd_overlap"`` (what a task file's default ``auto`` resolves to when it applies) splits only the other links' pieces whose hulls
-swallow part of the moving link (``qdtraj_maniskill/tasks/collision_overlap.py``). CoACD takes seconds to a minute and more per piece (148's two switch
-pieces: 92 s and 39 s on one core; minutes for a whole object), so its parts are
-cached by mesh content in :func:`decomposition_cache_dir`, never next to the dataset's meshes
+``"coacd_overlap"`` (what a task file's default ``auto`` resolves to when it applies) splits only
+the other links' pieces whose hulls swallow part of the moving link
+(``qdtraj_maniskill/tasks/collision_overlap.py``). CoACD takes seconds to a minute and more per
+piece (148's two switch pieces: 92 s and 39 s on one core; minutes for a whole object), so its
+parts are cached by mesh content in :func:`decomposition_cache_dir`, never next to the dataset's meshes
 (often read-only). It runs in this process, not through SAPIEN's ``do_coacd``: that one starts a
 ``spawn`` child, which re-imports the caller's ``__main__`` (unguarded scripts run twice) and
 nests processes inside the Evaluator's own spawned workers.
@@ -84,7 +85,8 @@ def load_task_object(scene: ManiSkillScene, task: ActivationTask) -> Articulatio
     builders = parsed["articulation_builders"]
     if len(builders) != 1 or parsed["actor_builders"]:
         raise ValueError(
-            f"{task.urdf_path}: expected exactly one articulation, found {len(builders)} and {len(parsed['actor_builders'])} loose actors"
+            f"{task.urdf_path}: expected exactly one articulation, found {len(builders)} and "
+            f"{len(parsed['actor_builders'])} loose actors"
         )
     builder = builders[0]
     if task.passive_damping is not None:
@@ -150,7 +152,8 @@ def object_hold_qpos(task: ActivationTask, articulation: Articulation) -> torch.
     missing = [name for name in values if name not in names]
     if missing:
         raise ValueError(
-            f"{task.urdf_path}: joints {missing} of the task are not active joints of the loaded object; its active joints: {names}"
+            f"{task.urdf_path}: joints {missing} of the task are not active joints of the loaded object; its active "
+            f"joints: {names}"
         )
     qpos = torch.zeros(articulation.max_dof, dtype=torch.float32, device=articulation.device)
     for i, joint in enumerate(joints):

@@ -50,7 +50,7 @@ class ArmIKSolver:
         # the kinematic chain, which SAPIEN builds from the articulation's structure.
         self._model = robot._objs[0].create_pinocchio_model()
         links = robot._objs[0].get_links()
-        self._tcp_index = [l.name for l in links].index(tcp_link._objs[0].name)  # both PhysX names
+        self._tcp_index = [link.name for link in links].index(tcp_link._objs[0].name)  # both PhysX names
         joints = robot._objs[0].get_active_joints()
         # ManiSkill's joint names (PhysX names carry a per-scene prefix), in the same order.
         names = [j.name for j in robot.get_active_joints()]
@@ -166,7 +166,7 @@ class FloatingRootPlacer:
         model = robot._objs[0].create_pinocchio_model()
         links = robot._objs[0].get_links()
         model.compute_forward_kinematics(np.zeros(robot._objs[0].dof))
-        tcp_in_root = model.get_link_pose([l.name for l in links].index(tcp_link._objs[0].name))
+        tcp_in_root = model.get_link_pose([link.name for link in links].index(tcp_link._objs[0].name))
         self._root_from_tcp = tcp_in_root.inv()  # tcp -> root transform
 
     def root_poses(self, tcp_targets_world: Pose) -> Pose:

@@ -38,6 +38,7 @@ def resolve_render_backend(requested: str | None) -> str:
     backend = available_render_backend()
     if backend == "none":
         logger.warning(
-            "qdtraj_maniskill: no render device found (no usable Vulkan driver), using render_backend='none' (physics only)"
+            "qdtraj_maniskill: no render device found (no usable Vulkan driver), using render_backend='none' (physics "
+            "only)"
         )
     return backend

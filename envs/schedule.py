@@ -53,9 +53,9 @@ class EvaluationSchedule:
         """Object joint drive targets for every simulation step of the schedule.
 
         Returns:
-            ``(positions, velocities)`` in joint units and joint units per second, each ``[total_steps * sim_steps_per_control]`` float64:
-            entry ``k * sim_steps_per_control + j`` is the target written before simulation
-            step ``j`` of control step ``k`` (0-based).
+            ``(positions, velocities)`` in joint units and joint units per second, each
+            ``[total_steps * sim_steps_per_control]`` float64: entry ``k * sim_steps_per_control + j`` is
+            the target written before simulation step ``j`` of control step ``k`` (0-based).
         """
         n_close = self.close_steps * sim_steps_per_control
         n_move = self.move_steps * sim_steps_per_control

@@ -24,7 +24,8 @@ URDF = """<?xml version="1.0"?>
   <link name="lid">
     <collision><origin xyz="-0.15 0 0.01"/><geometry><box size="0.30 0.30 0.02"/></geometry></collision>
     <collision><origin xyz="-0.29 0 0.04"/><geometry><box size="0.02 0.16 0.02"/></geometry></collision>
-    <inertial><origin xyz="-0.15 0 0.01"/><mass value="0.3"/><inertia ixx="0.002" iyy="0.002" izz="0.004" ixy="0" ixz="0" iyz="0"/></inertial>
+    <inertial><origin xyz="-0.15 0 0.01"/><mass value="0.3"/>
+      <inertia ixx="0.002" iyy="0.002" izz="0.004" ixy="0" ixz="0" iyz="0"/></inertial>
   </link>
   <joint name="lid_hinge" type="revolute">
     <parent link="base"/><child link="lid"/>
@@ -78,7 +79,8 @@ try:
         stats = algorithm.archive.stats()
         print(
             f"generation {generation}: {num_parents} mutated parents, {int(result.grasp_success.sum())} grasps, "
-            f"archive {stats.num_elites} cells, {stats.num_successes} successful, best fitness {float(result.fitness.max()):.2f}"
+            f"archive {stats.num_elites} cells, {stats.num_successes} successful, best fitness "
+            f"{float(result.fitness.max()):.2f}"
         )
         algorithm.generation += 1  # ask/tell by hand: step() would count this
 finally:

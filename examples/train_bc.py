@@ -60,7 +60,8 @@ if not (dataset / "trajectory.h5").is_file():
         limit=args.limit,
     )
     print(
-        f"exported {report.exported} episodes ({report.replay_successes}/{report.replayed} replays succeed) -> {dataset}"
+        f"exported {report.exported} episodes ({report.replay_successes}/{report.replayed} replays succeed) -> "
+        f"{dataset}"
     )
 
 # ---------------------------------------------------------------- the dataset

@@ -190,7 +190,8 @@ def write_summary(path: Path, summary: Summary) -> None:
         ]
         for row in summary.bench_rows:
             lines.append(
-                f"| {int(row['num_envs'])} | {int(row['reconfiguration_freq'])} | {row['evals_per_s']:.0f} | {row['s_per_batch']:.3f} | {row['build_s']:.1f} |"
+                f"| {int(row['num_envs'])} | {int(row['reconfiguration_freq'])} | {row['evals_per_s']:.0f} | "
+                f"{row['s_per_batch']:.3f} | {row['build_s']:.1f} |"
             )
         verdict = "met" if target_met(summary.bench_rows) else "NOT met"
         lines += ["", f"Target >= {TARGET_EVALS_PER_S:.0f} eval/s at {TARGET_NUM_ENVS} sub-scenes: {verdict}", ""]
@@ -257,7 +258,8 @@ def main(
     if bench is not None:
         summary.bench_rows = parse_bench(bench.output)
     ok = all(step.passed for step in summary.steps) and (bench is None or target_met(summary.bench_rows))
-    summary.note = f"{'All passed' if ok else 'Something failed, timed out or missed the target'} in {time.monotonic() - started:.0f} s (budget {args.budget_s:.0f} s)."
+    outcome = "All passed" if ok else "Something failed, timed out or missed the target"
+    summary.note = f"{outcome} in {time.monotonic() - started:.0f} s (budget {args.budget_s:.0f} s)."
     write_summary(out, summary)
     print(f"gpu_check: {summary.note} -> {out}", file=sys.stderr)
     return EXIT_OK if ok else EXIT_FAILED

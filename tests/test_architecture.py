@@ -49,7 +49,11 @@ def run_isolated(code: str, root: Path, *args: str) -> subprocess.CompletedProce
 
 def test_the_import_linter_contracts_hold(tmp_path):
     root = assembled_package(tmp_path)
-    code = "from importlinter.cli import lint_imports_command\nsys.argv = ['lint-imports', '--config', sys.argv[1]]\nlint_imports_command()\n"
+    code = (
+        "from importlinter.cli import lint_imports_command\n"
+        "sys.argv = ['lint-imports', '--config', sys.argv[1]]\n"
+        "lint_imports_command()\n"
+    )
     completed = run_isolated(code, root, str(REPO / "pyproject.toml"))
     assert completed.returncode == 0, completed.stdout[-4000:] + completed.stderr[-2000:]
     assert "0 broken" in completed.stdout

@@ -27,7 +27,8 @@ def test_the_package_and_the_qd_core_import_without_the_simulator():
         "from qdtraj_maniskill.qd import archive, map_elites, selection, mutation, metrics, checkpoint\n"
         "from qdtraj_maniskill.experiments import run, batch, study, suite\n"
         "import gymnasium as gym\n"
-        "print(sorted(m for m in ('mani_skill', 'sapien') if m in sys.modules), gym.spec('ArticulationActivation-v0').id)\n"
+        "print(sorted(m for m in ('mani_skill', 'sapien') if m in sys.modules), "
+        "gym.spec('ArticulationActivation-v0').id)\n"
     )
     assert out.split() == ["[]", ENV_ID]
 
@@ -41,7 +42,8 @@ def test_building_the_cli_parser_and_every_help_loads_neither_torch_nor_the_simu
         "helps = {name: ' '.join(command.format_help().split()) for name, command in commands.items()}\n"
         "print(sorted(m for m in ('torch', 'mani_skill', 'sapien') if m in sys.modules))\n"
         "print(sorted(commands))\n"
-        "print('feasible' in helps['deploy'], 'Table I' in helps['study'], helps['export'].split('fitness >= ')[1].split()[0])\n"
+        "print('feasible' in helps['deploy'], 'Table I' in helps['study'], helps['export'].split('fitness >= "
+        "')[1].split()[0])\n"
     )
     loaded, commands, texts = out.splitlines()
     assert loaded == "[]"

@@ -98,11 +98,13 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--resume",
         metavar="DIR",
-        help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set --num-workers)",
+        help="continue the run in DIR from its checkpoint (other flags may only raise --generations or set "
+        "--num-workers)",
     )
     add_accept_version_change(
         parser,
-        "with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ (nothing else may)",
+        "with --resume: continue although the package versions recorded in the checkpoint's task fingerprint differ "
+        "(nothing else may)",
     )
     add_no_progress(parser)
     add_ray(parser, "evaluate through --num-workers Ray actors (default: one per CPU of the cluster)")
@@ -182,7 +184,8 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     )
     options.add_batch_options(
         parser, generations=settings.DEFAULT_STUDY_GENERATIONS, batch_size=settings.DEFAULT_STUDY_BATCH_SIZE,
-        robot="panda", robot_help="robot of every run (default: %(default)s)", out=settings.DEFAULT_STUDY_OUT, out_help="study folder (default: %(default)s)",
+        robot="panda", robot_help="robot of every run (default: %(default)s)",
+        out=settings.DEFAULT_STUDY_OUT, out_help="study folder (default: %(default)s)",
         sampler=settings.DEFAULT_STUDY_SAMPLER,
     )  # fmt: skip
     parser.set_defaults(handler=_study_command)
@@ -224,7 +227,8 @@ def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (default: %(default)s)")
     options.add_batch_options(
         parser, generations=settings.DEFAULT_SUITE_GENERATIONS, batch_size=settings.DEFAULT_SUITE_BATCH_SIZE,
-        robot=None, robot_help="robot of every run (default: each task's own)", out=None, out_help="output folder (default: runs/suite_<suite file stem>)",
+        robot=None, robot_help="robot of every run (default: each task's own)",
+        out=None, out_help="output folder (default: runs/suite_<suite file stem>)",
         sampler=DEFAULT_SAMPLER,
     )  # fmt: skip
     parser.set_defaults(handler=_suite_command)
@@ -265,12 +269,14 @@ def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
         "--variant",
         choices=tuple(REPLAY_VARIANTS),
         default="joint",
-        help="joint: the recorded joint path in pd_joint_pos; ee: the recorded TCP poses in pd_ee_delta_pose (default: %(default)s)",
+        help="joint: the recorded joint path in pd_joint_pos; ee: the recorded TCP poses in pd_ee_delta_pose "
+        "(default: %(default)s)",
     )
     parser.add_argument(
         "--video",
         action="store_true",
-        help=f"also film the first {DEFAULT_SHOWN_EPISODES} replays (render device) or draw them (matplotlib figure, without one)",
+        help=f"also film the first {DEFAULT_SHOWN_EPISODES} replays (render device) or draw them (matplotlib figure, "
+        "without one)",
     )
     parser.set_defaults(handler=_replay_command)
 
@@ -283,7 +289,8 @@ def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
         args.run_dir, variant=args.variant, limit=args.limit, video=args.video, progress=not args.no_progress
     )
     print(
-        f"{report.task} ({report.robot}, {report.variant} replay in {report.control_mode}): {report.replay_successes}/{report.replayed} "
+        f"{report.task} ({report.robot}, {report.variant} replay in {report.control_mode}): "
+        f"{report.replay_successes}/{report.replayed} "
         f"successful trajectories replay to fitness >= {SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%), "
         f"mean replay fitness {report.mean_replay_fitness:.3f} -> {args.run_dir}/summary.json"
     )
@@ -339,7 +346,8 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
         progress=not args.no_progress,
     )
     print(
-        f"{report.exported} episodes ({report.replay_successes}/{report.replayed} replays reach fitness >= {SUCCESS_THRESHOLD}), "
+        f"{report.exported} episodes ({report.replay_successes}/{report.replayed} replays reach fitness >= "
+        f"{SUCCESS_THRESHOLD}), "
         f"{report.control_mode} actions, {report.obs_mode} observations -> {report.trajectory_path}"
     )
     return 0
@@ -366,7 +374,8 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--enough-successes", type=int, default=DEFAULT_INSPECT_ENOUGH_SUCCESSES, metavar="K",
-        help=f"stop after the round of {INSPECT_EVALUATION_ROUND} evaluations in which K have succeeded; 0: run them all (default: %(default)s)",
+        help=f"stop after the round of {INSPECT_EVALUATION_ROUND} evaluations in which K have succeeded; "
+        "0: run them all (default: %(default)s)",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     parser.add_argument(
@@ -392,7 +401,8 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
         picture = None
     try:
         result = diagnose_task(
-            args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed, picture=picture,
+            args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed,
+            picture=picture,
             sampler=args.sampler, enough_successes=args.enough_successes,
         )  # fmt: skip
     except ValueError as error:
@@ -433,7 +443,8 @@ def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--min-fitness", type=float, default=DEFAULT_MIN_FITNESS, metavar="F",
-        help="select among the feasible trajectories with at least this fitness first (0: no preference; default: %(default)s)",
+        help="select among the feasible trajectories with at least this fitness first "
+        "(0: no preference; default: %(default)s)",
     )  # fmt: skip
     parser.add_argument(
         "--out", metavar="DIR", default=None, help="output folder, absent or empty (default: RUN_DIR/deploy)"
@@ -479,7 +490,8 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
     )
     if report.replay_success_rate is not None:
         print(
-            f"replay of the selected at the base: {report.replay_successes}/{report.selected} reach fitness >= {SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%)"
+            f"replay of the selected at the base: {report.replay_successes}/{report.selected} reach fitness >= "
+            f"{SUCCESS_THRESHOLD} ({100 * report.replay_success_rate:.1f}%)"
         )
     print(f"{report.seconds:.1f} s -> {report.out_dir}/trajectories.json, trajectories.npz, deployment.png")
     return 0

@@ -61,7 +61,8 @@ def add_run_folder_options(parser: argparse.ArgumentParser, *, limit_help: str) 
 
 
 def add_batch_options(
-    parser: argparse.ArgumentParser, *, generations: int, batch_size: int, robot: str | None, robot_help: str, out: str | None, out_help: str,
+    parser: argparse.ArgumentParser, *, generations: int, batch_size: int, robot: str | None, robot_help: str,
+    out: str | None, out_help: str,
     sampler: str,
 ) -> None:  # fmt: skip
     """The options ``qdtraj study`` and ``qdtraj suite`` share: the settings of every run of the
@@ -74,7 +75,8 @@ def add_batch_options(
     )
     parser.add_argument(
         "--sampler", choices=SAMPLERS, default=sampler,
-        help="fresh genotypes: uniform in the search region (the paper's) or varied grasp candidates on the moving link's surface (default: %(default)s)",
+        help="fresh genotypes: uniform in the search region (the paper's) or varied grasp candidates on the moving "
+        "link's surface (default: %(default)s)",
     )  # fmt: skip
     parser.add_argument("--robot", default=robot, help=robot_help)
     parser.add_argument(
@@ -98,7 +100,8 @@ def add_batch_options(
     parser.add_argument("--out", default=out, help=out_help)
     add_accept_version_change(
         parser,
-        "reuse finished runs and resume checkpointed ones although the package versions in their task fingerprints differ (nothing else may)",
+        "reuse finished runs and resume checkpointed ones although the package versions in their task fingerprints "
+        "differ (nothing else may)",
     )
     add_no_progress(parser, "no progress bars or per-run lines")
     add_ray(

@@ -197,7 +197,8 @@ class RayActorPool:
         if num_workers < 1:
             kind = "GPUs" if gpu else "CPUs"
             raise RayBackendError(
-                f"the Ray backend needs num_workers >= 1 (the cluster holds {cluster_count(kind[:-1])} {kind}), got {num_workers}"
+                f"the Ray backend needs num_workers >= 1 (the cluster holds {cluster_count(kind[:-1])} {kind}), got "
+                f"{num_workers}"
             )
         resources = {"num_cpus": 1, "num_gpus": 1} if gpu else {"num_cpus": 1}
         # No automatic restarts: the pool re-runs a lost shard itself, so it can report it.
@@ -278,7 +279,8 @@ class RayActorPool:
                 )
                 self.recoveries.append(recovery)
                 warnings.warn(
-                    f"Ray evaluation actor {recovery.lost_actor} died holding {recovery.rows} genotypes of batch {recovery.batch}; "
+                    f"Ray evaluation actor {recovery.lost_actor} died holding {recovery.rows} genotypes of batch "
+                    f"{recovery.batch}; "
                     f"they are evaluated again on actor {recovery.rerun_actor}",
                     RuntimeWarning,
                     stacklevel=2,
@@ -313,7 +315,8 @@ class RayActorPool:
             if not ready:
                 if wait:
                     raise RuntimeError(
-                        f"every Ray evaluation actor died and no replacement started within {self._start_timeout_s:.0f} s"
+                        "every Ray evaluation actor died and no replacement started within "
+                        f"{self._start_timeout_s:.0f} s"
                     )
                 return
             actor = self._starting.pop(ready[0])

@@ -5,7 +5,8 @@ Planning (:func:`plan_action`): a run whose ``summary.json`` reports the request
 finished and skipped; a run with a ``checkpoint.pt`` (killed mid-way, or finished with fewer
 generations than now requested) is resumed from it; any other run is started. An existing run
 must have been made with the requested settings (all of
-:class:`~qdtraj_maniskill.experiments.run.RunConfig` but :data:`~qdtraj_maniskill.experiments.run.RESUME_MUTABLE_FIELDS`),
+:class:`~qdtraj_maniskill.experiments.run.RunConfig` but
+:data:`~qdtraj_maniskill.experiments.run.RESUME_MUTABLE_FIELDS`),
 so one table never mixes runs made with different settings.
 
 Execution (:func:`execute_runs`): on ``physx_cpu``, up to ``jobs`` runs go at once, each in its
@@ -189,7 +190,8 @@ def plan_action(
             return "skip"
         if done > run.generations:
             raise RunPlanError(
-                f"{out} holds {done} generations, more than the requested {run.generations}: ask for {done} or use another {owner} folder"
+                f"{out} holds {done} generations, more than the requested {run.generations}: ask for {done} or use "
+                f"another {owner} folder"
             )
         if not checkpoint_path.exists():
             raise RunPlanError(

@@ -86,14 +86,17 @@ def run(args: argparse.Namespace) -> None:
         return
     print(f"{args.evaluations} random genotypes per case around the handle, {args.workers} worker processes")
     print(
-        f"{'task':12s} {'robot':22s} {'eval/s':>7s} {'ms/eval/core':>12s} {'physics':>8s} {'ik':>5s} {'start coll':>10s} "
+        f"{'task':12s} {'robot':22s} {'eval/s':>7s} {'ms/eval/core':>12s} {'physics':>8s} {'ik':>5s} "
+        f"{'start coll':>10s} "
         f"{'grasp':>6s} {'success':>7s} {'full eval ms/core':>17s} {'full physics':>12s} {'handle fit':>10s}"
     )
     for task_name, robot in CASES:
         row = bench_case(task_name, robot, args.evaluations, args.workers, args.seed, args.full_repeats)
         print(
             f"{row['task']:12s} {row['robot']:22s} {row['evals_per_s']:7.1f} {row['ms_per_eval_per_core']:12.1f} "
-            f"{row['physics_share']:8.2f} {row['ik_share']:5.2f} {row['start_collision_rate']:10.2f} {row['grasp_rate']:6.2f} "
-            f"{row['success_rate']:7.2f} {row['full_eval_ms']:17.1f} {row['full_eval_physics_share']:12.2f} {row['full_eval_fitness']:10.2f}",
+            f"{row['physics_share']:8.2f} {row['ik_share']:5.2f} {row['start_collision_rate']:10.2f} "
+            f"{row['grasp_rate']:6.2f} "
+            f"{row['success_rate']:7.2f} {row['full_eval_ms']:17.1f} {row['full_eval_physics_share']:12.2f} "
+            f"{row['full_eval_fitness']:10.2f}",
             flush=True,
         )

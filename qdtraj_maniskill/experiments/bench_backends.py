@@ -37,10 +37,12 @@ def compare_ray(args: argparse.Namespace) -> list[dict]:
     sizes, generations, workers = args.batch_sizes, args.generations, args.workers
     genotypes = genotypes_around_handle(args.task, max(sizes) * generations, args.seed)
     print(
-        f"{task} ({args.robot}): random genotypes around the handle, {workers} local workers vs {workers} Ray actors, median of {generations} generations"
+        f"{task} ({args.robot}): random genotypes around the handle, {workers} local workers vs {workers} Ray actors, "
+        f"median of {generations} generations"
     )
     print(
-        f"{'batch':>6s} {'local s/gen':>11s} {'ray s/gen':>10s} {'overhead ms/gen':>15s} {'ray/local eval/s':>16s} {'local eval/s':>12s} {'ray eval/s':>10s} {'equal':>5s}"
+        f"{'batch':>6s} {'local s/gen':>11s} {'ray s/gen':>10s} {'overhead ms/gen':>15s} {'ray/local eval/s':>16s} "
+        f"{'local eval/s':>12s} {'ray eval/s':>10s} {'equal':>5s}"
     )
     rows = []
     with (
@@ -75,7 +77,8 @@ def compare_ray(args: argparse.Namespace) -> list[dict]:
             }
             rows.append(row)
             print(
-                f"{size:6d} {local_s:11.3f} {ray_s:10.3f} {row['overhead_ms_per_gen']:15.1f} {row['throughput_ratio']:16.3f} "
+                f"{size:6d} {local_s:11.3f} {ray_s:10.3f} {row['overhead_ms_per_gen']:15.1f} "
+                f"{row['throughput_ratio']:16.3f} "
                 f"{row['local_evals_per_s']:12.1f} {row['ray_evals_per_s']:10.1f} {'yes' if equal else 'NO':>5s}",
                 flush=True,
             )
@@ -91,10 +94,12 @@ def bench_gpu(args: argparse.Namespace) -> list[dict]:
 
     task = f"experimental_box:{args.task}"
     print(
-        f"{task} ({args.robot}) on physx_cuda: random genotypes around the handle, {args.generations} timed batches of num_envs after a warm-up"
+        f"{task} ({args.robot}) on physx_cuda: random genotypes around the handle, {args.generations} timed batches of "
+        "num_envs after a warm-up"
     )
     print(
-        f"{'num_envs':>8s} {'reconf_freq':>11s} {'build s':>8s} {'s/batch':>8s} {'eval/s':>9s} {'grasp':>6s} {'success':>7s}"
+        f"{'num_envs':>8s} {'reconf_freq':>11s} {'build s':>8s} {'s/batch':>8s} {'eval/s':>9s} {'grasp':>6s} "
+        f"{'success':>7s}"
     )
     rows = []
     for num_envs in args.num_envs:

@@ -101,7 +101,8 @@ def execute_on_ray(
             resumed = outcome["resumed_from"]
             if resumed is not None and resumed != planned_from[run.label]:
                 print(
-                    f"{run.label}: a try was lost (node or process); resumed from its checkpoint at generation {resumed}",
+                    f"{run.label}: a try was lost (node or process); resumed from its checkpoint at generation "
+                    f"{resumed}",
                     file=sys.stderr,
                 )
         on_finished(run, failures)

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
@@ -64,6 +65,9 @@ from qdtraj_maniskill.runs.lock import (
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY
 from qdtraj_maniskill.uses.view.families import task_families
+
+if TYPE_CHECKING:
+    import torch  # the annotations only
 
 EvaluatorFactory = Callable[[RunConfig], EvaluatorLike]
 
@@ -130,7 +134,8 @@ def _diagnose_run(config: RunConfig) -> str:
     from qdtraj_maniskill.uses.diagnosis import diagnose_task
 
     return diagnose_task(
-        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS, seed=config.seed,
+        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS,
+        seed=config.seed,
         sampler=config.sampler,
     ).verdict  # fmt: skip
 
@@ -331,7 +336,8 @@ def _evaluator_factory(
         )
     if backend != "local" or ray_address is not None:
         raise ConfigError(
-            "backend and ray_address choose where the simulation evaluator runs: an evaluator_factory decides that itself"
+            "backend and ray_address choose where the simulation evaluator runs: an evaluator_factory decides that "
+            "itself"
         )
     return evaluator_factory
 
@@ -362,7 +368,8 @@ def _check_folder(out: Path, config: RunConfig, resume_run: bool) -> Checkpoint 
 
 
 def run_fingerprint(config: RunConfig, evaluator: EvaluatorLike) -> dict:
-    """The task fingerprint of ``config`` evaluated by ``evaluator`` (:func:`~qdtraj_maniskill.runs.fingerprint.task_fingerprint`)."""
+    """The task fingerprint of ``config`` evaluated by ``evaluator``
+    (:func:`~qdtraj_maniskill.runs.fingerprint.task_fingerprint`)."""
     return task_fingerprint(
         evaluator.task,
         robot=config.robot,

@@ -55,15 +55,15 @@ Layout of ``out/`` (every file written atomically)::
 where ``<task>`` is the task reference with every character outside ``[A-Za-z0-9._-]`` replaced
 by ``_`` (``experimental_box:hinge_close`` -> ``experimental_box_hinge_close``).
 
-The tables and the figure (drawn by :mod:`.study_tables`): for each task, selection (row) and interaction (column pair), the mean +- std over
-seeds of the final archive's number of grasping elites ("nbr grasps") and of successful ones,
-fitness >= ``SUCCESS_THRESHOLD`` ("nbr traj"). std is the population standard deviation (ddof
-0, so one seed gives 0). The marginals are computed as the paper's Table I's are (its column
-means reproduce this way to the unit): a row mean (per task and selection, over interactions)
-and a column mean (per interaction, over tasks and selections) are the means of the cells'
-means +- the means of the cells' stds; the bottom-right cell is the mean over all cells. In each
-task block the largest "nbr traj" cell and row mean are bold, and so is the largest "nbr traj"
-column mean.
+The tables and the figure (drawn by :mod:`.study_tables`): for each task, selection (row) and
+interaction (column pair), the mean +- std over seeds of the final archive's number of grasping
+elites ("nbr grasps") and of successful ones, fitness >= ``SUCCESS_THRESHOLD`` ("nbr traj"). std
+is the population standard deviation (ddof 0, so one seed gives 0). The marginals are computed as
+the paper's Table I's are (its column means reproduce this way to the unit): a row mean (per task
+and selection, over interactions) and a column mean (per interaction, over tasks and selections)
+are the means of the cells' means +- the means of the cells' stds; the bottom-right cell is the
+mean over all cells. In each task block the largest "nbr traj" cell and row mean are bold, and so
+is the largest "nbr traj" column mean.
 
 The figure: one subplot per task, the number of successful elites after each generation (from
 each run's ``history.csv``), mean over seeds with a +- std band, one line per interaction, for

@@ -415,7 +415,10 @@ def summary_lines(results: pd.DataFrame) -> list[str]:
 
 
 def _budget(config: SuiteConfig) -> str:
-    return f"{config.generations} generations x {config.batch_size} evaluations per task, seed {config.seed}, sampler {config.sampler}"
+    return (
+        f"{config.generations} generations x {config.batch_size} evaluations per task, seed {config.seed}, "
+        f"sampler {config.sampler}"
+    )
 
 
 def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) -> str:
@@ -439,7 +442,8 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
     lines = [
         f"# QDTraj on the task suite `{suite_name}`",
         "",
-        f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot {robots or '-'}, "
+        f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot "
+        f"{robots or '-'}, "
         f"{config.sim_backend}. traj: the final archive's successful elites (fitness >= {SUCCESS_THRESHOLD}); "
         f"families: its grasp families (regions of at least {MIN_FAMILY_CELLS} successful cells sharing faces, "
         "on one link); "

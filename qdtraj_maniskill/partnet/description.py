@@ -472,6 +472,7 @@ def partnet_urdf(object_id: str | int, partnet_dir: str | os.PathLike) -> Path:
         present = sorted(p.name for p in directory.iterdir() if (p / PARTNET_URDF).is_file())
         shown = present[:20] + (["..."] if len(present) > 20 else [])
         raise URDFError(
-            f"{directory}: no PartNet-Mobility object '{object_id}' (no {object_id}/{PARTNET_URDF}); objects there: {shown}"
+            f"{directory}: no PartNet-Mobility object '{object_id}' (no {object_id}/{PARTNET_URDF}); objects there: "
+            f"{shown}"
         )
     return urdf_path

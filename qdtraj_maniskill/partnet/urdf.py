@@ -301,7 +301,8 @@ def root_link(path: Path, root: ET.Element, joints: Mapping[str, URDFJoint]) -> 
     roots = [name for name in links if name not in children]
     if len(roots) != 1:
         raise URDFError(
-            f"{path}: expected one root link (a link no joint moves), found {roots}: the object must be one articulation"
+            f"{path}: expected one root link (a link no joint moves), found {roots}: the object must be one "
+            "articulation"
         )
     reached, stack = {roots[0]}, [roots[0]]
     while stack:

@@ -333,7 +333,8 @@ class GridArchive:
             values = self._check_rows(extra[name], name=f"extra[{name!r}]", n=n)
             if tuple(values.shape[1:]) != shape or values.dtype != dtype:
                 raise QDInputError(
-                    f"extra[{name!r}] must be [N, {', '.join(map(str, shape))}] {dtype}, got {list(values.shape)} {values.dtype}"
+                    f"extra[{name!r}] must be [N, {', '.join(map(str, shape))}] {dtype}, got {list(values.shape)} "
+                    f"{values.dtype}"
                 )
             payload[name] = values
         return payload
@@ -495,7 +496,8 @@ class GridArchive:
             raise QDInputError(f"not a {ARCHIVE_FORMAT} state")
         if state.get("version") != ARCHIVE_FORMAT_VERSION:
             raise QDInputError(
-                f"unsupported archive format version {state.get('version')!r} (this code reads {ARCHIVE_FORMAT_VERSION})"
+                f"unsupported archive format version {state.get('version')!r} (this code reads "
+                f"{ARCHIVE_FORMAT_VERSION})"
             )
         elites = state["elites"]
         archive = cls(

@@ -83,7 +83,8 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         raise CorruptFileError(f"{path}: not a {what} (a torch file of another kind)")
     if payload.get("version") != CHECKPOINT_FORMAT_VERSION:
         raise CorruptFileError(
-            f"{path}: unsupported checkpoint version {payload.get('version')!r} (this code reads {CHECKPOINT_FORMAT_VERSION})"
+            f"{path}: unsupported checkpoint version {payload.get('version')!r} (this code reads "
+            f"{CHECKPOINT_FORMAT_VERSION})"
         )
     require_fields(payload, ("state", "config"), path=path, what=what)
     require_fields(

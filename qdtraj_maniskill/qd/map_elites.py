@@ -271,8 +271,10 @@ class MapElites:
         )
         if not same_grid:
             raise QDInputError(
-                f"the saved archive covers [{archive.low.tolist()}, {archive.high.tolist()}) in {archive.cell_size} m cells, "
-                f"this run [{self.archive.low.tolist()}, {self.archive.high.tolist()}) in {self.archive.cell_size} m cells"
+                f"the saved archive covers [{archive.low.tolist()}, {archive.high.tolist()}) in {archive.cell_size} m "
+                "cells, "
+                f"this run [{self.archive.low.tolist()}, {self.archive.high.tolist()}) in {self.archive.cell_size} m "
+                "cells"
             )
         self.archive = archive
         self.generator.set_state(state["generator_state"])

@@ -209,7 +209,10 @@ def check_resume_fingerprint(
         return differences
     listed = ", ".join(f"{name} ({_show(name, a)} -> {_show(name, b)})" for name, a, b in differences)
     if error.version_only:
-        message = f"cannot {action} {where}: it was made with other package versions: {listed}; pass --accept-version-change to {action} anyway"
+        message = (
+            f"cannot {action} {where}: it was made with other package versions: {listed}; "
+            f"pass --accept-version-change to {action} anyway"
+        )
     else:
         message = (
             f"cannot {action} {where}: its task or evaluation settings changed since it was made: {listed}; "

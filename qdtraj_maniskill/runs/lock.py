@@ -81,7 +81,8 @@ class RunFolderLock:
             if error.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                 raise RunFolderError(f"{self.folder}: cannot lock {LOCK_FILE}: {error.strerror}") from None
             raise RunLockedError(
-                f"{self.folder} is in use by another writer ({describe_holder(self.path)}): wait for it or choose another folder"
+                f"{self.folder} is in use by another writer ({describe_holder(self.path)}): wait for it or choose "
+                "another folder"
             ) from None
         holder = {
             "pid": os.getpid(),

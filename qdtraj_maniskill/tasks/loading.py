@@ -206,7 +206,8 @@ def _resolve_object(
             if default is None:
                 raise where.error(
                     names["scale"],
-                    f"PartNet-Mobility category {description.category!r} of object {description.object_id} has no default size "
+                    f"PartNet-Mobility category {description.category!r} of object {description.object_id} has no "
+                    "default size "
                     "(qdtraj_maniskill.partnet.CATEGORY_DEFAULTS): give the scale",
                 )
             scale = default

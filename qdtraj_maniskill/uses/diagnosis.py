@@ -23,9 +23,10 @@
   let go (a stapler arm lowered onto its base carries the fingers into the base);
 
 and condenses them into one :attr:`Diagnosis.verdict` line: the most likely cause and its
-remedy (a task setting, a collision option, a robot placement). :func:`~qdtraj_maniskill.uses.diagnosis_picture.plot_diagnosis` draws the
-collision geometry at ``s_init`` and ``s_target`` (moving link highlighted), the search region,
-the robot base and its reach (matplotlib Agg, no render device).
+remedy (a task setting, a collision option, a robot placement).
+:func:`~qdtraj_maniskill.uses.diagnosis_picture.plot_diagnosis` draws the collision geometry at
+``s_init`` and ``s_target`` (moving link highlighted), the search region, the robot base and its
+reach (matplotlib Agg, no render device).
 """
 
 from __future__ import annotations
@@ -161,8 +162,10 @@ class Diagnosis:
         lines = [
             f"task {self.task} ({self.robot}); region {cm(self.region_size)}, moving link {cm(self.moving_link_size)}",
             f"free motion: the drive alone reaches {100 * self.free_motion:.0f}% of the travel; contacts: {contacts}",
-            f"overlap: {100 * self.overlap:.0f}% of the moving link's collision vertices lie inside other links' shapes ({overlap})",
-            f"reach: {100 * self.reach:.0f}% of {self.evaluations} {samples} reachable; of those {100 * self.start_collision_share:.0f}% start in collision",
+            f"overlap: {100 * self.overlap:.0f}% of the moving link's collision vertices lie inside other links' "
+            f"shapes ({overlap})",
+            f"reach: {100 * self.reach:.0f}% of {self.evaluations} {samples} reachable; of those "
+            f"{100 * self.start_collision_share:.0f}% start in collision",
             f"outcomes: {shares}; best fitness {self.best_fitness:.2f}{self._stop_note()}",
             f"detach steps of the grasps: {detach}",
         ]
@@ -199,7 +202,10 @@ def classify(result) -> list[str]:
 def _finer_collision(collision: str) -> str:
     """The next finer collision geometry than the task's ``collision`` mode, as a remedy."""
     if collision == "hull":
-        return "collision: coacd_overlap (decompose the body pieces around the part; what collision: auto picks when a hull swallows it) or coacd"
+        return (
+            "collision: coacd_overlap (decompose the body pieces around the part; what collision: auto picks when a "
+            "hull swallows it) or coacd"
+        )
     if collision in ("coacd_overlap", "coacd_moving_link"):
         return f"collision: coacd (every mesh decomposed; the task has {collision})"
     return (
@@ -214,13 +220,15 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
     blockers = ", ".join(list(d.free_motion_contacts)[:2]) or "no contact: the drive or a joint limit"
     if d.free_motion < BLOCKED_FRACTION:
         return "joint_blocked", (
-            f"joint blocked: the object drive alone moves it {100 * d.free_motion:.0f}% of the way (touching: {blockers}); "
+            f"joint blocked: the object drive alone moves it {100 * d.free_motion:.0f}% of the way (touching: "
+            f"{blockers}); "
             "remedy: hold the blocking joints elsewhere (hold:), another s_init/s_target, or lighter parts (mass_cap)"
         )
     if d.free_motion < SUCCESS_THRESHOLD:
         return "joint_blocked_partway", (
             f"joint stops at {100 * d.free_motion:.0f}% of the travel under the drive alone (touching: {blockers}), "
-            f"below the {100 * SUCCESS_THRESHOLD:.0f}% a success needs; remedy: a nearer s_target or free the blocking part (hold:)"
+            f"below the {100 * SUCCESS_THRESHOLD:.0f}% a success needs; remedy: a nearer s_target or free the blocking "
+            "part (hold:)"
         )
     if o["success"] > 0:
         return "ok", f"ok: {o['success']} of {d.evaluations} random evaluations succeed; the search will find more"
@@ -228,17 +236,20 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         if d.robot_placement == "auto":
             remedy = (
                 "the base already stands where robot_pose: auto puts it, so the part is larger than one base reaches: "
-                "another pedestal (robot_base_height, or the object's pedestal_height), or a task whose part stays within reach"
+                "another pedestal (robot_base_height, or the object's pedestal_height), or a task whose part stays "
+                "within reach"
             )
         else:
             remedy = "place the robot from the geometry (robot_pose: auto) or set the object's pedestal_height"
         return "out_of_reach", (
-            f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region samples (60-80% when well placed); remedy: {remedy}"
+            f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region samples (60-80% when well placed); "
+            f"remedy: {remedy}"
         )
     if grasps == 0 and d.overlap >= SWALLOWED_FRACTION:
         inside = next(iter(d.overlap_by_link), "the body")
         return "hull_swallows_part", (
-            f"the moving link lies {100 * d.overlap:.0f}% inside the collision hull of {inside}, so no finger reaches it; "
+            f"the moving link lies {100 * d.overlap:.0f}% inside the collision hull of {inside}, so no finger reaches "
+            "it; "
             f"remedy: {_finer_collision(d.collision)}"
         )
     if grasps > 0 and o["partial"] == 0:
@@ -257,31 +268,38 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         pressed = ", ".join(list(d.release_contacts)[:2])
         if pressed:
             return "partial_only", (
-                f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet; the best one lets go after pressing "
-                f"on the object's other links ({pressed}): the part carries the gripper into them; remedy: a nearer s_target "
-                f"(it held the part for {100 * d.best_fitness:.0f}% of the travel), or more generations for a grasp that stays clear of them"
+                f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet; the best one lets "
+                "go after pressing "
+                f"on the object's other links ({pressed}): the part carries the gripper into them; remedy: a nearer "
+                "s_target "
+                f"(it held the part for {100 * d.best_fitness:.0f}% of the travel), or more generations for a grasp "
+                "that stays clear of them"
             )
         return "partial_only", (
-            f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet: the search should climb from them; "
+            f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet: the search should "
+            "climb from them; "
             "remedy: more generations"
         )
     if d.start_collision_share > 0.95:
         small = max(d.moving_link_size) < SMALL_PART
         note = (
-            f"; a part this small ({100 * max(d.moving_link_size):.1f} cm) and this close to the body may admit no two-finger grasp "
+            f"; a part this small ({100 * max(d.moving_link_size):.1f} cm) and this close to the body may admit no "
+            "two-finger grasp "
             "at all (a push button): the evaluation holds a grasped part, it does not press one"
             if small
             else ""
         )
         return "start_collisions", (
-            f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object: the part is crowded by the body; "
+            f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object: the part is crowded by "
+            "the body; "
             f"remedy: {_finer_collision(d.collision)}, or a task state with the part further out (s_init){note}"
         )
     part, region = 100 * max(d.moving_link_size), 100 * max(d.region_size)
     target = "a small target" if part < 0.5 * region else "few start poses pinch the part (an edge or a handle)"
     sampler = ", --sampler surface (starts that straddle the part's thin edges)" if d.sampler == "uniform" else ""
     return "no_grasp", (
-        f"no grasp in {d.evaluations} random evaluations (moving link {part:.0f} cm in a {region:.0f} cm region): {target}; "
+        f"no grasp in {d.evaluations} random evaluations (moving link {part:.0f} cm in a {region:.0f} cm region): "
+        f"{target}; "
         f"remedy: more budget{sampler}, or robot_pose: auto if the reach is low"
     )
 
@@ -345,7 +363,8 @@ def diagnose_task(
         partnet_dir: the PartNet-Mobility folder for a task on a PartNet object.
         evaluations: random evaluations at most, ``>= 1``.
         seed: seeds the random start poses and every evaluation.
-        picture: write :func:`~qdtraj_maniskill.uses.diagnosis_picture.plot_diagnosis`'s figure there (a ``.png``); None: no picture.
+        picture: write :func:`~qdtraj_maniskill.uses.diagnosis_picture.plot_diagnosis`'s figure there
+            (a ``.png``); None: no picture.
         genotype_sampler: ``(env, n, generator) -> [n, 7]`` start poses; ``None``: drawn by
             ``sampler``, as a search's random half.
         sampler: one of :data:`~qdtraj_maniskill.qd.initialisation.SAMPLERS` (``RunConfig.sampler``):
@@ -491,7 +510,9 @@ def check_joint_moves(task, *, robot: str | None = None, partnet_dir: str | None
             ", ".join(f"{a} <-> {b}" for a, b in motion.contacts) or "nothing (the drive or a joint limit holds it)"
         )
         raise JointBlockedError(
-            f"{task.ref}: the object drive alone moves joint '{task.joint}' only {100 * motion.fraction:.1f}% of the way from "
-            f"s_init to s_target (touching: {touching}); no search can succeed. Check s_init/s_target and the held joints (hold:)."
+            f"{task.ref}: the object drive alone moves joint '{task.joint}' only {100 * motion.fraction:.1f}% of the "
+            "way from "
+            f"s_init to s_target (touching: {touching}); no search can succeed. Check s_init/s_target and the held "
+            "joints (hold:)."
         )
     return motion.fraction

@@ -168,7 +168,8 @@ def export_run(
             source_desc=(
                 f"QDTraj archive elites of {run.config.task} ({run.config.robot}, {run.config.interaction} evaluation, "
                 f"seed {run.config.seed}), each replayed robot-driven with the object joint passive: the stiff robot "
-                f"follows the recorded {'joint path' if control_mode == 'pd_joint_pos' else 'TCP path'} in {control_mode}."
+                f"follows the recorded {'joint path' if control_mode == 'pd_joint_pos' else 'TCP path'} in "
+                f"{control_mode}."
             ),
         )
         kept = []
@@ -185,7 +186,8 @@ def export_run(
             recorder.close()
         if not kept:
             raise ReplayInputError(
-                f"{run.path}: no replay of its {len(recordings)} successful elites reached fitness >= {SUCCESS_THRESHOLD}: "
+                f"{run.path}: no replay of its {len(recordings)} successful elites reached fitness >= "
+                f"{SUCCESS_THRESHOLD}: "
                 "nothing to export with only_replay_successes"
             )
         json_path = staging / f"{TRAJECTORY_NAME}.json"

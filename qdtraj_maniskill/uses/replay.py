@@ -168,7 +168,8 @@ def successful_recordings(run: RunFolder, limit: int | None = None, *, purpose: 
     rows = elites.success.nonzero().flatten()
     if rows.numel() == 0:
         raise ReplayInputError(
-            f"{run.path}: the archive holds no successful trajectory (fitness >= {SUCCESS_THRESHOLD}): nothing to {purpose}"
+            f"{run.path}: the archive holds no successful trajectory (fitness >= {SUCCESS_THRESHOLD}): nothing to "
+            f"{purpose}"
         )
     rows = rows[:limit]
     joint_pos = elites.extra.get("joint_pos")
@@ -235,7 +236,8 @@ class PathFollower:
         )
         if len(arm_keys) != 1 or "gripper" not in controller.controllers:
             raise ReplayInputError(
-                f"cannot follow a path with controller {controller!r}: expected one arm (or root) and one gripper controller"
+                f"cannot follow a path with controller {controller!r}: expected one arm (or root) and one gripper "
+                "controller"
             )
         self._controller = controller
         self._arm_key = arm_keys[0]
@@ -311,7 +313,8 @@ def replay_episode(env: gym.Env, recordings: Recordings, index: int, *, seed: in
     steps = base.schedule.total_steps
     if recordings.trajectory.shape[1] != steps + 1:
         raise ReplayInputError(
-            f"recorded trajectories have {recordings.trajectory.shape[1] - 1} control steps, the env's schedule {steps}: "
+            f"recorded trajectories have {recordings.trajectory.shape[1] - 1} control steps, the env's schedule "
+            f"{steps}: "
             "replay with the schedule the run used"
         )
     options = {

@@ -61,7 +61,8 @@ def gpu_physx():
             sapien.physx.enable_gpu()
     except RuntimeError as error:
         pytest.skip(
-            f"GPU PhysX cannot be enabled in this process ({error}): run `python -m pytest -m gpu tests/envs/test_gpu.py` on its own"
+            f"GPU PhysX cannot be enabled in this process ({error}): run `python -m pytest -m gpu "
+            "tests/envs/test_gpu.py` on its own"
         )
     yield
     _close_current()

@@ -29,10 +29,12 @@ def hinge_urdf(folder: Path, collision_mesh: str) -> Path:
     (folder / "base.obj").write_bytes(BOX_MESH.read_bytes())
     path = folder / "hinge.urdf"
     path.write_text(
-        '<robot name="hinge"><link name="base"><collision><geometry><mesh filename="base.obj"/></geometry></collision></link>'
+        '<robot name="hinge"><link name="base"><collision><geometry><mesh '
+        'filename="base.obj"/></geometry></collision></link>'
         '<link name="door"><visual><geometry><mesh filename="door_visual.obj"/></geometry></visual>'
         f'<collision><geometry><mesh filename="{collision_mesh}"/></geometry></collision></link>'
-        '<joint name="hinge" type="revolute"><parent link="base"/><child link="door"/><origin xyz="0 0.5 0"/><axis xyz="0 0 1"/>'
+        '<joint name="hinge" type="revolute"><parent link="base"/><child link="door"/><origin xyz="0 0.5 0"/><axis '
+        'xyz="0 0 1"/>'
         '<limit lower="0" upper="1.5"/></joint></robot>'
     )
     return path

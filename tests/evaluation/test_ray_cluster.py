@@ -21,6 +21,7 @@ from qdtraj_maniskill.experiments.batch import read_summary
 from qdtraj_maniskill.experiments.run import CHECKPOINT_FILE, HISTORY_FILE, SUMMARY_FILE
 from qdtraj_maniskill.experiments.suite import SUITE_RESULTS_FILE, SuiteConfig, run_suite
 from support.fake_evaluator import SlowFakeFactory, fake_factory
+from support.paths import TESTS as TESTS_DIR
 from support.ray_start import with_retries
 
 ray = pytest.importorskip("ray", reason="the Ray backend needs the [ray] extra")
@@ -28,8 +29,6 @@ ray = pytest.importorskip("ray", reason="the Ray backend needs the [ray] extra")
 # Several minutes on the 2-core CI machine (Ray start-up of two nodes, a suite): run with -m slow.
 pytestmark = pytest.mark.slow
 from ray.cluster_utils import Cluster  # noqa: E402
-
-from support.paths import TESTS as TESTS_DIR
 
 GENERATIONS = 8
 STEP_DELAY_S = 0.4

@@ -301,8 +301,9 @@ def test_study_config_validation():
 
 def test_cli_study(tmp_path, capsys):
     out = tmp_path / "study"
-    argv = ["study", "--tasks", "fake:hinge", "--selections", "explore,success", "--interactions", "adaptive,where2act",
-            "--seeds", "0-1", "--generations", "2", "--batch-size", "8", "--out", str(out), "--no-progress"]  # fmt: skip
+    argv = ["study", "--tasks", "fake:hinge", "--selections", "explore,success",
+            "--interactions", "adaptive,where2act", "--seeds", "0-1", "--generations", "2", "--batch-size", "8",
+            "--out", str(out), "--no-progress"]  # fmt: skip
     assert main(argv, evaluator_factory=fake_factory) == 0
     printed = capsys.readouterr().out
     assert "| fake:hinge | explore |" in printed and "8 runs (8 run now)" in printed

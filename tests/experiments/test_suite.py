@@ -89,7 +89,8 @@ def test_tiny_suite_writes_table_csv_and_chart_with_build_errors_as_rows(tmp_pat
     assert max(successes) > 0  # the fake's handle is found in 2 x 16 evaluations
     lines = summary_lines(result.results)
     assert lines == [
-        f"Tasks with at least one successful trajectory: {sum(s > 0 for s in successes)} of 3; 1 task(s) with errors, not counted.",
+        f"Tasks with at least one successful trajectory: {sum(s > 0 for s in successes)} of 3; 1 task(s) with errors, "
+        "not counted.",
         f"Mean successful trajectories per task: {sum(successes) / 3:.1f} (over 3 task(s)).",
     ]
     text = (out / SUITE_TABLE_FILE).read_text()

@@ -332,7 +332,8 @@ def test_malformed_urdf_missing_mesh_and_unknown_joint_are_named(tmp_path):
     urdf.write_text(good)
     with pytest.raises(
         TaskError,
-        match=r"task 'lid': field 'joint': 'joint_9' is not a joint of mobility\.urdf; .*\['joint_0 \(revolute\)', 'joint_2 \(continuous\)'\]",
+        match=r"task 'lid': field 'joint': 'joint_9' is not a joint of mobility\.urdf; "
+        r".*\['joint_0 \(revolute\)', 'joint_2 \(continuous\)'\]",
     ):
         load_suite(_suite(tmp_path, {"partnet": 900}, {"lid": {**_LID, "joint": "joint_9"}}, partnet_dir=str(tmp_path)))
     # A mesh deleted after validation is still named when the env loads the object.

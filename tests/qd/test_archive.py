@@ -251,7 +251,8 @@ def filled_archive(seed: int = 0, trajectories: bool = True) -> GridArchive:
             archive, g, fitness, grasp,
             trajectories=torch.rand(200, 5, 7, generator=generator) if trajectories else None,
             generation=generation,
-            extra={"detach_step": torch.randint(0, 5, (200,), generator=generator), "joint_pos": torch.rand(200, 5, generator=generator)},
+            extra={"detach_step": torch.randint(0, 5, (200,), generator=generator),
+                   "joint_pos": torch.rand(200, 5, generator=generator)},
         )  # fmt: skip
     return archive
 

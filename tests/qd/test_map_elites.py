@@ -240,8 +240,8 @@ def test_run_qd_closes_the_evaluator(tmp_path):
 
 def run_fake_cli(args: list[str], delay_s: float) -> subprocess.Popen:
     env = {**os.environ, "FAKE_EVALUATOR_DELAY_S": str(delay_s), "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
-    return subprocess.Popen([sys.executable, str(REPO / "tests" / "support" / "fake_cli.py"), "run", *args], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    return subprocess.Popen([sys.executable, str(REPO / "tests" / "support" / "fake_cli.py"), "run", *args],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
 
 
 def test_sigkilled_run_resumes_to_the_uninterrupted_archive(tmp_path):

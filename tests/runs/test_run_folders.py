@@ -36,8 +36,8 @@ FAKE = dict(task="fake:handle", batch_size=16, checkpoint_every=2, num_workers=0
 
 def run_fake_cli(args: list[str], delay_s: float) -> subprocess.Popen:
     env = {**os.environ, "FAKE_EVALUATOR_DELAY_S": str(delay_s), "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
-    return subprocess.Popen([sys.executable, str(REPO / "tests" / "support" / "fake_cli.py"), "run", *args], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    return subprocess.Popen([sys.executable, str(REPO / "tests" / "support" / "fake_cli.py"), "run", *args],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
 
 
 def wait_for(condition, process: subprocess.Popen, what: str, timeout_s: float = 300.0) -> None:
@@ -116,8 +116,8 @@ def test_a_second_writer_is_refused_and_the_first_run_stays_intact(tmp_path, cap
 
 def test_a_lock_left_by_a_killed_run_is_stale(tmp_path):
     out = tmp_path / "run"
-    process = run_fake_cli(["--task", "fake:handle", "--generations", "50", "--batch-size", "16", "--checkpoint-every", "2",
-                            "--out", str(out), "--no-progress"], delay_s=0.2)  # fmt: skip
+    process = run_fake_cli(["--task", "fake:handle", "--generations", "50", "--batch-size", "16",
+                            "--checkpoint-every", "2", "--out", str(out), "--no-progress"], delay_s=0.2)  # fmt: skip
     try:
         wait_for(lambda: (out / "checkpoint.pt").exists(), process, "checkpoint")
         os.kill(process.pid, signal.SIGKILL)
@@ -253,7 +253,8 @@ def test_fingerprint_counts_mesh_content_not_paths(tmp_path):
             urdf_dir / name,
         )
     (urdf_dir / "thing.urdf").write_text(
-        '<robot name="thing"><link name="base"><collision><geometry><mesh filename="box.obj"/></geometry></collision></link>'
+        '<robot name="thing"><link name="base"><collision><geometry><mesh '
+        'filename="box.obj"/></geometry></collision></link>'
         '<link name="door"><collision><geometry><mesh filename="door.obj"/></geometry></collision></link>'
         '<joint name="hinge" type="revolute"><parent link="base"/><child link="door"/><axis xyz="0 0 1"/>'
         '<limit lower="0" upper="1.5"/></joint></robot>'

@@ -22,7 +22,7 @@ JUNIT = """<?xml version="1.0" encoding="utf-8"?><testsuites><testsuite name="py
 <testcase classname="tests.test_gpu" name="test_gpu_equals_cpu_within_tolerance[slider_open-panda]" time="4.0">
 <failure message="AssertionError: grasp_success: GPU and CPU agree on 80% of the random genotypes">trace</failure></testcase>
 <testcase classname="tests.test_gpu" name="test_gpu_run_replays_and_exports" time="0.0"><skipped message="no CUDA"/></testcase>
-</testsuite></testsuites>"""
+</testsuite></testsuites>"""  # noqa: E501  (a JUnit report as pytest writes it, one element a line)
 
 
 def bench_output(rate_at_4096: float) -> str:

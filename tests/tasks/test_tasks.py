@@ -241,11 +241,13 @@ _TWO_LINKS = '<link name="base"/><link name="lid"/>'
         ('<model name="x"/>', "the root element is <model>"),
         (f'<robot name="x">{_TWO_LINKS}</robot>', "has no <joint>"),
         (
-            f'<robot name="x">{_TWO_LINKS}<joint name="j" type="revolute"><parent link="base"/><child link="arm"/></joint></robot>',
+            f'<robot name="x">{_TWO_LINKS}<joint name="j" type="revolute"><parent link="base"/><child '
+            'link="arm"/></joint></robot>',
             "joint 'j' has child link 'arm', which the file does not define",
         ),
         (
-            f'<robot name="x">{_TWO_LINKS}<joint name="j" type="hinge"><parent link="base"/><child link="lid"/></joint></robot>',
+            f'<robot name="x">{_TWO_LINKS}<joint name="j" type="hinge"><parent link="base"/><child '
+            'link="lid"/></joint></robot>',
             "joint 'j' has type 'hinge'",
         ),
         (
@@ -282,7 +284,8 @@ def test_missing_urdf(tmp_path):
 def test_unusable_joints(tmp_path, joint_xml, fragment):
     _write_urdf(
         tmp_path,
-        f'<robot name="x">{_TWO_LINKS}<joint name="j" {joint_xml}<parent link="base"/><child link="lid"/></joint></robot>',
+        f'<robot name="x">{_TWO_LINKS}<joint name="j" {joint_xml}<parent link="base"/><child '
+        'link="lid"/></joint></robot>',
     )
     path = _write_suite(tmp_path, {"my_task": {"joint": "j", "s_init": 0, "s_target": 1}}, obj={"urdf": "thing.urdf"})
     with pytest.raises(TaskError) as error:

@@ -60,7 +60,8 @@ def test_farthest_point_selection_starts_with_the_fittest_and_spreads():
 def test_obstacle_file_is_validated(tmp_path):
     good = tmp_path / "good.yaml"
     good.write_text(
-        "frame: base\nboxes:\n  - {name: wall, center: [0.5, 0, 0.3], half_size: [0.01, 0.5, 0.3], quat: [2, 0, 0, 0]}\n  - {center: [0, 0, -0.1], half_size: [1, 1, 0.1]}\n"
+        "frame: base\nboxes:\n  - {name: wall, center: [0.5, 0, 0.3], half_size: [0.01, 0.5, 0.3], quat: [2, 0, 0, "
+        "0]}\n  - {center: [0, 0, -0.1], half_size: [1, 1, 0.1]}\n"
     )
     boxes = load_obstacles(good)
     assert (

@@ -237,7 +237,8 @@ def test_ee_export_with_state_observations(tiny_run, tmp_path):
 def test_convert_to_lerobot_accepts_the_export(tiny_run, tmp_path):
     export_run(tiny_run, tmp_path / "dataset", limit=1)
     command = [
-        sys.executable, "-m", "mani_skill.trajectory.convert_to_lerobot", "--traj-path", str(tmp_path / "dataset" / "trajectory.h5"),
+        sys.executable, "-m", "mani_skill.trajectory.convert_to_lerobot",
+        "--traj-path", str(tmp_path / "dataset" / "trajectory.h5"),
         "--output-dir", str(tmp_path / "lerobot"), "--fps", "20", "--robot-type", ROBOT,
     ]  # fmt: skip
     completed = subprocess.run(command, capture_output=True, text=True, timeout=300)

@@ -192,7 +192,8 @@ def deploy_run(
         steps = base_env.schedule.total_steps
         if elites.trajectory.shape[1] != steps + 1:
             raise DeployError(
-                f"{run.path}: its trajectories have {elites.trajectory.shape[1] - 1} control steps, the env's schedule {steps}"
+                f"{run.path}: its trajectories have {elites.trajectory.shape[1] - 1} control steps, the env's schedule "
+                f"{steps}"
             )
         env.reset(seed=run.config.seed, options={"genotypes": elites.genotype[:1].numpy()})
         world_boxes = [(box, _box_world_pose(box, object_pose, base_world)) for box in boxes]
@@ -225,7 +226,8 @@ def deploy_run(
             listed = ", ".join(f"{cause}: {count}" for cause, count in causes.items())
             example = next(v.detail for v in verdicts if not v.feasible)
             raise NothingFeasibleError(
-                f"none of the {len(elites)} successful trajectories of {run.path} can be followed by the {robot} from base "
+                f"none of the {len(elites)} successful trajectories of {run.path} can be followed by the {robot} from "
+                "base "
                 f"{[round(v, 4) for v in base_pose]} (object frame): {listed} (e.g. {example})",
                 causes,
             )

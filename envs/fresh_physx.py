@@ -1,12 +1,13 @@
-"""History independence on the CPU backend for ~0.1 ms: the same bodies in a new PhysX scene.
+"""History independence on the CPU backend: the same bodies in a new PhysX scene.
 
-A CPU PhysX scene keeps state that no setter reaches: after a reset that restored every pose,
-velocity and drive target, the same genotype still diverged after 7-18 control steps depending
-on what the scene had simulated before (contact, island and broadphase bookkeeping). Rebuilding
-the scene (ManiSkill's ``reconfiguration_freq=1``) removes it but costs ~12 ms per reset, more
-than the physics of a typical evaluation. The state lives in the PhysX *scene*, not in the
-bodies: moving every entity into a newly created ``PhysxCpuSystem`` gives results bit-identical
-to a rebuilt scene (tested for every interaction and both robots), at ~0.1 ms.
+A CPU PhysX scene keeps state that no setter reaches: after a reset that restores every pose,
+velocity and drive target, the same genotype still diverges after a few control steps depending
+on what the scene simulated before (contact, island and broadphase bookkeeping). Rebuilding the
+scene (ManiSkill's ``reconfiguration_freq=1``) removes it but costs more per reset than the
+physics of a typical evaluation. The state lives in the PhysX *scene*, not in the bodies: moving
+every entity into a newly created ``PhysxCpuSystem`` gives results bit-identical to a rebuilt
+scene (tested for every interaction and both robots) at a small fraction of the rebuild's cost
+(docs/results/design_measurements.md).
 """
 
 from __future__ import annotations

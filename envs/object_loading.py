@@ -10,11 +10,11 @@ split each mesh file of every link / of the moving link into convex parts with C
 ``"coacd_overlap"`` (what a task file's default ``auto`` resolves to when it applies) splits only
 the other links' pieces whose hulls swallow part of the moving link
 (``qdtraj_maniskill/tasks/collision_overlap.py``). CoACD takes seconds to a minute and more per
-piece (148's two switch pieces: 92 s and 39 s on one core; minutes for a whole object), so its
-parts are cached by mesh content in :func:`decomposition_cache_dir`, never next to the dataset's meshes
-(often read-only). It runs in this process, not through SAPIEN's ``do_coacd``: that one starts a
-``spawn`` child, which re-imports the caller's ``__main__`` (unguarded scripts run twice) and
-nests processes inside the Evaluator's own spawned workers.
+piece (minutes for a whole object), so its parts are cached by mesh content in
+:func:`decomposition_cache_dir`, never next to the dataset's meshes (often read-only). It runs in
+this process, not through SAPIEN's ``do_coacd``: that one starts a ``spawn`` child, which
+re-imports the caller's ``__main__`` (unguarded scripts run twice) and nests processes inside the
+Evaluator's own spawned workers.
 """
 
 from __future__ import annotations

@@ -61,7 +61,7 @@ class ArmSetup(RobotSetup):
 
     def place(self, targets_world: Pose, max_candidates: int) -> tuple[Pose, list[IKSolutions]]:
         # Always the nominal base pose: a fixed root read back from PhysX drifts by ~1e-8 per
-        # step, and carrying that drift over made evaluations depend on history.
+        # step, and carrying that drift over would make evaluations depend on history.
         targets_in_base = pose_arrays.multiply(self._base_from_world, targets_world.raw_pose.cpu().numpy())
         return self.base_pose, self.ik_solver.candidates(targets_in_base, max_candidates)
 

@@ -19,9 +19,8 @@ The policy maps a state observation (robot qpos and qvel, TCP pose in the object
 task joint's position and target) and the episode's phase t / T to the next joint-position
 targets, predicted as an offset from the current arm joints (the gripper target absolute). The
 phase is there because every episode follows the same fixed-length schedule and the state alone
-does not say how far along it the push is (without it, held-out success on Gamma_1 fell from
-75 % to 59 % in an earlier measurement on a partial main-job archive; the README has the
-numbers on the full one).
+does not say how far along it the push is (docs/results/design_measurements.md has the held-out
+success with and without it).
 """
 
 import argparse

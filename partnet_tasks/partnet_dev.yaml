@@ -19,11 +19,10 @@
 #
 # Reference a task as "partnet_dev:<name>" (with the dataset folder set) or by file path.
 suite: partnet_dev
-# The robot is placed from each task's geometry (robot_pose: auto, qdtraj_maniskill/robot_placement.py):
-# at 8 x 32 evaluations it turned 0 successes into 6-34 on three of the six tasks compared, two
-# stayed at 0 and the trash can's lid open lost its 8 with the uniform sampler (sampling luck on
-# a lid random starts almost never grasp: with the surface sampler auto is the better placement,
-# README); the sample suite keeps the fixed base at x = -0.80 it was measured with.
+# The robot is placed from each task's geometry (robot_pose: auto,
+# qdtraj_maniskill/robot_placement.py), which finds successes on tasks a fixed base misses
+# (docs/results/design_measurements.md); the sample suite keeps the fixed base at x = -0.80 its
+# results were measured with.
 defaults:
   robot: panda
   robot_pose: auto

@@ -80,7 +80,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 def atomic_torch_save(obj: object, path: str | os.PathLike) -> Path:
     """``torch.save(obj)`` into ``path`` atomically (see :func:`atomic_write_with`).
 
-    Saved straight into the temporary file: through a memory buffer, a 20 MB archive cost one
-    more copy (~15 ms), at every checkpoint.
+    Saved straight into the temporary file: a memory buffer would cost one more copy of the
+    archive at every checkpoint.
     """
     return atomic_write_with(path, lambda handle: torch.save(obj, handle))

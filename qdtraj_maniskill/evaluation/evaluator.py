@@ -71,7 +71,7 @@ class Evaluator:
     On the CPU backend (``sim_backend="physx_cpu"``) the batch is dealt round-robin into shards,
     one per worker process; each worker keeps one single-scene env alive across batches. Every
     evaluation starts in a fresh PhysX system (the env moves its bodies into a new one at each
-    reset, ~0.1 ms; ``envs/fresh_physx.py``), so a genotype's result does not depend on the
+    reset; ``envs/fresh_physx.py``), so a genotype's result does not depend on the
     shard it lands in or on what was evaluated before. Envs are built with
     ``render_backend="none"`` and ``obs_mode="none"`` unless ``env_kwargs`` names others: a
     search reads results, not observations, and a scene with a render system is rebuilt at

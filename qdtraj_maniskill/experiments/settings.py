@@ -7,8 +7,7 @@ from __future__ import annotations
 DEFAULT_STUDY_SELECTIONS = ("explore", "success_unsolved", "random")
 """The paper's three grasp strategies, "MAP-Elites Success" in its ``success_unsolved`` reading
 (successful elites are never parents): the reading that reproduces the paper's Explore / Success
-ratios at a paper-like batch (README, "The two readings"; 4.2x and 9.1x on Gamma_1 and Gamma_2
-against the paper's 4.5x and 9.2x, where ``success`` gives 0.93x on Gamma_1).
+ratios at a paper-like batch, where ``success`` does not (docs/results/design_measurements.md).
 :mod:`qdtraj_maniskill.qd.selection` has both readings; ``--selections`` picks any of
 :data:`~qdtraj_maniskill.qd.settings.SELECTIONS`."""
 DEFAULT_STUDY_TASKS = ("experimental_box:hinge_close", "experimental_box:slider_open")

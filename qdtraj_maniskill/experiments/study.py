@@ -9,7 +9,7 @@ also has ``success_unsolved``, the other reading of the paper's "MAP-Elites Succ
 interactions ``adaptive`` (QDTraj), ``where2act`` and ``vatmart``
 (``envs/articulation_activation.py``); 175 generations; 10 seeds. The defaults here are a CPU
 budget (:data:`DEFAULT_STUDY_GENERATIONS` x :data:`DEFAULT_STUDY_BATCH_SIZE`, 3 seeds, 54 runs)
-that took about 9 minutes on a 2-core machine (README)::
+for a machine of a few cores::
 
     qdtraj study --out runs/study
 

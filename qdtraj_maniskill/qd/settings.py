@@ -22,9 +22,9 @@ region (:class:`~qdtraj_maniskill.qd.initialisation.UniformSampler`). ``surface`
 that straddle the moving link's collision surface, varied by the mutation
 (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler`)."""
 DEFAULT_SAMPLER = "surface"
-"""What ``qdtraj run``, ``suite`` and ``inspect`` draw fresh genotypes with: on the box's door
-(Gamma_1) it finds 1,044 successful trajectories in 6,400 evaluations against the paper's
-``uniform`` 290, and more on the PartNet suites (README, "Where the search looks"). ``qdtraj
+"""What ``qdtraj run``, ``suite`` and ``inspect`` draw fresh genotypes with: it finds several
+times the successful trajectories of the paper's ``uniform`` in the same evaluations, on the
+box's door (Gamma_1) and on the PartNet suites (docs/results/design_measurements.md). ``qdtraj
 study`` keeps ``uniform`` to compare with the paper's Table I."""
 
 DEFAULT_POSITION_STEP = 0.01

@@ -2,13 +2,13 @@
 
 The paper draws start positions uniformly in the moving link's box (plus a margin) with random
 orientations, so most fresh genotypes start in the air, in collision, or facing away from the
-part, and never grasp (1.6 % of 128 of them grasp on the built-in box's door). :class:`SurfaceSampler`
+part, and rarely grasp. :class:`SurfaceSampler`
 draws them from the evaluator's ``grasp_candidates()`` instead: poses computed from the link's
 collision geometry with the open fingers on both sides of a thin part of it (an edge, a rim, a
 handle, a panel) and no part of the gripper inside the object; each drawn candidate is varied by
 the search's own bounded mutation (:class:`~qdtraj_maniskill.qd.mutation.Mutation`), so fresh
-genotypes cover the neighbourhood of the candidates rather than repeat them. On the box's door,
-32 % of such genotypes grasp and 25 % succeed (README, "Where the search looks").
+genotypes cover the neighbourhood of the candidates rather than repeat them. Many more of such
+genotypes grasp and succeed than uniform ones (docs/results/design_measurements.md).
 """
 
 from __future__ import annotations

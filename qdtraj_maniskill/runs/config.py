@@ -29,8 +29,8 @@ from qdtraj_maniskill.tasks import DEFAULT_TASK
 DEFAULT_GENERATIONS = 100
 DEFAULT_BATCH_SIZE = 64
 """100 x 64 = 6,400 evaluations: on hinge_close (panda, explore, the default ``surface`` sampler)
-1,226 grasping cells and 1,044 successful trajectories for 16.6 CPU-minutes; with ``uniform``
-358 and 290 in about 4 (README, the main job)."""
+about a thousand successful trajectories in minutes on a few CPU cores
+(docs/results/design_measurements.md)."""
 DEFAULT_CHECKPOINT_EVERY = 5
 LEGACY_SAMPLER = "uniform"
 """The sampler of every run whose stored config predates the ``sampler`` setting."""

@@ -57,9 +57,9 @@ SWALLOWED_FRACTION = 0.3
 """An overlap at least this large (moving link's vertices inside other links' shapes) hides the part."""
 LOW_REACH = 0.4
 """Below this share of reachable region samples the placement, not the search, is at fault: with
-orientations uniform on SO(3), a region well inside the panda's workspace is 60-80 % reachable
-(the dev tasks whose search failed at 17-33 % found successes once the robot was placed by
-``robot_pose: auto``)."""
+orientations uniform on SO(3), a region well inside the panda's workspace is 60-80 % reachable,
+and a task reached far less often finds successes once the robot is placed by
+``robot_pose: auto`` (docs/results/design_measurements.md)."""
 SMALL_PART = 0.03
 """Metres: a moving part whose largest side is below this (a push button) and whose
 starts all touch the body may leave no room for two open fingers at all: QDTraj's evaluation

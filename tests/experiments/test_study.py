@@ -315,8 +315,7 @@ def test_cli_study(tmp_path, capsys):
 
 @pytest.mark.slow  # CI: the real simulator runs in test_map_elites::test_run_qd_with_the_simulation_evaluator
 def test_study_with_the_simulator_in_parallel_processes(tmp_path):
-    # About 11 s on the 2-core dev machine. jobs=2: the two runs go through the spawned process
-    # pool the default study uses.
+    # jobs=2: the two runs go through the spawned process pool the default study uses.
     out = tmp_path / "study"
     config = StudyConfig(
         tasks=("experimental_box:hinge_close",), selections=("explore",), interactions=("adaptive", "where2act"),

@@ -132,11 +132,11 @@ def test_a_moved_base_replays_like_the_runs_own(panda_run, tmp_path):
     replay as well as at the run's base, and an arm through the open door must not pass."""
     default = default_base_pose(load_task(TASK))
     # 2 cm back: the same elbow configuration (seeded by the recording's start) stays clear of
-    # the door, and both paths replay (before the moving part was checked: one of two).
+    # the door, and both paths replay.
     back = deploy_run(panda_run, robot_base=(default[0] - 0.02, *default[1:]), top=5, out=tmp_path / "back")
     assert back.feasible == 2 and back.replay_successes == 2, back
     # 2 cm sideways the start configurations put panda_link4 ~2 cm into the open door; their
-    # replays lost the grasp when PhysX pushed the two apart (0 of 2), now the check says so.
+    # replays lose the grasp when PhysX pushes the two apart, so the check rejects them.
     with pytest.raises(NothingFeasibleError, match="moving_part_collision: 2") as caught:
         deploy_run(
             panda_run, robot_base=(default[0], default[1] - 0.02, *default[2:]), out=tmp_path / "side", verify=False

@@ -20,7 +20,7 @@
 # Reference a task as "partnet_dev:<name>" (with the dataset folder set) or by file path.
 suite: partnet_dev
 # The robot is placed from each task's geometry (robot_pose: auto,
-# qdtraj_maniskill/robot_placement.py), which finds successes on tasks a fixed base misses
+# qdtraj_maniskill/tasks/robot_placement.py), which finds successes on tasks a fixed base misses
 # (docs/results/design_measurements.md); the sample suite keeps the fixed base at x = -0.80 its
 # results were measured with.
 defaults:

@@ -3,7 +3,7 @@
 # at run time: `--partnet-dir DIR`, `load_suite(..., partnet_dir=DIR)`, or QDTRAJ_PARTNET_DIR
 # (in this project the sample lives in ../shared/partnet-mobility; never copy it into the repo).
 #
-# Every object uses the loader's defaults (qdtraj_maniskill/partnet.py): metric scale from its
+# Every object uses the loader's defaults (qdtraj_maniskill/partnet/description.py): metric scale from its
 # category's target size, standing on the ground (furniture, door) or on a 0.30 m pedestal
 # (small objects) with its front 0.58 m in front of the panda, link masses clamped into
 # [0.02, 3] kg, joint damping 1, one convex hull per mesh piece (but see `collision: auto` below). Joints outside the task are held

@@ -289,7 +289,7 @@ def test_inspect_draws_with_the_surface_sampler_and_a_run_diagnoses_with_its_own
     data = json.loads(report.read_text())
     assert data["sampler"] == "surface" and sum(data["outcomes"].values()) == 16
     grasps = sum(data["outcomes"][name] for name in ("grasp_fitness_0", "partial", "success"))
-    assert grasps >= 2, data["outcomes"]  # a third of the surface sampler's starts grasp the door (README)
+    assert grasps >= 2, data["outcomes"]  # a third of the surface sampler's starts grasp the door
     # The uniform sampler's no-grasp verdict points at the surface sampler; the surface one does not.
     assert "--sampler surface" in verdict(_diagnosis(outcomes={"no_grasp": 50}, sampler="uniform"))[1]
     assert "--sampler" not in verdict(_diagnosis(outcomes={"no_grasp": 50}, sampler="surface"))[1]

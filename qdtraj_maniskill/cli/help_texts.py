@@ -184,7 +184,8 @@ quat}, quat as w x y z.
         ),
     ),
     "view": CommandHelp(
-        summary="see a run's archive in the browser: the object, the starts, the trajectories played, the grasp families",
+        summary="see a run's archive in the browser: the object, the starts, the trajectories played, "
+        "the grasp families",
         details="""
 Serves a page (on viser) and prints its URL. The page shows the object as the task loads it (its
 moving part in red, posed at s_init), the floor, the robot, and one dot per elite at its start

@@ -436,8 +436,8 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
     # Only surface falls back (to uniform, on a moving link with no grasp candidate).
     fallback_note = f" (uniform on {', '.join(fallback)}: no grasp candidate on the moving link)" if fallback else ""
     header = [
-        "task", "object", "category", "joint", "moving link", "traj", "families", "grasps", "evaluations", "wall time (s)",
-        "error", "verdict",
+        "task", "object", "category", "joint", "moving link", "traj", "families", "grasps", "evaluations",
+        "wall time (s)", "error", "verdict",
     ]  # fmt: skip
     lines = [
         f"# QDTraj on the task suite `{suite_name}`",

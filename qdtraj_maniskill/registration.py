@@ -1,7 +1,7 @@
 """Registers ``ArticulationActivation-v0`` with gymnasium without loading ManiSkill or SAPIEN.
 
 ``import qdtraj_maniskill`` puts a lazy entry in gymnasium's registry: the env module (and with
-it ManiSkill, SAPIEN and PhysX, ~4 s) is imported by the first ``gym.make``, which then builds
+it ManiSkill, SAPIEN and PhysX, seconds to import) is imported by the first ``gym.make``, which then builds
 the env through ManiSkill's own registration (``mani_skill.utils.registration.make``), as an
 eager import would have. The QD core, the tasks and the CLI's ``--help`` thus start without a
 simulator.

@@ -49,6 +49,7 @@ nav:
       - Replay, export, deploy, BC: results/uses.md
       - Evaluation throughput: results/throughput.md
       - The one-scene fast path, measured: results/one_scene_fast_path.md
+      - Design measurements: results/design_measurements.md
       - Tables:
           - Study, default budget: results/study_default/table.md
           - Study, success_unsolved rows: results/study_b64_success_unsolved/table.md

@@ -11,10 +11,13 @@ split each mesh file of every link / of the moving link into convex parts with C
 the other links' pieces whose hulls swallow part of the moving link
 (``qdtraj_maniskill/tasks/collision_overlap.py``). CoACD takes seconds to a minute and more per
 piece (minutes for a whole object), so its parts are cached by mesh content in
-:func:`decomposition_cache_dir`, never next to the dataset's meshes (often read-only). It runs in
-this process, not through SAPIEN's ``do_coacd``: that one starts a ``spawn`` child, which
-re-imports the caller's ``__main__`` (unguarded scripts run twice) and nests processes inside the
-Evaluator's own spawned workers.
+:func:`decomposition_cache_dir`, never next to the dataset's meshes (often read-only). First use
+says so: one line naming the pieces, an estimate of the time and the cache folder, then a
+progress bar on a terminal. Each piece runs in a child Python that imports only CoACD and trimesh
+(not through SAPIEN's ``do_coacd``, whose ``spawn`` child re-imports the caller's ``__main__``),
+so that a piece running past :func:`coacd_time_cap` seconds is stopped: its convex hull stands
+in for it, with a warning, and the cache remembers the cap it was stopped at (a larger cap tries
+again).
 """
 
 from __future__ import annotations
@@ -23,9 +26,13 @@ import dataclasses
 import fcntl
 import hashlib
 import json
+import logging
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +56,14 @@ COACD_PARAMS = {"threshold": 0.05, "seed": 0}
 """CoACD settings (its defaults otherwise); part of the cache key."""
 _MIN_PART_VOLUME = 1e-12
 """Unit-scale m^3: thinner CoACD parts are dropped (SAPIEN crashed cooking a 1 mm panel's parts)."""
+COACD_TIME_CAP_ENV = "QDTRAJ_COACD_TIME_CAP"
+"""Environment variable: seconds one mesh piece's CoACD run may take (default :data:`DEFAULT_COACD_TIME_CAP`)."""
+DEFAULT_COACD_TIME_CAP = 180.0
+COACD_SECONDS_PER_KILOFACE = 4.0
+"""The first-use estimate: CoACD seconds per 1,000 faces of a piece on one core (148's switch
+pieces: 39 s and 92 s), never under 5 s nor over the cap per piece."""
+
+logger = logging.getLogger("qdtraj_maniskill")
 
 
 def load_task_object(scene: ManiSkillScene, task: ActivationTask) -> Articulation:
@@ -183,19 +198,79 @@ def moving_part_names(builder: ArticulationBuilder, moving_link: str) -> set[str
 
 def _decompose_collisions(builder: ArticulationBuilder, links: set[str] | None, files: set[Path] | None = None) -> None:
     """Replaces each convex-mesh collision record of ``links`` (every link if None), and only of
-    the mesh ``files`` when given, by one record per CoACD part."""
+    the mesh ``files`` when given, by one record per CoACD part (first use announced: module docstring)."""
+    chosen = []
     for link_builder in builder.link_builders:
         if links is not None and link_builder.name not in links:
             continue
+        for record in link_builder.collision_records:
+            if record.type == "convex_mesh" and (files is None or Path(record.filename).resolve() in files):
+                chosen.append((link_builder.name, Path(record.filename)))
+    parts = _decompose_files([path for _, path in chosen], links=sorted({link for link, _ in chosen}))
+    for link_builder in builder.link_builders:
         records = []
         for record in link_builder.collision_records:
-            if record.type != "convex_mesh" or (files is not None and Path(record.filename).resolve() not in files):
+            path = Path(record.filename) if record.type == "convex_mesh" else None
+            if path is None or (link_builder.name, path) not in chosen:
                 records.append(record)
                 continue
-            records.extend(
-                dataclasses.replace(record, filename=str(part)) for part in convex_parts(Path(record.filename))
-            )
+            records.extend(dataclasses.replace(record, filename=str(part)) for part in parts[path])
         link_builder.collision_records = records
+
+
+def coacd_time_cap() -> float:
+    """Seconds a piece's CoACD run may take: ``$QDTRAJ_COACD_TIME_CAP``, else :data:`DEFAULT_COACD_TIME_CAP`."""
+    raw = os.environ.get(COACD_TIME_CAP_ENV)
+    if not raw:
+        return DEFAULT_COACD_TIME_CAP
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ValueError(f"{COACD_TIME_CAP_ENV}={raw!r} is not a number of seconds") from None
+    if not value > 0:
+        raise ValueError(f"{COACD_TIME_CAP_ENV}={raw!r} must be a positive number of seconds")
+    return value
+
+
+def _decompose_files(paths: list[Path], links: list[str]) -> dict[Path, list[Path]]:
+    """The CoACD parts of every distinct file in ``paths``; when some are not cached yet, one line
+    says what is decomposed, how long it may take and where it is cached, and a bar (on a
+    terminal) follows the pieces."""
+    unique = list(dict.fromkeys(paths))
+    missing = [path for path in unique if not _cached(path)]
+    if missing:
+        cap = coacd_time_cap()
+        estimate = sum(min(max(COACD_SECONDS_PER_KILOFACE * _face_count(path) / 1000, 5.0), cap) for path in missing)
+        print(
+            f"qdtraj: CoACD decomposes {len(missing)} collision mesh piece(s) of {unique[0].parent.parent.name} "
+            f"(links {', '.join(links)}) on first use: about {_duration(estimate)} on one core, at most {cap:.0f} s a piece "
+            f"(${COACD_TIME_CAP_ENV}); cached in {decomposition_cache_dir()}",
+            file=sys.stderr,
+            flush=True,
+        )
+    from tqdm import tqdm
+
+    parts = {}
+    with tqdm(total=len(missing), desc="CoACD", unit="piece", disable=not missing or not sys.stderr.isatty(), file=sys.stderr) as bar:
+        for path in unique:
+            cached = path not in missing
+            parts[path] = convex_parts(path)
+            if not cached:
+                bar.update(1)
+    return parts
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.0f} min"
+
+
+def _face_count(path: Path) -> int:
+    import trimesh
+
+    try:
+        return len(trimesh.load(path, force="mesh", process=False, skip_materials=True).faces)
+    except Exception:  # an unreadable file: CoACD will say so
+        return 0
 
 
 def convex_parts(mesh_path: Path) -> list[Path]:
@@ -214,6 +289,20 @@ def convex_parts(mesh_path: Path) -> list[Path]:
     Raises:
         ImportError: the ``coacd`` package is not installed.
     """
+    folder = _cache_folder(mesh_path)
+    manifest = folder / "parts.json"
+    cap = coacd_time_cap()
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with open(folder.parent / f"{folder.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not _manifest_holds(manifest, cap):
+            _write_parts(mesh_path, folder, cap)
+    names = _manifest_parts(manifest)
+    # One part is the piece's own hull again: the original file keeps SAPIEN's exact hull.
+    return [folder / name for name in names] if len(names) > 1 else [mesh_path]
+
+
+def _coacd_version() -> str:
     try:
         import coacd
     except ImportError as e:
@@ -221,42 +310,86 @@ def convex_parts(mesh_path: Path) -> list[Path]:
             "collision 'auto' / 'coacd' / 'coacd_moving_link' / 'coacd_overlap' needs the coacd package "
             "(a dependency of qdtraj-maniskill): pip install coacd; collision 'hull' needs nothing"
         ) from e
+    return getattr(coacd, "__version__", "")
+
+
+def _cache_folder(mesh_path: Path) -> Path:
+    """The cache entry of a mesh file: its content, CoACD's settings and version."""
     digest = hashlib.sha256(mesh_path.read_bytes())
-    digest.update(
-        json.dumps({"params": COACD_PARAMS, "coacd": getattr(coacd, "__version__", "")}, sort_keys=True).encode()
-    )
-    cache = decomposition_cache_dir()
-    folder = cache / digest.hexdigest()[:32]
-    manifest = folder / "parts.json"
-    cache.mkdir(parents=True, exist_ok=True)
-    with open(cache / f"{folder.name}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not manifest.is_file():
-            _write_parts(coacd, mesh_path, folder)
-    names = json.loads(manifest.read_text())
-    # One part is the piece's own hull again: the original file keeps SAPIEN's exact hull.
-    return [folder / name for name in names] if len(names) > 1 else [mesh_path]
+    digest.update(json.dumps({"params": COACD_PARAMS, "coacd": _coacd_version()}, sort_keys=True).encode())
+    return decomposition_cache_dir() / digest.hexdigest()[:32]
 
 
-def _write_parts(coacd, mesh_path: Path, folder: Path) -> None:
-    """Runs CoACD on ``mesh_path`` and writes ``folder/part_<i>.obj`` and ``folder/parts.json`` atomically."""
+def _manifest_parts(manifest: Path) -> list[str]:
+    """The part files a manifest names: a list of names, or ``{"parts": [], "stopped_at_s": cap}``
+    for a piece stopped at a cap (its hull stands in)."""
+    data = json.loads(manifest.read_text())
+    return data if isinstance(data, list) else list(data.get("parts", []))
+
+
+def _manifest_holds(manifest: Path, cap: float) -> bool:
+    """The entry answers for ``cap``: decomposed, or stopped at a cap at least as large."""
+    if not manifest.is_file():
+        return False
+    data = json.loads(manifest.read_text())
+    return isinstance(data, list) or float(data.get("stopped_at_s", 0.0)) >= cap
+
+
+def _cached(mesh_path: Path) -> bool:
+    try:
+        return _manifest_holds(_cache_folder(mesh_path) / "parts.json", coacd_time_cap())
+    except (OSError, ValueError, json.JSONDecodeError):
+        return False
+
+
+_CHILD = """
+import json, sys
+import numpy as np, trimesh, coacd
+mesh_path, out, params = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+mesh = trimesh.load(mesh_path, force="mesh", process=False, skip_materials=True)
+coacd.set_log_level("warn")  # its "info" level prints about a hundred progress lines per piece
+parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)), **params)
+np.savez(out, *[np.asarray(a) for part in parts for a in part])
+"""
+"""The child that decomposes one piece: CoACD and trimesh only, nothing of the caller."""
+
+
+def _write_parts(mesh_path: Path, folder: Path, cap: float) -> None:
+    """Runs CoACD on ``mesh_path`` (a child process stopped after ``cap`` seconds) and writes
+    ``folder/part_<i>.obj`` and ``folder/parts.json`` atomically."""
     import trimesh
 
-    mesh = trimesh.load(mesh_path, force="mesh", process=False, skip_materials=True)
-    coacd.set_log_level("warn")  # its "info" level prints about a hundred progress lines per piece
-    parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)), **COACD_PARAMS)
     staging = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}-"))
     try:
-        names = []
-        for vertices, faces in parts:
-            if _hull_volume(np.asarray(vertices, dtype=np.float64)) < _MIN_PART_VOLUME:
-                continue
-            name = f"part_{len(names)}.obj"
-            trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False).export(staging / name)
-            names.append(name)
-        (staging / "parts.json").write_text(json.dumps(names))
+        started = time.perf_counter()
+        try:
+            subprocess.run(
+                [sys.executable, "-c", _CHILD, str(mesh_path), str(staging / "parts.npz"), json.dumps(COACD_PARAMS)],
+                check=True, timeout=cap, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            )  # fmt: skip
+        except subprocess.TimeoutExpired:
+            logger.warning(
+                "qdtraj_maniskill: CoACD stopped on %s after %.0f s (the cap, $%s): its convex hull stands in for it", mesh_path, cap, COACD_TIME_CAP_ENV
+            )
+            manifest = {"parts": [], "stopped_at_s": cap}
+        except subprocess.CalledProcessError as error:
+            raise RuntimeError(f"CoACD failed on {mesh_path}: {(error.stderr or '').strip().splitlines()[-1:] or error}") from None
+        else:
+            arrays = np.load(staging / "parts.npz")
+            pieces = [(arrays[f"arr_{2 * i}"], arrays[f"arr_{2 * i + 1}"]) for i in range(len(arrays.files) // 2)]
+            (staging / "parts.npz").unlink()
+            manifest = []
+            for vertices, faces in pieces:
+                if _hull_volume(np.asarray(vertices, dtype=np.float64)) < _MIN_PART_VOLUME:
+                    continue
+                name = f"part_{len(manifest)}.obj"
+                trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False).export(staging / name)
+                manifest.append(name)
+            logger.debug("CoACD: %s in %.1f s, %d parts", mesh_path, time.perf_counter() - started, len(manifest))
+        (staging / "parts.json").write_text(json.dumps(manifest))
         if folder.exists():
-            # A stale entry without its manifest (a killed run): the lock is held, so replace it.
+            # A stale entry without its manifest (a killed run), or one stopped at a smaller cap:
+            # the lock is held, so replace it.
             shutil.rmtree(folder)
         os.replace(staging, folder)
     except BaseException:

@@ -225,6 +225,7 @@ def _add_suite_command(subparsers: argparse._SubParsersAction) -> None:
     options.add_partnet_dir(parser, default="the suite's defaults.partnet_dir")
     parser.add_argument("--tasks", default=None, help="comma list of the suite's tasks to run (default: all)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (default: %(default)s)")
+    options.add_remedies(parser)
     options.add_batch_options(
         parser, generations=settings.DEFAULT_SUITE_GENERATIONS, batch_size=settings.DEFAULT_SUITE_BATCH_SIZE,
         robot=None, robot_help="robot of every run (default: each task's own)",
@@ -244,6 +245,7 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
         partnet_dir=args.partnet_dir,
         tasks=parse_names(args.tasks) if args.tasks is not None else None,
         seed=args.seed,
+        remedies=args.remedies,
         **batch_settings(args),
     )
     result = run_suite(config, **execution_options(args, context.evaluator_factory))
@@ -354,7 +356,7 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.cli.options import add_partnet_dir
+    from qdtraj_maniskill.cli.options import add_partnet_dir, add_remedies
     from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER, SAMPLERS
     from qdtraj_maniskill.uses.settings import (
         DEFAULT_INSPECT_ENOUGH_SUCCESSES,
@@ -382,9 +384,8 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
         "--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
         help="what draws the random evaluations, as a run's --sampler (default: %(default)s)",
     )  # fmt: skip
-    parser.add_argument(
-        "--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)"
-    )
+    add_remedies(parser)
+    parser.add_argument("--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)")
     parser.add_argument("--json", default=None, metavar="PATH", help="also write the diagnosis as JSON")
     parser.set_defaults(handler=_inspect_command)
 
@@ -401,9 +402,8 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
         picture = None
     try:
         result = diagnose_task(
-            args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed,
-            picture=picture,
-            sampler=args.sampler, enough_successes=args.enough_successes,
+            args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed, picture=picture,
+            sampler=args.sampler, enough_successes=args.enough_successes, remedies=args.remedies == "auto",
         )  # fmt: skip
     except ValueError as error:
         # The env's own argument checks raise plain ValueErrors; QDTrajErrors reach main().

@@ -49,6 +49,17 @@ def add_partnet_dir(parser: argparse.ArgumentParser, *, default: str) -> None:
     )
 
 
+def add_remedies(parser: argparse.ArgumentParser) -> None:
+    """``--remedies``: the loader's own choices for what a task leaves unset (``RunConfig.remedies``)."""
+    from qdtraj_maniskill.runs.config import REMEDY_MODES
+
+    parser.add_argument(
+        "--remedies", choices=REMEDY_MODES, default="auto",
+        help="auto: place the robot base from the geometry and decompose pieces whose hull swallows the part, where the task "
+        "leaves these settings unset, and say so; off: the fixed base and convex hulls (default: %(default)s)",
+    )  # fmt: skip
+
+
 def add_run_dir(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", metavar="RUN_DIR", help="a qdtraj run output folder (archive.pt, config.yaml)")
 

@@ -85,7 +85,7 @@ def make_evaluator(config: RunConfig, *, backend: str = "local", ray_address: st
     """
     check_evaluator_settings(config)
     return Evaluator(
-        load_task(config.task, partnet_dir=config.partnet_dir),
+        load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto"),
         robot=config.robot,
         num_workers=config.num_workers,
         sim_backend=config.sim_backend,
@@ -110,7 +110,7 @@ def config_fingerprint(config: RunConfig, task: ActivationTask | None = None) ->
             here (``tasks.load_task`` with ``config.partnet_dir``).
     """
     if task is None:
-        task = load_task(config.task, partnet_dir=config.partnet_dir)
+        task = load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto")
     return task_fingerprint(task, robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
 
 
@@ -125,18 +125,18 @@ def _check_task_moves(config: RunConfig) -> None:
     from qdtraj_maniskill.uses.diagnosis import check_joint_moves
 
     check_evaluator_settings(config)  # the settings first: the check builds an env with the robot
-    check_joint_moves(load_task(config.task, partnet_dir=config.partnet_dir), robot=config.robot)
+    check_joint_moves(load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto"), robot=config.robot)
 
 
-def _diagnose_run(config: RunConfig) -> str:
-    """:func:`make_evaluator`'s diagnosis of a run that ended with no useful grasp: the verdict line
-    (random evaluations drawn by the run's own sampler)."""
+def _diagnose_run(config: RunConfig, search: dict | None = None) -> str:
+    """:func:`make_evaluator`'s diagnosis of a run that ended without a success: the verdict line
+    (random evaluations drawn by the run's own sampler; ``search``: the run's final archive
+    counts, so that the verdict speaks of what the search found)."""
     from qdtraj_maniskill.uses.diagnosis import diagnose_task
 
     return diagnose_task(
-        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS,
-        seed=config.seed,
-        sampler=config.sampler,
+        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS, seed=config.seed,
+        sampler=config.sampler, remedies=config.remedies == "auto", search=search,
     ).verdict  # fmt: skip
 
 
@@ -280,6 +280,8 @@ def run_qd(
             preflight(config)  # before anything is written: a task that cannot load, or whose joint cannot move
         evaluator = evaluator_factory(config)
         try:
+            if isinstance(getattr(evaluator, "task", None), ActivationTask):
+                announce_remedies(evaluator.task)
             _check_sampler_support(config, evaluator)
             fingerprint = run_fingerprint(config, evaluator)
             if checkpoint is not None:
@@ -297,13 +299,11 @@ def run_qd(
             evaluator.close()
         diagnose = getattr(evaluator_factory, "diagnose", None)
         stats = algorithm.archive.stats()
-        if (
-            diagnose is not None
-            and config.interaction == "adaptive"
-            and (stats.num_grasps == 0 or stats.obj_max <= 0.0)
-        ):
-            # No grasp, or only zero-fitness ones: say why (qdtraj_maniskill.uses.diagnosis), once.
-            summary["verdict"] = diagnose(config)
+        if diagnose is not None and config.interaction == "adaptive" and stats.num_successes == 0:
+            # No success (no grasp, zero-fitness or only partial grasps): say why
+            # (qdtraj_maniskill.uses.diagnosis), once.
+            found = {"evaluations": algorithm.evaluations, "grasps": stats.num_grasps, "successes": stats.num_successes, "best_fitness": stats.obj_max}
+            summary["verdict"] = _call_diagnose(diagnose, config, found)
             atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
     except BaseException:
         if created:
@@ -321,9 +321,22 @@ def run_qd(
     )
 
 
-def _evaluator_factory(
-    evaluator_factory: EvaluatorFactory | None, backend: str, ray_address: str | None
-) -> EvaluatorFactory:
+def _call_diagnose(diagnose: Callable, config: RunConfig, found: dict) -> str:
+    """A factory's ``diagnose(config, search)``; one taking only ``config`` (a test's) gets that."""
+    import inspect
+
+    return diagnose(config, found) if len(inspect.signature(diagnose).parameters) > 1 else diagnose(config)
+
+
+def announce_remedies(task: ActivationTask, *, to=None) -> None:
+    """Prints one line per setting the loader chose itself (``task.remedies``), on stderr."""
+    import sys
+
+    for _, line in task.remedies:
+        print(f"{task.ref}: {line} (--remedies off: the fixed base and hulls)", file=to or sys.stderr, flush=True)
+
+
+def _evaluator_factory(evaluator_factory: EvaluatorFactory | None, backend: str, ray_address: str | None) -> EvaluatorFactory:
     try:
         check_choice(backend, BACKENDS, name="backend")
     except QDInputError as error:
@@ -497,6 +510,7 @@ def _write_outputs(
     summary = {
         "task": config.task,
         "task_info": evaluator.task.to_dict(),
+        "remedies": dict(getattr(evaluator.task, "remedies", ())),
         "robot": config.robot,
         "selection": config.selection,
         "sampler_used": algorithm.selection.sampler.name,

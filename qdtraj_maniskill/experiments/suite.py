@@ -51,7 +51,7 @@ from matplotlib.transforms import blended_transform_factory
 from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
+from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int, check_list, check_text
 from qdtraj_maniskill.experiments.batch import (
     BatchConfigMixin,
     PlannedRun,
@@ -72,6 +72,7 @@ from qdtraj_maniskill.experiments.run import (
 )
 from qdtraj_maniskill.experiments.settings import DEFAULT_SUITE_BATCH_SIZE, DEFAULT_SUITE_GENERATIONS
 from qdtraj_maniskill.qd.initialisation import check_sampler
+from qdtraj_maniskill.runs.config import REMEDY_MODES
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
 from qdtraj_maniskill.uses.view.families import MIN_FAMILY_CELLS
 from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY
@@ -122,8 +123,8 @@ its grasp families (``summary.json``'s ``grasp_families``, :mod:`qdtraj_maniskil
 empty for a run made before they were written). ``sampler_used`` is the
 sampler the run drew fresh genotypes with (its ``summary.json``'s; ``uniform`` where the suite's
 ``surface`` found no grasp candidate on the moving link, or for a run made before the setting). ``verdict`` is the
-``qdtraj inspect`` verdict line (:mod:`qdtraj_maniskill.uses.diagnosis`) of a run that ended with no
-grasp or only zero-fitness grasps (its ``summary.json`` ``verdict``), empty otherwise."""
+``qdtraj inspect`` verdict line (:mod:`qdtraj_maniskill.uses.diagnosis`) of a run that ended without a
+successful trajectory (its ``summary.json`` ``verdict``), empty otherwise."""
 
 
 class SuiteError(QDTrajError, ValueError):
@@ -151,6 +152,8 @@ class SuiteConfig(BatchConfigMixin):
             ``physx_cuda`` (which allows no other value).
         checkpoint_every: generations between a run's checkpoints.
         sim_backend: ``physx_cpu`` or ``physx_cuda``.
+        remedies: every run's ``RunConfig.remedies``: ``auto`` (the loader chooses the placement and
+            collision decomposition a task leaves to it) or ``off``.
 
     Raises:
         SuiteError: an empty string or task list, a repeated task, or an invalid number.
@@ -168,9 +171,11 @@ class SuiteConfig(BatchConfigMixin):
     jobs: int | None = None
     checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
     sim_backend: str = "physx_cpu"
+    remedies: str = "auto"
 
     def __post_init__(self) -> None:
         try:
+            check_choice(self.remedies, REMEDY_MODES, name="remedies")
             for name in ("suite", "partnet_dir", "robot", "out"):
                 check_text(getattr(self, name), name=name, optional=name != "suite")
             if self.tasks is not None:
@@ -206,6 +211,7 @@ class SuiteConfig(BatchConfigMixin):
             out=str(self.out_dir / task.name),
             interaction=SUITE_INTERACTION,
             partnet_dir=partnet_dir,
+            remedies=self.remedies,
         )
 
 
@@ -272,7 +278,7 @@ def plan_suite(
     try:
         # One broken task (an object missing from the dataset) must not hide the others. Each
         # task is built once here; its run resolves "<suite path>:<name>" again.
-        suite = TaskSuite(config.suite, config.partnet_dir)
+        suite = TaskSuite(config.suite, config.partnet_dir, remedies=config.remedies == "auto")
         names = suite.names()
     except (TaskError, URDFError) as error:
         raise SuiteError(str(error)) from None

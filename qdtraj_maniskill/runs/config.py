@@ -44,6 +44,10 @@ TASK_LOCATION_FIELDS = ("task", "partnet_dir")
 is compared may find them elsewhere (a suite resumed from another checkout, a moved dataset)."""
 
 
+REMEDY_MODES = ("auto", "off")
+"""``RunConfig.remedies``: the loader's own choices on (the default) or off."""
+
+
 class ConfigError(QDTrajError, ValueError):
     """A run configuration is invalid, or does not match the checkpoint it should resume."""
 
@@ -80,6 +84,10 @@ class RunConfig:
             ``defaults.partnet_dir``, else the ``QDTRAJ_PARTNET_DIR`` environment variable. A
             field rather than that variable, so the run records it and a run in a spawned
             process gets it with its config.
+        remedies: ``auto`` (the loader chooses what the task leaves to it: the robot base placed
+            from the geometry, pieces decomposed where a hull swallows the part; the run says so
+            and records it) or ``off`` (the fixed base and convex hulls). A task's own settings
+            are never overridden.
 
     Raises:
         ConfigError: a field has the wrong type or value.
@@ -103,6 +111,7 @@ class RunConfig:
     sim_backend: str = "physx_cpu"
     interaction: str = "adaptive"
     partnet_dir: str | None = None
+    remedies: str = "auto"
 
     def __post_init__(self) -> None:
         try:
@@ -114,6 +123,7 @@ class RunConfig:
                 check_int(self.num_workers, name="num_workers", minimum=0)
             check_text(self.partnet_dir, name="partnet_dir", optional=True)
             check_choice(self.selection, SELECTIONS, name="selection")
+            check_choice(self.remedies, REMEDY_MODES, name="remedies")
             check_orientation(self.orientation)
             check_sampler(self.sampler)
             # float(): YAML writes 1 and 1.0 differently, and round trips must compare equal.

@@ -7,6 +7,9 @@ fields and the SHA-256 ``digest`` of them all. The fields are
   s_init, s_target, poses, scale, masses, damping, hold, collision mode, ...); its free-text
   description and the absolute paths of its files are left out, the files count by content:
 * ``urdf``: the SHA-256 of the URDF file, and ``mesh:<link>/<file>`` of each collision mesh;
+* ``remedy.<field>``: ``True`` for each setting the loader chose itself (``task.remedies``: the
+  placement, the collision decomposition); absent when it chose none, so tasks that give their
+  settings keep the fingerprint they had;
 * ``schedule.<field>``: the evaluation schedule (close, move, hold steps, detach patience);
 * ``robot``, ``interaction``, ``sim_backend`` and ``sim.<field>``: the simulation settings
   (frequencies, solver iterations, contact offset);
@@ -31,8 +34,9 @@ from qdtraj_maniskill.core.errors import QDTrajError
 
 FINGERPRINT_FORMAT = 1
 VERSION_PREFIX = "version."
-EXCLUDED_TASK_FIELDS = ("source", "urdf_path", "description")
-"""Task fields that do not decide an evaluation (paths count by their files' content instead)."""
+EXCLUDED_TASK_FIELDS = ("source", "urdf_path", "description", "remedies")
+"""Task fields that do not decide an evaluation (paths count by their files' content instead;
+the remedies' effect is in the fields they set, their names are ``remedy.*`` fields)."""
 VERSIONED_PACKAGES = ("qdtraj-maniskill", "mani-skill", "sapien", "torch")
 
 
@@ -126,6 +130,8 @@ def task_fingerprint(
     for name, value in task_dict.items():
         if name not in EXCLUDED_TASK_FIELDS:
             fields[f"task.{name}"] = value
+    for name in task_dict.get("remedies") or {}:
+        fields[f"remedy.{name}"] = True
     urdf_path = task_dict.get("urdf_path")
     if urdf_path:
         fields.update(_urdf_hashes(Path(urdf_path)))

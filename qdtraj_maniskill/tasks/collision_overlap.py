@@ -94,3 +94,13 @@ def resolve_auto_collision(task: ActivationTask) -> ActivationTask:
         task: a task whose ``collision`` is the provisional ``hull`` the loader built it with.
     """
     return dataclasses.replace(task, collision="coacd_overlap" if overlapping_mesh_files(task) else "hull")
+
+
+def collision_remedy(task: ActivationTask) -> str:
+    """The line that says why ``collision: auto`` decomposed pieces of ``task`` (``coacd_overlap``)."""
+    files = sorted(overlapping_mesh_files(task))
+    names = ", ".join(path.name for path in files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
+    return (
+        f"collision: auto: coacd_overlap: the convex hulls of {len(files)} body piece(s) ({names}) swallow part of the moving link "
+        "at s_init, so those pieces are decomposed with CoACD"
+    )

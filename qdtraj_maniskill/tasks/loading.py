@@ -25,6 +25,7 @@ trimesh for PartNet sizes): no simulator is needed.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import os
 from collections.abc import Hashable, Mapping
@@ -155,6 +156,8 @@ class _Object:
     cook_failure: str
     hold: Mapping[str, Any]
     hold_field: str
+    collision_given: bool = False
+    """The mapping gives ``collision`` (else the loader chooses it: a remedy)."""
     placed: bool = False
     """The pose comes from :meth:`ObjectDescription.placement_pose` (not given): a task may lift it
     so that its parts clear the ground (:func:`qdtraj_maniskill.tasks.robot_placement.ground_lift`)."""
@@ -166,6 +169,29 @@ def _parse_partnet_id(raw: Any, where: Where, field: str) -> str:
     if isinstance(raw, str) and raw.strip() and raw not in (".", "..") and "/" not in raw and os.sep not in raw:
         return raw.strip()
     raise where.error(field, f"must be a PartNet-Mobility id (a folder name such as 45213), got {raw!r}")
+
+
+RESCALE_NOTE_FACTOR = 1.5
+"""A category's default size that changes the file's largest dimension by more than this factor
+(either way) is said in one line (:func:`_note_rescale`)."""
+_RESCALES_NOTED: set[tuple[str, float]] = set()
+logger = logging.getLogger("qdtraj_maniskill")
+
+
+def _note_rescale(description: ObjectDescription, scale: float, where: Where, field: str) -> None:
+    """One line, once per object and scale in a process, when the category's default size
+    rescales the object by more than :data:`RESCALE_NOTE_FACTOR`: its largest dimension in the file
+    (taken as metres) and after, and the field that keeps another size."""
+    if 1 / RESCALE_NOTE_FACTOR <= scale <= RESCALE_NOTE_FACTOR or (str(description.urdf_path), scale) in _RESCALES_NOTED:
+        return
+    _RESCALES_NOTED.add((str(description.urdf_path), scale))
+    largest = float(description.unit_size().max())
+    category = f" ({description.category})" if description.category else ""
+    logger.warning(
+        "qdtraj_maniskill: %s: object %s%s is rescaled from %.2f m to %.2f m largest dimension, its category's default size; "
+        "set '%s:' to keep another size (scale: 1 keeps the file's)",
+        where.file, description.object_id, category, largest, largest * scale, field,
+    )  # fmt: skip
 
 
 def _resolve_object(
@@ -211,6 +237,7 @@ def _resolve_object(
                     "(qdtraj_maniskill.partnet.CATEGORY_DEFAULTS): give the scale",
                 )
             scale = default
+            _note_rescale(description, scale, where, names["scale"])
         else:
             scale = 1.0
         pedestal = parse_optional_quantity(
@@ -265,6 +292,7 @@ def _resolve_object(
         cook_failure=cook_failure,
         hold=hold,
         hold_field=names["hold"],
+        collision_given="collision" in spec,
         placed="pose" not in spec and (is_partnet or pedestal is not None),
     )
 
@@ -304,16 +332,11 @@ def _parse_hold(
 
 
 def _build_task(
-    spec: Mapping[str, Any],
-    *,
-    name: str,
-    suite: str,
-    source: str,
-    obj: _Object,
-    defaults: Mapping[str, Any],
-    where: Where,
+    spec: Mapping[str, Any], *, name: str, suite: str, source: str, obj: _Object, defaults: Mapping[str, Any], where: Where, remedies: bool = True
 ) -> ActivationTask:
-    """Resolves one task's fields (already key-checked) against its object."""
+    """Resolves one task's fields (already key-checked) against its object; ``remedies``: the
+    loader chooses the settings the task leaves to it (module docstring), else they take their
+    plain defaults (the fixed base, hulls)."""
     joints = obj.description.joints
     joint, limits = task_joint_and_limits(joints, spec["joint"], obj.urdf_path, obj.scale, where)
     s_init = parse_joint_value(spec["s_init"], joint.type, limits, obj.scale, where, "s_init")
@@ -336,7 +359,7 @@ def _build_task(
             raise where.urdf_error("object", e) from e
         if lift > 0:
             obj = dataclasses.replace(obj, pose=(*obj.pose[:2], obj.pose[2] + lift, *obj.pose[3:]))
-    robot_pose = _resolve_robot_pose(spec, defaults, obj, joint.name, s_init, s_target, hold, where)
+    robot_pose, placement_line = _resolve_robot_pose(spec, defaults, obj, joint.name, s_init, s_target, hold, where, remedies)
     description = parse_string(spec.get("description", ""), where, "description", allow_empty=True)
     task = ActivationTask(
         name=name,
@@ -364,12 +387,15 @@ def _build_task(
         passive_damping=obj.passive_damping,
         collision="hull" if obj.collision == AUTO_COLLISION else obj.collision,
         cook_failure=obj.cook_failure,
+        remedies=(("robot_pose", placement_line),) if placement_line else (),
     )
-    if obj.collision == AUTO_COLLISION:
-        from qdtraj_maniskill.tasks.collision_overlap import resolve_auto_collision
+    if obj.collision == AUTO_COLLISION and (obj.collision_given or remedies):
+        from qdtraj_maniskill.tasks.collision_overlap import collision_remedy, resolve_auto_collision
 
         try:
             task = resolve_auto_collision(task)
+            if task.collision != "hull":
+                task = dataclasses.replace(task, remedies=(*task.remedies, ("collision", collision_remedy(task))))
         except URDFError as e:
             raise where.urdf_error("object", e) from e
     return task
@@ -384,32 +410,36 @@ def _resolve_robot_pose(
     s_target: float,
     hold: tuple[tuple[str, float], ...],
     where: Where,
-) -> tuple[float, ...]:
-    """The task's ``robot_pose`` (its own, else the defaults'): seven numbers, or ``auto``
-    (:func:`qdtraj_maniskill.tasks.robot_placement.auto_robot_pose`, on a pedestal of
-    ``robot_base_height`` metres when given)."""
-    raw = spec.get("robot_pose", defaults.get("robot_pose", DEFAULT_ROBOT_POSE))
-    field = (
-        "robot_pose" if "robot_pose" in spec else "defaults.robot_pose" if "robot_pose" in defaults else "robot_pose"
-    )
+    remedies: bool = True,
+) -> tuple[tuple[float, ...], str]:
+    """The task's ``robot_pose`` (its own, else the defaults', else ``auto``; the fixed
+    :data:`DEFAULT_ROBOT_POSE` without ``remedies``) and, when placed from the geometry
+    (:func:`qdtraj_maniskill.tasks.robot_placement.place_robot`, on a pedestal of ``robot_base_height``
+    metres when given), the line that says how; ``""`` for a given pose."""
+    given = "robot_pose" in spec or "robot_pose" in defaults
+    raw = spec.get("robot_pose", defaults.get("robot_pose", AUTO_ROBOT_POSE if remedies else DEFAULT_ROBOT_POSE))
+    field = "robot_pose" if "robot_pose" in spec else "defaults.robot_pose" if "robot_pose" in defaults else "robot_pose"
     height_field = "robot_base_height" if "robot_base_height" in spec else "defaults.robot_base_height"
-    height = parse_optional_quantity(
-        spec.get("robot_base_height", defaults.get("robot_base_height")), where, height_field, allow_zero=True
-    )
+    height = parse_optional_quantity(spec.get("robot_base_height", defaults.get("robot_base_height")), where, height_field, allow_zero=True)
+    if isinstance(raw, (list, tuple)) and AUTO_ROBOT_POSE in raw:
+        raise where.error(field, f"give either '{AUTO_ROBOT_POSE}' or seven numbers [x, y, z, qw, qx, qy, qz], not both: got {list(raw)}")
     if raw != AUTO_ROBOT_POSE:
         if height is not None:
-            raise where.error(
-                height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} (a given robot_pose already sets the base height)"
-            )
-        return parse_pose(raw, where, field)
-    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, auto_robot_pose
+            reason = "a given robot_pose already sets the base height" if given else "--remedies off places the base at the fixed pose"
+            raise where.error(height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} ({reason})")
+        return parse_pose(raw, where, field), ""
+    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, PlacementError, place_robot
 
     try:
-        return auto_robot_pose(
-            ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)), base_height=height
-        )
-    except URDFError as e:
+        placement = place_robot(ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)), base_height=height)
+    except PlacementError as e:
         raise where.urdf_error(field, e) from e
+    except URDFError as e:
+        if given or height is not None:
+            raise where.urdf_error(field, e) from e
+        # Left to the loader, a part it cannot read the geometry of keeps the fixed base.
+        return DEFAULT_ROBOT_POSE, ""
+    return placement.pose, placement.how
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -469,9 +499,10 @@ class TaskSuite:
     or ``URDFError`` like ``load_suite``).
     """
 
-    def __init__(self, path_or_name: str | os.PathLike, partnet_dir: str | os.PathLike | None):
+    def __init__(self, path_or_name: str | os.PathLike, partnet_dir: str | os.PathLike | None, *, remedies: bool = True):
         path = _suite_path(path_or_name)
         self.path = path
+        self.remedies = remedies
         self.where = Where(path.name)
         try:
             with open(path, encoding="utf-8") as f:
@@ -522,12 +553,12 @@ class TaskSuite:
         else:
             raise where.error("object", "is required: the suite has no top-level 'object:' for its tasks")
         return _build_task(
-            spec, name=name, suite=self.path.stem, source=str(self.path), obj=obj, defaults=self.defaults, where=where
+            spec, name=name, suite=self.path.stem, source=str(self.path), obj=obj, defaults=self.defaults, where=where, remedies=self.remedies
         )
 
 
 def load_suite(
-    path_or_name: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None
+    path_or_name: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None, remedies: bool = True
 ) -> dict[str, ActivationTask]:
     """Loads and validates every task of a YAML suite.
 
@@ -536,6 +567,8 @@ def load_suite(
             (``"experimental_box"`` is ``partnet_tasks/experimental_box.yaml``).
         partnet_dir: the PartNet-Mobility dataset folder for ``partnet:`` objects; overrides the
             suite's ``defaults.partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
+        remedies: the loader chooses what a task leaves to it (the placement, the collision
+            decomposition); ``False``: the fixed base and hulls (``--remedies off``).
 
     Returns:
         The tasks by name, in file order.
@@ -546,11 +579,11 @@ def load_suite(
             names the file, the task and the field).
         URDFError: an object's URDF, PartNet folder or mesh is missing or malformed.
     """
-    suite = TaskSuite(path_or_name, partnet_dir)
+    suite = TaskSuite(path_or_name, partnet_dir, remedies=remedies)
     return {name: suite.task(name) for name in suite.names()}
 
 
-def _inline_task(spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None) -> ActivationTask:
+def _inline_task(spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None, remedies: bool = True) -> ActivationTask:
     name = spec.get("name", "inline")
     where = Where(INLINE_SOURCE, name if isinstance(name, str) else None)
     check_keys(spec, _INLINE_KEYS, where, None)
@@ -561,11 +594,11 @@ def _inline_task(spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None)
     settings = _PartNetDir(explicit=partnet_dir, configured=spec.get("partnet_dir"), configured_base=Path.cwd())
     obj = _resolve_object(obj_spec, names, Path.cwd(), settings, where)
     task_spec = {key: spec[key] for key in _TASK_KEYS if key in spec}
-    return _build_task(task_spec, name=name, suite="inline", source=INLINE_SOURCE, obj=obj, defaults={}, where=where)
+    return _build_task(task_spec, name=name, suite="inline", source=INLINE_SOURCE, obj=obj, defaults={}, where=where, remedies=remedies)
 
 
 def load_task(
-    ref: ActivationTask | Mapping[str, Any] | str, *, partnet_dir: str | os.PathLike | None = None
+    ref: ActivationTask | Mapping[str, Any] | str, *, partnet_dir: str | os.PathLike | None = None, remedies: bool = True
 ) -> ActivationTask:
     """Resolves a task reference.
 
@@ -582,6 +615,7 @@ def load_task(
               that task of the suite is built.
         partnet_dir: the PartNet-Mobility dataset folder for a ``partnet`` object; overrides
             the suite's or the inline dict's ``partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
+        remedies: as :func:`load_suite`'s (a built task or a task dict keeps its own).
 
     Returns:
         The task.
@@ -594,17 +628,15 @@ def load_task(
     if isinstance(ref, ActivationTask):
         return ref
     if isinstance(ref, Mapping):
-        return ActivationTask.from_dict(ref) if "urdf_path" in ref else _inline_task(ref, partnet_dir)
+        return ActivationTask.from_dict(ref) if "urdf_path" in ref else _inline_task(ref, partnet_dir, remedies)
     if not isinstance(ref, str):
         raise TaskError(
             f"a task reference must be an ActivationTask, a dict or a 'suite:task' string, got {type(ref).__name__}"
         )
     suite_ref, sep, name = ref.rpartition(":")
     if not sep or not suite_ref or not name:
-        raise TaskError(
-            f"task reference {ref!r} must be 'suite:task' or 'path/to/file.yaml:task' (default {DEFAULT_TASK!r})"
-        )
-    suite = TaskSuite(suite_ref, partnet_dir)
+        raise TaskError(f"task reference {ref!r} must be 'suite:task' or 'path/to/file.yaml:task' (default {DEFAULT_TASK!r})")
+    suite = TaskSuite(suite_ref, partnet_dir, remedies=remedies)
     names = suite.names()
     if name not in names:
         raise TaskError(f"{suite.path.name}: unknown task '{name}'; tasks in this suite: {names}")

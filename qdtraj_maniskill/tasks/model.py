@@ -96,6 +96,10 @@ class ActivationTask:
             N s/m); None keeps the URDF's ``<dynamics damping>``.
         collision: one of :data:`COLLISION_MODES`.
         cook_failure: one of :data:`COOK_FAILURE_MODES`.
+        remedies: ``(field, line)`` pairs: the settings the loader chose itself because the task
+            left them to it (``robot_pose`` placed from the geometry, ``collision`` decomposed
+            where a hull swallows the part), each with the one line that says why; a dict in
+            :meth:`to_dict`. Runs print them and record them in ``summary.json`` and the fingerprint.
 
     Raises:
         TaskError: on construction, when a field is inconsistent (unknown joint type, empty range,
@@ -129,6 +133,7 @@ class ActivationTask:
     passive_damping: float | None = None
     collision: str = "hull"
     cook_failure: str = "error"
+    remedies: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         # Also runs for from_dict(), so a task received by a worker process is checked too.
@@ -172,6 +177,12 @@ class ActivationTask:
             raise where.error("collision", f"{self.collision!r} is not one of {list(COLLISION_MODES)}")
         if self.cook_failure not in COOK_FAILURE_MODES:
             raise where.error("cook_failure", f"{self.cook_failure!r} is not one of {list(COOK_FAILURE_MODES)}")
+        remedies = self.remedies.items() if isinstance(self.remedies, Mapping) else self.remedies
+        try:
+            pairs = tuple((str(name), str(line)) for name, line in remedies)
+        except (TypeError, ValueError):
+            raise where.error("remedies", f"must map setting names to lines, got {self.remedies!r}") from None
+        object.__setattr__(self, "remedies", pairs)
 
     @property
     def travel(self) -> float:
@@ -187,6 +198,7 @@ class ActivationTask:
         """The task as a JSON-serialisable dict (tuples become lists, ``hold`` a dict); inverse of :meth:`from_dict`."""
         d = {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v for f in fields(self)}
         d["hold"] = dict(self.hold)
+        d["remedies"] = dict(self.remedies)
         return d
 
     @classmethod

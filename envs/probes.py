@@ -9,8 +9,12 @@ diagnosis (:mod:`qdtraj_maniskill.uses.diagnosis`) measures without a search.
 * :func:`free_motion`: the object drive alone, the robot moved far away, follows the task's
   schedule from ``s_init`` towards ``s_target``; how far the joint gets and what touches.
 * :func:`grasp_release`: one evaluation run as the env runs it, with the contacts between the
-  robot and the object's other links read at every control step: what the gripper pressed on
-  when a partial grasp let go of the part.
+  robot and the object's other links (and between the robot's own links) read at every control
+  step, and the arm joints at their limits when the grasp let go: what ended the contact.
+* :func:`start_contacts`: what touches what at a start the reset's probe rejected: robot link
+  against object link or the ground.
+* :func:`reach_along_motion`: whether a start pose, carried by the moving link, stays within the
+  arm's IK reach from ``s_init`` to ``s_target``.
 
 They read the env's own state (its held configuration, schedule tables and joint writer), so
 they live next to the env; each leaves the scene for the next ``reset`` to restore.
@@ -32,6 +36,10 @@ ROBOT_AWAY_OFFSET = (0.0, 100.0, 0.0)
 """Metres: where :func:`free_motion` parks the robot, relative to its base, so nothing of it touches the object."""
 INSIDE_TOLERANCE = 1e-3
 """Metres: a point counts as inside a convex shape when it is at least this deep."""
+JOINT_LIMIT_MARGIN = 0.03
+"""Radians (metres for a prismatic joint): an arm joint this close to a limit is at it."""
+GROUND = "ground"
+"""The ground's name in :func:`start_contacts`' pairs (the env's ground actor)."""
 
 
 def _first_env(env):
@@ -207,11 +215,21 @@ class GraspRelease:
         contacts: ``"robot link <-> object link"`` -> largest contact force (N) between a robot
             link and an object link outside the moving part, over the control steps from the
             end of the grasp to ``detach_step``; strongest first.
+        self_contacts: ``"robot link <-> robot link"`` -> largest force (N) between two of the
+            robot's own links over the same steps (the arm folding onto itself).
+        joint_limits: the arm joints within :data:`JOINT_LIMIT_MARGIN` of a limit at ``detach_step``
+            (from the recorded joint path), ``"name (lower)"`` or ``"name (upper)"``.
     """
 
     fitness: float
     detach_step: int
     contacts: dict[str, float]
+    self_contacts: dict[str, float] = None  # type: ignore[assignment]
+    joint_limits: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.self_contacts is None:
+            object.__setattr__(self, "self_contacts", {})
 
 
 def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> GraspRelease:
@@ -228,27 +246,148 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
     moving = {link._bodies[0].entity.name for link in env.moving_part}
     others = {link._bodies[0].entity.name for link in env.object.get_links()} - moving
     dt = env.scene.px.timestep
-    per_step: list[dict[str, float]] = []
+    per_step: list[tuple[dict[str, float], dict[str, float]]] = []
 
     def read_contacts() -> None:
         forces: dict[str, float] = {}
+        own: dict[str, float] = {}
         for contact in env.scene.px.get_contacts():
             a, b = (body.entity.name for body in contact.bodies)
+            force = float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
+            if a in robot_bodies and b in robot_bodies:
+                pair = " <-> ".join(sorted((a, b)))
+                own[pair] = max(own.get(pair, 0.0), force)
+                continue
             robot_link, object_link = (a, b) if a in robot_bodies else (b, a)
             if robot_link not in robot_bodies or object_link not in others:
                 continue
-            force = (
-                float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
-            )
             pair = f"{robot_link} <-> {object_link}"
             forces[pair] = max(forces.get(pair, 0.0), force)
-        per_step.append(forces)
+        per_step.append((forces, own))
 
     result = env.evaluate_genotypes(genotype.reshape(1, 7), seed=seed, on_control_step=read_contacts)
     detach = int(result.detach_step[0])
     contacts: dict[str, float] = {}
-    for forces in per_step[env.schedule.close_steps : detach]:  # control steps close_steps + 1 .. detach
-        for pair, force in forces.items():
-            if force > 0:
-                contacts[pair] = max(contacts.get(pair, 0.0), force)
-    return GraspRelease(float(result.fitness[0]), detach, dict(sorted(contacts.items(), key=lambda kv: -kv[1])))
+    self_contacts: dict[str, float] = {}
+    for forces, own in per_step[env.schedule.close_steps : detach]:  # control steps close_steps + 1 .. detach
+        for found, into in ((forces, contacts), (own, self_contacts)):
+            for pair, force in found.items():
+                if force > 0:
+                    into[pair] = max(into.get(pair, 0.0), force)
+    return GraspRelease(
+        float(result.fitness[0]),
+        detach,
+        dict(sorted(contacts.items(), key=lambda kv: -kv[1])),
+        dict(sorted(self_contacts.items(), key=lambda kv: -kv[1])),
+        joints_at_limits(env, result.qpos[0, min(detach, result.qpos.shape[1] - 1)].cpu().numpy()),
+    )
+
+
+def joints_at_limits(env, qpos: np.ndarray) -> tuple[str, ...]:
+    """The arm (drive) joints of ``qpos`` (``[dof]``) within :data:`JOINT_LIMIT_MARGIN` of a limit."""
+    env = _first_env(env)
+    joints = env.agent.robot.get_active_joints()
+    limits = env.agent.robot.get_qlimits()[0].cpu().numpy()
+    out = []
+    for index in env.drive_qpos_index:
+        lower, upper = (float(v) for v in limits[index])
+        if np.isfinite(lower) and qpos[index] <= lower + JOINT_LIMIT_MARGIN:
+            out.append(f"{joints[index].name} (lower)")
+        elif np.isfinite(upper) and qpos[index] >= upper - JOINT_LIMIT_MARGIN:
+            out.append(f"{joints[index].name} (upper)")
+    return tuple(out)
+
+
+def start_contacts(env, genotype: torch.Tensor, seed: int | None = None) -> dict[str, float]:
+    """What the robot touches at the start ``genotype`` (``[7]``) puts it in: the reset's own
+    placement (IK, the collision probe's choice: the first candidate when every one touched),
+    then one simulation step as the probe takes, reading every contact of a robot link.
+
+    Returns:
+        ``"robot link <-> object link"`` (or ``<-> ground``, or between two robot links) ->
+        the contact force (N), strongest first; pairs under the env's start-collision force left out.
+    """
+    from .articulation_activation import START_COLLISION_FORCE
+
+    env = _first_env(env)
+    env.reset(seed=seed, options={"genotypes": genotype.reshape(1, 7)})
+    robot_bodies = {link._bodies[0].entity.name for link in env.agent.robot.get_links()}
+    dt = env.scene.px.timestep
+    env.scene.px.step()
+    forces: dict[str, float] = {}
+    for contact in env.scene.px.get_contacts():
+        a, b = (body.entity.name for body in contact.bodies)
+        if a not in robot_bodies and b not in robot_bodies:
+            continue
+        robot_link, other = (a, b) if a in robot_bodies else (b, a)
+        force = float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
+        if force >= START_COLLISION_FORCE:
+            pair = f"{robot_link} <-> {other}"
+            forces[pair] = max(forces.get(pair, 0.0), force)
+    return dict(sorted(forces.items(), key=lambda kv: -kv[1]))
+
+
+@dataclass(frozen=True)
+class ReachAlongMotion:
+    """Whether the arm's IK keeps start poses reachable as the part carries them along the motion.
+
+    Attributes:
+        positions: ``[P]`` task-joint values from ``s_init`` to ``s_target``.
+        reached: ``[G, P]`` bool: start pose ``g``, carried rigidly by the moving link to
+            position ``p``, has an IK solution there (the env's multi-start solver).
+    """
+
+    positions: np.ndarray
+    reached: np.ndarray
+
+    @property
+    def held(self) -> np.ndarray:
+        """``[G]``: reachable at every position."""
+        return self.reached.all(axis=1)
+
+    def lost_at(self) -> np.ndarray:
+        """``[G]``: the travel fraction at the first position a start reachable at ``s_init``
+        leaves the reach (NaN where it never does, or starts out of reach)."""
+        out = np.full(len(self.reached), np.nan)
+        span = self.positions[-1] - self.positions[0]
+        for g, row in enumerate(self.reached):
+            if row[0] and not row.all():
+                out[g] = (self.positions[int(np.argmin(row))] - self.positions[0]) / span
+        return out
+
+
+def reach_along_motion(env, genotypes: torch.Tensor, count: int = 5) -> ReachAlongMotion:
+    """Carries each start pose (``[G, 7]``, object frame at ``s_init``) with the moving link to
+    ``count`` task-joint positions from ``s_init`` to ``s_target`` and asks the arm's IK there.
+
+    Kinematics only (no physics step): the object's joints are set, the robot is not moved. A
+    grasp whose pose leaves the arm's reach partway loses the part there, whatever the search
+    does: the base stands too far, too near or too low for the motion.
+
+    Raises:
+        ValueError: the robot has no arm IK (the floating gripper reaches everywhere).
+    """
+    env = _first_env(env)
+    solver = getattr(env.robot_setup, "ik_solver", None)
+    if solver is None:
+        raise ValueError("reach_along_motion needs an arm with IK (robot panda)")
+    task = env.task
+    positions = np.linspace(task.s_init, task.s_target, count)
+    world_from_object = env.object_pose.sp
+    base_from_world = env.robot_setup.base_pose.sp.inv()
+    starts = [world_from_object * sapien.Pose(g[:3].tolist(), g[3:].tolist()) for g in genotypes.detach().cpu().numpy()]
+    reached = np.zeros((len(starts), count), dtype=bool)
+    link_at_start = None
+    for p, value in enumerate(positions):
+        _set_task_joint(env, float(value))
+        env.sim_io.sync_kinematics()
+        link = env.moving_link.pose.sp
+        if link_at_start is None:
+            link_at_start = link
+        carry = link * link_at_start.inv()
+        for g, start in enumerate(starts):
+            if p > 0 and not reached[g, p - 1]:
+                continue
+            target = base_from_world * carry * start
+            reached[g, p] = any(solver.solve_start(k, target) is not None for k in range(solver.num_starts))
+    return ReachAlongMotion(positions, reached)

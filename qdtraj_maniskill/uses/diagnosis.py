@@ -17,16 +17,27 @@
   after the round in which ``enough_successes`` have succeeded: the verdict is then "ok", and
   successful evaluations, which run the whole schedule, are what made a diagnosis of an easy
   task slow;
+* **placement**: the base pose and how it was chosen (given, or placed from the geometry), and
+  the placement model's view of it (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`): the
+  reach it holds over the part's motion, and whether it stands inside the part's sweep;
+* **start contacts**: for the start-collision outcomes, what touches what
+  (:func:`~qdtraj_maniskill.envs.probes.start_contacts`): which robot link against which object
+  link, the moving part or the ground, so that an arm in the part's way is told from a gripper
+  in a hull;
 * **release**: with partial grasps and no success, the best partial grasp is evaluated again
-  with the robot's contacts on the object's other links read at every step
-  (:func:`~qdtraj_maniskill.envs.probes.grasp_release`): what the gripper pressed on before it
-  let go (a stapler arm lowered onto its base carries the fingers into the base);
+  with the robot's contacts read at every step
+  (:func:`~qdtraj_maniskill.envs.probes.grasp_release`), and carried along the motion by the
+  arm's IK (:func:`~qdtraj_maniskill.envs.probes.reach_along_motion`): what ended the contact:
+  an arm joint at its limit, the end of the arm's reach, the arm folding onto itself, or the
+  object's other links (a stapler arm lowered onto its base carries the fingers into the base);
 
 and condenses them into one :attr:`Diagnosis.verdict` line: the most likely cause and its
-remedy (a task setting, a collision option, a robot placement).
-:func:`~qdtraj_maniskill.uses.diagnosis_picture.plot_diagnosis` draws the collision geometry at
-``s_init`` and ``s_target`` (moving link highlighted), the search region, the robot base and its
-reach (matplotlib Agg, no render device).
+remedy (a task setting, a collision option, a robot placement). A collision remedy is offered
+only where a hull swallows part of the moving link (the overlap above 0 %); given the run's own
+search counts (``search``), a task whose random evaluations succeed but whose search found
+none is never "ok". :func:`~qdtraj_maniskill.uses.diagnosis_picture.plot_diagnosis` draws the
+collision geometry at ``s_init`` and ``s_target`` (moving link highlighted), the search region,
+the robot base and its reach (matplotlib Agg, no render device).
 """
 
 from __future__ import annotations
@@ -65,6 +76,15 @@ SMALL_PART = 0.03
 starts all touch the body may leave no room for two open fingers at all: QDTraj's evaluation
 holds the part in a grasp, it does not press it."""
 OUTCOMES = ("unreachable", "start_collision", "no_grasp", "grasp_fitness_0", "partial", "success")
+START_PROBES = 24
+"""Start-collision outcomes whose contacts are read (:func:`~qdtraj_maniskill.envs.probes.start_contacts`)."""
+HAND_LINKS = ("hand", "finger", "tcp")
+"""A robot link whose name holds one of these is the gripper; the others are the arm."""
+REACH_POSITIONS = 9
+"""Positions from s_init to s_target at which the best partial grasp's pose is carried and solved."""
+REACH_LOST_SLACK = 0.15
+"""Travel fraction: the IK losing a grasp's pose at most this far past where its contact ended
+names the end of reach as the cause."""
 
 
 class JointBlockedError(QDTrajError):
@@ -106,6 +126,19 @@ class Diagnosis:
         robot_placement: ``auto`` when the robot base stands where ``robot_pose: auto`` puts it
             (its position across the floor and its heading; the pedestal may differ), else
             ``given``: a remedy never proposes the placement the task already has.
+        robot_pose: the base pose the task evaluates with.
+        placement_note: how it was chosen (the loader's line for ``robot_pose: auto``, else
+            that the task gives it).
+        held_reach: the placement model's reach held over the motion from this base (0 to 1).
+        base_in_sweep: the base stands inside the volume the moving part sweeps.
+        start_contacts: ``"robot link <-> object link"`` (or ``<-> ground``) -> the number of the
+            probed start-collision outcomes (``start_contacts_probed``) where it touches.
+        release_self_contacts, release_joint_limits: the best partial grasp's contacts between
+            the robot's own links, and the arm joints at a limit when it let go.
+        release_reach_lost_at: the travel fraction at which the arm's IK loses that grasp's pose
+            carried along the motion; None when it never does.
+        search: the run's final counts (``evaluations``, ``grasps``, ``successes``), when a run
+            asks after its search.
     """
 
     task: str
@@ -131,6 +164,16 @@ class Diagnosis:
     robot_placement: str = "given"
     evaluations_asked: int = 0
     release_contacts: dict[str, float] = field(default_factory=dict)
+    robot_pose: tuple[float, ...] = ()
+    placement_note: str = ""
+    held_reach: float | None = None
+    base_in_sweep: bool = False
+    start_contacts: dict[str, int] = field(default_factory=dict)
+    start_contacts_probed: int = 0
+    release_self_contacts: dict[str, float] = field(default_factory=dict)
+    release_joint_limits: tuple[str, ...] = ()
+    release_reach_lost_at: float | None = None
+    search: dict | None = None
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -159,8 +202,13 @@ class Diagnosis:
         detach = ", ".join(f"{step}: {count}" for step, count in sorted(self.detach_steps.items())) or "no grasp"
         cm = lambda v: " x ".join(f"{100 * x:.0f}" for x in v) + " cm"  # noqa: E731
         samples = "region samples" if self.sampler == "uniform" else f"{self.sampler} samples"
+        base = ", ".join(f"{v:.2f}" for v in self.robot_pose[:3])
+        yaw = 2 * np.degrees(np.arctan2(self.robot_pose[6], self.robot_pose[3])) if len(self.robot_pose) == 7 else 0.0
+        held = f"; the placement model: reach held over the motion {100 * self.held_reach:.0f}%" if self.held_reach is not None else ""
+        sweep = ", inside the part's sweep" if self.base_in_sweep else ""
         lines = [
             f"task {self.task} ({self.robot}); region {cm(self.region_size)}, moving link {cm(self.moving_link_size)}",
+            f"robot base: ({base}) m, heading {yaw:.0f} deg{sweep}: {self.placement_note or 'given in the task'}{held}",
             f"free motion: the drive alone reaches {100 * self.free_motion:.0f}% of the travel; contacts: {contacts}",
             f"overlap: {100 * self.overlap:.0f}% of the moving link's collision vertices lie inside other links' "
             f"shapes ({overlap})",
@@ -169,9 +217,21 @@ class Diagnosis:
             f"outcomes: {shares}; best fitness {self.best_fitness:.2f}{self._stop_note()}",
             f"detach steps of the grasps: {detach}",
         ]
+        if self.start_contacts:
+            touching = ", ".join(f"{pair} {count}" for pair, count in list(self.start_contacts.items())[:4])
+            lines.append(f"start contacts (of {self.start_contacts_probed} start collisions probed): {touching}")
         if self.release_contacts:
             pressed = "; ".join(f"{pair} {force:.0f} N" for pair, force in list(self.release_contacts.items())[:3])
             lines.append(f"release: the best partial grasp pressed on other links before letting go: {pressed}")
+        if self.release_joint_limits or self.release_self_contacts or self.release_reach_lost_at is not None:
+            parts = []
+            if self.release_joint_limits:
+                parts.append("arm joints at a limit " + ", ".join(self.release_joint_limits))
+            if self.release_self_contacts:
+                parts.append("the arm touching itself " + ", ".join(list(self.release_self_contacts)[:2]))
+            if self.release_reach_lost_at is not None:
+                parts.append(f"the arm's IK loses the grasp at {100 * self.release_reach_lost_at:.0f}% of the travel")
+            lines.append("release: when the best partial grasp let go: " + "; ".join(parts))
         lines += [
             f"verdict: {self.verdict}",
         ]
@@ -213,7 +273,33 @@ def _finer_collision(collision: str) -> str:
     )
 
 
-def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
+def _is_hand(link: str) -> bool:
+    return any(word in link for word in HAND_LINKS)
+
+
+def _contact_split(d: Diagnosis, moving_part: tuple[str, ...] = ()) -> dict[str, int]:
+    """The probed start collisions by kind: ``arm_on_part`` (an arm link on the moving part),
+    ``arm_on_object`` (an arm link on another link), ``hand_on_object`` (the gripper on a link
+    outside the moving part), ``ground`` (any robot link on the ground); a start counts once per kind."""
+    kinds = collections.Counter()
+    for pair, count in d.start_contacts.items():
+        robot_link, _, other = pair.partition(" <-> ")
+        if other.endswith("ground"):
+            kinds["ground"] += count
+        elif _is_hand(robot_link):
+            kinds["hand_on_part" if other in moving_part else "hand_on_object"] += count
+        else:
+            kinds["arm_on_part" if other in moving_part else "arm_on_object"] += count
+    return dict(kinds)
+
+
+def _placement_remedy(d: Diagnosis) -> str:
+    if d.robot_placement == "auto":
+        return "the base already stands where robot_pose: auto puts it: another pedestal (robot_base_height), or a shorter travel"
+    return "leave robot_pose out (robot_pose: auto places the base clear of the sweep, within reach over the whole motion)"
+
+
+def verdict(d: Diagnosis, *, close_steps: int = 4, moving_part: tuple[str, ...] = ()) -> tuple[str, str]:
     """``(cause, line)``: the most likely reason the task yields no (or few) successes, and the remedy."""
     o = d.outcomes
     grasps = o["grasp_fitness_0"] + o["partial"] + o["success"]
@@ -230,8 +316,22 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
             f"below the {100 * SUCCESS_THRESHOLD:.0f}% a success needs; remedy: a nearer s_target or free the blocking "
             "part (hold:)"
         )
+    searched = d.search or {}
+    if o["success"] > 0 and searched.get("successes", 1) == 0:
+        return "search_missed", (
+            f"the search found no success in {searched.get('evaluations', '?')} evaluations ({searched.get('grasps', 0)} grasping cells), "
+            f"yet {o['success']} of {d.evaluations} random evaluations succeed: the task is feasible; "
+            "remedy: more generations or a larger batch, or --sampler surface"
+        )
     if o["success"] > 0:
         return "ok", f"ok: {o['success']} of {d.evaluations} random evaluations succeed; the search will find more"
+    split = _contact_split(d, moving_part)
+    probed = max(d.start_contacts_probed, 1)
+    if d.base_in_sweep:
+        return "base_in_sweep", (
+            f"placement: the robot base stands inside the volume the moving part sweeps from s_init to s_target "
+            f"({100 * d.start_collision_share:.0f}% of the reachable starts touch the object); remedy: {_placement_remedy(d)}"
+        )
     if d.reach < LOW_REACH:
         if d.robot_placement == "auto":
             remedy = (
@@ -240,7 +340,7 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
                 "within reach"
             )
         else:
-            remedy = "place the robot from the geometry (robot_pose: auto) or set the object's pedestal_height"
+            remedy = "place the robot from the geometry (leave robot_pose out, or robot_pose: auto) or set the object's pedestal_height"
         return "out_of_reach", (
             f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region samples (60-80% when well placed); "
             f"remedy: {remedy}"
@@ -254,32 +354,40 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         )
     if grasps > 0 and o["partial"] == 0:
         early = sum(c for s, c in d.detach_steps.items() if s <= close_steps + 1)
+        collision = ", or collision: coacd for the moving link" if d.overlap > 0 else ""
         if early >= 0.5 * grasps:
             return "lost_at_first_move", (
                 f"{grasps} grasps, all fitness 0, {early} lost at the first moving step: the part slips out of the "
-                "fingers as it starts (a flush or thin part); remedy: start further from the closed end (s_init), "
-                "or collision: coacd for the moving link"
+                f"fingers as it starts (a flush or thin part); remedy: start further from the closed end (s_init){collision}"
             )
         return "zero_fitness_grasps", (
-            f"{grasps} grasps, all fitness 0: the fingers touch the part but do not move with it; "
-            "remedy: more budget, or collision: coacd for the moving link"
+            f"{grasps} grasps, all fitness 0: the fingers touch the part but do not move with it; remedy: more budget{collision}"
         )
     if grasps > 0:
+        head = f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet"
+        held = f"it held the part for {100 * d.best_fitness:.0f}% of the travel"
+        if d.release_joint_limits:
+            return "partial_joint_limit", (
+                f"{head}; the best one lets go with an arm joint at its limit ({', '.join(d.release_joint_limits[:2])}): the motion "
+                f"carries the arm past its range ({held}); remedy: {_placement_remedy(d)}, or a nearer s_target"
+            )
+        if d.release_reach_lost_at is not None and d.release_reach_lost_at <= d.best_fitness + REACH_LOST_SLACK:
+            return "partial_end_of_reach", (
+                f"{head}; the best one lets go at the end of the arm's reach: its grasp, carried along the motion, has no IK "
+                f"solution past {100 * d.release_reach_lost_at:.0f}% of the travel; remedy: {_placement_remedy(d)}, or a nearer s_target"
+            )
+        if d.release_self_contacts:
+            return "partial_self_collision", (
+                f"{head}; the best one lets go as the arm folds onto itself ({', '.join(list(d.release_self_contacts)[:2])}); "
+                f"remedy: {_placement_remedy(d)}, or a nearer s_target ({held})"
+            )
         pressed = ", ".join(list(d.release_contacts)[:2])
         if pressed:
             return "partial_only", (
-                f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet; the best one lets "
-                "go after pressing "
-                f"on the object's other links ({pressed}): the part carries the gripper into them; remedy: a nearer "
-                "s_target "
-                f"(it held the part for {100 * d.best_fitness:.0f}% of the travel), or more generations for a grasp "
-                "that stays clear of them"
+                f"{head}; the best one lets go after pressing on the object's other links ({pressed}): the part carries the "
+                f"gripper into them; remedy: a nearer s_target ({held}), or more generations for a grasp that stays clear of them"
             )
-        return "partial_only", (
-            f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet: the search should "
-            "climb from them; "
-            "remedy: more generations"
-        )
+        return "partial_only", f"{head}: the search should climb from them; remedy: more generations"
     if d.start_collision_share > 0.95:
         small = max(d.moving_link_size) < SMALL_PART
         note = (
@@ -289,10 +397,25 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
             if small
             else ""
         )
+        head = f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object"
+        if split.get("arm_on_part", 0) >= 0.5 * probed:
+            return "arm_in_sweep", (
+                f"{head}, the arm itself on the moving part in {split['arm_on_part']} of {d.start_contacts_probed} probed: "
+                f"the arm stands in the part's way; remedy: {_placement_remedy(d)}"
+            )
+        if split.get("ground", 0) >= 0.5 * probed:
+            return "ground_contact", (
+                f"{head}, the robot on the ground in {split['ground']} of {d.start_contacts_probed} probed: the part is too low for "
+                "the arm; remedy: a pedestal (the object's pedestal_height, or robot_base_height)"
+            )
+        if d.overlap > 0:
+            return "start_collisions", (
+                f"{head}: the part is crowded by the body; remedy: {_finer_collision(d.collision)}, or a task state with the part "
+                f"further out (s_init){note}"
+            )
         return "start_collisions", (
-            f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object: the part is crowded by "
-            "the body; "
-            f"remedy: {_finer_collision(d.collision)}, or a task state with the part further out (s_init){note}"
+            f"{head} (no hull swallows the part: overlap 0%): the gripper meets the body around the part; "
+            f"remedy: a task state with the part further out (s_init){note}"
         )
     part, region = 100 * max(d.moving_link_size), 100 * max(d.region_size)
     target = "a small target" if part < 0.5 * region else "few start poses pinch the part (an edge or a handle)"
@@ -305,10 +428,16 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
 
 
 def robot_placement(task) -> str:
-    """``auto`` when ``task.robot_pose`` is, across the floor and in heading, the base that
-    ``robot_pose: auto`` computes for the task (:mod:`qdtraj_maniskill.tasks.robot_placement`), else ``given``."""
+    """``auto`` when the loader placed ``task``'s robot base from the geometry (``robot_pose`` among
+    its ``remedies``: ``robot_pose: auto``, or no pose given), else ``given``."""
+    return "auto" if "robot_pose" in dict(task.remedies) else "given"
+
+
+def _assess_placement(task):
+    """The placement model's view of the task's base (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`);
+    None where it cannot read the geometry."""
     from qdtraj_maniskill.partnet import URDFError, describe_object
-    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, auto_robot_pose
+    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, assess_base
 
     motion = ObjectMotion(
         describe_object(task.urdf_path),
@@ -320,12 +449,9 @@ def robot_placement(task) -> str:
         dict(task.hold),
     )
     try:
-        auto = auto_robot_pose(motion)
-    except (URDFError, ValueError):  # a task robot_pose: auto could not place is not auto-placed
-        return "given"
-    given = np.asarray(task.robot_pose, dtype=float)
-    same = np.allclose(given[:2], auto[:2], atol=1e-6) and np.allclose(given[3:], auto[3:], atol=1e-6)
-    return "auto" if same else "given"
+        return assess_base(motion, task.robot_pose)
+    except (URDFError, ValueError):
+        return None
 
 
 def _make_env(task, robot: str | None):
@@ -354,6 +480,8 @@ def diagnose_task(
     genotype_sampler=None,
     sampler: str = DEFAULT_SAMPLER,
     enough_successes: int | None = DEFAULT_INSPECT_ENOUGH_SUCCESSES,
+    remedies: bool = True,
+    search: dict | None = None,
 ) -> Diagnosis:
     """Diagnoses one task (module docstring); no search.
 
@@ -374,6 +502,9 @@ def diagnose_task(
         enough_successes: stop after the round of ``EVALUATION_ROUND`` evaluations in which
             this many have succeeded (the first evaluations are the same either way);
             ``None`` or ``0``: run all ``evaluations``.
+        remedies: the task loads with the loader's own choices (``RunConfig.remedies``).
+        search: a run's final counts (``evaluations``, ``grasps``, ``successes``): the verdict
+            then speaks of what the search found.
 
     Returns:
         The :class:`Diagnosis`.
@@ -383,7 +514,8 @@ def diagnose_task(
         ValueError: ``evaluations < 1`` or ``enough_successes < 0``.
         QDInputError: an unknown ``sampler``.
     """
-    from qdtraj_maniskill.envs.probes import free_motion, grasp_release, hull_overlap, object_shapes
+    from qdtraj_maniskill.envs.link_geometry import link_shape_points
+    from qdtraj_maniskill.envs.probes import free_motion, grasp_release, hull_overlap, object_shapes, reach_along_motion, start_contacts
     from qdtraj_maniskill.qd.initialisation import check_sampler, initial_population
     from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
     from qdtraj_maniskill.tasks import load_task
@@ -394,7 +526,8 @@ def diagnose_task(
         raise ValueError(f"enough_successes must be >= 0, got {enough_successes}")
     check_sampler(sampler)
     started = time.perf_counter()
-    task = load_task(task, partnet_dir=partnet_dir)
+    task = load_task(task, partnet_dir=partnet_dir, remedies=remedies)
+    placement = _assess_placement(task)
     env = _make_env(task, robot)
     try:
         env.reset(seed=seed)
@@ -424,10 +557,24 @@ def diagnose_task(
                 break
         names = sum((classify(r) for r in results), [])
         partial = [i for i, name in enumerate(names) if name == "partial"]
-        release = None
+        release, lost_at = None, None
         if partial and successes == 0:
             best = max(partial, key=lambda i: float(results[i].fitness[0]))
             release = grasp_release(env, genotypes[best], seed=seed)
+            if hasattr(env.robot_setup, "ik_solver"):
+                lost = reach_along_motion(env, genotypes[best : best + 1], count=REACH_POSITIONS).lost_at()[0]
+                lost_at = None if np.isnan(lost) else float(lost)
+        collided = [i for i, name in enumerate(names) if name == "start_collision"][:START_PROBES]
+        contact_counts = collections.Counter()
+        for i in collided:
+            contact_counts.update(set(start_contacts(env, genotypes[i], seed=seed)))
+        arm_shapes = None
+        if picture is not None:
+            reached = [i for i, name in enumerate(names) if name not in ("unreachable",)]
+            if reached:  # the arm at a sample start: the first reachable one, as the reset placed it
+                env.reset(seed=seed, options={"genotypes": genotypes[reached[0] : reached[0] + 1]})
+                arm_shapes = link_shape_points(env.agent.robot.get_links(), _identity_pose())
+            sweep_shapes = [object_shapes(env, float(v)) for v in np.linspace(task.s_init, task.s_target, 5)[1:-1]]
         shapes_target = object_shapes(env, task.s_target) if picture is not None else None
         robot_uid = env.agent.uid
         close_steps = env.schedule.close_steps
@@ -460,22 +607,33 @@ def diagnose_task(
         robot_placement=robot_placement(task),
         evaluations_asked=len(genotypes),
         release_contacts=release.contacts if release is not None else {},
+        robot_pose=tuple(task.robot_pose),
+        placement_note=dict(task.remedies).get("robot_pose", ""),
+        held_reach=placement.held_reach if placement is not None else None,
+        base_in_sweep=placement.base_in_sweep if placement is not None else False,
+        start_contacts=dict(contact_counts.most_common()),
+        start_contacts_probed=len(collided),
+        release_self_contacts=release.self_contacts if release is not None else {},
+        release_joint_limits=release.joint_limits if release is not None else (),
+        release_reach_lost_at=lost_at,
+        search=dict(search) if search is not None else None,
     )
-    cause, line = verdict(diagnosis, close_steps=close_steps)
+    cause, line = verdict(diagnosis, close_steps=close_steps, moving_part=tuple(moving_part))
     figure_path = None
     if picture is not None:
         figure_path = str(
             plot_diagnosis(
-                task,
-                shapes_init,
-                shapes_target,
-                (low.numpy(), high.numpy()),
-                picture,
-                title=f"{task.ref}: {cause}",
-                moving_part=moving_part,
+                task, shapes_init, shapes_target, (low.numpy(), high.numpy()), picture, title=f"{task.ref}: {cause}", moving_part=moving_part,
+                arm_shapes=arm_shapes, sweep_shapes=sweep_shapes,
             )
-        )
+        )  # fmt: skip
     return _replace(diagnosis, cause=cause, verdict=line, seconds=time.perf_counter() - started, picture=figure_path)
+
+
+def _identity_pose():
+    from mani_skill.utils.structs.pose import Pose
+
+    return Pose.create_from_pq(p=torch.zeros(1, 3), q=torch.tensor([[1.0, 0.0, 0.0, 0.0]]))
 
 
 def _replace(d: Diagnosis, **changes) -> Diagnosis:

@@ -1,5 +1,6 @@
 """The picture ``qdtraj inspect`` writes: a task's collision geometry at ``s_init`` and
-``s_target``, the search region, the robot base and its reach (matplotlib Agg, no render device).
+``s_target``, the volume the moving part sweeps between them, the search region, the robot arm
+at a sample start configuration, its base and reach (matplotlib Agg, no render device).
 """
 
 from __future__ import annotations
@@ -46,11 +47,16 @@ def plot_diagnosis(
     *,
     title: str = "",
     moving_part=None,
+    arm_shapes: list[np.ndarray] | None = None,
+    sweep_shapes: list[dict] | None = None,
 ) -> Path:
     """Draws the object's collision geometry at ``s_init`` and ``s_target`` (the moving part in
-    red: ``moving_part``'s link names, default the task's moving link), the search region (blue
-    box), the robot base (black) and its reach (grey circle at shoulder height), world frame;
-    written atomically as PNG. Returns the path."""
+    red: ``moving_part``'s link names, default the task's moving link), the moving part at the
+    positions between them (``sweep_shapes``, :func:`~qdtraj_maniskill.envs.probes.object_shapes`
+    of each: its swept volume, light red), the search region (blue box), the robot arm at a sample
+    start configuration (``arm_shapes``: world points of each collision shape, dark; on the
+    ``s_init`` panel), the robot base (black) and its reach (grey circle at shoulder height), world
+    frame; written atomically as PNG. Returns the path."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
@@ -63,7 +69,7 @@ def plot_diagnosis(
     figure = Figure(figsize=(12, 6))
     FigureCanvasAgg(figure)
     states = [("s_init", task.s_init, shapes_init), ("s_target", task.s_target, shapes_target or {})]
-    everything = [base[None]] + [np.concatenate(v) for v in shapes_init.values()]
+    everything = [base[None]] + [np.concatenate(v) for v in shapes_init.values()] + list(arm_shapes or [])
     points = np.concatenate(everything)
     center = (points.min(axis=0) + points.max(axis=0)) / 2
     half = float((points.max(axis=0) - points.min(axis=0)).max()) / 2 + 0.05
@@ -81,6 +87,13 @@ def plot_diagnosis(
                         alpha=0.9 if moving else 0.25,
                     )
                 )
+        swept = [f for shapes_at in sweep_shapes or [] for link in part for shape in shapes_at.get(link, []) for f in _hull_faces(shape)]
+        if swept:
+            axes.add_collection3d(Poly3DCollection(swept, facecolor="#ff9896", edgecolor="none", alpha=0.15))
+        if k == 0 and arm_shapes:
+            arm = [f for shape in arm_shapes for f in _hull_faces(shape)]
+            if arm:
+                axes.add_collection3d(Poly3DCollection(arm, facecolor="#333333", edgecolor="none", alpha=0.6))
         axes.add_collection3d(Line3DCollection(region_edges, colors="#1f77b4", linewidths=1.0))
         axes.scatter(*base, color="black", s=40, marker="s")
         angle = np.linspace(0, 2 * math.pi, 100)
@@ -109,7 +122,11 @@ def plot_diagnosis(
         axes.set_zlabel("z (m)")
         unit = "m" if task.joint_type == "prismatic" else "rad"
         axes.set_title(f"{label} = {value:.3f} {unit}", fontsize=9)
-    figure.suptitle(title + "  (red: moving part, blue: search region, black: robot base, grey: reach)", fontsize=9)
+    figure.suptitle(
+        title + "  (red: moving part, light red: its sweep, dark: the arm at a sample start, blue: search region, "
+        "black: robot base, grey: reach)",
+        fontsize=9,
+    )
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=90)
     path = Path(path)

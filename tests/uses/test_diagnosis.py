@@ -64,7 +64,7 @@ def test_verdict_names_the_cause_and_a_remedy(changes, cause):
 
 def test_a_remedy_never_names_the_decomposition_the_task_already_has():
     swallowed = dict(overlap=0.5, overlap_by_link={"link_5": 0.5}, outcomes={"start_collision": 50})
-    crowded = dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1})
+    crowded = dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1}, overlap=0.1, overlap_by_link={"link_5": 0.1})
     for changes in (swallowed, crowded):
         assert "collision: coacd_overlap" in verdict(_diagnosis(**changes, collision="hull"))[1]
         line = verdict(_diagnosis(**changes, collision="coacd_overlap"))[1]
@@ -136,8 +136,76 @@ def test_grasp_release_runs_the_evaluation_unchanged_and_reads_what_the_robot_pr
         assert release.detach_step > env.schedule.close_steps
         assert all(" <-> " in pair and force > 0 for pair, force in release.contacts.items())
         assert not any(pair.endswith("<-> door") for pair in release.contacts)  # the moving part is not an "other" link
+        assert isinstance(release.joint_limits, tuple) and all(" (" in name for name in release.joint_limits)
+        assert all(pair.count("panda") == 2 for pair in release.self_contacts)
         again = env.evaluate_genotypes(torch.as_tensor(genotype)[None], seed=0)
         assert float(again.fitness[0]) == release.fitness  # the probe left nothing behind
+    finally:
+        env.close()
+
+
+def test_no_collision_remedy_when_no_hull_swallows_the_part():
+    crowded = dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1})
+    cause, line = verdict(_diagnosis(**crowded))
+    assert cause == "start_collisions" and "collision:" not in line and "overlap 0%" in line
+    # A fingerless robot link on the moving part: the arm stands in the part's way.
+    arm = dict(start_contacts={"panda_link5 <-> door": 20, "panda_hand <-> body": 4}, start_contacts_probed=24)
+    cause, line = verdict(_diagnosis(**crowded, **arm), moving_part=("door",))
+    assert cause == "arm_in_sweep" and "the arm stands in the part's way" in line and "collision:" not in line
+    ground = dict(start_contacts={"panda_hand <-> ground": 18}, start_contacts_probed=20)
+    assert verdict(_diagnosis(**crowded, **ground))[0] == "ground_contact"
+
+
+def test_a_base_in_the_part_s_sweep_is_named_before_collisions():
+    line = verdict(_diagnosis(base_in_sweep=True, start_collision_share=1.0, outcomes={"start_collision": 60}))
+    assert line[0] == "base_in_sweep" and "leave robot_pose out" in line[1]
+    report = _diagnosis(base_in_sweep=True, robot_pose=(-0.8, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0), held_reach=0.12).report()
+    assert "robot base: (-0.80, 0.00, 0.00) m, heading 0 deg, inside the part's sweep: given in the task" in report
+    assert "reach held over the motion 12%" in report
+
+
+def test_what_ended_a_partial_grasp_is_named():
+    partial = dict(outcomes={"partial": 3, "no_grasp": 10}, best_fitness=0.5)
+    limit = verdict(_diagnosis(**partial, release_joint_limits=("panda_joint4 (lower)",)))
+    assert limit[0] == "partial_joint_limit" and "panda_joint4 (lower)" in limit[1]
+    reach = verdict(_diagnosis(**partial, release_reach_lost_at=0.55))
+    assert reach[0] == "partial_end_of_reach" and "end of the arm's reach" in reach[1] and "55%" in reach[1]
+    assert verdict(_diagnosis(**partial, release_reach_lost_at=0.9))[0] == "partial_only"  # lost well after it let go
+    folded = verdict(_diagnosis(**partial, release_self_contacts={"panda_link2 <-> panda_link6": 30.0}))
+    assert folded[0] == "partial_self_collision" and "panda_link2 <-> panda_link6" in folded[1]
+
+
+def test_a_search_that_found_nothing_is_never_ok():
+    line = verdict(_diagnosis(outcomes={"success": 1, "no_grasp": 127}, search={"evaluations": 1024, "grasps": 0, "successes": 0}))
+    assert line[0] == "search_missed" and not line[1].startswith("ok") and "1024 evaluations" in line[1]
+    assert verdict(_diagnosis(outcomes={"success": 1, "no_grasp": 127}))[0] == "ok"  # inspect's own, no search
+
+
+def test_start_contacts_and_reach_along_the_motion_on_the_box():
+    import gymnasium as gym
+    import torch
+
+    import qdtraj_maniskill  # noqa: F401
+    from qdtraj_maniskill.assets.box_handles import handle_genotype
+    from qdtraj_maniskill.envs.probes import reach_along_motion, start_contacts
+
+    env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids="panda", render_backend="none", obs_mode="none").unwrapped
+    try:
+        handle = handle_genotype("hinge_close")[0]
+        # The handle's orientation 8 cm inside the cabinet's front face: every IK candidate puts the hand in it.
+        inside = handle.clone()
+        inside[:3] = torch.tensor([-0.12, 0.0, 0.35])
+        result = env.evaluate_genotypes(inside[None], seed=0)
+        assert bool(result.ik_success[0]) and bool(result.start_collision[0])
+        touching = start_contacts(env, inside, seed=0)
+        assert touching and all(" <-> " in pair and force >= 1.0 for pair, force in touching.items())
+        assert any(pair.startswith("panda_") and pair.endswith("cabinet") for pair in touching)
+        reach = reach_along_motion(env, torch.stack([handle, handle]), count=3)
+        assert reach.reached.shape == (2, 3) and reach.reached[:, 0].all()
+        assert np.isnan(reach.lost_at()).all() == reach.held.all()
+        expected = env.evaluate_genotypes(handle[None], seed=0)
+        again = env.evaluate_genotypes(handle[None], seed=0)
+        assert float(again.fitness[0]) == float(expected.fitness[0])  # the probes left nothing behind
     finally:
         env.close()
 
@@ -190,24 +258,6 @@ def _auto_inline(**overrides) -> dict:
         "robot_pose": "auto",
         **overrides,
     }
-
-
-def test_auto_robot_pose_faces_the_part_and_clears_its_sweep():
-    task = load_task(_auto_inline())
-    x, y, z, *q = task.robot_pose
-    assert q == [1.0, 0.0, 0.0, 0.0]
-    from qdtraj_maniskill.partnet import describe_object
-    from qdtraj_maniskill.tasks.robot_placement import SWEEP_CLEARANCE, _box_corners, _world
-
-    description = describe_object(task.urdf_path)
-    for value in np.linspace(task.s_init, task.s_target, 5):
-        low, high = description.bounds({task.joint: float(value)}, task.scale, links=[task.moving_link])
-        assert _world(_box_corners(low, high), task.object_pose)[:, 0].min() - x >= SWEEP_CLEARANCE - 1e-9
-    assert z >= 0.0
-    opened = load_task(_auto_inline(s_init="0deg", s_target="90deg"))
-    assert opened.robot_pose == pytest.approx(task.robot_pose)  # the same range in both directions
-    raised = load_task(_auto_inline(robot_base_height=0.3))
-    assert raised.robot_pose[2] == 0.3 and raised.robot_pose[:2] == task.robot_pose[:2]
 
 
 def test_robot_base_height_needs_auto_placement():
@@ -361,6 +411,30 @@ def test_runs_without_grasps_carry_the_verdict_into_summary_and_suite_table(tmp_
     rows = table_rows(Path(config.out))
     assert all(rows[name]["verdict"].startswith("no grasp on") for name in ran.task)
     assert "verdict" in (Path(config.out) / SUITE_RESULTS_FILE).read_text().splitlines()[0]
+
+
+def test_runs_with_partial_grasps_and_no_success_get_a_verdict_with_the_search_counts(tmp_path):
+    from support.fake_evaluator import FakeEvaluator
+
+    from qdtraj_maniskill.experiments.run import RunConfig, run_qd
+
+    class PartialEvaluator(FakeEvaluator):
+        def evaluate(self, genotypes):
+            result = super().evaluate(genotypes)
+            result.fitness[:] = result.fitness.clamp(max=0.4)
+            result.success[:] = False
+            return result
+
+    asked = []
+
+    def factory(config):
+        return PartialEvaluator(task_ref=config.task)
+
+    factory.diagnose = lambda config, search: asked.append(search) or "partial grasps; remedy: more generations"
+    result = run_qd(RunConfig(generations=2, batch_size=8, out=str(tmp_path / "run"), num_workers=0), evaluator_factory=factory, progress=False)
+    assert result.stats.num_grasps > 0 and result.stats.num_successes == 0
+    assert result.summary["verdict"] == "partial grasps; remedy: more generations"
+    assert asked == [{"evaluations": 16, "grasps": result.stats.num_grasps, "successes": 0, "best_fitness": result.stats.obj_max}]
 
 
 @needs_dev

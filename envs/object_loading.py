@@ -354,30 +354,39 @@ np.savez(out, *[np.asarray(a) for part in parts for a in part])
 """The child that decomposes one piece: CoACD and trimesh only, nothing of the caller."""
 
 
+def _coacd_parts(mesh_path: Path, cap: float) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """CoACD's ``(vertices, faces)`` parts of ``mesh_path`` with :data:`COACD_PARAMS`, from a child
+    Python stopped after ``cap`` seconds (``None`` then)."""
+    with tempfile.TemporaryDirectory(prefix="qdtraj-coacd-") as scratch:
+        out = Path(scratch) / "parts.npz"
+        try:
+            subprocess.run(
+                [sys.executable, "-c", _CHILD, str(mesh_path), str(out), json.dumps(COACD_PARAMS)],
+                check=True, timeout=cap, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            )  # fmt: skip
+        except subprocess.TimeoutExpired:
+            return None
+        except subprocess.CalledProcessError as error:
+            raise RuntimeError(f"CoACD failed on {mesh_path}: {(error.stderr or '').strip().splitlines()[-1:] or error}") from None
+        with np.load(out) as arrays:
+            return [(arrays[f"arr_{2 * i}"], arrays[f"arr_{2 * i + 1}"]) for i in range(len(arrays.files) // 2)]
+
+
 def _write_parts(mesh_path: Path, folder: Path, cap: float) -> None:
-    """Runs CoACD on ``mesh_path`` (a child process stopped after ``cap`` seconds) and writes
-    ``folder/part_<i>.obj`` and ``folder/parts.json`` atomically."""
+    """Runs CoACD on ``mesh_path`` (:func:`_coacd_parts`, stopped after ``cap`` seconds) and
+    writes ``folder/part_<i>.obj`` and ``folder/parts.json`` atomically."""
     import trimesh
 
     staging = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}-"))
     try:
         started = time.perf_counter()
-        try:
-            subprocess.run(
-                [sys.executable, "-c", _CHILD, str(mesh_path), str(staging / "parts.npz"), json.dumps(COACD_PARAMS)],
-                check=True, timeout=cap, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            )  # fmt: skip
-        except subprocess.TimeoutExpired:
+        pieces = _coacd_parts(mesh_path, cap)
+        if pieces is None:
             logger.warning(
                 "qdtraj_maniskill: CoACD stopped on %s after %.0f s (the cap, $%s): its convex hull stands in for it", mesh_path, cap, COACD_TIME_CAP_ENV
             )
-            manifest = {"parts": [], "stopped_at_s": cap}
-        except subprocess.CalledProcessError as error:
-            raise RuntimeError(f"CoACD failed on {mesh_path}: {(error.stderr or '').strip().splitlines()[-1:] or error}") from None
+            manifest: list | dict = {"parts": [], "stopped_at_s": cap}
         else:
-            arrays = np.load(staging / "parts.npz")
-            pieces = [(arrays[f"arr_{2 * i}"], arrays[f"arr_{2 * i + 1}"]) for i in range(len(arrays.files) // 2)]
-            (staging / "parts.npz").unlink()
             manifest = []
             for vertices, faces in pieces:
                 if _hull_volume(np.asarray(vertices, dtype=np.float64)) < _MIN_PART_VOLUME:

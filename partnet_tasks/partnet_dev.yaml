@@ -19,13 +19,11 @@
 #
 # Reference a task as "partnet_dev:<name>" (with the dataset folder set) or by file path.
 suite: partnet_dev
-# The robot is placed from each task's geometry (robot_pose: auto,
-# qdtraj_maniskill/tasks/robot_placement.py), which finds successes on tasks a fixed base misses
-# (docs/results/design_measurements.md); the sample suite keeps the fixed base at x = -0.80 its
-# results were measured with.
+# No robot_pose: each task's robot base is placed from its geometry, for the whole motion of its
+# part (the loader's default, qdtraj_maniskill/tasks/robot_placement.py; docs/guide/placement-and-diagnosis.md);
+# the sample suite keeps the fixed base at x = -0.80 it was measured with.
 defaults:
   robot: panda
-  robot_pose: auto
 tasks:
   # --- 45213 StorageFurniture (kitchen base cabinet, 0.64 x 0.44 x 0.80 m): one door
   # (joint_0, 0..130 deg, handle: vertical bar) in front of two shallow drawers (joint_1 top,

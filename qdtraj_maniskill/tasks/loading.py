@@ -18,6 +18,14 @@ fraction of the joint's range (``"15%"``). A value may exceed the limits by at m
 joint units after scaling: rad for revolute joints, world metres for prismatic ones. A joint
 that no ``hold`` names is held at its rest position: 0 clamped into its limits.
 
+A task's ``robot_pose`` is seven numbers, or ``auto`` (also what a task without one gets): the
+base placed for the part's whole motion (:mod:`qdtraj_maniskill.tasks.robot_placement`; with
+``robot_base_height`` metres of pedestal when given). The loader's own choices, this placement and
+``collision: auto``'s decomposition, are the task's ``remedies``; ``remedies=False``
+(``--remedies off``) keeps the fixed base and hulls for the settings a task leaves out. A
+category's default size that rescales an object by more than :data:`RESCALE_NOTE_FACTOR` is said
+in one line.
+
 Everything here reads files only (the URDF with :mod:`xml.etree.ElementTree`, meshes with
 trimesh for PartNet sizes): no simulator is needed.
 """

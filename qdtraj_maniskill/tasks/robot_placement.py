@@ -17,15 +17,18 @@ whole motion of the part, from ``s_init`` to ``s_target``:
 * **out of the sweep**: no point of the object (the part at every position of its motion, the
   other links where they are held) comes within :data:`BASE_CLEARANCE` of the base's vertical
   axis, from the base up to :data:`BASE_COLUMN_HEIGHT` above it;
-* **the arm out of the sweep at the start**: a point counts only if the straight line from the
-  shoulder to it (the hand's last :data:`HAND_LENGTH` excepted) stays out of the volume the part
-  sweeps and out of the object's body box: an arm reaching across a door that then opens into it,
-  or through the body, holds nothing.
+* **the arm out of the part's way**: at each position a point counts only if the straight line
+  from the shoulder to it (the hand's last :data:`HAND_LENGTH` excepted) misses the part there,
+  and does not run through the object's body box (:data:`BODY_CROSSING`): an arm reaching across
+  a door that swings into it, or through the body, holds nothing.
 
-Candidate bases lie on a grid around the object (:data:`GRID_STEP`, refined around the best),
-on the ground or on pedestals up to the part's height (a task may fix the pedestal with
-``robot_base_height``), each facing the part. The best score wins, lower pedestals first on
-near-ties (:data:`HEIGHT_PENALTY`). A best score under :data:`MIN_HELD_REACH` is an error that
+Candidate bases lie on a grid in front of the object (its object-frame x below the body's front
+less the clearance, its y across the part's footprint; :data:`GRID_STEP`, refined around the
+best), on the ground or on pedestals up to the part's height (a task may fix the pedestal with
+``robot_base_height``), each facing the object's front (objects stand front towards -x). The best
+score wins, and a pedestal must earn its height (:data:`HEIGHT_PENALTY`): raising the shoulder to
+a drawer's height leaves the open drawer pressed against it (the env's IK holds 96 % of a table
+drawer's grasp candidates over its opening from the ground, 23 % from a 0.30 m pedestal). A best score under :data:`MIN_HELD_REACH` is an error that
 names it (:class:`PlacementError`): no base keeps the motion within reach.
 
 Why a fixed base loses tasks this wins: its distance suits one object size. A door opening
@@ -189,7 +192,7 @@ BODY_CROSSING = 0.3
 through the object (a base beside or behind it): the point does not count. A smaller share is an
 arm passing over an edge, which its elbow clears."""
 HEIGHT_PENALTY = 0.30
-"""Score lost per metre of pedestal: on near-ties the lower base wins."""
+"""Score lost per metre of pedestal: a base is raised only where that holds clearly more reach."""
 MIN_HELD_REACH = 0.05
 """Below this best score no base keeps the part within reach over its motion: an error."""
 FINGER_OPENING = 0.07
@@ -446,7 +449,7 @@ class Placement:
     """A robot base for a task and how well it serves the motion.
 
     Attributes:
-        pose: ``(x, y, z, qw, qx, qy, qz)``, the base facing the part.
+        pose: ``(x, y, z, qw, qx, qy, qz)``, the base facing the object's front.
         held_reach: the mean over the part's points of their worst reach share over the motion
             (module docstring): 0 (nothing reachable throughout) to 1.
         start_reach, target_reach: the mean reach share at ``s_init`` and at ``s_target``.
@@ -636,7 +639,11 @@ def place_robot(motion: ObjectMotion, base_height: float | None = None) -> Place
     local = model._local(model.points.reshape(-1, 3))
     reach = REACH_MAP_DISTANCES[1]
     xs = np.arange(local[:, 0].min() - reach, model.body_low[0], GRID_STEP)
-    ys = np.arange(local[:, 1].min() - reach, local[:, 1].max() + reach + 1e-9, GRID_STEP)
+    # In front of the part's footprint over the motion: from the side, the approach directions
+    # of a front-facing object's grasps turn across the arm.
+    ys = np.arange(local[:, 1].min(), local[:, 1].max() + 1e-9, GRID_STEP)
+    if len(ys) < 2:
+        ys = np.array([local[:, 1].mean()])
     coarse, _ = model.best(model.bases(xs, ys, heights))
     if coarse is None:
         raise PlacementError(
@@ -659,7 +666,7 @@ def place_robot(motion: ObjectMotion, base_height: float | None = None) -> Place
         )
     fixed = model.placement(np.asarray(FIXED_ROBOT_POSE[:3]))
     how = (
-        f"robot_pose: auto: base at ({placement.pose[0]:.2f}, {placement.pose[1]:.2f}, {placement.pose[2]:.2f}) m facing the part, "
+        f"robot_pose: auto: base at ({placement.pose[0]:.2f}, {placement.pose[1]:.2f}, {placement.pose[2]:.2f}) m, "
         f"reach held over the motion {100 * placement.held_reach:.0f}% (start {100 * placement.start_reach:.0f}%, "
         f"target {100 * placement.target_reach:.0f}%; the fixed base at x = {FIXED_ROBOT_POSE[0]:.2f} m: {100 * fixed.held_reach:.0f}%)"
     )

@@ -104,12 +104,14 @@ _ROBOT = TaskField(
     "(the panda hand alone, its root at the start pose).",
 )  # fmt: skip
 _ROBOT_POSE = TaskField(
-    "robot_pose", False, f"{_POSE} or {AUTO_ROBOT_POSE}", _pose(DEFAULT_ROBOT_POSE),
-    "The robot base in the world, x y z qw qx qy qz (the object's front faces -x). auto places the base from the "
-    "moving part's geometry: facing the part, behind everything it sweeps, on a pedestal at the part's height.",
+    "robot_pose", False, f"{_POSE} or {AUTO_ROBOT_POSE}", AUTO_ROBOT_POSE,
+    "The robot base in the world, x y z qw qx qy qz (the object's front faces -x). auto (also a task without one) "
+    "places the base from the geometry for the part's whole motion: in front of the object, facing its front, clear "
+    "of everything the part sweeps, where the arm's reach holds from s_init to s_target, on a pedestal only where "
+    f"that holds clearly more; --remedies off gives a task without one the fixed base {_pose(DEFAULT_ROBOT_POSE)}.",
 )  # fmt: skip
 _ROBOT_BASE_HEIGHT = TaskField(
-    "robot_base_height", False, "metres (>= 0)", "chosen from the part's height",
+    "robot_base_height", False, "metres (>= 0)", "chosen with the base",
     f"The pedestal height of a robot_pose: {AUTO_ROBOT_POSE} base; only with {AUTO_ROBOT_POSE}.",
 )  # fmt: skip
 _PARTNET_DIR = TaskField(

@@ -133,6 +133,7 @@ class Diagnosis:
         base_in_sweep: the base stands inside the volume the moving part sweeps.
         start_contacts: ``"robot link <-> object link"`` (or ``<-> ground``) -> the number of the
             probed start-collision outcomes (``start_contacts_probed``) where it touches.
+        start_contact_kinds: :func:`contact_kinds` -> the number of probed starts with one.
         release_self_contacts, release_joint_limits: the best partial grasp's contacts between
             the robot's own links, and the arm joints at a limit when it let go.
         release_reach_lost_at: the travel fraction at which the arm's IK loses that grasp's pose
@@ -170,6 +171,7 @@ class Diagnosis:
     base_in_sweep: bool = False
     start_contacts: dict[str, int] = field(default_factory=dict)
     start_contacts_probed: int = 0
+    start_contact_kinds: dict[str, int] = field(default_factory=dict)
     release_self_contacts: dict[str, float] = field(default_factory=dict)
     release_joint_limits: tuple[str, ...] = ()
     release_reach_lost_at: float | None = None
@@ -277,20 +279,20 @@ def _is_hand(link: str) -> bool:
     return any(word in link for word in HAND_LINKS)
 
 
-def _contact_split(d: Diagnosis, moving_part: tuple[str, ...] = ()) -> dict[str, int]:
-    """The probed start collisions by kind: ``arm_on_part`` (an arm link on the moving part),
-    ``arm_on_object`` (an arm link on another link), ``hand_on_object`` (the gripper on a link
-    outside the moving part), ``ground`` (any robot link on the ground); a start counts once per kind."""
-    kinds = collections.Counter()
-    for pair, count in d.start_contacts.items():
+def contact_kinds(pairs, moving_part: tuple[str, ...] = ()) -> set[str]:
+    """The kinds of one start's contacts (``"robot link <-> other"`` pairs): ``arm_on_part`` (an
+    arm link on the moving part), ``arm_on_object`` (an arm link on another link),
+    ``hand_on_part`` / ``hand_on_object`` (the gripper), ``ground`` (any robot link on the ground)."""
+    kinds = set()
+    for pair in pairs:
         robot_link, _, other = pair.partition(" <-> ")
         if other.endswith("ground"):
-            kinds["ground"] += count
+            kinds.add("ground")
         elif _is_hand(robot_link):
-            kinds["hand_on_part" if other in moving_part else "hand_on_object"] += count
+            kinds.add("hand_on_part" if other in moving_part else "hand_on_object")
         else:
-            kinds["arm_on_part" if other in moving_part else "arm_on_object"] += count
-    return dict(kinds)
+            kinds.add("arm_on_part" if other in moving_part else "arm_on_object")
+    return kinds
 
 
 def _placement_remedy(d: Diagnosis) -> str:
@@ -299,7 +301,7 @@ def _placement_remedy(d: Diagnosis) -> str:
     return "leave robot_pose out (robot_pose: auto places the base clear of the sweep, within reach over the whole motion)"
 
 
-def verdict(d: Diagnosis, *, close_steps: int = 4, moving_part: tuple[str, ...] = ()) -> tuple[str, str]:
+def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
     """``(cause, line)``: the most likely reason the task yields no (or few) successes, and the remedy."""
     o = d.outcomes
     grasps = o["grasp_fitness_0"] + o["partial"] + o["success"]
@@ -325,7 +327,7 @@ def verdict(d: Diagnosis, *, close_steps: int = 4, moving_part: tuple[str, ...] 
         )
     if o["success"] > 0:
         return "ok", f"ok: {o['success']} of {d.evaluations} random evaluations succeed; the search will find more"
-    split = _contact_split(d, moving_part)
+    split = d.start_contact_kinds
     probed = max(d.start_contacts_probed, 1)
     if d.base_in_sweep:
         return "base_in_sweep", (
@@ -565,9 +567,11 @@ def diagnose_task(
                 lost = reach_along_motion(env, genotypes[best : best + 1], count=REACH_POSITIONS).lost_at()[0]
                 lost_at = None if np.isnan(lost) else float(lost)
         collided = [i for i, name in enumerate(names) if name == "start_collision"][:START_PROBES]
-        contact_counts = collections.Counter()
+        contact_counts, kind_counts = collections.Counter(), collections.Counter()
         for i in collided:
-            contact_counts.update(set(start_contacts(env, genotypes[i], seed=seed)))
+            pairs = set(start_contacts(env, genotypes[i], seed=seed))
+            contact_counts.update(pairs)
+            kind_counts.update(contact_kinds(pairs, tuple(moving_part)))
         arm_shapes = None
         if picture is not None:
             reached = [i for i, name in enumerate(names) if name not in ("unreachable",)]
@@ -613,12 +617,13 @@ def diagnose_task(
         base_in_sweep=placement.base_in_sweep if placement is not None else False,
         start_contacts=dict(contact_counts.most_common()),
         start_contacts_probed=len(collided),
+        start_contact_kinds=dict(kind_counts),
         release_self_contacts=release.self_contacts if release is not None else {},
         release_joint_limits=release.joint_limits if release is not None else (),
         release_reach_lost_at=lost_at,
         search=dict(search) if search is not None else None,
     )
-    cause, line = verdict(diagnosis, close_steps=close_steps, moving_part=tuple(moving_part))
+    cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None
     if picture is not None:
         figure_path = str(

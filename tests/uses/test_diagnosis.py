@@ -149,10 +149,12 @@ def test_no_collision_remedy_when_no_hull_swallows_the_part():
     cause, line = verdict(_diagnosis(**crowded))
     assert cause == "start_collisions" and "collision:" not in line and "overlap 0%" in line
     # A fingerless robot link on the moving part: the arm stands in the part's way.
-    arm = dict(start_contacts={"panda_link5 <-> door": 20, "panda_hand <-> body": 4}, start_contacts_probed=24)
-    cause, line = verdict(_diagnosis(**crowded, **arm), moving_part=("door",))
-    assert cause == "arm_in_sweep" and "the arm stands in the part's way" in line and "collision:" not in line
-    ground = dict(start_contacts={"panda_hand <-> ground": 18}, start_contacts_probed=20)
+    assert diagnosis.contact_kinds({"panda_link5 <-> door", "panda_link6 <-> door", "panda_hand <-> body"}, ("door",)) == {"arm_on_part", "hand_on_object"}
+    assert diagnosis.contact_kinds({"panda_leftfinger <-> ground", "panda_hand <-> door"}, ("door",)) == {"ground", "hand_on_part"}
+    arm = dict(start_contacts={"panda_link5 <-> door": 20, "panda_link6 <-> door": 12}, start_contacts_probed=24, start_contact_kinds={"arm_on_part": 20})
+    cause, line = verdict(_diagnosis(**crowded, **arm))
+    assert cause == "arm_in_sweep" and "in 20 of 24 probed" in line and "the arm stands in the part's way" in line and "collision:" not in line
+    ground = dict(start_contacts={"panda_hand <-> ground": 18}, start_contacts_probed=20, start_contact_kinds={"ground": 18})
     assert verdict(_diagnosis(**crowded, **ground))[0] == "ground_contact"
 
 

@@ -1,0 +1,57 @@
+"""A run says each remedy (the loader's own placement and collision choices) in one line and
+records it in summary.json and the fingerprint; --remedies reaches the task; bad values are named."""
+
+from __future__ import annotations
+
+import pytest
+from support.fake_evaluator import FakeEvaluator
+
+from qdtraj_maniskill.experiments.run import RunConfig, make_evaluator, run_qd
+from qdtraj_maniskill.experiments.suite import SuiteConfig, SuiteError
+from qdtraj_maniskill.runs.config import ConfigError
+from qdtraj_maniskill.tasks import load_task
+
+PLACED_DOOR = {"urdf": "builtin:experimental_box", "name": "door", "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg"}
+"""The box's door with no robot_pose: the loader places the base (a remedy)."""
+
+
+def test_a_run_says_and_records_its_remedies(tmp_path, capsys):
+    task = load_task(PLACED_DOOR)
+    assert "robot_pose" in dict(task.remedies)
+
+    class PlacedEvaluator(FakeEvaluator):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.task = task
+
+    result = run_qd(
+        RunConfig(generations=1, batch_size=4, out=str(tmp_path / "run"), num_workers=0),
+        evaluator_factory=lambda config: PlacedEvaluator(), progress=False,
+    )  # fmt: skip
+    said = [line for line in capsys.readouterr().err.splitlines() if "robot_pose: auto: base at" in line]
+    assert len(said) == 1 and said[0].startswith("inline:door: ") and "--remedies off" in said[0]
+    assert result.summary["remedies"] == dict(task.remedies)
+    assert result.summary["fingerprint"]["fields"]["remedy.robot_pose"] is True
+    given = load_task({**PLACED_DOOR, "robot_pose": list(task.robot_pose)})
+    assert given.remedies == ()
+
+
+def test_remedies_reach_the_task_the_run_evaluates(monkeypatch):
+    from qdtraj_maniskill.experiments import run
+
+    seen = []
+    monkeypatch.setattr(run, "load_task", lambda ref, **kwargs: seen.append(kwargs) or load_task(PLACED_DOOR, **kwargs))
+    assert "remedy.robot_pose" in run.config_fingerprint(RunConfig())["fields"]
+    assert "remedy.robot_pose" not in run.config_fingerprint(RunConfig(remedies="off"))["fields"]
+    assert [k["remedies"] for k in seen] == [True, False]
+    assert make_evaluator.fingerprint is run.config_fingerprint
+
+
+def test_bad_remedies_values_are_named(tmp_path):
+    with pytest.raises(ConfigError, match="remedies"):
+        RunConfig(remedies="sometimes")
+    with pytest.raises(SuiteError, match="remedies"):
+        SuiteConfig(suite="experimental_box", remedies="never")
+    assert SuiteConfig(suite="experimental_box", remedies="off").run_config(
+        tmp_path / "s.yaml", load_task("experimental_box:hinge_close")
+    ).remedies == "off"

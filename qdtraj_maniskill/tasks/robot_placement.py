@@ -48,6 +48,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -630,6 +631,22 @@ def place_robot(motion: ObjectMotion, base_height: float | None = None) -> Place
             the motion (the message gives the best found).
         URDFError: the part has no collision geometry, or a mesh cannot be read.
     """
+    path = Path(motion.description.urdf_path)
+    key = (
+        str(path), path.stat().st_mtime_ns, motion.scale, tuple(motion.object_pose), motion.joint, motion.s_init, motion.s_target,
+        tuple(sorted(motion.hold.items())), base_height,
+    )  # fmt: skip
+    if key not in _PLACEMENTS:
+        _PLACEMENTS[key] = _place_robot(motion, base_height)
+    return _PLACEMENTS[key]
+
+
+_PLACEMENTS: dict[tuple, Placement] = {}
+""":func:`place_robot`'s answers in this process: a run loads its task several times (its
+preflight, its evaluator, its fingerprint), a suite once more to plan."""
+
+
+def _place_robot(motion: ObjectMotion, base_height: float | None) -> Placement:
     model = _PlacementModel(motion)
     if base_height is not None:
         heights = [float(base_height)]

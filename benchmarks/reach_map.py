@@ -53,7 +53,12 @@ def _env(task):
     import qdtraj_maniskill  # noqa: F401  (registers the env)
 
     return gym.make(
-        "ArticulationActivation-v0", task=task, robot_uids="panda", sim_backend="physx_cpu", render_backend="none", obs_mode="none"
+        "ArticulationActivation-v0",
+        task=task,
+        robot_uids="panda",
+        sim_backend="physx_cpu",
+        render_backend="none",
+        obs_mode="none",
     ).unwrapped
 
 
@@ -88,7 +93,8 @@ def reach_map(quaternions: np.ndarray) -> np.ndarray:
             for j, distance in enumerate(DISTANCES):
                 position = [float(distance * np.cos(azimuth)), float(distance * np.sin(azimuth)), float(height)]
                 reached = sum(
-                    any(solver.solve_start(k, sapien.Pose(position, q)) is not None for k in range(solver.num_starts)) for q in quaternions
+                    any(solver.solve_start(k, sapien.Pose(position, q)) is not None for k in range(solver.num_starts))
+                    for q in quaternions
                 )
                 table[a, i, j] = reached / len(quaternions)
     env.close()

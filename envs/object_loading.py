@@ -60,8 +60,8 @@ COACD_TIME_CAP_ENV = "QDTRAJ_COACD_TIME_CAP"
 """Environment variable: seconds one mesh piece's CoACD run may take (default :data:`DEFAULT_COACD_TIME_CAP`)."""
 DEFAULT_COACD_TIME_CAP = 180.0
 COACD_SECONDS_PER_KILOFACE = 4.0
-"""The first-use estimate: CoACD seconds per 1,000 faces of a piece on one core (148's switch
-pieces: 39 s and 92 s), never under 5 s nor over the cap per piece."""
+"""The first-use estimate: CoACD seconds per 1,000 faces of a piece on one core, never under 5 s
+nor over the cap per piece (a rough rate: CoACD's time depends on the shape as much as its size)."""
 
 logger = logging.getLogger("qdtraj_maniskill")
 
@@ -243,7 +243,8 @@ def _decompose_files(paths: list[Path], links: list[str]) -> dict[Path, list[Pat
         estimate = sum(min(max(COACD_SECONDS_PER_KILOFACE * _face_count(path) / 1000, 5.0), cap) for path in missing)
         print(
             f"qdtraj: CoACD decomposes {len(missing)} collision mesh piece(s) of {unique[0].parent.parent.name} "
-            f"(links {', '.join(links)}) on first use: about {_duration(estimate)} on one core, at most {cap:.0f} s a piece "
+            f"(links {', '.join(links)}) on first use: about {_duration(estimate)} on one core, at "
+            f"most {cap:.0f} s a piece "
             f"(${COACD_TIME_CAP_ENV}); cached in {decomposition_cache_dir()}",
             file=sys.stderr,
             flush=True,
@@ -251,7 +252,9 @@ def _decompose_files(paths: list[Path], links: list[str]) -> dict[Path, list[Pat
     from tqdm import tqdm
 
     parts = {}
-    with tqdm(total=len(missing), desc="CoACD", unit="piece", disable=not missing or not sys.stderr.isatty(), file=sys.stderr) as bar:
+    with tqdm(
+        total=len(missing), desc="CoACD", unit="piece", disable=not missing or not sys.stderr.isatty(), file=sys.stderr
+    ) as bar:
         for path in unique:
             cached = path not in missing
             parts[path] = convex_parts(path)
@@ -367,7 +370,9 @@ def _coacd_parts(mesh_path: Path, cap: float) -> list[tuple[np.ndarray, np.ndarr
         except subprocess.TimeoutExpired:
             return None
         except subprocess.CalledProcessError as error:
-            raise RuntimeError(f"CoACD failed on {mesh_path}: {(error.stderr or '').strip().splitlines()[-1:] or error}") from None
+            raise RuntimeError(
+                f"CoACD failed on {mesh_path}: {(error.stderr or '').strip().splitlines()[-1:] or error}"
+            ) from None
         with np.load(out) as arrays:
             return [(arrays[f"arr_{2 * i}"], arrays[f"arr_{2 * i + 1}"]) for i in range(len(arrays.files) // 2)]
 
@@ -383,7 +388,10 @@ def _write_parts(mesh_path: Path, folder: Path, cap: float) -> None:
         pieces = _coacd_parts(mesh_path, cap)
         if pieces is None:
             logger.warning(
-                "qdtraj_maniskill: CoACD stopped on %s after %.0f s (the cap, $%s): its convex hull stands in for it", mesh_path, cap, COACD_TIME_CAP_ENV
+                "qdtraj_maniskill: CoACD stopped on %s after %.0f s (the cap, $%s): its convex hull stands in for it",
+                mesh_path,
+                cap,
+                COACD_TIME_CAP_ENV,
             )
             manifest: list | dict = {"parts": [], "stopped_at_s": cap}
         else:

@@ -253,7 +253,9 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
         own: dict[str, float] = {}
         for contact in env.scene.px.get_contacts():
             a, b = (body.entity.name for body in contact.bodies)
-            force = float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
+            force = (
+                float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
+            )
             if a in robot_bodies and b in robot_bodies:
                 pair = " <-> ".join(sorted((a, b)))
                 own[pair] = max(own.get(pair, 0.0), force)

@@ -385,7 +385,9 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
         help="what draws the random evaluations, as a run's --sampler (default: %(default)s)",
     )  # fmt: skip
     add_remedies(parser)
-    parser.add_argument("--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)")
+    parser.add_argument(
+        "--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)"
+    )
     parser.add_argument("--json", default=None, metavar="PATH", help="also write the diagnosis as JSON")
     parser.set_defaults(handler=_inspect_command)
 
@@ -402,8 +404,9 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
         picture = None
     try:
         result = diagnose_task(
-            args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed, picture=picture,
-            sampler=args.sampler, enough_successes=args.enough_successes, remedies=args.remedies == "auto",
+            args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed,
+            picture=picture, sampler=args.sampler, enough_successes=args.enough_successes,
+            remedies=args.remedies == "auto",
         )  # fmt: skip
     except ValueError as error:
         # The env's own argument checks raise plain ValueErrors; QDTrajErrors reach main().

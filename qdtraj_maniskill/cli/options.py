@@ -55,8 +55,9 @@ def add_remedies(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument(
         "--remedies", choices=REMEDY_MODES, default="auto",
-        help="auto: place the robot base from the geometry and decompose pieces whose hull swallows the part, where the task "
-        "leaves these settings unset, and say so; off: the fixed base and convex hulls (default: %(default)s)",
+        help="auto: place the robot base from the geometry and decompose pieces whose hull swallows the part, "
+        "where the task leaves these settings unset, and say so; off: the fixed base and convex hulls "
+        "(default: %(default)s)",
     )  # fmt: skip
 
 

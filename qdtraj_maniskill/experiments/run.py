@@ -125,7 +125,9 @@ def _check_task_moves(config: RunConfig) -> None:
     from qdtraj_maniskill.uses.diagnosis import check_joint_moves
 
     check_evaluator_settings(config)  # the settings first: the check builds an env with the robot
-    check_joint_moves(load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto"), robot=config.robot)
+    check_joint_moves(
+        load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto"), robot=config.robot
+    )
 
 
 def _diagnose_run(config: RunConfig, search: dict | None = None) -> str:
@@ -135,8 +137,8 @@ def _diagnose_run(config: RunConfig, search: dict | None = None) -> str:
     from qdtraj_maniskill.uses.diagnosis import diagnose_task
 
     return diagnose_task(
-        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS, seed=config.seed,
-        sampler=config.sampler, remedies=config.remedies == "auto", search=search,
+        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS,
+        seed=config.seed, sampler=config.sampler, remedies=config.remedies == "auto", search=search,
     ).verdict  # fmt: skip
 
 
@@ -302,7 +304,12 @@ def run_qd(
         if diagnose is not None and config.interaction == "adaptive" and stats.num_successes == 0:
             # No success (no grasp, zero-fitness or only partial grasps): say why
             # (qdtraj_maniskill.uses.diagnosis), once.
-            found = {"evaluations": algorithm.evaluations, "grasps": stats.num_grasps, "successes": stats.num_successes, "best_fitness": stats.obj_max}
+            found = {
+                "evaluations": algorithm.evaluations,
+                "grasps": stats.num_grasps,
+                "successes": stats.num_successes,
+                "best_fitness": stats.obj_max,
+            }
             summary["verdict"] = _call_diagnose(diagnose, config, found)
             atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
     except BaseException:
@@ -336,7 +343,9 @@ def announce_remedies(task: ActivationTask, *, to=None) -> None:
         print(f"{task.ref}: {line} (--remedies off: the fixed base and hulls)", file=to or sys.stderr, flush=True)
 
 
-def _evaluator_factory(evaluator_factory: EvaluatorFactory | None, backend: str, ray_address: str | None) -> EvaluatorFactory:
+def _evaluator_factory(
+    evaluator_factory: EvaluatorFactory | None, backend: str, ray_address: str | None
+) -> EvaluatorFactory:
     try:
         check_choice(backend, BACKENDS, name="backend")
     except QDInputError as error:

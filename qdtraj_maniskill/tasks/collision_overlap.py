@@ -101,6 +101,7 @@ def collision_remedy(task: ActivationTask) -> str:
     files = sorted(overlapping_mesh_files(task))
     names = ", ".join(path.name for path in files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
     return (
-        f"collision: auto: coacd_overlap: the convex hulls of {len(files)} body piece(s) ({names}) swallow part of the moving link "
+        f"collision: auto: coacd_overlap: the convex hulls of {len(files)} body piece(s) ({names}) "
+        "swallow part of the moving link "
         "at s_init, so those pieces are decomposed with CoACD"
     )

@@ -190,13 +190,17 @@ def _note_rescale(description: ObjectDescription, scale: float, where: Where, fi
     """One line, once per object and scale in a process, when the category's default size
     rescales the object by more than :data:`RESCALE_NOTE_FACTOR`: its largest dimension in the file
     (taken as metres) and after, and the field that keeps another size."""
-    if 1 / RESCALE_NOTE_FACTOR <= scale <= RESCALE_NOTE_FACTOR or (str(description.urdf_path), scale) in _RESCALES_NOTED:
+    if (
+        1 / RESCALE_NOTE_FACTOR <= scale <= RESCALE_NOTE_FACTOR
+        or (str(description.urdf_path), scale) in _RESCALES_NOTED
+    ):
         return
     _RESCALES_NOTED.add((str(description.urdf_path), scale))
     largest = float(description.unit_size().max())
     category = f" ({description.category})" if description.category else ""
     logger.warning(
-        "qdtraj_maniskill: %s: object %s%s is rescaled from %.2f m to %.2f m largest dimension, its category's default size; "
+        "qdtraj_maniskill: %s: object %s%s is rescaled from %.2f m to %.2f m largest dimension, its "
+        "category's default size; "
         "set '%s:' to keep another size (scale: 1 keeps the file's)",
         where.file, description.object_id, category, largest, largest * scale, field,
     )  # fmt: skip
@@ -340,7 +344,15 @@ def _parse_hold(
 
 
 def _build_task(
-    spec: Mapping[str, Any], *, name: str, suite: str, source: str, obj: _Object, defaults: Mapping[str, Any], where: Where, remedies: bool = True
+    spec: Mapping[str, Any],
+    *,
+    name: str,
+    suite: str,
+    source: str,
+    obj: _Object,
+    defaults: Mapping[str, Any],
+    where: Where,
+    remedies: bool = True,
 ) -> ActivationTask:
     """Resolves one task's fields (already key-checked) against its object; ``remedies``: the
     loader chooses the settings the task leaves to it (module docstring), else they take their
@@ -367,7 +379,9 @@ def _build_task(
             raise where.urdf_error("object", e) from e
         if lift > 0:
             obj = dataclasses.replace(obj, pose=(*obj.pose[:2], obj.pose[2] + lift, *obj.pose[3:]))
-    robot_pose, placement_line = _resolve_robot_pose(spec, defaults, obj, joint.name, s_init, s_target, hold, where, remedies)
+    robot_pose, placement_line = _resolve_robot_pose(
+        spec, defaults, obj, joint.name, s_init, s_target, hold, where, remedies
+    )
     description = parse_string(spec.get("description", ""), where, "description", allow_empty=True)
     task = ActivationTask(
         name=name,
@@ -426,20 +440,33 @@ def _resolve_robot_pose(
     metres when given), the line that says how; ``""`` for a given pose."""
     given = "robot_pose" in spec or "robot_pose" in defaults
     raw = spec.get("robot_pose", defaults.get("robot_pose", AUTO_ROBOT_POSE if remedies else DEFAULT_ROBOT_POSE))
-    field = "robot_pose" if "robot_pose" in spec else "defaults.robot_pose" if "robot_pose" in defaults else "robot_pose"
+    field = (
+        "robot_pose" if "robot_pose" in spec else "defaults.robot_pose" if "robot_pose" in defaults else "robot_pose"
+    )
     height_field = "robot_base_height" if "robot_base_height" in spec else "defaults.robot_base_height"
-    height = parse_optional_quantity(spec.get("robot_base_height", defaults.get("robot_base_height")), where, height_field, allow_zero=True)
+    height = parse_optional_quantity(
+        spec.get("robot_base_height", defaults.get("robot_base_height")), where, height_field, allow_zero=True
+    )
     if isinstance(raw, (list, tuple)) and AUTO_ROBOT_POSE in raw:
-        raise where.error(field, f"give either '{AUTO_ROBOT_POSE}' or seven numbers [x, y, z, qw, qx, qy, qz], not both: got {list(raw)}")
+        raise where.error(
+            field,
+            f"give either '{AUTO_ROBOT_POSE}' or seven numbers [x, y, z, qw, qx, qy, qz], not both: got {list(raw)}",
+        )
     if raw != AUTO_ROBOT_POSE:
         if height is not None:
-            reason = "a given robot_pose already sets the base height" if given else "--remedies off places the base at the fixed pose"
+            reason = (
+                "a given robot_pose already sets the base height"
+                if given
+                else "--remedies off places the base at the fixed pose"
+            )
             raise where.error(height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} ({reason})")
         return parse_pose(raw, where, field), ""
     from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, PlacementError, place_robot
 
     try:
-        placement = place_robot(ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)), base_height=height)
+        placement = place_robot(
+            ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)), base_height=height
+        )
     except PlacementError as e:
         raise where.urdf_error(field, e) from e
     except URDFError as e:
@@ -507,7 +534,9 @@ class TaskSuite:
     or ``URDFError`` like ``load_suite``).
     """
 
-    def __init__(self, path_or_name: str | os.PathLike, partnet_dir: str | os.PathLike | None, *, remedies: bool = True):
+    def __init__(
+        self, path_or_name: str | os.PathLike, partnet_dir: str | os.PathLike | None, *, remedies: bool = True
+    ):
         path = _suite_path(path_or_name)
         self.path = path
         self.remedies = remedies
@@ -561,7 +590,14 @@ class TaskSuite:
         else:
             raise where.error("object", "is required: the suite has no top-level 'object:' for its tasks")
         return _build_task(
-            spec, name=name, suite=self.path.stem, source=str(self.path), obj=obj, defaults=self.defaults, where=where, remedies=self.remedies
+            spec,
+            name=name,
+            suite=self.path.stem,
+            source=str(self.path),
+            obj=obj,
+            defaults=self.defaults,
+            where=where,
+            remedies=self.remedies,
         )
 
 
@@ -591,7 +627,9 @@ def load_suite(
     return {name: suite.task(name) for name in suite.names()}
 
 
-def _inline_task(spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None, remedies: bool = True) -> ActivationTask:
+def _inline_task(
+    spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None, remedies: bool = True
+) -> ActivationTask:
     name = spec.get("name", "inline")
     where = Where(INLINE_SOURCE, name if isinstance(name, str) else None)
     check_keys(spec, _INLINE_KEYS, where, None)
@@ -602,11 +640,16 @@ def _inline_task(spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None,
     settings = _PartNetDir(explicit=partnet_dir, configured=spec.get("partnet_dir"), configured_base=Path.cwd())
     obj = _resolve_object(obj_spec, names, Path.cwd(), settings, where)
     task_spec = {key: spec[key] for key in _TASK_KEYS if key in spec}
-    return _build_task(task_spec, name=name, suite="inline", source=INLINE_SOURCE, obj=obj, defaults={}, where=where, remedies=remedies)
+    return _build_task(
+        task_spec, name=name, suite="inline", source=INLINE_SOURCE, obj=obj, defaults={}, where=where, remedies=remedies
+    )
 
 
 def load_task(
-    ref: ActivationTask | Mapping[str, Any] | str, *, partnet_dir: str | os.PathLike | None = None, remedies: bool = True
+    ref: ActivationTask | Mapping[str, Any] | str,
+    *,
+    partnet_dir: str | os.PathLike | None = None,
+    remedies: bool = True,
 ) -> ActivationTask:
     """Resolves a task reference.
 
@@ -643,7 +686,9 @@ def load_task(
         )
     suite_ref, sep, name = ref.rpartition(":")
     if not sep or not suite_ref or not name:
-        raise TaskError(f"task reference {ref!r} must be 'suite:task' or 'path/to/file.yaml:task' (default {DEFAULT_TASK!r})")
+        raise TaskError(
+            f"task reference {ref!r} must be 'suite:task' or 'path/to/file.yaml:task' (default {DEFAULT_TASK!r})"
+        )
     suite = TaskSuite(suite_ref, partnet_dir, remedies=remedies)
     names = suite.names()
     if name not in names:

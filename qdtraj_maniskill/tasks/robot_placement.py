@@ -27,9 +27,9 @@ less the clearance, its y across the part's footprint; :data:`GRID_STEP`, refine
 best), on the ground or on pedestals up to the part's height (a task may fix the pedestal with
 ``robot_base_height``), each facing the object's front (objects stand front towards -x). The best
 score wins, and a pedestal must earn its height (:data:`HEIGHT_PENALTY`): raising the shoulder to
-a drawer's height leaves the open drawer pressed against it (the env's IK holds 96 % of a table
-drawer's grasp candidates over its opening from the ground, 23 % from a 0.30 m pedestal). A best score under :data:`MIN_HELD_REACH` is an error that
-names it (:class:`PlacementError`): no base keeps the motion within reach.
+a drawer's height leaves the open drawer pressed against it at the end of an opening, where the
+arm cannot hold a grasp on the front plate. A best score under :data:`MIN_HELD_REACH` is an error
+that names it (:class:`PlacementError`): no base keeps the motion within reach.
 
 Why a fixed base loses tasks this wins: its distance suits one object size. A door opening
 towards it sweeps over it (the arm starts inside the door's path), a lid on a tall body or at
@@ -348,7 +348,9 @@ class _Hulls:
         self.owner = np.concatenate(owners)
         self.hull_of = np.concatenate(hull_of)
         self.planes = planes
-        area = 0.5 * np.linalg.norm(np.cross(self.faces[:, 1] - self.faces[:, 0], self.faces[:, 2] - self.faces[:, 0]), axis=1)
+        area = 0.5 * np.linalg.norm(
+            np.cross(self.faces[:, 1] - self.faces[:, 0], self.faces[:, 2] - self.faces[:, 0]), axis=1
+        )
         self.weights = area / area.sum() if area.sum() > 0 else np.full(len(area), 1.0 / len(area))
 
     def sample(self, count: int, seed: int, graspable: bool = False) -> _Surface:
@@ -388,7 +390,10 @@ class _Hulls:
             tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
             other = np.cross(n, tangent)
             thin = _exit_distance(p, -n, equations) <= FINGER_OPENING
-            rim = np.min([_exit_distance(p, d, equations) for d in (tangent, -tangent, other, -other)], axis=0) <= PALM_DEPTH
+            rim = (
+                np.min([_exit_distance(p, d, equations) for d in (tangent, -tangent, other, -other)], axis=0)
+                <= PALM_DEPTH
+            )
             keep[rows] = thin & rim
         return keep
 
@@ -496,7 +501,9 @@ class _PlacementModel:
         farthest = max(np.linalg.norm(at_positions[-1] - at_positions[0], axis=1).max(), 1e-9)
         if description.joints[motion.joint].type in ("revolute", "continuous"):
             hinge = frames[0][description.joints[motion.joint].child][:3, 3]
-            farthest = max(farthest, np.linalg.norm(at_positions[0] - hinge, axis=1).max() * abs(motion.s_target - motion.s_init))
+            farthest = max(
+                farthest, np.linalg.norm(at_positions[0] - hinge, axis=1).max() * abs(motion.s_target - motion.s_init)
+            )
         count = int(np.clip(math.ceil(farthest / SWEEP_VOXEL) + 1, REACH_SAMPLES, 129))
         swept = np.concatenate([dense.at(motion.link_frames(v)) for v in motion.positions(count)])
         self.grid_low = swept.min(axis=0) - 2 * SWEEP_VOXEL
@@ -575,7 +582,15 @@ class _PlacementModel:
     def placement(self, base: np.ndarray, how: str = "") -> Placement:
         reach = self.reach(base[None])[0]
         held = self.held(base[None])[0].mean()
-        pose = (float(base[0]), float(base[1]), float(base[2]), math.cos(self.heading / 2), 0.0, 0.0, math.sin(self.heading / 2))
+        pose = (
+            float(base[0]),
+            float(base[1]),
+            float(base[2]),
+            math.cos(self.heading / 2),
+            0.0,
+            0.0,
+            math.sin(self.heading / 2),
+        )
         in_sweep = not bool(self._column_free(base[None], self.swept)[0])
         return Placement(pose, float(held), float(reach[0].mean()), float(reach[-1].mean()), how, in_sweep)
 
@@ -633,8 +648,8 @@ def place_robot(motion: ObjectMotion, base_height: float | None = None) -> Place
     """
     path = Path(motion.description.urdf_path)
     key = (
-        str(path), path.stat().st_mtime_ns, motion.scale, tuple(motion.object_pose), motion.joint, motion.s_init, motion.s_target,
-        tuple(sorted(motion.hold.items())), base_height,
+        str(path), path.stat().st_mtime_ns, motion.scale, tuple(motion.object_pose), motion.joint, motion.s_init,
+        motion.s_target, tuple(sorted(motion.hold.items())), base_height,
     )  # fmt: skip
     if key not in _PLACEMENTS:
         _PLACEMENTS[key] = _place_robot(motion, base_height)
@@ -652,7 +667,9 @@ def _place_robot(motion: ObjectMotion, base_height: float | None) -> Placement:
         heights = [float(base_height)]
     else:
         top = float(model.points[..., 2].max())
-        heights = [float(h) for h in np.arange(0.0, min(MAX_BASE_HEIGHT, max(0.0, top - SHOULDER_HEIGHT)) + 1e-9, HEIGHT_STEP)]
+        heights = [
+            float(h) for h in np.arange(0.0, min(MAX_BASE_HEIGHT, max(0.0, top - SHOULDER_HEIGHT)) + 1e-9, HEIGHT_STEP)
+        ]
     local = model._local(model.points.reshape(-1, 3))
     reach = REACH_MAP_DISTANCES[1]
     xs = np.arange(local[:, 0].min() - reach, model.body_low[0], GRID_STEP)
@@ -676,16 +693,20 @@ def _place_robot(motion: ObjectMotion, base_height: float | None) -> Placement:
     placement = model.placement(base)
     if placement.held_reach < MIN_HELD_REACH:
         raise PlacementError(
-            f"{motion.description.urdf_path.name}: robot_pose: auto finds no base that keeps the moving part within the arm's reach "
-            f"from s_init to s_target: the best, at ({placement.pose[0]:.2f}, {placement.pose[1]:.2f}, {placement.pose[2]:.2f}) m, "
-            f"keeps {100 * placement.held_reach:.0f}% (start {100 * placement.start_reach:.0f}%, target {100 * placement.target_reach:.0f}%); "
+            f"{motion.description.urdf_path.name}: robot_pose: auto finds no base that keeps the "
+            "moving part within the arm's reach "
+            f"from s_init to s_target: the best, at ({placement.pose[0]:.2f}, "
+            f"{placement.pose[1]:.2f}, {placement.pose[2]:.2f}) m, "
+            f"keeps {100 * placement.held_reach:.0f}% (start {100 * placement.start_reach:.0f}%, "
+            f"target {100 * placement.target_reach:.0f}%); "
             "give robot_pose (seven numbers), another robot_base_height, or a shorter travel (s_init, s_target)"
         )
     fixed = model.placement(np.asarray(FIXED_ROBOT_POSE[:3]))
     how = (
         f"robot_pose: auto: base at ({placement.pose[0]:.2f}, {placement.pose[1]:.2f}, {placement.pose[2]:.2f}) m, "
         f"reach held over the motion {100 * placement.held_reach:.0f}% (start {100 * placement.start_reach:.0f}%, "
-        f"target {100 * placement.target_reach:.0f}%; the fixed base at x = {FIXED_ROBOT_POSE[0]:.2f} m: {100 * fixed.held_reach:.0f}%)"
+        f"target {100 * placement.target_reach:.0f}%; the fixed base at x = {FIXED_ROBOT_POSE[0]:.2f} "
+        f"m: {100 * fixed.held_reach:.0f}%)"
     )
     return Placement(placement.pose, placement.held_reach, placement.start_reach, placement.target_reach, how)
 
@@ -700,7 +721,12 @@ def assess_base(motion: ObjectMotion, pose: tuple[float, ...]) -> Placement:
     model = _PlacementModel(motion)
     placement = model.placement(np.asarray(pose[:3], dtype=float))
     return Placement(
-        tuple(float(v) for v in pose), placement.held_reach, placement.start_reach, placement.target_reach, "given", placement.base_in_sweep
+        tuple(float(v) for v in pose),
+        placement.held_reach,
+        placement.start_reach,
+        placement.target_reach,
+        "given",
+        placement.base_in_sweep,
     )
 
 

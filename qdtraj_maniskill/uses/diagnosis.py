@@ -206,7 +206,11 @@ class Diagnosis:
         samples = "region samples" if self.sampler == "uniform" else f"{self.sampler} samples"
         base = ", ".join(f"{v:.2f}" for v in self.robot_pose[:3])
         yaw = 2 * np.degrees(np.arctan2(self.robot_pose[6], self.robot_pose[3])) if len(self.robot_pose) == 7 else 0.0
-        held = f"; the placement model: reach held over the motion {100 * self.held_reach:.0f}%" if self.held_reach is not None else ""
+        held = (
+            f"; the placement model: reach held over the motion {100 * self.held_reach:.0f}%"
+            if self.held_reach is not None
+            else ""
+        )
         sweep = ", inside the part's sweep" if self.base_in_sweep else ""
         lines = [
             f"task {self.task} ({self.robot}); region {cm(self.region_size)}, moving link {cm(self.moving_link_size)}",
@@ -297,8 +301,13 @@ def contact_kinds(pairs, moving_part: tuple[str, ...] = ()) -> set[str]:
 
 def _placement_remedy(d: Diagnosis) -> str:
     if d.robot_placement == "auto":
-        return "the base already stands where robot_pose: auto puts it: another pedestal (robot_base_height), or a shorter travel"
-    return "leave robot_pose out (robot_pose: auto places the base clear of the sweep, within reach over the whole motion)"
+        return (
+            "the base already stands where robot_pose: auto puts it: another pedestal (robot_base_height), "
+            "or a shorter travel"
+        )
+    return (
+        "leave robot_pose out (robot_pose: auto places the base clear of the sweep, within reach over the whole motion)"
+    )
 
 
 def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
@@ -321,7 +330,8 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
     searched = d.search or {}
     if o["success"] > 0 and searched.get("successes", 1) == 0:
         return "search_missed", (
-            f"the search found no success in {searched.get('evaluations', '?')} evaluations ({searched.get('grasps', 0)} grasping cells), "
+            f"the search found no success in {searched.get('evaluations', '?')} evaluations "
+            f"({searched.get('grasps', 0)} grasping cells), "
             f"yet {o['success']} of {d.evaluations} random evaluations succeed: the task is feasible; "
             "remedy: more generations or a larger batch, or --sampler surface"
         )
@@ -332,7 +342,8 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
     if d.base_in_sweep:
         return "base_in_sweep", (
             f"placement: the robot base stands inside the volume the moving part sweeps from s_init to s_target "
-            f"({100 * d.start_collision_share:.0f}% of the reachable starts touch the object); remedy: {_placement_remedy(d)}"
+            f"({100 * d.start_collision_share:.0f}% of the reachable starts touch the object); "
+            f"remedy: {_placement_remedy(d)}"
         )
     if d.reach < LOW_REACH:
         if d.robot_placement == "auto":
@@ -342,7 +353,10 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
                 "within reach"
             )
         else:
-            remedy = "place the robot from the geometry (leave robot_pose out, or robot_pose: auto) or set the object's pedestal_height"
+            remedy = (
+                "place the robot from the geometry (leave robot_pose out, or robot_pose: auto) "
+                "or set the object's pedestal_height"
+            )
         return "out_of_reach", (
             f"out of reach: the arm reaches only {100 * d.reach:.0f}% of the region samples (60-80% when well placed); "
             f"remedy: {remedy}"
@@ -360,34 +374,42 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         if early >= 0.5 * grasps:
             return "lost_at_first_move", (
                 f"{grasps} grasps, all fitness 0, {early} lost at the first moving step: the part slips out of the "
-                f"fingers as it starts (a flush or thin part); remedy: start further from the closed end (s_init){collision}"
+                "fingers as it starts (a flush or thin part); remedy: start further from the closed "
+                f"end (s_init){collision}"
             )
         return "zero_fitness_grasps", (
-            f"{grasps} grasps, all fitness 0: the fingers touch the part but do not move with it; remedy: more budget{collision}"
+            f"{grasps} grasps, all fitness 0: the fingers touch the part but do not move with it; "
+            f"remedy: more budget{collision}"
         )
     if grasps > 0:
         head = f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet"
         held = f"it held the part for {100 * d.best_fitness:.0f}% of the travel"
         if d.release_joint_limits:
             return "partial_joint_limit", (
-                f"{head}; the best one lets go with an arm joint at its limit ({', '.join(d.release_joint_limits[:2])}): the motion "
+                f"{head}; the best one lets go with an arm joint at its limit "
+                f"({', '.join(d.release_joint_limits[:2])}): the motion "
                 f"carries the arm past its range ({held}); remedy: {_placement_remedy(d)}, or a nearer s_target"
             )
         if d.release_reach_lost_at is not None and d.release_reach_lost_at <= d.best_fitness + REACH_LOST_SLACK:
             return "partial_end_of_reach", (
-                f"{head}; the best one lets go at the end of the arm's reach: its grasp, carried along the motion, has no IK "
-                f"solution past {100 * d.release_reach_lost_at:.0f}% of the travel; remedy: {_placement_remedy(d)}, or a nearer s_target"
+                f"{head}; the best one lets go at the end of the arm's reach: its grasp, carried "
+                "along the motion, has no IK "
+                f"solution past {100 * d.release_reach_lost_at:.0f}% of the travel; remedy: "
+                f"{_placement_remedy(d)}, or a nearer s_target"
             )
         if d.release_self_contacts:
             return "partial_self_collision", (
-                f"{head}; the best one lets go as the arm folds onto itself ({', '.join(list(d.release_self_contacts)[:2])}); "
+                f"{head}; the best one lets go as the arm folds onto itself "
+                f"({', '.join(list(d.release_self_contacts)[:2])}); "
                 f"remedy: {_placement_remedy(d)}, or a nearer s_target ({held})"
             )
         pressed = ", ".join(list(d.release_contacts)[:2])
         if pressed:
             return "partial_only", (
-                f"{head}; the best one lets go after pressing on the object's other links ({pressed}): the part carries the "
-                f"gripper into them; remedy: a nearer s_target ({held}), or more generations for a grasp that stays clear of them"
+                f"{head}; the best one lets go after pressing on the object's other links "
+                f"({pressed}): the part carries the "
+                f"gripper into them; remedy: a nearer s_target ({held}), or more generations for a "
+                "grasp that stays clear of them"
             )
         return "partial_only", f"{head}: the search should climb from them; remedy: more generations"
     if d.start_collision_share > 0.95:
@@ -402,17 +424,20 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         head = f"{100 * d.start_collision_share:.0f}% of the reachable starts touch the object"
         if split.get("arm_on_part", 0) >= 0.5 * probed:
             return "arm_in_sweep", (
-                f"{head}, the arm itself on the moving part in {split['arm_on_part']} of {d.start_contacts_probed} probed: "
+                f"{head}, the arm itself on the moving part in {split['arm_on_part']} of "
+                f"{d.start_contacts_probed} probed: "
                 f"the arm stands in the part's way; remedy: {_placement_remedy(d)}"
             )
         if split.get("ground", 0) >= 0.5 * probed:
             return "ground_contact", (
-                f"{head}, the robot on the ground in {split['ground']} of {d.start_contacts_probed} probed: the part is too low for "
+                f"{head}, the robot on the ground in {split['ground']} of {d.start_contacts_probed} "
+                "probed: the part is too low for "
                 "the arm; remedy: a pedestal (the object's pedestal_height, or robot_base_height)"
             )
         if d.overlap > 0:
             return "start_collisions", (
-                f"{head}: the part is crowded by the body; remedy: {_finer_collision(d.collision)}, or a task state with the part "
+                f"{head}: the part is crowded by the body; remedy: {_finer_collision(d.collision)}, "
+                "or a task state with the part "
                 f"further out (s_init){note}"
             )
         return "start_collisions", (
@@ -517,7 +542,14 @@ def diagnose_task(
         QDInputError: an unknown ``sampler``.
     """
     from qdtraj_maniskill.envs.link_geometry import link_shape_points
-    from qdtraj_maniskill.envs.probes import free_motion, grasp_release, hull_overlap, object_shapes, reach_along_motion, start_contacts
+    from qdtraj_maniskill.envs.probes import (
+        free_motion,
+        grasp_release,
+        hull_overlap,
+        object_shapes,
+        reach_along_motion,
+        start_contacts,
+    )
     from qdtraj_maniskill.qd.initialisation import check_sampler, initial_population
     from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
     from qdtraj_maniskill.tasks import load_task
@@ -628,10 +660,17 @@ def diagnose_task(
     if picture is not None:
         figure_path = str(
             plot_diagnosis(
-                task, shapes_init, shapes_target, (low.numpy(), high.numpy()), picture, title=f"{task.ref}: {cause}", moving_part=moving_part,
-                arm_shapes=arm_shapes, sweep_shapes=sweep_shapes,
+                task,
+                shapes_init,
+                shapes_target,
+                (low.numpy(), high.numpy()),
+                picture,
+                title=f"{task.ref}: {cause}",
+                moving_part=moving_part,
+                arm_shapes=arm_shapes,
+                sweep_shapes=sweep_shapes,
             )
-        )  # fmt: skip
+        )
     return _replace(diagnosis, cause=cause, verdict=line, seconds=time.perf_counter() - started, picture=figure_path)
 
 

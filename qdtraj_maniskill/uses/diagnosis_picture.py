@@ -87,7 +87,13 @@ def plot_diagnosis(
                         alpha=0.9 if moving else 0.25,
                     )
                 )
-        swept = [f for shapes_at in sweep_shapes or [] for link in part for shape in shapes_at.get(link, []) for f in _hull_faces(shape)]
+        swept = [
+            f
+            for shapes_at in sweep_shapes or []
+            for link in part
+            for shape in shapes_at.get(link, [])
+            for f in _hull_faces(shape)
+        ]
         if swept:
             axes.add_collection3d(Poly3DCollection(swept, facecolor="#ff9896", edgecolor="none", alpha=0.15))
         if k == 0 and arm_shapes:

@@ -13,7 +13,15 @@ trimesh = pytest.importorskip("trimesh")
 
 from qdtraj_maniskill.envs import object_loading  # noqa: E402
 
-QUICK_PARAMS = {"threshold": 0.1, "seed": 0, "preprocess_mode": "off", "resolution": 300, "mcts_nodes": 4, "mcts_iterations": 8, "mcts_max_depth": 2}
+QUICK_PARAMS = {
+    "threshold": 0.1,
+    "seed": 0,
+    "preprocess_mode": "off",
+    "resolution": 300,
+    "mcts_nodes": 4,
+    "mcts_iterations": 8,
+    "mcts_max_depth": 2,
+}
 """CoACD settings that split the test's block in about a second (the loader's own take longer)."""
 
 
@@ -26,7 +34,10 @@ def quick_coacd(monkeypatch, tmp_path):
 def _u_shape(path):
     """A U-shaped block (three boxes): concave, so CoACD splits it in a second or two."""
     boxes = [trimesh.creation.box((0.3, 0.1, 0.1), trimesh.transformations.translation_matrix(t)) for t in ((0, 0, 0),)]
-    boxes += [trimesh.creation.box((0.1, 0.1, 0.3), trimesh.transformations.translation_matrix((x, 0, 0.2))) for x in (-0.1, 0.1)]
+    boxes += [
+        trimesh.creation.box((0.1, 0.1, 0.3), trimesh.transformations.translation_matrix((x, 0, 0.2)))
+        for x in (-0.1, 0.1)
+    ]
     trimesh.util.concatenate(boxes).export(path)
     return path
 

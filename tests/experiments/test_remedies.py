@@ -4,14 +4,20 @@ records it in summary.json and the fingerprint; --remedies reaches the task; bad
 from __future__ import annotations
 
 import pytest
-from support.fake_evaluator import FakeEvaluator
 
 from qdtraj_maniskill.experiments.run import RunConfig, make_evaluator, run_qd
 from qdtraj_maniskill.experiments.suite import SuiteConfig, SuiteError
 from qdtraj_maniskill.runs.config import ConfigError
 from qdtraj_maniskill.tasks import load_task
+from support.fake_evaluator import FakeEvaluator
 
-PLACED_DOOR = {"urdf": "builtin:experimental_box", "name": "door", "joint": "door_hinge", "s_init": "90deg", "s_target": "0deg"}
+PLACED_DOOR = {
+    "urdf": "builtin:experimental_box",
+    "name": "door",
+    "joint": "door_hinge",
+    "s_init": "90deg",
+    "s_target": "0deg",
+}
 """The box's door with no robot_pose: the loader places the base (a remedy)."""
 
 
@@ -52,6 +58,9 @@ def test_bad_remedies_values_are_named(tmp_path):
         RunConfig(remedies="sometimes")
     with pytest.raises(SuiteError, match="remedies"):
         SuiteConfig(suite="experimental_box", remedies="never")
-    assert SuiteConfig(suite="experimental_box", remedies="off").run_config(
-        tmp_path / "s.yaml", load_task("experimental_box:hinge_close")
-    ).remedies == "off"
+    assert (
+        SuiteConfig(suite="experimental_box", remedies="off")
+        .run_config(tmp_path / "s.yaml", load_task("experimental_box:hinge_close"))
+        .remedies
+        == "off"
+    )

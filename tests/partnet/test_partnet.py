@@ -23,8 +23,8 @@ import torch
 import yaml
 
 import qdtraj_maniskill  # noqa: F401  (registers ArticulationActivation-v0)
-from qdtraj_maniskill.envs.link_geometry import link_bounds
 from qdtraj_maniskill.envs import object_loading
+from qdtraj_maniskill.envs.link_geometry import link_bounds
 from qdtraj_maniskill.envs.object_loading import load_task_object, object_hold_qpos
 from qdtraj_maniskill.partnet import (
     CATEGORY_DEFAULTS,
@@ -387,7 +387,9 @@ def test_masses_damping_and_holds_are_applied(tmp_path):
     try:
         # Scale 1: the 1 m^3 body weighs 1000 kg and the lid 100 kg, so both are capped.
         # (A given base: unscaled, the 1 m lid swings out of any base's reach, which robot_pose: auto refuses.)
-        task = load_task({**base, "scale": 1.0, "mass_cap": 5.0, "passive_damping": 2.5, "robot_pose": [-0.8, 0, 0, 1, 0, 0, 0]})
+        task = load_task(
+            {**base, "scale": 1.0, "mass_cap": 5.0, "passive_damping": 2.5, "robot_pose": [-0.8, 0, 0, 1, 0, 0, 0]}
+        )
         art = load_task_object(scene, task)
         lid = art.links_map["link_0"]._objs[0]
         assert lid.mass == pytest.approx(5.0) and art.links_map["link_1"]._objs[0].mass == pytest.approx(5.0)
@@ -444,7 +446,9 @@ def test_coacd_parts_replace_the_hull_and_are_cached(tmp_path, monkeypatch):
     )
     monkeypatch.setitem(sys.modules, "coacd", fake)
     # CoACD runs in a child Python (its time cap): the child's call stands for the fake here.
-    monkeypatch.setattr(object_loading, "_coacd_parts", lambda mesh_path, cap: run_coacd(None, **object_loading.COACD_PARAMS))
+    monkeypatch.setattr(
+        object_loading, "_coacd_parts", lambda mesh_path, cap: run_coacd(None, **object_loading.COACD_PARAMS)
+    )
     monkeypatch.setenv("QDTRAJ_CACHE_DIR", str(tmp_path / "cache"))
     for _ in range(2):
         env, scene = _empty_scene()

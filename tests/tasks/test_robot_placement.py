@@ -16,7 +16,6 @@ from qdtraj_maniskill.tasks.robot_placement import (
     BASE_CLEARANCE,
     FIXED_ROBOT_POSE,
     ObjectMotion,
-    PlacementError,
     _PlacementModel,
     assess_base,
     place_robot,
@@ -29,15 +28,23 @@ def _box(x, y, z, sx, sy, sz) -> str:
     return _BOX.format(x=x, y=y, z=z, sx=sx, sy=sy, sz=sz)
 
 
-def _cabinet(tmp_path, *, door_width: float, joint: str = "revolute", travel: float = 1.6, hinge_y: float | None = None) -> str:
+def _cabinet(
+    tmp_path, *, door_width: float, joint: str = "revolute", travel: float = 1.6, hinge_y: float | None = None
+) -> str:
     """A 0.5 m deep, 0.9 m high body (front face at x = -0.25) with a door (or a drawer front)
     of ``door_width`` on its front: hinged at its left edge (at ``hinge_y``, default the body's
     left side) on a vertical axis, opening towards -x; or a drawer front pulled along -x."""
     body = _box(0, 0, 0.45, 0.5, max(0.6, door_width), 0.9)
     if joint == "revolute":
         # The door's frame at its hinge (front left corner), the slab extending along +y.
-        door = _box(-0.01, door_width / 2, 0.0, 0.02, door_width, 0.6) + _box(-0.05, door_width - 0.05, 0.0, 0.02, 0.02, 0.15)
-        origin, axis, limit = f"-0.25 {-door_width / 2 if hinge_y is None else hinge_y} 0.45", "0 0 1", f'lower="0" upper="{travel}"'
+        door = _box(-0.01, door_width / 2, 0.0, 0.02, door_width, 0.6) + _box(
+            -0.05, door_width - 0.05, 0.0, 0.02, 0.02, 0.15
+        )
+        origin, axis, limit = (
+            f"-0.25 {-door_width / 2 if hinge_y is None else hinge_y} 0.45",
+            "0 0 1",
+            f'lower="0" upper="{travel}"',
+        )
     else:
         door = _box(-0.01, 0, 0.0, 0.02, door_width, 0.2) + _box(-0.05, 0, 0.0, 0.02, 0.2, 0.02)
         origin, axis, limit = "-0.25 0 0.45", "-1 0 0", f'lower="0" upper="{travel}"'
@@ -56,7 +63,15 @@ def _task(urdf: str, **overrides) -> dict:
 
 
 def _motion(task) -> ObjectMotion:
-    return ObjectMotion(describe_object(task.urdf_path), task.scale, task.object_pose, task.joint, task.s_init, task.s_target, dict(task.hold))
+    return ObjectMotion(
+        describe_object(task.urdf_path),
+        task.scale,
+        task.object_pose,
+        task.joint,
+        task.s_init,
+        task.s_target,
+        dict(task.hold),
+    )
 
 
 def test_a_task_without_a_pose_is_placed_clear_of_the_sweep_and_says_how(tmp_path):
@@ -95,9 +110,15 @@ def test_the_reach_held_over_the_motion_is_the_worst_of_it(tmp_path):
 def test_a_motion_no_base_keeps_in_reach_is_an_error_naming_the_best(tmp_path):
     # A drawer pulled 3 m out: nothing holds it over the whole travel.
     urdf = _cabinet(tmp_path, door_width=0.4, joint="prismatic", travel=3.0)
-    with pytest.raises(URDFError, match=r"field 'robot_pose'.*finds no base that keeps the moving part within the arm's reach.*the best, at .* keeps \d+%"):
+    with pytest.raises(
+        URDFError,
+        match=r"field 'robot_pose'.*finds no base that keeps the moving part within the arm's reach"
+        r".*the best, at .* keeps \d+%",
+    ):
         load_task(_task(urdf))
-    assert load_task(_task(urdf, robot_pose=list(FIXED_ROBOT_POSE))).robot_pose == FIXED_ROBOT_POSE  # a given pose is taken
+    assert (
+        load_task(_task(urdf, robot_pose=list(FIXED_ROBOT_POSE))).robot_pose == FIXED_ROBOT_POSE
+    )  # a given pose is taken
 
 
 def test_remedies_off_keeps_the_fixed_base_and_hulls(tmp_path):
@@ -146,7 +167,14 @@ def test_a_large_category_rescale_is_said_in_one_line(caplog):
     from qdtraj_maniskill.tasks import loading
 
     loading._RESCALES_NOTED.clear()
-    spec = {"partnet": 45213, "name": "t", "joint": "joint_0", "s_init": "0%", "s_target": "50%", "robot_pose": list(FIXED_ROBOT_POSE)}
+    spec = {
+        "partnet": 45213,
+        "name": "t",
+        "joint": "joint_0",
+        "s_init": "0%",
+        "s_target": "50%",
+        "robot_pose": list(FIXED_ROBOT_POSE),
+    }
     with caplog.at_level(logging.WARNING, logger="qdtraj_maniskill"):
         load_task(spec, partnet_dir=SAMPLE_DIR)
         load_task(spec, partnet_dir=SAMPLE_DIR)  # once per object and scale

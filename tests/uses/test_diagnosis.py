@@ -64,7 +64,12 @@ def test_verdict_names_the_cause_and_a_remedy(changes, cause):
 
 def test_a_remedy_never_names_the_decomposition_the_task_already_has():
     swallowed = dict(overlap=0.5, overlap_by_link={"link_5": 0.5}, outcomes={"start_collision": 50})
-    crowded = dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1}, overlap=0.1, overlap_by_link={"link_5": 0.1})
+    crowded = dict(
+        start_collision_share=0.99,
+        outcomes={"start_collision": 99, "unreachable": 1},
+        overlap=0.1,
+        overlap_by_link={"link_5": 0.1},
+    )
     for changes in (swallowed, crowded):
         assert "collision: coacd_overlap" in verdict(_diagnosis(**changes, collision="hull"))[1]
         line = verdict(_diagnosis(**changes, collision="coacd_overlap"))[1]
@@ -149,12 +154,28 @@ def test_no_collision_remedy_when_no_hull_swallows_the_part():
     cause, line = verdict(_diagnosis(**crowded))
     assert cause == "start_collisions" and "collision:" not in line and "overlap 0%" in line
     # A fingerless robot link on the moving part: the arm stands in the part's way.
-    assert diagnosis.contact_kinds({"panda_link5 <-> door", "panda_link6 <-> door", "panda_hand <-> body"}, ("door",)) == {"arm_on_part", "hand_on_object"}
-    assert diagnosis.contact_kinds({"panda_leftfinger <-> ground", "panda_hand <-> door"}, ("door",)) == {"ground", "hand_on_part"}
-    arm = dict(start_contacts={"panda_link5 <-> door": 20, "panda_link6 <-> door": 12}, start_contacts_probed=24, start_contact_kinds={"arm_on_part": 20})
+    assert diagnosis.contact_kinds(
+        {"panda_link5 <-> door", "panda_link6 <-> door", "panda_hand <-> body"}, ("door",)
+    ) == {"arm_on_part", "hand_on_object"}
+    assert diagnosis.contact_kinds({"panda_leftfinger <-> ground", "panda_hand <-> door"}, ("door",)) == {
+        "ground",
+        "hand_on_part",
+    }
+    arm = dict(
+        start_contacts={"panda_link5 <-> door": 20, "panda_link6 <-> door": 12},
+        start_contacts_probed=24,
+        start_contact_kinds={"arm_on_part": 20},
+    )
     cause, line = verdict(_diagnosis(**crowded, **arm))
-    assert cause == "arm_in_sweep" and "in 20 of 24 probed" in line and "the arm stands in the part's way" in line and "collision:" not in line
-    ground = dict(start_contacts={"panda_hand <-> ground": 18}, start_contacts_probed=20, start_contact_kinds={"ground": 18})
+    assert (
+        cause == "arm_in_sweep"
+        and "in 20 of 24 probed" in line
+        and "the arm stands in the part's way" in line
+        and "collision:" not in line
+    )
+    ground = dict(
+        start_contacts={"panda_hand <-> ground": 18}, start_contacts_probed=20, start_contact_kinds={"ground": 18}
+    )
     assert verdict(_diagnosis(**crowded, **ground))[0] == "ground_contact"
 
 
@@ -178,7 +199,9 @@ def test_what_ended_a_partial_grasp_is_named():
 
 
 def test_a_search_that_found_nothing_is_never_ok():
-    line = verdict(_diagnosis(outcomes={"success": 1, "no_grasp": 127}, search={"evaluations": 1024, "grasps": 0, "successes": 0}))
+    line = verdict(
+        _diagnosis(outcomes={"success": 1, "no_grasp": 127}, search={"evaluations": 1024, "grasps": 0, "successes": 0})
+    )
     assert line[0] == "search_missed" and not line[1].startswith("ok") and "1024 evaluations" in line[1]
     assert verdict(_diagnosis(outcomes={"success": 1, "no_grasp": 127}))[0] == "ok"  # inspect's own, no search
 
@@ -191,7 +214,13 @@ def test_start_contacts_and_reach_along_the_motion_on_the_box():
     from qdtraj_maniskill.assets.box_handles import handle_genotype
     from qdtraj_maniskill.envs.probes import reach_along_motion, start_contacts
 
-    env = gym.make("ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids="panda", render_backend="none", obs_mode="none").unwrapped
+    env = gym.make(
+        "ArticulationActivation-v0",
+        task="experimental_box:hinge_close",
+        robot_uids="panda",
+        render_backend="none",
+        obs_mode="none",
+    ).unwrapped
     try:
         handle = handle_genotype("hinge_close")[0]
         # The handle's orientation 8 cm inside the cabinet's front face: every IK candidate puts the hand in it.
@@ -416,9 +445,8 @@ def test_runs_without_grasps_carry_the_verdict_into_summary_and_suite_table(tmp_
 
 
 def test_runs_with_partial_grasps_and_no_success_get_a_verdict_with_the_search_counts(tmp_path):
-    from support.fake_evaluator import FakeEvaluator
-
     from qdtraj_maniskill.experiments.run import RunConfig, run_qd
+    from support.fake_evaluator import FakeEvaluator
 
     class PartialEvaluator(FakeEvaluator):
         def evaluate(self, genotypes):
@@ -433,10 +461,16 @@ def test_runs_with_partial_grasps_and_no_success_get_a_verdict_with_the_search_c
         return PartialEvaluator(task_ref=config.task)
 
     factory.diagnose = lambda config, search: asked.append(search) or "partial grasps; remedy: more generations"
-    result = run_qd(RunConfig(generations=2, batch_size=8, out=str(tmp_path / "run"), num_workers=0), evaluator_factory=factory, progress=False)
+    result = run_qd(
+        RunConfig(generations=2, batch_size=8, out=str(tmp_path / "run"), num_workers=0),
+        evaluator_factory=factory,
+        progress=False,
+    )
     assert result.stats.num_grasps > 0 and result.stats.num_successes == 0
     assert result.summary["verdict"] == "partial grasps; remedy: more generations"
-    assert asked == [{"evaluations": 16, "grasps": result.stats.num_grasps, "successes": 0, "best_fitness": result.stats.obj_max}]
+    assert asked == [
+        {"evaluations": 16, "grasps": result.stats.num_grasps, "successes": 0, "best_fitness": result.stats.obj_max}
+    ]
 
 
 @needs_dev

@@ -32,6 +32,7 @@ nav:
       - The box (main job): guide/box.md
       - Your own object: guide/own-object.md
       - Diagnosing a task: guide/inspect.md
+      - Placement and remedies: guide/placement-and-diagnosis.md
       - Replay, export, deploy, train: guide/uses.md
       - The viewer: guide/viewer.md
       - Python API: guide/python.md
@@ -50,6 +51,7 @@ nav:
       - Evaluation throughput: results/throughput.md
       - The one-scene fast path, measured: results/one_scene_fast_path.md
       - Design measurements: results/design_measurements.md
+      - Placement on a dev-suite subset: results/placement_subset.md
       - Tables:
           - Study, default budget: results/study_default/table.md
           - Study, success_unsolved rows: results/study_b64_success_unsolved/table.md

@@ -17,7 +17,7 @@ import math
 from collections.abc import Collection, Iterable, Sequence
 from typing import TYPE_CHECKING
 
-from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.errors import QDTrajError, excerpt
 
 if TYPE_CHECKING:
     import torch
@@ -100,7 +100,7 @@ def check_region(low: object, high: object, *, device: torch.device | str = "cpu
             try:
                 corner = torch.as_tensor(corner, dtype=torch.float32)
             except (TypeError, ValueError, RuntimeError) as error:
-                raise QDInputError(f"{name} must be 3 numbers, got {corner!r}") from error
+                raise QDInputError(f"{name} must be 3 numbers, got {excerpt(corner)}") from error
         corners.append(check_tensor(corner, name=name, shape=(3,), kind="float", device=device).to(torch.float32))
     low_t, high_t = corners
     if not bool((low_t < high_t).all()):
@@ -115,9 +115,9 @@ def check_int(value: object, *, name: str, minimum: int | None = None) -> int:
         QDInputError: not an int, or below ``minimum``.
     """
     if isinstance(value, bool) or not isinstance(value, int):
-        raise QDInputError(f"{name} must be an int, got {value!r}")
+        raise QDInputError(f"{name} must be an int, got {excerpt(value)}")
     if minimum is not None and value < minimum:
-        raise QDInputError(f"{name} must be an int >= {minimum}, got {value!r}")
+        raise QDInputError(f"{name} must be an int >= {minimum}, got {excerpt(value)}")
     return value
 
 
@@ -141,7 +141,7 @@ def check_number(
             allowed = f"{'>' if open_minimum else '>='} {minimum}"
         else:
             allowed = f"in {'(' if open_minimum else '['}{minimum}, {maximum}]"
-        raise QDInputError(f"{name} must be a finite number {allowed}, got {value!r}")
+        raise QDInputError(f"{name} must be a finite number {allowed}, got {excerpt(value)}")
     return float(value)
 
 
@@ -152,7 +152,7 @@ def check_choice(value: object, choices: Collection[str], *, name: str) -> str:
         QDInputError: any other value; the message lists the choices.
     """
     if not isinstance(value, str) or value not in choices:
-        raise QDInputError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+        raise QDInputError(f"{name} must be one of {tuple(choices)}, got {excerpt(value)}")
     return value
 
 
@@ -165,7 +165,7 @@ def check_text(value: object, *, name: str, optional: bool = False) -> str | Non
     if optional and value is None:
         return None
     if not isinstance(value, str) or not value:
-        raise QDInputError(f"{name} must be a non-empty string{' or None' if optional else ''}, got {value!r}")
+        raise QDInputError(f"{name} must be a non-empty string{' or None' if optional else ''}, got {excerpt(value)}")
     return value
 
 
@@ -185,7 +185,7 @@ def check_list(
         QDInputError: a string or not iterable, empty, a repeated entry, or an unknown one.
     """
     if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
-        raise QDInputError(f"{name} must be a list, got {values!r}")
+        raise QDInputError(f"{name} must be a list, got {excerpt(values)}")
     values = tuple(values)
     if not values:
         raise QDInputError(f"{name} must not be empty" + (f" ({empty_hint})" if empty_hint else ""))

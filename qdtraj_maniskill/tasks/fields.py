@@ -8,7 +8,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.errors import QDTrajError, excerpt
 from qdtraj_maniskill.partnet import URDFError
 
 POSE_QUATERNION_NORM_TOLERANCE = 1e-3
@@ -71,7 +71,7 @@ def parse_pose(raw: Any, where: Where, field: str) -> tuple[float, ...]:
     if len(raw) != 7:
         raise where.error(field, f"must be 7 numbers [x, y, z, qw, qx, qy, qz], got {len(raw)}")
     if not all(is_number(v) and math.isfinite(v) for v in raw):
-        raise where.error(field, f"must be 7 finite numbers [x, y, z, qw, qx, qy, qz], got {list(raw)}")
+        raise where.error(field, f"must be 7 finite numbers [x, y, z, qw, qx, qy, qz], got {excerpt(list(raw))}")
     norm = math.sqrt(sum(float(v) ** 2 for v in raw[3:]))
     if abs(norm - 1.0) > POSE_QUATERNION_NORM_TOLERANCE:
         raise where.error(field, f"quaternion {list(raw[3:])} (qw, qx, qy, qz) has norm {norm:.6g}, expected 1")
@@ -83,7 +83,7 @@ def parse_pose(raw: Any, where: Where, field: str) -> tuple[float, ...]:
 
 def parse_scale(raw: Any, where: Where, field: str) -> float:
     if not (is_number(raw) and math.isfinite(raw) and raw > 0):
-        raise where.error(field, f"must be a positive number, got {raw!r}")
+        raise where.error(field, f"must be a positive number, got {excerpt(raw)}")
     return float(raw)
 
 
@@ -93,22 +93,21 @@ def parse_optional_quantity(raw: Any, where: Where, field: str, *, allow_zero: b
         return None
     if not (is_number(raw) and math.isfinite(raw) and (raw >= 0 if allow_zero else raw > 0)):
         kind = "non-negative" if allow_zero else "positive"
-        raise where.error(field, f"must be a {kind} number or null, got {raw!r}")
+        raise where.error(field, f"must be a {kind} number or null, got {excerpt(raw)}")
     return float(raw)
 
 
 def parse_string(raw: Any, where: Where, field: str, *, allow_empty: bool = False) -> str:
     if not isinstance(raw, str) or (not allow_empty and not raw.strip()):
-        raise where.error(field, f"must be a {'' if allow_empty else 'non-empty '}string, got {raw!r}")
+        raise where.error(field, f"must be a {'' if allow_empty else 'non-empty '}string, got {excerpt(raw)}")
     return raw
 
 
 def parse_task_name(raw: Any, where: Where) -> str:
     # ':' separates suite and task in references, so names keep to identifier-like characters.
     if not isinstance(raw, str) or not _TASK_NAME.fullmatch(raw):
-        raise where.error(
-            None, f"task name {raw!r} must be a string of letters, digits, '_' or '-', not starting with a digit"
-        )
+        rule = "must be a string of letters, digits, '_' or '-', not starting with a digit"
+        raise where.error(None, f"task name {excerpt(raw)} {rule}")
     return raw
 
 

@@ -10,6 +10,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from qdtraj_maniskill.core.errors import excerpt
 from qdtraj_maniskill.partnet import MOVABLE_JOINT_TYPES, URDFJoint
 from qdtraj_maniskill.tasks.fields import Where, is_number
 
@@ -35,7 +36,7 @@ def task_joint_and_limits(
     """
     movable = movable_joint_names(joints)
     if not isinstance(raw, str) or raw not in joints:
-        raise where.error("joint", f"{raw!r} is not a joint of {urdf_path.name}; its movable joints: {movable}")
+        raise where.error("joint", f"{excerpt(raw)} is not a joint of {urdf_path.name}; its movable joints: {movable}")
     joint = joints[raw]
     if joint.type == "continuous":
         raise where.error(
@@ -82,13 +83,13 @@ def parse_joint_value(
     elif isinstance(raw, str) and (match := _VALUE.fullmatch(raw)):
         number, unit = float(match.group(1)), match.group(2)
     else:
-        raise where.error(field, f"{raw!r} is not a joint value; for a {joint_type} joint use {forms}")
+        raise where.error(field, f"{excerpt(raw)} is not a joint value; for a {joint_type} joint use {forms}")
     if unit is None:
         value = number * (scale if joint_type == "prismatic" else 1.0)
     elif unit == "%":
         if joint_type == "continuous":
             raise where.error(
-                field, f"{raw!r} is a fraction of the range, but a continuous joint has none; use {forms}"
+                field, f"{excerpt(raw)} is a fraction of the range, but a continuous joint has none; use {forms}"
             )
         value = lower + number / 100.0 * (upper - lower)
     elif angular and unit in _ANGLE_UNITS:
@@ -97,11 +98,11 @@ def parse_joint_value(
         value = number * _LENGTH_UNITS[unit]
     else:
         kind = "an angle" if unit in _ANGLE_UNITS else "a length"
-        raise where.error(field, f"{raw!r} is {kind}, but the joint is {joint_type}; use {forms}")
+        raise where.error(field, f"{excerpt(raw)} is {kind}, but the joint is {joint_type}; use {forms}")
     if not math.isfinite(value):
-        raise where.error(field, f"{raw!r} is not finite")
+        raise where.error(field, f"{excerpt(raw)} is not finite")
     if not lower - LIMIT_TOLERANCE <= value <= upper + LIMIT_TOLERANCE:
-        shown = f"{value:.6g} {unit_name}" if is_number(raw) else f"{raw!r} = {value:.6g} {unit_name}"
+        shown = f"{value:.6g} {unit_name}" if is_number(raw) else f"{excerpt(raw)} = {value:.6g} {unit_name}"
         scaled = f" (scaled by {scale:g})" if joint_type == "prismatic" and scale != 1.0 else ""
         raise where.error(field, f"{shown} is outside the joint's limits [{lower:.6g}, {upper:.6g}]{scaled}")
     return min(max(value, lower), upper)

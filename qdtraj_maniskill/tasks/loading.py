@@ -43,6 +43,8 @@ from typing import Any
 
 import yaml
 
+from qdtraj_maniskill.core.errors import excerpt
+from qdtraj_maniskill.core.safe_load import BoundedSafeLoader, CorruptFileError, load_yaml_file
 from qdtraj_maniskill.partnet import (
     MOVABLE_JOINT_TYPES,
     PARTNET_DIR_ENV,
@@ -114,7 +116,7 @@ def _resolve_urdf(raw: Any, base_dir: Path, where: Where, field: str) -> Path:
         builtins = _builtin_urdfs()
         name = raw[len(BUILTIN_PREFIX) :]
         if name not in builtins:
-            raise where.error(field, f"unknown built-in object {name!r}; built-in objects: {sorted(builtins)}")
+            raise where.error(field, f"unknown built-in object {excerpt(name)}; built-in objects: {sorted(builtins)}")
         return builtins[name]
     path = Path(raw).expanduser()
     return (path if path.is_absolute() else base_dir / path).resolve()
@@ -176,7 +178,7 @@ def _parse_partnet_id(raw: Any, where: Where, field: str) -> str:
         return str(raw)
     if isinstance(raw, str) and raw.strip() and raw not in (".", "..") and "/" not in raw and os.sep not in raw:
         return raw.strip()
-    raise where.error(field, f"must be a PartNet-Mobility id (a folder name such as 45213), got {raw!r}")
+    raise where.error(field, f"must be a PartNet-Mobility id (a folder name such as 45213), got {excerpt(raw)}")
 
 
 RESCALE_NOTE_FACTOR = 1.5
@@ -278,10 +280,11 @@ def _resolve_object(
     check_mass_bounds(mass_floor, mass_cap, where, names["mass_floor"])
     collision = spec.get("collision", AUTO_COLLISION)
     if collision not in (AUTO_COLLISION, *COLLISION_MODES):
-        raise where.error(names["collision"], f"{collision!r} is not one of {[AUTO_COLLISION, *COLLISION_MODES]}")
+        choices = [AUTO_COLLISION, *COLLISION_MODES]
+        raise where.error(names["collision"], f"{excerpt(collision)} is not one of {choices}")
     cook_failure = spec.get("cook_failure", "error")
     if cook_failure not in COOK_FAILURE_MODES:
-        raise where.error(names["cook_failure"], f"{cook_failure!r} is not one of {list(COOK_FAILURE_MODES)}")
+        raise where.error(names["cook_failure"], f"{excerpt(cook_failure)} is not one of {list(COOK_FAILURE_MODES)}")
     hold = spec.get("hold", {})
     if not isinstance(hold, Mapping):
         raise where.error(names["hold"], f"must map joint names to values, got {type(hold).__name__}")
@@ -362,7 +365,8 @@ def _build_task(
     s_init = parse_joint_value(spec["s_init"], joint.type, limits, obj.scale, where, "s_init")
     s_target = parse_joint_value(spec["s_target"], joint.type, limits, obj.scale, where, "s_target")
     if abs(s_target - s_init) <= LIMIT_TOLERANCE:
-        raise where.error("s_target", f"{spec['s_target']!r} equals s_init {spec['s_init']!r}: the task has no travel")
+        same = f"{excerpt(spec['s_target'])} equals s_init {excerpt(spec['s_init'])}"
+        raise where.error("s_target", f"{same}: the task has no travel")
     task_hold = spec.get("hold", {})
     if not isinstance(task_hold, Mapping):
         raise where.error("hold", f"must map joint names to values, got {type(task_hold).__name__}")
@@ -477,8 +481,9 @@ def _resolve_robot_pose(
     return placement.pose, placement.how
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """A safe YAML loader that rejects duplicate keys (PyYAML keeps the last one silently)."""
+class _UniqueKeyLoader(BoundedSafeLoader):
+    """The package's safe YAML loader (bounded aliases) that also rejects duplicate keys
+    (PyYAML keeps the last one silently)."""
 
     def construct_mapping(self, node, deep=False):
         seen = set()
@@ -542,12 +547,9 @@ class TaskSuite:
         self.remedies = remedies
         self.where = Where(path.name)
         try:
-            with open(path, encoding="utf-8") as f:
-                document = yaml.load(f, Loader=_UniqueKeyLoader)
-        except yaml.YAMLError as e:
-            raise TaskError(f"{path.name}: invalid YAML: {e}") from e
-        if document is None:
-            raise TaskError(f"{path.name}: the file is empty")
+            document = load_yaml_file(path, what="task suite", loader=_UniqueKeyLoader)
+        except CorruptFileError as error:
+            raise TaskError(str(error)) from None
         check_keys(document, _SUITE_KEYS, self.where, None)
         if "suite" in document:
             # A label only: the suite is named after its file, which is what the user points at.

@@ -8,6 +8,7 @@ from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from qdtraj_maniskill.core.errors import excerpt
 from qdtraj_maniskill.tasks.fields import (
     Where,
     check_keys,
@@ -46,18 +47,18 @@ def _normalise_hold(raw: Any, task_joint: str, where: Where) -> tuple[tuple[str,
     try:
         pairs = [(name, value) for name, value in items]
     except (TypeError, ValueError):
-        raise where.error("hold", f"must map joint names to values, got {raw!r}") from None
+        raise where.error("hold", f"must map joint names to values, got {excerpt(raw)}") from None
     seen = set()
     for name, value in pairs:
         if not isinstance(name, str) or not name:
-            raise where.error("hold", f"joint names must be non-empty strings, got {name!r}")
+            raise where.error("hold", f"joint names must be non-empty strings, got {excerpt(name)}")
         if name in seen:
             raise where.error("hold", f"joint '{name}' appears twice")
         seen.add(name)
         if name == task_joint:
             raise where.error("hold", f"'{name}' is the task's own joint, which starts at s_init: it cannot be held")
         if not (is_number(value) and math.isfinite(value)):
-            raise where.error("hold", f"'{name}': {value!r} is not a finite number")
+            raise where.error("hold", f"'{name}': {excerpt(value)} is not a finite number")
     return tuple((name, float(value)) for name, value in pairs)
 
 
@@ -143,7 +144,7 @@ class ActivationTask:
         for field in ("description", "object_name", "category", "moving_link_label"):
             parse_string(getattr(self, field), where, field, allow_empty=True)
         if self.joint_type not in TASK_JOINT_TYPES:
-            raise where.error("joint_type", f"{self.joint_type!r} is not one of {list(TASK_JOINT_TYPES)}")
+            raise where.error("joint_type", f"{excerpt(self.joint_type)} is not one of {list(TASK_JOINT_TYPES)}")
         limits = self.joint_limits
         if not (
             isinstance(limits, (list, tuple))
@@ -151,13 +152,13 @@ class ActivationTask:
             and all(is_number(v) and math.isfinite(v) for v in limits)
             and limits[0] < limits[1]
         ):
-            raise where.error("joint_limits", f"must be two finite numbers lower < upper, got {limits!r}")
+            raise where.error("joint_limits", f"must be two finite numbers lower < upper, got {excerpt(limits)}")
         object.__setattr__(self, "joint_limits", (float(limits[0]), float(limits[1])))
         lower, upper = self.joint_limits
         for field in ("s_init", "s_target"):
             value = getattr(self, field)
             if not (is_number(value) and lower - LIMIT_TOLERANCE <= value <= upper + LIMIT_TOLERANCE):
-                raise where.error(field, f"{value!r} is outside the joint's limits [{lower:.6g}, {upper:.6g}]")
+                raise where.error(field, f"{excerpt(value)} is outside the joint's limits [{lower:.6g}, {upper:.6g}]")
             object.__setattr__(self, field, float(value))
         if abs(self.s_target - self.s_init) <= LIMIT_TOLERANCE:
             raise where.error("s_target", f"equals s_init ({self.s_init:.6g}): the task has no travel")
@@ -174,14 +175,14 @@ class ActivationTask:
             parse_optional_quantity(self.passive_damping, where, "passive_damping", allow_zero=True),
         )
         if self.collision not in COLLISION_MODES:
-            raise where.error("collision", f"{self.collision!r} is not one of {list(COLLISION_MODES)}")
+            raise where.error("collision", f"{excerpt(self.collision)} is not one of {list(COLLISION_MODES)}")
         if self.cook_failure not in COOK_FAILURE_MODES:
-            raise where.error("cook_failure", f"{self.cook_failure!r} is not one of {list(COOK_FAILURE_MODES)}")
+            raise where.error("cook_failure", f"{excerpt(self.cook_failure)} is not one of {list(COOK_FAILURE_MODES)}")
         remedies = self.remedies.items() if isinstance(self.remedies, Mapping) else self.remedies
         try:
             pairs = tuple((str(name), str(line)) for name, line in remedies)
         except (TypeError, ValueError):
-            raise where.error("remedies", f"must map setting names to lines, got {self.remedies!r}") from None
+            raise where.error("remedies", f"must map setting names to lines, got {excerpt(self.remedies)}") from None
         object.__setattr__(self, "remedies", pairs)
 
     @property

@@ -218,7 +218,7 @@ def test_empty_tasks_bad_names_duplicates_and_invalid_yaml(tmp_path):
         "object: {urdf: 'builtin:experimental_box'}\ntasks:\n  t: {joint: door_hinge, s_init: 0, s_target: 1}\n"
         "  t: {joint: door_hinge, s_init: 1, s_target: 0}\n"
     )
-    with pytest.raises(TaskError, match=r"dup\.yaml: invalid YAML: .*duplicate key 't'"):
+    with pytest.raises(TaskError, match=r"dup\.yaml: invalid YAML at line 4, column 3: duplicate key 't'"):
         load_suite(path)
     path.write_text("object: [unclosed\n")
     with pytest.raises(TaskError, match=r"dup\.yaml: invalid YAML"):

@@ -74,7 +74,7 @@ def test_obstacle_file_is_validated(tmp_path):
         ("boxes:\n  - {center: [0, 0, 0], half_size: [1, 0, 1]}\n", "half_size must be > 0"),
         ("boxes:\n  - {center: [0, 0, 0], half_size: [1, 1, 1], size: 3}\n", "expected keys"),
         ("frame: world\nboxes: []\n", "frame must be one of"),
-        ("boxes: [\n", "not valid YAML"),
+        ("boxes: [\n", r"bad\.yaml: invalid YAML at line 2, column 1: "),
     ]:
         bad = tmp_path / "bad.yaml"
         bad.write_text(text)

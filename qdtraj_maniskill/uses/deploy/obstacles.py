@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.errors import QDTrajError, excerpt
+from qdtraj_maniskill.core.safe_load import CorruptFileError, load_yaml_file
 
 OBSTACLE_FRAMES = ("object", "base")
 
@@ -52,23 +52,23 @@ def load_obstacles(path: str | os.PathLike) -> list[ObstacleBox]:
     """Reads and validates an obstacle YAML (format in the module docstring).
 
     Raises:
-        ObstacleFileError: the file is missing, not YAML, or an entry is malformed (unknown key,
+        ObstacleFileError: the file is missing, not UTF-8 YAML, or an entry is malformed (unknown key,
             wrong length, non-finite number, non-positive half size, zero quaternion).
     """
     path = Path(path)
     if not path.is_file():
         raise ObstacleFileError(f"{path}: no such obstacle file")
     try:
-        spec = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as error:
-        raise ObstacleFileError(f"{path}: not valid YAML: {error}") from None
+        spec = load_yaml_file(path, what="file of obstacle boxes", allow_empty=True)
+    except CorruptFileError as error:
+        raise ObstacleFileError(str(error)) from None
     if spec is None:
         return []
     if not isinstance(spec, dict) or set(spec) - {"frame", "boxes"}:
-        raise ObstacleFileError(f"{path}: expected a mapping with 'frame' and 'boxes', got {spec!r:.200}")
+        raise ObstacleFileError(f"{path}: expected a mapping with 'frame' and 'boxes', got {excerpt(spec)}")
     frame = spec.get("frame", "object")
     if frame not in OBSTACLE_FRAMES:
-        raise ObstacleFileError(f"{path}: frame must be one of {list(OBSTACLE_FRAMES)}, got {frame!r}")
+        raise ObstacleFileError(f"{path}: frame must be one of {list(OBSTACLE_FRAMES)}, got {excerpt(frame)}")
     boxes = spec.get("boxes") or []
     if not isinstance(boxes, list):
         raise ObstacleFileError(f"{path}: 'boxes' must be a list, got {type(boxes).__name__}")
@@ -81,7 +81,7 @@ def load_obstacles(path: str | os.PathLike) -> list[ObstacleBox]:
             or not {"center", "half_size"} <= set(box)
         ):
             raise ObstacleFileError(
-                f"{where}: expected keys center, half_size and optionally name, quat; got {box!r:.200}"
+                f"{where}: expected keys center, half_size and optionally name, quat; got {excerpt(box)}"
             )
         center = _vector(box["center"], 3, f"{where}.center")
         half_size = _vector(box["half_size"], 3, f"{where}.half_size")
@@ -107,7 +107,7 @@ def _vector(value, length: int, where: str) -> np.ndarray:
     try:
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ObstacleFileError(f"{where} must be {length} numbers, got {value!r}") from None
+        raise ObstacleFileError(f"{where} must be {length} numbers, got {excerpt(value)}") from None
     if array.shape != (length,) or not np.all(np.isfinite(array)):
-        raise ObstacleFileError(f"{where} must be {length} finite numbers, got {value!r}")
+        raise ObstacleFileError(f"{where} must be {length} finite numbers, got {excerpt(value)}")
     return array

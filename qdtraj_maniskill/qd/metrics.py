@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from qdtraj_maniskill.core.atomic import atomic_write_text
+from qdtraj_maniskill.core.atomic import atomic_write_text, open_no_follow
 from qdtraj_maniskill.core.result import EvaluationResult
 from qdtraj_maniskill.qd.archive import AddStatus, ArchiveStats
 
@@ -147,5 +147,5 @@ class HistoryCsv:
 
     def append(self, metrics: GenerationMetrics) -> None:
         """Adds ``metrics`` as the last row (the same formatting as :func:`history_dataframe`'s CSV)."""
-        with open(self.path, "a", encoding="utf-8") as handle:
+        with open_no_follow(self.path, "a", what="history") as handle:
             handle.write(history_dataframe([metrics]).to_csv(index=False, header=False))

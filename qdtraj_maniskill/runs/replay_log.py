@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from qdtraj_maniskill.core.atomic import atomic_write_text
+from qdtraj_maniskill.core.atomic import atomic_write_text, open_no_follow
 from qdtraj_maniskill.runs.fingerprint import file_sha256
 
 LOG_FORMAT = "qdtraj_maniskill.runs.replay_log"
@@ -57,7 +57,8 @@ class ReplayLog:
     def _read_existing(self) -> bool:
         """Loads the rows of a file with this header; ``False`` when there is none to continue."""
         try:
-            lines = self.path.read_bytes().split(b"\n")
+            with open_no_follow(self.path, "rb", what="replay log") as handle:
+                lines = handle.read().split(b"\n")
         except (FileNotFoundError, IsADirectoryError):
             return False
         try:
@@ -74,7 +75,7 @@ class ReplayLog:
                 break  # a line cut by a kill (or the empty tail after the last newline)
             self.rows[index] = row
             good += len(line) + 1
-        with open(self.path, "r+b") as handle:
+        with open_no_follow(self.path, "r+b", what="replay log") as handle:
             handle.truncate(good)
         return True
 
@@ -95,7 +96,7 @@ class ReplayLog:
             "final_success": bool(final_success),
             "trajectory": trajectory.tolist(),
         }
-        with open(self.path, "a", encoding="utf-8") as handle:
+        with open_no_follow(self.path, "a", what="replay log") as handle:
             handle.write(json.dumps(row) + "\n")
             handle.flush()
             os.fsync(handle.fileno())

@@ -45,7 +45,7 @@ from mani_skill.utils.wrappers import RecordEpisode
 from matplotlib import colormaps
 from tqdm import tqdm
 
-from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text
+from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text, refuse_link
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.core.safe_load import CorruptFileError
@@ -444,6 +444,7 @@ def _write_summary(run_dir: Path, report: ReplayReport) -> None:
 def _film_replays(run: RunFolder, recordings: Recordings, count: int, control_mode: str) -> Path:
     """Replays the first ``count`` elites again in a rendering env, one ManiSkill video each."""
     out = run.path / VIDEO_DIR
+    refuse_link(out, "video folder")  # ManiSkill's recorder writes into it as it finds it
     env = gym.make(
         ENV_ID,
         **replay_env_kwargs(run, control_mode),

@@ -18,6 +18,12 @@ fields and the SHA-256 ``digest`` of them all. The fields are
 :func:`fingerprint_differences` names the fields that differ between two fingerprints;
 :func:`check_resume_fingerprint` refuses a resume on any difference, or only on differences
 outside ``version.*`` when the caller accepts a version change.
+
+Every command that reads a finished run (``replay``, ``export``, ``deploy``) makes the same check
+through :func:`check_run_record`: the fingerprint its ``summary.json`` records against the one its
+``config.yaml`` gives today, and the SHA-256 of ``archive.pt`` that the run recorded when it wrote
+the archive (:data:`ARCHIVE_DIGEST_KEY`) against the file's, so an edited task, another task in
+``config.yaml`` or another run's archive dropped into the folder is refused, naming what differs.
 """
 
 from __future__ import annotations
@@ -30,7 +36,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.errors import QDTrajError, excerpt
+from qdtraj_maniskill.core.safe_load import CorruptFileError
 
 FINGERPRINT_FORMAT = 1
 VERSION_PREFIX = "version."
@@ -38,6 +45,11 @@ EXCLUDED_TASK_FIELDS = ("source", "urdf_path", "description", "remedies")
 """Task fields that do not decide an evaluation (paths count by their files' content instead;
 the remedies' effect is in the fields they set, their names are ``remedy.*`` fields)."""
 VERSIONED_PACKAGES = ("qdtraj-maniskill", "mani-skill", "sapien", "torch")
+ARCHIVE_DIGEST_KEY = "archive_sha256"
+"""The ``summary.json`` key of the SHA-256 of the ``archive.pt`` the run wrote."""
+LISTED_DIFFERENCES = 5
+"""Differing fields a refusal lists by name (the rest are counted)."""
+RESUME_REMEDY = "going on would mix two tasks in one archive or table (restore them or use another output folder)"
 
 
 class FingerprintMismatchError(QDTrajError):
@@ -177,7 +189,7 @@ def fingerprint_differences(stored: Mapping[str, Any], current: Mapping[str, Any
 def _show(name: str, value: Any) -> str:
     if name == "urdf" or name.startswith("mesh:"):
         return "absent" if value is None else str(value)[:12]
-    return repr(value)
+    return excerpt(value, 40)
 
 
 def check_resume_fingerprint(
@@ -187,6 +199,7 @@ def check_resume_fingerprint(
     where: str,
     accept_version_change: bool = False,
     action: str = "resume",
+    remedy: str = RESUME_REMEDY,
 ) -> list[tuple[str, Any, Any]]:
     """Checks that a run may resume: ``current`` equals the fingerprint it was made with.
 
@@ -198,6 +211,7 @@ def check_resume_fingerprint(
         accept_version_change: let differences in ``version.*`` fields only pass.
         action: what the caller would do with the run, for the message (``"resume"``, or
             ``"reuse the finished run"`` for a study or suite that would tabulate it).
+        remedy: what the message advises for a change outside the versions.
 
     Returns:
         The accepted differences (version fields), empty when identical.
@@ -213,15 +227,56 @@ def check_resume_fingerprint(
     error = FingerprintMismatchError("", differences)
     if error.version_only and accept_version_change:
         return differences
-    listed = ", ".join(f"{name} ({_show(name, a)} -> {_show(name, b)})" for name, a, b in differences)
+    # The task's fields first: a version difference matters only once they agree.
+    shown = differences if error.version_only else [d for d in differences if not d[0].startswith(VERSION_PREFIX)]
+    listed = ", ".join(f"{name} ({_show(name, a)} -> {_show(name, b)})" for name, a, b in shown[:LISTED_DIFFERENCES])
+    hidden = len(differences) - min(len(shown), LISTED_DIFFERENCES)
+    if hidden:
+        listed += f" and {hidden} more field(s)"
     if error.version_only:
         message = (
             f"cannot {action} {where}: it was made with other package versions: {listed}; "
             f"pass --accept-version-change to {action} anyway"
         )
     else:
-        message = (
-            f"cannot {action} {where}: its task or evaluation settings changed since it was made: {listed}; "
-            "going on would mix two tasks in one archive or table (restore them or use another output folder)"
-        )
+        changed = "its task or evaluation settings changed since it was made"
+        message = f"cannot {action} {where}: {changed}: {listed}; {remedy}"
     raise FingerprintMismatchError(message, differences)
+
+
+def check_run_record(
+    summary: Mapping[str, Any],
+    current: Mapping[str, Any],
+    *,
+    run_dir: str | Path,
+    archive_path: str | Path,
+    accept_version_change: bool = False,
+    action: str,
+) -> None:
+    """Checks a finished run before a command reads it (module docstring): ``archive_path`` is the
+    archive the run wrote, and ``current`` the fingerprint its task and settings had.
+
+    Args:
+        summary: the run's ``summary.json``; a run written before fingerprints or archive
+            digests existed passes the check it cannot make.
+        current: the task fingerprint of the run's ``config.yaml`` today.
+        run_dir, archive_path: the run folder and its archive, for the check and the message.
+        accept_version_change: let differences in ``version.*`` fields only pass.
+        action: what the caller does with the run (``"replay"``), for the message.
+
+    Raises:
+        CorruptFileError: ``archive_path`` is not the file the run wrote.
+        FingerprintMismatchError: the task or settings differ (the message names the fields).
+    """
+    digest = summary.get(ARCHIVE_DIGEST_KEY)
+    if digest is not None and file_sha256(archive_path) != digest:
+        raise CorruptFileError(
+            f"{archive_path}: not the archive this run wrote (its SHA-256 differs from the one "
+            f"{Path(run_dir).name}/summary.json recorded): restore the run's own archive.pt, "
+            f"or {action} the run it came from"
+        )
+    check_resume_fingerprint(
+        summary.get("fingerprint"), current, where=str(run_dir), action=action,
+        accept_version_change=accept_version_change,
+        remedy="its trajectories belong to the task as it was (restore the task's files, or run the search again)",
+    )  # fmt: skip

@@ -13,13 +13,16 @@ A ``qdtraj run`` output folder holds (every file written atomically):
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from qdtraj_maniskill.core.errors import PathNotFoundError
+from qdtraj_maniskill.core.safe_load import CorruptFileError
 from qdtraj_maniskill.qd.archive import GridArchive
-from qdtraj_maniskill.runs.config import RunConfig
+from qdtraj_maniskill.runs.config import ConfigError, RunConfig
+from qdtraj_maniskill.runs.fingerprint import check_run_record, task_fingerprint
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 
 CONFIG_FILE = "config.yaml"
@@ -54,20 +57,68 @@ class RunFolder:
         return self.config.task if self.config.partnet_dir is None else self.task.to_dict()
 
 
-def load_run(run_dir: str | os.PathLike) -> RunFolder:
-    """Loads a run folder written by ``qdtraj run``.
+def load_run(run_dir: str | os.PathLike, *, accept_version_change: bool = False, action: str = "replay") -> RunFolder:
+    """Loads a finished ``qdtraj run`` folder, checked as ``qdtraj run --resume`` checks one
+    (:func:`~qdtraj_maniskill.runs.fingerprint.check_run_record`): its ``config.yaml`` holds the
+    settings its ``summary.json`` records, the task they name has the fingerprint the run was
+    made with, and ``archive.pt`` is the archive the run wrote.
+
+    Args:
+        run_dir: the run folder.
+        accept_version_change: let a run made with other package versions pass (nothing else may).
+        action: what the caller does with the run (``"replay"``, ``"export"``, ``"deploy"``), for messages.
 
     Raises:
-        FileNotFoundError: the folder, its ``archive.pt`` or its ``config.yaml`` is missing.
-        ConfigError: the config is invalid.
+        PathNotFoundError: the folder, its ``archive.pt``, ``config.yaml`` or ``summary.json`` is missing.
+        CorruptFileError: a file cannot be read, or ``archive.pt`` is not the one the run wrote.
+        ConfigError: the config is invalid, or differs from the settings the run recorded.
+        FingerprintMismatchError: the task or settings changed since the run was made.
         TaskError, URDFError: its task no longer resolves.
     """
     path = Path(run_dir)
     if not path.is_dir():
         raise PathNotFoundError(f"{path}: no such run folder")
+    for name in (ARCHIVE_FILE, CONFIG_FILE, SUMMARY_FILE):
+        if (path / name).exists() and not (path / name).is_file():
+            raise CorruptFileError(f"{path / name}: is a folder or a device, not the run's {name}")
     for name in (ARCHIVE_FILE, CONFIG_FILE):
         if not (path / name).is_file():
             raise PathNotFoundError(f"{path} holds no {name}: not the folder of a finished qdtraj run")
+    if not (path / SUMMARY_FILE).is_file():
+        raise PathNotFoundError(
+            f"{path} holds no {SUMMARY_FILE}: not the folder of a finished qdtraj run "
+            f"(an interrupted run finishes with `qdtraj run --resume {path}`)"
+        )
+    summary = read_summary_file(path / SUMMARY_FILE)
     config = RunConfig.load_yaml(path / CONFIG_FILE)
+    if isinstance(summary.get("config"), dict):
+        recorded = RunConfig.from_stored(summary["config"])
+        differences = recorded.fixed_settings_differing_from(config, task_by_content=True)
+        if differences:
+            listed = ", ".join(f"{name} ({before!r} -> {after!r})" for name, before, after in differences)
+            differs = f"its {CONFIG_FILE} differs from the settings the run was made with"
+            raise ConfigError(f"cannot {action} {path}: {differs}: {listed}")
     task = load_task(config.task, partnet_dir=config.partnet_dir)
-    return RunFolder(path=path, config=config, task=task, archive=GridArchive.load(path / ARCHIVE_FILE))
+    current = task_fingerprint(task, robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
+    # Loaded before its digest is compared: a damaged file is named for what is wrong with it.
+    archive = GridArchive.load(path / ARCHIVE_FILE)
+    check_run_record(
+        summary, current, run_dir=path, archive_path=path / ARCHIVE_FILE, action=action,
+        accept_version_change=accept_version_change,
+    )  # fmt: skip
+    return RunFolder(path=path, config=config, task=task, archive=archive)
+
+
+def read_summary_file(path: Path) -> dict:
+    """A run's ``summary.json``.
+
+    Raises:
+        CorruptFileError: not UTF-8 JSON holding a mapping.
+    """
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        raise CorruptFileError(f"{path}: not valid JSON (a run's summary expected)") from None
+    if not isinstance(summary, dict):
+        raise CorruptFileError(f"{path}: holds a {type(summary).__name__}, not a run's summary")
+    return summary

@@ -56,7 +56,7 @@ from tqdm import tqdm
 
 from qdtraj_maniskill.core.errors import PathExistsError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.runs.lock import RunFolderLock, is_locked
+from qdtraj_maniskill.runs.lock import RunFolderLock, is_locked, make_output_parent
 from qdtraj_maniskill.uses.replay import (
     ENV_ID,
     GYM_ENV_ID,
@@ -109,6 +109,7 @@ def export_run(
     only_replay_successes: bool = False,
     limit: int | None = None,
     progress: bool = False,
+    accept_version_change: bool = False,
 ) -> ExportReport:
     """Writes ``out/trajectory.h5`` and ``out/trajectory.json`` from a run's successful elites.
 
@@ -124,6 +125,7 @@ def export_run(
             counts a push without contact too) and ``qdtraj.replay_success`` tell how it went.
         limit: export only the ``limit`` best successful elites.
         progress: a tqdm bar on stderr.
+        accept_version_change: export a run made with other package versions (``runs.layout.load_run``).
 
     Returns:
         An :class:`ExportReport`.
@@ -133,18 +135,25 @@ def export_run(
             archive or one without successful elites, or (``only_replay_successes``) no
             successful replay.
         FileExistsError: ``out`` exists and is not an empty folder.
-        FileNotFoundError: ``run_dir`` is not a finished run folder (:func:`~qdtraj_maniskill.uses.replay.load_run`).
+        FileNotFoundError: ``run_dir`` is not a finished run folder (:func:`~qdtraj_maniskill.runs.layout.load_run`).
+        FingerprintMismatchError, CorruptFileError: the run's task or archive is not the one it
+            was made with (``runs.layout.load_run``).
+        RunFolderError: ``out``'s parent cannot be created or is not writable.
     """
     check_control_mode(control_mode)
     if obs_mode not in SUPPORTED_OBS_MODES:
         raise ReplayInputError(f"unknown observation mode {obs_mode!r}: one of {list(SUPPORTED_OBS_MODES)}")
     out = Path(out)
+    if out.is_symlink() and not out.exists():
+        raise PathExistsError(
+            f"{out} is a symbolic link to {os.readlink(out)}, which does not exist: choose another output folder"
+        )
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise PathExistsError(f"{out} exists and is not an empty folder: choose another output folder")
-    run = load_run(run_dir)
+    run = load_run(run_dir, accept_version_change=accept_version_change, action="export")
     recordings = successful_recordings(run, limit)
 
-    out.parent.mkdir(parents=True, exist_ok=True)
+    make_output_parent(out)
     remove_stale_staging(out)
     # Next to ``out`` so the final rename stays on one file system; mkdir (not mkdtemp, 0700)
     # gives the dataset the umask's permissions. The lock next to it tells a later export that

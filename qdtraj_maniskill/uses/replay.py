@@ -339,6 +339,7 @@ def replay_run(
     limit: int | None = None,
     video: bool = False,
     progress: bool = False,
+    accept_version_change: bool = False,
 ) -> ReplayReport:
     """Replays a run's successful elites and writes the replay success rate into its ``summary.json``.
 
@@ -355,19 +356,20 @@ def replay_run(
             ``DEFAULT_SHOWN_EPISODES`` replays, into ``run_dir/replay_videos/`` or
             ``run_dir/replay_<variant>.png``.
         progress: a tqdm bar on stderr.
+        accept_version_change: replay a run made with other package versions (:func:`load_run`).
 
     Returns:
         The :class:`ReplayReport`, also stored as ``summary["replay"][variant]``.
 
     Raises:
-        FileNotFoundError: see :func:`load_run`.
+        FileNotFoundError, FingerprintMismatchError, CorruptFileError: see :func:`load_run`.
         ReplayInputError: an unknown variant, a bad ``limit``, nothing to replay.
         RunLockedError: another process writes the run folder.
         RunFolderError: the run folder is not writable (raised before any replay).
     """
     if variant not in REPLAY_VARIANTS:
         raise ReplayInputError(f"unknown replay variant {variant!r}: one of {list(REPLAY_VARIANTS)}")
-    run = load_run(run_dir)
+    run = load_run(run_dir, accept_version_change=accept_version_change)
     recordings = successful_recordings(run, limit)
     control_mode = REPLAY_VARIANTS[variant]
     with RunFolderLock(run.path, purpose="qdtraj replay"):

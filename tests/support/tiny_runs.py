@@ -3,6 +3,7 @@ for tests that need a finished ``qdtraj run`` folder without running a search.""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import gymnasium as gym
@@ -12,11 +13,31 @@ from qdtraj_maniskill.core.result import EvaluationResult
 from qdtraj_maniskill.experiments.run import RunConfig
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.map_elites import DEFAULT_EXTRA_FIELDS
+from qdtraj_maniskill.runs.fingerprint import ARCHIVE_DIGEST_KEY, file_sha256, task_fingerprint
+from qdtraj_maniskill.tasks import load_task
+
+
+def write_run_record(folder: Path, config: RunConfig) -> None:
+    """Writes ``folder``'s config.yaml and a summary.json with what a finished run records for the
+    commands that read it (its settings, task fingerprint and archive digest); the archive must
+    be in ``folder`` already."""
+    (folder / "config.yaml").write_text(config.to_yaml())
+    task = load_task(config.task)
+    settings = dict(robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
+    fingerprint = task_fingerprint(task, **settings)
+    record = {
+        "task": config.task,
+        "robot": config.robot,
+        "config": config.to_dict(),
+        "fingerprint": fingerprint,
+        ARCHIVE_DIGEST_KEY: file_sha256(folder / "archive.pt"),
+    }
+    (folder / "summary.json").write_text(json.dumps(record, indent=2) + "\n")
 
 
 def make_run(folder: Path, task: str, robot: str, offsets: list[tuple[int, float]]) -> Path:
-    """Writes ``folder`` (archive.pt, config.yaml) whose archive holds ``task``'s handle genotype
-    moved by each ``(axis, metres)``, evaluated by the env; returns ``folder``."""
+    """Writes ``folder`` (archive.pt, config.yaml, summary.json) whose archive holds ``task``'s handle
+    genotype moved by each ``(axis, metres)``, evaluated by the env; returns ``folder``."""
     env = gym.make(
         "ArticulationActivation-v0", task=f"experimental_box:{task}", robot_uids=robot, render_backend="none"
     ).unwrapped
@@ -43,7 +64,5 @@ def make_run(folder: Path, task: str, robot: str, offsets: list[tuple[int, float
     )
     folder.mkdir(parents=True)
     archive.save(folder / "archive.pt")
-    (folder / "config.yaml").write_text(
-        RunConfig(task=f"experimental_box:{task}", robot=robot, out=str(folder)).to_yaml()
-    )
+    write_run_record(folder, RunConfig(task=f"experimental_box:{task}", robot=robot, out=str(folder)))
     return folder

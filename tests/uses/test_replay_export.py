@@ -37,6 +37,7 @@ from qdtraj_maniskill.qd.map_elites import DEFAULT_EXTRA_FIELDS
 from qdtraj_maniskill.uses.export import export_run
 from qdtraj_maniskill.uses.replay import GYM_ENV_ID, ReplayInputError, replay_run
 from support.paths import REPO
+from support.tiny_runs import write_run_record
 
 TASK = "experimental_box:slider_open"
 ROBOT = "floating_panda_gripper"
@@ -46,7 +47,7 @@ REPLAY_TOOL = [sys.executable, "-m", "mani_skill.trajectory.replay_trajectory"]
 def write_run(folder: Path, archive: GridArchive) -> Path:
     folder.mkdir(parents=True)
     archive.save(folder / "archive.pt")
-    (folder / "config.yaml").write_text(RunConfig(task=TASK, robot=ROBOT, out=str(folder)).to_yaml())
+    write_run_record(folder, RunConfig(task=TASK, robot=ROBOT, out=str(folder)))
     return folder
 
 
@@ -298,7 +299,7 @@ def test_replay_resumes_after_a_kill_with_the_uninterrupted_result(tiny_run, tmp
 
     killed, straight = tmp_path / "killed", tmp_path / "straight"
     for folder in (killed, straight):
-        shutil.copytree(tiny_run, folder, ignore=shutil.ignore_patterns("summary.json", "replay_*"))
+        shutil.copytree(tiny_run, folder, ignore=shutil.ignore_patterns("replay_*"))
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     process = subprocess.run(
         [sys.executable, "-c", KILLED_REPLAY, str(killed)], env=env, capture_output=True, text=True, timeout=600
@@ -306,7 +307,7 @@ def test_replay_resumes_after_a_kill_with_the_uninterrupted_result(tiny_run, tmp
     assert process.returncode == -signal.SIGKILL, process.stderr[-2000:]
     lines = (killed / "replay_joint.jsonl").read_text().splitlines()
     assert len(lines) == 2, "the header and the one replay finished before the kill"
-    assert not (killed / "summary.json").exists()
+    assert "replay" not in json.loads((killed / "summary.json").read_text()), "no summary entry before the end"
 
     calls = []
     real = replay_module.replay_episode

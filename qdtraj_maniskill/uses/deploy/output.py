@@ -55,6 +55,11 @@ _CAUSE_COLOURS = {
 
 def check_out_dir(out: Path) -> Path:
     """``out`` if it is absent or an empty folder (nothing a user wrote is overwritten)."""
+    if out.is_symlink() and not out.exists():
+        raise DeployError(
+            f"{out} is a symbolic link to {os.readlink(out)}, which does not exist: "
+            "choose another output folder (--out)"
+        )
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise DeployError(f"{out} exists and is not an empty folder: choose another output folder (--out)")
     return out

@@ -38,6 +38,8 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 from tqdm import tqdm
 
+from qdtraj_maniskill.core.errors import excerpt
+from qdtraj_maniskill.runs.lock import make_output_parent
 from qdtraj_maniskill.uses.replay import (
     ENV_ID,
     Recordings,
@@ -121,6 +123,7 @@ def deploy_run(
     penetration_tolerance: float = DEFAULT_PENETRATION_TOLERANCE,
     check_moving_part: bool = True,
     progress: bool = False,
+    accept_version_change: bool = False,
 ) -> DeployReport:
     """Runs the deployment query on a run folder (see the module docstring).
 
@@ -141,9 +144,13 @@ def deploy_run(
             moving part (:class:`~qdtraj_maniskill.uses.deploy.collision.CollisionWorld`); ``False``
             only checks the gripper's side of the object, whose replays then often fail.
         progress: a tqdm bar on stderr.
+        accept_version_change: deploy a run made with other package versions (``runs.layout.load_run``).
 
     Raises:
         DeployError: a bad argument, run folder or output folder (before anything is written).
+        FingerprintMismatchError, CorruptFileError: the run's task or archive is not the one it
+            was made with (``runs.layout.load_run``).
+        RunFolderError: the output folder's parent is not writable.
         NothingFeasibleError: no successful elite is feasible; the message and ``counts`` give
             the causes.
         ObstacleFileError: a malformed obstacle file.
@@ -161,11 +168,12 @@ def deploy_run(
         raise DeployError(f"penetration_tolerance must be >= 0 metres, got {penetration_tolerance!r}")
     boxes = load_obstacles(obstacles) if isinstance(obstacles, (str, os.PathLike)) else list(obstacles or [])
     try:
-        run = load_run(run_dir)
+        run = load_run(run_dir, accept_version_change=accept_version_change, action="deploy")
     except (FileNotFoundError, ReplayInputError) as error:
         raise DeployError(str(error)) from None
     base_pose = _check_base_pose(default_base_pose(run.task) if robot_base is None else robot_base)
     out_dir = check_out_dir(Path(run_dir) / DEFAULT_OUT_NAME if out is None else Path(out))
+    make_output_parent(out_dir)
     try:
         elites = successful_recordings(run, limit, purpose="deploy")
     except ReplayInputError as error:
@@ -295,13 +303,13 @@ def _check_base_pose(pose) -> tuple[float, ...]:
     values = np.asarray(pose, dtype=np.float64) if not isinstance(pose, str) else np.array([])
     if values.shape != (7,) or not np.all(np.isfinite(values)):
         raise DeployError(
-            f"the robot base pose must be 7 finite numbers x y z qw qx qy qz (object frame), got {pose!r}"
+            f"the robot base pose must be 7 finite numbers x y z qw qx qy qz (object frame), got {excerpt(pose)}"
         )
     norm = float(np.linalg.norm(values[3:]))
     if norm < 1e-6:
-        raise DeployError(f"the robot base pose's quaternion is zero: {list(values[3:])}")
+        raise DeployError(f"the robot base pose's quaternion is zero: {values[3:].tolist()}")
     if abs(norm - 1.0) > 1e-3:
-        raise DeployError(f"the robot base pose's quaternion must be unit (norm {norm:.4f}): {list(values[3:])}")
+        raise DeployError(f"the robot base pose's quaternion must be unit (norm {norm:.4f}): {values[3:].tolist()}")
     values[3:] /= norm
     return tuple(float(v) for v in values)
 

@@ -18,7 +18,7 @@ import pandas as pd
 import torch
 
 from qdtraj_maniskill.core.atomic import atomic_torch_save
-from qdtraj_maniskill.core.genotypes import GENOTYPE_DIM, validate_genotypes
+from qdtraj_maniskill.core.genotypes import GENOTYPE_DIM, GENOTYPE_QUATERNION_NORM_TOLERANCE, validate_genotypes
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.core.validation import QDInputError, check_int, check_number, check_region, check_tensor
 from qdtraj_maniskill.qd.elites import AddStatus, ArchiveStats, Elites
@@ -242,7 +242,7 @@ class GridArchive:
             genotypes: ``[N, 7]`` float (x, y, z, qw, qx, qy, qz); quaternions are normalised.
             measures: ``[N, 3]`` float, where each individual goes in the grid (QDTraj: the
                 start position, ``genotypes[:, :3]``).
-            fitness: ``[N]`` float, finite.
+            fitness: ``[N]`` float in [0, 1].
             grasp_success: ``[N]`` bool.
             trajectories: ``[N, *trajectory_shape]`` float (NaN allowed: unstable physics);
                 required exactly when the archive stores trajectories.
@@ -261,6 +261,9 @@ class GridArchive:
         n = genotypes.shape[0]
         measures = self._check_measures(measures, n)
         fitness = check_tensor(fitness, name="fitness", shape=(n,), kind="float", device=self._device).float()
+        if not bool(((fitness >= 0) & (fitness <= 1)).all()):
+            bad = fitness[~((fitness >= 0) & (fitness <= 1))][:5].tolist()
+            raise QDInputError(f"fitness must lie in [0, 1] (a fraction of the joint's travel), got {bad}")
         grasp = check_tensor(grasp_success, name="grasp_success", shape=(n,), kind="bool", device=self._device)
         check_int(generation, name="generation", minimum=0)
         payload = self._check_payload(n, trajectories, extra)
@@ -487,10 +490,12 @@ class GridArchive:
     @classmethod
     def from_state_dict(cls, state: Mapping, *, device: torch.device | str = "cpu") -> GridArchive:
         """Rebuilds an archive from :meth:`state_dict` output (also of archives saved before the
-        fields were declared at construction, whose first batch fixed them).
+        fields were declared at construction, whose first batch fixed them), checking that its
+        content could come from evaluations (:func:`_check_saved_rows`).
 
         Raises:
-            QDInputError: not an archive state of a supported version, or inconsistent content.
+            QDInputError: not an archive state of a supported version, or inconsistent content
+                (the message names the field and the first bad row).
         """
         if not isinstance(state, Mapping) or state.get("format") != ARCHIVE_FORMAT:
             raise QDInputError(f"not a {ARCHIVE_FORMAT} state")
@@ -515,6 +520,7 @@ class GridArchive:
             archive._storage.load_rows(rows)
         except ValueError as e:
             raise QDInputError(f"saved archive: {e}") from e
+        _check_saved_rows(rows, archive.num_cells)
         return archive
 
     def save(self, path: str | os.PathLike) -> None:
@@ -528,7 +534,8 @@ class GridArchive:
         Raises:
             MissingFileError: no file at ``path``.
             CorruptFileError: a directory, an empty, truncated or foreign file, or an archive
-                state that lacks a field or is inconsistent (the message names the file).
+                state that lacks a field, is inconsistent or holds values no evaluation gives
+                (the message names the file and the field).
         """
         from qdtraj_maniskill.core.safe_load import CorruptFileError, load_torch_file
 
@@ -539,6 +546,38 @@ class GridArchive:
             raise CorruptFileError(f"{path}: not a complete qdtraj archive: missing field {error}") from None
         except (QDInputError, TypeError, ValueError) as error:
             raise CorruptFileError(f"{path}: not a valid qdtraj archive: {error}") from None
+
+
+def _check_saved_rows(rows: Mapping[str, torch.Tensor], num_cells: int) -> None:
+    """Checks that saved elites could come from evaluations: finite genotypes with unit
+    quaternions, fitness in [0, 1] and 0 without a grasp (what an evaluation gives), cells inside
+    the grid, generations >= 0. Shapes and dtypes are the storage's to check.
+
+    Raises:
+        QDInputError: ``elites.<field>: row <i> ...`` for the first bad row of the first bad field.
+    """
+    genotype, fitness, grasp = rows["genotype"], rows["fitness"], rows["grasp"]
+
+    def refuse(field: str, bad: torch.Tensor, what: str) -> None:
+        if bool(bad.any()):
+            row = int(bad.nonzero()[0])
+            count = int(bad.sum())
+            more = f" ({count} such rows)" if count > 1 else ""
+            raise QDInputError(f"elites.{field}: row {row} {what(row)}{more}")
+
+    refuse("genotype", ~torch.isfinite(genotype).all(dim=1), lambda row: "is not finite")
+    norms = genotype[:, 3:].double().norm(dim=1)
+    off_unit = (norms - 1).abs() > GENOTYPE_QUATERNION_NORM_TOLERANCE
+    refuse("genotype", off_unit, lambda row: f"has a quaternion of norm {float(norms[row]):.4g}, not 1")
+    refuse("fitness", ~((fitness >= 0) & (fitness <= 1)), lambda row: f"is {float(fitness[row])!r}, outside [0, 1]")
+    without_grasp = ~grasp & (fitness > 0)
+    explained = "without a grasp (an evaluation without one scores 0)"
+    refuse("grasp", without_grasp, lambda row: f"has fitness {float(fitness[row]):.3g} {explained}")
+    cell_id = rows["cell_id"]
+    outside = (cell_id < 0) | (cell_id >= num_cells)
+    refuse("cell_id", outside, lambda row: f"is {int(cell_id[row])}, outside the grid's {num_cells} cells")
+    generation = rows["generation"]
+    refuse("generation", generation < 0, lambda row: f"is {int(generation[row])}, below 0")
 
 
 def _check_extra_fields(extra_fields: Mapping[str, FieldSpec]) -> dict[str, FieldSpec]:

@@ -29,8 +29,10 @@ from mani_skill.utils.structs import Articulation, Link
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
+from qdtraj_maniskill.core.errors import ClosedError, excerpt
 from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, unit_quaternions, validate_genotypes
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
+from qdtraj_maniskill.core.validation import QDInputError
 from qdtraj_maniskill.envs.rendering import resolve_render_backend
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
@@ -145,12 +147,14 @@ class ArticulationActivationEnv(BaseEnv):
         """``kwargs`` also take the interaction's options (``InteractionOptions``: ``passive_damping``,
         ``passive_friction``, ``primitive_length``, ``vatmart_waypoints``, ``vatmart_position_step``,
         ``vatmart_rotation_step_deg``); the rest go to ManiSkill's ``BaseEnv``."""
+        _check_backend_arguments(kwargs.get("num_envs", 1), kwargs.get("sim_backend", "auto"))
         self.task: ActivationTask = load_task(task if task is not None else DEFAULT_TASK)
         if robot_uids is None:
             robot_uids = self.task.robot
         if robot_uids not in self.SUPPORTED_ROBOTS:
-            raise ValueError(
-                f"ArticulationActivation-v0: robot_uids must be one of {self.SUPPORTED_ROBOTS}, got {robot_uids!r}"
+            raise QDInputError(
+                f"ArticulationActivation-v0: robot_uids must be one of {self.SUPPORTED_ROBOTS}, "
+                f"got {excerpt(robot_uids)}"
             )
         if not region_margin >= 0:
             raise ValueError(f"ArticulationActivation-v0: region_margin must be >= 0 metres, got {region_margin!r}")
@@ -206,6 +210,7 @@ class ArticulationActivationEnv(BaseEnv):
         sub-scene, on the env's device (the ``Evaluator`` validates each batch once, where it
         is handed in); the reset takes their unit quaternions without checking them again.
         """
+        self._check_open()
         seeded = genotypes is None or self.interaction.draws_from_episode_seed
         self.reset(seed=seed if seeded else None, options={"genotypes": genotypes, "checked": checked})
         return self.run_evaluation(on_control_step)
@@ -225,6 +230,7 @@ class ArticulationActivationEnv(BaseEnv):
         Raises:
             RuntimeError: in replay mode, whose episodes are driven by ``step(action)``.
         """
+        self._check_open()
         if self.interaction.takes_actions:
             raise RuntimeError(
                 "ArticulationActivation-v0: interaction='replay' is driven by step(action); "
@@ -241,6 +247,14 @@ class ArticulationActivationEnv(BaseEnv):
             steps_run += 1
         self._elapsed_steps += steps_run
         return self.result()
+
+    def close(self) -> None:
+        self._closed = True
+        super().close()
+
+    def _check_open(self) -> None:
+        if getattr(self, "_closed", False):
+            raise ClosedError("ArticulationActivation-v0: the env is closed (close() was called): make a new one")
 
     def result(self) -> EvaluationResult:
         """The evaluation of the current episode, one row per sub-scene."""
@@ -683,6 +697,21 @@ class ArticulationActivationEnv(BaseEnv):
     def _to_object_frame(self, world_poses: np.ndarray) -> np.ndarray:
         """``[..., 7]`` float32 world poses in the object frame."""
         return pose_arrays.multiply(self._object_from_world, world_poses)
+
+
+def _check_backend_arguments(num_envs: object, sim_backend: object) -> None:
+    """The env's ``num_envs`` and ``sim_backend`` as ManiSkill accepts them, checked before it
+    meets them (it fails on others with an IndexError or a KeyError)."""
+    from mani_skill.envs.utils.system.backend import sim_backend_name_mapping
+
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise QDInputError(f"ArticulationActivation-v0: num_envs must be an int >= 1, got {excerpt(num_envs)}")
+    names = ["auto", *sim_backend_name_mapping]
+    if not isinstance(sim_backend, str) or sim_backend.split(":")[0] not in names:
+        raise QDInputError(
+            f"ArticulationActivation-v0: sim_backend must be one of {names} (cuda may name a device: cuda:1), "
+            f"got {excerpt(sim_backend)}"
+        )
 
 
 def _batched_pose(pose: tuple[float, ...], device: torch.device) -> Pose:

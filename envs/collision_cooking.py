@@ -44,6 +44,10 @@ class MeshCookingError(QDTrajError):
 def _cooks(filename: str, scale: tuple[float, float, float], mtime_ns: int) -> bool:
     # mtime_ns: a file rewritten in place is probed again.
     material = physx.PhysxMaterial(0.3, 0.3, 0.0)
+    # A mesh that does not cook makes SAPIEN log its own error lines first; the caller's error
+    # (or fallback warning) names the mesh instead. SAPIEN has no getter: "warn" is its default,
+    # and what ManiSkill restores after silencing it the same way.
+    sapien.set_log_level("off")
     try:
         if filename.lower().endswith((".convex.stl", ".glb", ".gltf")):
             physx.PhysxCollisionShapeConvexMesh.load_multiple(
@@ -55,6 +59,8 @@ def _cooks(filename: str, scale: tuple[float, float, float], mtime_ns: int) -> b
             )
     except RuntimeError:
         return False
+    finally:
+        sapien.set_log_level("warn")
     return True
 
 

@@ -66,7 +66,9 @@ def validate_genotypes(
         name: how errors refer to the batch.
 
     Returns:
-        A new ``[N, 7]`` float32 tensor with each quaternion normalised.
+        A new ``[N, 7]`` float32 tensor with each quaternion normalised, detached from any
+        autograd graph (the simulation gives no gradients: genotypes that require grad are
+        evaluated as their values).
 
     Raises:
         GenotypeError: not a floating tensor, wrong shape, wrong device, NaN or infinite entries,
@@ -77,6 +79,7 @@ def validate_genotypes(
         raise GenotypeError(f"{name} must be a torch.Tensor of shape [N, 7], got {type(genotypes).__name__}")
     if not torch.is_floating_point(genotypes):
         raise GenotypeError(f"{name} must be a floating point tensor, got dtype {genotypes.dtype}")
+    genotypes = genotypes.detach()
     if genotypes.ndim != 2 or genotypes.shape[1] != GENOTYPE_DIM:
         raise GenotypeError(f"{name} must have shape [N, 7] (x, y, z, qw, qx, qy, qz), got {list(genotypes.shape)}")
     if batch_size is not None and genotypes.shape[0] != batch_size:

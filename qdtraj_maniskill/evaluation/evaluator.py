@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
+import signal
+import threading
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
 import torch
 
-from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.errors import ClosedError, QDTrajError
 from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
 from qdtraj_maniskill.core.result import EvaluationResult, FieldLayout
 from qdtraj_maniskill.core.validation import QDInputError, check_int
@@ -22,8 +25,31 @@ from qdtraj_maniskill.tasks import ActivationTask, load_task
 BACKENDS = ("local", "ray")
 
 
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while processes start (they inherit it); the main thread only, where Python
+    handles signals (elsewhere the disposition is left as it is)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, seed: int):
+    # Started with SIGINT ignored (_start_workers): a Ctrl-C reaches the whole process group, and
+    # the parent, which stops the run and closes the workers, is the one to answer it.
     torch.set_num_threads(1)
+    try:
+        _serve(connection, task, robot, env_kwargs, seed)
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        pass  # the parent is gone (killed): nothing to answer, nothing to say
+
+
+def _serve(connection, task: dict, robot: str | None, env_kwargs: dict, seed: int):
     try:
         env = make_env(task, robot, "physx_cpu", 1, env_kwargs)
         (low, high), layout = describe_env(env)
@@ -139,6 +165,7 @@ class Evaluator:
             **(env_kwargs or {}),
         }
         self._workers: list[tuple[Any, Any]] = []
+        self._closed = False
         self._env = None
         self._candidates: torch.Tensor | None = None
         self._ray_pool = None
@@ -164,14 +191,18 @@ class Evaluator:
 
     def _start_workers(self, num_workers: int, task_dict: dict):
         context = mp.get_context("spawn")  # fork after torch/PhysX initialisation is unsafe
-        for _ in range(num_workers):
-            parent, child = context.Pipe()
-            process = context.Process(
-                target=_worker_main, args=(child, task_dict, self.robot, self._env_kwargs, self.seed), daemon=True
-            )
-            process.start()
-            self._workers.append((parent, process))
-        descriptions = [self._receive(parent) for parent, _ in self._workers]
+        try:
+            with _sigint_ignored():  # inherited through exec: the workers ignore Ctrl-C from their first instruction
+                for _ in range(num_workers):
+                    parent, child = context.Pipe()
+                    arguments = (child, task_dict, self.robot, self._env_kwargs, self.seed)
+                    process = context.Process(target=_worker_main, args=arguments, daemon=True)
+                    process.start()
+                    self._workers.append((parent, process))
+            descriptions = [self._receive(parent) for parent, _ in self._workers]
+        except BaseException:
+            self.close()  # a worker that failed to start its env: none is left running
+            raise
         (low, high), self._layout = descriptions[0]
         self._region = (torch.from_numpy(low), torch.from_numpy(high))
 
@@ -210,6 +241,10 @@ class Evaluator:
             raise EvaluatorError(f"evaluation worker failed:\n{payload}")
         return payload
 
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ClosedError("the Evaluator is closed (close() was called): make a new one")
+
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(low, high)``: the task's moving part's bounding box in the object frame, plus the env's margin."""
         return self._region[0].clone(), self._region[1].clone()
@@ -219,6 +254,7 @@ class Evaluator:
         frame; the env's ``grasp_candidates()``, read from one worker; ``G = 0`` when the link
         has none), where the surface genotype sampler draws. Asked on first use and kept: it
         reads no simulation state and changes no evaluation."""
+        self._check_open()
         if self._candidates is None:
             if self._ray_pool is not None:
                 poses = self._ray_pool.grasp_candidates()
@@ -267,7 +303,9 @@ class Evaluator:
         Raises:
             GenotypeError: not ``[N, 7]`` finite numbers with unit quaternions, or ``N == 0``
                 (``genotypes.as_genotype_tensor`` and ``validate_genotypes``, as the env).
+            ClosedError: the evaluator is closed.
         """
+        self._check_open()
         on_cpu = self._env is None or self.device.type == "cpu"
         genotypes = as_genotype_tensor(genotypes, name="Evaluator.evaluate genotypes")
         genotypes = validate_genotypes(
@@ -294,6 +332,7 @@ class Evaluator:
     def timing(self) -> dict[str, float]:
         """Seconds spent evaluating (``busy_s``), inside PhysX steps (``physics_s``) and in the
         arm's IK solves (``ik_s``), summed over workers; ``busy_s`` is NaN without workers."""
+        self._check_open()
         if self._ray_pool is not None:
             return self._ray_pool.timing()
         if not self._workers:
@@ -306,6 +345,7 @@ class Evaluator:
         return totals
 
     def close(self):
+        self._closed = True
         if self._ray_pool is not None:
             self._ray_pool.close()
             self._ray_pool = None

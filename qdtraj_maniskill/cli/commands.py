@@ -36,6 +36,11 @@ class CommandContext:
 
 
 Handler = Callable[[argparse.Namespace, CommandContext], int]
+READER_VERSION_HELP = (
+    "{action} a run although the package versions recorded in its task fingerprint differ (nothing else may)"
+)
+INTERRUPTED_STATUS = 130
+"""The exit status after Ctrl-C (128 + SIGINT), as shells report it."""
 
 
 class _HelpFormatter(argparse.HelpFormatter):
@@ -262,7 +267,7 @@ def _suite_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.cli.options import add_run_folder_options
+    from qdtraj_maniskill.cli.options import add_accept_version_change, add_run_folder_options
     from qdtraj_maniskill.uses.settings import DEFAULT_SHOWN_EPISODES, REPLAY_VARIANTS
 
     parser = _subparser(subparsers, "replay")
@@ -280,6 +285,7 @@ def _add_replay_command(subparsers: argparse._SubParsersAction) -> None:
         help=f"also film the first {DEFAULT_SHOWN_EPISODES} replays (render device) or draw them (matplotlib figure, "
         "without one)",
     )
+    add_accept_version_change(parser, READER_VERSION_HELP.format(action="replay"))
     parser.set_defaults(handler=_replay_command)
 
 
@@ -288,7 +294,12 @@ def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
     from qdtraj_maniskill.uses.replay import replay_run
 
     report = replay_run(
-        args.run_dir, variant=args.variant, limit=args.limit, video=args.video, progress=not args.no_progress
+        args.run_dir,
+        variant=args.variant,
+        limit=args.limit,
+        video=args.video,
+        progress=not args.no_progress,
+        accept_version_change=args.accept_version_change,
     )
     print(
         f"{report.task} ({report.robot}, {report.variant} replay in {report.control_mode}): "
@@ -302,7 +313,7 @@ def _replay_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.cli.options import add_run_folder_options
+    from qdtraj_maniskill.cli.options import add_accept_version_change, add_run_folder_options
     from qdtraj_maniskill.uses.settings import (
         DEFAULT_CONTROL_MODE,
         DEFAULT_OBS_MODE,
@@ -331,6 +342,7 @@ def _add_export_command(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help=f"export only the elites whose replay reaches fitness >= {success_threshold}",
     )
+    add_accept_version_change(parser, READER_VERSION_HELP.format(action="export"))
     parser.set_defaults(handler=_export_command)
 
 
@@ -346,6 +358,7 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
         only_replay_successes=args.only_replay_successes,
         limit=args.limit,
         progress=not args.no_progress,
+        accept_version_change=args.accept_version_change,
     )
     print(
         f"{report.exported} episodes ({report.replay_successes}/{report.replayed} replays reach fitness >= "
@@ -395,6 +408,8 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
 def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     import json
 
+    from qdtraj_maniskill.core.atomic import atomic_write_text
+    from qdtraj_maniskill.core.errors import PathExistsError, PathNotFoundError
     from qdtraj_maniskill.uses.diagnosis import diagnose_task
 
     picture = args.picture
@@ -402,6 +417,12 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
         picture = str(Path("runs") / "inspect" / (args.task.replace(":", "__").replace("/", "_") + ".png"))
     elif picture.lower() == "none":
         picture = None
+    for flag, path in (("--json", args.json), ("--picture", picture)):
+        # Checked before the diagnosis runs, not when its result is written.
+        if path is not None and (Path(path).is_dir() or Path(path).is_symlink()):
+            raise PathExistsError(f"{flag} {path} is a folder or a link: name the file to write")
+    if args.json is not None and not Path(args.json).parent.is_dir():
+        raise PathNotFoundError(f"--json {args.json}: its folder {Path(args.json).parent} does not exist")
     try:
         result = diagnose_task(
             args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed,
@@ -415,12 +436,12 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     print(result.report())
     print(f"({result.seconds:.1f} s)")
     if args.json:
-        Path(args.json).write_text(json.dumps(result.to_dict(), indent=2))
+        atomic_write_text(args.json, json.dumps(result.to_dict(), indent=2))
     return 0
 
 
 def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
-    from qdtraj_maniskill.cli.options import add_run_dir
+    from qdtraj_maniskill.cli.options import add_accept_version_change, add_run_dir
     from qdtraj_maniskill.uses.settings import (
         DEFAULT_MIN_FITNESS,
         DEFAULT_PENETRATION_TOLERANCE,
@@ -466,6 +487,7 @@ def _add_deploy_command(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--no-verify", action="store_true", help="do not replay the selected trajectories")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_accept_version_change(parser, READER_VERSION_HELP.format(action="deploy"))
     parser.set_defaults(handler=_deploy_command)
 
 
@@ -485,6 +507,7 @@ def _deploy_command(args: argparse.Namespace, context: CommandContext) -> int:
         penetration_tolerance=args.penetration_tolerance,
         check_moving_part=not args.ignore_moving_part,
         progress=not args.no_progress,
+        accept_version_change=args.accept_version_change,
     )
     causes = ", ".join(f"{cause} {count}" for cause, count in report.infeasible_causes.items()) or "none"
     print(
@@ -554,9 +577,11 @@ def main(argv: Sequence[str] | None = None, *, evaluator_factory: Callable[[Any]
 
     Returns:
         The exit status: 0 on success, 1 when runs of a study failed or tasks of a suite failed
-        to build or run (its table is written all the same), 2 on a usage error or any
-        :class:`~qdtraj_maniskill.core.errors.QDTrajError` (a bad setting, task, file or run folder),
-        reported as one line ``qdtraj <command>: error: <message>`` on stderr.
+        to build or run (its table is written all the same), 2 on a usage error, any
+        :class:`~qdtraj_maniskill.core.errors.QDTrajError` (a bad setting, task, file or run folder)
+        or a file the system refuses (permissions, a full disk), reported as one line
+        ``qdtraj <command>: error: <message>`` on stderr; 130 after Ctrl-C, with one line that
+        says how to continue.
     """
     from qdtraj_maniskill.core.errors import QDTrajError
 
@@ -569,8 +594,29 @@ def main(argv: Sequence[str] | None = None, *, evaluator_factory: Callable[[Any]
     try:
         return handler(args, CommandContext(evaluator_factory=evaluator_factory))
     except QDTrajError as error:
-        print(f"qdtraj {args.command}: error: {error}", file=sys.stderr)
+        print(f"qdtraj {args.command}: error: {_capped(error)}", file=sys.stderr)
         return 2
+    except OSError as error:
+        # What the system refuses outside the package's own checks: said as the system says it.
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"qdtraj {args.command}: error: {where}{error.strerror or error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as interrupt:
+        # A run says where it stopped; a study, suite or replay continues by being run again.
+        describe = getattr(interrupt, "describe", None) if args.command == "run" else None
+        said = describe() if describe else "interrupted; run the same command again to continue"
+        print(f"qdtraj {args.command}: {said}", file=sys.stderr)
+        return INTERRUPTED_STATUS
+
+
+MESSAGE_LIMIT = 2000
+"""Characters of an error message printed at most: messages name values, they do not dump them."""
+
+
+def _capped(error: Exception) -> str:
+    """The error's message cut at :data:`MESSAGE_LIMIT` characters."""
+    text = str(error)
+    return text if len(text) <= MESSAGE_LIMIT else text[: MESSAGE_LIMIT - 30] + f"... ({len(text):,} characters)"
 
 
 if __name__ == "__main__":

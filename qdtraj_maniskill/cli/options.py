@@ -5,8 +5,8 @@ live with the code they configure (``runs.config``, ``qd.settings``, ``experimen
 from __future__ import annotations
 
 import argparse
-import os
 
+from qdtraj_maniskill.experiments.settings import BENCH_DEFAULTS
 from qdtraj_maniskill.qd.settings import SAMPLERS
 from qdtraj_maniskill.runs.config import DEFAULT_CHECKPOINT_EVERY, SIM_BACKENDS
 
@@ -54,11 +54,13 @@ def add_remedies(parser: argparse.ArgumentParser) -> None:
     from qdtraj_maniskill.runs.config import REMEDY_MODES
 
     parser.add_argument(
-        "--remedies", choices=REMEDY_MODES, default="auto",
+        "--remedies",
+        choices=REMEDY_MODES,
+        default="auto",
         help="auto: place the robot base from the geometry and decompose pieces whose hull swallows the part, "
         "where the task leaves these settings unset, and say so; off: the fixed base and convex hulls "
         "(default: %(default)s)",
-    )  # fmt: skip
+    )
 
 
 def add_run_dir(parser: argparse.ArgumentParser) -> None:
@@ -86,10 +88,12 @@ def add_batch_options(
         "--batch-size", type=int, default=batch_size, help="genotypes per generation (default: %(default)s)"
     )
     parser.add_argument(
-        "--sampler", choices=SAMPLERS, default=sampler,
+        "--sampler",
+        choices=SAMPLERS,
+        default=sampler,
         help="fresh genotypes: uniform in the search region (the paper's) or varied grasp candidates on the moving "
         "link's surface (default: %(default)s)",
-    )  # fmt: skip
+    )
     parser.add_argument("--robot", default=robot, help=robot_help)
     parser.add_argument(
         "--jobs",
@@ -146,17 +150,21 @@ def execution_options(args: argparse.Namespace, evaluator_factory: object) -> di
 
 # --- qdtraj bench -------------------------------------------------------------------------------
 def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
-    """The benchmark's options, of ``qdtraj bench``."""
-    parser.add_argument("--evaluations", type=int, default=400, help="random genotypes per case (default: 400)")
+    """The benchmark's options, of ``qdtraj bench``. The flags of ``BENCH_FLAG_MODES``
+    (``experiments.settings``) default to ``None``, so that given or not is known:
+    ``bench.check_arguments`` refuses those the chosen mode does not use and fills in the
+    others from ``BENCH_DEFAULTS``."""
+    d = BENCH_DEFAULTS
     parser.add_argument(
-        "--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: one per core)"
+        "--evaluations", type=int, default=None, help=f"random genotypes per case (default: {d['evaluations']})"
     )
+    parser.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random genotypes (default: 0)")
     parser.add_argument(
         "--full-repeats",
         type=int,
-        default=11,
-        help="repeats of the full-length evaluation, the median is printed (default: 11)",
+        default=None,
+        help=f"repeats of the full-length evaluation, the median is printed (default: {d['full_repeats']})",
     )
     parser.add_argument(
         "--backend",
@@ -168,44 +176,51 @@ def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
         "--ray-address", default=None, help="Ray cluster of --backend ray: auto or HOST:PORT (default: start Ray here)"
     )
     parser.add_argument(
-        "--sim-backend", choices=SIM_BACKENDS, default="physx_cpu",
+        "--sim-backend",
+        choices=SIM_BACKENDS,
+        default="physx_cpu",
         help="physx_cuda: evaluations per second of the GPU env's sub-scenes (default: %(default)s)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--batch-sizes",
-        type=_int_list,
-        default=(16, 64, 256),
-        help="--backend ray: genotypes per generation, comma list (default: 16,64,256)",
+        type=_positive_int_list,
+        default=None,
+        help=f"--backend ray: genotypes per generation, comma list (default: {','.join(map(str, d['batch_sizes']))})",
     )
     parser.add_argument(
         "--generations",
         type=int,
-        default=7,
-        help="--backend ray / physx_cuda: timed generations per setting (default: 7)",
+        default=None,
+        help=f"--backend ray / physx_cuda: timed generations per setting (default: {d['generations']})",
     )
     parser.add_argument(
         "--num-envs",
-        type=_int_list,
-        default=(1024, 4096),
-        help="physx_cuda: sub-scene counts, comma list (default: 1024,4096)",
+        type=_positive_int_list,
+        default=None,
+        help=f"physx_cuda: sub-scene counts, comma list (default: {','.join(map(str, d['num_envs']))})",
     )
     parser.add_argument(
         "--reconfiguration-freq",
         type=_int_list,
-        default=(0, 1),
-        help="physx_cuda: reconfiguration_freq values, comma list (default: 0,1)",
+        default=None,
+        help="physx_cuda: reconfiguration_freq values, comma list "
+        f"(default: {','.join(map(str, d['reconfiguration_freq']))})",
     )
     parser.add_argument(
-        "--task", default="hinge_close", help="--backend ray / physx_cuda: box task (default: hinge_close, the door)"
+        "--task", default=None, help=f"--backend ray / physx_cuda: box task (default: {d['task']}, the door)"
     )
-    parser.add_argument("--robot", default="panda", help="--backend ray / physx_cuda: robot (default: panda)")
+    parser.add_argument("--robot", default=None, help=f"--backend ray / physx_cuda: robot (default: {d['robot']})")
 
 
-def _int_list(text: str) -> tuple[int, ...]:
+def _int_list(text: str, minimum: int = 0) -> tuple[int, ...]:
     try:
         values = tuple(int(item) for item in text.split(",") if item.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a comma list of integers, got {text!r}") from None
-    if not values or min(values) < 0:
-        raise argparse.ArgumentTypeError(f"expected a comma list of integers >= 0, got {text!r}")
+    if not values or min(values) < minimum:
+        raise argparse.ArgumentTypeError(f"expected a comma list of integers >= {minimum}, got {text!r}")
     return values
+
+
+def _positive_int_list(text: str) -> tuple[int, ...]:
+    return _int_list(text, minimum=1)

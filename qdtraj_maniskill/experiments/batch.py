@@ -253,6 +253,22 @@ def _check_same_settings(saved: RunConfig, wanted: RunConfig, owner: str, *, tas
         )
 
 
+def check_batch_folder(out: Path, owner: str) -> None:
+    """Checks, before anything is planned or written, that the batch folder ``out`` is absent or a
+    folder (a file or a dangling link in its place is named).
+
+    Raises:
+        RunPlanError: ``out`` is a file, or a symbolic link to nothing.
+    """
+    if out.is_symlink() and not out.exists():
+        raise RunPlanError(
+            f"{out} is a symbolic link to {os.readlink(out)}, which does not exist: "
+            f"create that folder or choose another {owner} folder"
+        )
+    if out.exists() and not out.is_dir():
+        raise RunPlanError(f"{out} exists and is not a folder: choose another {owner} folder")
+
+
 def read_summary(run_dir: str | os.PathLike) -> dict:
     """The ``summary.json`` of the finished run in ``run_dir``."""
     return json.loads((Path(run_dir) / SUMMARY_FILE).read_text(encoding="utf-8"))

@@ -20,8 +20,10 @@ from __future__ import annotations
 import argparse
 import time
 
-from qdtraj_maniskill.assets.box_handles import genotypes_around_handle, handle_genotype
+from qdtraj_maniskill.assets.box_handles import HANDLE_GENOTYPES, genotypes_around_handle, handle_genotype
+from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int
 from qdtraj_maniskill.evaluation.evaluator import Evaluator
+from qdtraj_maniskill.experiments.settings import BENCH_DEFAULTS, BENCH_FLAG_MODES
 
 CASES = [
     ("hinge_close", "panda"),
@@ -74,8 +76,42 @@ def bench_case(task_name: str, robot: str, n: int, workers: int, seed: int, full
     }
 
 
+def bench_mode(args: argparse.Namespace) -> str:
+    """``gpu`` (``--sim-backend physx_cuda``), ``ray`` (``--backend ray``) or ``local``."""
+    return "gpu" if args.sim_backend == "physx_cuda" else "ray" if args.backend == "ray" else "local"
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """Checks parsed ``args`` before anything is built, and fills in the defaults of the flags the
+    mode uses (``experiments.settings.BENCH_FLAG_MODES``).
+
+    Raises:
+        QDInputError: a flag the mode does not use, an unknown box task or robot, or a count below 1.
+    """
+    from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
+
+    if getattr(args, "checked", False):
+        return  # defaults filled in already: they would now look given
+    mode = bench_mode(args)
+    names = {"local": "the local backend", "ray": "--backend ray", "gpu": "--sim-backend physx_cuda"}
+    for name, modes in BENCH_FLAG_MODES.items():
+        flag = "--" + name.replace("_", "-")
+        if getattr(args, name) is None:
+            setattr(args, name, BENCH_DEFAULTS[name])
+        elif mode not in modes:
+            users = " or ".join(names[m] for m in modes)
+            raise QDInputError(f"{flag} is used with {users} only, not with {names[mode]}: drop it or choose that mode")
+    for name in ("evaluations", "workers", "full_repeats", "generations"):
+        check_int(getattr(args, name), name="--" + name.replace("_", "-"), minimum=1)
+    check_choice(args.task, tuple(HANDLE_GENOTYPES), name="--task (a task of the experimental box)")
+    check_choice(args.robot, ArticulationActivationEnv.SUPPORTED_ROBOTS, name="--robot")
+    args.checked = True
+
+
 def run(args: argparse.Namespace) -> None:
-    """Prints the benchmark table for parsed ``args`` (the flags of ``qdtraj bench``)."""
+    """Prints the benchmark table for parsed ``args`` (the flags of ``qdtraj bench``), after
+    :func:`check_arguments`."""
+    check_arguments(args)
     if args.sim_backend == "physx_cuda" or args.backend == "ray":
         from qdtraj_maniskill.experiments import bench_backends
 

@@ -8,17 +8,19 @@ is ``qdtraj_maniskill.qd.map_elites``, the evaluators ``qdtraj_maniskill.evaluat
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING
 
+import torch
 from tqdm import tqdm
 
-from qdtraj_maniskill.core.atomic import atomic_write_text
+from qdtraj_maniskill.core.atomic import DiskFullError, atomic_write_text, disk_full_cause, refuse_link
+from qdtraj_maniskill.core.result import EvaluationResult, FieldLayout
 from qdtraj_maniskill.core.safe_load import MissingFileError
 from qdtraj_maniskill.core.validation import QDInputError, check_choice
 from qdtraj_maniskill.evaluation.evaluator import BACKENDS, Evaluator
@@ -31,6 +33,7 @@ from qdtraj_maniskill.qd.metrics import GenerationMetrics, HistoryCsv
 from qdtraj_maniskill.qd.mutation import Mutation
 from qdtraj_maniskill.qd.selection import make_selection
 from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
+from qdtraj_maniskill.registration import MAX_EPISODE_STEPS
 from qdtraj_maniskill.runs.config import (  # noqa: F401  (the settings, importable from here too)
     DEFAULT_BATCH_SIZE,
     DEFAULT_CHECKPOINT_EVERY,
@@ -45,7 +48,12 @@ from qdtraj_maniskill.runs.config import (  # noqa: F401  (the settings, importa
     RunConfig,
     run_config_fields,
 )
-from qdtraj_maniskill.runs.fingerprint import check_resume_fingerprint, task_fingerprint
+from qdtraj_maniskill.runs.fingerprint import (
+    ARCHIVE_DIGEST_KEY,
+    check_resume_fingerprint,
+    file_sha256,
+    task_fingerprint,
+)
 from qdtraj_maniskill.runs.layout import (  # noqa: F401  (the folder's file names, importable from here too)
     ARCHIVE_FILE,
     ARCHIVE_PLOT_FILE,
@@ -59,15 +67,34 @@ from qdtraj_maniskill.runs.lock import (
     RunExistsError,
     RunFolderError,
     RunFolderLock,
+    check_new_run_folder,
     make_run_folder,
+    mark_run_folder,
     remove_unstarted_run_folder,
 )
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY
 from qdtraj_maniskill.uses.view.families import task_families
 
-if TYPE_CHECKING:
-    import torch  # the annotations only
+RUN_OUTPUT_FILES = (
+    CONFIG_FILE,
+    CHECKPOINT_FILE,
+    HISTORY_FILE,
+    ARCHIVE_FILE,
+    SUMMARY_FILE,
+    ARCHIVE_PLOT_FILE,
+    FILLING_PLOT_FILE,
+)
+"""Every file a run writes: none of them may be a symbolic link when the run starts."""
+WORKERS_PER_CORE_BOUND = 4
+"""A local run refuses more evaluator workers than this many per core: past one per core they
+only share the cores, and each worker is a process holding its own simulator."""
+RESULT_COPIES = 4
+"""Copies of one generation's evaluation results held at once at the peak (the workers' arrays,
+the messages that carry them, the tensors rebuilt from them, their concatenation in batch order)."""
+MEMORY_ROBOT_DOF = 9
+"""Robot joints the memory estimate assumes before an evaluator exists: the panda's 7 arm and 2
+finger joints, the most of the supported robots."""
 
 EvaluatorFactory = Callable[[RunConfig], EvaluatorLike]
 
@@ -204,6 +231,105 @@ class RunResult:
     resumed_from: int | None
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C (``SIGINT``); still a ``KeyboardInterrupt`` for callers that catch one.
+
+    Attributes:
+        out: the run folder.
+        generation: the generation in progress when the interrupt came (1-based).
+        checkpointed: generations of the checkpoint a resume continues from; ``None``: none yet.
+    """
+
+    def __init__(self, out: Path, generation: int, checkpointed: int | None) -> None:
+        super().__init__(str(out))
+        self.out, self.generation, self.checkpointed = out, generation, checkpointed
+
+    def describe(self) -> str:
+        """The one line ``qdtraj run`` prints."""
+        if self.checkpointed is None:
+            return (
+                f"interrupted at generation {self.generation}, before the first checkpoint: nothing to resume; "
+                f"run it again to start over in {self.out}"
+            )
+        return (
+            f"interrupted at generation {self.generation}; `qdtraj run --resume {self.out}` continues "
+            f"(from its checkpoint after generation {self.checkpointed})"
+        )
+
+
+def _generation_in_progress(algorithm: MapElites | None, checkpoint: Checkpoint | None) -> int:
+    done = algorithm.generation if algorithm is not None else checkpoint.generation if checkpoint is not None else 0
+    return done + 1
+
+
+def _checkpointed_generation(out: Path) -> int | None:
+    try:
+        return load_checkpoint(out / CHECKPOINT_FILE).generation
+    except (OSError, ValueError):  # none written yet (MissingFileError), or unreadable
+        return None
+
+
+def _disk_full(
+    out: Path, error: BaseException, algorithm: MapElites | None, checkpoint: Checkpoint | None
+) -> DiskFullError:
+    """The one-line error of a run stopped by a full disk: what failed, and what a resume starts from."""
+    cause = disk_full_cause(error)
+    what = str(error) if isinstance(error, DiskFullError) else f"disk full: cannot write in {out} ({cause.strerror})"
+    checkpointed = _checkpointed_generation(out)
+    kept = (
+        f"its checkpoint after generation {checkpointed} is intact: "
+        f"free space, then `qdtraj run --resume {out}` continues"
+        if checkpointed is not None
+        else "no checkpoint was written yet: free space and run it again"
+    )
+    generation = _generation_in_progress(algorithm, checkpoint)
+    full = DiskFullError(f"{what}; the run stopped at generation {generation}, {kept}")
+    full.errno = cause.errno
+    return full
+
+
+def batch_memory_bytes(batch_size: int, layout: FieldLayout) -> int:
+    """Bytes one generation of ``batch_size`` evaluations holds at its peak: what one evaluation
+    result stores (``layout``, :meth:`EvaluationResult.layout`) times :data:`RESULT_COPIES`."""
+    row = sum(math.prod(shape) * torch.empty((), dtype=dtype).element_size() for shape, dtype in layout.values())
+    return batch_size * row * RESULT_COPIES
+
+
+def machine_memory_bytes() -> tuple[int, int]:
+    """``(available, total)`` bytes of this machine's memory (``/proc/meminfo``; total elsewhere)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as meminfo:
+            values = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in meminfo if line.split()[1:2]}
+        return values.get("MemAvailable", values["MemTotal"]), values["MemTotal"]
+    except (OSError, KeyError, ValueError):
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        return total, total
+
+
+def check_run_fits_machine(config: RunConfig, *, local_workers: bool = True) -> None:
+    """Checks, before anything starts, that ``config`` can run on this machine: its batch's results
+    fit in the available memory (:func:`batch_memory_bytes`) and, with ``local_workers``, its
+    ``num_workers`` processes stay within :data:`WORKERS_PER_CORE_BOUND` per core.
+
+    Raises:
+        ConfigError: the estimate and the machine's memory, or the workers and its cores.
+    """
+    cores = os.cpu_count() or 1
+    if local_workers and config.num_workers is not None and config.num_workers > WORKERS_PER_CORE_BOUND * cores:
+        raise ConfigError(
+            f"num_workers={config.num_workers} would start {config.num_workers} worker processes on a machine "
+            f"with {cores} cores (at most {WORKERS_PER_CORE_BOUND * cores}; one per core is the fastest)"
+        )
+    needed = batch_memory_bytes(config.batch_size, EvaluationResult.layout(MAX_EPISODE_STEPS, MEMORY_ROBOT_DOF))
+    available, total = machine_memory_bytes()
+    if needed > available:
+        raise ConfigError(
+            f"batch_size={config.batch_size} needs about {needed / 1e9:,.1f} GB of memory for one generation's "
+            f"evaluation results, more than the {available / 1e9:,.1f} GB available on this machine "
+            f"({total / 1e9:,.1f} GB in all): use a smaller batch"
+        )
+
+
 def load_run_config(out_dir: str | os.PathLike) -> RunConfig:
     """The configuration stored in the checkpoint of the run in ``out_dir``.
 
@@ -269,12 +395,18 @@ def run_qd(
     evaluator_factory = _evaluator_factory(evaluator_factory, backend, ray_address)
     session_start = time.perf_counter()
     out = Path(config.out)
+    check_run_fits_machine(config, local_workers=backend == "local")
     lock = RunFolderLock(out, purpose="qdtraj run")
+    if not resume_run:
+        # A user's folder is refused before the lock is written into it; a run's, once the lock
+        # is held (a live writer is named first).
+        check_new_run_folder(out, run_files=(CHECKPOINT_FILE, ARCHIVE_FILE))
     if out.exists():
         if not out.is_dir():
             raise RunFolderError(f"{out} exists and is not a folder")
         lock.acquire()
     created = False
+    checkpoint = algorithm = None
     try:
         checkpoint = _check_folder(out, config, resume_run)
         preflight = getattr(evaluator_factory, "preflight", None)
@@ -294,9 +426,15 @@ def run_qd(
                 created = make_run_folder(out)
                 lock.acquire()
                 checkpoint = _check_folder(out, config, resume_run)
+            for name in RUN_OUTPUT_FILES:
+                refuse_link(out / name, "run output")
+            mark_run_folder(out)
             atomic_write_text(out / CONFIG_FILE, config.to_yaml())
             created = False  # the run has started: its folder stays, whatever happens next
-            algorithm, summary = _search(config, evaluator, checkpoint, fingerprint, out, progress, session_start)
+            algorithm = _build_algorithm(config, evaluator)
+            if checkpoint is not None:
+                resume(algorithm, checkpoint)
+            summary = _search(config, algorithm, evaluator, checkpoint, fingerprint, out, progress, session_start)
         finally:
             evaluator.close()
         diagnose = getattr(evaluator_factory, "diagnose", None)
@@ -312,9 +450,16 @@ def run_qd(
             }
             summary["verdict"] = _call_diagnose(diagnose, config, found)
             atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2, default=str) + "\n")
-    except BaseException:
+    except KeyboardInterrupt:
         if created:
             remove_unstarted_run_folder(out)
+        generation = _generation_in_progress(algorithm, checkpoint)
+        raise RunInterrupted(out, generation, _checkpointed_generation(out)) from None
+    except BaseException as error:
+        if created:
+            remove_unstarted_run_folder(out)
+        if disk_full_cause(error) is not None:
+            raise _disk_full(out, error, algorithm, checkpoint) from None
         raise
     finally:
         lock.release()
@@ -384,9 +529,15 @@ def _check_folder(out: Path, config: RunConfig, resume_run: bool) -> Checkpoint 
                 f"{out} already holds {checkpoint.generation} generations, more than generations={config.generations}"
             )
         return checkpoint
+    _check_new_folder(out)
+    return None
+
+
+def _check_new_folder(out: Path) -> None:
+    """A fresh run's folder: not one holding a run, nor one holding a user's files."""
     if any((out / name).exists() for name in (CHECKPOINT_FILE, ARCHIVE_FILE)):
         raise RunExistsError(f"{out} already holds a run: resume it or choose another output folder")
-    return None
+    check_new_run_folder(out)
 
 
 def run_fingerprint(config: RunConfig, evaluator: EvaluatorLike) -> dict:
@@ -403,17 +554,15 @@ def run_fingerprint(config: RunConfig, evaluator: EvaluatorLike) -> dict:
 
 def _search(
     config: RunConfig,
+    algorithm: MapElites,
     evaluator: EvaluatorLike,
     checkpoint: Checkpoint | None,
     fingerprint: dict,
     out: Path,
     progress: bool,
     session_start: float,
-) -> tuple[MapElites, dict]:
+) -> dict:
     checkpoint_path = out / CHECKPOINT_FILE
-    algorithm = _build_algorithm(config, evaluator)
-    if checkpoint is not None:
-        resume(algorithm, checkpoint)
     search_start = time.perf_counter()
     checkpointer = PeriodicCheckpoint(
         path=checkpoint_path, every=config.checkpoint_every, config=config.to_dict(), fingerprint=fingerprint
@@ -437,8 +586,7 @@ def _search(
     if algorithm.generation % config.checkpoint_every:
         # The schedule missed the last generations: checkpoint the final state too.
         save_checkpoint(checkpoint_path, algorithm=algorithm, config=config.to_dict(), fingerprint=fingerprint)
-    summary = _write_outputs(out, config, algorithm, evaluator, checkpoint, fingerprint, session_start, search_start)
-    return algorithm, summary
+    return _write_outputs(out, config, algorithm, evaluator, checkpoint, fingerprint, session_start, search_start)
 
 
 def _check_sampler_support(config: RunConfig, evaluator: EvaluatorLike) -> None:
@@ -505,6 +653,7 @@ def _write_outputs(
 ) -> dict:
     archive = algorithm.archive
     archive.save(out / ARCHIVE_FILE)
+    archive_sha256 = file_sha256(out / ARCHIVE_FILE)
     elites = archive.elites
     columns = (elites.cell_index, elites.genotype[:, :3], elites.fitness, elites.success)
     families = task_families(evaluator.task, *(values.cpu().numpy() for values in columns))
@@ -544,6 +693,8 @@ def _write_outputs(
         FAMILIES_KEY: families.to_summary(),
         "config": config.to_dict(),
         "fingerprint": fingerprint,
+        # What every command that reads the run checks archive.pt against (fingerprint.check_run_record).
+        ARCHIVE_DIGEST_KEY: archive_sha256,
     }
     if getattr(evaluator, "backend", "local") == "ray":
         # This session's shards re-run after their Ray actor died (none lost, none counted twice).

@@ -1,7 +1,9 @@
-"""The defaults of ``qdtraj study`` and ``qdtraj suite``, importable without torch or the simulator
-(the CLI builds its parsers from them)."""
+"""The defaults of ``qdtraj study``, ``qdtraj suite`` and ``qdtraj bench``, importable without torch
+or the simulator (the CLI builds its parsers from them)."""
 
 from __future__ import annotations
+
+import os
 
 # --- qdtraj study -------------------------------------------------------------------------------
 DEFAULT_STUDY_SELECTIONS = ("explore", "success_unsolved", "random")
@@ -26,3 +28,32 @@ DEFAULT_STUDY_OUT = "runs/study"
 DEFAULT_SUITE_GENERATIONS = 10
 DEFAULT_SUITE_BATCH_SIZE = 32
 """The default CPU budget: 10 x 32 = 320 evaluations per task."""
+
+# --- qdtraj bench -------------------------------------------------------------------------------
+BENCH_DEFAULTS = {
+    "evaluations": 400,
+    "workers": os.cpu_count() or 1,
+    "full_repeats": 11,
+    "batch_sizes": (16, 64, 256),
+    "generations": 7,
+    "num_envs": (1024, 4096),
+    "reconfiguration_freq": (0, 1),
+    "task": "hinge_close",
+    "robot": "panda",
+    "ray_address": None,
+}
+"""The benchmark's defaults of the flags that only some of its modes use (:data:`BENCH_FLAG_MODES`)."""
+BENCH_FLAG_MODES = {
+    "evaluations": ("local",),
+    "workers": ("local", "ray"),
+    "full_repeats": ("local",),
+    "batch_sizes": ("ray",),
+    "generations": ("ray", "gpu"),
+    "num_envs": ("gpu",),
+    "reconfiguration_freq": ("gpu",),
+    "task": ("ray", "gpu"),
+    "robot": ("ray", "gpu"),
+    "ray_address": ("ray",),
+}
+"""The modes (``local``; ``ray``: ``--backend ray``; ``gpu``: ``--sim-backend physx_cuda``) that
+use each flag: a flag given to a mode that does not use it is refused rather than ignored."""

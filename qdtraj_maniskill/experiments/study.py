@@ -90,13 +90,19 @@ from qdtraj_maniskill.experiments.batch import (
     PlannedRun,
     RunPlanError,
     batch_run_config,
+    check_batch_folder,
     check_jobs,
     factory_fingerprint,
     plan_action,
     read_summary,
     start_batch,
 )
-from qdtraj_maniskill.experiments.run import DEFAULT_CHECKPOINT_EVERY, EvaluatorFactory, RunConfig
+from qdtraj_maniskill.experiments.run import (
+    DEFAULT_CHECKPOINT_EVERY,
+    EvaluatorFactory,
+    RunConfig,
+    check_run_fits_machine,
+)
 from qdtraj_maniskill.experiments.settings import (
     DEFAULT_STUDY_BATCH_SIZE,
     DEFAULT_STUDY_GENERATIONS,
@@ -107,8 +113,10 @@ from qdtraj_maniskill.experiments.settings import (
     DEFAULT_STUDY_TASKS,
 )
 from qdtraj_maniskill.experiments.study_tables import aggregate_cells, latex_table, markdown_table, plot_filling_curves
+from qdtraj_maniskill.partnet import URDFError
 from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.qd.selection import SELECTIONS
+from qdtraj_maniskill.tasks import ActivationTask, TaskError, load_task
 
 STUDY_FILE = "study.yaml"
 RESULTS_FILE = "results.csv"
@@ -264,11 +272,21 @@ def plan_study(
             package versions are reused or resumed (``batch.plan_action``).
 
     Raises:
-        StudyError: an existing run was made with other settings or another task definition,
-            holds more generations than requested, or holds a result without a checkpoint to
-            extend.
+        StudyError: ``config.out`` is a file, a task does not resolve (simulation evaluator), an
+            existing run was made with other settings or another task definition, holds more
+            generations than requested, or holds a result without a checkpoint to extend.
+        ConfigError: a run's batch would not fit in this machine's memory.
     """
+    try:
+        check_batch_folder(Path(config.out), "study")
+    except RunPlanError as error:
+        raise StudyError(str(error)) from None
     fingerprint_of = factory_fingerprint(evaluator_factory)
+    # The simulation evaluator's tasks resolve here, once each, before anything runs (an injected
+    # evaluator factory knows its own tasks).
+    resolved = {task: _resolve_task(task) for task in config.tasks} if evaluator_factory is None else {}
+    first = config.run_config(config.tasks[0], config.selections[0], config.interactions[0], config.seeds[0])
+    check_run_fits_machine(first, local_workers=False)  # every run has the same batch
     runs = []
     for task in config.tasks:
         for selection in config.selections:
@@ -280,6 +298,7 @@ def plan_study(
                             run,
                             owner="study",
                             fingerprint_of=fingerprint_of,
+                            task=resolved.get(task),
                             accept_version_change=accept_version_change,
                         )
                     except RunPlanError as error:
@@ -289,6 +308,13 @@ def plan_study(
                         PlannedRun(config=run, action=action, label=label, accept_version_change=accept_version_change)
                     )
     return tuple(runs)
+
+
+def _resolve_task(task: str) -> ActivationTask:
+    try:
+        return load_task(task)
+    except (TaskError, URDFError) as error:
+        raise StudyError(f"task {task!r}: {error}") from None
 
 
 def run_study(

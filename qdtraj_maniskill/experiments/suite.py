@@ -57,6 +57,7 @@ from qdtraj_maniskill.experiments.batch import (
     PlannedRun,
     RunPlanError,
     batch_run_config,
+    check_batch_folder,
     check_jobs,
     factory_fingerprint,
     plan_action,
@@ -69,6 +70,7 @@ from qdtraj_maniskill.experiments.run import (
     LEGACY_SAMPLER,
     EvaluatorFactory,
     RunConfig,
+    check_run_fits_machine,
 )
 from qdtraj_maniskill.experiments.settings import DEFAULT_SUITE_BATCH_SIZE, DEFAULT_SUITE_GENERATIONS
 from qdtraj_maniskill.qd.initialisation import check_sampler
@@ -276,6 +278,10 @@ def plan_suite(
             edited suite YAML, URDF or mesh; ``batch.plan_action``).
     """
     try:
+        check_batch_folder(config.out_dir, "suite")
+    except RunPlanError as error:
+        raise SuiteError(str(error)) from None
+    try:
         # One broken task (an object missing from the dataset) must not hide the others. Each
         # task is built once here; its run resolves "<suite path>:<name>" again.
         suite = TaskSuite(config.suite, config.partnet_dir, remedies=config.remedies == "auto")
@@ -296,6 +302,7 @@ def plan_suite(
             entries.append(SuiteEntry(name=name, task=None, run=None, build_error=f"{type(error).__name__}: {error}"))
             continue
         run = config.run_config(suite.path, task)
+        check_run_fits_machine(run, local_workers=False)
         try:
             action = plan_action(
                 run,

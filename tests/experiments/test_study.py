@@ -209,7 +209,8 @@ def test_a_study_refuses_runs_made_with_other_settings(tmp_path):
                 interactions=("adaptive",),
                 seeds=(0,),
                 batch_size=16,
-            )
+            ),
+            evaluator_factory=fake_factory,
         )
     with pytest.raises(StudyError, match="more than the requested 1"):
         plan_study(
@@ -220,7 +221,8 @@ def test_a_study_refuses_runs_made_with_other_settings(tmp_path):
                 interactions=("adaptive",),
                 seeds=(0,),
                 generations=1,
-            )
+            ),
+            evaluator_factory=fake_factory,
         )
 
 

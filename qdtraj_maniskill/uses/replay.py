@@ -45,7 +45,7 @@ from mani_skill.utils.wrappers import RecordEpisode
 from matplotlib import colormaps
 from tqdm import tqdm
 
-from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text
+from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text, refuse_link
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.core.safe_load import CorruptFileError
@@ -339,6 +339,7 @@ def replay_run(
     limit: int | None = None,
     video: bool = False,
     progress: bool = False,
+    accept_version_change: bool = False,
 ) -> ReplayReport:
     """Replays a run's successful elites and writes the replay success rate into its ``summary.json``.
 
@@ -355,19 +356,20 @@ def replay_run(
             ``DEFAULT_SHOWN_EPISODES`` replays, into ``run_dir/replay_videos/`` or
             ``run_dir/replay_<variant>.png``.
         progress: a tqdm bar on stderr.
+        accept_version_change: replay a run made with other package versions (:func:`load_run`).
 
     Returns:
         The :class:`ReplayReport`, also stored as ``summary["replay"][variant]``.
 
     Raises:
-        FileNotFoundError: see :func:`load_run`.
+        FileNotFoundError, FingerprintMismatchError, CorruptFileError: see :func:`load_run`.
         ReplayInputError: an unknown variant, a bad ``limit``, nothing to replay.
         RunLockedError: another process writes the run folder.
         RunFolderError: the run folder is not writable (raised before any replay).
     """
     if variant not in REPLAY_VARIANTS:
         raise ReplayInputError(f"unknown replay variant {variant!r}: one of {list(REPLAY_VARIANTS)}")
-    run = load_run(run_dir)
+    run = load_run(run_dir, accept_version_change=accept_version_change)
     recordings = successful_recordings(run, limit)
     control_mode = REPLAY_VARIANTS[variant]
     with RunFolderLock(run.path, purpose="qdtraj replay"):
@@ -444,6 +446,7 @@ def _write_summary(run_dir: Path, report: ReplayReport) -> None:
 def _film_replays(run: RunFolder, recordings: Recordings, count: int, control_mode: str) -> Path:
     """Replays the first ``count`` elites again in a rendering env, one ManiSkill video each."""
     out = run.path / VIDEO_DIR
+    refuse_link(out, "video folder")  # ManiSkill's recorder writes into it as it finds it
     env = gym.make(
         ENV_ID,
         **replay_env_kwargs(run, control_mode),

@@ -6,11 +6,12 @@ usual 022), not ``mkstemp``'s private 0600: a run's results are meant to be read
 services on a shared machine.
 
 Every file the package writes in place (the run lock, ``history.csv`` rows, replay log lines) is
-opened with :func:`open_fd_no_follow` (:func:`open_no_follow` for a file object), and every file it replaces (:func:`atomic_write_with`) is
-checked with ``lstat`` first: a link planted where an output belongs (``.qdtraj.lock`` pointing at
-a file outside the folder) is refused with :class:`LinkRefusedError` instead of written through.
-A write that fails for lack of space (``ENOSPC``, ``EDQUOT``, also when torch reports it as its
-own error) raises :class:`DiskFullError`; the file it would have replaced is left as it was.
+opened with :func:`open_fd_no_follow` (:func:`open_no_follow` for a file object), and every file
+it replaces (:func:`atomic_write_with`) is checked with ``lstat`` first: a link planted where an
+output belongs (``.qdtraj.lock`` pointing at a file outside the folder) is refused with
+:class:`LinkRefusedError` instead of written through. A write that fails for lack of space
+(``ENOSPC``, ``EDQUOT``, also when torch reports it as its own error) raises
+:class:`DiskFullError`; the file it would have replaced is left as it was.
 """
 
 from __future__ import annotations

@@ -403,6 +403,7 @@ def test_inspect_stops_once_enough_evaluations_succeed(monkeypatch):
         diagnosis.diagnose_task("experimental_box:hinge_close", evaluations=8, enough_successes=-1)
 
 
+@pytest.mark.slow  # loads and places all 73 dev tasks (about 1.5 minutes on two cores)
 @needs_dev
 def test_dev_suite_covers_every_object():
     tasks = load_suite("partnet_dev", partnet_dir=SAMPLE_DIR)

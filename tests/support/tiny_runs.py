@@ -47,6 +47,15 @@ def make_run(folder: Path, task: str, robot: str, offsets: list[tuple[int, float
     result = EvaluationResult.concatenate([env.evaluate_genotypes(genotypes[i : i + 1]) for i in range(len(offsets))])
     low, high = env.search_region()
     env.close()
+    archive = archive_holding(result, low, high)
+    folder.mkdir(parents=True)
+    archive.save(folder / "archive.pt")
+    write_run_record(folder, RunConfig(task=f"experimental_box:{task}", robot=robot, out=str(folder)))
+    return folder
+
+
+def archive_holding(result: EvaluationResult, low, high) -> GridArchive:
+    """An archive over the search region ``low``..``high`` holding every row of ``result``."""
     layout = EvaluationResult.layout(result.trajectory.shape[1] - 1, result.qpos.shape[2])
     archive = GridArchive(
         low=low,
@@ -62,7 +71,4 @@ def make_run(folder: Path, task: str, robot: str, offsets: list[tuple[int, float
         trajectories=result.trajectory,
         extra={n: getattr(result, n) for n in DEFAULT_EXTRA_FIELDS},
     )
-    folder.mkdir(parents=True)
-    archive.save(folder / "archive.pt")
-    write_run_record(folder, RunConfig(task=f"experimental_box:{task}", robot=robot, out=str(folder)))
-    return folder
+    return archive

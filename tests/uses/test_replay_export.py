@@ -33,11 +33,10 @@ from qdtraj_maniskill.envs.articulation_activation import MAX_DENSE_REWARD
 from qdtraj_maniskill.envs.rendering import available_render_backend
 from qdtraj_maniskill.experiments.run import RunConfig
 from qdtraj_maniskill.qd.archive import GridArchive
-from qdtraj_maniskill.qd.map_elites import DEFAULT_EXTRA_FIELDS
 from qdtraj_maniskill.uses.export import export_run
 from qdtraj_maniskill.uses.replay import GYM_ENV_ID, ReplayInputError, replay_run
 from support.paths import REPO
-from support.tiny_runs import write_run_record
+from support.tiny_runs import archive_holding, write_run_record
 
 TASK = "experimental_box:slider_open"
 ROBOT = "floating_panda_gripper"
@@ -75,22 +74,7 @@ def archive_of(evaluated, rows: slice = slice(None), *, frozen: int | None = Non
         for name in ("trajectory", "qpos"):
             path = getattr(result, name)
             path[frozen] = path[frozen, :1].clone()
-    layout = EvaluationResult.layout(result.trajectory.shape[1] - 1, result.qpos.shape[2])
-    archive = GridArchive(
-        low=low,
-        high=high,
-        trajectory_shape=layout["trajectory"][0],
-        extra_fields={n: layout[n] for n in DEFAULT_EXTRA_FIELDS},
-    )
-    archive.add_batch(
-        result.genotypes,
-        result.genotypes[:, :3],
-        result.fitness,
-        result.grasp_success,
-        trajectories=result.trajectory,
-        extra={n: getattr(result, n) for n in DEFAULT_EXTRA_FIELDS},
-    )
-    return archive
+    return archive_holding(result, low, high)
 
 
 @pytest.fixture(scope="module")

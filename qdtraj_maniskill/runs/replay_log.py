@@ -19,7 +19,7 @@ import torch
 from qdtraj_maniskill.core.atomic import atomic_write_text, open_no_follow
 from qdtraj_maniskill.runs.fingerprint import file_sha256
 
-LOG_FORMAT = "qdtraj_maniskill.runs.replay_log"
+LOG_FORMAT = "qdtraj_maniskill.replay_log"  # a file-format tag, kept as written before the module moved
 LOG_VERSION = 1
 
 

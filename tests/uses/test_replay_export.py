@@ -284,7 +284,11 @@ def test_replay_resumes_after_a_kill_with_the_uninterrupted_result(tiny_run, tmp
 
     killed, straight = tmp_path / "killed", tmp_path / "straight"
     for folder in (killed, straight):
+        # The run as it was before any replay: no replay log, no replay entry in its summary.
         shutil.copytree(tiny_run, folder, ignore=shutil.ignore_patterns("replay_*"))
+        summary = json.loads((folder / "summary.json").read_text())
+        summary.pop("replay", None)
+        (folder / "summary.json").write_text(json.dumps(summary))
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     process = subprocess.run(
         [sys.executable, "-c", KILLED_REPLAY, str(killed)], env=env, capture_output=True, text=True, timeout=600

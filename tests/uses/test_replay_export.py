@@ -278,7 +278,6 @@ replay.replay_run(sys.argv[1], variant="joint")
 """
 
 
-@pytest.mark.slow  # races its kill against the replay: a fast machine finishes first (seen in a fresh-clone CI)
 def test_replay_resumes_after_a_kill_with_the_uninterrupted_result(tiny_run, tmp_path, monkeypatch):
     import qdtraj_maniskill.uses.replay as replay_module
 

@@ -415,7 +415,7 @@ def run_qd(
         evaluator = evaluator_factory(config)
         try:
             if isinstance(getattr(evaluator, "task", None), ActivationTask):
-                announce_remedies(evaluator.task)
+                announce_remedies(evaluator.task, label=config.task)
             _check_sampler_support(config, evaluator)
             fingerprint = run_fingerprint(config, evaluator)
             if checkpoint is not None:
@@ -480,12 +480,15 @@ def _call_diagnose(diagnose: Callable, config: RunConfig, found: dict) -> str:
     return diagnose(config, found) if len(inspect.signature(diagnose).parameters) > 1 else diagnose(config)
 
 
-def announce_remedies(task: ActivationTask, *, to=None) -> None:
-    """Prints one line per setting the loader chose itself (``task.remedies``), on stderr."""
+def announce_remedies(task: ActivationTask, *, label: str | None = None, to=None) -> None:
+    """Prints one line per setting the loader chose itself (``task.remedies``), on stderr, each starting
+    with ``label`` (the task as the user named it; default ``task.ref``)."""
     import sys
 
     for _, line in task.remedies:
-        print(f"{task.ref}: {line} (--remedies off: the fixed base and hulls)", file=to or sys.stderr, flush=True)
+        print(
+            f"{label or task.ref}: {line} (--remedies off: the fixed base and hulls)", file=to or sys.stderr, flush=True
+        )
 
 
 def _evaluator_factory(

@@ -43,6 +43,7 @@ the robot base and its reach (matplotlib Agg, no render device).
 from __future__ import annotations
 
 import collections
+import re
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -183,6 +184,13 @@ class Diagnosis:
         d["detach_steps"] = {str(k): v for k, v in self.detach_steps.items()}
         return d
 
+    def _placement_how(self) -> str:
+        """How the base was chosen: the loader's placement line without the position the report
+        prints just before it, or "given in the task"."""
+        if not self.placement_note:
+            return "given in the task"
+        return re.sub(r"base at \([^)]*\) m, ", "", self.placement_note, count=1)
+
     def _stop_note(self) -> str:
         if self.evaluations_asked <= self.evaluations:
             return ""
@@ -214,7 +222,7 @@ class Diagnosis:
         sweep = ", inside the part's sweep" if self.base_in_sweep else ""
         lines = [
             f"task {self.task} ({self.robot}); region {cm(self.region_size)}, moving link {cm(self.moving_link_size)}",
-            f"robot base: ({base}) m, heading {yaw:.0f} deg{sweep}: {self.placement_note or 'given in the task'}{held}",
+            f"robot base: ({base}) m, heading {yaw:.0f} deg{sweep}: {self._placement_how()}{held}",
             f"free motion: the drive alone reaches {100 * self.free_motion:.0f}% of the travel; contacts: {contacts}",
             f"overlap: {100 * self.overlap:.0f}% of the moving link's collision vertices lie inside other links' "
             f"shapes ({overlap})",

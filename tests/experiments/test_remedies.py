@@ -31,11 +31,11 @@ def test_a_run_says_and_records_its_remedies(tmp_path, capsys):
             self.task = task
 
     result = run_qd(
-        RunConfig(generations=1, batch_size=4, out=str(tmp_path / "run"), num_workers=0),
+        RunConfig(task="my_tasks.yaml:door", generations=1, batch_size=4, out=str(tmp_path / "run"), num_workers=0),
         evaluator_factory=lambda config: PlacedEvaluator(), progress=False,
     )  # fmt: skip
     said = [line for line in capsys.readouterr().err.splitlines() if "robot_pose: auto: base at" in line]
-    assert len(said) == 1 and said[0].startswith("inline:door: ") and "--remedies off" in said[0]
+    assert len(said) == 1 and said[0].startswith("my_tasks.yaml:door: ") and "--remedies off" in said[0]
     assert result.summary["remedies"] == dict(task.remedies)
     assert result.summary["fingerprint"]["fields"]["remedy.robot_pose"] is True
     given = load_task({**PLACED_DOOR, "robot_pose": list(task.robot_pose)})

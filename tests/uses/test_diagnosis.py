@@ -187,6 +187,13 @@ def test_a_base_in_the_part_s_sweep_is_named_before_collisions():
     assert "reach held over the motion 12%" in report
 
 
+def test_the_report_names_the_base_position_once():
+    note = "robot_pose: auto: base at (-0.72, -0.07, 0.00) m, reach held over the motion 45% (start 52%)"
+    report = _diagnosis(robot_pose=(-0.72, -0.07, 0.0, 1.0, 0.0, 0.0, 0.0), placement_note=note).report()
+    line = next(line for line in report.splitlines() if line.startswith("robot base:"))
+    assert line.count("-0.72") == 1 and "robot_pose: auto: reach held over the motion 45% (start 52%)" in line
+
+
 def test_what_ended_a_partial_grasp_is_named():
     partial = dict(outcomes={"partial": 3, "no_grasp": 10}, best_fitness=0.5)
     limit = verdict(_diagnosis(**partial, release_joint_limits=("panda_joint4 (lower)",)))

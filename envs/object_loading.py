@@ -15,9 +15,12 @@ piece (minutes for a whole object), so its parts are cached by mesh content in
 says so: one line naming the pieces, an estimate of the time and the cache folder, then a
 progress bar on a terminal. Each piece runs in a child Python that imports only CoACD and trimesh
 (not through SAPIEN's ``do_coacd``, whose ``spawn`` child re-imports the caller's ``__main__``),
-so that a piece running past :func:`coacd_time_cap` seconds is stopped: its convex hull stands
-in for it, with a warning, and the cache remembers the cap it was stopped at (a larger cap tries
-again).
+so that a piece using more than :func:`coacd_time_cap` seconds of CPU time is stopped: its convex
+hull stands in for it, with a warning, and the cache remembers the cap it was stopped at (a larger
+cap tries again). The cap counts CPU time, not wall time, so a busy machine stops the same pieces
+as an idle one and the cache (hence every later evaluation) does not depend on the load at first
+use; a child still running after :data:`COACD_WALL_GUARD` times the cap in wall time is stopped
+too, its hull used for this load only, nothing cached.
 """
 
 from __future__ import annotations
@@ -59,6 +62,9 @@ _MIN_PART_VOLUME = 1e-12
 COACD_TIME_CAP_ENV = "QDTRAJ_COACD_TIME_CAP"
 """Environment variable: seconds one mesh piece's CoACD run may take (default :data:`DEFAULT_COACD_TIME_CAP`)."""
 DEFAULT_COACD_TIME_CAP = 180.0
+COACD_WALL_GUARD = 20.0
+"""A CoACD child still running after this many times the cap in wall time (a stalled machine, a
+hung child) is stopped; nothing is cached for it."""
 COACD_SECONDS_PER_KILOFACE = 4.0
 """The first-use estimate: CoACD seconds per 1,000 faces of a piece on one core, never under 5 s
 nor over the cap per piece (a rough rate: CoACD's time depends on the shape as much as its size)."""
@@ -298,8 +304,8 @@ def convex_parts(mesh_path: Path) -> list[Path]:
     folder.parent.mkdir(parents=True, exist_ok=True)
     with open(folder.parent / f"{folder.name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if not _manifest_holds(manifest, cap):
-            _write_parts(mesh_path, folder, cap)
+        if not _manifest_holds(manifest, cap) and not _write_parts(mesh_path, folder, cap):
+            return [mesh_path]  # stopped by the wall-time guard: the hull, this time only
     names = _manifest_parts(manifest)
     # One part is the piece's own hull again: the original file keeps SAPIEN's exact hull.
     return [folder / name for name in names] if len(names) > 1 else [mesh_path]
@@ -324,18 +330,20 @@ def _cache_folder(mesh_path: Path) -> Path:
 
 
 def _manifest_parts(manifest: Path) -> list[str]:
-    """The part files a manifest names: a list of names, or ``{"parts": [], "stopped_at_s": cap}``
+    """The part files a manifest names: a list of names, or ``{"parts": [], "stopped_at_cpu_s": cap}``
     for a piece stopped at a cap (its hull stands in)."""
     data = json.loads(manifest.read_text())
     return data if isinstance(data, list) else list(data.get("parts", []))
 
 
 def _manifest_holds(manifest: Path, cap: float) -> bool:
-    """The entry answers for ``cap``: decomposed, or stopped at a cap at least as large."""
+    """The entry answers for ``cap``: decomposed, or stopped at a CPU-time cap at least as large
+    (an entry stopped at a wall-time cap, as older versions wrote, depended on the machine's load:
+    it is tried again)."""
     if not manifest.is_file():
         return False
     data = json.loads(manifest.read_text())
-    return isinstance(data, list) or float(data.get("stopped_at_s", 0.0)) >= cap
+    return isinstance(data, list) or float(data.get("stopped_at_cpu_s", 0.0)) >= cap
 
 
 def _cached(mesh_path: Path) -> bool:
@@ -351,25 +359,43 @@ import numpy as np, trimesh, coacd
 mesh_path, out, params = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
 mesh = trimesh.load(mesh_path, force="mesh", process=False, skip_materials=True)
 coacd.set_log_level("warn")  # its "info" level prints about a hundred progress lines per piece
+cpu_cap = float(sys.argv[4])
+if cpu_cap > 0:  # SIGPROF ends this process once it has used cpu_cap seconds of CPU time
+    import signal
+    signal.setitimer(signal.ITIMER_PROF, cpu_cap)
 parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)), **params)
 np.savez(out, *[np.asarray(a) for part in parts for a in part])
 """
 """The child that decomposes one piece: CoACD and trimesh only, nothing of the caller."""
 
 
+class _WallGuardExpired(Exception):
+    """The CoACD child ran :data:`COACD_WALL_GUARD` times its cap in wall time."""
+
+
 def _coacd_parts(mesh_path: Path, cap: float) -> list[tuple[np.ndarray, np.ndarray]] | None:
     """CoACD's ``(vertices, faces)`` parts of ``mesh_path`` with :data:`COACD_PARAMS`, from a child
-    Python stopped after ``cap`` seconds (``None`` then)."""
+    Python stopped once its decomposition has used ``cap`` seconds of CPU time (``None`` then).
+
+    Raises:
+        _WallGuardExpired: the child was still running after :data:`COACD_WALL_GUARD` x ``cap``
+            seconds of wall time.
+    """
+    import signal
+
     with tempfile.TemporaryDirectory(prefix="qdtraj-coacd-") as scratch:
         out = Path(scratch) / "parts.npz"
         try:
             subprocess.run(
-                [sys.executable, "-c", _CHILD, str(mesh_path), str(out), json.dumps(COACD_PARAMS)],
-                check=True, timeout=cap, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                [sys.executable, "-c", _CHILD, str(mesh_path), str(out), json.dumps(COACD_PARAMS), repr(cap)],
+                check=True, timeout=max(COACD_WALL_GUARD * cap, 60.0),
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             )  # fmt: skip
         except subprocess.TimeoutExpired:
-            return None
+            raise _WallGuardExpired from None
         except subprocess.CalledProcessError as error:
+            if error.returncode == -signal.SIGPROF:
+                return None
             raise RuntimeError(
                 f"CoACD failed on {mesh_path}: {(error.stderr or '').strip().splitlines()[-1:] or error}"
             ) from None
@@ -377,23 +403,35 @@ def _coacd_parts(mesh_path: Path, cap: float) -> list[tuple[np.ndarray, np.ndarr
             return [(arrays[f"arr_{2 * i}"], arrays[f"arr_{2 * i + 1}"]) for i in range(len(arrays.files) // 2)]
 
 
-def _write_parts(mesh_path: Path, folder: Path, cap: float) -> None:
-    """Runs CoACD on ``mesh_path`` (:func:`_coacd_parts`, stopped after ``cap`` seconds) and
-    writes ``folder/part_<i>.obj`` and ``folder/parts.json`` atomically."""
+def _write_parts(mesh_path: Path, folder: Path, cap: float) -> bool:
+    """Runs CoACD on ``mesh_path`` (:func:`_coacd_parts`, stopped after ``cap`` seconds of CPU
+    time) and writes ``folder/part_<i>.obj`` and ``folder/parts.json`` atomically; ``False``, with
+    nothing written, when the wall-time guard stopped it."""
     import trimesh
 
     staging = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}-"))
     try:
         started = time.perf_counter()
-        pieces = _coacd_parts(mesh_path, cap)
+        try:
+            pieces = _coacd_parts(mesh_path, cap)
+        except _WallGuardExpired:
+            logger.warning(
+                "qdtraj_maniskill: CoACD still running on %s after %.0f s of wall time: its convex hull stands in "
+                "for it this time (nothing cached; the next use tries again)",
+                mesh_path,
+                time.perf_counter() - started,
+            )
+            shutil.rmtree(staging, ignore_errors=True)
+            return False
         if pieces is None:
             logger.warning(
-                "qdtraj_maniskill: CoACD stopped on %s after %.0f s (the cap, $%s): its convex hull stands in for it",
+                "qdtraj_maniskill: CoACD stopped on %s after %.0f s of CPU time (the cap, $%s): its convex hull "
+                "stands in for it",
                 mesh_path,
                 cap,
                 COACD_TIME_CAP_ENV,
             )
-            manifest: list | dict = {"parts": [], "stopped_at_s": cap}
+            manifest: list | dict = {"parts": [], "stopped_at_cpu_s": cap}
         else:
             manifest = []
             for vertices, faces in pieces:
@@ -409,6 +447,7 @@ def _write_parts(mesh_path: Path, folder: Path, cap: float) -> None:
             # the lock is held, so replace it.
             shutil.rmtree(folder)
         os.replace(staging, folder)
+        return True
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

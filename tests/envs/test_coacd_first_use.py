@@ -1,5 +1,5 @@
 """CoACD's first use is said (pieces, estimate, cache folder), its parts match an in-process run,
-and a piece past the time cap keeps its hull with a warning."""
+and a piece past the CPU-time cap keeps its hull with a warning, the same on a busy machine."""
 
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ def test_a_piece_past_the_cap_keeps_its_hull_with_a_warning(tmp_path, monkeypatc
     mesh = _u_shape(tmp_path / "u.obj")
     with caplog.at_level(logging.WARNING, logger="qdtraj_maniskill"):
         assert object_loading.convex_parts(mesh) == [mesh]
-    assert "CoACD stopped on" in caplog.text and "its convex hull stands in" in caplog.text
+    assert "CoACD stopped on" in caplog.text and "of CPU time" in caplog.text and "hull stands in" in caplog.text
     assert object_loading._cached(mesh)  # remembered at this cap
     monkeypatch.setenv(object_loading.COACD_TIME_CAP_ENV, "600")
     assert not object_loading._cached(mesh)  # a larger cap tries again
@@ -77,3 +77,37 @@ def test_a_bad_time_cap_is_named(monkeypatch):
     monkeypatch.setenv(object_loading.COACD_TIME_CAP_ENV, "soon")
     with pytest.raises(ValueError, match="QDTRAJ_COACD_TIME_CAP='soon'"):
         object_loading.coacd_time_cap()
+
+
+def test_the_cap_counts_cpu_time_so_a_waiting_child_is_not_stopped(tmp_path, monkeypatch):
+    """A child that waits (a busy machine gives it no CPU) runs past the cap in wall time and is
+    still decomposed: only the CPU time it uses counts."""
+    monkeypatch.setenv(object_loading.COACD_TIME_CAP_ENV, "2.5")  # the split itself uses about a second
+    waiting = object_loading._CHILD.replace(
+        "parts = coacd.run_coacd(", "__import__('time').sleep(3)\nparts = coacd.run_coacd("
+    )
+    assert waiting != object_loading._CHILD
+    monkeypatch.setattr(object_loading, "_CHILD", waiting)
+    mesh = _u_shape(tmp_path / "u.obj")
+    assert len(object_loading.convex_parts(mesh)) > 1
+
+
+def test_an_entry_stopped_by_wall_time_is_tried_again(tmp_path):
+    mesh = _u_shape(tmp_path / "u.obj")
+    folder = object_loading._cache_folder(mesh)
+    folder.mkdir(parents=True)
+    (folder / "parts.json").write_text('{"parts": [], "stopped_at_s": 180.0}')  # a load-dependent entry
+    assert not object_loading._cached(mesh)
+    assert len(object_loading.convex_parts(mesh)) > 1 and object_loading._cached(mesh)
+
+
+def test_a_child_past_the_wall_guard_leaves_nothing_cached(tmp_path, monkeypatch, caplog):
+    monkeypatch.setattr(object_loading, "_coacd_parts", _raise_wall_guard)
+    mesh = _u_shape(tmp_path / "u.obj")
+    with caplog.at_level(logging.WARNING, logger="qdtraj_maniskill"):
+        assert object_loading.convex_parts(mesh) == [mesh]
+    assert "nothing cached" in caplog.text and not object_loading._cached(mesh)
+
+
+def _raise_wall_guard(mesh_path, cap):
+    raise object_loading._WallGuardExpired

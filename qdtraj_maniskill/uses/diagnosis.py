@@ -20,6 +20,11 @@
 * **placement**: the base pose and how it was chosen (given, or placed from the geometry), and
   the placement model's view of it (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`): the
   reach it holds over the part's motion, and whether it stands inside the part's sweep;
+* **relief**: for a press (a part that slides into the body by less than its smallest side: a
+  push button, a key), how far it stands proud of the body's surface around it, at ``s_init``
+  and at the share of its stroke a success needs
+  (:func:`~qdtraj_maniskill.tasks.part_relief.part_relief`, from the collision meshes' triangles,
+  so a hull that fills the recess a button sits in does not hide it);
 * **start contacts**: for the start-collision outcomes, what touches what
   (:func:`~qdtraj_maniskill.envs.probes.start_contacts`): which robot link against which object
   link, the moving part or the ground, so that an arm in the part's way is told from a gripper
@@ -72,6 +77,12 @@ LOW_REACH = 0.4
 orientations uniform on SO(3), a region well inside the panda's workspace is 60-80 % reachable,
 and a task reached far less often finds successes once the robot is placed by
 ``robot_pose: auto`` (docs/results/design_measurements.md)."""
+PINCH_RELIEF = 0.005
+"""Metres: a press whose part stands less than this proud of the body around it, from s_init
+until the share of its stroke a success needs, leaves two fingers too little side to pinch: the
+panda's fingertips, squeezed onto a side this low, slide over the part's top or meet the body
+(coffee-machine buttons 1.7-2.7 mm proud gave no grasp in any pose tried by hand,
+docs/results/dev_suite.md)."""
 SMALL_PART = 0.03
 """Metres: a moving part whose largest side is below this (a push button) and whose
 starts all touch the body may leave no room for two open fingers at all: QDTraj's evaluation
@@ -141,6 +152,8 @@ class Diagnosis:
             carried along the motion; None when it never does.
         search: the run's final counts (``evaluations``, ``grasps``, ``successes``), when a run
             asks after its search.
+        relief: for a press (:func:`is_press`), :class:`~qdtraj_maniskill.tasks.part_relief.PartRelief`'s
+            ``protrusion``, ``inward_stroke`` and ``footprint`` in metres; None otherwise.
     """
 
     task: str
@@ -177,6 +190,7 @@ class Diagnosis:
     release_joint_limits: tuple[str, ...] = ()
     release_reach_lost_at: float | None = None
     search: dict | None = None
+    relief: dict | None = None
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -231,6 +245,13 @@ class Diagnosis:
             f"outcomes: {shares}; best fitness {self.best_fitness:.2f}{self._stop_note()}",
             f"detach steps of the grasps: {detach}",
         ]
+        if self.relief is not None:
+            least = _least_relief(self.relief)
+            lines.append(
+                f"relief: the moving link stands {_mm(self.relief['protrusion'])} proud of the body around it, "
+                f"{_mm(least)} at least until {100 * SUCCESS_THRESHOLD:.0f}% of its "
+                f"{_mm(self.relief['inward_stroke'])} press (negative: recessed)"
+            )
         if self.start_contacts:
             touching = ", ".join(f"{pair} {count}" for pair, count in list(self.start_contacts.items())[:4])
             lines.append(f"start contacts (of {self.start_contacts_probed} start collisions probed): {touching}")
@@ -252,6 +273,21 @@ class Diagnosis:
         if self.picture:
             lines.append(f"picture: {self.picture}")
         return "\n".join(lines)
+
+
+def _mm(metres: float) -> str:
+    return f"{1000 * metres:.1f} mm"
+
+
+def _least_relief(relief: dict) -> float:
+    """Metres the part stands proud at least from s_init until the share of its press a success needs."""
+    return min(relief["protrusion"], relief["protrusion"] - SUCCESS_THRESHOLD * relief["inward_stroke"])
+
+
+def is_press(relief) -> bool:
+    """A part that slides into the body by less than its smallest side (a push button, a key):
+    ``relief`` is a :class:`~qdtraj_maniskill.tasks.part_relief.PartRelief` or None."""
+    return relief is not None and 0 < relief.inward_stroke < min(relief.footprint)
 
 
 def classify(result) -> list[str]:
@@ -347,6 +383,20 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         return "ok", f"ok: {o['success']} of {d.evaluations} random evaluations succeed; the search will find more"
     split = d.start_contact_kinds
     probed = max(d.start_contacts_probed, 1)
+    if grasps == 0 and d.relief is not None and _least_relief(d.relief) < PINCH_RELIEF:
+        protrusion, least = d.relief["protrusion"], _least_relief(d.relief)
+        shape = (
+            f"lies {_mm(-protrusion)} below the body's surface around it (recessed)"
+            if protrusion <= 0
+            else f"stands only {_mm(protrusion)} proud of the body around it, {_mm(least)} once pressed "
+            f"{100 * SUCCESS_THRESHOLD:.0f}% of its {_mm(d.relief['inward_stroke'])} stroke"
+        )
+        return "too_shallow_to_pinch", (
+            f"too shallow to pinch: the moving link {shape}; two fingers need about {_mm(PINCH_RELIEF)} of side to "
+            "hold (their tips slide over the part or meet the body); remedy: none among the task's settings "
+            "(collision, placement, budget): the evaluation holds a grasped part, it does not press one "
+            "(a push button)"
+        )
     if d.base_in_sweep:
         return "base_in_sweep", (
             f"placement: the robot base stands inside the volume the moving part sweeps from s_init to s_target "
@@ -561,6 +611,7 @@ def diagnose_task(
     from qdtraj_maniskill.qd.initialisation import check_sampler, initial_population
     from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
     from qdtraj_maniskill.tasks import load_task
+    from qdtraj_maniskill.tasks.part_relief import part_relief
 
     if int(evaluations) < 1:
         raise ValueError(f"evaluations must be >= 1, got {evaluations}")
@@ -570,6 +621,7 @@ def diagnose_task(
     started = time.perf_counter()
     task = load_task(task, partnet_dir=partnet_dir, remedies=remedies)
     placement = _assess_placement(task)
+    relief = part_relief(task)
     env = _make_env(task, robot)
     try:
         env.reset(seed=seed)
@@ -662,6 +714,11 @@ def diagnose_task(
         release_joint_limits=release.joint_limits if release is not None else (),
         release_reach_lost_at=lost_at,
         search=dict(search) if search is not None else None,
+        relief=(
+            {"protrusion": relief.protrusion, "inward_stroke": relief.inward_stroke, "footprint": relief.footprint}
+            if is_press(relief)
+            else None
+        ),
     )
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None

@@ -18,6 +18,9 @@ from qdtraj_maniskill.uses import diagnosis
 from qdtraj_maniskill.uses.diagnosis import Diagnosis, JointBlockedError, verdict
 from support.paths import FULL_TRAVEL_TOLERANCE, SAMPLE_DIR, needs_dev
 
+_BUTTON = {"protrusion": 0.0027, "inward_stroke": 0.0019, "footprint": (0.018, 0.018)}
+"""A push button's relief (metres): 2.7 mm proud, pressed 1.9 mm."""
+
 
 def _diagnosis(**changes) -> Diagnosis:
     outcomes = dict.fromkeys(diagnosis.OUTCOMES, 0)
@@ -54,6 +57,7 @@ def _diagnosis(**changes) -> Diagnosis:
         (dict(outcomes={"partial": 3, "no_grasp": 10}, best_fitness=0.4), "partial_only"),
         (dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1}), "start_collisions"),
         (dict(outcomes={"no_grasp": 50}), "no_grasp"),
+        (dict(outcomes={"start_collision": 50}, start_collision_share=1.0, relief=_BUTTON), "too_shallow_to_pinch"),
     ],
 )
 def test_verdict_names_the_cause_and_a_remedy(changes, cause):
@@ -98,6 +102,25 @@ def test_crowded_starts_on_a_tiny_part_say_it_may_not_be_graspable():
     crowded = dict(start_collision_share=0.99, outcomes={"start_collision": 99, "unreachable": 1})
     assert "push button" in verdict(_diagnosis(**crowded, moving_link_size=(0.004, 0.02, 0.01)))[1]
     assert "push button" not in verdict(_diagnosis(**crowded, moving_link_size=(0.02, 0.35, 0.5)))[1]
+
+
+def test_a_press_too_shallow_to_pinch_is_named_before_any_collision_remedy():
+    crowded = dict(outcomes={"start_collision": 50}, start_collision_share=1.0)
+    swallowed = dict(crowded, overlap=1.0, overlap_by_link={"link_5": 1.0}, collision="coacd_overlap")
+    for changes in (crowded, swallowed):
+        cause, line = verdict(_diagnosis(**changes, relief=_BUTTON))
+        assert cause == "too_shallow_to_pinch" and "2.7 mm proud" in line and "0.5 mm once pressed" not in line
+        assert "1.5 mm once pressed 65%" in line and "coacd" not in line
+    recessed = dict(_BUTTON, protrusion=-0.0002)
+    assert "0.2 mm below the body's surface" in verdict(_diagnosis(**crowded, relief=recessed))[1]
+    deep = dict(_BUTTON, protrusion=0.02)
+    assert verdict(_diagnosis(**crowded, relief=deep))[0] == "start_collisions"
+    grasped = dict(outcomes={"partial": 3, "start_collision": 47}, best_fitness=0.4)
+    assert verdict(_diagnosis(**grasped, relief=_BUTTON))[0] == "partial_only"
+    assert "relief: the moving link stands 2.7 mm proud of the body around it, 1.5 mm at least until 65%" in (
+        _diagnosis(**crowded, relief=_BUTTON).report()
+    )
+    assert "relief:" not in _diagnosis(**crowded).report()
 
 
 def test_a_partial_grasp_that_presses_on_the_body_says_so():

@@ -84,6 +84,8 @@ def part_relief(task: ActivationTask) -> PartRelief | None:
     """
     if task.joint_type != "prismatic" or str(task.urdf_path).startswith(BUILTIN_PREFIX):
         return None
+    if abs(task.travel) >= PRESS_STROKE:  # metres of a prismatic joint: not a press, no mesh read
+        return None
     try:
         mtime = Path(task.urdf_path).stat().st_mtime_ns
     except OSError:

@@ -368,6 +368,85 @@ def _export_command(args: argparse.Namespace, context: CommandContext) -> int:
     return 0
 
 
+def _add_dataset_command(subparsers: argparse._SubParsersAction) -> None:
+    from qdtraj_maniskill.cli.options import add_accept_version_change, add_no_progress
+    from qdtraj_maniskill.uses.settings import (
+        DATASET_FORMATS,
+        DATASET_MANISKILL_LAYOUTS,
+        DATASET_OBS_MODES,
+        DEFAULT_CONTROL_MODE,
+        DEFAULT_DATASET_OBS_MODE,
+        SUPPORTED_CONTROL_MODES,
+    )
+
+    parser = _subparser(subparsers, "dataset")
+    success_threshold = _module_constant("core", "result.py", name="SUCCESS_THRESHOLD")
+    parser.add_argument("sources", nargs="+", metavar="SOURCE", help="qdtraj run folders and qdtraj suite folders")
+    parser.add_argument(
+        "--out", required=True, metavar="DIR",
+        help="the dataset folder: absent or empty, or a dataset of the same settings, whose build continues",
+    )  # fmt: skip
+    parser.add_argument(
+        "--format", dest="formats", action="append", choices=DATASET_FORMATS, default=None,
+        help=f"a format to write, repeatable (default: {' and '.join(DATASET_FORMATS)})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--maniskill-layout", choices=DATASET_MANISKILL_LAYOUTS, default=DATASET_MANISKILL_LAYOUTS[0],
+        help="ManiSkill files: one h5 + json per task, or one for all tasks (default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--control-mode", choices=SUPPORTED_CONTROL_MODES, default=DEFAULT_CONTROL_MODE,
+        help="control mode of the actions (default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--obs-mode", choices=DATASET_OBS_MODES, default=DEFAULT_DATASET_OBS_MODE,
+        help="observations recorded (default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--min-fitness", type=float, default=None, metavar="F",
+        help=f"take only elites at or above this archive fitness (default: every successful one, >= "
+        f"{success_threshold})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--per-task", type=int, default=None, metavar="K",
+        help="at most K episodes per task, chosen spread over the start poses (default: no cap)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--keep-failed-replays", action="store_true",
+        help=f"also keep episodes whose replay stays below fitness {success_threshold} (their success flags say so)",
+    )  # fmt: skip
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    add_accept_version_change(parser, READER_VERSION_HELP.format(action="read"))
+    add_no_progress(parser)
+    parser.set_defaults(handler=_dataset_command)
+
+
+def _dataset_command(args: argparse.Namespace, context: CommandContext) -> int:
+    from qdtraj_maniskill.uses.dataset import build_dataset
+
+    report = build_dataset(
+        args.sources,
+        args.out,
+        formats=tuple(dict.fromkeys(args.formats)) if args.formats else ("maniskill", "lerobot"),
+        maniskill_layout=args.maniskill_layout,
+        control_mode=args.control_mode,
+        obs_mode=args.obs_mode,
+        min_fitness=args.min_fitness,
+        per_task=args.per_task,
+        only_replay_successes=not args.keep_failed_replays,
+        jobs=args.jobs,
+        progress=not args.no_progress,
+        accept_version_change=args.accept_version_change,
+    )
+    resumed = f", {report.resumed_parts} found already replayed" if report.resumed_parts else ""
+    print(
+        f"{report.episodes} episodes ({report.frames} steps) over {report.tasks} tasks; "
+        f"{report.replay_successes}/{report.replayed} replays reach fitness >= the success threshold{resumed}; "
+        f"{report.seconds:.1f} s -> {report.out_dir}"
+    )
+    return 0
+
+
 def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.cli.options import add_partnet_dir, add_remedies
     from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER, SAMPLERS
@@ -551,6 +630,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_suite_command,
     _add_replay_command,
     _add_export_command,
+    _add_dataset_command,
     _add_inspect_command,
     _add_deploy_command,
     _add_view_command,

@@ -145,6 +145,27 @@ when complete.
             "qdtraj export runs/qdtraj --out runs/bc_data --obs-mode state --only-replay-successes",
         ),
     ),
+    "dataset": CommandHelp(
+        summary="build one training set from the successful trajectories of many runs and suites",
+        details="""
+Each SOURCE is a run folder or a suite folder (its suite_results.csv names one run folder per
+task). Every chosen elite is replayed robot-driven, as export replays it, in --jobs worker
+processes; the episodes go into --out as ManiSkill files (maniskill/TASK.h5 + .json, or one
+trajectory.h5 with --maniskill-layout single) and a LeRobot v3.0 dataset (lerobot/), tagged with
+the task's text and name, the object, the robot, the fitness, the replay's result, the source
+run and the archive cell. README.md is the dataset card; dataset.json its settings.
+
+Only replays that reach the success fitness are kept unless --keep-failed-replays; --per-task
+caps each task, spread over the start poses (farthest-point, as deploy chooses). Each replay is
+written whole into --out/.parts as it finishes: run the same command again after an
+interruption and the build continues where it stopped, to the same files. A LeRobot dataset
+(or a single ManiSkill file) takes runs of one robot only.
+""",
+        examples=(
+            "qdtraj dataset runs/suite --out runs/suite_dataset",
+            "qdtraj dataset runs/suite runs/qdtraj --out runs/bc_data --per-task 32 --format lerobot --jobs 2",
+        ),
+    ),
     "inspect": CommandHelp(
         summary="diagnose one activation task in seconds, without a search",
         details="""

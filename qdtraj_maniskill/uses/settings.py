@@ -34,3 +34,12 @@ DEFAULT_PENETRATION_TOLERANCE = 0.01
 """Metres of interpenetration tolerated: PhysX reports contacts within its contact offset, and
 the panda's collision shapes are convex hulls of its links, so configurations the simulated arm
 reaches by itself overlap them by up to ~6 mm (link 2 and link 5 when the elbow folds)."""
+
+# --- qdtraj dataset -----------------------------------------------------------------------------
+DATASET_FORMATS = ("maniskill", "lerobot")
+"""Formats a dataset is written in: ManiSkill's h5 + json, LeRobot v3.0."""
+DATASET_MANISKILL_LAYOUTS = ("per-task", "single")
+"""ManiSkill files of a dataset: one h5 + json per task, or one for all."""
+DATASET_OBS_MODES = ("state_dict", "state")
+"""Observations a dataset records (LeRobot's ``observation.state`` is their flattening)."""
+DEFAULT_DATASET_OBS_MODE = "state_dict"

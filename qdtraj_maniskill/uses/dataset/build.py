@@ -34,9 +34,9 @@ from tqdm import tqdm
 
 from qdtraj_maniskill.core.errors import PathExistsError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
-from qdtraj_maniskill.tasks.fields import is_number
 from qdtraj_maniskill.envs.rendering import available_render_backend
 from qdtraj_maniskill.runs.lock import RunFolderLock, make_output_parent
+from qdtraj_maniskill.tasks.fields import is_number
 from qdtraj_maniskill.uses.dataset.card import dataset_card
 from qdtraj_maniskill.uses.dataset.episodes import ReplayJob, part_path, read_outcome, remove_staging, replay_into_parts
 from qdtraj_maniskill.uses.dataset.selection import candidate_order, kept_indices, next_round
@@ -49,12 +49,16 @@ from qdtraj_maniskill.uses.dataset.writers import (
     write_maniskill,
 )
 from qdtraj_maniskill.uses.replay import check_control_mode, replay_env_kwargs, successful_recordings
-from qdtraj_maniskill.uses.settings import DEFAULT_CONTROL_MODE
+from qdtraj_maniskill.uses.settings import (
+    DATASET_FORMATS,
+    DATASET_MANISKILL_LAYOUTS,
+    DATASET_OBS_MODES,
+    DEFAULT_CONTROL_MODE,
+    DEFAULT_DATASET_OBS_MODE,
+)
 
-FORMATS = ("maniskill", "lerobot")
-MANISKILL_LAYOUTS = ("per-task", "single")
-DATASET_OBS_MODES = ("state_dict", "state")
-"""Observations a dataset records (LeRobot's state is their flattening)."""
+FORMATS = DATASET_FORMATS
+MANISKILL_LAYOUTS = DATASET_MANISKILL_LAYOUTS
 SETTINGS_FILE = "dataset.json"
 CARD_FILE = "README.md"
 PARTS_DIR = ".parts"
@@ -169,7 +173,7 @@ def build_dataset(
     formats: tuple[str, ...] = FORMATS,
     maniskill_layout: str = "per-task",
     control_mode: str = DEFAULT_CONTROL_MODE,
-    obs_mode: str = "state_dict",
+    obs_mode: str = DEFAULT_DATASET_OBS_MODE,
     min_fitness: float | None = None,
     per_task: int | None = None,
     only_replay_successes: bool = True,

@@ -34,6 +34,7 @@ nav:
       - Diagnosing a task: guide/inspect.md
       - Placement and remedies: guide/placement-and-diagnosis.md
       - Replay, export, deploy, train: guide/uses.md
+      - Datasets over many runs: guide/dataset.md
       - The viewer: guide/viewer.md
       - Python API: guide/python.md
       - Past one machine (Ray, GPU): guide/scaling.md

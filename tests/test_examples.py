@@ -37,6 +37,7 @@ def test_every_example_is_tested():
         "deploy_query.py",
         "export_and_replay.py",
         "train_bc.py",
+        "train_multitask_bc.py",
     }
     assert {p.name for p in EXAMPLES.glob("*.py")} == tested
 
@@ -92,3 +93,22 @@ def test_train_bc_reduced_budget(door_run, tmp_path):
     assert results["held_out"] >= 1 and results["train_episodes"] >= 1 and "diverse:" in out and "narrow:" in out
     for name in ("diverse", "narrow"):
         assert 0.0 <= results[name]["success_rate"] <= 1.0
+
+
+def test_train_multitask_bc_reduced_budget(tmp_path):
+    from qdtraj_maniskill.uses.dataset import build_dataset
+
+    offsets = [(2, 0.0), (2, 0.02), (1, 0.03), (2, -0.02)]
+    runs = [
+        make_run(tmp_path / "runs" / t, t, "floating_panda_gripper", offsets) for t in ("slider_open", "hinge_close")
+    ]
+    build_dataset(runs, tmp_path / "dataset", formats=("maniskill",), per_task=3, jobs=1)
+    out = run_example(
+        "train_multitask_bc.py", str(tmp_path / "dataset"), "--out", str(tmp_path / "bc"), "--steps", "20",
+        "--held-out", "0.34", cwd=tmp_path,
+    )  # fmt: skip
+    results = json.loads((tmp_path / "bc" / "multitask_bc_results.json").read_text())
+    assert set(results["tasks"]) == {"slider_open", "hinge_close"} and "mean held-out success multi-task" in out
+    for task in results["tasks"].values():
+        assert task["held_out"] == 1 and task["train_episodes"] == 2
+        assert 0.0 <= task["multi_task_success"] <= 1.0 and 0.0 <= task["single_task_success"] <= 1.0

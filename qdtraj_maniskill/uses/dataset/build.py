@@ -38,7 +38,14 @@ from qdtraj_maniskill.envs.rendering import available_render_backend
 from qdtraj_maniskill.runs.lock import RunFolderLock, make_output_parent
 from qdtraj_maniskill.tasks.fields import is_number
 from qdtraj_maniskill.uses.dataset.card import dataset_card
-from qdtraj_maniskill.uses.dataset.episodes import ReplayJob, part_path, read_outcome, remove_staging, replay_into_parts
+from qdtraj_maniskill.uses.dataset.episodes import (
+    ReplayJob,
+    close_cached,
+    part_path,
+    read_outcome,
+    remove_staging,
+    replay_into_parts,
+)
 from qdtraj_maniskill.uses.dataset.selection import candidate_order, kept_indices, next_round
 from qdtraj_maniskill.uses.dataset.sources import DatasetInputError, SourceRun, resolve_sources, task_text
 from qdtraj_maniskill.uses.dataset.writers import (
@@ -312,6 +319,7 @@ def _build_locked(runs, out, settings, *, jobs, progress, accept_version_change,
                 bar.update(len(done))
     finally:
         bar.close()
+        close_cached()
         if executor is not None:
             executor.shutdown(cancel_futures=True)
 

@@ -7,7 +7,8 @@ staging folder next to it and renamed into place when complete, so a killed buil
 parts and, at most, staging folders that the next build removes; a part that exists is never
 replayed again.
 
-Workers run :func:`replay_into_parts` in separate processes (spawned: each builds its own env).
+Workers run :func:`replay_into_parts` in separate processes (spawned: each builds its own env,
+kept for the next job of the same run).
 """
 
 from __future__ import annotations
@@ -71,45 +72,63 @@ def remove_staging(task_dir: Path) -> None:
         shutil.rmtree(staging, ignore_errors=True)
 
 
+_cache: dict = {}
+"""This process's last run, its elites and its replay env, kept between jobs of the same run
+(a worker takes the jobs of one run one after another; building the env is the slow part)."""
+
+
+def _run_and_env(job: ReplayJob):
+    key = (job.run_dir, job.control_mode, job.obs_mode, job.accept_version_change)
+    if _cache.get("key") != key:
+        close_cached()
+        run = load_run(job.run_dir, accept_version_change=job.accept_version_change, action="build a dataset from")
+        env = gym.make(ENV_ID, **replay_env_kwargs(run, job.control_mode, job.obs_mode), render_backend="none")
+        _cache.update(key=key, run=run, recordings=successful_recordings(run), env=env)
+    return _cache["run"], _cache["recordings"], _cache["env"]
+
+
+def close_cached() -> None:
+    """Closes the env :func:`replay_into_parts` keeps, if any."""
+    env = _cache.pop("env", None)
+    _cache.clear()
+    if env is not None:
+        env.close()
+
+
 def replay_into_parts(job: ReplayJob) -> list[tuple[int, dict]]:
     """Replays ``job``'s elites that have no part yet, each into its part; returns ``(index, outcome)``
     for every index of the job, read from the parts."""
-    run = load_run(job.run_dir, accept_version_change=job.accept_version_change, action="build a dataset from")
-    recordings = successful_recordings(run)
     task_dir = Path(job.task_dir)
     todo = [i for i in job.indices if not part_path(task_dir, i).is_dir()]
     if todo:
-        env = gym.make(ENV_ID, **replay_env_kwargs(run, job.control_mode, job.obs_mode), render_backend="none")
-        try:
-            control_freq = int(env.unwrapped.control_freq)
-            for index in todo:
-                part = part_path(task_dir, index)
-                staging = part.with_name(part.name + STAGING_SUFFIX)
-                shutil.rmtree(staging, ignore_errors=True)
-                recorder = RecordEpisode(
-                    KeepOpen(env),
-                    str(staging),
-                    trajectory_name=TRAJECTORY_NAME,
-                    save_video=False,
-                    save_on_reset=False,
-                    record_reward=True,
-                    source_type=SOURCE_TYPE,
-                )
-                outcome = replay_episode(recorder, recordings, index, seed=run.config.seed)
-                recorder.flush_trajectory()
-                recorder.close()
-                record = {
-                    "index": index,
-                    "genotype": recordings.genotype[index].tolist(),
-                    "cell_index": recordings.cell_index[index].tolist(),
-                    "archive_fitness": float(recordings.fitness[index]),
-                    "replay_fitness": outcome.fitness,
-                    "replay_success": outcome.success,
-                    "final_success": outcome.final_success,
-                    "control_freq": control_freq,
-                }
-                (staging / OUTCOME_FILE).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
-                os.replace(staging, part)
-        finally:
-            env.close()
+        run, recordings, env = _run_and_env(job)
+        control_freq = int(env.unwrapped.control_freq)
+        for index in todo:
+            part = part_path(task_dir, index)
+            staging = part.with_name(part.name + STAGING_SUFFIX)
+            shutil.rmtree(staging, ignore_errors=True)
+            recorder = RecordEpisode(
+                KeepOpen(env),
+                str(staging),
+                trajectory_name=TRAJECTORY_NAME,
+                save_video=False,
+                save_on_reset=False,
+                record_reward=True,
+                source_type=SOURCE_TYPE,
+            )
+            outcome = replay_episode(recorder, recordings, index, seed=run.config.seed)
+            recorder.flush_trajectory()
+            recorder.close()
+            record = {
+                "index": index,
+                "genotype": recordings.genotype[index].tolist(),
+                "cell_index": recordings.cell_index[index].tolist(),
+                "archive_fitness": float(recordings.fitness[index]),
+                "replay_fitness": outcome.fitness,
+                "replay_success": outcome.success,
+                "final_success": outcome.final_success,
+                "control_freq": control_freq,
+            }
+            (staging / OUTCOME_FILE).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+            os.replace(staging, part)
     return [(i, read_outcome(part_path(task_dir, i))) for i in job.indices]

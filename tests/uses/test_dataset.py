@@ -274,3 +274,25 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(suite, dataset, tmp_pa
     err = refused(str(suite), "--out", str(dataset), "--per-task", "1")
     assert "other settings" in err and "per_task" in err
     assert files_of(dataset) == before
+
+
+def test_one_maniskill_file_for_every_task(suite, tmp_path):
+    out = tmp_path / "single"
+    assert main([
+        "dataset", str(suite), "--out", str(out), "--format", "maniskill", "--maniskill-layout", "single",
+        "--per-task", "1", "--jobs", "1", "--no-progress",
+    ]) == 0  # fmt: skip
+    assert sorted(p.name for p in (out / "maniskill").iterdir()) == ["trajectory.h5", "trajectory.json"]
+    assert not (out / "lerobot").exists()
+    data = json.loads((out / "maniskill" / "trajectory.json").read_text())
+    assert [e["qdtraj"]["task_name"] for e in data["episodes"]] == list(TASKS)
+    assert [e["qdtraj"]["env_kwargs"]["task"] for e in data["episodes"]] == [f"experimental_box:{t}" for t in TASKS]
+    assert len(ManiSkillTrajectoryDataset(str(out / "maniskill" / "trajectory.h5"))) == 2 * 48
+
+
+@pytest.mark.slow
+def test_worker_processes_write_the_same_dataset(suite, dataset, tmp_path):
+    out = tmp_path / "parallel"
+    report = build_dataset([suite], out, per_task=PER_TASK, jobs=2, command="qdtraj dataset SUITE")
+    assert report.episodes == 2 * PER_TASK
+    assert files_of(out) == files_of(dataset)

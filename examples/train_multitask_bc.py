@@ -130,25 +130,29 @@ def train(rows: list[tuple[int, int]], conditioned: bool) -> tuple[Policy, float
     return policy.eval(), time.perf_counter() - started
 
 
-def evaluate(policy: Policy, k: int, conditioned: bool) -> float:
-    """Success rate of ``policy`` from every held-out start state of task ``k``."""
+def evaluate(policies: dict[str, tuple[Policy, bool]], k: int) -> dict[str, float]:
+    """Success rate of each ``name -> (policy, conditioned)`` from every held-out start state of task ``k``
+    (one env for them all: building a PartNet object's env is the slow part)."""
     info = tasks[k]["meta"]["env_info"]
     env = gym.make(info["env_id"], **{**info["env_kwargs"], "obs_mode": "state"})
     steps = env.unwrapped.schedule.total_steps
-    code = torch.from_numpy(task_code(k, conditioned))[None]
-    successes = 0
+    rates = {}
     try:
-        for e in tasks[k]["test"]:
-            obs, _ = env.reset(**tasks[k]["meta"]["episodes"][e]["reset_kwargs"])
-            for t in range(steps):
-                with torch.no_grad():
-                    state = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
-                    action = policy(state, code, torch.tensor([t / steps]))
-                obs, _, _, _, step_info = env.step(action)
-            successes += bool(step_info["success"][0])
+        for name, (policy, conditioned) in policies.items():
+            code = torch.from_numpy(task_code(k, conditioned))[None]
+            successes = 0
+            for e in tasks[k]["test"]:
+                obs, _ = env.reset(**tasks[k]["meta"]["episodes"][e]["reset_kwargs"])
+                for t in range(steps):
+                    with torch.no_grad():
+                        state = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
+                        action = policy(state, code, torch.tensor([t / steps]))
+                    obs, _, _, _, step_info = env.step(action)
+                successes += bool(step_info["success"][0])
+            rates[name] = successes / len(tasks[k]["test"])
     finally:
         env.close()
-    return successes / len(tasks[k]["test"])
+    return rates
 
 
 every_row = [(k, int(e)) for k in range(num_tasks) for e in tasks[k]["train"]]
@@ -163,14 +167,15 @@ results = dict(
 for k, task in enumerate(tasks):
     single, seconds = train([(k, int(e)) for e in task["train"]], conditioned=False)
     results["single_task"]["train_seconds"] += seconds
+    rates = evaluate({"multi_task": (multi, True), "single_task": (single, False)}, k)
     entry = dict(
         text=task["meta"]["episodes"][0]["qdtraj"]["task_text"],
         object_id=task["meta"]["episodes"][0]["qdtraj"]["object_id"],
         episodes=len(task["actions"]),
         train_episodes=len(task["train"]),
         held_out=len(task["test"]),
-        multi_task_success=evaluate(multi, k, conditioned=True),
-        single_task_success=evaluate(single, k, conditioned=False),
+        multi_task_success=rates["multi_task"],
+        single_task_success=rates["single_task"],
     )
     results["tasks"][task["name"]] = entry
     print(

@@ -43,6 +43,8 @@ parser.add_argument("--held-out", type=float, default=0.25, help="share of each 
 parser.add_argument("--max-test", type=int, default=None, help="test on at most this many start states per task")
 parser.add_argument("--seed", type=int, default=0)
 args = parser.parse_args()
+# One thread: this small MLP gains little from more, and on a loaded machine torch's spinning threads lose a lot.
+torch.set_num_threads(1)
 dataset = Path(args.dataset)
 out = Path(args.out or dataset / "multitask_bc")
 

@@ -45,6 +45,7 @@ from qdtraj_maniskill.uses.dataset.episodes import (
     read_outcome,
     remove_staging,
     replay_into_parts,
+    worker_init,
 )
 from qdtraj_maniskill.uses.dataset.selection import candidate_order, kept_indices, next_round
 from qdtraj_maniskill.uses.dataset.sources import DatasetInputError, SourceRun, resolve_sources, task_text
@@ -311,7 +312,9 @@ def _build_locked(runs, out, settings, *, jobs, progress, accept_version_change,
                 results = ((r, replay_into_parts(job)) for r, job in work)
             else:
                 if executor is None:
-                    executor = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+                    executor = ProcessPoolExecutor(
+                        max_workers=jobs, mp_context=multiprocessing.get_context("spawn"), initializer=worker_init
+                    )
                 futures = [(r, executor.submit(replay_into_parts, job)) for r, job in work]
                 results = ((r, future.result()) for r, future in futures)
             for r, done in results:

@@ -72,6 +72,14 @@ def remove_staging(task_dir: Path) -> None:
         shutil.rmtree(staging, ignore_errors=True)
 
 
+def worker_init() -> None:
+    """A replay worker's start: one torch thread (the env's tensors are small; threads of several
+    workers on shared cores spin against each other)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 _cache: dict = {}
 """This process's last run, its elites and its replay env, kept between jobs of the same run
 (a worker takes the jobs of one run one after another; building the env is the slow part)."""

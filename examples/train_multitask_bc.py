@@ -1,6 +1,6 @@
 """One behaviour-cloning policy over many tasks, against one policy per task at equal data.
 
-    python examples/train_multitask_bc.py DATASET [--out DIR] [--steps 4000] [--held-out 0.25] [--seed 0]
+    python examples/train_multitask_bc.py DATASET [--out DIR] [--steps 4000] [--held-out 0.25] [--tasks T ...]
 
 DATASET is a `qdtraj dataset` folder with ManiSkill files per task (the default layout) and
 `pd_joint_pos` actions (the default), e.g. `qdtraj dataset runs/dev_suite --out runs/dev_dataset
@@ -41,6 +41,7 @@ parser.add_argument("--out", default=None, help="output folder (default: DATASET
 parser.add_argument("--steps", type=int, default=4000, help="gradient steps per policy")
 parser.add_argument("--held-out", type=float, default=0.25, help="share of each task's episodes held out for testing")
 parser.add_argument("--max-test", type=int, default=None, help="test on at most this many start states per task")
+parser.add_argument("--tasks", nargs="+", default=None, metavar="TASK", help="only these tasks (default: every one)")
 parser.add_argument("--seed", type=int, default=0)
 args = parser.parse_args()
 # One thread: this small MLP gains little from more, and on a loaded machine torch's spinning threads lose a lot.
@@ -60,6 +61,8 @@ def flatten(node) -> np.ndarray:
 # ---------------------------------------------------------------- the dataset
 tasks = []
 for json_path in sorted((dataset / "maniskill").glob("*.json")):
+    if args.tasks is not None and json_path.stem not in args.tasks:
+        continue
     meta = json.loads(json_path.read_text())
     if meta["episodes"][0]["control_mode"] != "pd_joint_pos":
         raise SystemExit(

@@ -72,6 +72,9 @@ for json_path in sorted((dataset / "maniskill").glob("*.json")):
         observations = [flatten(h5[f"traj_{e['episode_id']}"]["obs"]) for e in meta["episodes"]]
         actions = [h5[f"traj_{e['episode_id']}"]["actions"][()].astype(np.float32) for e in meta["episodes"]]
     tasks.append(dict(name=json_path.stem, meta=meta, observations=observations, actions=actions))
+missing = sorted(set(args.tasks or ()) - {t["name"] for t in tasks})
+if missing:
+    raise SystemExit(f"{dataset}: no task file for {', '.join(missing)} in maniskill/")
 if len(tasks) < 2:
     raise SystemExit(f"{dataset}: {len(tasks)} task file(s) in maniskill/: a multi-task policy needs two or more")
 arm = tasks[0]["actions"][0].shape[1] - 1  # pd_joint_pos: arm (or floating root) targets, then the gripper

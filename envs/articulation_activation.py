@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 import sapien
 import torch
-from mani_skill.agents.robots import FloatingPandaGripper, Panda
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
@@ -34,6 +33,7 @@ from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, u
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
 from qdtraj_maniskill.core.validation import QDInputError
 from qdtraj_maniskill.envs.rendering import resolve_render_backend
+from qdtraj_maniskill.robots import ROBOT_NAMES, RobotDescription, robot_description
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 from . import pose_arrays
@@ -53,14 +53,15 @@ from .link_surface import grasp_candidates, surface_shape_points
 from .object_loading import load_task_object, object_hold_qpos
 from .one_scene_fast_path import OneSceneEvaluationState
 from .placement import IKSolutions
-from .robot_setup import GRIPPER_OPEN, make_robot_setup
+from .robot_loading import robot_loader_hooks
+from .robot_setup import make_robot_setup
 from .schedule import EvaluationSchedule
 
 DEFAULT_SCHEDULE = EvaluationSchedule()
 START_COLLISION_FORCE = 1.0
 """Newtons: a robot link pushing on the object this hard before the gripper closes is a start collision."""
-GRIPPER_CLOSED_TARGET = -0.01
-"""ManiSkill's own closed target for the panda fingers: below zero so thin parts are still squeezed (about 19 N)."""
+HELD_DRIVE = (1e5, 1e3, 1e5)
+"""(stiffness, damping, force limit) of a robot's held joints (a mobile base's, a torso's): stiff at their rest."""
 MAX_IK_CANDIDATES = 4
 """Distinct IK solutions tried per start pose before declaring a start collision."""
 MAX_DENSE_REWARD = 5.0
@@ -106,9 +107,10 @@ class ArticulationActivationEnv(BaseEnv):
     Activate one joint of an articulated object (an ``ActivationTask``: move it from ``s_init``
     to ``s_target``, e.g. close the experimental box's door from 90 deg to 0 deg) while the
     robot holds the part it grasped. Each episode evaluates one start pose (genotype) per
-    sub-scene: reset puts the robot's TCP there (panda: multi-start IK; floating gripper: its
-    root at the pose), then a fixed ``EvaluationSchedule`` closes the gripper, judges the grasp
-    and moves the joint. ``interaction`` picks what moves it (``interactions.py``): ``adaptive``
+    sub-scene: reset puts the robot's TCP there (an arm: multi-start IK; a floating gripper: its
+    root at the pose; ``qdtraj_maniskill.robots`` describes each robot), then a fixed
+    ``EvaluationSchedule`` closes the gripper, judges the grasp and moves the joint.
+    ``interaction`` picks what moves it (``interactions.py``): ``adaptive``
     (QDTraj: the object's drive, the robot compliant), ``where2act`` / ``vatmart`` (the stiff
     robot along a baseline path), or ``replay`` (``step(action)`` drives the robot, as in any
     ManiSkill task). Outside replay the action is ignored; ``run_evaluation()`` runs the
@@ -128,9 +130,8 @@ class ArticulationActivationEnv(BaseEnv):
       score 0. In replay: the joint itself has travelled 0.65 of the way.
     """
 
-    SUPPORTED_ROBOTS = ["panda", "floating_panda_gripper"]
+    SUPPORTED_ROBOTS = list(ROBOT_NAMES)
     SUPPORTED_REWARD_MODES = ["normalized_dense", "dense", "sparse", "none"]
-    agent: Panda | FloatingPandaGripper
 
     def __init__(
         self,
@@ -151,11 +152,11 @@ class ArticulationActivationEnv(BaseEnv):
         self.task: ActivationTask = load_task(task if task is not None else DEFAULT_TASK)
         if robot_uids is None:
             robot_uids = self.task.robot
-        if robot_uids not in self.SUPPORTED_ROBOTS:
-            raise QDInputError(
-                f"ArticulationActivation-v0: robot_uids must be one of {self.SUPPORTED_ROBOTS}, "
-                f"got {excerpt(robot_uids)}"
-            )
+        try:
+            self.robot_description: RobotDescription = robot_description(robot_uids)
+            """The robot's description (``qdtraj_maniskill.robots``): joints, gripper, contact links, TCP, IK."""
+        except QDInputError as error:
+            raise QDInputError(f"ArticulationActivation-v0: robot_uids: {error}") from None
         if not region_margin >= 0:
             raise ValueError(f"ArticulationActivation-v0: region_margin must be >= 0 metres, got {region_margin!r}")
         if ik_starts < 1:
@@ -371,7 +372,15 @@ class ArticulationActivationEnv(BaseEnv):
 
     # ------------------------------------------------------------------ loading
     def _load_agent(self, options: dict):
-        super()._load_agent(options, sapien.Pose(p=self.task.robot_pose[:3], q=self.task.robot_pose[3:]))
+        with robot_loader_hooks(self.scene, self.robot_description, keep_materials=self._render_device is not None):
+            super()._load_agent(options, self._robot_base_pose())
+
+    def _robot_base_pose(self) -> sapien.Pose:
+        """The robot root's world pose: the task's ``robot_pose`` times the robot's ``base_mount``."""
+        mount = self.robot_description.base_mount
+        return sapien.Pose(p=self.task.robot_pose[:3], q=self.task.robot_pose[3:]) * sapien.Pose(
+            p=mount[:3], q=mount[3:]
+        )
 
     def _load_scene(self, options: dict):
         self.object: Articulation = load_task_object(self.scene, self.task)
@@ -389,29 +398,37 @@ class ArticulationActivationEnv(BaseEnv):
         self._object_pose_raw = self._object_pose.raw_pose.cpu().numpy()
         """``[1, 7]`` float32, ``task.object_pose`` for the numpy pose products (``pose_arrays``)."""
         self._object_from_world = pose_arrays.inverse(self._object_pose_raw)
+        description = self.robot_description
+        self.tcp_link: Link = robot.links_map[description.tcp_link]
+        """The link placed at the genotype pose (``RobotDescription.tcp_link``)."""
         if self.robot_setup is None:
+            base = self._robot_base_pose()
             self.robot_setup = make_robot_setup(
-                self.agent, _batched_pose(self.task.robot_pose, self.device), self._ik_starts
+                self.agent, description, self.tcp_link, _batched_pose((*base.p, *base.q), self.device), self._ik_starts
             )
         self.robot_setup.after_reconfigure(self.agent)
         self.task_joint_index = self.object.get_active_joints().index(self.task_joint)
         """The task joint's index among the object's active joints (its column of the object's qpos)."""
         self._object_start_qpos = object_hold_qpos(self.task, self.object).to(self.device)
         self._rest_qpos = torch.tensor(self.robot_setup.rest_qpos, device=self.device, dtype=torch.float32)
-        gripper_joints = [robot.joints_map[n] for n in self.agent.gripper_joint_names]
+        gripper_joints = [robot.joints_map[n] for n in description.gripper_joints]
         self._gripper_qpos_index = [active.index(j) for j in gripper_joints]
+        self._gripper_open = description.gripper_open_value
+        self._gripper_open_qpos = torch.tensor(description.gripper_open, device=self.device, dtype=torch.float32)
+        held_joints = [robot.joints_map[n] for n in description.held_joints]
+        self._held_qpos = self._rest_qpos[[active.index(j) for j in held_joints]]
         drive_joints = self.robot_setup.drive_joints(self.agent)
         self.drive_qpos_index = [active.index(j) for j in drive_joints]
         """Columns of the robot's qpos that ``drive_targets`` writes (arm or floating-root joints)."""
 
-        fingers = [self.agent.finger1_link, self.agent.finger2_link]
+        fingers = [robot.links_map[name] for name in description.contact_links]
         robot_links = [link for link in robot.get_links() if len(link._bodies[0].get_collision_shapes()) > 0]
         object_links = [link for link in self.object.get_links() if len(link._bodies[0].get_collision_shapes()) > 0]
         simulation_io = GpuSimulationIO if self.scene.gpu_sim_enabled else CpuSimulationIO
         self.sim_io = simulation_io(
             self.scene,
             robot,
-            self.agent.tcp,
+            self.tcp_link,
             self.object,
             self.task_joint_index,
             [([fingers[0]], self.moving_part), ([fingers[1]], self.moving_part), (robot_links, object_links)],
@@ -420,12 +437,18 @@ class ArticulationActivationEnv(BaseEnv):
         """The backend's ``SimulationIO``; contact pairs: finger 1 / finger 2 on the moving part (read
         after every control step), robot on object (the reset's collision probe)."""
         self.interaction.configure_drives(self)
+        gripper_drive = description.gripper_drive or (
+            self.agent.gripper_stiffness,
+            self.agent.gripper_damping,
+            self.agent.gripper_force_limit,
+        )
         for joint in gripper_joints:
-            joint.set_drive_properties(
-                self.agent.gripper_stiffness, self.agent.gripper_damping, self.agent.gripper_force_limit
-            )
+            joint.set_drive_properties(*gripper_drive)
+        for joint in held_joints:
+            joint.set_drive_properties(*HELD_DRIVE)
         self.drive_targets = self.sim_io.joint_targets(robot, drive_joints)
         self._gripper_targets = self.sim_io.joint_targets(robot, gripper_joints)
+        self._held_targets = self.sim_io.joint_targets(robot, held_joints) if held_joints else None
         targets, velocities = self.schedule.joint_targets(
             self.task.s_init, self.task.s_target, self._sim_steps_per_control, self.sim_timestep
         )
@@ -503,7 +526,9 @@ class ArticulationActivationEnv(BaseEnv):
             # ManiSkill's controller reset only records targets; a fresh scene's drives aim at 0,
             # which a stiff (robot-driven) arm would chase while the gripper closes.
             self.drive_targets.write(qpos[:, self.drive_qpos_index], env_idx=env_idx)
-            self._gripper_targets.write(GRIPPER_OPEN, env_idx=env_idx)
+            self._gripper_targets.write(self._gripper_open, env_idx=env_idx)
+            if self._held_targets is not None:
+                self._held_targets.write(self._held_qpos.expand(len(env_idx), -1), env_idx=env_idx)
 
             rows = env_idx.cpu().numpy()
             self.genotypes[env_idx] = genotypes
@@ -586,7 +611,7 @@ class ArticulationActivationEnv(BaseEnv):
                     trial[i] = torch.as_tensor(candidate, dtype=torch.float32)
             if not has.any():
                 break
-            trial[:, self._gripper_qpos_index] = GRIPPER_OPEN
+            trial[:, self._gripper_qpos_index] = self._gripper_open_qpos
             robot.set_qpos(trial)
             robot.set_qvel(torch.zeros_like(trial))
             if self.interaction.takes_actions:
@@ -594,7 +619,7 @@ class ArticulationActivationEnv(BaseEnv):
                 # (The baselines keep the behaviour their published numbers were measured with.)
                 self.drive_targets.write(trial[:, self.drive_qpos_index], env_idx=env_idx)
             # The previous episode left the fingers' targets closed; a probe must not squeeze.
-            self._gripper_targets.write(GRIPPER_OPEN, env_idx=env_idx)
+            self._gripper_targets.write(self._gripper_open, env_idx=env_idx)
             self._set_object_state(env_idx)
             started = time.perf_counter()
             self.sim_io.step_and_sync()
@@ -617,7 +642,7 @@ class ArticulationActivationEnv(BaseEnv):
         self._substep = 0
         self.interaction.before_control_step(self)
         if not self.interaction.takes_actions:
-            self._gripper_targets.write(GRIPPER_CLOSED_TARGET)
+            self._gripper_targets.write(self.robot_description.gripper_closed)
         self._writes_schedule = self.interaction.follows_schedule
         if self._writes_schedule:
             self._object_targets.start_control_step(self.evaluation.schedule_rows(self._sim_steps_per_control))
@@ -657,7 +682,7 @@ class ArticulationActivationEnv(BaseEnv):
 
     def _get_obs_extra(self, info: dict):
         return dict(
-            tcp_pose_in_object=(self._object_pose.inv() * self.agent.tcp.pose).raw_pose,
+            tcp_pose_in_object=(self._object_pose.inv() * self.tcp_link.pose).raw_pose,
             joint_pos=self.object.get_qpos()[:, self.task_joint_index : self.task_joint_index + 1],
             joint_target=torch.full((self.num_envs, 1), self.task.s_target, device=self.device),
         )
@@ -669,7 +694,7 @@ class ArticulationActivationEnv(BaseEnv):
         start = Pose.create_from_pq(p=self.genotypes[:, :3], q=self.genotypes[:, 3:])
         grasp_in_link = (self._moving_link_start.inv() * start).p
         grasp_world = (self.moving_link.pose * Pose.create_from_pq(p=grasp_in_link)).p
-        reach = 1 - torch.tanh(5 * torch.linalg.norm(self.agent.tcp.pose.p - grasp_world, dim=1))
+        reach = 1 - torch.tanh(5 * torch.linalg.norm(self.tcp_link.pose.p - grasp_world, dim=1))
         reward = reach + info["grasping"].float() + 3 * info["progress"]
         return torch.where(info["success"], torch.full_like(reward, MAX_DENSE_REWARD), reward)
 

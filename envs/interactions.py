@@ -118,7 +118,7 @@ class RobotDrivenInteraction(Interaction):
             # The solver only holds the kinematic chain: it survives reconfigurations.
             names = [joint.name for joint in env.robot_setup.drive_joints(env.agent)]
             rest = env.robot_setup.rest_qpos.astype(np.float32)
-            self.tracker = ArmIKSolver(env.agent.robot, env.agent.tcp, names, rest, num_starts=1, max_iterations=100)
+            self.tracker = ArmIKSolver(env.agent.robot, env.tcp_link, names, rest, num_starts=1, max_iterations=100)
         self.paths = torch.zeros(env.num_envs, env.schedule.move_steps, 7, device=env.device)
 
     def start_episode(self, env, env_idx, genotypes, start_world, options) -> None:

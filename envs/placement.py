@@ -12,6 +12,9 @@ from mani_skill.utils.structs.pose import Pose
 
 from . import pose_arrays
 
+MAX_REFINE_STEP = 0.2
+"""Radians: the largest joint step of one position-first refinement iteration."""
+
 
 class ArmIKSolver:
     """Multi-start damped least-squares IK (SAPIEN's pinocchio model) with joint-limit checks.
@@ -31,6 +34,12 @@ class ArmIKSolver:
         seed: seed of the random starts.
         position_tolerance: metres; rotation_tolerance: radians. A converged solution whose
             forward kinematics misses the target by more is rejected.
+        position_first: an arm with fewer joints than the pose has dimensions (a 5-DOF arm): a
+            6-D solve that does not converge is refined by :meth:`_refine_position_first` (the
+            TCP exactly at the target's position, the orientation as close as the arm allows),
+            and the result is kept when it is within the tolerances.
+
+    Random starts of a joint without limits (a continuous roll joint) are drawn within one turn.
     """
 
     def __init__(
@@ -45,6 +54,7 @@ class ArmIKSolver:
         max_iterations: int = 200,
         position_tolerance: float = 2e-3,
         rotation_tolerance: float = 2e-2,
+        position_first: bool = False,
     ):
         # ManiSkill refuses create_pinocchio_model() under GPU simulation, but the model only needs
         # the kinematic chain, which SAPIEN builds from the articulation's structure.
@@ -60,8 +70,10 @@ class ArmIKSolver:
         self._upper = limits[:, 1]
         rng = np.random.default_rng(seed)
         # A path tracker (num_starts=1) may have unbounded joints, e.g. a floating root's slides.
+        draw_low = np.where(np.isfinite(self._lower), self._lower, -np.pi)
+        draw_high = np.where(np.isfinite(self._upper), self._upper, np.pi)
         random_starts = (
-            rng.uniform(self._lower, self._upper, size=(num_starts - 1, len(names)))
+            rng.uniform(draw_low, draw_high, size=(num_starts - 1, len(names)))
             if num_starts > 1
             else np.empty((0, len(names)))
         )
@@ -73,6 +85,7 @@ class ArmIKSolver:
         """Wall time spent in IK solves (start poses and path tracking) since construction."""
         self._position_tolerance = position_tolerance
         self._rotation_tolerance = rotation_tolerance
+        self._position_first = position_first
 
     def candidates(self, targets_in_base: np.ndarray, max_candidates: int) -> list[IKSolutions]:
         """Distinct IK solutions for a batch of TCP poses expressed in the robot base frame.
@@ -106,6 +119,8 @@ class ArmIKSolver:
             active_qmask=self._arm_mask,
             max_iterations=self._max_iterations,
         )
+        if not converged and self._position_first:
+            qpos, converged = self._refine_position_first(np.asarray(qpos, dtype=np.float64), target)
         self.solve_seconds += time.perf_counter() - started
         if not converged:
             return None
@@ -114,6 +129,40 @@ class ArmIKSolver:
         if not self.reaches(qpos, target):
             return None
         return qpos
+
+    def _refine_position_first(
+        self, qpos: np.ndarray, target: sapien.Pose, iterations: int = 100
+    ) -> tuple[np.ndarray, bool]:
+        """Damped least squares on the position alone, the rotation error reduced in the null
+        space of the position task (a prioritised IK). Returns ``(qpos, converged)``: converged
+        when the position error is under a tenth of the tolerance."""
+        arm = self._arm_mask.astype(bool)
+        qpos = qpos.copy()
+        target_rotation = _rotation_matrix(target.q)
+        damping = 1e-4
+        for iteration in range(iterations):
+            self._model.compute_forward_kinematics(qpos)
+            reached = self._model.get_link_pose(self._tcp_index)
+            rotation = _rotation_matrix(reached.q)
+            position_error = np.asarray(target.p, dtype=np.float64) - reached.p
+            if np.linalg.norm(position_error) < self._position_tolerance / 10 and iteration >= iterations // 3:
+                return qpos, True
+            local = np.asarray(self._model.compute_single_link_local_jacobian(qpos, self._tcp_index))[:, arm]
+            linear, angular = rotation @ local[:3], rotation @ local[3:]
+            linear_inverse = linear.T @ np.linalg.inv(linear @ linear.T + damping * np.eye(3))
+            step = linear_inverse @ position_error
+            null_space = np.eye(len(step)) - linear_inverse @ linear
+            rotation_error = _rotation_vector(target_rotation @ rotation.T)
+            projected = angular @ null_space
+            secondary = np.linalg.lstsq(projected, rotation_error - angular @ step, rcond=1e-2)[0]
+            step = step + 0.5 * null_space @ secondary if iteration >= iterations // 3 else step
+            largest = np.abs(step).max()
+            if largest > MAX_REFINE_STEP:  # a long step leaves the region where the Jacobian holds
+                step = step * (MAX_REFINE_STEP / largest)
+            qpos[arm] = np.clip(qpos[arm] + step, self._lower[arm], self._upper[arm])
+        self._model.compute_forward_kinematics(qpos)
+        reached = self._model.get_link_pose(self._tcp_index)
+        return qpos, bool(np.linalg.norm(np.asarray(target.p) - reached.p) < self._position_tolerance)
 
     def clip(self, qpos: np.ndarray) -> np.ndarray:
         """``qpos`` clipped to the joint limits."""
@@ -150,6 +199,28 @@ class ArmIKSolver:
         position_error = np.linalg.norm(reached.p - target.p)
         rotation_error = 2 * np.arccos(min(1.0, abs(float(np.dot(reached.q, target.q)))))
         return position_error <= self._position_tolerance and rotation_error <= self._rotation_tolerance
+
+
+def _rotation_matrix(q) -> np.ndarray:
+    """The rotation matrix of the unit quaternion ``q`` (w, x, y, z)."""
+    w, x, y, z = (float(c) for c in q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
+    """The axis times the angle of ``rotation`` (a small-angle-safe log map)."""
+    cosine = np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)
+    angle = np.arccos(cosine)
+    axis = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0], rotation[1, 0] - rotation[0, 1]])
+    if angle < 1e-6:
+        return axis / 2
+    return axis * angle / (2 * np.sin(angle)) if np.sin(angle) > 1e-6 else axis
 
 
 class FloatingRootPlacer:

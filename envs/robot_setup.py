@@ -1,26 +1,43 @@
-"""How each robot type starts an episode: the panda arm by IK from a fixed base, the floating
-gripper by putting its root at the start pose. The env asks only this interface."""
+"""How each kind of robot starts an episode: an arm by IK from its base, a floating gripper by
+putting its root at the start pose. The env asks only this interface; what differs between
+robots of a kind is their description (``qdtraj_maniskill.robots``)."""
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
 import numpy as np
-from mani_skill.agents.robots import FloatingPandaGripper, Panda
-from mani_skill.utils.structs import ArticulationJoint
+from mani_skill.utils.structs import ArticulationJoint, Link
 from mani_skill.utils.structs.pose import Pose
+
+from qdtraj_maniskill.robots import RobotDescription
 
 from . import pose_arrays
 from .placement import ArmIKSolver, FloatingRootPlacer, IKSolutions
 
-GRIPPER_OPEN = 0.04
+
+def rest_configuration(agent, robot: RobotDescription) -> np.ndarray:
+    """``[dof]`` float64: the robot's rest (``robot.rest_qpos``, else ManiSkill's ``rest``
+    keyframe, else zeros) with the gripper joints open."""
+    articulation = agent.robot
+    active = articulation.get_active_joints()
+    if robot.rest_qpos is not None:
+        rest = np.asarray(robot.rest_qpos, dtype=np.float64)
+    elif robot.is_arm:
+        rest = agent.keyframes["rest"].qpos.copy()
+    else:
+        rest = np.zeros(articulation.max_dof)
+    rest = np.asarray(rest, dtype=np.float64)
+    for name, value in zip(robot.gripper_joints, robot.gripper_open):
+        rest[active.index(articulation.joints_map[name])] = value
+    return rest
 
 
 class RobotSetup(ABC):
-    """The start configuration of one robot type.
+    """The start configuration of one robot.
 
     Attributes:
-        rest_qpos: ``[dof]`` float64, the configuration of a start with no solution (fingers open).
+        rest_qpos: ``[dof]`` float64, the configuration of a start with no solution (gripper open).
     """
 
     rest_qpos: np.ndarray
@@ -45,18 +62,24 @@ class RobotSetup(ABC):
 
 
 class ArmSetup(RobotSetup):
-    """A fixed-base arm at its nominal base pose, placed by multi-start IK (``ArmIKSolver``)."""
+    """An arm at its nominal base pose, placed by multi-start IK (``ArmIKSolver``)."""
 
-    def __init__(self, agent: Panda, base_pose: Pose, num_starts: int):
-        self.drive_joint_names = list(agent.arm_joint_names)
-        robot = agent.robot
-        active = robot.get_active_joints()
-        rest = agent.keyframes["rest"].qpos.copy()
-        rest[[active.index(robot.joints_map[n]) for n in agent.gripper_joint_names]] = GRIPPER_OPEN
-        self.rest_qpos = np.asarray(rest, dtype=np.float64)
+    def __init__(self, agent, robot: RobotDescription, tcp: Link, base_pose: Pose, num_starts: int):
+        self.drive_joint_names = list(robot.drive_joints)
+        self.rest_qpos = rest_configuration(agent, robot)
         self.base_pose = base_pose
         self._base_from_world = pose_arrays.inverse(base_pose.raw_pose.cpu().numpy())
-        self.ik_solver = ArmIKSolver(robot, agent.tcp, self.drive_joint_names, self.rest_qpos, num_starts=num_starts)
+        ik = robot.ik
+        self.ik_solver = ArmIKSolver(
+            agent.robot,
+            tcp,
+            self.drive_joint_names,
+            self.rest_qpos,
+            num_starts=num_starts,
+            position_tolerance=ik.position_tolerance,
+            rotation_tolerance=ik.rotation_tolerance,
+            position_first=ik.position_first,
+        )
         """The start-pose solver; it only holds the kinematic chain, so it survives reconfigurations."""
 
     def place(self, targets_world: Pose, max_candidates: int) -> tuple[Pose, list[IKSolutions]]:
@@ -73,14 +96,10 @@ class ArmSetup(RobotSetup):
 class FloatingGripperSetup(RobotSetup):
     """A floating gripper: root at the pose that puts the TCP on the target, root joints at zero."""
 
-    def __init__(self, agent: FloatingPandaGripper):
-        self.drive_joint_names = list(agent.root_joint_names)
-        robot = agent.robot
-        active = robot.get_active_joints()
-        rest = np.zeros(robot.max_dof)
-        rest[[active.index(robot.joints_map[n]) for n in agent.gripper_joint_names]] = GRIPPER_OPEN
-        self.rest_qpos = rest
-        self.root_placer = FloatingRootPlacer(robot, agent.tcp)
+    def __init__(self, agent, robot: RobotDescription, tcp: Link):
+        self.drive_joint_names = list(robot.drive_joints)
+        self.rest_qpos = rest_configuration(agent, robot)
+        self.root_placer = FloatingRootPlacer(agent.robot, tcp)
 
     def after_reconfigure(self, agent) -> None:
         agent.robot.set_qpos(np.asarray(self.rest_qpos, dtype=np.float32)[None])
@@ -92,8 +111,8 @@ class FloatingGripperSetup(RobotSetup):
         ]
 
 
-def make_robot_setup(agent, base_pose: Pose, ik_starts: int) -> RobotSetup:
-    """The setup of ``agent``'s robot type."""
-    if isinstance(agent, Panda):
-        return ArmSetup(agent, base_pose, ik_starts)
-    return FloatingGripperSetup(agent)
+def make_robot_setup(agent, robot: RobotDescription, tcp: Link, base_pose: Pose, ik_starts: int) -> RobotSetup:
+    """The setup of ``robot`` (its description's ``kind``)."""
+    if robot.is_arm:
+        return ArmSetup(agent, robot, tcp, base_pose, ik_starts)
+    return FloatingGripperSetup(agent, robot, tcp)

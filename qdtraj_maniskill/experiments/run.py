@@ -198,10 +198,10 @@ def check_evaluator_settings(config: RunConfig) -> None:
     import torch
 
     from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
-    from qdtraj_maniskill.envs.articulation_activation import ArticulationActivationEnv
+    from qdtraj_maniskill.robots import robot_description
 
     try:
-        check_choice(config.robot, ArticulationActivationEnv.SUPPORTED_ROBOTS, name="robot")
+        robot_description(config.robot)
         check_choice(config.interaction, SEARCH_INTERACTIONS, name="interaction")
         check_choice(config.sim_backend, SIM_BACKENDS, name="sim_backend")
     except QDInputError as error:

@@ -1,7 +1,7 @@
 """Koch v1.1 (ManiSkill ``koch-v1.1``, LeRobot's low-cost arm): a 5-DOF arm and a jaw gripper,
 the fixed jaw on ``link_6``, the moving one (link ``gripper``) turned by ``joint_6`` (0: shut).
 
-As for the SO-100, IK is position first (``IKSettings``), the orientation within 20 degrees;
+As for the SO-100, IK is position first (``IKSettings``), the orientation within 35 degrees;
 the TCP (:data:`ADDED_TCP_LINK`, on ``link_6``) lies midway between the fixed jaw's face and the
 open moving jaw's tip; the base is turned a quarter turn to face +x; the gripper's drive is at
 the scale of its small servo (about 1 N m).
@@ -652,6 +652,6 @@ KOCH = RobotDescription(
     tcp_frame=TCPFrame("link_6", (0.017, 0.0, -0.055), frame_quaternion(approach=(0, 0, -1), closing=(1, 0, 0))),
     opening=0.05,
     base_mount=yaw_pose(90.0),
-    ik=IKSettings(position_tolerance=2e-3, rotation_tolerance=0.35, position_first=True),
+    ik=IKSettings(position_tolerance=2e-3, rotation_tolerance=0.6, position_first=True),
     reach=KOCH_REACH,
 )

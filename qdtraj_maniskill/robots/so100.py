@@ -2,7 +2,7 @@
 fixed to the wrist, the other turned by the ``gripper`` joint (-1.1 rad: shut).
 
 Five joints reach a 6-D pose only on a 5-D subset, so IK is position first (``IKSettings``):
-the TCP at the genotype's position, the orientation within 20 degrees of it. The TCP
+the TCP at the genotype's position, the orientation within 35 degrees of it. The TCP
 (:data:`ADDED_TCP_LINK`, carried by the fixed jaw) lies midway between the fixed jaw's tip and
 the open moving jaw's, its y axis across the jaws. ManiSkill's rest keyframe turns the base a
 quarter turn so the arm faces +x: :attr:`~RobotDescription.base_mount`. The gripper's drive is
@@ -654,6 +654,6 @@ SO100 = RobotDescription(
     tcp_frame=TCPFrame("Fixed_Jaw", (-0.02, -0.09, 0.0), frame_quaternion(approach=(0, -1, 0), closing=(1, 0, 0))),
     opening=0.06,
     base_mount=yaw_pose(90.0),
-    ik=IKSettings(position_tolerance=2e-3, rotation_tolerance=0.35, position_first=True),
+    ik=IKSettings(position_tolerance=2e-3, rotation_tolerance=0.6, position_first=True),
     reach=SO100_REACH,
 )

@@ -62,7 +62,7 @@ class RunConfig:
         batch_size: genotypes evaluated per generation.
         selection: ``explore`` (QDTraj), ``success``, ``success_unsolved`` or ``random``
             (``qd.selection``).
-        robot: robot passed to the evaluator (``panda``, ``floating_panda_gripper``, ...).
+        robot: robot passed to the evaluator, a name of ``qdtraj_maniskill.robots.ROBOTS``.
         seed: seeds the QD generator and the evaluator.
         out: output folder.
         checkpoint_every: generations between checkpoints.

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from qdtraj_maniskill.core.errors import excerpt
+from qdtraj_maniskill.robots import ROBOTS, RobotUnavailableError, robot_description
 from qdtraj_maniskill.tasks.fields import (
     Where,
     check_keys,
@@ -22,7 +23,7 @@ from qdtraj_maniskill.tasks.fields import (
 from qdtraj_maniskill.tasks.joint_values import LIMIT_TOLERANCE, TASK_JOINT_TYPES
 
 DEFAULT_TASK = "experimental_box:hinge_close"
-DEFAULT_ROBOT = "panda"
+DEFAULT_ROBOT = ROBOTS["panda"].name
 DEFAULT_OBJECT_POSE = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 DEFAULT_ROBOT_POSE = (-0.80, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 BUILTIN_PREFIX = "builtin:"
@@ -143,6 +144,11 @@ class ActivationTask:
             parse_string(getattr(self, field), where, field)
         for field in ("description", "object_name", "category", "moving_link_label"):
             parse_string(getattr(self, field), where, field, allow_empty=True)
+        if self.robot not in ROBOTS:
+            try:
+                robot_description(self.robot, check_assets=False)
+            except RobotUnavailableError as error:
+                raise where.error("robot", str(error)) from None
         if self.joint_type not in TASK_JOINT_TYPES:
             raise where.error("joint_type", f"{excerpt(self.joint_type)} is not one of {list(TASK_JOINT_TYPES)}")
         limits = self.joint_limits

@@ -100,8 +100,8 @@ SUITE_FIELDS = FieldSection(
 
 _ROBOT = TaskField(
     "robot", False, "robot uid", DEFAULT_ROBOT,
-    "The robot that is placed and evaluated: panda (an arm on a fixed base, placed by IK) or floating_panda_gripper "
-    "(the panda hand alone, its root at the start pose).",
+    "The robot that is placed and evaluated: an arm placed by IK (panda, panda_wristcam, fetch, so100, koch-v1.1) "
+    "or floating_panda_gripper (the panda hand alone, its root at the start pose); docs/guide/robots.md.",
 )  # fmt: skip
 _ROBOT_POSE = TaskField(
     "robot_pose", False, f"{_POSE} or {AUTO_ROBOT_POSE}", AUTO_ROBOT_POSE,

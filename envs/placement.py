@@ -14,6 +14,8 @@ from . import pose_arrays
 
 MAX_REFINE_STEP = 0.2
 """Radians: the largest joint step of one position-first refinement iteration."""
+MIN_REFINE_STEP = 2e-3
+"""Radians: the position-first refinement stops once the position is reached and no joint moves more."""
 
 
 class ArmIKSolver:
@@ -131,38 +133,45 @@ class ArmIKSolver:
         return qpos
 
     def _refine_position_first(
-        self, qpos: np.ndarray, target: sapien.Pose, iterations: int = 100
+        self, qpos: np.ndarray, target: sapien.Pose, iterations: int = 60
     ) -> tuple[np.ndarray, bool]:
-        """Damped least squares on the position alone, the rotation error reduced in the null
-        space of the position task (a prioritised IK). Returns ``(qpos, converged)``: converged
-        when the position error is under a tenth of the tolerance."""
+        """Damped least squares on the position alone until it is reached, then the rotation
+        error reduced in the null space of the position task (a prioritised IK) until the steps
+        become small. Returns ``(qpos, converged)``: converged when the position error is under a
+        tenth of the tolerance."""
         arm = self._arm_mask.astype(bool)
+        lower, upper = self._lower[arm], self._upper[arm]
         qpos = qpos.copy()
+        goal = np.asarray(target.p, dtype=np.float64)
         target_rotation = _rotation_matrix(target.q)
-        damping = 1e-4
-        for iteration in range(iterations):
+        damping = 1e-4 * np.eye(3)
+        rotating = False
+        for _ in range(iterations):
             self._model.compute_forward_kinematics(qpos)
             reached = self._model.get_link_pose(self._tcp_index)
+            position_error = goal - reached.p
+            position_reached = float(position_error @ position_error) < (self._position_tolerance / 10) ** 2
+            rotating = rotating or position_reached
             rotation = _rotation_matrix(reached.q)
-            position_error = np.asarray(target.p, dtype=np.float64) - reached.p
-            if np.linalg.norm(position_error) < self._position_tolerance / 10 and iteration >= iterations // 3:
-                return qpos, True
             local = np.asarray(self._model.compute_single_link_local_jacobian(qpos, self._tcp_index))[:, arm]
-            linear, angular = rotation @ local[:3], rotation @ local[3:]
-            linear_inverse = linear.T @ np.linalg.inv(linear @ linear.T + damping * np.eye(3))
+            linear = rotation @ local[:3]
+            linear_inverse = linear.T @ np.linalg.solve(linear @ linear.T + damping, np.eye(3))
             step = linear_inverse @ position_error
-            null_space = np.eye(len(step)) - linear_inverse @ linear
-            rotation_error = _rotation_vector(target_rotation @ rotation.T)
-            projected = angular @ null_space
-            secondary = np.linalg.lstsq(projected, rotation_error - angular @ step, rcond=1e-2)[0]
-            step = step + 0.5 * null_space @ secondary if iteration >= iterations // 3 else step
+            if rotating:
+                angular = rotation @ local[3:]
+                null_space = np.eye(len(step)) - linear_inverse @ linear
+                rotation_error = _rotation_vector(target_rotation @ rotation.T)
+                secondary = np.linalg.lstsq(angular @ null_space, rotation_error - angular @ step, rcond=1e-2)[0]
+                step = step + 0.5 * null_space @ secondary
             largest = np.abs(step).max()
+            if rotating and position_reached and largest < MIN_REFINE_STEP:
+                return qpos, True
             if largest > MAX_REFINE_STEP:  # a long step leaves the region where the Jacobian holds
                 step = step * (MAX_REFINE_STEP / largest)
-            qpos[arm] = np.clip(qpos[arm] + step, self._lower[arm], self._upper[arm])
+            qpos[arm] = np.clip(qpos[arm] + step, lower, upper)
         self._model.compute_forward_kinematics(qpos)
         reached = self._model.get_link_pose(self._tcp_index)
-        return qpos, bool(np.linalg.norm(np.asarray(target.p) - reached.p) < self._position_tolerance)
+        return qpos, bool(np.linalg.norm(goal - reached.p) < self._position_tolerance)
 
     def clip(self, qpos: np.ndarray) -> np.ndarray:
         """``qpos`` clipped to the joint limits."""

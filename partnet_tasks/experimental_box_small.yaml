@@ -10,7 +10,7 @@ object:
   pose: [0, 0, 0, 1, 0, 0, 0]
 defaults:
   robot: so100
-  robot_pose: [-0.30, -0.05, 0, 1, 0, 0, 0]
+  robot_pose: [-0.36, 0.09, 0, 1, 0, 0, 0]
 tasks:
   hinge_close:
     joint: door_hinge

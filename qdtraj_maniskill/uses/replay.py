@@ -229,12 +229,35 @@ class PathFollower:
 
     def __init__(self, env: ArticulationActivationEnv, trajectory: torch.Tensor, qpos: torch.Tensor):
         controller = env.agent.controller
-        arm_keys = (
-            [key for key in controller.controllers if key != "gripper"]
-            if isinstance(controller, CombinedController)
-            else []
-        )
-        if len(arm_keys) != 1 or "gripper" not in controller.controllers:
+        device = env.device
+        self._mode = env.control_mode
+        self._qpos = qpos.to(device, torch.float32)
+        description = env.robot_description
+        if not isinstance(controller, CombinedController):
+            # One controller over every joint (SO-100's, Koch's): the gripper joints' targets are
+            # the recording's closing target, the others the recorded path.
+            self._single = controller
+            if self._mode != "pd_joint_pos" or type(controller) is not PDJointPosController:
+                raise ReplayInputError(
+                    f"cannot follow a path with {description.name}'s controller {controller!r} in {self._mode}: its "
+                    "replays run in pd_joint_pos"
+                )
+            self._check_absolute(controller)
+            joints = controller.active_joint_indices.cpu()
+            names = [joint.name for joint in env.agent.robot.get_active_joints()]
+            gripper = torch.tensor([names[int(j)] in description.gripper_joints for j in joints], device=device)
+            targets = self._qpos[:, joints]
+            self._joint_targets = torch.where(gripper, torch.full_like(targets, description.gripper_closed), targets)
+            return
+        self._single = None
+        gripper_keys = [key for key in controller.controllers if key == "gripper"]
+        carrying = set(description.drive_joints)
+        arm_keys = [
+            key
+            for key, part in controller.controllers.items()
+            if key != "gripper" and carrying & {joint.name for joint in part.joints}
+        ]
+        if len(arm_keys) != 1 or not gripper_keys:
             raise ReplayInputError(
                 f"cannot follow a path with controller {controller!r}: expected one arm (or root) and one gripper "
                 "controller"
@@ -243,20 +266,19 @@ class PathFollower:
         self._arm_key = arm_keys[0]
         self._arm = controller.controllers[self._arm_key]
         gripper = controller.controllers["gripper"]
-        device = env.device
         self._gripper_closed = torch.as_tensor(gripper.single_action_space.low, dtype=torch.float32, device=device)[
             None
         ]
-        self._mode = env.control_mode
+        # Any other controller (a mobile base's, a torso's) holds its joints where they were recorded.
+        self._held = {
+            key: part for key, part in controller.controllers.items() if key not in (self._arm_key, "gripper")
+        }
         if self._mode == "pd_joint_pos":
-            if (
-                type(self._arm) is not PDJointPosController
-                or self._arm.config.use_delta
-                or self._arm.config.normalize_action
-            ):
+            if type(self._arm) is not PDJointPosController:
                 raise ReplayInputError(
                     f"pd_joint_pos replays need absolute, unnormalised joint targets, got {self._arm!r}"
                 )
+            self._check_absolute(self._arm)
             self._joint_targets = qpos[:, self._arm.active_joint_indices.cpu()].to(device, torch.float32)
         elif self._mode == "pd_ee_delta_pose":
             config = self._arm.config
@@ -280,8 +302,25 @@ class PathFollower:
                 f"cannot follow a path in control mode {self._mode!r}: one of {list(SUPPORTED_CONTROL_MODES)}"
             )
 
+    @staticmethod
+    def _check_absolute(controller) -> None:
+        if controller.config.use_delta or controller.config.normalize_action:
+            raise ReplayInputError(
+                f"pd_joint_pos replays need absolute, unnormalised joint targets, got {controller!r}"
+            )
+
+    def _held_action(self, part, t: int) -> torch.Tensor:
+        """A held controller's action: the recorded positions of its joints where it takes
+        absolute targets, else zeros (a delta or velocity controller keeps them still)."""
+        size = part.single_action_space.shape[0]
+        if isinstance(part, PDJointPosController) and not part.config.use_delta and not part.config.normalize_action:
+            return self._qpos[t + 1, part.active_joint_indices.cpu()][None]
+        return torch.zeros(1, size, device=self._qpos.device)
+
     def action(self, t: int) -> torch.Tensor:
         """``[1, A]`` action of control step ``t`` (0-based), toward the recorded state at ``t + 1``."""
+        if self._single is not None:
+            return self._joint_targets[t + 1][None]
         if self._mode == "pd_joint_pos":
             arm = self._joint_targets[t + 1][None]
         else:
@@ -292,7 +331,8 @@ class PathFollower:
             rotation = matrix_to_euler_angles(quaternion_to_matrix(turn), "XYZ") / self._rot_scale
             rotation = rotation / rotation.norm(dim=1, keepdim=True).clamp(min=1.0)
             arm = torch.cat([position, rotation], dim=1)
-        return self._controller.from_action_dict({self._arm_key: arm, "gripper": self._gripper_closed})
+        held = {key: self._held_action(part, t) for key, part in self._held.items()}
+        return self._controller.from_action_dict({self._arm_key: arm, "gripper": self._gripper_closed, **held})
 
 
 def _vector3(bound: float | Sequence[float], device: torch.device) -> torch.Tensor:

@@ -1,6 +1,7 @@
-"""The panda's reach map that ``robot_pose: auto`` places the base with (``tasks/robot_placement.py``).
+"""A robot's reach map, which ``robot_pose: auto`` places its base with (``tasks/robot_placement.py``).
 
-    python benchmarks/reach_map.py --partnet-dir ../shared/partnet-mobility
+    python benchmarks/reach_map.py --robot panda --partnet-dir ../shared/partnet-mobility
+    python benchmarks/reach_map.py --robot so100            # orientations of the box's tasks
 
 Hand orientations are those the search starts from: grasp candidates (``env.grasp_candidates()``,
 the surface sampler's) on the moving parts of :data:`CALIBRATION_TASKS`, objects standing front
@@ -8,7 +9,9 @@ towards -x as every placed object does; :data:`ORIENTATIONS` of them are drawn w
 For each cell of a grid of TCP positions in the base frame (azimuth from the base's heading,
 horizontal distance from its vertical axis, height above it), the map holds the share of those
 orientations the env's own multi-start IK (:class:`~qdtraj_maniskill.envs.placement.ArmIKSolver`,
-20 starts, its tolerances) reaches. It prints the table as ``PANDA_REACH_MAP`` holds it.
+its starts, the robot's IK settings) reaches. The grid is the robot's own reach map's axes
+(``qdtraj_maniskill/robots/<robot>.py``); it prints the table as that module holds it. Without
+``--partnet-dir`` the orientations come from the box's tasks (:data:`BOX_TASKS`).
 """
 
 from __future__ import annotations
@@ -24,10 +27,13 @@ if __name__ == "__main__":
 
 import numpy as np  # noqa: E402
 
-AZIMUTHS = (-90.0, -45.0, 0.0, 45.0, 90.0)
-DISTANCES = tuple(np.round(np.arange(0.0, 1.001, 0.1), 3))
-HEIGHTS = tuple(np.round(np.arange(-0.4, 1.201, 0.1), 3))
 ORIENTATIONS = 32
+BOX_TASKS = (
+    "experimental_box:hinge_close",
+    "experimental_box:slider_open",
+    "experimental_box_small:hinge_close",
+    "experimental_box_small:slider_open",
+)
 CALIBRATION_TASKS = (
     "partnet_dev:cabinet_45213_door_open",
     "partnet_dev:cabinet_45213_top_drawer_open",
@@ -47,7 +53,7 @@ CALIBRATION_TASKS = (
 """A door, drawer or lid of each kind of object in the dev suite: where the orientations come from."""
 
 
-def _env(task):
+def _env(task, robot: str = "panda", ik_starts: int = 20):
     import gymnasium as gym
 
     import qdtraj_maniskill  # noqa: F401  (registers the env)
@@ -55,20 +61,24 @@ def _env(task):
     return gym.make(
         "ArticulationActivation-v0",
         task=task,
-        robot_uids="panda",
+        robot_uids=robot,
+        ik_starts=ik_starts,
         sim_backend="physx_cpu",
         render_backend="none",
         obs_mode="none",
     ).unwrapped
 
 
-def candidate_orientations(partnet_dir: str, per_task: int = 16, seed: int = 0) -> np.ndarray:
-    """``[ORIENTATIONS, 4]`` world quaternions of grasp candidates, drawn from the calibration tasks."""
+def candidate_orientations(
+    partnet_dir: str | None, per_task: int = 16, seed: int = 0, count: int = ORIENTATIONS
+) -> np.ndarray:
+    """``[count, 4]`` world quaternions of grasp candidates, drawn from the calibration tasks
+    (the box's without ``partnet_dir``)."""
     from qdtraj_maniskill.tasks import load_task
 
     rng = np.random.default_rng(seed)
     pool = []
-    for ref in CALIBRATION_TASKS:
+    for ref in CALIBRATION_TASKS if partnet_dir else BOX_TASKS:
         task = load_task(ref, partnet_dir=partnet_dir)
         env = _env(task)
         env.reset(seed=0)
@@ -77,24 +87,36 @@ def candidate_orientations(partnet_dir: str, per_task: int = 16, seed: int = 0) 
         if len(candidates):
             pool.append(candidates[rng.choice(len(candidates), size=min(per_task, len(candidates)), replace=False), 3:])
     pool = np.concatenate(pool)
-    return pool[rng.choice(len(pool), size=ORIENTATIONS, replace=False)]
+    return pool[rng.choice(len(pool), size=count, replace=False)]
 
 
-def reach_map(quaternions: np.ndarray) -> np.ndarray:
-    """``[len(AZIMUTHS), len(HEIGHTS), len(DISTANCES)]`` shares of ``quaternions`` reached."""
+def reach_map(quaternions: np.ndarray, robot: str = "panda", ik_starts: int = 20) -> np.ndarray:
+    """``[azimuths, heights, distances]`` shares of ``quaternions`` the robot's IK reaches, on
+    its reach map's axes (positions in the frame a task's ``robot_pose`` gives: x towards the object)."""
     import sapien
 
-    env = _env("experimental_box:hinge_close")
+    from qdtraj_maniskill.envs import pose_arrays
+    from qdtraj_maniskill.robots import ROBOTS
+
+    axes = ROBOTS[robot].reach
+    azimuths, distances, heights = axes.azimuths, np.linspace(*axes.distances), np.linspace(*axes.heights)
+    env = _env("experimental_box:hinge_close", robot, ik_starts)
     env.reset(seed=0)
     solver = env.robot_setup.ik_solver
-    table = np.zeros((len(AZIMUTHS), len(HEIGHTS), len(DISTANCES)))
-    for a, azimuth in enumerate(np.radians(AZIMUTHS)):
-        for i, height in enumerate(HEIGHTS):
-            for j, distance in enumerate(DISTANCES):
+    # From the task's robot_pose frame into the robot root's (its base_mount turns some robots).
+    mount_inverse = pose_arrays.inverse(np.asarray(ROBOTS[robot].base_mount, dtype=np.float32)[None])
+    table = np.zeros((len(azimuths), len(heights), len(distances)))
+    for a, azimuth in enumerate(np.radians(azimuths)):
+        for i, height in enumerate(heights):
+            for j, distance in enumerate(distances):
                 position = [float(distance * np.cos(azimuth)), float(distance * np.sin(azimuth)), float(height)]
+                targets = pose_arrays.multiply(
+                    mount_inverse,
+                    np.concatenate([np.tile(position, (len(quaternions), 1)), quaternions], axis=1).astype(np.float32),
+                )
                 reached = sum(
-                    any(solver.solve_start(k, sapien.Pose(position, q)) is not None for k in range(solver.num_starts))
-                    for q in quaternions
+                    any(solver.solve_start(k, sapien.Pose(t[:3], t[3:])) is not None for k in range(solver.num_starts))
+                    for t in targets
                 )
                 table[a, i, j] = reached / len(quaternions)
     env.close()
@@ -103,17 +125,22 @@ def reach_map(quaternions: np.ndarray) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--partnet-dir", required=True)
+    parser.add_argument("--robot", default="panda", help="a described robot with an arm (default: panda)")
+    parser.add_argument("--partnet-dir", default=None, help="orientations from the dev suite (default: the box's)")
+    parser.add_argument("--orientations", type=int, default=ORIENTATIONS, help="orientations per cell")
+    parser.add_argument("--ik-starts", type=int, default=20, help="IK starts per target (the env's default: 20)")
     args = parser.parse_args()
+    from qdtraj_maniskill.robots import ROBOTS, robot_description
+
+    axes = robot_description(args.robot).reach
     started = time.perf_counter()
-    table = reach_map(candidate_orientations(args.partnet_dir))
-    print(f"# {ORIENTATIONS} grasp-candidate orientations per cell, {time.perf_counter() - started:.0f} s")
-    print(f"REACH_MAP_AZIMUTHS = {AZIMUTHS}")
-    print(f"REACH_MAP_DISTANCES = ({DISTANCES[0]}, {DISTANCES[-1]}, {len(DISTANCES)})")
-    print(f"REACH_MAP_HEIGHTS = ({HEIGHTS[0]}, {HEIGHTS[-1]}, {len(HEIGHTS)})")
-    print("PANDA_REACH_MAP = (")
-    for azimuth, block in zip(AZIMUTHS, table):
-        print(f"    (  # azimuth {azimuth:+.0f} deg; rows: heights {HEIGHTS[0]:+.1f} to {HEIGHTS[-1]:+.1f} m")
+    table = reach_map(candidate_orientations(args.partnet_dir, count=args.orientations), args.robot, args.ik_starts)
+    print(f"# {args.orientations} grasp-candidate orientations per cell, {args.ik_starts} IK starts, "
+          f"{time.perf_counter() - started:.0f} s")  # fmt: skip
+    name = ROBOTS[args.robot].name.upper().replace("-", "_").replace(".", "_")
+    print(f"{name}_REACH_MAP = (")
+    for azimuth, block in zip(axes.azimuths, table):
+        print(f"    (  # azimuth {azimuth:+.0f} deg; rows: heights {axes.heights[0]:+.2f} to {axes.heights[1]:+.2f} m")
         for row in block:
             print("        (" + ", ".join(f"{v:.2f}" for v in row) + "),")
         print("    ),")

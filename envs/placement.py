@@ -14,6 +14,8 @@ from . import pose_arrays
 
 MAX_REFINE_STEP = 0.2
 """Radians: the largest joint step of one position-first refinement iteration."""
+POSITION_ITERATIONS = 20
+"""Iterations the position-first refinement gives the position alone before it gives a start up."""
 MIN_REFINE_STEP = 2e-3
 """Radians: the position-first refinement stops once the position is reached and no joint moves more."""
 
@@ -146,12 +148,14 @@ class ArmIKSolver:
         target_rotation = _rotation_matrix(target.q)
         damping = 1e-4 * np.eye(3)
         rotating = False
-        for _ in range(iterations):
+        for iteration in range(iterations):
             self._model.compute_forward_kinematics(qpos)
             reached = self._model.get_link_pose(self._tcp_index)
             position_error = goal - reached.p
             position_reached = float(position_error @ position_error) < (self._position_tolerance / 10) ** 2
             rotating = rotating or position_reached
+            if not rotating and iteration >= POSITION_ITERATIONS:
+                return qpos, False  # the position alone does not converge from this start
             rotation = _rotation_matrix(reached.q)
             local = np.asarray(self._model.compute_single_link_local_jacobian(qpos, self._tcp_index))[:, arm]
             linear = rotation @ local[:3]

@@ -384,7 +384,7 @@ def _build_task(
         if lift > 0:
             obj = dataclasses.replace(obj, pose=(*obj.pose[:2], obj.pose[2] + lift, *obj.pose[3:]))
     robot_pose, placement_line = _resolve_robot_pose(
-        spec, defaults, obj, joint.name, s_init, s_target, hold, where, remedies
+        spec, defaults, obj, joint.name, s_init, s_target, hold, where, remedies, robot=robot
     )
     description = parse_string(spec.get("description", ""), where, "description", allow_empty=True)
     task = ActivationTask(
@@ -437,6 +437,7 @@ def _resolve_robot_pose(
     hold: tuple[tuple[str, float], ...],
     where: Where,
     remedies: bool = True,
+    robot: str = DEFAULT_ROBOT,
 ) -> tuple[tuple[float, ...], str]:
     """The task's ``robot_pose`` (its own, else the defaults', else ``auto``; the fixed
     :data:`DEFAULT_ROBOT_POSE` without ``remedies``) and, when placed from the geometry
@@ -469,7 +470,9 @@ def _resolve_robot_pose(
 
     try:
         placement = place_robot(
-            ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)), base_height=height
+            ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)),
+            base_height=height,
+            reach=_reach_of(robot),
         )
     except PlacementError as e:
         raise where.urdf_error(field, e) from e
@@ -479,6 +482,18 @@ def _resolve_robot_pose(
         # Left to the loader, a part it cannot read the geometry of keeps the fixed base.
         return DEFAULT_ROBOT_POSE, ""
     return placement.pose, placement.how
+
+
+def _reach_of(robot: str):
+    """The reach map ``robot_pose: auto`` places ``robot`` with: its description's; the panda's for
+    a robot without an arm (a floating gripper's root goes to each start pose; its base pose only
+    says where it would stand) or an unknown one (which the task's own check refuses)."""
+    from qdtraj_maniskill.robots import ROBOTS
+
+    description = ROBOTS.get(robot)
+    if description is None or description.reach is None:
+        return ROBOTS["panda"].reach
+    return description.reach
 
 
 class _UniqueKeyLoader(BoundedSafeLoader):

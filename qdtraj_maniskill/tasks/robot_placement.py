@@ -9,8 +9,8 @@ whole motion of the part, from ``s_init`` to ``s_target``:
 * **reach along the motion**: points spread over the moving part's surface (the moving link and
   the links it carries; points deeper than :data:`EXPOSED_DEPTH` inside the object's body box,
   a drawer's sides and back, are left out) are carried along the motion; at each position the
-  share of hand orientations the arm reaches there is read from the arm's reach map
-  (:data:`PANDA_REACH_MAP`, measured with the env's own IK by ``benchmarks/reach_map.py``). A
+  share of hand orientations the arm reaches there is read from the arm's reach map (its
+  robot description's ``reach``, measured with the env's own IK by ``benchmarks/reach_map.py``). A
   point's *held reach* is its worst share over the motion: a base from which the part leaves
   the arm's reach at ``s_target`` scores low however well it reaches the start. The base's score
   is the mean held reach over the points;
@@ -54,118 +54,11 @@ import numpy as np
 
 from qdtraj_maniskill.partnet import ObjectDescription
 from qdtraj_maniskill.partnet.urdf import URDFError, geometry_points, urdf_transform
+from qdtraj_maniskill.robots import ROBOTS, ReachMap
 
 FIXED_ROBOT_POSE = (-0.80, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 """The fixed base of a task that gives ``robot_pose`` as numbers in the sample suites, and of a
 task loaded without the tool's own choices (``remedies=False``)."""
-SHOULDER_HEIGHT = 0.333
-"""Metres: the panda's shoulder (joint 2) above its base."""
-REACH_MAP_AZIMUTHS = (-90.0, -45.0, 0.0, 45.0, 90.0)
-REACH_MAP_DISTANCES = (0.0, 1.0, 11)
-REACH_MAP_HEIGHTS = (-0.4, 1.2, 17)
-"""The reach map's axes: bearing of the TCP from the base's heading (degrees; beyond +-90 deg the
-map reads 0), ``(first, last, count)`` of its horizontal distance from the base's vertical axis
-and of its height above the base (metres)."""
-PANDA_REACH_MAP = (
-    (  # azimuth -90 deg; rows: heights -0.4 to +1.2 m
-        (0.00, 0.00, 0.09, 0.09, 0.06, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.28, 0.19, 0.19, 0.19, 0.19, 0.19, 0.03, 0.00, 0.00, 0.00, 0.00),
-        (0.72, 0.72, 0.56, 0.50, 0.53, 0.47, 0.31, 0.12, 0.00, 0.00, 0.00),
-        (0.78, 0.75, 0.75, 0.66, 0.59, 0.47, 0.50, 0.25, 0.16, 0.00, 0.00),
-        (0.75, 0.78, 0.88, 0.78, 0.78, 0.62, 0.56, 0.34, 0.25, 0.00, 0.00),
-        (0.78, 0.72, 0.75, 0.88, 0.84, 0.62, 0.59, 0.38, 0.25, 0.16, 0.00),
-        (0.75, 0.59, 0.66, 0.72, 0.84, 0.75, 0.56, 0.41, 0.28, 0.19, 0.00),
-        (0.88, 0.66, 0.62, 0.66, 0.81, 0.78, 0.50, 0.34, 0.31, 0.22, 0.00),
-        (0.88, 0.81, 0.69, 0.66, 0.81, 0.75, 0.47, 0.50, 0.31, 0.25, 0.00),
-        (0.88, 0.88, 0.69, 0.78, 0.91, 0.94, 0.56, 0.53, 0.38, 0.25, 0.00),
-        (0.75, 0.78, 0.72, 0.81, 0.88, 0.75, 0.62, 0.59, 0.38, 0.22, 0.00),
-        (0.91, 0.75, 0.84, 0.94, 0.88, 0.66, 0.62, 0.53, 0.31, 0.00, 0.00),
-        (0.94, 0.94, 0.81, 0.81, 0.78, 0.59, 0.53, 0.41, 0.19, 0.00, 0.00),
-        (0.91, 0.91, 0.91, 0.81, 0.66, 0.50, 0.41, 0.25, 0.00, 0.00, 0.00),
-        (0.81, 0.78, 0.81, 0.69, 0.47, 0.38, 0.25, 0.00, 0.00, 0.00, 0.00),
-        (0.66, 0.59, 0.41, 0.34, 0.34, 0.09, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.19, 0.16, 0.16, 0.16, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-    ),
-    (  # azimuth -45 deg; rows: heights -0.4 to +1.2 m
-        (0.00, 0.00, 0.06, 0.09, 0.09, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.28, 0.19, 0.19, 0.22, 0.19, 0.16, 0.06, 0.00, 0.00, 0.00, 0.00),
-        (0.72, 0.72, 0.66, 0.56, 0.56, 0.41, 0.34, 0.12, 0.00, 0.00, 0.00),
-        (0.78, 0.78, 0.78, 0.75, 0.78, 0.59, 0.47, 0.41, 0.19, 0.00, 0.00),
-        (0.75, 0.84, 0.78, 0.84, 0.81, 0.69, 0.56, 0.53, 0.34, 0.00, 0.00),
-        (0.78, 0.69, 0.78, 0.91, 1.00, 0.94, 0.69, 0.59, 0.44, 0.16, 0.00),
-        (0.75, 0.56, 0.62, 0.72, 0.94, 0.94, 0.72, 0.69, 0.50, 0.28, 0.00),
-        (0.88, 0.66, 0.62, 0.62, 0.91, 0.94, 0.88, 0.66, 0.47, 0.31, 0.00),
-        (0.88, 0.78, 0.66, 0.66, 0.91, 0.91, 0.81, 0.59, 0.47, 0.34, 0.00),
-        (0.88, 0.91, 0.62, 0.91, 0.97, 0.91, 0.81, 0.53, 0.50, 0.28, 0.00),
-        (0.75, 0.81, 0.81, 0.94, 0.97, 1.00, 0.69, 0.56, 0.50, 0.03, 0.00),
-        (0.91, 0.88, 0.94, 0.97, 0.97, 0.84, 0.62, 0.53, 0.44, 0.00, 0.00),
-        (0.94, 0.94, 1.00, 0.97, 0.88, 0.75, 0.59, 0.47, 0.16, 0.00, 0.00),
-        (0.91, 0.91, 0.88, 0.81, 0.78, 0.62, 0.53, 0.25, 0.00, 0.00, 0.00),
-        (0.81, 0.81, 0.78, 0.66, 0.59, 0.50, 0.19, 0.00, 0.00, 0.00, 0.00),
-        (0.66, 0.66, 0.53, 0.47, 0.25, 0.12, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.19, 0.16, 0.16, 0.12, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-    ),
-    (  # azimuth +0 deg; rows: heights -0.4 to +1.2 m
-        (0.00, 0.00, 0.00, 0.06, 0.09, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.28, 0.19, 0.22, 0.22, 0.22, 0.16, 0.09, 0.00, 0.00, 0.00, 0.00),
-        (0.72, 0.69, 0.62, 0.66, 0.62, 0.50, 0.34, 0.16, 0.00, 0.00, 0.00),
-        (0.78, 0.78, 0.81, 0.78, 0.75, 0.75, 0.59, 0.31, 0.12, 0.00, 0.00),
-        (0.75, 0.78, 0.88, 0.91, 0.81, 0.78, 0.69, 0.53, 0.31, 0.00, 0.00),
-        (0.78, 0.72, 0.66, 0.78, 0.81, 0.88, 0.81, 0.69, 0.31, 0.16, 0.00),
-        (0.75, 0.53, 0.56, 0.72, 0.81, 0.91, 0.88, 0.81, 0.34, 0.22, 0.00),
-        (0.88, 0.59, 0.66, 0.62, 0.78, 0.81, 0.78, 0.72, 0.34, 0.25, 0.00),
-        (0.88, 0.84, 0.69, 0.75, 0.94, 0.84, 0.81, 0.81, 0.28, 0.25, 0.00),
-        (0.88, 0.88, 0.81, 0.94, 1.00, 0.94, 1.00, 0.88, 0.38, 0.25, 0.00),
-        (0.75, 0.84, 0.78, 0.94, 1.00, 0.97, 0.97, 0.69, 0.34, 0.19, 0.00),
-        (0.91, 0.91, 0.94, 0.97, 0.97, 1.00, 0.78, 0.56, 0.28, 0.00, 0.00),
-        (0.94, 0.97, 0.97, 0.97, 0.97, 0.81, 0.62, 0.34, 0.19, 0.00, 0.00),
-        (0.91, 0.91, 0.88, 0.88, 0.84, 0.72, 0.34, 0.28, 0.00, 0.00, 0.00),
-        (0.81, 0.81, 0.81, 0.72, 0.66, 0.41, 0.28, 0.00, 0.00, 0.00, 0.00),
-        (0.66, 0.66, 0.50, 0.38, 0.31, 0.09, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.19, 0.19, 0.16, 0.09, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-    ),
-    (  # azimuth +45 deg; rows: heights -0.4 to +1.2 m
-        (0.00, 0.00, 0.03, 0.09, 0.09, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.28, 0.19, 0.19, 0.19, 0.16, 0.19, 0.12, 0.00, 0.00, 0.00, 0.00),
-        (0.72, 0.69, 0.72, 0.69, 0.47, 0.44, 0.38, 0.19, 0.00, 0.00, 0.00),
-        (0.78, 0.78, 0.75, 0.75, 0.69, 0.56, 0.50, 0.38, 0.16, 0.00, 0.00),
-        (0.75, 0.78, 0.94, 0.78, 0.75, 0.66, 0.50, 0.50, 0.38, 0.00, 0.00),
-        (0.78, 0.81, 0.69, 0.88, 0.91, 0.75, 0.47, 0.56, 0.47, 0.09, 0.00),
-        (0.75, 0.44, 0.53, 0.81, 0.94, 0.78, 0.72, 0.59, 0.53, 0.28, 0.00),
-        (0.88, 0.53, 0.50, 0.69, 0.88, 0.94, 0.72, 0.62, 0.59, 0.34, 0.00),
-        (0.88, 0.69, 0.59, 0.72, 1.00, 1.00, 0.84, 0.66, 0.59, 0.34, 0.00),
-        (0.88, 0.84, 0.62, 0.88, 1.00, 1.00, 0.78, 0.66, 0.56, 0.25, 0.00),
-        (0.75, 0.84, 0.88, 1.00, 1.00, 1.00, 0.69, 0.69, 0.47, 0.03, 0.00),
-        (0.91, 0.91, 0.97, 1.00, 1.00, 0.81, 0.66, 0.56, 0.50, 0.00, 0.00),
-        (0.94, 0.97, 1.00, 0.97, 0.88, 0.66, 0.66, 0.47, 0.09, 0.00, 0.00),
-        (0.91, 0.91, 0.91, 0.88, 0.66, 0.66, 0.53, 0.25, 0.00, 0.00, 0.00),
-        (0.81, 0.81, 0.78, 0.69, 0.62, 0.47, 0.22, 0.00, 0.00, 0.00, 0.00),
-        (0.66, 0.59, 0.50, 0.47, 0.28, 0.12, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.19, 0.19, 0.16, 0.12, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-    ),
-    (  # azimuth +90 deg; rows: heights -0.4 to +1.2 m
-        (0.00, 0.00, 0.06, 0.09, 0.06, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.28, 0.22, 0.16, 0.16, 0.09, 0.16, 0.16, 0.00, 0.00, 0.00, 0.00),
-        (0.72, 0.69, 0.59, 0.44, 0.31, 0.34, 0.22, 0.19, 0.00, 0.00, 0.00),
-        (0.78, 0.75, 0.72, 0.69, 0.69, 0.53, 0.44, 0.34, 0.28, 0.00, 0.00),
-        (0.75, 0.78, 0.78, 0.84, 0.81, 0.62, 0.50, 0.38, 0.34, 0.00, 0.00),
-        (0.78, 0.78, 0.78, 0.88, 0.94, 0.72, 0.59, 0.41, 0.31, 0.16, 0.00),
-        (0.75, 0.62, 0.66, 0.75, 0.91, 0.94, 0.66, 0.50, 0.38, 0.28, 0.00),
-        (0.88, 0.62, 0.62, 0.69, 0.94, 0.97, 0.66, 0.50, 0.34, 0.28, 0.00),
-        (0.88, 0.66, 0.59, 0.72, 0.84, 0.88, 0.59, 0.50, 0.41, 0.25, 0.00),
-        (0.88, 0.75, 0.66, 0.88, 0.91, 0.88, 0.59, 0.53, 0.38, 0.25, 0.00),
-        (0.75, 0.72, 0.72, 1.00, 0.97, 0.81, 0.62, 0.50, 0.31, 0.19, 0.00),
-        (0.91, 0.84, 0.91, 1.00, 0.91, 0.75, 0.62, 0.34, 0.31, 0.00, 0.00),
-        (0.94, 0.94, 0.97, 0.91, 0.91, 0.66, 0.50, 0.38, 0.25, 0.00, 0.00),
-        (0.91, 0.88, 0.88, 0.84, 0.62, 0.53, 0.38, 0.31, 0.00, 0.00, 0.00),
-        (0.81, 0.78, 0.75, 0.56, 0.44, 0.38, 0.31, 0.00, 0.00, 0.00, 0.00),
-        (0.66, 0.53, 0.34, 0.34, 0.34, 0.22, 0.00, 0.00, 0.00, 0.00, 0.00),
-        (0.19, 0.19, 0.19, 0.12, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00),
-    ),
-)
-"""The panda's reach: the share of 32 grasp-candidate hand orientations (the surface sampler's, on
-the doors, drawers and lids of the dev suite's objects) its IK reaches at each position
-(azimuth, height, distance); ``benchmarks/reach_map.py`` measures it."""
 OWN_BODY_RADIUS = 0.20
 OWN_BODY_HEIGHT = 0.60
 """Metres: a TCP closer than this to the base's axis and lower than this above the base would be
@@ -420,15 +313,21 @@ def _exit_distance(points: np.ndarray, directions: np.ndarray, equations: np.nda
     return distance.min(axis=1)
 
 
-def reach_share(azimuth: np.ndarray, distance: np.ndarray, height: np.ndarray) -> np.ndarray:
-    """The reach map (:data:`PANDA_REACH_MAP`) at TCP positions given by ``azimuth`` (radians from
-    the base's heading), ``distance`` (horizontal, from the base's axis) and ``height`` (above the
-    base), interpolated linearly; 0 outside the map (behind the base included) and inside the
-    arm's own column (:data:`OWN_BODY_RADIUS`)."""
-    table = np.asarray(PANDA_REACH_MAP)
-    azimuths = np.radians(REACH_MAP_AZIMUTHS)
-    d0, d1, nd = REACH_MAP_DISTANCES
-    h0, h1, nh = REACH_MAP_HEIGHTS
+DEFAULT_REACH = ROBOTS["panda"].reach
+"""The reach a placement uses when it is not given one: the panda's."""
+
+
+def reach_share(
+    azimuth: np.ndarray, distance: np.ndarray, height: np.ndarray, reach: ReachMap = DEFAULT_REACH
+) -> np.ndarray:
+    """The reach map ``reach`` at TCP positions given by ``azimuth`` (radians from the base's
+    heading), ``distance`` (horizontal, from the base's axis) and ``height`` (above the base),
+    interpolated linearly; 0 outside the map (behind the base included) and inside the arm's own
+    column (:data:`OWN_BODY_RADIUS`, scaled by the map's extent against the panda's)."""
+    table = np.asarray(reach.table)
+    azimuths = np.radians(reach.azimuths)
+    d0, d1, nd = reach.distances
+    h0, h1, nh = reach.heights
     fa = np.interp(azimuth, azimuths, np.arange(len(azimuths)), left=-1.0, right=np.inf)
     fd = (np.asarray(distance) - d0) / (d1 - d0) * (nd - 1)
     fh = (np.asarray(height) - h0) / (h1 - h0) * (nh - 1)
@@ -446,7 +345,8 @@ def reach_share(azimuth: np.ndarray, distance: np.ndarray, height: np.ndarray) -
         for bit, w in zip(bits, weight):
             factor = factor * (w if bit else 1 - w)
         value = value + factor * table[index[0] + bits[0], index[1] + bits[1], index[2] + bits[2]]
-    own_body = (np.asarray(distance) < OWN_BODY_RADIUS) & (np.asarray(height) < OWN_BODY_HEIGHT)
+    size = reach.distances[1] / DEFAULT_REACH.distances[1]
+    own_body = (np.asarray(distance) < OWN_BODY_RADIUS * size) & (np.asarray(height) < OWN_BODY_HEIGHT * size)
     return np.where(outside | own_body, 0.0, value)
 
 
@@ -475,8 +375,12 @@ class Placement:
 class _PlacementModel:
     """The task's geometry, read once, that every candidate base is scored against."""
 
-    def __init__(self, motion: ObjectMotion):
+    def __init__(self, motion: ObjectMotion, reach: ReachMap = DEFAULT_REACH):
         self.motion = motion
+        self.reach_map = reach
+        self.size = reach.distances[1] / DEFAULT_REACH.distances[1]
+        """The arm's size against the panda's (its reach map's extent): the base's clearance, the
+        hand's length and the candidate grid scale with it."""
         description = motion.description
         part = motion.moving_part
         hulls = _Hulls(motion, part)
@@ -536,10 +440,10 @@ class _PlacementModel:
         free = np.ones(len(bases), dtype=bool)
         for height in np.unique(bases[:, 2]):
             rows = bases[:, 2] == height
-            band = (points[:, 2] >= height - 0.05) & (points[:, 2] <= height + BASE_COLUMN_HEIGHT)
+            band = (points[:, 2] >= height - 0.05) & (points[:, 2] <= height + BASE_COLUMN_HEIGHT * self.size)
             if band.any():
                 distance, _ = cKDTree(points[band, :2]).query(bases[rows, :2])
-                free[rows] = distance >= BASE_CLEARANCE
+                free[rows] = distance >= BASE_CLEARANCE * self.size
         return free
 
     def reach(self, bases: np.ndarray, positions: slice | list[int] = slice(None)) -> np.ndarray:
@@ -548,16 +452,16 @@ class _PlacementModel:
         rel = self.points[positions][None] - bases[:, None, None, :]
         azimuth = np.arctan2(rel[..., 1], rel[..., 0]) - self.heading
         azimuth = (azimuth + np.pi) % (2 * np.pi) - np.pi
-        return reach_share(azimuth, np.hypot(rel[..., 0], rel[..., 1]), rel[..., 2])
+        return reach_share(azimuth, np.hypot(rel[..., 0], rel[..., 1]), rel[..., 2], self.reach_map)
 
     def arm_clear(self, bases: np.ndarray) -> np.ndarray:
         """``[B, K, N]``: at each position the line from the base's shoulder to the point (the
         hand excepted) misses the part there and does not run through the body box."""
-        shoulder = (bases + np.array([0.0, 0.0, SHOULDER_HEIGHT])).astype(np.float32)
+        shoulder = (bases + np.array([0.0, 0.0, self.reach_map.shoulder_height])).astype(np.float32)
         points = self.points.astype(np.float32)
         line = points[None] - shoulder[:, None, None]  # [B, K, N, 3]
         length = np.linalg.norm(line, axis=-1, keepdims=True)
-        line *= np.clip(1.0 - HAND_LENGTH / np.maximum(length, 1e-9), 0.0, 1.0)
+        line *= np.clip(1.0 - HAND_LENGTH * self.size / np.maximum(length, 1e-9), 0.0, 1.0)
         steps = np.linspace(0.0, 1.0, LINE_SAMPLES, dtype=np.float32)[:, None]
         shape = np.asarray(self.part_grids.shape[1:])
         position = np.arange(len(self.part_grids))[None, :, None, None]
@@ -601,11 +505,11 @@ class _PlacementModel:
         from scipy.spatial import cKDTree
 
         grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
-        grid = grid[grid[:, 0] <= self.body_low[0] - BASE_CLEARANCE]
+        grid = grid[grid[:, 0] <= self.body_low[0] - BASE_CLEARANCE * self.size]
         local = np.concatenate([grid, np.zeros((len(grid), 1))], axis=1)
         world = local @ self.object_frame[:3, :3].T + self.object_frame[:3, 3]
         near, _ = cKDTree(self.points.reshape(-1, 3)[:, :2]).query(world[:, :2])
-        world = world[near <= REACH_MAP_DISTANCES[1]]
+        world = world[near <= self.reach_map.distances[1]]
         bases = np.concatenate([np.concatenate([world[:, :2], np.full((len(world), 1), h)], axis=1) for h in heights])
         return bases[self._column_free(bases)]
 
@@ -631,12 +535,13 @@ class _PlacementModel:
         return best, best_value
 
 
-def place_robot(motion: ObjectMotion, base_height: float | None = None) -> Placement:
+def place_robot(motion: ObjectMotion, base_height: float | None = None, reach: ReachMap = DEFAULT_REACH) -> Placement:
     """The robot base for a task (module docstring).
 
     Args:
         motion: the object and its task joint's motion.
         base_height: metres, the pedestal under the robot; None: chosen with the base.
+        reach: the arm's reach map (its robot description's ``reach``).
 
     Returns:
         The :class:`Placement`.
@@ -649,10 +554,10 @@ def place_robot(motion: ObjectMotion, base_height: float | None = None) -> Place
     path = Path(motion.description.urdf_path)
     key = (
         str(path), path.stat().st_mtime_ns, motion.scale, tuple(motion.object_pose), motion.joint, motion.s_init,
-        motion.s_target, tuple(sorted(motion.hold.items())), base_height,
+        motion.s_target, tuple(sorted(motion.hold.items())), base_height, reach,
     )  # fmt: skip
     if key not in _PLACEMENTS:
-        _PLACEMENTS[key] = _place_robot(motion, base_height)
+        _PLACEMENTS[key] = _place_robot(motion, base_height, reach)
     return _PLACEMENTS[key]
 
 
@@ -661,32 +566,33 @@ _PLACEMENTS: dict[tuple, Placement] = {}
 preflight, its evaluator, its fingerprint), a suite once more to plan."""
 
 
-def _place_robot(motion: ObjectMotion, base_height: float | None) -> Placement:
-    model = _PlacementModel(motion)
+def _place_robot(motion: ObjectMotion, base_height: float | None, reach_map: ReachMap) -> Placement:
+    model = _PlacementModel(motion, reach_map)
     if base_height is not None:
         heights = [float(base_height)]
     else:
         top = float(model.points[..., 2].max())
         heights = [
-            float(h) for h in np.arange(0.0, min(MAX_BASE_HEIGHT, max(0.0, top - SHOULDER_HEIGHT)) + 1e-9, HEIGHT_STEP)
+            float(h)
+            for h in np.arange(0.0, min(MAX_BASE_HEIGHT, max(0.0, top - reach_map.shoulder_height)) + 1e-9, HEIGHT_STEP)
         ]
     local = model._local(model.points.reshape(-1, 3))
-    reach = REACH_MAP_DISTANCES[1]
-    xs = np.arange(local[:, 0].min() - reach, model.body_low[0], GRID_STEP)
+    reach = reach_map.distances[1]
+    xs = np.arange(local[:, 0].min() - reach, model.body_low[0], GRID_STEP * model.size)
     # In front of the part's footprint over the motion: from the side, the approach directions
     # of a front-facing object's grasps turn across the arm.
-    ys = np.arange(local[:, 1].min(), local[:, 1].max() + 1e-9, GRID_STEP)
+    ys = np.arange(local[:, 1].min(), local[:, 1].max() + 1e-9, GRID_STEP * model.size)
     if len(ys) < 2:
         ys = np.array([local[:, 1].mean()])
     coarse, _ = model.best(model.bases(xs, ys, heights))
     if coarse is None:
         raise PlacementError(
             f"{motion.description.urdf_path.name}: robot_pose: auto finds no base in front of the object "
-            f"{BASE_CLEARANCE} m clear of it and of the part's sweep, within reach of the part"
+            f"{BASE_CLEARANCE * model.size:.2f} m clear of it and of the part's sweep, within reach of the part"
         )
     # The refinement in the object frame around the coarse best.
     centre = model._local(coarse[None])[0]
-    offsets = np.arange(-GRID_STEP, GRID_STEP + 1e-9, FINE_STEP)
+    offsets = np.arange(-GRID_STEP * model.size, GRID_STEP * model.size + 1e-9, FINE_STEP * model.size)
     fine_heights = [h for h in (coarse[2] - HEIGHT_STEP / 2, coarse[2], coarse[2] + HEIGHT_STEP / 2) if h >= 0]
     fine = model.bases(centre[0] + offsets, centre[1] + offsets, fine_heights if base_height is None else heights)
     base, _ = model.best(np.concatenate([fine, coarse[None]]))
@@ -716,9 +622,9 @@ def auto_robot_pose(motion: ObjectMotion, base_height: float | None = None) -> t
     return place_robot(motion, base_height).pose
 
 
-def assess_base(motion: ObjectMotion, pose: tuple[float, ...]) -> Placement:
+def assess_base(motion: ObjectMotion, pose: tuple[float, ...], reach: ReachMap = DEFAULT_REACH) -> Placement:
     """How a given base serves the motion: its held, start and target reach (the diagnosis's)."""
-    model = _PlacementModel(motion)
+    model = _PlacementModel(motion, reach)
     placement = model.placement(np.asarray(pose[:3], dtype=float))
     return Placement(
         tuple(float(v) for v in pose),

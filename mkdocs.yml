@@ -31,6 +31,7 @@ nav:
   - User guide:
       - The box (main job): guide/box.md
       - Your own object: guide/own-object.md
+      - Robots: guide/robots.md
       - Diagnosing a task: guide/inspect.md
       - Placement and remedies: guide/placement-and-diagnosis.md
       - Replay, export, deploy, train: guide/uses.md

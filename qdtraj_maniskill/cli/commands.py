@@ -95,6 +95,7 @@ def _add_run_command(subparsers: argparse._SubParsersAction) -> None:
     for name, (kind, description) in run_config_fields().items():
         default = getattr(defaults, name)
         shown = "one per core" if name == "num_workers" and default is None else "none" if default is None else default
+        shown = "the task's robot" if name == "robot" else shown
         parser.add_argument(
             f"--{name.replace('_', '-')}", type=kind, choices=choices.get(name), default=argparse.SUPPRESS,
             help=f"{description} (default: {shown})",
@@ -132,6 +133,8 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     else:
         base = RunConfig.load_yaml(args.config) if args.config else RunConfig()
         config = base.replace(**overrides)
+        if "robot" not in overrides and not args.config:
+            config = config.replace(robot=_task_robot(config))
     result = run_qd(config, resume_run=bool(args.resume), **execution_options(args, context.evaluator_factory))
     stats = result.stats
     print(
@@ -144,6 +147,13 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
     if result.summary.get("verdict"):
         print(f"verdict: {result.summary['verdict']}")
     return 0
+
+
+def _task_robot(config) -> str:
+    """The robot a run takes without --robot: its task's ``robot:`` (the panda for the box's tasks)."""
+    from qdtraj_maniskill.tasks import load_task
+
+    return load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto").robot
 
 
 def _add_bench_command(subparsers: argparse._SubParsersAction) -> None:

@@ -62,7 +62,8 @@ class RunConfig:
         batch_size: genotypes evaluated per generation.
         selection: ``explore`` (QDTraj), ``success``, ``success_unsolved`` or ``random``
             (``qd.selection``).
-        robot: robot passed to the evaluator, a name of ``qdtraj_maniskill.robots.ROBOTS``.
+        robot: robot passed to the evaluator, one of ``qdtraj_maniskill.robots.ROBOTS`` (qdtraj run without it:
+            the task's own robot).
         seed: seeds the QD generator and the evaluator.
         out: output folder.
         checkpoint_every: generations between checkpoints.

@@ -39,7 +39,7 @@ class ArmIKSolver:
         position_tolerance: metres; rotation_tolerance: radians. A converged solution whose
             forward kinematics misses the target by more is rejected.
         position_first: an arm with fewer joints than the pose has dimensions (a 5-DOF arm): a
-            6-D solve that does not converge is refined by :meth:`_refine_position_first` (the
+            6-D solve that does not converge is refined by :meth:`refine_position_first` (the
             TCP exactly at the target's position, the orientation as close as the arm allows),
             and the result is kept when it is within the tolerances.
 
@@ -124,7 +124,7 @@ class ArmIKSolver:
             max_iterations=self._max_iterations,
         )
         if not converged and self._position_first:
-            qpos, converged = self._refine_position_first(np.asarray(qpos, dtype=np.float64), target)
+            qpos, converged = self.refine_position_first(np.asarray(qpos, dtype=np.float64), target)
         self.solve_seconds += time.perf_counter() - started
         if not converged:
             return None
@@ -134,7 +134,7 @@ class ArmIKSolver:
             return None
         return qpos
 
-    def _refine_position_first(
+    def refine_position_first(
         self, qpos: np.ndarray, target: sapien.Pose, iterations: int = 60
     ) -> tuple[np.ndarray, bool]:
         """Damped least squares on the position alone until it is reached, then the rotation

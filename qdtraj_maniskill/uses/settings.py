@@ -3,6 +3,8 @@ without torch or the simulator (the CLI builds its parsers from them)."""
 
 from __future__ import annotations
 
+from qdtraj_maniskill.robots import ARM_NAMES
+
 # --- qdtraj inspect -----------------------------------------------------------------------------
 DEFAULT_INSPECT_EVALUATIONS = 256
 """Random evaluations of ``qdtraj inspect`` (:func:`qdtraj_maniskill.uses.diagnosis.diagnose_task`), at most."""
@@ -24,7 +26,7 @@ DEFAULT_OBS_MODE = "state_dict"
 DEFAULT_CONTROL_MODE = "pd_joint_pos"
 
 # --- qdtraj deploy ------------------------------------------------------------------------------
-DEPLOY_ROBOTS = ("panda",)
+DEPLOY_ROBOTS = ARM_NAMES
 """Arms a deployment can target (the floating gripper needs no feasibility check)."""
 DEFAULT_TOP = 10
 """Trajectories a deployment selects."""

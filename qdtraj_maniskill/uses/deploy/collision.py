@@ -102,6 +102,14 @@ class CollisionWorld:
     def _load_robot(self, env: ArticulationActivationEnv) -> physx.PhysxArticulation:
         loader = self._scene.create_urdf_loader()
         loader.fix_root_link = True
+        build_link = loader._build_link
+
+        def build_link_without_materials(link, link_builder):
+            for visual in link.visuals:  # no render device here: SAPIEN would make a render material
+                visual.material = None
+            return build_link(link, link_builder)
+
+        loader._build_link = build_link_without_materials
         builder = loader.parse(str(env.agent.urdf_path))[0][0]
         for link_builder in builder.link_builders:
             link_builder.visual_records = []  # collision only: no render device needed
@@ -112,7 +120,13 @@ class CollisionWorld:
             raise RuntimeError(f"the URDF's active joints {names} differ from the env's robot's")
         # The env's link components are named with a scene prefix (``scene-0-panda_panda_hand``),
         # the URDF loader's as in the URDF: match on the env link's entity name, the URDF's.
-        hand = env.agent.tcp._objs[0].parent.entity.name
+        description = env.robot_description
+        # The hand: the link that carries the TCP (an added TCP link is not in the URDF).
+        hand = (
+            description.tcp_frame.link
+            if description.tcp_frame is not None
+            else env.tcp_link._objs[0].parent.entity.name
+        )
         gripper = {link.name for link in robot.links if descends_from(link, hand)}
         if not gripper:
             raise RuntimeError(f"the gripper link {hand!r} is not a link of the URDF {env.agent.urdf_path}")

@@ -73,7 +73,8 @@ class PathChecker:
     Args:
         env: the unwrapped replay env with the panda at the deployment base.
         collisions: the matching :class:`CollisionWorld`.
-        position_tolerance: metres; rotation_tolerance: radians (the env's placement's).
+        position_tolerance: metres; rotation_tolerance: radians (default: the robot description's,
+            which the env's placement uses).
         max_iterations: IK iterations per tracked pose.
     """
 
@@ -82,37 +83,46 @@ class PathChecker:
         env: ArticulationActivationEnv,
         collisions: CollisionWorld,
         *,
-        position_tolerance: float = 2e-3,
-        rotation_tolerance: float = 2e-2,
+        position_tolerance: float | None = None,
+        rotation_tolerance: float | None = None,
         max_iterations: int = 100,
         max_midpoint_deviation: float = DEFAULT_MAX_MIDPOINT_DEVIATION,
     ):
         agent = env.agent
         robot = agent.robot
+        description = env.robot_description
         self._collisions = collisions
         self._model = robot._objs[0].create_pinocchio_model()
         links = robot._objs[0].get_links()
-        self._tcp_index = [link.name for link in links].index(agent.tcp._objs[0].name)
+        self._tcp_index = [link.name for link in links].index(env.tcp_link._objs[0].name)
         names = [joint.name for joint in robot.get_active_joints()]
         self.joint_names = names
-        self._arm = np.array([name in agent.arm_joint_names for name in names])
-        self._fingers = np.array([names.index(name) for name in agent.gripper_joint_names])
+        self._arm = np.array([name in description.drive_joints for name in names])
+        self._fingers = np.array([names.index(name) for name in description.gripper_joints])
+        self._open_fingers = np.asarray(description.gripper_open, dtype=np.float64)
+        self._position_first = description.ik.position_first
+        self.reach_radius = description.reach.radius if description.reach is not None else None
+        """Metres: the farthest horizontal distance of the arm's reach map (an out-of-reach verdict names it)."""
+        if position_tolerance is None:
+            position_tolerance = description.ik.position_tolerance
+        if rotation_tolerance is None:
+            rotation_tolerance = description.ik.rotation_tolerance
         limits = np.concatenate([joint.limit for joint in robot._objs[0].get_active_joints()], axis=0)
         self._lower, self._upper = limits[:, 0], limits[:, 1]
         self.velocity_limits = _velocity_limits(str(agent.urdf_path), names)
         """``[dof]`` the URDF's joint velocity limits."""
         self._control_freq = float(env.control_freq)
         self.max_midpoint_deviation = float(max_midpoint_deviation)
-        rest = agent.keyframes["rest"].qpos.astype(np.float64).copy()
-        rest[self._fingers] = 0.04
+        rest = env.robot_setup.rest_qpos.astype(np.float64).copy()
         self._rest = rest
         self._starts = ArmIKSolver(
             robot,
-            agent.tcp,
-            agent.arm_joint_names,
+            env.tcp_link,
+            list(description.drive_joints),
             rest,
             position_tolerance=position_tolerance,
             rotation_tolerance=rotation_tolerance,
+            position_first=description.ik.position_first,
         )
         self._position_tolerance = position_tolerance
         self._rotation_tolerance = rotation_tolerance
@@ -156,7 +166,7 @@ class PathChecker:
         steps = len(tcp_path)
         targets = [sapien.Pose(p[:3], p[3:]) for p in np.asarray(tcp_path, dtype=np.float64)]
         fingers = (
-            np.full((steps, len(self._fingers)), 0.04)
+            np.tile(self._open_fingers, (steps, 1))
             if finger_path is None
             else np.asarray(finger_path, dtype=np.float64)
         )
@@ -206,14 +216,21 @@ class PathChecker:
                 joint = self._first_outside_limits(qpos)
                 return JOINT_LIMITS, f"the start pose is reached only with {joint} outside its limits"
         distance = float(np.linalg.norm(target.p))
-        return OUT_OF_REACH, f"no IK solution for the start pose ({distance:.3f} m from the base)"
+        horizontal = float(np.hypot(target.p[0], target.p[1]))
+        reach = "" if self.reach_radius is None else f"; the arm reaches {self.reach_radius:.2f} m across the floor"
+        return OUT_OF_REACH, (
+            f"no IK solution for the start pose ({distance:.3f} m from the base, {horizontal:.3f} m across the "
+            f"floor{reach})"
+        )
 
     def _start_guess(self, index: int) -> np.ndarray:
         """The rest configuration, then arm configurations drawn within the limits."""
         rng = np.random.default_rng(index)
         guess = self._rest.copy()
         if index > 0:
-            guess[self._arm] = rng.uniform(self._lower[self._arm], self._upper[self._arm])
+            low = np.where(np.isfinite(self._lower), self._lower, -np.pi)[self._arm]  # a continuous joint: one turn
+            high = np.where(np.isfinite(self._upper), self._upper, np.pi)[self._arm]
+            guess[self._arm] = rng.uniform(low, high)
         return guess
 
     def _follow_recorded(
@@ -377,7 +394,12 @@ class PathChecker:
             active_qmask=mask.astype(np.int32),
             max_iterations=self._max_iterations,
         )
-        return np.asarray(qpos, dtype=np.float64), bool(converged), error
+        qpos = np.asarray(qpos, dtype=np.float64)
+        if not converged and self._position_first and mask is self._arm:
+            # A 5-DOF arm: the position exactly, the orientation as close as it allows (IKSettings).
+            qpos, converged = self._starts.refine_position_first(qpos, target)
+            converged = converged and self._reaches(qpos, target)
+        return qpos, bool(converged), error
 
     def _reaches(self, qpos: np.ndarray, target: sapien.Pose) -> bool:
         self._model.compute_forward_kinematics(qpos)

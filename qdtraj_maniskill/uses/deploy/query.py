@@ -212,8 +212,11 @@ def deploy_run(
             ),
         )
 
-        tcp_in_base = _to_base_frame(elites.trajectory, base_in_object)
+        # The arm's root stands at the base times its mount (a robot turned to face the object).
+        mount = base_env.robot_description.base_mount
+        tcp_in_base = _to_base_frame(elites.trajectory, base_in_object * sapien.Pose(mount[:3], mount[3:]))
         same_arm = run.config.robot == robot
+        fingers = len(base_env.robot_description.gripper_joints)
         same_arm_and_base = same_arm and np.allclose(base_pose, default_base_pose(run.task), atol=1e-6)
         check_started = time.perf_counter()
         verdicts = []
@@ -221,7 +224,8 @@ def deploy_run(
             verdicts.append(
                 checker.check(
                     tcp_in_base[i],
-                    finger_path=elites.qpos[i, :, -2:].numpy(),  # both robots list their two finger joints last
+                    # The recording's own finger joints (listed last) where the arm is the same; open otherwise.
+                    finger_path=elites.qpos[i, :, -fingers:].numpy() if same_arm else None,
                     joint_positions=None if elites.joint_pos is None else elites.joint_pos[i].double().numpy(),
                     start_hint=elites.qpos[i, 0].numpy() if same_arm else None,
                     recorded_joint_path=elites.qpos[i].numpy() if same_arm_and_base else None,

@@ -91,6 +91,8 @@ SUITE_BARS_FILE = "suite_bars.png"
 STATUS_OK = "ok"
 STATUS_BUILD_ERROR = "build_error"
 STATUS_RUN_ERROR = "run_error"
+STATUS_OUT_OF_REACH = "out_of_reach"
+"""A task whose part the run's robot cannot reach from its base: not run, its verdict says why."""
 
 SUITE_RESULT_COLUMNS = (
     "task",
@@ -226,12 +228,15 @@ class SuiteEntry:
         task: the built task; ``None`` when it failed to build.
         run: its run and what the suite does with it; ``None`` when the task failed to build.
         build_error: ``"ErrorType: message"`` when the task failed to build, else ``""``.
+        out_of_reach: why the run's robot cannot reach the part from the task's base (its run is
+            not started; the table's verdict says so), else ``""``.
     """
 
     name: str
     task: ActivationTask | None
     run: PlannedRun | None
     build_error: str = ""
+    out_of_reach: str = ""
 
 
 @dataclass(frozen=True)
@@ -251,7 +256,7 @@ class SuiteResult:
     @property
     def executed(self) -> tuple[PlannedRun, ...]:
         """The runs this call resumed or started (failed ones included)."""
-        return tuple(e.run for e in self.entries if e.run is not None and e.run.action != "skip")
+        return tuple(e.run for e in self.entries if e.run is not None and e.run.action != "skip" and not e.out_of_reach)
 
     @property
     def errors(self) -> pd.DataFrame:
@@ -314,7 +319,7 @@ def plan_suite(
         except RunPlanError as error:
             raise SuiteError(str(error)) from None
         planned = PlannedRun(config=run, action=action, label=name, accept_version_change=accept_version_change)
-        entries.append(SuiteEntry(name=name, task=task, run=planned))
+        entries.append(SuiteEntry(name=name, task=task, run=planned, out_of_reach=_out_of_reach(task, run.robot)))
     return tuple(entries)
 
 
@@ -344,7 +349,7 @@ def run_suite(
     """
     out = config.out_dir
     entries = plan_suite(config, evaluator_factory=evaluator_factory, accept_version_change=accept_version_change)
-    runs = [entry.run for entry in entries if entry.run is not None]
+    runs = [entry.run for entry in entries if entry.run is not None and not entry.out_of_reach]
     failures = start_batch(
         config,
         runs,
@@ -361,6 +366,22 @@ def run_suite(
     atomic_write_text(out / SUITE_TABLE_FILE, markdown_table(results, config, Path(config.suite).stem))
     plot_suite_bars(results, out / SUITE_BARS_FILE, title=f"{Path(config.suite).stem}: {_budget(config)}")
     return SuiteResult(out_dir=out, entries=entries, results=results)
+
+
+def _out_of_reach(task: ActivationTask, robot: str) -> str:
+    """``robot_placement.out_of_reach`` for the task's base ("" where the arm reaches, or the
+    geometry cannot be read: the run then tells)."""
+    from qdtraj_maniskill.partnet import describe_object
+    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, out_of_reach
+
+    try:
+        motion = ObjectMotion(
+            describe_object(task.urdf_path), task.scale, task.object_pose, task.joint, task.s_init, task.s_target,
+            dict(task.hold),
+        )  # fmt: skip
+        return out_of_reach(motion, task.robot_pose, robot) or ""
+    except (URDFError, ValueError):
+        return ""
 
 
 def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], out: Path) -> pd.DataFrame:
@@ -383,6 +404,9 @@ def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], 
         )
         if entry.name in run_errors:
             rows.append({**row, "status": STATUS_RUN_ERROR, "error": run_errors[entry.name]})
+            continue
+        if entry.out_of_reach:
+            rows.append({**row, "status": STATUS_OUT_OF_REACH, "error": "", "verdict": entry.out_of_reach})
             continue
         summary = read_summary(run.run_dir)
         final = summary["final"]
@@ -476,7 +500,7 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
             numbers = [*map(str, counts), f"{row.wall_time_s:.1f}"]
         else:
             numbers = ["-"] * 5
-        error = f"{row.status}: {row.error}" if row.status != STATUS_OK else ""
+        error = "" if row.status == STATUS_OK else row.status if not row.error else f"{row.status}: {row.error}"
         lines.append(
             "| "
             + " | ".join(

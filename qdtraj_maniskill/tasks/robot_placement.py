@@ -649,3 +649,25 @@ def ground_lift(motion: ObjectMotion) -> float:
     """
     lowest = min([np.inf] + [float(corners[:, 2].min()) for corners in motion.swept_boxes()])
     return max(0.0, GROUND_CLEARANCE - lowest) if lowest < 0.0 else 0.0
+
+
+def out_of_reach(motion: ObjectMotion, pose: tuple[float, ...], robot: str) -> str | None:
+    """Why ``robot``'s arm cannot hold the part from the base at ``pose`` (world), or None.
+
+    The part is out of reach when its reach map reads 0 at every exposed point of the part at
+    ``s_init`` (no start to grasp from). A robot without an arm, an unknown one, or one whose map
+    is not measured (all zeros) says nothing. The line gives the nearest part point's distance
+    from the base and the arm's reach across the floor.
+    """
+    description = ROBOTS.get(robot)
+    if description is None or description.reach is None or not np.asarray(description.reach.table).any():
+        return None
+    model = _PlacementModel(motion, description.reach)
+    base = np.asarray(pose[:3], dtype=float)
+    if model.reach(base[None], [0])[0].max() > 0:
+        return None
+    nearest = float(np.hypot(*(model.points[0][:, :2] - base[:2]).T).min())
+    return (
+        f"the part is beyond the {robot}'s reach from its base: its nearest point at s_init is {nearest:.2f} m "
+        f"across the floor, the arm reaches {description.reach.radius:.2f} m"
+    )

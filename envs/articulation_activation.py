@@ -302,7 +302,9 @@ class ArticulationActivationEnv(BaseEnv):
         """
         if self._grasp_candidates is None:
             shapes, links, obstacles = self._surface_geometry
-            self._grasp_candidates = torch.from_numpy(grasp_candidates(shapes, obstacles, links=links))
+            self._grasp_candidates = torch.from_numpy(
+                grasp_candidates(shapes, obstacles, links=links, opening=self.robot_description.opening)
+            )
         return self._grasp_candidates.clone()
 
     @property

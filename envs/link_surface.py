@@ -167,25 +167,33 @@ class ConvexSet:
 
 
 PANDA_OPENING = 0.08
-"""Metres between the panda's open fingers (the env's ``GRIPPER_OPEN``)."""
-MAX_PINCH = PANDA_OPENING - 0.01
-"""Metres: the thickest part a grasp candidate straddles (the opening less a centimetre of play)."""
-GRIPPER_PROBES = np.array(
-    [[x, side * (PANDA_OPENING / 2 + 0.01), z] for side in (-1, 1) for x in (-0.01, 0.01) for z in (-0.04, -0.02, 0.0)]
-    + [[x, y, -0.055] for x in (-0.025, 0.025) for y in (-0.09, -0.045, 0.0, 0.045, 0.09)]
-)
-"""Points of the open panda gripper in its TCP frame (z: approach, y: closing axis), metres: the
-two fingers (1 cm outside the opening, from 4 cm behind the TCP to it) and the palm behind them
-(the hand is about 20 cm wide along the closing axis)."""
-_PALM_CENTRE = np.flatnonzero((GRIPPER_PROBES[:, 1] == 0) & (GRIPPER_PROBES[:, 2] < -0.05))
-_FINGERTIPS = np.flatnonzero(GRIPPER_PROBES[:, 2] == 0)
-PROBE_GROUPS = (
-    _PALM_CENTRE,
-    _FINGERTIPS,
-    np.setdiff1d(np.arange(len(GRIPPER_PROBES)), np.concatenate([_PALM_CENTRE, _FINGERTIPS])),
-)
-"""``GRIPPER_PROBES`` rows in the order a candidate's collision test takes them: the palm's
-centre (inside the object for most rejected candidates), the fingertips, then the rest."""
+"""Metres between the panda's open fingers (its description's ``opening``)."""
+
+
+def gripper_probes(opening: float) -> tuple[np.ndarray, tuple[np.ndarray, ...], float]:
+    """``(probes, groups, max_pinch)`` of an open gripper ``opening`` metres wide.
+
+    ``probes``: points of the open gripper in its TCP frame (z: approach, y: closing axis),
+    metres: the two fingers (1 cm outside the opening, from 4 cm behind the TCP to it) and the
+    palm behind them (the panda's hand is about 20 cm wide along the closing axis; a smaller
+    gripper's palm is as much narrower as its opening). ``groups``: the probe rows in the order
+    a candidate's collision test takes them: the palm's centre (inside the object for most
+    rejected candidates), the fingertips, then the rest. ``max_pinch``: the thickest part a
+    grasp candidate straddles (the opening less a centimetre of play).
+    """
+    palm = opening / PANDA_OPENING
+    probes = np.array(
+        [[x, side * (opening / 2 + 0.01), z] for side in (-1, 1) for x in (-0.01, 0.01) for z in (-0.04, -0.02, 0.0)]
+        + [[x, y * palm, -0.055] for x in (-0.025, 0.025) for y in (-0.09, -0.045, 0.0, 0.045, 0.09)]
+    )
+    palm_centre = np.flatnonzero((probes[:, 1] == 0) & (probes[:, 2] < -0.05))
+    fingertips = np.flatnonzero(probes[:, 2] == 0)
+    rest = np.setdiff1d(np.arange(len(probes)), np.concatenate([palm_centre, fingertips]))
+    return probes, (palm_centre, fingertips, rest), opening - 0.01
+
+
+GRIPPER_PROBES, PROBE_GROUPS, MAX_PINCH = gripper_probes(PANDA_OPENING)
+"""The panda's (:func:`gripper_probes`)."""
 GRIPPER_CLEARANCE = 0.002
 """Metres: a gripper probe this deep inside a shape makes a candidate collide."""
 APPROACH_TRIES = 8
@@ -215,6 +223,7 @@ def grasp_candidates(
     count: int = GRASP_CANDIDATES,
     seed: int = 0,
     links: list[list[int]] | None = None,
+    opening: float = PANDA_OPENING,
 ) -> np.ndarray:
     """Open-gripper start poses that straddle the link: antipodal candidates on its surface.
 
@@ -238,6 +247,8 @@ def grasp_candidates(
         seed: seeds the draw (the same geometry and seed give the same poses).
         links: the indices into ``shapes`` of each link's shapes; None (or one link): the
             points are drawn by area alone.
+        opening: metres between the open gripper's contact surfaces (the robot description's);
+            the probes and ``MAX_PINCH`` follow it (:func:`gripper_probes`).
 
     Returns:
         ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz) in the shapes' frame, ``G = count``
@@ -246,12 +257,15 @@ def grasp_candidates(
     from scipy.spatial.transform import Rotation
 
     rng = np.random.default_rng(seed)
+    probe_points, probe_groups, max_pinch = (
+        (GRIPPER_PROBES, PROBE_GROUPS, MAX_PINCH) if opening == PANDA_OPENING else gripper_probes(opening)
+    )
     solids = ConvexSet(obstacles)
     kept: list[np.ndarray] = []
     total = 0
     for _ in range(4):  # rounds of 2 x count surface points, until count poses are kept
         points, normals, thickness = _part_surface_samples(shapes, links, 2 * count, rng)
-        pinch = np.flatnonzero(thickness <= MAX_PINCH)
+        pinch = np.flatnonzero(thickness <= max_pinch)
         if len(pinch) == 0:
             break
         tcp = points[pinch] - normals[pinch] * thickness[pinch, None] / 2
@@ -265,9 +279,9 @@ def grasp_candidates(
             approach /= np.linalg.norm(approach, axis=1, keepdims=True).clip(1e-12)
             side = np.cross(closing[pending], approach)  # x = y cross z
             frames = np.stack([side, closing[pending], approach], axis=2)  # columns x, y, z
-            probes = tcp[pending, None, :] + GRIPPER_PROBES @ frames.transpose(0, 2, 1)
+            probes = tcp[pending, None, :] + probe_points @ frames.transpose(0, 2, 1)
             hits = np.zeros(len(pending), dtype=bool)
-            for group in PROBE_GROUPS:  # a candidate leaves at its first probe inside the object
+            for group in probe_groups:  # a candidate leaves at its first probe inside the object
                 open_rows = np.flatnonzero(~hits)
                 if len(open_rows) == 0:
                     break

@@ -106,6 +106,8 @@ class ReachMap:
     table: tuple[tuple[tuple[float, ...], ...], ...]
     shoulder_height: float
     """Metres: the shoulder (the joint that first lifts the arm) above the base."""
+    shoulder_reach: float | None = None
+    """Metres: how far the TCP gets from the shoulder (the diagnosis picture's circle); None: :attr:`radius`."""
 
     def __post_init__(self):
         shape = np.asarray(self.table).shape

@@ -114,6 +114,7 @@ PANDA_REACH = ReachMap(
     heights=(-0.4, 1.2, 17),
     table=PANDA_REACH_MAP,
     shoulder_height=0.333,
+    shoulder_reach=0.855,
 )
 
 PANDA = RobotDescription(

@@ -12,10 +12,15 @@ from pathlib import Path
 import numpy as np
 
 from qdtraj_maniskill.core.atomic import atomic_write_bytes
+from qdtraj_maniskill.robots import ROBOTS
 
-PANDA_REACH = 0.855
-"""Metres: the panda's reach from its shoulder (joint 2, 0.333 m above the base), for the picture."""
-PANDA_SHOULDER_HEIGHT = 0.333
+
+def _reach_circle(robot: str) -> tuple[float, float]:
+    """``(radius, shoulder height)`` of the grey reach circle: the arm's reach from its shoulder
+    (its reach map's); the panda's for a robot without an arm."""
+    description = ROBOTS.get(robot)
+    reach = (description.reach if description is not None else None) or ROBOTS["panda"].reach
+    return (reach.shoulder_reach or reach.radius), reach.shoulder_height
 
 
 def _box_edges(low: np.ndarray, high: np.ndarray) -> list[np.ndarray]:
@@ -103,18 +108,19 @@ def plot_diagnosis(
         axes.add_collection3d(Line3DCollection(region_edges, colors="#1f77b4", linewidths=1.0))
         axes.scatter(*base, color="black", s=40, marker="s")
         angle = np.linspace(0, 2 * math.pi, 100)
-        shoulder_z = base[2] + PANDA_SHOULDER_HEIGHT
+        reach, shoulder = _reach_circle(task.robot)
+        shoulder_z = base[2] + shoulder
         axes.plot(
-            base[0] + PANDA_REACH * np.cos(angle),
-            base[1] + PANDA_REACH * np.sin(angle),
+            base[0] + reach * np.cos(angle),
+            base[1] + reach * np.sin(angle),
             np.full_like(angle, shoulder_z),
             color="#777777",
             lw=0.8,
         )
         axes.plot(
-            base[0] + PANDA_REACH * np.cos(angle),
+            base[0] + reach * np.cos(angle),
             np.full_like(angle, base[1]),
-            shoulder_z + PANDA_REACH * np.sin(angle),
+            shoulder_z + reach * np.sin(angle),
             color="#777777",
             lw=0.8,
         )

@@ -150,10 +150,15 @@ def _run_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 
 def _task_robot(config) -> str:
-    """The robot a run takes without --robot: its task's ``robot:`` (the panda for the box's tasks)."""
+    """The robot a run takes without --robot: its task's ``robot:`` (the panda for the box's
+    tasks); a task that does not load keeps the default, and the run's checks report the task."""
+    from qdtraj_maniskill.core.errors import QDTrajError
     from qdtraj_maniskill.tasks import load_task
 
-    return load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto").robot
+    try:
+        return load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto").robot
+    except QDTrajError:
+        return config.robot
 
 
 def _add_bench_command(subparsers: argparse._SubParsersAction) -> None:

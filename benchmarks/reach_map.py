@@ -137,7 +137,7 @@ def main() -> None:
     table = reach_map(candidate_orientations(args.partnet_dir, count=args.orientations), args.robot, args.ik_starts)
     print(f"# {args.orientations} grasp-candidate orientations per cell, {args.ik_starts} IK starts, "
           f"{time.perf_counter() - started:.0f} s")  # fmt: skip
-    name = ROBOTS[args.robot].name.upper().replace("-", "_").replace(".", "_")
+    name = ROBOTS[args.robot].name.split("-")[0].upper()  # koch-v1.1: KOCH, as its module names it
     print(f"{name}_REACH_MAP = (")
     for azimuth, block in zip(axes.azimuths, table):
         print(f"    (  # azimuth {azimuth:+.0f} deg; rows: heights {axes.heights[0]:+.2f} to {axes.heights[1]:+.2f} m")

@@ -372,7 +372,7 @@ def reach_along_motion(env, genotypes: torch.Tensor, count: int = 5) -> ReachAlo
     env = _first_env(env)
     solver = getattr(env.robot_setup, "ik_solver", None)
     if solver is None:
-        raise ValueError("reach_along_motion needs an arm with IK (robot panda)")
+        raise ValueError("reach_along_motion needs an arm with IK (not a floating gripper)")
     task = env.task
     positions = np.linspace(task.s_init, task.s_target, count)
     world_from_object = env.object_pose.sp

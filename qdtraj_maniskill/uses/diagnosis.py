@@ -90,8 +90,10 @@ holds the part in a grasp, it does not press it."""
 OUTCOMES = ("unreachable", "start_collision", "no_grasp", "grasp_fitness_0", "partial", "success")
 START_PROBES = 24
 """Start-collision outcomes whose contacts are read (:func:`~qdtraj_maniskill.envs.probes.start_contacts`)."""
-HAND_LINKS = ("hand", "finger", "tcp")
-"""A robot link whose name holds one of these is the gripper; the others are the arm."""
+HAND_LINKS = ("hand", "finger", "tcp", "gripper", "jaw")
+"""A robot link whose name holds one of these (in any case) is the gripper; the others are the
+arm (the panda's hand and fingers, Fetch's gripper and fingers, SO-100's jaws, Koch's moving jaw;
+Koch's fixed jaw, ``link_6``, counts as the arm)."""
 REACH_POSITIONS = 9
 """Positions from s_init to s_target at which the best partial grasp's pose is carried and solved."""
 REACH_LOST_SLACK = 0.15
@@ -324,7 +326,8 @@ def _finer_collision(collision: str) -> str:
 
 
 def _is_hand(link: str) -> bool:
-    return any(word in link for word in HAND_LINKS)
+    name = link.lower()
+    return any(word in name for word in HAND_LINKS)
 
 
 def contact_kinds(pairs, moving_part: tuple[str, ...] = ()) -> set[str]:

@@ -155,6 +155,8 @@ class RobotDescription:
         ik: :class:`IKSettings`.
         reach: the arm's :class:`ReachMap`; ``None``: a floating gripper (no reach to keep).
         summary: one line for docs and ``--help``.
+        urdf: the agent's URDF under ManiSkill's asset folder (the viewer reads it without
+            importing ManiSkill); ``None``: the viewer draws the TCP alone.
     """
 
     name: str
@@ -174,6 +176,7 @@ class RobotDescription:
     base_mount: tuple[float, ...] = IDENTITY_POSE
     ik: IKSettings = field(default_factory=IKSettings)
     reach: ReachMap | None = None
+    urdf: str | None = None
 
     def __post_init__(self):
         if self.kind not in ("arm", "floating"):

@@ -6,6 +6,7 @@ from __future__ import annotations
 from .description import RobotDescription
 
 FLOATING_PANDA_GRIPPER = RobotDescription(
+    urdf="robots/panda/panda_v2_gripper.urdf",
     name="floating_panda_gripper",
     kind="floating",
     summary="the panda hand alone, its root at the start pose (no arm, no reach limit)",

@@ -92,6 +92,7 @@ KOCH_REACH = ReachMap(
 )
 
 KOCH = RobotDescription(
+    urdf="robots/koch/follower_arm_v1.1.urdf",
     name="koch-v1.1",
     kind="arm",
     summary="Koch v1.1 (LeRobot): 5-DOF arm on a fixed base, one moving jaw (5 cm open)",

@@ -118,6 +118,7 @@ PANDA_REACH = ReachMap(
 )
 
 PANDA = RobotDescription(
+    urdf="robots/panda/panda_v2.urdf",
     name="panda",
     kind="arm",
     summary="Franka Emika Panda: 7-DOF arm on a fixed base, two-finger parallel gripper (8 cm open)",
@@ -136,4 +137,5 @@ PANDA_WRISTCAM = dataclasses.replace(
     PANDA,
     name="panda_wristcam",
     summary="the panda with ManiSkill's wrist camera (the same arm, gripper and reach)",
+    urdf="robots/panda/panda_v3.urdf",
 )

@@ -94,6 +94,7 @@ SO100_REACH = ReachMap(
 )
 
 SO100 = RobotDescription(
+    urdf="robots/so100/so100.urdf",
     name="so100",
     kind="arm",
     summary="SO-100 (LeRobot): 5-DOF arm on a fixed base, one moving jaw (6 cm open)",

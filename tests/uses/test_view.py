@@ -226,13 +226,17 @@ def test_a_trajectory_plays_its_recorded_poses(panda_run, gripper_run):
 
 def test_the_viewer_knows_the_robots_and_the_env_as_maniskill_builds_them(panda_run):
     import gymnasium as gym
+    from mani_skill.agents.registration import REGISTERED_AGENTS
     from mani_skill.agents.robots import FloatingPandaGripper, Panda
 
-    from qdtraj_maniskill.uses.view.robot import ROBOT_URDFS, TCP_LINKS, load_robot_model, maniskill_asset_dir
+    from qdtraj_maniskill.robots import ROBOTS
+    from qdtraj_maniskill.uses.view.robot import load_robot_model, maniskill_asset_dir
 
+    for uid, robot in ROBOTS.items():
+        if robot.urdf is not None:
+            assert Path(REGISTERED_AGENTS[uid].agent_cls.urdf_path) == maniskill_asset_dir() / robot.urdf
     for agent in (Panda, FloatingPandaGripper):
-        assert Path(agent.urdf_path) == maniskill_asset_dir() / ROBOT_URDFS[agent.uid]
-        assert TCP_LINKS[agent.uid] == agent.ee_link_name
+        assert ROBOTS[agent.uid].tcp_link == agent.ee_link_name
         env = gym.make(
             "ArticulationActivation-v0",
             task="experimental_box:hinge_close",
@@ -646,3 +650,31 @@ def test_the_page_renders_in_a_browser_and_plays_a_trajectory(gripper_run, tmp_p
     assert np.abs(first - still).max(axis=2).__gt__(40).sum() < 50
     changed = np.abs(still - played).max(axis=2) > 40
     assert changed.sum() > 2000, "playing the trajectory changed nothing on the page"
+
+
+FLOAT32_POSE_TOLERANCE = 1e-4  # metres / matrix entries: PhysX link poses are float32
+
+
+@pytest.mark.parametrize("uid", ["so100", "koch-v1.1"])
+def test_the_viewer_draws_the_other_arms_with_the_envs_joints_and_tcp(uid):
+    import gymnasium as gym
+    import torch
+
+    from qdtraj_maniskill.uses.view.robot import load_robot_model
+
+    env = gym.make(
+        "ArticulationActivation-v0", task="experimental_box:hinge_close", robot_uids=uid, render_backend="none"
+    ).unwrapped
+    try:
+        model = load_robot_model(uid)
+        assert model.joint_names == [joint.name for joint in env.agent.robot.get_active_joints()]
+        # The viewer's TCP (its carrying link times the TCP frame) is where the env's TCP link is.
+        qpos = env.robot_setup.rest_qpos
+        env.agent.robot.set_qpos(torch.as_tensor(qpos, dtype=torch.float32)[None])
+        root = env.agent.robot.pose.sp.to_transformation_matrix()
+        links = model.link_poses(qpos)
+        viewer_tcp = root @ links[model.tcp_link] @ model.tcp_offset
+        env_tcp = env.tcp_link.pose.sp.to_transformation_matrix()
+        assert np.allclose(viewer_tcp, env_tcp, atol=FLOAT32_POSE_TOLERANCE)
+    finally:
+        env.close()

@@ -20,14 +20,7 @@ import numpy as np
 
 from qdtraj_maniskill.partnet import ObjectDescription, describe_object
 from qdtraj_maniskill.partnet.urdf import urdf_transform
-
-ROBOT_URDFS = {
-    "panda": "robots/panda/panda_v2.urdf",
-    "floating_panda_gripper": "robots/panda/panda_v2_gripper.urdf",
-}
-"""ManiSkill agent uid -> its ``urdf_path`` under ManiSkill's asset folder (the agent classes' own)."""
-TCP_LINKS = {"panda": "panda_hand_tcp", "floating_panda_gripper": "panda_hand_tcp"}
-"""ManiSkill agent uid -> its TCP link (the agent classes' ``ee_link_name``)."""
+from qdtraj_maniskill.robots import ROBOTS
 
 
 def maniskill_asset_dir() -> Path:
@@ -62,10 +55,14 @@ class RobotModel:
         tcp_link: the link whose pose the archive records.
     """
 
-    def __init__(self, uid: str, description: ObjectDescription, tcp_link: str) -> None:
+    def __init__(
+        self, uid: str, description: ObjectDescription, tcp_link: str, tcp_offset: np.ndarray | None = None
+    ) -> None:
         self.uid = uid
         self.description = description
         self.tcp_link = tcp_link
+        self.tcp_offset = np.eye(4) if tcp_offset is None else np.asarray(tcp_offset, dtype=np.float64)
+        """4x4 pose of the recorded TCP in ``tcp_link``'s frame (an added TCP link: its frame; else identity)."""
         self.joint_names = active_joint_order(description)
         self.visuals = tuple(
             RobotVisual(v.link, v.mesh, urdf_transform(v.xyz, v.rpy, 1.0), tuple(v.size))
@@ -73,7 +70,7 @@ class RobotModel:
             if v.kind == "mesh"
         )
         parent = {joint.child: joint.parent for joint in description.joints.values()}
-        hand = parent.get(tcp_link, tcp_link)
+        hand = parent.get(tcp_link, tcp_link) if tcp_offset is None else tcp_link
         self.gripper_links = frozenset(link for link in description.link_poses() if _descends(link, hand, parent))
         """The TCP's parent link (the hand) and the links below it: the gripper."""
 
@@ -98,7 +95,7 @@ class RobotModel:
         rest = None if qpos is not None else self.link_poses(None)
         for t in range(frames):
             links = rest if qpos is None else self.link_poses(qpos[t])
-            anchor = tcp_world[t] @ np.linalg.inv(links[self.tcp_link])
+            anchor = tcp_world[t] @ np.linalg.inv(links[self.tcp_link] @ self.tcp_offset)
             for name, pose in links.items():
                 poses.setdefault(name, np.empty((frames, 4, 4)))[t] = anchor @ pose
         return poses
@@ -132,6 +129,19 @@ def _descends(link: str, ancestor: str, parent: dict[str, str]) -> bool:
 def load_robot_model(uid: str) -> RobotModel | None:
     """The robot model of a ManiSkill agent uid; ``None`` for a robot this viewer does not know
     (the viewer then draws the TCP as a coordinate frame)."""
-    if uid not in ROBOT_URDFS:
+    robot = ROBOTS.get(uid)
+    if robot is None or robot.urdf is None:
         return None
-    return RobotModel(uid, describe_object(maniskill_asset_dir() / ROBOT_URDFS[uid]), TCP_LINKS[uid])
+    urdf = describe_object(maniskill_asset_dir() / robot.urdf)
+    if robot.tcp_frame is None:
+        return RobotModel(uid, urdf, robot.tcp_link)
+    frame = robot.tcp_frame
+    w, x, y, z = frame.quaternion
+    offset = np.eye(4)
+    offset[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
+    offset[:3, 3] = frame.position
+    return RobotModel(uid, urdf, frame.link, offset)

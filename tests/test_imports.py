@@ -47,7 +47,9 @@ def test_building_the_cli_parser_and_every_help_loads_neither_torch_nor_the_simu
     )
     loaded, commands, texts = out.splitlines()
     assert loaded == "[]"
-    assert commands == str(sorted(["run", "bench", "study", "suite", "replay", "export", "inspect", "deploy", "view"]))
+    assert commands == str(
+        sorted(["run", "bench", "study", "suite", "replay", "export", "dataset", "inspect", "deploy", "view"])
+    )
     # The export help reads the success threshold from the module's source: the same value.
     assert texts.split() == ["True", "True", str(SUCCESS_THRESHOLD)]
 

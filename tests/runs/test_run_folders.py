@@ -278,7 +278,7 @@ def test_fingerprint_counts_mesh_content_not_paths(tmp_path):
 @pytest.mark.parametrize(
     ("flags", "message"),
     [
-        (["--robot", "ur5"], "robot must be one of"),
+        (["--robot", "ur5"], "unknown robot 'ur5': known robots are panda"),
         (["--interaction", "teleport"], "interaction must be one of"),
         (["--sim-backend", "bullet"], "sim_backend must be one of"),
         (["--task", "experimental_box:no_such_task"], "unknown task 'no_such_task'"),

@@ -198,6 +198,9 @@ class Evaluator:
                     arguments = (child, task_dict, self.robot, self._env_kwargs, self.seed)
                     process = context.Process(target=_worker_main, args=arguments, daemon=True)
                     process.start()
+                    # The worker holds the only other end now: its death (killed, out of memory)
+                    # is an EOF on ``parent``, not a wait that never ends.
+                    child.close()
                     self._workers.append((parent, process))
             descriptions = [self._receive(parent) for parent, _ in self._workers]
         except BaseException:
@@ -232,14 +235,33 @@ class Evaluator:
         self._region = self._ray_pool.search_region
         self._layout = self._ray_pool.result_layout
 
-    @staticmethod
-    def _receive(connection):
-        kind, payload = connection.recv()
+    def _send(self, connection, message) -> None:
+        try:
+            connection.send(message)
+        except (BrokenPipeError, ConnectionResetError, EOFError):
+            raise EvaluatorError(self._lost_worker_message()) from None
+
+    def _receive(self, connection):
+        try:
+            kind, payload = connection.recv()
+        except (EOFError, ConnectionResetError):
+            raise EvaluatorError(self._lost_worker_message()) from None
         if kind == "input_error":
             raise payload
         if kind == "error":
             raise EvaluatorError(f"evaluation worker failed:\n{payload}")
         return payload
+
+    def _lost_worker_message(self) -> str:
+        """What ended the workers that are gone (exit codes; a negative one is the signal)."""
+        for _, process in self._workers:
+            process.join(timeout=1)
+        codes = [f"worker {i}: exit code {p.exitcode}" for i, (_, p) in enumerate(self._workers) if not p.is_alive()]
+        return (
+            "an evaluation worker exited while evaluating ("
+            + ("; ".join(codes) or "no exit code yet")
+            + "; -9 is a kill, often the system running out of memory)"
+        )
 
     def _check_open(self) -> None:
         if self._closed:
@@ -260,7 +282,7 @@ class Evaluator:
                 poses = self._ray_pool.grasp_candidates()
             elif self._workers:
                 parent = self._workers[0][0]
-                parent.send(("grasp_candidates", None))
+                self._send(parent, ("grasp_candidates", None))
                 poses = self._receive(parent)
             else:
                 poses = self._env.grasp_candidates().cpu().numpy()
@@ -321,7 +343,7 @@ class Evaluator:
             n, w = genotypes.shape[0], min(len(self._workers), genotypes.shape[0])
             rows = [torch.arange(i, n, w) for i in range(w)]
             for (parent, _), index in zip(self._workers, rows):
-                parent.send(("evaluate", genotypes[index].numpy()))
+                self._send(parent, ("evaluate", genotypes[index].numpy()))
             parts = [
                 EvaluationResult.from_numpy_dict(self._receive(parent)) for (parent, _), _ in zip(self._workers, rows)
             ]
@@ -339,7 +361,7 @@ class Evaluator:
             return {"busy_s": float("nan"), "physics_s": self._env.physics_seconds, "ik_s": self._env.ik_seconds}
         totals = {"busy_s": 0.0, "physics_s": 0.0, "ik_s": 0.0}
         for parent, _ in self._workers:
-            parent.send(("timing", None))
+            self._send(parent, ("timing", None))
             for key, value in self._receive(parent).items():
                 totals[key] += value
         return totals

@@ -61,3 +61,31 @@ def test_timing_splits_busy_time_into_physics_and_ik():
     busy, physics, ik = (after[k] - before[k] for k in ("busy_s", "physics_s", "ik_s"))
     assert physics > 0 and ik > 0
     assert physics + ik < busy
+
+
+def test_a_worker_killed_mid_run_is_an_error_not_a_hang():
+    """A worker that dies (the system's out-of-memory killer, a kill) ends the evaluation with
+    an error naming its exit code; the parent does not wait for it forever."""
+    import os
+    import signal
+    import threading
+
+    from qdtraj_maniskill.evaluation.evaluator import EvaluatorError
+
+    with Evaluator("experimental_box:slider_open", robot="floating_panda_gripper", num_workers=1) as pool:
+        _, process = pool._workers[0]
+        os.kill(process.pid, signal.SIGKILL)
+        process.join(timeout=30)
+        outcome = {}
+
+        def evaluate():
+            try:
+                pool.evaluate(_batch())
+            except EvaluatorError as error:
+                outcome["error"] = str(error)
+
+        thread = threading.Thread(target=evaluate, daemon=True)
+        thread.start()
+        thread.join(timeout=60)
+        assert not thread.is_alive(), "the evaluation waits for a dead worker"
+    assert "exit code -9" in outcome["error"]

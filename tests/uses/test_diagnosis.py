@@ -509,8 +509,10 @@ def test_a_flap_that_would_sweep_through_the_floor_lifts_its_placed_object():
     from qdtraj_maniskill.partnet import describe_object
     from qdtraj_maniskill.tasks.robot_placement import GROUND_CLEARANCE, _box_corners, _world
 
-    tasks = load_suite("partnet_dev", partnet_dir=SAMPLE_DIR)
-    flap, upper = tasks["cabinet_46108_lower_door0_open"], tasks["cabinet_46108_upper_door2_open"]
+    flap, upper = (
+        load_task(f"partnet_dev:{name}", partnet_dir=SAMPLE_DIR)
+        for name in ("cabinet_46108_lower_door0_open", "cabinet_46108_upper_door2_open")
+    )
     assert flap.object_pose[2] > upper.object_pose[2]  # only the task whose part dips is lifted
     description = describe_object(flap.urdf_path)
     low, high = description.bounds({flap.joint: flap.s_target}, flap.scale)

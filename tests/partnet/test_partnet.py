@@ -179,7 +179,7 @@ def test_hand_placed_genotype_succeeds(task, robot, genotype):
     if isinstance(task, dict):
         spec = {**task, "partnet_dir": str(SAMPLE_DIR)}
     else:
-        spec = load_suite("partnet_sample", partnet_dir=SAMPLE_DIR)[task]
+        spec = load_task(f"partnet_sample:{task}", partnet_dir=SAMPLE_DIR)
     env = gym.make("ArticulationActivation-v0", task=spec, robot_uids=robot, num_envs=1, sim_backend="physx_cpu")
     try:
         result = env.unwrapped.evaluate_genotypes(torch.tensor([genotype], dtype=torch.float32))

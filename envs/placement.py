@@ -10,6 +10,8 @@ import torch
 from mani_skill.utils.structs import Articulation, Link
 from mani_skill.utils.structs.pose import Pose
 
+from qdtraj_maniskill.core.rotations import quaternion_matrix
+
 from . import pose_arrays
 
 MAX_REFINE_STEP = 0.2
@@ -145,7 +147,7 @@ class ArmIKSolver:
         lower, upper = self._lower[arm], self._upper[arm]
         qpos = qpos.copy()
         goal = np.asarray(target.p, dtype=np.float64)
-        target_rotation = _rotation_matrix(target.q)
+        target_rotation = quaternion_matrix(target.q)
         damping = 1e-4 * np.eye(3)
         rotating = False
         for iteration in range(iterations):
@@ -156,7 +158,7 @@ class ArmIKSolver:
             rotating = rotating or position_reached
             if not rotating and iteration >= POSITION_ITERATIONS:
                 return qpos, False  # the position alone does not converge from this start
-            rotation = _rotation_matrix(reached.q)
+            rotation = quaternion_matrix(reached.q)
             local = np.asarray(self._model.compute_single_link_local_jacobian(qpos, self._tcp_index))[:, arm]
             linear = rotation @ local[:3]
             linear_inverse = linear.T @ np.linalg.solve(linear @ linear.T + damping, np.eye(3))
@@ -212,18 +214,6 @@ class ArmIKSolver:
         position_error = np.linalg.norm(reached.p - target.p)
         rotation_error = 2 * np.arccos(min(1.0, abs(float(np.dot(reached.q, target.q)))))
         return position_error <= self._position_tolerance and rotation_error <= self._rotation_tolerance
-
-
-def _rotation_matrix(q) -> np.ndarray:
-    """The rotation matrix of the unit quaternion ``q`` (w, x, y, z)."""
-    w, x, y, z = (float(c) for c in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def _rotation_vector(rotation: np.ndarray) -> np.ndarray:

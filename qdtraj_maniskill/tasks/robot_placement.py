@@ -52,6 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qdtraj_maniskill.core.rotations import quaternion_matrix
 from qdtraj_maniskill.partnet import ObjectDescription
 from qdtraj_maniskill.partnet.urdf import URDFError, geometry_points, urdf_transform
 from qdtraj_maniskill.robots import ROBOTS, ReachMap
@@ -113,18 +114,7 @@ class PlacementError(URDFError):
 
 
 def _world(points: np.ndarray, object_pose: tuple[float, ...]) -> np.ndarray:
-    return points @ _rotation(object_pose[3:]).T + np.asarray(object_pose[:3])
-
-
-def _rotation(q) -> np.ndarray:
-    w, x, y, z = (float(v) for v in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return points @ quaternion_matrix(object_pose[3:]).T + np.asarray(object_pose[:3])
 
 
 def _box_corners(low: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -184,7 +174,7 @@ class ObjectMotion:
         qpos = dict(self.hold)
         qpos[self.joint] = float(value)
         root = np.eye(4)
-        root[:3, :3] = _rotation(self.object_pose[3:])
+        root[:3, :3] = quaternion_matrix(self.object_pose[3:])
         root[:3, 3] = self.object_pose[:3]
         return {link: root @ pose for link, pose in self.description.link_poses(qpos, self.scale).items()}
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from qdtraj_maniskill.core.atomic import atomic_write_bytes
+from qdtraj_maniskill.core.rotations import quaternion_matrix
 from qdtraj_maniskill.robots import ROBOTS
 
 
@@ -67,7 +68,7 @@ def plot_diagnosis(
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     part = {task.moving_link} if moving_part is None else set(moving_part)
-    rotation = _quat_matrix(task.object_pose[3:])
+    rotation = quaternion_matrix(task.object_pose[3:])
     offset = np.asarray(task.object_pose[:3])
     region_edges = [e @ rotation.T + offset for e in _box_edges(*region_object)]
     base = np.asarray(task.robot_pose[:3])
@@ -145,14 +146,3 @@ def plot_diagnosis(
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, buffer.getvalue())
     return path
-
-
-def _quat_matrix(q) -> np.ndarray:
-    w, x, y, z = (float(v) for v in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )

@@ -97,7 +97,19 @@ class _DropRepeatedMimicWarning(logging.Filter):
         return first
 
 
+class _DropNoGitWarning(logging.Filter):
+    """ManiSkill's ``RecordEpisode`` asks for ManiSkill's own git commit, which a pip install has
+    not got: it warns on every recording (export, dataset workers) and stores ``commit_info: null``,
+    which tells a user nothing they can act on."""
+
+    MESSAGE = "mani_skill is not installed with git"
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return self.MESSAGE not in record.getMessage()
+
+
 maniskill_logger.addFilter(_DropRepeatedMimicWarning())
+maniskill_logger.addFilter(_DropNoGitWarning())
 
 
 @register_env("ArticulationActivation-v0", max_episode_steps=DEFAULT_SCHEDULE.total_steps)

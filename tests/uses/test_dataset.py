@@ -264,6 +264,14 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(suite, dataset, tmp_pa
     assert "different robots" in err and "panda" in err and ROBOT in err
     assert not out.exists()
 
+    # Nothing to write is found only after the replays: what the build wrote is taken back.
+    assert "no episode to write" in refused(str(suite), "--out", str(out), "--min-fitness", "2", "--jobs", "1")
+    assert not out.exists()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert "no episode to write" in refused(str(suite), "--out", str(empty), "--min-fitness", "2", "--jobs", "1")
+    assert files_of(empty) == {}
+
     full = tmp_path / "full"
     full.mkdir()
     (full / "notes.txt").write_text("mine")

@@ -238,6 +238,7 @@ def build_dataset(
             seconds=time.perf_counter() - started, files=tuple(done["files"]),
         )  # fmt: skip
 
+    created = not out.exists()
     make_output_parent(out)
     out.mkdir(exist_ok=True)
     with RunFolderLock(out, purpose="qdtraj dataset") as lock:
@@ -247,10 +248,23 @@ def build_dataset(
                 accept_version_change=accept_version_change,
                 command=command or shlex.join(["qdtraj", *sys.argv[1:]]), started=started,
             )  # fmt: skip
+        except DatasetInputError:
+            if record is None:
+                _remove_unfinished(out)
+            raise
         finally:
             lock.release()
             lock.path.unlink(missing_ok=True)
+            if created and not any(out.iterdir()):
+                out.rmdir()
     return report
+
+
+def _remove_unfinished(out: Path) -> None:
+    """Takes back what a build that ends without an episode wrote into a folder it found absent or
+    empty, so the error leaves no half dataset behind (a restart would end the same way)."""
+    shutil.rmtree(out / PARTS_DIR, ignore_errors=True)
+    (out / SETTINGS_FILE).unlink(missing_ok=True)
 
 
 def _write_settings(out: Path, settings: dict, *, complete: bool, report: dict | None = None) -> None:

@@ -29,6 +29,7 @@ from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from qdtraj_maniskill.core.errors import ClosedError, excerpt
+from qdtraj_maniskill.core.interactions import PRESS_INTERACTION
 from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, unit_quaternions, validate_genotypes
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
 from qdtraj_maniskill.core.validation import QDInputError
@@ -49,7 +50,7 @@ from .interactions import (
     make_interaction,
 )
 from .link_geometry import carried_links, link_bounds, link_shape_points
-from .link_surface import grasp_candidates, surface_shape_points
+from .link_surface import ConvexSet, grasp_candidates, press_candidates, surface_shape_points
 from .object_loading import load_task_object, object_hold_qpos
 from .one_scene_fast_path import OneSceneEvaluationState
 from .placement import IKSolutions
@@ -64,6 +65,8 @@ HELD_DRIVE = (1e5, 1e3, 1e5)
 """(stiffness, damping, force limit) of a robot's held joints (a mobile base's, a torso's): stiff at their rest."""
 MAX_IK_CANDIDATES = 4
 """Distinct IK solutions tried per start pose before declaring a start collision."""
+PUSHER_GRID = 0.015
+"""Metres between the points a press candidate's collision test samples inside the hand's shapes."""
 MAX_DENSE_REWARD = 5.0
 """``interaction="replay"``: the dense reward of a successful state; the normalised reward divides by it."""
 RENDER_CAMERA_EYE = (-1.4, -1.0, 1.3)
@@ -143,6 +146,7 @@ class ArticulationActivationEnv(BaseEnv):
     """
 
     SUPPORTED_ROBOTS = list(ROBOT_NAMES)
+    interaction_of_press = PRESS_INTERACTION
     SUPPORTED_REWARD_MODES = ["normalized_dense", "dense", "sparse", "none"]
 
     def __init__(
@@ -150,14 +154,15 @@ class ArticulationActivationEnv(BaseEnv):
         *args,
         task: str | dict | None = None,
         robot_uids: str | None = None,
-        interaction: str = "adaptive",
+        interaction: str | None = None,
         schedule: dict | None = None,
         region_margin: float = 0.05,
         ik_starts: int = 20,
         render_backend: str | None = None,
         **kwargs,
     ):
-        """``kwargs`` also take the interaction's options (``InteractionOptions``: ``passive_damping``,
+        """``interaction``: None evaluates with the task's (``ActivationTask.evaluated_with``:
+        ``press`` for a part too shallow to pinch, else ``adaptive``). ``kwargs`` also take the interaction's options (``InteractionOptions``: ``passive_damping``,
         ``passive_friction``, ``primitive_length``, ``vatmart_waypoints``, ``vatmart_position_step``,
         ``vatmart_rotation_step_deg``); the rest go to ManiSkill's ``BaseEnv``."""
         _check_backend_arguments(kwargs.get("num_envs", 1), kwargs.get("sim_backend", "auto"))
@@ -173,10 +178,22 @@ class ArticulationActivationEnv(BaseEnv):
             raise ValueError(f"ArticulationActivation-v0: region_margin must be >= 0 metres, got {region_margin!r}")
         if ik_starts < 1:
             raise ValueError(f"ArticulationActivation-v0: ik_starts must be >= 1, got {ik_starts}")
+        if interaction is None:
+            interaction = self.task.evaluated_with("adaptive")
         self.interaction = make_interaction(
             interaction, **{name: kwargs.pop(name) for name in INTERACTION_OPTIONS if name in kwargs}
         )
         """The ``Interaction``; ``.name`` is the kwarg's value."""
+        self.judges_press = self.interaction.presses or (
+            self.interaction.takes_actions and self.task.interaction == self.interaction_of_press
+        )
+        """The evaluation checks a press's contact, not a grasp: the ``press`` interaction, or a
+        replay of a task evaluated with it (``EvaluationState.press_window``)."""
+        if self.judges_press and self.task.joint_type != "prismatic":
+            raise QDInputError(
+                f"ArticulationActivation-v0: interaction press pushes a prismatic part; task {self.task.ref}'s "
+                f"joint '{self.task.joint}' is {self.task.joint_type}"
+            )
         self.schedule = EvaluationSchedule(**(schedule or {}))
         self.region_margin = float(region_margin)
         self.physics_seconds = 0.0
@@ -314,10 +331,52 @@ class ArticulationActivationEnv(BaseEnv):
         """
         if self._grasp_candidates is None:
             shapes, links, obstacles = self._surface_geometry
-            self._grasp_candidates = torch.from_numpy(
-                grasp_candidates(shapes, obstacles, links=links, opening=self.robot_description.opening)
-            )
+            if self.interaction.presses:
+                poses = press_candidates(shapes, obstacles, self.push_direction(), self._pusher_points(), links=links)
+            else:
+                poses = grasp_candidates(shapes, obstacles, links=links, opening=self.robot_description.opening)
+            self._grasp_candidates = torch.from_numpy(poses)
         return self._grasp_candidates.clone()
+
+    def _pusher_points(self) -> np.ndarray:
+        """``[P, 3]`` points, in the TCP frame, of the fingers as they stand (closed at a press's
+        start) and of every link rigid with the TCP (the hand, a wrist flange): the vertices of
+        their collision shapes and the points of a ``PUSHER_GRID`` grid inside each."""
+        robot = self.agent.robot
+        links, link = [], self.tcp_link
+        while link is not None:  # up to the first link a joint moves: it moves with the TCP
+            links.append(link)
+            joint = link.joint
+            link = joint.parent_link if "fixed" in joint.type else None
+        links += [robot.links_map[name] for name in self.robot_description.contact_links]
+        shapes = link_shape_points([x for x in links if x._bodies[0].get_collision_shapes()], self.tcp_link.pose)
+        points = [np.concatenate(shapes)]
+        for shape in shapes:
+            low, high = shape.min(axis=0), shape.max(axis=0)
+            axes = [np.arange(lo + PUSHER_GRID / 2, hi, PUSHER_GRID) for lo, hi in zip(low, high)]
+            grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            points.append(grid[ConvexSet([shape]).inside(grid, 0.0)])
+        return np.concatenate(points)
+
+    def push_direction(self) -> np.ndarray:
+        """``[3]`` float64 unit direction, in the object frame, in which the moving link slides from
+        s_init to s_target (the other joints held): where the ``press`` interaction pushes.
+
+        Read once per env from the link's poses at s_init and s_target; the object is left at s_init.
+        """
+        if getattr(self, "_push_direction", None) is None:
+            ends = []
+            for value in (self.task.s_init, self.task.s_target):
+                qpos = self._object_start_qpos.clone()
+                qpos[self.task_joint_index] = value
+                self.object.set_qpos(qpos.expand(self.num_envs, -1))
+                self.sim_io.sync_kinematics()
+                ends.append((self._object_pose.inv() * self.moving_link.pose).p[0].double().cpu().numpy())
+            self._set_object_state(torch.arange(self.num_envs, device=self.device))
+            self.sim_io.sync_kinematics()
+            shift = ends[1] - ends[0]
+            self._push_direction = shift / np.linalg.norm(shift)
+        return self._push_direction.copy()
 
     @property
     def object_pose(self) -> Pose:
@@ -429,6 +488,13 @@ class ArticulationActivationEnv(BaseEnv):
         self._gripper_qpos_index = [active.index(j) for j in gripper_joints]
         self._gripper_open = description.gripper_open_value
         self._gripper_open_qpos = torch.tensor(description.gripper_open, device=self.device, dtype=torch.float32)
+        if self.interaction.presses:  # a pusher: the fingers closed from the start
+            limits = robot.get_qlimits()[0, self._gripper_qpos_index].to(self.device)
+            closed = torch.full_like(self._gripper_open_qpos, float(description.gripper_closed))
+            self._gripper_start = description.gripper_closed
+            self._gripper_start_qpos = torch.minimum(torch.maximum(closed, limits[:, 0]), limits[:, 1]).float()
+        else:
+            self._gripper_start, self._gripper_start_qpos = self._gripper_open, self._gripper_open_qpos
         held_joints = [robot.joints_map[n] for n in description.held_joints]
         self._held_qpos = self._rest_qpos[[active.index(j) for j in held_joints]]
         drive_joints = self.robot_setup.drive_joints(self.agent)
@@ -486,7 +552,8 @@ class ArticulationActivationEnv(BaseEnv):
         self.genotypes = torch.zeros(self.num_envs, 7, device=self.device)
         """``[num_envs, 7]`` the start poses of the current episodes, object frame."""
         self.genotypes[:, 3] = 1
-        rules = (self.schedule, robot.max_dof, self.task.s_init, self.task.travel)
+        press_window = EvaluationState.press_window_of(self.schedule) if self.judges_press else 0
+        rules = (self.schedule, robot.max_dof, self.task.s_init, self.task.travel, press_window)
         if self.gpu_sim_enabled:
             self.evaluation = EvaluationState(self.num_envs, *rules)
         else:  # one sub-scene, read by CpuSimulationIO
@@ -534,13 +601,15 @@ class ArticulationActivationEnv(BaseEnv):
                 ik_ok = np.array([bool(c) for c in candidates], dtype=bool)
                 can_probe = not self.gpu_sim_enabled or len(env_idx) == self.num_envs
                 qpos, collided = self._choose_collision_free(env_idx, candidates, probe=can_probe)
+                if self.interaction.presses:
+                    qpos[:, self._gripper_qpos_index] = self._gripper_start_qpos
             self._set_object_state(env_idx)
             robot.set_qpos(qpos)
             robot.set_qvel(torch.zeros_like(qpos))
             # ManiSkill's controller reset only records targets; a fresh scene's drives aim at 0,
             # which a stiff (robot-driven) arm would chase while the gripper closes.
             self.drive_targets.write(qpos[:, self.drive_qpos_index], env_idx=env_idx)
-            self._gripper_targets.write(self._gripper_open, env_idx=env_idx)
+            self._gripper_targets.write(self._gripper_start, env_idx=env_idx)
             if self._held_targets is not None:
                 self._held_targets.write(self._held_qpos.expand(len(env_idx), -1), env_idx=env_idx)
 
@@ -625,15 +694,15 @@ class ArticulationActivationEnv(BaseEnv):
                     trial[i] = torch.as_tensor(candidate, dtype=torch.float32)
             if not has.any():
                 break
-            trial[:, self._gripper_qpos_index] = self._gripper_open_qpos
+            trial[:, self._gripper_qpos_index] = self._gripper_start_qpos
             robot.set_qpos(trial)
             robot.set_qvel(torch.zeros_like(trial))
-            if self.interaction.takes_actions:
+            if self.interaction.takes_actions or self.interaction.presses:
                 # The stiff arm would chase the fresh scene's zero targets during the probe step.
-                # (The baselines keep the behaviour their published numbers were measured with.)
+                # (The paper's baselines keep the behaviour their published numbers were measured with.)
                 self.drive_targets.write(trial[:, self.drive_qpos_index], env_idx=env_idx)
             # The previous episode left the fingers' targets closed; a probe must not squeeze.
-            self._gripper_targets.write(self._gripper_open, env_idx=env_idx)
+            self._gripper_targets.write(self._gripper_start, env_idx=env_idx)
             self._set_object_state(env_idx)
             started = time.perf_counter()
             self.sim_io.step_and_sync()
@@ -689,7 +758,9 @@ class ArticulationActivationEnv(BaseEnv):
             progress = torch.from_numpy(state.progress(readings.joint_pos)).to(self.device)
             unstable = torch.from_numpy(state.blown_up(readings)).to(self.device)
             success = (progress >= SUCCESS_THRESHOLD) & ~unstable
-            grasping = torch.from_numpy(state.fingers_touching(readings).all(axis=1)).to(self.device)
+            touching = state.fingers_touching(readings)
+            touching = touching.any(axis=1) if self.judges_press else touching.all(axis=1)
+            grasping = torch.from_numpy(touching).to(self.device)
             return dict(success=success, fail=unstable, progress=progress, grasping=grasping, **evaluation)
         success = torch.from_numpy(state.success).to(self.device)
         return dict(success=success, fail=self.done & ~success, **evaluation)

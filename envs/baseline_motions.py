@@ -1,4 +1,5 @@
-"""End-effector paths of the paper's robot-driven baselines: Where2Act-AS and VAT-Mart-AS.
+"""End-effector paths of the robot-driven interactions: the paper's baselines Where2Act-AS and
+VAT-Mart-AS, and the straight push of the ``press`` interaction (:func:`straight_paths`).
 
 Both keep QDTraj's genotype (the start pose) and inject the baseline's own interaction after the
 grasp, as the paper's comparison does. What the baseline adds per individual (Where2Act: which
@@ -63,6 +64,21 @@ def where2act_paths(start: torch.Tensor, primitives: torch.Tensor, length: float
     """
     axes = _end_effector_axes(start[:, 3:])
     direction = (axes @ _PRIMITIVE_AXES.to(start.device)[primitives][:, :, None]).squeeze(-1)
+    return straight_paths(start, direction, length, steps)
+
+
+def straight_paths(start: torch.Tensor, direction: torch.Tensor, length: float, steps: int) -> torch.Tensor:
+    """Straight TCP paths of ``length`` metres from ``start`` along unit ``direction``, orientation kept.
+
+    Args:
+        start: ``[N, 7]`` TCP poses (world).
+        direction: ``[N, 3]`` unit directions (world).
+        length: metres travelled over the path.
+        steps: number of targets; target ``i`` is at fraction ``(i + 1) / steps``.
+
+    Returns:
+        ``[N, steps, 7]`` world TCP targets.
+    """
     fractions = torch.arange(1, steps + 1, device=start.device, dtype=start.dtype) / steps
     positions = start[:, None, :3] + length * fractions[None, :, None] * direction[:, None, :]
     return torch.cat([positions, start[:, None, 3:].expand(-1, steps, -1)], dim=-1)
@@ -120,5 +136,6 @@ __all__ = [
     "individual_generators",
     "where2act_primitives",
     "where2act_paths",
+    "straight_paths",
     "vatmart_paths",
 ]

@@ -20,6 +20,14 @@ UNSTABLE_SPEED = 50.0
 """rad/s or m/s: a robot or object joint faster than this means the simulation blew up."""
 FINGER_PAIRS = (0, 1)
 """The contact pairs (``SimulationIO``'s columns) of the two fingers with the moving link."""
+PRESS_CONTACT_FORCE = 1e-3
+"""Newtons: a finger touches the part in a press when their contact force reaches this. A closed
+gripper that pushes a passive part meets only its damping and friction (millinewtons at a press's
+speed), far below a squeeze's ``FINGER_CONTACT_FORCE``; a force read from contact impulses is
+above zero only where the shapes do touch."""
+PRESS_CONTACT_SHARE = 0.5
+"""A press (``press_window``): the closed gripper must touch the moving link within this share
+of the move phase's control steps, the part of its path that crosses the start gap."""
 
 ARRAY_OPS = SimpleNamespace(
     where=np.where,
@@ -42,10 +50,16 @@ def apply_rules(values, readings, ops) -> object:
     or finished the schedule; its detach step is then its last contact (0 if it did not grasp
     or blew up), and a sub-scene that did not grasp or blew up scores 0.
 
+    A press (``values.press_window > 0``: the ``press`` interaction's closed gripper pushes the
+    part) has no grasp to judge at the end of the close phase: its contact check passes at the
+    first move step ``k <= close_steps + press_window`` with a finger on the moving link, and a
+    sub-scene that has not touched it by then did not grasp; a finger counts as on the link from
+    ``PRESS_CONTACT_FORCE``; the rest is the same.
+
     Args:
         values: the sub-scenes' ``steps``, ``done``, ``grasp_success``, ``physics_unstable``,
             ``fitness``, ``detach_step`` and ``last_contact_step`` (read and replaced), with
-            their ``schedule``, ``s_init`` and ``travel``.
+            their ``schedule``, ``s_init``, ``travel`` and ``press_window`` (0: a grasp).
         readings: the step's ``state``, ``max_speed``, ``joint_pos`` and ``contact_force(pair)``.
         ops: ``where``, ``any``, ``logical_not`` and ``all_finite`` (per sub-scene) on these values:
             ``ARRAY_OPS`` for arrays, ``one_scene_fast_path.SCALAR_OPS`` for one sub-scene's scalars.
@@ -62,17 +76,27 @@ def apply_rules(values, readings, ops) -> object:
     ended = unstable | (active & (k >= s.total_steps))
     scores_zero = unstable
     # Contacts are read in the phases that judge them only: no finger while the gripper closes.
-    judged = active & (k == s.close_steps)
-    if ops.any(judged):
-        grasped_now = _both_fingers_touch(readings, judged, ops)
-        values.grasp_success = ops.where(judged, grasped_now, values.grasp_success)
-        values.last_contact_step = ops.where(judged & grasped_now, k, values.last_contact_step)
-        no_grasp = judged & ops.logical_not(grasped_now)
-        ended = ended | no_grasp
-        scores_zero = scores_zero | no_grasp
+    if values.press_window:
+        seeking = active & ops.logical_not(values.grasp_success) & (k > s.close_steps)
+        if ops.any(seeking):
+            touched = seeking & _a_finger_touches(readings, seeking, ops, PRESS_CONTACT_FORCE)
+            values.grasp_success = values.grasp_success | touched
+            missed = seeking & ops.logical_not(touched) & (k >= s.close_steps + values.press_window)
+            ended = ended | missed
+            scores_zero = scores_zero | missed
+    else:
+        judged = active & (k == s.close_steps)
+        if ops.any(judged):
+            grasped_now = _both_fingers_touch(readings, judged, ops)
+            values.grasp_success = ops.where(judged, grasped_now, values.grasp_success)
+            values.last_contact_step = ops.where(judged & grasped_now, k, values.last_contact_step)
+            no_grasp = judged & ops.logical_not(grasped_now)
+            ended = ended | no_grasp
+            scores_zero = scores_zero | no_grasp
     moving = active & values.grasp_success & (k > s.close_steps)
     if ops.any(moving):
-        in_contact = moving & _a_finger_touches(readings, moving, ops)
+        force = PRESS_CONTACT_FORCE if values.press_window else FINGER_CONTACT_FORCE
+        in_contact = moving & _a_finger_touches(readings, moving, ops, force)
         if ops.any(in_contact):
             values.last_contact_step = ops.where(in_contact, k, values.last_contact_step)
             fraction = progress(readings.joint_pos, values.s_init, values.travel, ops)
@@ -98,8 +122,8 @@ def progress(joint_pos, s_init: np.float32, travel: np.float32, ops=ARRAY_OPS):
 # contact points when first asked, and reading the points is most of a contact read's cost.
 
 
-def _finger_touches(readings, finger: int):
-    return readings.contact_force(FINGER_PAIRS[finger]) >= FINGER_CONTACT_FORCE
+def _finger_touches(readings, finger: int, force: float = FINGER_CONTACT_FORCE):
+    return readings.contact_force(FINGER_PAIRS[finger]) >= force
 
 
 def _both_fingers_touch(readings, rows, ops):
@@ -111,12 +135,12 @@ def _both_fingers_touch(readings, rows, ops):
     return touching
 
 
-def _a_finger_touches(readings, rows, ops):
-    """Some finger touches the moving part (exact in ``rows``); the second finger is read only
-    if the first is off the part in one of them."""
-    touching = _finger_touches(readings, 0)
+def _a_finger_touches(readings, rows, ops, force: float = FINGER_CONTACT_FORCE):
+    """Some finger touches the moving part with ``force`` (exact in ``rows``); the second finger is
+    read only if the first is off the part in one of them."""
+    touching = _finger_touches(readings, 0, force)
     if ops.any(rows & ops.logical_not(touching)):
-        touching = touching | _finger_touches(readings, 1)
+        touching = touching | _finger_touches(readings, 1, force)
     return touching
 
 
@@ -124,16 +148,27 @@ class EvaluationState:
     """The outcome so far of ``num_envs`` evaluations running one schedule: :func:`apply_rules`
     on host arrays, one row per sub-scene.
 
-    Attributes (``[N]`` unless noted): ``ik_success``, ``start_collision``, ``grasp_success``,
+    Attributes (``[N]`` unless noted): ``ik_success``, ``start_collision``, ``grasp_success``
+    (the grasp, or a press's contact check),
     ``physics_unstable``, ``done`` (bool); ``fitness`` (float32); ``detach_step``,
     ``last_contact_step``, ``steps`` (int64, control steps since reset); ``tcp_path``
     (``[N, T + 1, 7]`` float32 world TCP poses), ``qpos_path`` (``[N, T + 1, D]``),
     ``joint_path`` (``[N, T + 1]``).
     """
 
-    def __init__(self, num_envs: int, schedule: EvaluationSchedule, robot_dof: int, s_init: float, travel: float):
+    def __init__(
+        self,
+        num_envs: int,
+        schedule: EvaluationSchedule,
+        robot_dof: int,
+        s_init: float,
+        travel: float,
+        press_window: int = 0,
+    ):
         n, t = num_envs, schedule.total_steps
         self.schedule = schedule
+        self.press_window = int(press_window)
+        """Control steps after the close phase within which a press must touch the part; 0: a grasp."""
         self.s_init = np.float32(s_init)
         self.travel = np.float32(travel)
         self.ik_success = np.zeros(n, dtype=bool)
@@ -187,6 +222,11 @@ class EvaluationState:
     def blown_up(readings: StepReadings) -> np.ndarray:
         """``[N]`` a non-finite TCP pose, robot qpos or joint position, or a joint faster than ``UNSTABLE_SPEED``."""
         return np.logical_not(ARRAY_OPS.all_finite(readings.state)) | (readings.max_speed > UNSTABLE_SPEED)
+
+    @staticmethod
+    def press_window_of(schedule: EvaluationSchedule) -> int:
+        """The ``press_window`` of a press evaluated with ``schedule``: ``PRESS_CONTACT_SHARE`` of its move steps."""
+        return max(1, int(np.ceil(PRESS_CONTACT_SHARE * schedule.move_steps)))
 
     @staticmethod
     def fingers_touching(readings: StepReadings) -> np.ndarray:

@@ -3,7 +3,11 @@
 ``adaptive`` is QDTraj's object-guided evaluation: the object's stiff drive moves the task joint
 along the schedule and the compliant robot follows what it holds. ``where2act`` and ``vatmart``
 are the paper's robot-driven baselines (``baseline_motions.py``): the stiff robot's TCP follows a
-path by IK every control step while the task joint is passive. ``replay`` makes the env an
+path by IK every control step while the task joint is passive. ``press`` is robot-driven too:
+the gripper starts closed, a pusher, and its TCP moves straight along the task joint's axis, in
+the direction that takes the part from s_init to s_target, through the start gap, the stroke
+and a small overshoot (a push button that stands too little proud to pinch); its contact check
+replaces the grasp (``evaluation_state.apply_rules``). ``replay`` makes the env an
 ordinary ManiSkill task: ``step(action)`` drives the stiff robot in its control mode and the task
 joint is passive; a QD search does not use it (there is no action to evaluate a genotype with).
 """
@@ -50,6 +54,10 @@ class Interaction:
     the env closes the gripper and ``run_evaluation`` runs the schedule."""
     draws_from_episode_seed: ClassVar[bool] = False
     """An episode's motion depends on the reset's seed (a robot-driven baseline's random path)."""
+    presses: ClassVar[bool] = False
+    """The gripper starts closed and pushes the part: the evaluation checks a press's contact,
+    not a grasp (``EvaluationState.press_window``), and start poses face the part
+    (``link_surface.press_candidates``)."""
 
     def __init__(self, passive_damping: float = 1.0, passive_friction: float | None = None):
         self.passive_damping = float(passive_damping)
@@ -197,6 +205,41 @@ class VatMartInteraction(RobotDrivenInteraction):
         return baseline_motions.vatmart_paths(start_world, generators, steps=steps, **self.options)
 
 
+PRESS_APPROACH = 0.01
+"""Metres of a press's path before the stroke: the start gap it may cross (press candidates start
+``link_surface.PRESS_GAP`` in front of the part)."""
+PRESS_OVERSHOOT = 0.003
+"""Metres a press's path goes past the stroke, so that the part reaches s_target although the stiff
+arm lags its targets a little."""
+PRESS_RETURN_SPRING = 500.0
+"""N/m: the stiffness with which a pressed part's drive holds it at s_init, a push button's return
+spring. Passive, a part whose axis leans a little downwards (a control panel tilted back) slides
+to its stop under its own weight before anything touches it; held by this spring it gives way
+to a push of about 1 N over a 2 mm stroke and sags by a tenth of a millimetre under 20 g."""
+
+
+class PressInteraction(RobotDrivenInteraction):
+    """The closed gripper pushes the part: the TCP moves ``PRESS_APPROACH`` + the stroke +
+    ``PRESS_OVERSHOOT`` metres along the env's ``push_direction()``, orientation kept, the same
+    path for every seed; the task joint has no drive but its ``PRESS_RETURN_SPRING`` towards s_init."""
+
+    name = "press"
+    presses = True
+    draws_from_episode_seed = False
+
+    def configure_drives(self, env: BaseEnv) -> None:
+        super().configure_drives(env)
+        env.task_joint.set_drive_properties(PRESS_RETURN_SPRING, self.passive_damping, OBJECT_DRIVE[2])
+        self._direction_world = env.object_pose.to_transformation_matrix()[0, :3, :3].float() @ torch.as_tensor(
+            env.push_direction(), dtype=torch.float32, device=env.device
+        )
+        self._length = PRESS_APPROACH + abs(float(env.task.travel)) + PRESS_OVERSHOOT
+
+    def path_targets(self, genotypes, start_world, seed, steps, options) -> torch.Tensor:
+        direction = self._direction_world.to(start_world.device).expand(start_world.shape[0], -1)
+        return baseline_motions.straight_paths(start_world, direction, self._length, steps)
+
+
 class ReplayInteraction(Interaction):
     """An ordinary ManiSkill task: the caller's actions drive the stiff robot."""
 
@@ -246,6 +289,8 @@ def make_interaction(name: str, **options: Any) -> Interaction:
         return AdaptiveInteraction(**passive)
     if name == "where2act":
         return Where2ActInteraction(**passive, primitive_length=o.primitive_length)
+    if name == "press":
+        return PressInteraction(**passive)
     if name == "vatmart":
         return VatMartInteraction(
             **passive,

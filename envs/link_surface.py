@@ -1,5 +1,6 @@
 """Grasp candidates on a link's collision surface: open-gripper start poses that straddle it,
-for the surface genotype sampler (:mod:`qdtraj_maniskill.qd.surface_sampling`).
+for the surface genotype sampler (:mod:`qdtraj_maniskill.qd.surface_sampling`); and, for the
+``press`` interaction, closed-gripper poses that face the part's outer face (:func:`press_candidates`).
 
 PhysX collides convex shapes (boxes, convex meshes, primitives), so the surface of a link is the
 union of its shapes' convex hulls. Points are drawn on the hull faces by area (for a part of
@@ -137,14 +138,19 @@ class ConvexSet:
             self.high.append(hull.points.max(axis=0))
 
     def inside(self, points: np.ndarray, tolerance: float = INSIDE_TOLERANCE) -> np.ndarray:
-        """``[N]`` bool: each ``[N, 3]`` point at least ``tolerance`` deep inside one of the shapes."""
+        """``[N]`` bool: each ``[N, 3]`` point at least ``tolerance`` deep inside one of the shapes
+        (a negative ``tolerance``: within that distance outside a shape's facet planes too, the
+        shapes grown by it)."""
         inside = np.zeros(len(points), dtype=bool)
+        grow = max(0.0, -tolerance)
         # Points sorted along x: each shape tests only the slab between its box's x bounds, and
         # only the points no earlier shape holds (an object decomposed into hundreds of parts
         # made the full test per shape the cost of a diagnosis).
         order = np.argsort(points[:, 0], kind="stable")
         xs = points[order, 0]
         for planes, low, high in zip(self.planes, self.low, self.high):
+            if grow:
+                low, high = low - grow, high + grow
             slab = order[np.searchsorted(xs, low[0], side="right") : np.searchsorted(xs, high[0], side="left")]
             slab = slab[~inside[slab]]
             if len(slab) == 0:
@@ -299,4 +305,97 @@ def grasp_candidates(
     if total == 0:
         return np.zeros((0, 7), dtype=np.float32)
     poses = rng.permutation(np.concatenate(kept))  # not the easy first tries first
+    return poses[np.arange(count) % len(poses)].astype(np.float32)
+
+
+PRESS_GAP = (0.002, 0.006)
+"""Metres: a press candidate's TCP stands this far (uniform) in front of the face it pushes."""
+PRESS_FACING = 0.95
+"""A press pushes a face whose outward normal points against the push this closely (cosine):
+the part's outer face, a button's cap."""
+PRESS_TIP_ZONE = 0.015
+"""Metres behind the fingertips within which a press candidate's gripper points are the tips:
+they stand ``PRESS_GAP`` from the part, so they are tested against the object's shapes grown by
+``PRESS_GAP[0] / 2`` only; the points further back by ``PRESS_CLEARANCE``."""
+PRESS_CLEARANCE = 0.008
+"""Metres a press candidate's hand and wrist keep from the object: the shapes are grown by this much
+for their points (their shapes are tested by points, so a sliver of overlap between two hulls
+passes a plain inside test; PhysX generates contacts 5 mm out)."""
+
+
+def press_candidates(
+    shapes: list[np.ndarray],
+    obstacles: list[np.ndarray],
+    push: np.ndarray,
+    gripper_points: np.ndarray,
+    *,
+    count: int = GRASP_CANDIDATES,
+    seed: int = 0,
+    links: list[list[int]] | None = None,
+) -> np.ndarray:
+    """Closed-gripper start poses that face the part's outer face, for the ``press`` interaction.
+
+    For a surface point ``p`` of the part whose face's outward normal points against the push
+    (``normal . push <= -PRESS_FACING``), the fingertips stand ``PRESS_GAP`` metres in front of
+    it (the TCP at ``p - (gap + tip_reach) * push``, ``tip_reach`` the largest z of
+    ``gripper_points``), the approach axis (z) along ``push`` and the closing axis (y) a random
+    direction across it; a candidate is kept when none of ``gripper_points`` is inside a shape of
+    the object (a push comes straight along the approach, so whatever stands before the part's
+    face must leave room for the hand and the wrist). Points are drawn as :func:`grasp_candidates`
+    draws them.
+
+    Args:
+        shapes, obstacles, count, seed, links: as :func:`grasp_candidates`'.
+        push: ``[3]`` unit direction, in the shapes' frame, that moves the part from s_init to s_target.
+        gripper_points: ``[P, 3]`` points of the closed gripper and the links rigid with it, in
+            its TCP frame (z: approach, y: closing axis), metres.
+
+    Returns:
+        ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz), ``G = count`` (kept candidates
+        repeated as needed), or ``G = 0`` when the part shows no free face against the push.
+    """
+    from scipy.spatial.transform import Rotation
+
+    push = np.asarray(push, dtype=np.float64)
+    push = push / np.linalg.norm(push)
+    rng = np.random.default_rng(seed)
+    solids = ConvexSet(obstacles)
+    probe_points = np.asarray(gripper_points, dtype=np.float64)
+    tip_reach = float(probe_points[:, 2].max())
+    tips = probe_points[:, 2] >= tip_reach - PRESS_TIP_ZONE
+    # The fingertips first (most rejections), each group with its clearance (a negative depth grows the shapes).
+    probe_groups = ((np.flatnonzero(tips), -PRESS_GAP[0] / 2), (np.flatnonzero(~tips), -PRESS_CLEARANCE))
+    kept: list[np.ndarray] = []
+    total = 0
+    for _ in range(4):  # rounds of 2 x count surface points, until count poses are kept
+        points, normals, _ = _part_surface_samples(shapes, links, 2 * count, rng)
+        facing = np.flatnonzero(normals @ push <= -PRESS_FACING)
+        if len(facing) == 0:
+            break
+        gap = rng.uniform(*PRESS_GAP, size=len(facing)) + tip_reach
+        tcp = points[facing] - gap[:, None] * push
+        closing = rng.normal(size=(len(facing), 3))
+        closing -= (closing @ push)[:, None] * push
+        closing /= np.linalg.norm(closing, axis=1, keepdims=True).clip(1e-12)
+        approach = np.broadcast_to(push, closing.shape)
+        frames = np.stack([np.cross(closing, approach), closing, approach], axis=2)  # columns x, y, z
+        probes = tcp[:, None, :] + probe_points @ frames.transpose(0, 2, 1)
+        hits = np.zeros(len(facing), dtype=bool)
+        for group, depth in probe_groups:
+            open_rows = np.flatnonzero(~hits)
+            if len(open_rows) == 0:
+                break
+            inside = solids.inside(probes[open_rows][:, group].reshape(-1, 3), depth)
+            hits[open_rows] = inside.reshape(len(open_rows), -1).any(axis=1)
+        free = ~hits
+        if free.any():
+            quaternion = Rotation.from_matrix(frames[free]).as_quat()[:, [3, 0, 1, 2]]
+            quaternion *= np.where(quaternion[:, :1] < 0, -1.0, 1.0)
+            kept.append(np.concatenate([tcp[free], quaternion], axis=1))
+            total += int(free.sum())
+        if total >= count:
+            break
+    if total == 0:
+        return np.zeros((0, 7), dtype=np.float32)
+    poses = rng.permutation(np.concatenate(kept))
     return poses[np.arange(count) % len(poses)].astype(np.float32)

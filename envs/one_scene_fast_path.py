@@ -173,6 +173,7 @@ class _Values:
 
     def __init__(self, state: EvaluationState):
         self.schedule, self.s_init, self.travel = state.schedule, state.s_init, state.travel
+        self.press_window = state.press_window
         self.load(state)
 
     def load(self, state: EvaluationState) -> None:
@@ -191,8 +192,8 @@ class OneSceneEvaluationState(EvaluationState):
     """:class:`EvaluationState` of one CPU sub-scene: the same rules, on Python copies of its
     values (the arrays are written alongside, so every reader sees the same state)."""
 
-    def __init__(self, schedule: EvaluationSchedule, robot_dof: int, s_init: float, travel: float):
-        super().__init__(1, schedule, robot_dof, s_init, travel)
+    def __init__(self, schedule: EvaluationSchedule, robot_dof: int, s_init: float, travel: float, press_window: int = 0):
+        super().__init__(1, schedule, robot_dof, s_init, travel, press_window)
         self._values = _Values(self)
 
     @property

@@ -183,19 +183,28 @@ def free_motion(env) -> FreeMotion:
         task.s_init, task.s_target, env._sim_steps_per_control, env.sim_timestep
     )
     task_joint = env.task_joint._objs[0]
-    for target, velocity in zip(targets.tolist(), velocities.tolist()):
-        task_joint.set_drive_target(target)
-        task_joint.set_drive_velocity_target(velocity)
-        env.scene.px.step()
-        for contact in env.scene.px.get_contacts():
-            names = tuple(sorted(b.entity.name for b in contact.bodies))
-            if not object_bodies.intersection(names):
-                continue
-            impulse = float(sum(np.linalg.norm(point.impulse) for point in contact.points))
-            if impulse > 0:
-                contacts[names] = max(contacts.get(names, 0.0), impulse)
-        position = float(env.object.get_qpos()[0, env.task_joint_index])
-        best = max(best, _progress(position, task.s_init, task.travel))
+    passive = not env.interaction.follows_schedule  # a robot-driven env leaves the task joint passive
+    if passive:
+        from .interactions import OBJECT_DRIVE
+
+        env.task_joint.set_drive_properties(*OBJECT_DRIVE)
+    try:
+        for target, velocity in zip(targets.tolist(), velocities.tolist()):
+            task_joint.set_drive_target(target)
+            task_joint.set_drive_velocity_target(velocity)
+            env.scene.px.step()
+            for contact in env.scene.px.get_contacts():
+                names = tuple(sorted(b.entity.name for b in contact.bodies))
+                if not object_bodies.intersection(names):
+                    continue
+                impulse = float(sum(np.linalg.norm(point.impulse) for point in contact.points))
+                if impulse > 0:
+                    contacts[names] = max(contacts.get(names, 0.0), impulse)
+            position = float(env.object.get_qpos()[0, env.task_joint_index])
+            best = max(best, _progress(position, task.s_init, task.travel))
+    finally:
+        if passive:
+            env.interaction.configure_drives(env)
     return FreeMotion(_progress(position, task.s_init, task.travel), best, position, contacts)
 
 

@@ -178,7 +178,7 @@ def _bench_command(args: argparse.Namespace, context: CommandContext) -> int:
 
 def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.cli import options
-    from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
+    from qdtraj_maniskill.core.interactions import PAPER_INTERACTIONS
     from qdtraj_maniskill.experiments import settings
 
     parser = _subparser(subparsers, "study")
@@ -194,8 +194,8 @@ def _add_study_command(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--interactions",
-        default=",".join(SEARCH_INTERACTIONS),
-        help="comma list of interaction action spaces (default: %(default)s)",
+        default=",".join(PAPER_INTERACTIONS),
+        help="comma list of interaction action spaces (default: %(default)s; press is also one)",
     )
     parser.add_argument(
         "--seeds",

@@ -83,7 +83,7 @@ import pandas as pd
 
 from qdtraj_maniskill.core.atomic import atomic_write_text
 from qdtraj_maniskill.core.errors import QDTrajError
-from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
+from qdtraj_maniskill.core.interactions import PAPER_INTERACTIONS, SEARCH_INTERACTIONS
 from qdtraj_maniskill.core.validation import QDInputError, check_int, check_list, check_text
 from qdtraj_maniskill.experiments.batch import (
     BatchConfigMixin,
@@ -186,7 +186,7 @@ class StudyConfig(BatchConfigMixin):
 
     tasks: tuple[str, ...] = DEFAULT_STUDY_TASKS
     selections: tuple[str, ...] = DEFAULT_STUDY_SELECTIONS
-    interactions: tuple[str, ...] = SEARCH_INTERACTIONS
+    interactions: tuple[str, ...] = PAPER_INTERACTIONS
     seeds: tuple[int, ...] = DEFAULT_STUDY_SEEDS
     generations: int = DEFAULT_STUDY_GENERATIONS
     batch_size: int = DEFAULT_STUDY_BATCH_SIZE

@@ -21,8 +21,9 @@ that no ``hold`` names is held at its rest position: 0 clamped into its limits.
 A task's ``robot_pose`` is seven numbers, or ``auto`` (also what a task without one gets): the
 base placed for the part's whole motion (:mod:`qdtraj_maniskill.tasks.robot_placement`; with
 ``robot_base_height`` metres of pedestal when given). The loader's own choices, this placement and
-``collision: auto``'s decomposition, are the task's ``remedies``; ``remedies=False``
-(``--remedies off``) keeps the fixed base and hulls for the settings a task leaves out. A
+``collision: auto``'s decomposition and ``interaction: auto``'s press for a part too shallow to
+pinch, are the task's ``remedies``; ``remedies=False`` (``--remedies off``) keeps the fixed base,
+hulls and the run's interaction for the settings a task leaves out. A
 category's default size that rescales an object by more than :data:`RESCALE_NOTE_FACTOR` is said
 in one line.
 
@@ -78,6 +79,7 @@ from qdtraj_maniskill.tasks.joint_values import (
 )
 from qdtraj_maniskill.tasks.model import (
     AUTO_COLLISION,
+    AUTO_INTERACTION,
     BUILTIN_PREFIX,
     COLLISION_MODES,
     COOK_FAILURE_MODES,
@@ -86,6 +88,7 @@ from qdtraj_maniskill.tasks.model import (
     DEFAULT_ROBOT_POSE,
     DEFAULT_TASK,
     INLINE_SOURCE,
+    TASK_INTERACTIONS,
     ActivationTask,
 )
 from qdtraj_maniskill.tasks.schema import AUTO_ROBOT_POSE
@@ -424,7 +427,26 @@ def _build_task(
                 task = dataclasses.replace(task, remedies=(*task.remedies, ("collision", collision_remedy(task))))
         except URDFError as e:
             raise where.urdf_error("object", e) from e
-    return task
+    return _resolve_interaction(task, spec, where, remedies)
+
+
+def _resolve_interaction(task: ActivationTask, spec: Mapping[str, Any], where: Where, remedies: bool) -> ActivationTask:
+    """``task`` with its ``interaction``: the one the task gives, else (``auto``: given, or left out
+    with ``remedies``) ``press`` where the moving part is too shallow to pinch
+    (:func:`qdtraj_maniskill.tasks.part_relief.press_remedy`), a remedy; else None, the run's."""
+    raw = spec.get("interaction", AUTO_INTERACTION)
+    if raw != AUTO_INTERACTION:
+        if raw not in TASK_INTERACTIONS:
+            raise where.error("interaction", f"{excerpt(raw)} is not one of {[AUTO_INTERACTION, *TASK_INTERACTIONS]}")
+        return dataclasses.replace(task, interaction=raw)
+    if not (remedies or "interaction" in spec):
+        return task
+    from qdtraj_maniskill.tasks.part_relief import press_remedy
+
+    line = press_remedy(task)
+    if not line:
+        return task
+    return dataclasses.replace(task, interaction="press", remedies=(*task.remedies, ("interaction", line)))
 
 
 def _resolve_robot_pose(

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from qdtraj_maniskill.core.errors import excerpt
+from qdtraj_maniskill.core.interactions import SEARCH_INTERACTIONS
 from qdtraj_maniskill.robots import ROBOTS, RobotUnavailableError, robot_description
 from qdtraj_maniskill.tasks.fields import (
     Where,
@@ -37,6 +38,12 @@ AUTO_COLLISION = "auto"
 """The task files' default ``collision``: ``coacd_overlap`` where another link's hull swallows
 part of the moving link, else ``hull`` (``tasks/collision_overlap.py``); a loaded
 :class:`ActivationTask` holds the resolved mode, one of :data:`COLLISION_MODES`."""
+TASK_INTERACTIONS = SEARCH_INTERACTIONS
+"""The interactions a task may name: every search interaction."""
+AUTO_INTERACTION = "auto"
+"""The task files' default ``interaction``: ``press`` where the moving part is too shallow to pinch
+(``tasks/part_relief.py``), else the run's; a loaded :class:`ActivationTask` holds ``press``, a
+name the task gives, or None."""
 COOK_FAILURE_MODES = ("error", "fallback_hull")
 """A collision mesh PhysX cannot cook: ``error`` (the default) names it; ``fallback_hull`` uses
 the convex hull of the link's visual meshes instead, with a warning (``envs/collision_cooking.py``)."""
@@ -98,10 +105,13 @@ class ActivationTask:
             N s/m); None keeps the URDF's ``<dynamics damping>``.
         collision: one of :data:`COLLISION_MODES`.
         cook_failure: one of :data:`COOK_FAILURE_MODES`.
+        interaction: the interaction the task is evaluated with in place of QDTraj's adaptive
+            one (:meth:`evaluated_with`), one of :data:`TASK_INTERACTIONS`; None: the run's.
         remedies: ``(field, line)`` pairs: the settings the loader chose itself because the task
             left them to it (``robot_pose`` placed from the geometry, ``collision`` decomposed
-            where a hull swallows the part), each with the one line that says why; a dict in
-            :meth:`to_dict`. Runs print them and record them in ``summary.json`` and the fingerprint.
+            where a hull swallows the part, ``interaction: press`` for a part too shallow to
+            pinch), each with the one line that says why; a dict in :meth:`to_dict`. Runs print
+            them and record them in ``summary.json`` and the fingerprint.
 
     Raises:
         TaskError: on construction, when a field is inconsistent (unknown joint type, empty range,
@@ -135,6 +145,7 @@ class ActivationTask:
     passive_damping: float | None = None
     collision: str = "hull"
     cook_failure: str = "error"
+    interaction: str | None = None
     remedies: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
@@ -184,6 +195,8 @@ class ActivationTask:
             raise where.error("collision", f"{excerpt(self.collision)} is not one of {list(COLLISION_MODES)}")
         if self.cook_failure not in COOK_FAILURE_MODES:
             raise where.error("cook_failure", f"{excerpt(self.cook_failure)} is not one of {list(COOK_FAILURE_MODES)}")
+        if self.interaction is not None and self.interaction not in TASK_INTERACTIONS:
+            raise where.error("interaction", f"{excerpt(self.interaction)} is not one of {list(TASK_INTERACTIONS)}")
         remedies = self.remedies.items() if isinstance(self.remedies, Mapping) else self.remedies
         try:
             pairs = tuple((str(name), str(line)) for name, line in remedies)
@@ -195,6 +208,12 @@ class ActivationTask:
     def travel(self) -> float:
         """``s_target - s_init``: signed, in joint units (rad or m)."""
         return self.s_target - self.s_init
+
+    def evaluated_with(self, interaction: str) -> str:
+        """The interaction a run that asks for ``interaction`` evaluates this task with: the task's
+        own in place of QDTraj's ``adaptive`` (the default of every run); a run that asks for a
+        baseline (a comparison study) keeps it."""
+        return self.interaction if self.interaction is not None and interaction == "adaptive" else interaction
 
     @property
     def ref(self) -> str:

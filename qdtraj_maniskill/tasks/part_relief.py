@@ -50,6 +50,14 @@ RAY_BATCH = 1_000_000
 """Ray-triangle pairs tested at once (bounds the memory of the test)."""
 
 
+PINCH_RELIEF = 0.005
+"""Metres: a press whose part stands less than this proud of the body around it, from s_init
+until the share of its stroke a success needs, leaves two fingers too little side to pinch: the
+panda's fingertips, squeezed onto a side this low, slide over the part's top or meet the body
+(coffee-machine buttons 1.7-2.7 mm proud gave no grasp in any pose tried by hand,
+docs/results/dev_suite.md)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class PartRelief:
     """The relief of a sliding part (module docstring).
@@ -74,6 +82,36 @@ class PartRelief:
         """Metres the part stands proud at least, from ``s_init`` until ``fraction`` of its travel:
         what a pinch has to hold on to."""
         return min(self.protrusion, self.left_at(fraction))
+
+    @property
+    def is_press(self) -> bool:
+        """The task slides the part into the body by less than its smallest side (a push button, a key)."""
+        return 0 < self.inward_stroke < min(self.footprint)
+
+    @property
+    def too_shallow_to_pinch(self) -> bool:
+        """A press whose part stands less than :data:`PINCH_RELIEF` proud until the share of its
+        stroke a success needs: two fingers cannot hold it, the ``press`` interaction pushes it."""
+        from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD  # torch: only a press's check pays for it
+
+        return self.is_press and self.least_until(SUCCESS_THRESHOLD) < PINCH_RELIEF
+
+
+def press_remedy(task: ActivationTask) -> str:
+    """The line that says why ``task`` is evaluated with the ``press`` interaction (its part too
+    shallow to pinch, :attr:`PartRelief.too_shallow_to_pinch`), or ``""`` where a grasp can hold it."""
+    relief = part_relief(task)
+    if relief is None or not relief.too_shallow_to_pinch:
+        return ""
+    shape = (
+        f"lies {1000 * -relief.protrusion:.1f} mm below the body's surface around it"
+        if relief.protrusion <= 0
+        else f"stands {1000 * relief.protrusion:.1f} mm proud of the body around it"
+    )
+    return (
+        f"interaction: press (the moving link {shape}, too shallow for two fingers to pinch: the closed gripper "
+        f"pushes it {1000 * relief.inward_stroke:.1f} mm along its joint's axis)"
+    )
 
 
 def part_relief(task: ActivationTask) -> PartRelief | None:

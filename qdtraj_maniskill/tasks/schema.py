@@ -22,11 +22,13 @@ from qdtraj_maniskill.partnet.description import (
 from qdtraj_maniskill.tasks.joint_values import TASK_JOINT_TYPES
 from qdtraj_maniskill.tasks.model import (
     AUTO_COLLISION,
+    AUTO_INTERACTION,
     BUILTIN_PREFIX,
     COLLISION_MODES,
     COOK_FAILURE_MODES,
     DEFAULT_ROBOT,
     DEFAULT_ROBOT_POSE,
+    TASK_INTERACTIONS,
 )
 
 AUTO_ROBOT_POSE = "auto"
@@ -148,6 +150,13 @@ TASK_FIELDS = FieldSection(
         _ROBOT,
         _ROBOT_POSE,
         _ROBOT_BASE_HEIGHT,
+        TaskField(
+            "interaction", False, " | ".join((AUTO_INTERACTION, *TASK_INTERACTIONS)), AUTO_INTERACTION,
+            "How the robot moves the part in place of QDTraj's grasp (a run that asks for a baseline keeps it). "
+            "press: the closed gripper pushes the part along its joint's axis (a push button); auto (also a task "
+            "without one): press where the moving part is too shallow for two fingers to pinch, else the run's; "
+            "--remedies off keeps the run's for a task without one.",
+        ),
         TaskField("object", False, "object mapping", "the suite's object", "The task's own object (see Object)."),
         TaskField(
             "hold", False, "mapping of joint name to joint value", "the object's hold",

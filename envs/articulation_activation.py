@@ -29,8 +29,8 @@ from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from qdtraj_maniskill.core.errors import ClosedError, excerpt
-from qdtraj_maniskill.core.interactions import PRESS_INTERACTION
 from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, unit_quaternions, validate_genotypes
+from qdtraj_maniskill.core.interactions import PRESS_INTERACTION
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD, EvaluationResult
 from qdtraj_maniskill.core.validation import QDInputError
 from qdtraj_maniskill.envs.rendering import resolve_render_backend
@@ -162,8 +162,9 @@ class ArticulationActivationEnv(BaseEnv):
         **kwargs,
     ):
         """``interaction``: None evaluates with the task's (``ActivationTask.evaluated_with``:
-        ``press`` for a part too shallow to pinch, else ``adaptive``). ``kwargs`` also take the interaction's options (``InteractionOptions``: ``passive_damping``,
-        ``passive_friction``, ``primitive_length``, ``vatmart_waypoints``, ``vatmart_position_step``,
+        ``press`` for a part too shallow to pinch, else ``adaptive``). ``kwargs`` also take the
+        interaction's options (``InteractionOptions``: ``passive_damping``, ``passive_friction``,
+        ``primitive_length``, ``vatmart_waypoints``, ``vatmart_position_step``,
         ``vatmart_rotation_step_deg``); the rest go to ManiSkill's ``BaseEnv``."""
         _check_backend_arguments(kwargs.get("num_envs", 1), kwargs.get("sim_backend", "auto"))
         self.task: ActivationTask = load_task(task if task is not None else DEFAULT_TASK)

@@ -241,10 +241,16 @@ class PressInteraction(RobotDrivenInteraction):
 
 
 class ReplayInteraction(Interaction):
-    """An ordinary ManiSkill task: the caller's actions drive the stiff robot."""
+    """An ordinary ManiSkill task: the caller's actions drive the stiff robot; the replay of a
+    press (the env's ``judges_press``) keeps the part's ``PRESS_RETURN_SPRING``."""
 
     name = REPLAY_INTERACTION
     takes_actions = True
+
+    def configure_drives(self, env: BaseEnv) -> None:
+        super().configure_drives(env)
+        if getattr(env, "judges_press", False):
+            env.task_joint.set_drive_properties(PRESS_RETURN_SPRING, self.passive_damping, OBJECT_DRIVE[2])
 
 
 @dataclass(frozen=True)

@@ -192,7 +192,9 @@ class OneSceneEvaluationState(EvaluationState):
     """:class:`EvaluationState` of one CPU sub-scene: the same rules, on Python copies of its
     values (the arrays are written alongside, so every reader sees the same state)."""
 
-    def __init__(self, schedule: EvaluationSchedule, robot_dof: int, s_init: float, travel: float, press_window: int = 0):
+    def __init__(
+        self, schedule: EvaluationSchedule, robot_dof: int, s_init: float, travel: float, press_window: int = 0
+    ):
         super().__init__(1, schedule, robot_dof, s_init, travel, press_window)
         self._values = _Values(self)
 

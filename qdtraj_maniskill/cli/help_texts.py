@@ -173,7 +173,8 @@ Builds the task once and measures:
   free motion  the object's drive alone from s_init towards s_target, and what stops it;
   overlap      the share of the moving part inside other links' collision shapes at s_init;
   relief       for a press (a push button), how far the part stands proud of the body around
-               it, at s_init and at 65% of its stroke;
+               it, at s_init and at 65% of its stroke; one too shallow to pinch is evaluated
+               with the press interaction (the closed gripper pushes it), and says so;
   reach        the share of random start poses the arm reaches, and of those the share that
                start touching the object;
   outcomes     of random evaluations (unreachable, start collision, no grasp, partial,

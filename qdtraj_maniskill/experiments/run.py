@@ -51,6 +51,7 @@ from qdtraj_maniskill.runs.config import (  # noqa: F401  (the settings, importa
 from qdtraj_maniskill.runs.fingerprint import (
     ARCHIVE_DIGEST_KEY,
     check_resume_fingerprint,
+    evaluated_interaction,
     file_sha256,
     task_fingerprint,
 )
@@ -111,13 +112,14 @@ def make_evaluator(config: RunConfig, *, backend: str = "local", ray_address: st
             (``tasks.load_task``).
     """
     check_evaluator_settings(config)
+    task = load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto")
     return Evaluator(
-        load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto"),
+        task,
         robot=config.robot,
         num_workers=config.num_workers,
         sim_backend=config.sim_backend,
         seed=config.seed,
-        interaction=config.interaction,
+        interaction=evaluated_interaction(task, config.interaction),
         backend=backend,
         ray_address=ray_address,
     )
@@ -138,7 +140,8 @@ def config_fingerprint(config: RunConfig, task: ActivationTask | None = None) ->
     """
     if task is None:
         task = load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto")
-    return task_fingerprint(task, robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
+    interaction = evaluated_interaction(task, config.interaction)
+    return task_fingerprint(task, robot=config.robot, interaction=interaction, sim_backend=config.sim_backend)
 
 
 def _check_task_moves(config: RunConfig) -> None:
@@ -480,14 +483,20 @@ def _call_diagnose(diagnose: Callable, config: RunConfig, found: dict) -> str:
     return diagnose(config, found) if len(inspect.signature(diagnose).parameters) > 1 else diagnose(config)
 
 
+_REMEDIES_OFF = {"": "the fixed base and hulls", "interaction": "QDTraj's grasp, which cannot hold the part"}
+"""What ``--remedies off`` gives instead of each remedy, for the line that announces it."""
+
+
 def announce_remedies(task: ActivationTask, *, label: str | None = None, to=None) -> None:
     """Prints one line per setting the loader chose itself (``task.remedies``), on stderr, each starting
     with ``label`` (the task as the user named it; default ``task.ref``)."""
     import sys
 
-    for _, line in task.remedies:
+    for name, line in task.remedies:
         print(
-            f"{label or task.ref}: {line} (--remedies off: the fixed base and hulls)", file=to or sys.stderr, flush=True
+            f"{label or task.ref}: {line} (--remedies off: {_REMEDIES_OFF.get(name, _REMEDIES_OFF[''])})",
+            file=to or sys.stderr,
+            flush=True,
         )
 
 
@@ -549,7 +558,7 @@ def run_fingerprint(config: RunConfig, evaluator: EvaluatorLike) -> dict:
     return task_fingerprint(
         evaluator.task,
         robot=config.robot,
-        interaction=config.interaction,
+        interaction=evaluated_interaction(evaluator.task, config.interaction),
         sim_backend=config.sim_backend,
         schedule=getattr(evaluator, "env_kwargs", {}).get("schedule"),
     )

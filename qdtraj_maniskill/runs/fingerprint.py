@@ -8,11 +8,12 @@ fields and the SHA-256 ``digest`` of them all. The fields are
   description and the absolute paths of its files are left out, the files count by content:
 * ``urdf``: the SHA-256 of the URDF file, and ``mesh:<link>/<file>`` of each collision mesh;
 * ``remedy.<field>``: ``True`` for each setting the loader chose itself (``task.remedies``: the
-  placement, the collision decomposition); absent when it chose none, so tasks that give their
+  placement, the collision decomposition, the press interaction); absent when it chose none, so tasks that give their
   settings keep the fingerprint they had;
 * ``schedule.<field>``: the evaluation schedule (close, move, hold steps, detach patience);
-* ``robot``, ``interaction``, ``sim_backend`` and ``sim.<field>``: the simulation settings
-  (frequencies, solver iterations, contact offset);
+* ``robot``, ``interaction`` (the one the task is evaluated with: :func:`evaluated_interaction`),
+  ``sim_backend`` and ``sim.<field>``: the simulation settings (frequencies, solver iterations,
+  contact offset);
 * ``version.<package>``: the versions of this package, ManiSkill, SAPIEN and torch.
 
 :func:`fingerprint_differences` names the fields that differ between two fingerprints;
@@ -41,9 +42,10 @@ from qdtraj_maniskill.core.safe_load import CorruptFileError
 
 FINGERPRINT_FORMAT = 1
 VERSION_PREFIX = "version."
-EXCLUDED_TASK_FIELDS = ("source", "urdf_path", "description", "remedies")
+EXCLUDED_TASK_FIELDS = ("source", "urdf_path", "description", "remedies", "interaction")
 """Task fields that do not decide an evaluation (paths count by their files' content instead;
-the remedies' effect is in the fields they set, their names are ``remedy.*`` fields)."""
+the remedies' effect is in the fields they set, their names are ``remedy.*`` fields), or decide it
+in another field (the task's interaction is in ``interaction``: :func:`evaluated_interaction`)."""
 VERSIONED_PACKAGES = ("qdtraj-maniskill", "mani-skill", "sapien", "torch")
 ARCHIVE_DIGEST_KEY = "archive_sha256"
 """The ``summary.json`` key of the SHA-256 of the ``archive.pt`` the run wrote."""
@@ -112,6 +114,14 @@ def default_sim_settings() -> dict[str, Any]:
     # The property reads no instance state; building an env only to read it would cost seconds.
     config = ArticulationActivationEnv._default_sim_config.fget(None)
     return _plain(config)
+
+
+def evaluated_interaction(task: Any, interaction: str) -> str:
+    """The interaction a run asking for ``interaction`` evaluates ``task`` with
+    (``ActivationTask.evaluated_with``: the task's own, a press, in place of ``adaptive``); a task
+    object without one keeps ``interaction``."""
+    evaluated_with = getattr(task, "evaluated_with", None)
+    return interaction if evaluated_with is None else evaluated_with(interaction)
 
 
 def task_fingerprint(

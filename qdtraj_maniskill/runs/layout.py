@@ -22,7 +22,7 @@ from qdtraj_maniskill.core.errors import PathNotFoundError
 from qdtraj_maniskill.core.safe_load import CorruptFileError
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.runs.config import ConfigError, RunConfig
-from qdtraj_maniskill.runs.fingerprint import check_run_record, task_fingerprint
+from qdtraj_maniskill.runs.fingerprint import check_run_record, evaluated_interaction, task_fingerprint
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 
 CONFIG_FILE = "config.yaml"
@@ -53,8 +53,11 @@ class RunFolder:
     @property
     def task_kwarg(self) -> str | dict:
         """The env's ``task`` kwarg: the run's reference, or the resolved task where that needs a
-        PartNet folder the reference alone does not name. Both are JSON-serialisable."""
-        return self.config.task if self.config.partnet_dir is None else self.task.to_dict()
+        PartNet folder the reference alone does not name or the run turned the loader's remedies
+        off (the env loads a reference with them). Both are JSON-serialisable."""
+        if self.config.partnet_dir is None and self.config.remedies == "auto":
+            return self.config.task
+        return self.task.to_dict()
 
 
 def load_run(run_dir: str | os.PathLike, *, accept_version_change: bool = False, action: str = "replay") -> RunFolder:
@@ -98,8 +101,9 @@ def load_run(run_dir: str | os.PathLike, *, accept_version_change: bool = False,
             listed = ", ".join(f"{name} ({before!r} -> {after!r})" for name, before, after in differences)
             differs = f"its {CONFIG_FILE} differs from the settings the run was made with"
             raise ConfigError(f"cannot {action} {path}: {differs}: {listed}")
-    task = load_task(config.task, partnet_dir=config.partnet_dir)
-    current = task_fingerprint(task, robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
+    task = load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto")
+    interaction = evaluated_interaction(task, config.interaction)
+    current = task_fingerprint(task, robot=config.robot, interaction=interaction, sim_backend=config.sim_backend)
     # Loaded before its digest is compared: a damaged file is named for what is wrong with it.
     archive = GridArchive.load(path / ARCHIVE_FILE)
     check_run_record(

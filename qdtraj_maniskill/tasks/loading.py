@@ -438,6 +438,8 @@ def _resolve_interaction(task: ActivationTask, spec: Mapping[str, Any], where: W
     if raw != AUTO_INTERACTION:
         if raw not in TASK_INTERACTIONS:
             raise where.error("interaction", f"{excerpt(raw)} is not one of {[AUTO_INTERACTION, *TASK_INTERACTIONS]}")
+        if raw == "press" and task.joint_type != "prismatic":
+            raise where.error("interaction", f"press pushes a sliding part; joint '{task.joint}' is {task.joint_type}")
         return dataclasses.replace(task, interaction=raw)
     if not (remedies or "interaction" in spec):
         return task

@@ -59,6 +59,7 @@ import torch
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER
+from qdtraj_maniskill.tasks.part_relief import PINCH_RELIEF
 from qdtraj_maniskill.uses.diagnosis_picture import plot_diagnosis
 from qdtraj_maniskill.uses.settings import (
     DEFAULT_INSPECT_ENOUGH_SUCCESSES,
@@ -77,12 +78,6 @@ LOW_REACH = 0.4
 orientations uniform on SO(3), a region well inside the panda's workspace is 60-80 % reachable,
 and a task reached far less often finds successes once the robot is placed by
 ``robot_pose: auto`` (docs/results/design_measurements.md)."""
-PINCH_RELIEF = 0.005
-"""Metres: a press whose part stands less than this proud of the body around it, from s_init
-until the share of its stroke a success needs, leaves two fingers too little side to pinch: the
-panda's fingertips, squeezed onto a side this low, slide over the part's top or meet the body
-(coffee-machine buttons 1.7-2.7 mm proud gave no grasp in any pose tried by hand,
-docs/results/dev_suite.md)."""
 SMALL_PART = 0.03
 """Metres: a moving part whose largest side is below this (a push button) and whose
 starts all touch the body may leave no room for two open fingers at all: QDTraj's evaluation
@@ -156,6 +151,9 @@ class Diagnosis:
             asks after its search.
         relief: for a press (:func:`is_press`), :class:`~qdtraj_maniskill.tasks.part_relief.PartRelief`'s
             ``protrusion``, ``inward_stroke`` and ``footprint`` in metres; None otherwise.
+        interaction: the interaction the random evaluations ran in (the task's: ``press`` for a
+            part too shallow to pinch, else ``adaptive``).
+        interaction_note: the loader's line for an ``interaction`` remedy, else "".
     """
 
     task: str
@@ -193,6 +191,8 @@ class Diagnosis:
     release_reach_lost_at: float | None = None
     search: dict | None = None
     relief: dict | None = None
+    interaction: str = "adaptive"
+    interaction_note: str = ""
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -247,6 +247,9 @@ class Diagnosis:
             f"outcomes: {shares}; best fitness {self.best_fitness:.2f}{self._stop_note()}",
             f"detach steps of the grasps: {detach}",
         ]
+        if self.interaction != "adaptive":
+            how = self.interaction_note or "given in the task"
+            lines.insert(2, f"interaction: {self.interaction}: {how} (a grasp below is the press's contact check)")
         if self.relief is not None:
             least = _least_relief(self.relief)
             lines.append(
@@ -289,7 +292,7 @@ def _least_relief(relief: dict) -> float:
 def is_press(relief) -> bool:
     """A part that slides into the body by less than its smallest side (a push button, a key):
     ``relief`` is a :class:`~qdtraj_maniskill.tasks.part_relief.PartRelief` or None."""
-    return relief is not None and 0 < relief.inward_stroke < min(relief.footprint)
+    return relief is not None and relief.is_press
 
 
 def classify(result) -> list[str]:
@@ -394,11 +397,16 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
             else f"stands only {_mm(protrusion)} proud of the body around it, {_mm(least)} once pressed "
             f"{100 * SUCCESS_THRESHOLD:.0f}% of its {_mm(d.relief['inward_stroke'])} stroke"
         )
+        if d.interaction == "press":
+            return "press_no_contact", (
+                f"pressed, not pinched: the moving link {shape}, so the closed gripper pushes it (interaction: press), "
+                f"yet no press of {d.evaluations} random evaluations touched it in time; remedy: more budget, or "
+                "robot_pose: auto if the reach is low"
+            )
         return "too_shallow_to_pinch", (
             f"too shallow to pinch: the moving link {shape}; two fingers need about {_mm(PINCH_RELIEF)} of side to "
-            "hold (their tips slide over the part or meet the body); remedy: none among the task's settings "
-            "(collision, placement, budget): the evaluation holds a grasped part, it does not press one "
-            "(a push button)"
+            "hold (their tips slide over the part or meet the body); remedy: interaction: press (the closed gripper "
+            "pushes the part; what a task without an interaction gets unless --remedies off)"
         )
     if d.base_in_sweep:
         return "base_in_sweep", (
@@ -626,6 +634,7 @@ def diagnose_task(
     placement = _assess_placement(task)
     relief = part_relief(task)
     env = _make_env(task, robot)
+    interaction = env.interaction.name
     try:
         env.reset(seed=seed)
         motion = free_motion(env)
@@ -722,6 +731,8 @@ def diagnose_task(
             if is_press(relief)
             else None
         ),
+        interaction=interaction,
+        interaction_note=dict(task.remedies).get("interaction", ""),
     )
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None

@@ -10,11 +10,13 @@ step by step through ManiSkill's controller:
 * ``ee`` variant, ``pd_ee_delta_pose``: the recorded TCP poses, through ManiSkill's end-effector
   controller (its IK).
 
-The gripper is commanded closed all along, as in the recording. The replay fitness is QDTraj's
-own (the env's ``result()``): the joint-travel fraction at the last finger contact, the grasp
-judged at the end of the close phase. The replay success rate of a run is the share of its
-successful elites (fitness >= 0.65) whose replay also reaches fitness >= 0.65; ``qdtraj replay``
-prints it and writes it into the run's ``summary.json`` under ``"replay"``, one entry per variant.
+The gripper is commanded closed all along, as in the recording (a ``press`` run's gripper starts
+closed too: its first recorded configuration). The replay fitness is QDTraj's own (the env's
+``result()``): the joint-travel fraction at the last finger contact, the grasp judged at the end
+of the close phase (a press's contact check for a run evaluated with the ``press`` interaction).
+The replay success rate of a run is the share of its successful elites (fitness >= 0.65) whose
+replay also reaches fitness >= 0.65; ``qdtraj replay`` prints it and writes it into the run's
+``summary.json`` under ``"replay"``, one entry per variant.
 
 With ``video=True`` it also films the first replays through ManiSkill's ``RecordEpisode`` when a
 render device exists, or else draws them (recorded and replayed TCP paths with the moving part's
@@ -47,11 +49,13 @@ from tqdm import tqdm
 
 from qdtraj_maniskill.core.atomic import atomic_write_bytes, atomic_write_text, refuse_link
 from qdtraj_maniskill.core.errors import QDTrajError
+from qdtraj_maniskill.core.interactions import PRESS_INTERACTION
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.core.safe_load import CorruptFileError
 from qdtraj_maniskill.envs.articulation_activation import REPLAY_INTERACTION, ArticulationActivationEnv
 from qdtraj_maniskill.envs.rendering import available_render_backend
 from qdtraj_maniskill.registration import ENV_ID
+from qdtraj_maniskill.runs.fingerprint import evaluated_interaction
 from qdtraj_maniskill.runs.layout import ARCHIVE_FILE, SUMMARY_FILE, RunFolder, load_run  # noqa: F401  (load_run: re-exported for the uses)
 from qdtraj_maniskill.runs.lock import RunFolderLock
 from qdtraj_maniskill.runs.replay_log import ReplayLog
@@ -197,9 +201,17 @@ def check_control_mode(control_mode: str) -> str:
 
 
 def replay_env_kwargs(run: RunFolder, control_mode: str, obs_mode: str = "state") -> dict:
-    """``gym.make`` kwargs of the replay env for ``run``: JSON-serialisable, CPU, one sub-scene."""
+    """``gym.make`` kwargs of the replay env for ``run``: JSON-serialisable, CPU, one sub-scene.
+
+    The task of a run evaluated with the ``press`` interaction names it, so that the replay
+    checks a press's contact as the run did, not a grasp."""
+    task = run.task_kwarg
+    if evaluated_interaction(run.task, run.config.interaction) == PRESS_INTERACTION and (
+        run.task.interaction != PRESS_INTERACTION
+    ):
+        task = {**run.task.to_dict(), "interaction": PRESS_INTERACTION}
     return dict(
-        task=run.task_kwarg,
+        task=task,
         robot_uids=run.config.robot,
         interaction=REPLAY_INTERACTION,
         control_mode=check_control_mode(control_mode),

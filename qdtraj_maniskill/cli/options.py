@@ -57,9 +57,9 @@ def add_remedies(parser: argparse.ArgumentParser) -> None:
         "--remedies",
         choices=REMEDY_MODES,
         default="auto",
-        help="auto: place the robot base from the geometry and decompose pieces whose hull swallows the part, "
-        "where the task leaves these settings unset, and say so; off: the fixed base and convex hulls "
-        "(default: %(default)s)",
+        help="auto: place the robot base from the geometry, decompose pieces whose hull swallows the part and "
+        "press a part too shallow to pinch (interaction: press), where the task leaves these settings unset, and "
+        "say so; off: the fixed base, convex hulls and the run's interaction (default: %(default)s)",
     )
 
 

@@ -156,8 +156,8 @@ class SuiteConfig(BatchConfigMixin):
             ``physx_cuda`` (which allows no other value).
         checkpoint_every: generations between a run's checkpoints.
         sim_backend: ``physx_cpu`` or ``physx_cuda``.
-        remedies: every run's ``RunConfig.remedies``: ``auto`` (the loader chooses the placement and
-            collision decomposition a task leaves to it) or ``off``.
+        remedies: every run's ``RunConfig.remedies``: ``auto`` (the loader chooses the placement,
+            collision decomposition and press interaction a task leaves to it) or ``off``.
 
     Raises:
         SuiteError: an empty string or task list, a repeated task, or an invalid number.

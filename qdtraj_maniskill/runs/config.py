@@ -86,8 +86,9 @@ class RunConfig:
             field rather than that variable, so the run records it and a run in a spawned
             process gets it with its config.
         remedies: ``auto`` (the loader chooses what the task leaves to it: the robot base placed
-            from the geometry, pieces decomposed where a hull swallows the part; the run says so
-            and records it) or ``off`` (the fixed base and convex hulls). A task's own settings
+            from the geometry, pieces decomposed where a hull swallows the part, the press
+            interaction for a part too shallow to pinch; the run says so and records it) or
+            ``off`` (the fixed base, convex hulls and ``interaction``). A task's own settings
             are never overridden.
 
     Raises:

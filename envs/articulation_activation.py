@@ -333,7 +333,15 @@ class ArticulationActivationEnv(BaseEnv):
         if self._grasp_candidates is None:
             shapes, links, obstacles = self._surface_geometry
             if self.interaction.presses:
-                poses = press_candidates(shapes, obstacles, self.push_direction(), self._pusher_points(), links=links)
+                poses = press_candidates(
+                    shapes,
+                    obstacles,
+                    self.push_direction(),
+                    self._pusher_points(),
+                    others=self._press_obstacles,
+                    stroke=self.task.travel,
+                    links=links,
+                )
             else:
                 poses = grasp_candidates(shapes, obstacles, links=links, opening=self.robot_description.opening)
             self._grasp_candidates = torch.from_numpy(poses)
@@ -548,6 +556,9 @@ class ArticulationActivationEnv(BaseEnv):
                 shapes.extend(points)
             obstacles = link_shape_points(self.object.get_links(), self._object_pose, points_of=surface_shape_points)
             self._surface_geometry = (shapes, links, obstacles)
+            if self.interaction.presses:  # what a press's fingertips must not meet on their way: the rest
+                others = [link for link in self.object.get_links() if link not in self.moving_part]
+                self._press_obstacles = link_shape_points(others, self._object_pose, points_of=surface_shape_points)
             self._grasp_candidates = None
 
         self.genotypes = torch.zeros(self.num_envs, 7, device=self.device)

@@ -248,7 +248,7 @@ class ReplayInteraction(Interaction):
     takes_actions = True
 
     def configure_drives(self, env: BaseEnv) -> None:
-        super().configure_drives(env)
+        Interaction.configure_drives(self, env)
         if getattr(env, "judges_press", False):
             env.task_joint.set_drive_properties(PRESS_RETURN_SPRING, self.passive_damping, OBJECT_DRIVE[2])
 

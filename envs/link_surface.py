@@ -329,6 +329,8 @@ def press_candidates(
     push: np.ndarray,
     gripper_points: np.ndarray,
     *,
+    others: list[np.ndarray] | None = None,
+    stroke: float = 0.0,
     count: int = GRASP_CANDIDATES,
     seed: int = 0,
     links: list[list[int]] | None = None,
@@ -339,16 +341,21 @@ def press_candidates(
     (``normal . push <= -PRESS_FACING``), the fingertips stand ``PRESS_GAP`` metres in front of
     it (the TCP at ``p - (gap + tip_reach) * push``, ``tip_reach`` the largest z of
     ``gripper_points``), the approach axis (z) along ``push`` and the closing axis (y) a random
-    direction across it; a candidate is kept when none of ``gripper_points`` is inside a shape of
+    direction across it. A candidate is kept when none of ``gripper_points`` is inside a shape of
     the object (a push comes straight along the approach, so whatever stands before the part's
-    face must leave room for the hand and the wrist). Points are drawn as :func:`grasp_candidates`
-    draws them.
+    face must leave room for the hand and the wrist), and when its fingertips, carried along the
+    push through the gap and the share of the ``stroke`` a success needs, stay out of ``others``
+    (a button set in a recess: fingertips wider than it would meet the rim, not the button). Up
+    to ``APPROACH_TRIES`` closing axes are tried per point. Points are drawn as
+    :func:`grasp_candidates` draws them.
 
     Args:
         shapes, obstacles, count, seed, links: as :func:`grasp_candidates`'.
         push: ``[3]`` unit direction, in the shapes' frame, that moves the part from s_init to s_target.
         gripper_points: ``[P, 3]`` points of the closed gripper and the links rigid with it, in
             its TCP frame (z: approach, y: closing axis), metres.
+        others: the object's shapes but the moving part's (None: no sweep test).
+        stroke: metres the part travels from s_init to s_target.
 
     Returns:
         ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz), ``G = count`` (kept candidates
@@ -356,10 +363,13 @@ def press_candidates(
     """
     from scipy.spatial.transform import Rotation
 
+    from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+
     push = np.asarray(push, dtype=np.float64)
     push = push / np.linalg.norm(push)
     rng = np.random.default_rng(seed)
     solids = ConvexSet(obstacles)
+    rims = ConvexSet(others) if others else None
     probe_points = np.asarray(gripper_points, dtype=np.float64)
     tip_reach = float(probe_points[:, 2].max())
     tips = probe_points[:, 2] >= tip_reach - PRESS_TIP_ZONE
@@ -372,27 +382,37 @@ def press_candidates(
         facing = np.flatnonzero(normals @ push <= -PRESS_FACING)
         if len(facing) == 0:
             break
-        gap = rng.uniform(*PRESS_GAP, size=len(facing)) + tip_reach
-        tcp = points[facing] - gap[:, None] * push
-        closing = rng.normal(size=(len(facing), 3))
-        closing -= (closing @ push)[:, None] * push
-        closing /= np.linalg.norm(closing, axis=1, keepdims=True).clip(1e-12)
-        approach = np.broadcast_to(push, closing.shape)
-        frames = np.stack([np.cross(closing, approach), closing, approach], axis=2)  # columns x, y, z
-        probes = tcp[:, None, :] + probe_points @ frames.transpose(0, 2, 1)
-        hits = np.zeros(len(facing), dtype=bool)
-        for group, depth in probe_groups:
-            open_rows = np.flatnonzero(~hits)
-            if len(open_rows) == 0:
+        gap = rng.uniform(*PRESS_GAP, size=len(facing))
+        tcp = points[facing] - (gap + tip_reach)[:, None] * push
+        pending = np.arange(len(facing))
+        for _ in range(APPROACH_TRIES):
+            if len(pending) == 0:
                 break
-            inside = solids.inside(probes[open_rows][:, group].reshape(-1, 3), depth)
-            hits[open_rows] = inside.reshape(len(open_rows), -1).any(axis=1)
-        free = ~hits
-        if free.any():
-            quaternion = Rotation.from_matrix(frames[free]).as_quat()[:, [3, 0, 1, 2]]
-            quaternion *= np.where(quaternion[:, :1] < 0, -1.0, 1.0)
-            kept.append(np.concatenate([tcp[free], quaternion], axis=1))
-            total += int(free.sum())
+            closing = rng.normal(size=(len(pending), 3))
+            closing -= (closing @ push)[:, None] * push
+            closing /= np.linalg.norm(closing, axis=1, keepdims=True).clip(1e-12)
+            approach = np.broadcast_to(push, closing.shape)
+            frames = np.stack([np.cross(closing, approach), closing, approach], axis=2)  # columns x, y, z
+            probes = tcp[pending, None, :] + probe_points @ frames.transpose(0, 2, 1)
+            hits = np.zeros(len(pending), dtype=bool)
+            for group, depth in probe_groups:
+                open_rows = np.flatnonzero(~hits)
+                if len(open_rows) == 0:
+                    break
+                inside = solids.inside(probes[open_rows][:, group].reshape(-1, 3), depth)
+                hits[open_rows] = inside.reshape(len(open_rows), -1).any(axis=1)
+            open_rows = np.flatnonzero(~hits)
+            if rims is not None and len(open_rows):
+                depth = gap[pending[open_rows]] + SUCCESS_THRESHOLD * abs(stroke)
+                swept = probes[open_rows][:, tips] + depth[:, None, None] * push
+                hits[open_rows] = rims.inside(swept.reshape(-1, 3)).reshape(len(open_rows), -1).any(axis=1)
+            free = ~hits
+            if free.any():
+                quaternion = Rotation.from_matrix(frames[free]).as_quat()[:, [3, 0, 1, 2]]
+                quaternion *= np.where(quaternion[:, :1] < 0, -1.0, 1.0)
+                kept.append(np.concatenate([tcp[pending[free]], quaternion], axis=1))
+                total += int(free.sum())
+            pending = pending[hits]
         if total >= count:
             break
     if total == 0:

@@ -13,8 +13,12 @@ from qdtraj_maniskill.envs.interactions import (
     ALL_INTERACTIONS,
     COMPLIANT_DRIVE,
     OBJECT_DRIVE,
+    PRESS_APPROACH,
+    PRESS_OVERSHOOT,
+    PRESS_RETURN_SPRING,
     SEARCH_INTERACTIONS,
     AdaptiveInteraction,
+    PressInteraction,
     ReplayInteraction,
     VatMartInteraction,
     Where2ActInteraction,
@@ -56,10 +60,12 @@ def test_names_and_flags():
         "adaptive": AdaptiveInteraction,
         "where2act": Where2ActInteraction,
         "vatmart": VatMartInteraction,
+        "press": PressInteraction,
         "replay": ReplayInteraction,
     }
-    assert [make_interaction(n).follows_schedule for n in ALL_INTERACTIONS] == [True, False, False, False]
-    assert [make_interaction(n).takes_actions for n in ALL_INTERACTIONS] == [False, False, False, True]
+    assert [make_interaction(n).follows_schedule for n in ALL_INTERACTIONS] == [True, False, False, False, False]
+    assert [make_interaction(n).takes_actions for n in ALL_INTERACTIONS] == [False, False, False, False, True]
+    assert [make_interaction(n).presses for n in ALL_INTERACTIONS] == [False, False, False, True, False]
     with pytest.raises(ValueError, match="interaction must be one of"):
         make_interaction("push")
     with pytest.raises(ValueError, match="passive_damping"):
@@ -103,6 +109,57 @@ def test_vatmart_paths_are_reproducible_per_genotype():
     first = interaction.path_targets(start, start, seed=1, steps=6, options={})
     again = interaction.path_targets(start[1:], start[1:], seed=1, steps=6, options={})
     assert first.shape == (2, 6, 7) and torch.equal(first[1:], again)
+
+
+def test_press_paths_run_straight_along_the_push_through_the_gap_the_stroke_and_the_overshoot():
+    interaction = PressInteraction()
+    # What configure_drives sets from the env: the push in the world and the path's length for a 2 mm stroke.
+    interaction._direction_world = torch.tensor([0.0, 1.0, 0.0])
+    interaction._length = PRESS_APPROACH + 0.002 + PRESS_OVERSHOOT
+    start = torch.tensor([[0.1, 0.2, 0.3, 0.5, 0.5, 0.5, 0.5]])
+    paths = interaction.path_targets(start, start, seed=5, steps=4, options={})
+    assert paths.shape == (1, 4, 7) and torch.equal(paths[0, :, 3:], start[:, 3:].expand(4, -1)), "orientation kept"
+    travelled = paths[0, :, :3] - start[0, :3]
+    assert torch.allclose(travelled[:, [0, 2]], torch.zeros(4, 2)), "straight along the push"
+    assert travelled[-1, 1].item() == pytest.approx(PRESS_APPROACH + 0.002 + PRESS_OVERSHOOT, abs=1e-7)
+    assert torch.equal(paths, interaction.path_targets(start, start, seed=9, steps=4, options={})), "no seed"
+
+
+def _press_state(**schedule):
+    schedule = EvaluationSchedule(**schedule)
+    state = EvaluationState(1, schedule, robot_dof=2, s_init=0.0, travel=0.5, press_window=2)
+    state.start(np.array([0]), np.array([True]), np.array([False]))
+    return state
+
+
+def test_a_press_touches_within_its_window_then_scores_the_travel_at_its_last_contact():
+    state = _press_state(close_steps=2, move_steps=6, hold_steps=0, detach_patience=2)
+    light, free = [0.002, 0.0, 0.0], [0.0, 0.0, 0.0]  # one finger pushing a passive part: millinewtons
+    for forces, joint in [(free, 0.0), (free, 0.0), (free, 0.0), (light, 0.1), (light, 0.4), (free, 0.45), (free, 0.5)]:
+        state.update(_readings(forces, joint_pos=joint))
+    assert state.grasp_success[0] and state.done[0]
+    assert state.detach_step[0] == 5 and state.fitness[0] == pytest.approx(0.8)
+
+
+def test_a_press_that_touches_nothing_in_its_window_scores_zero():
+    state = _press_state(close_steps=2, move_steps=6, hold_steps=0)
+    for _ in range(4):  # the close phase, then the window's two move steps
+        state.update(_readings([0.0, 0.0, 0.0], joint_pos=0.3))
+    assert state.done[0] and not state.grasp_success[0] and state.fitness[0] == 0 and state.detach_step[0] == 0
+    grasp = _state(close_steps=2)
+    for _ in range(2):  # a grasp's rules ignore the same light touch
+        grasp.update(_readings([0.002, 0.002, 0.0]))
+    assert grasp.done[0] and not grasp.grasp_success[0]
+
+
+def test_the_replay_of_a_press_keeps_the_return_spring():
+    env = _fake_env()
+    env.judges_press = True
+    ReplayInteraction(passive_damping=2.0).configure_drives(env)
+    assert env.task_joint.drive == (PRESS_RETURN_SPRING, 2.0, OBJECT_DRIVE[2])
+    env = _fake_env()
+    ReplayInteraction(passive_damping=2.0).configure_drives(env)
+    assert env.task_joint.drive == (0.0, 2.0, OBJECT_DRIVE[2]), "any other replay: passive"
 
 
 def _readings(forces, joint_pos=0.0, speed=0.0, tcp_x=0.0):

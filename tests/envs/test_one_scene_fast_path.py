@@ -6,6 +6,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import pytest
 
 from qdtraj_maniskill.envs.evaluation_state import EvaluationState
 from qdtraj_maniskill.envs.one_scene_fast_path import (
@@ -36,14 +37,19 @@ class _ScalarForces(ContactForces):
         return float(self._values[0, pair])
 
 
-def test_the_fast_path_runs_the_rules_of_the_array_state():
+@pytest.mark.parametrize("press_window", [0, 3], ids=["grasp", "press"])
+def test_the_fast_path_runs_the_rules_of_the_array_state(press_window):
     """Random readings (grasps, lost contact, non-finite states, fast joints, NaN forces) through
-    ``EvaluationState`` on N rows and through N ``OneSceneEvaluationState``: every field equal bit for bit."""
+    ``EvaluationState`` on N rows and through N ``OneSceneEvaluationState``: every field equal bit
+    for bit, for a grasp's rules and a press's."""
     rng = np.random.default_rng(0)
     schedule = EvaluationSchedule(close_steps=2, move_steps=6, hold_steps=2, detach_patience=2)
     n, dof = 64, 2
-    arrays = EvaluationState(n, schedule, robot_dof=dof, s_init=0.1, travel=-0.7)
-    scalars = [OneSceneEvaluationState(schedule, robot_dof=dof, s_init=0.1, travel=-0.7) for _ in range(n)]
+    arrays = EvaluationState(n, schedule, robot_dof=dof, s_init=0.1, travel=-0.7, press_window=press_window)
+    scalars = [
+        OneSceneEvaluationState(schedule, robot_dof=dof, s_init=0.1, travel=-0.7, press_window=press_window)
+        for _ in range(n)
+    ]
     ik_ok, collided = rng.random(n) > 0.1, rng.random(n) < 0.1
     arrays.start(np.arange(n), ik_ok, collided)
     for i, one in enumerate(scalars):

@@ -50,7 +50,7 @@ from .interactions import (
     make_interaction,
 )
 from .link_geometry import carried_links, link_bounds, link_shape_points
-from .link_surface import ConvexSet, grasp_candidates, press_candidates, surface_shape_points
+from .link_surface import ConvexSet, covered_face_share, grasp_candidates, press_candidates, surface_shape_points
 from .object_loading import load_task_object, object_hold_qpos
 from .one_scene_fast_path import OneSceneEvaluationState
 from .placement import IKSolutions
@@ -366,6 +366,12 @@ class ArticulationActivationEnv(BaseEnv):
             grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
             points.append(grid[ConvexSet([shape]).inside(grid, 0.0)])
         return np.concatenate(points)
+
+    def press_face_covered(self) -> float:
+        """The share of the part's outer face the object's other collision shapes cover, so that no
+        press reaches it (``link_surface.covered_face_share``); ``interaction="press"`` only."""
+        shapes, links, _ = self._surface_geometry
+        return covered_face_share(shapes, self._press_obstacles, self.push_direction(), links=links)
 
     def push_direction(self) -> np.ndarray:
         """``[3]`` float64 unit direction, in the object frame, in which the moving link slides from

@@ -419,3 +419,24 @@ def press_candidates(
         return np.zeros((0, 7), dtype=np.float32)
     poses = rng.permutation(np.concatenate(kept))
     return poses[np.arange(count) % len(poses)].astype(np.float32)
+
+
+def covered_face_share(
+    shapes: list[np.ndarray],
+    others: list[np.ndarray],
+    push: np.ndarray,
+    *,
+    count: int = 2000,
+    seed: int = 0,
+    links: list[list[int]] | None = None,
+) -> float:
+    """The share of the part's outer face (its faces against the ``push``, as :func:`press_candidates`
+    takes them) that ``others`` cover ``PRESS_GAP[0] / 2`` in front of it: where no fingertip can
+    reach the part (a button whose recess the body's collision shapes fill); 0 without such a face."""
+    push = np.asarray(push, dtype=np.float64)
+    push = push / np.linalg.norm(push)
+    points, normals, _ = _part_surface_samples(shapes, links, count, np.random.default_rng(seed))
+    face = points[normals @ push <= -PRESS_FACING]
+    if len(face) == 0 or not others:
+        return 0.0
+    return float(ConvexSet(others).inside(face - PRESS_GAP[0] / 2 * push).mean())

@@ -82,6 +82,8 @@ SMALL_PART = 0.03
 """Metres: a moving part whose largest side is below this (a push button) and whose
 starts all touch the body may leave no room for two open fingers at all: QDTraj's evaluation
 holds the part in a grasp, it does not press it."""
+COVERED_FACE = 0.5
+"""A press whose part's face the other links' collision shapes cover this much or more cannot reach it."""
 OUTCOMES = ("unreachable", "start_collision", "no_grasp", "grasp_fitness_0", "partial", "success")
 START_PROBES = 24
 """Start-collision outcomes whose contacts are read (:func:`~qdtraj_maniskill.envs.probes.start_contacts`)."""
@@ -154,6 +156,8 @@ class Diagnosis:
         interaction: the interaction the random evaluations ran in (the task's: ``press`` for a
             part too shallow to pinch, else ``adaptive``).
         interaction_note: the loader's line for an ``interaction`` remedy, else "".
+        press_face_covered: with ``interaction`` ``press``, the share of the part's outer face that
+            the object's other collision shapes cover (no press reaches it there); else None.
     """
 
     task: str
@@ -193,6 +197,7 @@ class Diagnosis:
     relief: dict | None = None
     interaction: str = "adaptive"
     interaction_note: str = ""
+    press_face_covered: float | None = None
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -249,7 +254,12 @@ class Diagnosis:
         ]
         if self.interaction != "adaptive":
             how = self.interaction_note or "given in the task"
-            lines.insert(2, f"interaction: {self.interaction}: {how} (a grasp below is the press's contact check)")
+            covered = (
+                f"; the other links' collision shapes cover {100 * self.press_face_covered:.0f}% of the part's face"
+                if self.press_face_covered is not None
+                else ""
+            )
+            lines.insert(2, f"interaction: {self.interaction}: {how}{covered} (a grasp below: a press's contact)")
         if self.relief is not None:
             least = _least_relief(self.relief)
             lines.append(
@@ -397,6 +407,12 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
             else f"stands only {_mm(protrusion)} proud of the body around it, {_mm(least)} once pressed "
             f"{100 * SUCCESS_THRESHOLD:.0f}% of its {_mm(d.relief['inward_stroke'])} stroke"
         )
+        if d.interaction == "press" and (d.press_face_covered or 0.0) >= COVERED_FACE:
+            return "press_face_covered", (
+                f"pressed, not pinched, but covered: the moving link {shape}, and the body's collision shapes cover "
+                f"{100 * d.press_face_covered:.0f}% of its face a millimetre in front of it (a hull or a decomposition "
+                f"that fills the part's recess), so no press reaches it; remedy: {_finer_collision(d.collision)}"
+            )
         if d.interaction == "press":
             return "press_no_contact", (
                 f"pressed, not pinched: the moving link {shape}, so the closed gripper pushes it (interaction: press), "
@@ -635,6 +651,7 @@ def diagnose_task(
     relief = part_relief(task)
     env = _make_env(task, robot)
     interaction = env.interaction.name
+    covered = env.press_face_covered() if env.interaction.presses else None
     try:
         env.reset(seed=seed)
         motion = free_motion(env)
@@ -733,6 +750,7 @@ def diagnose_task(
         ),
         interaction=interaction,
         interaction_note=dict(task.remedies).get("interaction", ""),
+        press_face_covered=covered,
     )
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None

@@ -64,3 +64,32 @@ def test_bad_remedies_values_are_named(tmp_path):
         .remedies
         == "off"
     )
+
+
+def test_a_press_remedy_is_said_recorded_and_evaluated_with(tmp_path, capsys, monkeypatch):
+    from qdtraj_maniskill.experiments import run
+    from support.procedural_button import PANEL_ROBOT_POSE, button_task, panel_with_button
+
+    task = load_task(button_task(panel_with_button(tmp_path, proud=0.002, wall=False), robot_pose=PANEL_ROBOT_POSE))
+    assert task.interaction == "press"
+
+    class ButtonEvaluator(FakeEvaluator):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.task = task
+
+    result = run_qd(
+        RunConfig(task="panel.yaml:button", generations=1, batch_size=4, out=str(tmp_path / "run"), num_workers=0),
+        evaluator_factory=lambda config: ButtonEvaluator(), progress=False,
+    )  # fmt: skip
+    said = [line for line in capsys.readouterr().err.splitlines() if "interaction: press (" in line]
+    assert len(said) == 1 and "--remedies off: QDTraj's grasp" in said[0]
+    assert "interaction" in result.summary["remedies"]
+    fields = result.summary["fingerprint"]["fields"]
+    assert fields["remedy.interaction"] is True and fields["interaction"] == "press"
+    made = []
+    monkeypatch.setattr(run, "load_task", lambda ref, **kwargs: task)
+    monkeypatch.setattr(run, "Evaluator", lambda task, **kwargs: made.append(kwargs) or kwargs)
+    make_evaluator(RunConfig(task="panel.yaml:button"))
+    make_evaluator(RunConfig(task="panel.yaml:button", interaction="where2act"))
+    assert [kwargs["interaction"] for kwargs in made] == ["press", "where2act"], "a baseline asked for is kept"

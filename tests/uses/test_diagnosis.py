@@ -532,3 +532,17 @@ def test_coacd_overlap_picks_the_body_piece_that_swallows_a_button():
     door = load_task("experimental_box:hinge_close")
     assert overlapping_mesh_files(door) == set()  # the box's door is in no other piece's hull
     assert door.collision == "hull"
+
+
+def test_a_pressed_button_gets_the_press_verdicts_not_the_grasp_ones():
+    pressed = dict(relief=_BUTTON, interaction="press", interaction_note="interaction: press (too shallow)")
+    cause, line = verdict(_diagnosis(outcomes={"no_grasp": 40}, press_face_covered=0.0, **pressed))
+    assert cause == "press_no_contact" and "interaction: press" in line and "remedy: none" not in line
+    cause, line = verdict(_diagnosis(outcomes={"no_grasp": 40}, press_face_covered=1.0, collision="hull", **pressed))
+    assert cause == "press_face_covered" and "cover 100% of its face" in line and "collision: coacd_overlap" in line
+    assert verdict(_diagnosis(outcomes={"success": 3, "no_grasp": 40}, **pressed))[0] == "ok"
+    report = _diagnosis(outcomes={"no_grasp": 40}, press_face_covered=0.0, **pressed).report()
+    assert "interaction: press: interaction: press (too shallow); the other links' collision shapes cover 0%" in report
+    assert "interaction:" not in _diagnosis(outcomes={"no_grasp": 40}).report()
+    cause, line = verdict(_diagnosis(outcomes={"no_grasp": 40}, relief=_BUTTON))
+    assert cause == "too_shallow_to_pinch" and "remedy: interaction: press" in line

@@ -34,6 +34,7 @@ nav:
       - Robots: guide/robots.md
       - Diagnosing a task: guide/inspect.md
       - Placement and remedies: guide/placement-and-diagnosis.md
+      - "Push buttons: the press interaction": guide/press.md
       - Replay, export, deploy, train: guide/uses.md
       - Datasets over many runs: guide/dataset.md
       - The viewer: guide/viewer.md

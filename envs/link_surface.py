@@ -317,10 +317,11 @@ PRESS_TIP_ZONE = 0.015
 """Metres behind the fingertips within which a press candidate's gripper points are the tips:
 they stand ``PRESS_GAP`` from the part, so they are tested against the object's shapes grown by
 ``PRESS_GAP[0] / 2`` only; the points further back by ``PRESS_CLEARANCE``."""
-PRESS_CLEARANCE = 0.008
+PRESS_CLEARANCE = 0.003
 """Metres a press candidate's hand and wrist keep from the object: the shapes are grown by this much
 for their points (their shapes are tested by points, so a sliver of overlap between two hulls
-passes a plain inside test; PhysX generates contacts 5 mm out)."""
+passes a plain inside test). More keeps no candidate at all for a button under an overhang (a
+coffee machine's): the start-collision probe rejects the few that still touch."""
 
 
 def press_candidates(

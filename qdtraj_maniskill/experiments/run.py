@@ -155,9 +155,12 @@ def _check_task_moves(config: RunConfig) -> None:
     from qdtraj_maniskill.uses.diagnosis import check_joint_moves
 
     check_evaluator_settings(config)  # the settings first: the check builds an env with the robot
-    check_joint_moves(
-        load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto"), robot=config.robot
-    )
+    task = load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto")
+    if evaluated_interaction(task, config.interaction) == "press" and task.joint_type != "prismatic":
+        raise ConfigError(
+            f"interaction: press pushes a sliding part; task {config.task}'s joint '{task.joint}' is {task.joint_type}"
+        )
+    check_joint_moves(task, robot=config.robot)
 
 
 def _diagnose_run(config: RunConfig, search: dict | None = None) -> str:

@@ -93,3 +93,8 @@ def test_a_press_remedy_is_said_recorded_and_evaluated_with(tmp_path, capsys, mo
     make_evaluator(RunConfig(task="panel.yaml:button"))
     make_evaluator(RunConfig(task="panel.yaml:button", interaction="where2act"))
     assert [kwargs["interaction"] for kwargs in made] == ["press", "where2act"], "a baseline asked for is kept"
+
+
+def test_a_press_asked_for_on_a_hinge_is_refused_before_any_search(tmp_path):
+    with pytest.raises(ConfigError, match="interaction: press pushes a sliding part.*revolute"):
+        make_evaluator.preflight(RunConfig(task="experimental_box:hinge_close", interaction="press"))

@@ -158,6 +158,8 @@ class Diagnosis:
         interaction_note: the loader's line for an ``interaction`` remedy, else "".
         press_face_covered: with ``interaction`` ``press``, the share of the part's outer face that
             the object's other collision shapes cover (no press reaches it there); else None.
+        press_candidates: with ``interaction`` ``press``, the distinct press start candidates
+            (``link_surface.press_candidates``); else None.
     """
 
     task: str
@@ -198,6 +200,7 @@ class Diagnosis:
     interaction: str = "adaptive"
     interaction_note: str = ""
     press_face_covered: float | None = None
+    press_candidates: int | None = None
 
     def to_dict(self) -> dict:
         """JSON-serialisable (detach-step keys become strings)."""
@@ -259,6 +262,8 @@ class Diagnosis:
                 if self.press_face_covered is not None
                 else ""
             )
+            if self.press_candidates is not None:
+                covered += f"; {self.press_candidates} press start candidates"
             lines.insert(2, f"interaction: {self.interaction}: {how}{covered} (a grasp below: a press's contact)")
         if self.relief is not None:
             least = _least_relief(self.relief)
@@ -412,6 +417,12 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
                 f"pressed, not pinched, but covered: the moving link {shape}, and the body's collision shapes cover "
                 f"{100 * d.press_face_covered:.0f}% of its face a millimetre in front of it (a hull or a decomposition "
                 f"that fills the part's recess), so no press reaches it; remedy: {_finer_collision(d.collision)}"
+            )
+        if d.interaction == "press" and d.press_candidates == 0:
+            return "press_no_room", (
+                f"pressed, not pinched, but no room: the moving link {shape}, and no start pose facing it along its "
+                "axis leaves room for the closed fingers, the hand and the wrist (the body stands in the way of a "
+                "straight push); remedy: another robot or a task whose part faces open space"
             )
         if d.interaction == "press":
             return "press_no_contact", (
@@ -652,6 +663,7 @@ def diagnose_task(
     env = _make_env(task, robot)
     interaction = env.interaction.name
     covered = env.press_face_covered() if env.interaction.presses else None
+    pressable = len(torch.unique(env.grasp_candidates(), dim=0)) if env.interaction.presses else None
     try:
         env.reset(seed=seed)
         motion = free_motion(env)
@@ -751,6 +763,7 @@ def diagnose_task(
         interaction=interaction,
         interaction_note=dict(task.remedies).get("interaction", ""),
         press_face_covered=covered,
+        press_candidates=pressable,
     )
     cause, line = verdict(diagnosis, close_steps=close_steps)
     figure_path = None

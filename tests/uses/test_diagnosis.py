@@ -541,6 +541,8 @@ def test_a_pressed_button_gets_the_press_verdicts_not_the_grasp_ones():
     cause, line = verdict(_diagnosis(outcomes={"no_grasp": 40}, press_face_covered=1.0, collision="hull", **pressed))
     assert cause == "press_face_covered" and "cover 100% of its face" in line and "collision: coacd_overlap" in line
     assert verdict(_diagnosis(outcomes={"success": 3, "no_grasp": 40}, **pressed))[0] == "ok"
+    cause, line = verdict(_diagnosis(outcomes={"no_grasp": 40}, press_face_covered=0.0, press_candidates=0, **pressed))
+    assert cause == "press_no_room" and "the hand and the wrist" in line
     report = _diagnosis(outcomes={"no_grasp": 40}, press_face_covered=0.0, **pressed).report()
     assert "interaction: press: interaction: press (too shallow); the other links' collision shapes cover 0%" in report
     assert "interaction:" not in _diagnosis(outcomes={"no_grasp": 40}).report()

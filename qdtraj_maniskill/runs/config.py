@@ -79,7 +79,8 @@ class RunConfig:
         num_workers: evaluator worker processes, ``None`` for its default (one per core), ``0``
             to evaluate in this process.
         sim_backend: evaluator simulation backend (``physx_cpu`` or ``physx_cuda``).
-        interaction: evaluator interaction policy (``adaptive`` is QDTraj's).
+        interaction: evaluator interaction policy (adaptive is QDTraj's; a task's own, press for a
+            push button, replaces adaptive).
         partnet_dir: the PartNet-Mobility dataset folder for a task whose object is
             ``partnet: <id>`` (``tasks.load_task``'s ``partnet_dir``); ``None``: the suite's
             ``defaults.partnet_dir``, else the ``QDTRAJ_PARTNET_DIR`` environment variable. A

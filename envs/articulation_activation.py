@@ -65,6 +65,9 @@ HELD_DRIVE = (1e5, 1e3, 1e5)
 """(stiffness, damping, force limit) of a robot's held joints (a mobile base's, a torso's): stiff at their rest."""
 MAX_IK_CANDIDATES = 4
 """Distinct IK solutions tried per start pose before declaring a start collision."""
+PRESS_TILT_DEG = 30.0
+"""Degrees a press candidate's approach may lean from the push where none along it leaves room for
+the hand and the wrist (``link_surface.press_candidates``' ``tilt_deg``)."""
 PUSHER_GRID = 0.015
 """Metres between the points a press candidate's collision test samples inside the hand's shapes."""
 MAX_DENSE_REWARD = 5.0
@@ -333,15 +336,13 @@ class ArticulationActivationEnv(BaseEnv):
         if self._grasp_candidates is None:
             shapes, links, obstacles = self._surface_geometry
             if self.interaction.presses:
-                poses = press_candidates(
-                    shapes,
-                    obstacles,
-                    self.push_direction(),
-                    self._pusher_points(),
-                    others=self._press_obstacles,
-                    stroke=self.task.travel,
-                    links=links,
-                )
+                press = dict(others=self._press_obstacles, stroke=self.task.travel, links=links)
+                pusher = self._pusher_points()
+                poses = press_candidates(shapes, obstacles, self.push_direction(), pusher, **press)
+                if len(poses) == 0:  # no room along the axis (the body overhangs the part): lean the approach
+                    poses = press_candidates(
+                        shapes, obstacles, self.push_direction(), pusher, tilt_deg=PRESS_TILT_DEG, **press
+                    )
             else:
                 poses = grasp_candidates(shapes, obstacles, links=links, opening=self.robot_description.opening)
             self._grasp_candidates = torch.from_numpy(poses)

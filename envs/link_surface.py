@@ -332,6 +332,7 @@ def press_candidates(
     *,
     others: list[np.ndarray] | None = None,
     stroke: float = 0.0,
+    tilt_deg: float = 0.0,
     count: int = GRASP_CANDIDATES,
     seed: int = 0,
     links: list[list[int]] | None = None,
@@ -348,7 +349,9 @@ def press_candidates(
     push through the gap and the share of the ``stroke`` a success needs, stay out of ``others``
     (a button set in a recess: fingertips wider than it would meet the rim, not the button). Up
     to ``APPROACH_TRIES`` closing axes are tried per point. Points are drawn as
-    :func:`grasp_candidates` draws them.
+    :func:`grasp_candidates` draws them. With ``tilt_deg`` the approach leans from the push by up
+    to that angle (uniform, about a random axis across it) and the leading fingertip point stands
+    the gap in front of the face; the push itself still runs along ``push``.
 
     Args:
         shapes, obstacles, count, seed, links: as :func:`grasp_candidates`'.
@@ -357,6 +360,7 @@ def press_candidates(
             its TCP frame (z: approach, y: closing axis), metres.
         others: the object's shapes but the moving part's (None: no sweep test).
         stroke: metres the part travels from s_init to s_target.
+        tilt_deg: degrees the approach may lean from the push (0: along it).
 
     Returns:
         ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz), ``G = count`` (kept candidates
@@ -389,11 +393,21 @@ def press_candidates(
         for _ in range(APPROACH_TRIES):
             if len(pending) == 0:
                 break
+            if tilt_deg > 0:
+                lean = rng.normal(size=(len(pending), 3))
+                lean -= (lean @ push)[:, None] * push
+                lean /= np.linalg.norm(lean, axis=1, keepdims=True).clip(1e-12)
+                angle = np.radians(rng.uniform(0.0, tilt_deg, size=len(pending)))[:, None]
+                approach = np.cos(angle) * push + np.sin(angle) * lean
+            else:
+                approach = np.broadcast_to(push, (len(pending), 3))
             closing = rng.normal(size=(len(pending), 3))
-            closing -= (closing @ push)[:, None] * push
+            closing -= (closing * approach).sum(axis=1, keepdims=True) * approach
             closing /= np.linalg.norm(closing, axis=1, keepdims=True).clip(1e-12)
-            approach = np.broadcast_to(push, closing.shape)
             frames = np.stack([np.cross(closing, approach), closing, approach], axis=2)  # columns x, y, z
+            if tilt_deg > 0:  # the leading fingertip point, not the TCP's axis, stands the gap in front
+                lead = (probe_points[tips] @ frames.transpose(0, 2, 1) @ push).max(axis=1)
+                tcp[pending] = points[facing[pending]] - (gap[pending] + lead)[:, None] * push
             probes = tcp[pending, None, :] + probe_points @ frames.transpose(0, 2, 1)
             hits = np.zeros(len(pending), dtype=bool)
             for group, depth in probe_groups:

@@ -43,6 +43,24 @@ def test_press_candidates_face_the_outer_face_a_few_millimetres_in_front_along_t
     assert len(press_candidates([button], [button, _box((-0.2, 0, 0.5), (0.1, 0.3, 0.3))], push, gripper)) == 0
 
 
+def test_under_an_overhang_press_candidates_lean_their_approach():
+    button = _box((-0.105, 0.0, 0.5), (0.01, 0.02, 0.02))
+    panel = _box((-0.09, 0.0, 0.5), (0.02, 0.3, 0.3))
+    overhang = _box((-0.16, 0.0, 0.56), (0.09, 0.3, 0.09))  # its underside 1.5 cm above the button's centre
+    fingers = np.array([[x, y, z] for x in (-0.01, 0.01) for y in (-0.02, 0.02) for z in (-0.04, 0.01)])
+    gripper = np.concatenate([fingers, [[x, y, -0.06] for x in (-0.03, 0.03) for y in (-0.1, 0.0, 0.1)]])
+    push = np.array([1.0, 0.0, 0.0])
+    solids = [button, panel, overhang]
+    assert len(press_candidates([button], solids, push, gripper, count=32)) == 0, "no room along the axis"
+    poses = press_candidates([button], solids, push, gripper, tilt_deg=30.0, count=32).astype(np.float64)
+    assert len(poses) == 32
+    rotations = Rotation.from_quat(poses[:, [4, 5, 6, 3]]).as_matrix()
+    assert np.all(rotations[:, :, 2] @ push >= np.cos(np.radians(30.0)) - CANDIDATE_TOLERANCE)
+    world = poses[:, None, :3] + np.einsum("nij,pj->npi", rotations, gripper)
+    assert not ConvexSet([panel, overhang]).inside(world.reshape(-1, 3), 0.0).any()
+    assert np.all(world[:, :, 0].max(axis=1) <= -0.11 - PRESS_GAP[0] + 1e-4), "the leading fingertip in front"
+
+
 @pytest.fixture(scope="module")
 def button_env(tmp_path_factory):
     import gymnasium as gym

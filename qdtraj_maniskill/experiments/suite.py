@@ -479,7 +479,8 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
     lines = [
         f"# QDTraj on the task suite `{suite_name}`",
         "",
-        f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot "
+        f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION} (a task's "
+        "own in its place: press for a part too shallow to pinch, as each run's remedies say), robot "
         f"{robots or '-'}, "
         f"{config.sim_backend}. traj: the final archive's successful elites (fitness >= {SUCCESS_THRESHOLD}); "
         f"families: its grasp families (regions of at least {MIN_FAMILY_CELLS} successful cells sharing faces, "

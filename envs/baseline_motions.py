@@ -1,7 +1,7 @@
 """End-effector paths of the robot-driven interactions: the paper's baselines Where2Act-AS and
 VAT-Mart-AS, and the straight push of the ``press`` interaction (:func:`straight_paths`).
 
-Both keep QDTraj's genotype (the start pose) and inject the baseline's own interaction after the
+The baselines keep QDTraj's genotype (the start pose) and inject their own interaction after the
 grasp, as the paper's comparison does. What the baseline adds per individual (Where2Act: which
 of its six primitives; VAT-Mart: its random residual waypoints) is drawn from a generator seeded
 by the genotype's bytes and the env seed, so an evaluation still depends only on its genotype and

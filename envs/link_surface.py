@@ -1,5 +1,6 @@
 """Grasp candidates on a link's collision surface: open-gripper start poses that straddle it,
-for the surface genotype sampler (:mod:`qdtraj_maniskill.qd.surface_sampling`).
+for the surface genotype sampler (:mod:`qdtraj_maniskill.qd.surface_sampling`); and, for the
+``press`` interaction, closed-gripper poses that face the part's outer face (:func:`press_candidates`).
 
 PhysX collides convex shapes (boxes, convex meshes, primitives), so the surface of a link is the
 union of its shapes' convex hulls. Points are drawn on the hull faces by area (for a part of
@@ -137,14 +138,19 @@ class ConvexSet:
             self.high.append(hull.points.max(axis=0))
 
     def inside(self, points: np.ndarray, tolerance: float = INSIDE_TOLERANCE) -> np.ndarray:
-        """``[N]`` bool: each ``[N, 3]`` point at least ``tolerance`` deep inside one of the shapes."""
+        """``[N]`` bool: each ``[N, 3]`` point at least ``tolerance`` deep inside one of the shapes
+        (a negative ``tolerance``: within that distance outside a shape's facet planes too, the
+        shapes grown by it)."""
         inside = np.zeros(len(points), dtype=bool)
+        grow = max(0.0, -tolerance)
         # Points sorted along x: each shape tests only the slab between its box's x bounds, and
         # only the points no earlier shape holds (an object decomposed into hundreds of parts
         # made the full test per shape the cost of a diagnosis).
         order = np.argsort(points[:, 0], kind="stable")
         xs = points[order, 0]
         for planes, low, high in zip(self.planes, self.low, self.high):
+            if grow:
+                low, high = low - grow, high + grow
             slab = order[np.searchsorted(xs, low[0], side="right") : np.searchsorted(xs, high[0], side="left")]
             slab = slab[~inside[slab]]
             if len(slab) == 0:
@@ -300,3 +306,152 @@ def grasp_candidates(
         return np.zeros((0, 7), dtype=np.float32)
     poses = rng.permutation(np.concatenate(kept))  # not the easy first tries first
     return poses[np.arange(count) % len(poses)].astype(np.float32)
+
+
+PRESS_GAP = (0.002, 0.006)
+"""Metres: a press candidate's TCP stands this far (uniform) in front of the face it pushes."""
+PRESS_FACING = 0.95
+"""A press pushes a face whose outward normal points against the push this closely (cosine):
+the part's outer face, a button's cap."""
+PRESS_TIP_ZONE = 0.015
+"""Metres behind the fingertips within which a press candidate's gripper points are the tips:
+they stand ``PRESS_GAP`` from the part, so they are tested against the object's shapes grown by
+``PRESS_GAP[0] / 2`` only; the points further back by ``PRESS_CLEARANCE``."""
+PRESS_CLEARANCE = 0.003
+"""Metres a press candidate's hand and wrist keep from the object: the shapes are grown by this much
+for their points (their shapes are tested by points, so a sliver of overlap between two hulls
+passes a plain inside test). More keeps no candidate at all for a button under an overhang (a
+coffee machine's): the start-collision probe rejects the few that still touch."""
+
+
+def press_candidates(
+    shapes: list[np.ndarray],
+    obstacles: list[np.ndarray],
+    push: np.ndarray,
+    gripper_points: np.ndarray,
+    *,
+    others: list[np.ndarray] | None = None,
+    stroke: float = 0.0,
+    tilt_deg: float = 0.0,
+    count: int = GRASP_CANDIDATES,
+    seed: int = 0,
+    links: list[list[int]] | None = None,
+) -> np.ndarray:
+    """Closed-gripper start poses that face the part's outer face, for the ``press`` interaction.
+
+    For a surface point ``p`` of the part whose face's outward normal points against the push
+    (``normal . push <= -PRESS_FACING``), the fingertips stand ``PRESS_GAP`` metres in front of
+    it (the TCP at ``p - (gap + tip_reach) * push``, ``tip_reach`` the largest z of
+    ``gripper_points``), the approach axis (z) along ``push`` and the closing axis (y) a random
+    direction across it. A candidate is kept when none of ``gripper_points`` is inside a shape of
+    the object (a push comes straight along the approach, so whatever stands before the part's
+    face must leave room for the hand and the wrist), and when its fingertips, carried along the
+    push through the gap and the share of the ``stroke`` a success needs, stay out of ``others``
+    (a button set in a recess: fingertips wider than it would meet the rim, not the button). Up
+    to ``APPROACH_TRIES`` closing axes are tried per point. Points are drawn as
+    :func:`grasp_candidates` draws them. With ``tilt_deg`` the approach leans from the push by up
+    to that angle (uniform, about a random axis across it) and the leading fingertip point stands
+    the gap in front of the face; the push itself still runs along ``push``.
+
+    Args:
+        shapes, obstacles, count, seed, links: as :func:`grasp_candidates`'.
+        push: ``[3]`` unit direction, in the shapes' frame, that moves the part from s_init to s_target.
+        gripper_points: ``[P, 3]`` points of the closed gripper and the links rigid with it, in
+            its TCP frame (z: approach, y: closing axis), metres.
+        others: the object's shapes but the moving part's (None: no sweep test).
+        stroke: metres the part travels from s_init to s_target.
+        tilt_deg: degrees the approach may lean from the push (0: along it).
+
+    Returns:
+        ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz), ``G = count`` (kept candidates
+        repeated as needed), or ``G = 0`` when the part shows no free face against the push.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
+
+    push = np.asarray(push, dtype=np.float64)
+    push = push / np.linalg.norm(push)
+    rng = np.random.default_rng(seed)
+    solids = ConvexSet(obstacles)
+    rims = ConvexSet(others) if others else None
+    probe_points = np.asarray(gripper_points, dtype=np.float64)
+    tip_reach = float(probe_points[:, 2].max())
+    tips = probe_points[:, 2] >= tip_reach - PRESS_TIP_ZONE
+    # The fingertips first (most rejections), each group with its clearance (a negative depth grows the shapes).
+    probe_groups = ((np.flatnonzero(tips), -PRESS_GAP[0] / 2), (np.flatnonzero(~tips), -PRESS_CLEARANCE))
+    kept: list[np.ndarray] = []
+    total = 0
+    for _ in range(4):  # rounds of 2 x count surface points, until count poses are kept
+        points, normals, _ = _part_surface_samples(shapes, links, 2 * count, rng)
+        facing = np.flatnonzero(normals @ push <= -PRESS_FACING)
+        if len(facing) == 0:
+            break
+        gap = rng.uniform(*PRESS_GAP, size=len(facing))
+        tcp = points[facing] - (gap + tip_reach)[:, None] * push
+        pending = np.arange(len(facing))
+        for _ in range(APPROACH_TRIES):
+            if len(pending) == 0:
+                break
+            if tilt_deg > 0:
+                lean = rng.normal(size=(len(pending), 3))
+                lean -= (lean @ push)[:, None] * push
+                lean /= np.linalg.norm(lean, axis=1, keepdims=True).clip(1e-12)
+                angle = np.radians(rng.uniform(0.0, tilt_deg, size=len(pending)))[:, None]
+                approach = np.cos(angle) * push + np.sin(angle) * lean
+            else:
+                approach = np.broadcast_to(push, (len(pending), 3))
+            closing = rng.normal(size=(len(pending), 3))
+            closing -= (closing * approach).sum(axis=1, keepdims=True) * approach
+            closing /= np.linalg.norm(closing, axis=1, keepdims=True).clip(1e-12)
+            frames = np.stack([np.cross(closing, approach), closing, approach], axis=2)  # columns x, y, z
+            if tilt_deg > 0:  # the leading fingertip point, not the TCP's axis, stands the gap in front
+                lead = (probe_points[tips] @ frames.transpose(0, 2, 1) @ push).max(axis=1)
+                tcp[pending] = points[facing[pending]] - (gap[pending] + lead)[:, None] * push
+            probes = tcp[pending, None, :] + probe_points @ frames.transpose(0, 2, 1)
+            hits = np.zeros(len(pending), dtype=bool)
+            for group, depth in probe_groups:
+                open_rows = np.flatnonzero(~hits)
+                if len(open_rows) == 0:
+                    break
+                inside = solids.inside(probes[open_rows][:, group].reshape(-1, 3), depth)
+                hits[open_rows] = inside.reshape(len(open_rows), -1).any(axis=1)
+            open_rows = np.flatnonzero(~hits)
+            if rims is not None and len(open_rows):
+                depth = gap[pending[open_rows]] + SUCCESS_THRESHOLD * abs(stroke)
+                swept = probes[open_rows][:, tips] + depth[:, None, None] * push
+                hits[open_rows] = rims.inside(swept.reshape(-1, 3)).reshape(len(open_rows), -1).any(axis=1)
+            free = ~hits
+            if free.any():
+                quaternion = Rotation.from_matrix(frames[free]).as_quat()[:, [3, 0, 1, 2]]
+                quaternion *= np.where(quaternion[:, :1] < 0, -1.0, 1.0)
+                kept.append(np.concatenate([tcp[pending[free]], quaternion], axis=1))
+                total += int(free.sum())
+            pending = pending[hits]
+        if total >= count:
+            break
+    if total == 0:
+        return np.zeros((0, 7), dtype=np.float32)
+    poses = rng.permutation(np.concatenate(kept))
+    return poses[np.arange(count) % len(poses)].astype(np.float32)
+
+
+def covered_face_share(
+    shapes: list[np.ndarray],
+    others: list[np.ndarray],
+    push: np.ndarray,
+    *,
+    count: int = 2000,
+    seed: int = 0,
+    links: list[list[int]] | None = None,
+) -> float:
+    """The share of the part's outer face (its faces against the ``push``, as :func:`press_candidates`
+    takes them) that ``others`` cover ``PRESS_GAP[0] / 2`` in front of it: where no fingertip can
+    reach the part (a button whose recess the body's collision shapes fill); 0 without such a face."""
+    push = np.asarray(push, dtype=np.float64)
+    push = push / np.linalg.norm(push)
+    points, normals, _ = _part_surface_samples(shapes, links, count, np.random.default_rng(seed))
+    face = points[normals @ push <= -PRESS_FACING]
+    if len(face) == 0 or not others:
+        return 0.0
+    return float(ConvexSet(others).inside(face - PRESS_GAP[0] / 2 * push).mean())

@@ -156,8 +156,8 @@ class SuiteConfig(BatchConfigMixin):
             ``physx_cuda`` (which allows no other value).
         checkpoint_every: generations between a run's checkpoints.
         sim_backend: ``physx_cpu`` or ``physx_cuda``.
-        remedies: every run's ``RunConfig.remedies``: ``auto`` (the loader chooses the placement and
-            collision decomposition a task leaves to it) or ``off``.
+        remedies: every run's ``RunConfig.remedies``: ``auto`` (the loader chooses the placement,
+            collision decomposition and press interaction a task leaves to it) or ``off``.
 
     Raises:
         SuiteError: an empty string or task list, a repeated task, or an invalid number.
@@ -479,7 +479,8 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
     lines = [
         f"# QDTraj on the task suite `{suite_name}`",
         "",
-        f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION}, robot "
+        f"{_budget(config)}{fallback_note}, selection {SUITE_SELECTION}, interaction {SUITE_INTERACTION} (a task's "
+        "own in its place: press for a part too shallow to pinch, as each run's remedies say), robot "
         f"{robots or '-'}, "
         f"{config.sim_backend}. traj: the final archive's successful elites (fitness >= {SUCCESS_THRESHOLD}); "
         f"families: its grasp families (regions of at least {MIN_FAMILY_CELLS} successful cells sharing faces, "

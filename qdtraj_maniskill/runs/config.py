@@ -79,15 +79,17 @@ class RunConfig:
         num_workers: evaluator worker processes, ``None`` for its default (one per core), ``0``
             to evaluate in this process.
         sim_backend: evaluator simulation backend (``physx_cpu`` or ``physx_cuda``).
-        interaction: evaluator interaction policy (``adaptive`` is QDTraj's).
+        interaction: evaluator interaction policy (adaptive is QDTraj's; a task's own, press for a
+            push button, replaces adaptive).
         partnet_dir: the PartNet-Mobility dataset folder for a task whose object is
             ``partnet: <id>`` (``tasks.load_task``'s ``partnet_dir``); ``None``: the suite's
             ``defaults.partnet_dir``, else the ``QDTRAJ_PARTNET_DIR`` environment variable. A
             field rather than that variable, so the run records it and a run in a spawned
             process gets it with its config.
         remedies: ``auto`` (the loader chooses what the task leaves to it: the robot base placed
-            from the geometry, pieces decomposed where a hull swallows the part; the run says so
-            and records it) or ``off`` (the fixed base and convex hulls). A task's own settings
+            from the geometry, pieces decomposed where a hull swallows the part, the press
+            interaction for a part too shallow to pinch; the run says so and records it) or
+            ``off`` (the fixed base, convex hulls and ``interaction``). A task's own settings
             are never overridden.
 
     Raises:

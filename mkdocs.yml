@@ -64,5 +64,6 @@ nav:
           - Study at batch 1,000, table: results/study_b1000/table.md
           - Sample suite, today's defaults: results/sample_suite.md
           - Sample suite, reference (uniform, hulls): results/suite_table.md
+          - Development suite, the defaults alone: results/dev_suite_defaults.md
           - Development suite: results/dev_suite.md
           - Development suite, inspect: results/dev_inspect.md

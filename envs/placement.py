@@ -20,6 +20,8 @@ POSITION_ITERATIONS = 20
 """Iterations the position-first refinement gives the position alone before it gives a start up."""
 MIN_REFINE_STEP = 2e-3
 """Radians: the position-first refinement stops once the position is reached and no joint moves more."""
+ROTATION_PROGRESS = 1e-4
+"""Radians: the position-first refinement stops once a rotation step lowers the rotation error by less."""
 
 
 class ArmIKSolver:
@@ -139,42 +141,56 @@ class ArmIKSolver:
     def refine_position_first(
         self, qpos: np.ndarray, target: sapien.Pose, iterations: int = 60
     ) -> tuple[np.ndarray, bool]:
-        """Damped least squares on the position alone until it is reached, then the rotation
-        error reduced in the null space of the position task (a prioritised IK) until the steps
-        become small. Returns ``(qpos, converged)``: converged when the position error is under a
-        tenth of the tolerance."""
+        """Damped least squares on the position alone until it is reached, then steps that reduce
+        the rotation error in the null space of the position task (a prioritised IK), each followed
+        by position steps back onto the target until it is reached again. Returns ``(qpos,
+        converged)``: of the configurations that reached the position (under a tenth of the
+        tolerance), the one with the smallest rotation error, converged; it stops once a rotation
+        step no longer lowers that error or becomes small.
+
+        Rotating and restoring the position in turn keeps every kept configuration on the
+        target's position: a rotation step taken while the position is still off (the null space
+        of a 5-DOF arm's position task holds two joint directions, which the step's length
+        leaves) drifts the TCP away, and the next rotation step would start from there."""
         arm = self._arm_mask.astype(bool)
         lower, upper = self._lower[arm], self._upper[arm]
         qpos = qpos.copy()
         goal = np.asarray(target.p, dtype=np.float64)
         target_rotation = quaternion_matrix(target.q)
         damping = 1e-4 * np.eye(3)
-        rotating = False
-        for iteration in range(iterations):
+        reached_squared = (self._position_tolerance / 10) ** 2
+        best, best_error = None, np.inf
+        position_steps = 0
+        for _ in range(iterations):
             self._model.compute_forward_kinematics(qpos)
             reached = self._model.get_link_pose(self._tcp_index)
             position_error = goal - reached.p
-            position_reached = float(position_error @ position_error) < (self._position_tolerance / 10) ** 2
-            rotating = rotating or position_reached
-            if not rotating and iteration >= POSITION_ITERATIONS:
-                return qpos, False  # the position alone does not converge from this start
             rotation = quaternion_matrix(reached.q)
             local = np.asarray(self._model.compute_single_link_local_jacobian(qpos, self._tcp_index))[:, arm]
             linear = rotation @ local[:3]
             linear_inverse = linear.T @ np.linalg.solve(linear @ linear.T + damping, np.eye(3))
-            step = linear_inverse @ position_error
-            if rotating:
-                angular = rotation @ local[3:]
-                null_space = np.eye(len(step)) - linear_inverse @ linear
+            if float(position_error @ position_error) < reached_squared:
                 rotation_error = _rotation_vector(target_rotation @ rotation.T)
-                secondary = np.linalg.lstsq(angular @ null_space, rotation_error - angular @ step, rcond=1e-2)[0]
-                step = step + 0.5 * null_space @ secondary
+                error = float(np.linalg.norm(rotation_error))
+                if error >= best_error - ROTATION_PROGRESS:
+                    return best, True
+                best, best_error = qpos.copy(), error
+                angular = rotation @ local[3:]
+                null_space = np.eye(arm.sum()) - linear_inverse @ linear
+                step = 0.5 * null_space @ np.linalg.lstsq(angular @ null_space, rotation_error, rcond=1e-2)[0]
+                if np.abs(step).max() < MIN_REFINE_STEP:
+                    return best, True
+            else:
+                position_steps += 1
+                if best is None and position_steps > POSITION_ITERATIONS:
+                    return qpos, False  # the position alone does not converge from this start
+                step = linear_inverse @ position_error
             largest = np.abs(step).max()
-            if rotating and position_reached and largest < MIN_REFINE_STEP:
-                return qpos, True
             if largest > MAX_REFINE_STEP:  # a long step leaves the region where the Jacobian holds
                 step = step * (MAX_REFINE_STEP / largest)
             qpos[arm] = np.clip(qpos[arm] + step, lower, upper)
+        if best is not None:
+            return best, True
         self._model.compute_forward_kinematics(qpos)
         reached = self._model.get_link_pose(self._tcp_index)
         return qpos, bool(np.linalg.norm(goal - reached.p) < self._position_tolerance)

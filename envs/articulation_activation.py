@@ -315,7 +315,13 @@ class ArticulationActivationEnv(BaseEnv):
         if self._grasp_candidates is None:
             shapes, links, obstacles = self._surface_geometry
             self._grasp_candidates = torch.from_numpy(
-                grasp_candidates(shapes, obstacles, links=links, opening=self.robot_description.opening)
+                grasp_candidates(
+                    shapes,
+                    obstacles,
+                    links=links,
+                    opening=self.robot_description.opening,
+                    finger_depth=self.robot_description.finger_depth,
+                )
             )
         return self._grasp_candidates.clone()
 

@@ -168,25 +168,38 @@ class ConvexSet:
 
 PANDA_OPENING = 0.08
 """Metres between the panda's open fingers (its description's ``opening``)."""
+PANDA_FINGER_DEPTH = 0.04
+"""Metres from the panda's TCP back along its fingers to where the hand begins (its description's ``finger_depth``)."""
+PALM_BEYOND_FINGERS = 0.015
+"""Metres: the palm probes stand this far behind the fingers' depth."""
 
 
-def gripper_probes(opening: float) -> tuple[np.ndarray, tuple[np.ndarray, ...], float]:
-    """``(probes, groups, max_pinch)`` of an open gripper ``opening`` metres wide.
+def gripper_probes(
+    opening: float, finger_depth: float = PANDA_FINGER_DEPTH
+) -> tuple[np.ndarray, tuple[np.ndarray, ...], float]:
+    """``(probes, groups, max_pinch)`` of an open gripper ``opening`` metres wide whose fingers
+    or jaws leave room for the part ``finger_depth`` metres behind the TCP.
 
     ``probes``: points of the open gripper in its TCP frame (z: approach, y: closing axis),
-    metres: the two fingers (1 cm outside the opening, from 4 cm behind the TCP to it) and the
-    palm behind them (the panda's hand is about 20 cm wide along the closing axis; a smaller
-    gripper's palm is as much narrower as its opening). ``groups``: the probe rows in the order
-    a candidate's collision test takes them: the palm's centre (inside the object for most
-    rejected candidates), the fingertips, then the rest. ``max_pinch``: the thickest part a
-    grasp candidate straddles (the opening less a centimetre of play).
+    metres: the two fingers (1 cm outside the opening, from ``finger_depth`` behind the TCP to
+    it) and the palm behind them (:data:`PALM_BEYOND_FINGERS` further; the panda's hand is
+    about 20 cm wide along the closing axis; a smaller gripper's palm is as much narrower as its
+    opening). ``groups``: the probe rows in the order a candidate's collision test takes them:
+    the palm's centre (inside the object for most rejected candidates), the fingertips, then the
+    rest. ``max_pinch``: the thickest part a grasp candidate straddles (the opening less a
+    centimetre of play).
     """
     palm = opening / PANDA_OPENING
+    finger = (-finger_depth, -finger_depth / 2, 0.0)
     probes = np.array(
-        [[x, side * (opening / 2 + 0.01), z] for side in (-1, 1) for x in (-0.01, 0.01) for z in (-0.04, -0.02, 0.0)]
-        + [[x, y * palm, -0.055] for x in (-0.025, 0.025) for y in (-0.09, -0.045, 0.0, 0.045, 0.09)]
+        [[x, side * (opening / 2 + 0.01), z] for side in (-1, 1) for x in (-0.01, 0.01) for z in finger]
+        + [
+            [x, y * palm, -(finger_depth + PALM_BEYOND_FINGERS)]
+            for x in (-0.025, 0.025)
+            for y in (-0.09, -0.045, 0.0, 0.045, 0.09)
+        ]
     )
-    palm_centre = np.flatnonzero((probes[:, 1] == 0) & (probes[:, 2] < -0.05))
+    palm_centre = np.flatnonzero((probes[:, 1] == 0) & (probes[:, 2] < -finger_depth))
     fingertips = np.flatnonzero(probes[:, 2] == 0)
     rest = np.setdiff1d(np.arange(len(probes)), np.concatenate([palm_centre, fingertips]))
     return probes, (palm_centre, fingertips, rest), opening - 0.01
@@ -224,6 +237,7 @@ def grasp_candidates(
     seed: int = 0,
     links: list[list[int]] | None = None,
     opening: float = PANDA_OPENING,
+    finger_depth: float = PANDA_FINGER_DEPTH,
 ) -> np.ndarray:
     """Open-gripper start poses that straddle the link: antipodal candidates on its surface.
 
@@ -249,6 +263,8 @@ def grasp_candidates(
             points are drawn by area alone.
         opening: metres between the open gripper's contact surfaces (the robot description's);
             the probes and ``MAX_PINCH`` follow it (:func:`gripper_probes`).
+        finger_depth: metres behind the TCP the open fingers or jaws leave room for the part
+            (the robot description's); the finger and palm probes follow it.
 
     Returns:
         ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz) in the shapes' frame, ``G = count``
@@ -258,7 +274,9 @@ def grasp_candidates(
 
     rng = np.random.default_rng(seed)
     probe_points, probe_groups, max_pinch = (
-        (GRIPPER_PROBES, PROBE_GROUPS, MAX_PINCH) if opening == PANDA_OPENING else gripper_probes(opening)
+        (GRIPPER_PROBES, PROBE_GROUPS, MAX_PINCH)
+        if opening == PANDA_OPENING and finger_depth == PANDA_FINGER_DEPTH
+        else gripper_probes(opening, finger_depth)
     )
     solids = ConvexSet(obstacles)
     kept: list[np.ndarray] = []

@@ -145,6 +145,9 @@ class RobotDescription:
         tcp_link: the link placed at the genotype pose.
         tcp_frame: the TCP to add (:data:`ADDED_TCP_LINK`), or ``None`` when ``tcp_link`` is the robot's own.
         opening: metres between the open contact surfaces.
+        finger_depth: metres from the TCP back along the open fingers or jaws to where the hand
+            (a palm, a jaw's pivot) would touch a part between them: the grasp candidates keep
+            the part's edge within it (``envs/link_surface.py``, ``gripper_probes``).
         rest_qpos: the configuration of every active joint at rest (gripper open), in ManiSkill's
             active-joint order; ``None``: ManiSkill's ``rest`` keyframe with the gripper open
             (the floating gripper: zeros, gripper open).
@@ -170,6 +173,7 @@ class RobotDescription:
     opening: float
     summary: str
     gripper_drive: tuple[float, float, float] | None = None
+    finger_depth: float = 0.04
     tcp_frame: TCPFrame | None = None
     rest_qpos: tuple[float, ...] | None = None
     held_joints: tuple[str, ...] = ()

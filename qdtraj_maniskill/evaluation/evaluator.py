@@ -153,7 +153,7 @@ class Evaluator:
             raise EvaluatorSettingsError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if ray_address is not None and backend != "ray":
             raise EvaluatorSettingsError(f"ray_address={ray_address!r} needs backend='ray'")
-        self.task = load_task(task)
+        self.task = load_task(task, robot=robot)
         self.robot = robot or self.task.robot
         self.seed = int(seed)
         self.sim_backend = sim_backend

@@ -112,7 +112,7 @@ def make_evaluator(config: RunConfig, *, backend: str = "local", ray_address: st
     """
     check_evaluator_settings(config)
     return Evaluator(
-        load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto"),
+        load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot),
         robot=config.robot,
         num_workers=config.num_workers,
         sim_backend=config.sim_backend,
@@ -137,7 +137,9 @@ def config_fingerprint(config: RunConfig, task: ActivationTask | None = None) ->
             here (``tasks.load_task`` with ``config.partnet_dir``).
     """
     if task is None:
-        task = load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto")
+        task = load_task(
+            config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot
+        )
     return task_fingerprint(task, robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
 
 
@@ -153,7 +155,8 @@ def _check_task_moves(config: RunConfig) -> None:
 
     check_evaluator_settings(config)  # the settings first: the check builds an env with the robot
     check_joint_moves(
-        load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto"), robot=config.robot
+        load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot),
+        robot=config.robot,
     )
 
 

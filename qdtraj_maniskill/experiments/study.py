@@ -284,7 +284,7 @@ def plan_study(
     fingerprint_of = factory_fingerprint(evaluator_factory)
     # The simulation evaluator's tasks resolve here, once each, before anything runs (an injected
     # evaluator factory knows its own tasks).
-    resolved = {task: _resolve_task(task) for task in config.tasks} if evaluator_factory is None else {}
+    resolved = {task: _resolve_task(task, config.robot) for task in config.tasks} if evaluator_factory is None else {}
     first = config.run_config(config.tasks[0], config.selections[0], config.interactions[0], config.seeds[0])
     check_run_fits_machine(first, local_workers=False)  # every run has the same batch
     runs = []
@@ -310,9 +310,9 @@ def plan_study(
     return tuple(runs)
 
 
-def _resolve_task(task: str) -> ActivationTask:
+def _resolve_task(task: str, robot: str) -> ActivationTask:
     try:
-        return load_task(task)
+        return load_task(task, robot=robot)
     except (TaskError, URDFError) as error:
         raise StudyError(f"task {task!r}: {error}") from None
 

@@ -302,7 +302,7 @@ def plan_suite(
         if config.tasks is not None and name not in config.tasks:
             continue
         try:
-            task = suite.task(name)
+            task = suite.task(name, config.robot)
         except (TaskError, URDFError) as error:
             entries.append(SuiteEntry(name=name, task=None, run=None, build_error=f"{type(error).__name__}: {error}"))
             continue

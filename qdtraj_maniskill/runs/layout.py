@@ -98,7 +98,7 @@ def load_run(run_dir: str | os.PathLike, *, accept_version_change: bool = False,
             listed = ", ".join(f"{name} ({before!r} -> {after!r})" for name, before, after in differences)
             differs = f"its {CONFIG_FILE} differs from the settings the run was made with"
             raise ConfigError(f"cannot {action} {path}: {differs}: {listed}")
-    task = load_task(config.task, partnet_dir=config.partnet_dir)
+    task = load_task(config.task, partnet_dir=config.partnet_dir, robot=config.robot)
     current = task_fingerprint(task, robot=config.robot, interaction=config.interaction, sim_backend=config.sim_backend)
     # Loaded before its digest is compared: a damaged file is named for what is wrong with it.
     archive = GridArchive.load(path / ARCHIVE_FILE)

@@ -356,10 +356,12 @@ def _build_task(
     defaults: Mapping[str, Any],
     where: Where,
     remedies: bool = True,
+    robot: str | None = None,
 ) -> ActivationTask:
     """Resolves one task's fields (already key-checked) against its object; ``remedies``: the
     loader chooses the settings the task leaves to it (module docstring), else they take their
-    plain defaults (the fixed base, hulls)."""
+    plain defaults (the fixed base, hulls); ``robot``: the robot in place of the task's own
+    ``robot:`` (``robot_pose: auto`` places this robot's base)."""
     joints = obj.description.joints
     joint, limits = task_joint_and_limits(joints, spec["joint"], obj.urdf_path, obj.scale, where)
     s_init = parse_joint_value(spec["s_init"], joint.type, limits, obj.scale, where, "s_init")
@@ -370,7 +372,8 @@ def _build_task(
     task_hold = spec.get("hold", {})
     if not isinstance(task_hold, Mapping):
         raise where.error("hold", f"must map joint names to values, got {type(task_hold).__name__}")
-    robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
+    if robot is None:
+        robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
     hold = _parse_hold(obj, task_hold, joint.name, where)
     if obj.placed:
         from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, ground_lift
@@ -596,7 +599,8 @@ class TaskSuite:
     def names(self) -> list[str]:
         return [parse_task_name(name, self.where) for name in self.task_specs]
 
-    def task(self, name: str) -> ActivationTask:
+    def task(self, name: str, robot: str | None = None) -> ActivationTask:
+        """The task ``name``, for ``robot`` when given (else its own ``robot:``)."""
         where = Where(self.path.name, name)
         spec = check_keys(self.task_specs[name], _TASK_KEYS, where, None)
         if "object" in spec:
@@ -615,11 +619,16 @@ class TaskSuite:
             defaults=self.defaults,
             where=where,
             remedies=self.remedies,
+            robot=robot,
         )
 
 
 def load_suite(
-    path_or_name: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None, remedies: bool = True
+    path_or_name: str | os.PathLike,
+    *,
+    partnet_dir: str | os.PathLike | None = None,
+    remedies: bool = True,
+    robot: str | None = None,
 ) -> dict[str, ActivationTask]:
     """Loads and validates every task of a YAML suite.
 
@@ -630,6 +639,8 @@ def load_suite(
             suite's ``defaults.partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
         remedies: the loader chooses what a task leaves to it (the placement, the collision
             decomposition); ``False``: the fixed base and hulls (``--remedies off``).
+        robot: every task's robot in place of its own ``robot:`` (``--robot``): ``robot_pose:
+            auto`` places this robot's base, with its reach.
 
     Returns:
         The tasks by name, in file order.
@@ -641,11 +652,11 @@ def load_suite(
         URDFError: an object's URDF, PartNet folder or mesh is missing or malformed.
     """
     suite = TaskSuite(path_or_name, partnet_dir, remedies=remedies)
-    return {name: suite.task(name) for name in suite.names()}
+    return {name: suite.task(name, robot) for name in suite.names()}
 
 
 def _inline_task(
-    spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None, remedies: bool = True
+    spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None, remedies: bool = True, robot: str | None = None
 ) -> ActivationTask:
     name = spec.get("name", "inline")
     where = Where(INLINE_SOURCE, name if isinstance(name, str) else None)
@@ -658,7 +669,15 @@ def _inline_task(
     obj = _resolve_object(obj_spec, names, Path.cwd(), settings, where)
     task_spec = {key: spec[key] for key in _TASK_KEYS if key in spec}
     return _build_task(
-        task_spec, name=name, suite="inline", source=INLINE_SOURCE, obj=obj, defaults={}, where=where, remedies=remedies
+        task_spec,
+        name=name,
+        suite="inline",
+        source=INLINE_SOURCE,
+        obj=obj,
+        defaults={},
+        where=where,
+        remedies=remedies,
+        robot=robot,
     )
 
 
@@ -667,6 +686,7 @@ def load_task(
     *,
     partnet_dir: str | os.PathLike | None = None,
     remedies: bool = True,
+    robot: str | None = None,
 ) -> ActivationTask:
     """Resolves a task reference.
 
@@ -684,6 +704,10 @@ def load_task(
         partnet_dir: the PartNet-Mobility dataset folder for a ``partnet`` object; overrides
             the suite's or the inline dict's ``partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
         remedies: as :func:`load_suite`'s (a built task or a task dict keeps its own).
+        robot: the robot in place of the task's own ``robot:`` (``--robot``): a base the loader
+            places (``robot_pose: auto``) is placed for this robot's reach. A built task or a
+            task dict of another robot whose base was placed so is built again from its suite
+            file for this robot; one with a given base is returned as it is.
 
     Returns:
         The task.
@@ -694,9 +718,11 @@ def load_task(
         URDFError: the object's URDF, PartNet folder or mesh is missing or malformed.
     """
     if isinstance(ref, ActivationTask):
-        return ref
+        return _placed_for(ref, robot, partnet_dir)
     if isinstance(ref, Mapping):
-        return ActivationTask.from_dict(ref) if "urdf_path" in ref else _inline_task(ref, partnet_dir, remedies)
+        if "urdf_path" in ref:
+            return _placed_for(ActivationTask.from_dict(ref), robot, partnet_dir)
+        return _inline_task(ref, partnet_dir, remedies, robot)
     if not isinstance(ref, str):
         raise TaskError(
             f"a task reference must be an ActivationTask, a dict or a 'suite:task' string, got {type(ref).__name__}"
@@ -710,4 +736,15 @@ def load_task(
     names = suite.names()
     if name not in names:
         raise TaskError(f"{suite.path.name}: unknown task '{name}'; tasks in this suite: {names}")
-    return suite.task(name)
+    return suite.task(name, robot)
+
+
+def _placed_for(task: ActivationTask, robot: str | None, partnet_dir: str | os.PathLike | None) -> ActivationTask:
+    """``task`` for ``robot``: itself unless its base was placed from the geometry (``robot_pose:
+    auto``) for another robot; then built again from its suite file, where the placement reads
+    ``robot``'s reach. An inline task's base stays (its spec is not kept)."""
+    if robot is None or robot == task.robot or "robot_pose" not in dict(task.remedies):
+        return task
+    if task.source == INLINE_SOURCE or not Path(task.source).is_file():
+        return task
+    return TaskSuite(task.source, partnet_dir, remedies=True).task(task.name, robot)

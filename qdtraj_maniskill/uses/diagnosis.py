@@ -521,11 +521,12 @@ def robot_placement(task) -> str:
     return "auto" if "robot_pose" in dict(task.remedies) else "given"
 
 
-def _assess_placement(task):
-    """The placement model's view of the task's base (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`);
-    None where it cannot read the geometry."""
+def _assess_placement(task, robot: str):
+    """The placement model's view of the task's base for ``robot``'s reach
+    (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`); None where it cannot read the geometry."""
     from qdtraj_maniskill.partnet import URDFError, describe_object
-    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, assess_base
+    from qdtraj_maniskill.robots import ROBOTS
+    from qdtraj_maniskill.tasks.robot_placement import DEFAULT_REACH, ObjectMotion, assess_base
 
     motion = ObjectMotion(
         describe_object(task.urdf_path),
@@ -537,7 +538,9 @@ def _assess_placement(task):
         dict(task.hold),
     )
     try:
-        return assess_base(motion, task.robot_pose)
+        description = ROBOTS.get(robot)
+        reach = description.reach if description is not None and description.reach is not None else DEFAULT_REACH
+        return assess_base(motion, task.robot_pose, reach)
     except (URDFError, ValueError):
         return None
 
@@ -622,8 +625,8 @@ def diagnose_task(
         raise ValueError(f"enough_successes must be >= 0, got {enough_successes}")
     check_sampler(sampler)
     started = time.perf_counter()
-    task = load_task(task, partnet_dir=partnet_dir, remedies=remedies)
-    placement = _assess_placement(task)
+    task = load_task(task, partnet_dir=partnet_dir, remedies=remedies, robot=robot)
+    placement = _assess_placement(task, robot or task.robot)
     relief = part_relief(task)
     env = _make_env(task, robot)
     try:
@@ -768,7 +771,7 @@ def check_joint_moves(task, *, robot: str | None = None, partnet_dir: str | None
     from qdtraj_maniskill.envs.probes import free_motion
     from qdtraj_maniskill.tasks import load_task
 
-    task = load_task(task, partnet_dir=partnet_dir)
+    task = load_task(task, partnet_dir=partnet_dir, robot=robot)
     env = _make_env(task, robot)
     try:
         env.reset(seed=0)

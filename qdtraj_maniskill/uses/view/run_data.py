@@ -168,7 +168,11 @@ def _run_task(path: Path, config: RunConfig, summary: dict, partnet_dir: str | o
         except URDFError as error:
             missing = error
     try:
-        return load_task(config.task, partnet_dir=partnet_dir if partnet_dir is not None else config.partnet_dir)
+        return load_task(
+            config.task,
+            partnet_dir=partnet_dir if partnet_dir is not None else config.partnet_dir,
+            robot=config.robot,
+        )
     except (URDFError, TaskError) as error:
         reason = missing if missing is not None else error
         raise ViewInputError(

@@ -7,17 +7,19 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import sapien
 import torch
 
 import qdtraj_maniskill  # noqa: F401  (registers the env)
 from qdtraj_maniskill.core.validation import QDInputError
 from qdtraj_maniskill.envs import pose_arrays
+from qdtraj_maniskill.envs.placement import ArmIKSolver
 from qdtraj_maniskill.robots import ADDED_TCP_LINK, ROBOTS
 
 CASES = {
     "fetch": "experimental_box:hinge_close",
     "so100": "experimental_box_small:hinge_close",
-    "koch-v1.1": "experimental_box_small:hinge_close",
+    "koch-v1.1": "experimental_box_koch:hinge_close",
 }
 IK_STARTS = 4
 CANDIDATES = 3
@@ -103,6 +105,49 @@ def test_the_fetch_base_holds_still():
     held = [names.index(name) for name in ROBOTS["fetch"].held_joints]
     start, end = env.result().qpos[0, 0, held], env.result().qpos[0, -1, held]
     assert torch.allclose(start, end, atol=1e-2)  # metres / radians: stiff holds, a few mm of give
+
+
+ENV_IK_STARTS = 20
+"""The env's default ``ik_starts``."""
+FIVE_JOINT_ARMS = [name for name, description in ROBOTS.items() if description.ik.position_first]
+OFF_SUBSET_DEGREES = 20.0
+"""Degrees a reachable pose is turned: off the 5-D subset a 5-DOF arm reaches, within its tolerance."""
+
+
+@pytest.mark.parametrize("robot", FIVE_JOINT_ARMS)
+def test_position_first_ik_reaches_poses_turned_off_the_arms_subset(robot):
+    """Poses of random configurations, turned about random axes: the TCP exactly on the
+    position, the orientation as close as the arm allows, within the tolerance (what the
+    refinement keeps is on the position: every solution reaches the target)."""
+    env = make_env(robot)
+    ik = ROBOTS[robot].ik
+    solver = ArmIKSolver(
+        env.agent.robot,
+        env.tcp_link,
+        list(ROBOTS[robot].drive_joints),
+        env.robot_setup.rest_qpos,
+        num_starts=ENV_IK_STARTS,
+        position_tolerance=ik.position_tolerance,
+        rotation_tolerance=ik.rotation_tolerance,
+        position_first=True,
+    )
+    rng = np.random.default_rng(0)
+    arm = solver._arm_mask.astype(bool)
+    reached = 0
+    for _ in range(6):
+        qpos = solver._starts[0].copy()
+        qpos[arm] = rng.uniform(solver._lower[arm], solver._upper[arm])
+        solver._model.compute_forward_kinematics(qpos)
+        pose = solver._model.get_link_pose(solver._tcp_index)
+        axis = rng.normal(size=3)
+        half = np.radians(OFF_SUBSET_DEGREES) / 2
+        turn = sapien.Pose(q=np.concatenate([[np.cos(half)], np.sin(half) * axis / np.linalg.norm(axis)]))
+        target = sapien.Pose(pose.p, (sapien.Pose(q=pose.q) * turn).q)
+        solutions = [solver.solve_start(k, target) for k in range(solver.num_starts)]
+        found = [q for q in solutions if q is not None]
+        assert all(solver.reaches(q, target) for q in found)
+        reached += bool(found)
+    assert reached >= 5  # a configuration near a joint limit may leave the turned pose beyond the arm
 
 
 def test_an_unknown_robot_is_refused_naming_the_known_ones():

@@ -29,7 +29,7 @@ from support.tiny_runs import archive_holding, write_run_record
 CASES = {
     "fetch": "experimental_box:hinge_close",
     "so100": "experimental_box_small:hinge_close",
-    "koch-v1.1": "experimental_box_small:hinge_close",
+    "koch-v1.1": "experimental_box_koch:hinge_close",
 }
 REPLAY_TOOL = [sys.executable, "-m", "mani_skill.trajectory.replay_trajectory"]
 

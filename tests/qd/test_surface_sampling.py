@@ -10,10 +10,14 @@ import torch
 
 from qdtraj_maniskill.core.validation import QDInputError
 from qdtraj_maniskill.envs.link_surface import (
+    GRIPPER_CLEARANCE,
     GRIPPER_PROBES,
     MAX_PINCH,
+    PALM_BEYOND_FINGERS,
+    PANDA_OPENING,
     ConvexSet,
     grasp_candidates,
+    gripper_probes,
     hull_surface_samples,
     surface_shape_points,
 )
@@ -77,6 +81,23 @@ def test_thickness_is_the_run_through_the_shape_along_the_inward_normal():
     assert np.allclose(thickness[broad], 0.02, atol=1e-9)
     across_x = np.abs(normals[:, 0]) > 0.99
     assert np.allclose(thickness[across_x], 0.4, atol=1e-9)
+
+
+def test_shallow_jaws_keep_the_part_s_edge_within_their_depth():
+    """A gripper whose jaws leave room 1.5 cm behind the TCP (the Koch's): its candidates hold
+    the panel's rim within the reach of its palm probes (that depth, the palm's step beyond it,
+    and the probes' 2.5 cm to either side of the approach), which the panda's candidates pass."""
+    depth = 0.015
+    bound = math.hypot(depth + PALM_BEYOND_FINGERS, 0.025) + GRIPPER_CLEARANCE
+
+    def rim_margin(poses):
+        return np.minimum(0.2 - np.abs(poses[:, 0]), 0.15 - np.abs(poses[:, 2]))
+
+    shallow = grasp_candidates([PANEL], [PANEL], count=200, seed=0, opening=0.05, finger_depth=depth)
+    assert rim_margin(shallow).max() < bound
+    assert rim_margin(grasp_candidates([PANEL], [PANEL], count=200, seed=0, opening=0.05)).max() > bound
+    probes, _, _ = gripper_probes(PANDA_OPENING)
+    assert np.array_equal(probes, GRIPPER_PROBES)
 
 
 def test_candidates_straddle_the_thin_panel_from_its_rim_without_touching_it():

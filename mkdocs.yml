@@ -51,6 +51,7 @@ nav:
       - PartNet-Mobility suites: results/suites.md
       - Replay, export, deploy, BC: results/uses.md
       - A dataset over the dev suite, multi-task BC: results/dataset.md
+      - Other arms (Koch, SO-100): results/robots.md
       - Evaluation throughput: results/throughput.md
       - The one-scene fast path, measured: results/one_scene_fast_path.md
       - Design measurements: results/design_measurements.md

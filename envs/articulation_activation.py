@@ -161,6 +161,11 @@ class ArticulationActivationEnv(BaseEnv):
         ``passive_friction``, ``primitive_length``, ``vatmart_waypoints``, ``vatmart_position_step``,
         ``vatmart_rotation_step_deg``); the rest go to ManiSkill's ``BaseEnv``."""
         _check_backend_arguments(kwargs.get("num_envs", 1), kwargs.get("sim_backend", "auto"))
+        if robot_uids is not None:
+            try:
+                robot_description(robot_uids)
+            except QDInputError as error:
+                raise QDInputError(f"ArticulationActivation-v0: robot_uids: {error}") from None
         self.task: ActivationTask = load_task(task if task is not None else DEFAULT_TASK, robot=robot_uids)
         if robot_uids is None:
             robot_uids = self.task.robot

@@ -360,8 +360,9 @@ def _build_task(
 ) -> ActivationTask:
     """Resolves one task's fields (already key-checked) against its object; ``remedies``: the
     loader chooses the settings the task leaves to it (module docstring), else they take their
-    plain defaults (the fixed base, hulls); ``robot``: the robot in place of the task's own
-    ``robot:`` (``robot_pose: auto`` places this robot's base)."""
+    plain defaults (the fixed base, hulls); ``robot``: the robot ``robot_pose: auto`` places the
+    base for, in place of the task's own ``robot:`` (the task's robot then; a given base keeps the
+    task's own)."""
     joints = obj.description.joints
     joint, limits = task_joint_and_limits(joints, spec["joint"], obj.urdf_path, obj.scale, where)
     s_init = parse_joint_value(spec["s_init"], joint.type, limits, obj.scale, where, "s_init")
@@ -372,8 +373,8 @@ def _build_task(
     task_hold = spec.get("hold", {})
     if not isinstance(task_hold, Mapping):
         raise where.error("hold", f"must map joint names to values, got {type(task_hold).__name__}")
-    if robot is None:
-        robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
+    own_robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
+    placing = own_robot if robot is None else robot
     hold = _parse_hold(obj, task_hold, joint.name, where)
     if obj.placed:
         from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, ground_lift
@@ -387,8 +388,11 @@ def _build_task(
         if lift > 0:
             obj = dataclasses.replace(obj, pose=(*obj.pose[:2], obj.pose[2] + lift, *obj.pose[3:]))
     robot_pose, placement_line = _resolve_robot_pose(
-        spec, defaults, obj, joint.name, s_init, s_target, hold, where, remedies, robot=robot
+        spec, defaults, obj, joint.name, s_init, s_target, hold, where, remedies, robot=placing
     )
+    # A base placed for the robot makes it the task's; a given base keeps the task's own robot
+    # (and the fingerprints of runs made on it with another --robot).
+    robot = placing if placement_line else own_robot
     description = parse_string(spec.get("description", ""), where, "description", allow_empty=True)
     task = ActivationTask(
         name=name,
@@ -639,8 +643,8 @@ def load_suite(
             suite's ``defaults.partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
         remedies: the loader chooses what a task leaves to it (the placement, the collision
             decomposition); ``False``: the fixed base and hulls (``--remedies off``).
-        robot: every task's robot in place of its own ``robot:`` (``--robot``): ``robot_pose:
-            auto`` places this robot's base, with its reach.
+        robot: the runs' robot (``--robot``): ``robot_pose: auto`` places this robot's base,
+            with its reach (as :func:`load_task`'s).
 
     Returns:
         The tasks by name, in file order.
@@ -704,10 +708,10 @@ def load_task(
         partnet_dir: the PartNet-Mobility dataset folder for a ``partnet`` object; overrides
             the suite's or the inline dict's ``partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
         remedies: as :func:`load_suite`'s (a built task or a task dict keeps its own).
-        robot: the robot in place of the task's own ``robot:`` (``--robot``): a base the loader
-            places (``robot_pose: auto``) is placed for this robot's reach. A built task or a
-            task dict of another robot whose base was placed so is built again from its suite
-            file for this robot; one with a given base is returned as it is.
+        robot: the run's robot (``--robot``): a base the loader places (``robot_pose: auto``) is
+            placed for this robot's reach, and the task's ``robot`` is this one; a task with a
+            given base keeps it and its own ``robot``. A built task or a task dict whose base
+            was placed for another robot is built again from its suite file for this one.
 
     Returns:
         The task.

@@ -70,5 +70,5 @@ def test_a_run_with_robot_fingerprints_the_base_placed_for_its_arm(tmp_path):
 def test_a_given_base_stays_with_another_robot():
     own = load_task("experimental_box_small:hinge_close")
     other = load_task("experimental_box_small:hinge_close", robot=SMALL_ARM)
-    assert other.robot_pose == own.robot_pose
+    assert other.robot_pose == own.robot_pose and other.robot == own.robot  # its runs' fingerprints stay
     assert load_task(own, robot=SMALL_ARM) is own

@@ -170,7 +170,12 @@ class ArticulationActivationEnv(BaseEnv):
         ``primitive_length``, ``vatmart_waypoints``, ``vatmart_position_step``,
         ``vatmart_rotation_step_deg``); the rest go to ManiSkill's ``BaseEnv``."""
         _check_backend_arguments(kwargs.get("num_envs", 1), kwargs.get("sim_backend", "auto"))
-        self.task: ActivationTask = load_task(task if task is not None else DEFAULT_TASK)
+        if robot_uids is not None:
+            try:
+                robot_description(robot_uids)
+            except QDInputError as error:
+                raise QDInputError(f"ArticulationActivation-v0: robot_uids: {error}") from None
+        self.task: ActivationTask = load_task(task if task is not None else DEFAULT_TASK, robot=robot_uids)
         if robot_uids is None:
             robot_uids = self.task.robot
         try:
@@ -344,7 +349,13 @@ class ArticulationActivationEnv(BaseEnv):
                         shapes, obstacles, self.push_direction(), pusher, tilt_deg=PRESS_TILT_DEG, **press
                     )
             else:
-                poses = grasp_candidates(shapes, obstacles, links=links, opening=self.robot_description.opening)
+                poses = grasp_candidates(
+                    shapes,
+                    obstacles,
+                    links=links,
+                    opening=self.robot_description.opening,
+                    finger_depth=self.robot_description.finger_depth,
+                )
             self._grasp_candidates = torch.from_numpy(poses)
         return self._grasp_candidates.clone()
 

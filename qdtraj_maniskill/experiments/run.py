@@ -112,7 +112,9 @@ def make_evaluator(config: RunConfig, *, backend: str = "local", ray_address: st
             (``tasks.load_task``).
     """
     check_evaluator_settings(config)
-    task = load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto")
+    task = load_task(
+        config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot
+    )
     return Evaluator(
         task,
         robot=config.robot,
@@ -139,7 +141,9 @@ def config_fingerprint(config: RunConfig, task: ActivationTask | None = None) ->
             here (``tasks.load_task`` with ``config.partnet_dir``).
     """
     if task is None:
-        task = load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto")
+        task = load_task(
+            config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot
+        )
     interaction = evaluated_interaction(task, config.interaction)
     return task_fingerprint(task, robot=config.robot, interaction=interaction, sim_backend=config.sim_backend)
 
@@ -155,7 +159,9 @@ def _check_task_moves(config: RunConfig) -> None:
     from qdtraj_maniskill.uses.diagnosis import check_joint_moves
 
     check_evaluator_settings(config)  # the settings first: the check builds an env with the robot
-    task = load_task(config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto")
+    task = load_task(
+        config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot
+    )
     if evaluated_interaction(task, config.interaction) == "press" and task.joint_type != "prismatic":
         raise ConfigError(
             f"interaction: press pushes a sliding part; task {config.task}'s joint '{task.joint}' is {task.joint_type}"

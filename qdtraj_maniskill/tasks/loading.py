@@ -359,10 +359,13 @@ def _build_task(
     defaults: Mapping[str, Any],
     where: Where,
     remedies: bool = True,
+    robot: str | None = None,
 ) -> ActivationTask:
     """Resolves one task's fields (already key-checked) against its object; ``remedies``: the
     loader chooses the settings the task leaves to it (module docstring), else they take their
-    plain defaults (the fixed base, hulls)."""
+    plain defaults (the fixed base, hulls); ``robot``: the robot ``robot_pose: auto`` places the
+    base for, in place of the task's own ``robot:`` (the task's robot then; a given base keeps the
+    task's own)."""
     joints = obj.description.joints
     joint, limits = task_joint_and_limits(joints, spec["joint"], obj.urdf_path, obj.scale, where)
     s_init = parse_joint_value(spec["s_init"], joint.type, limits, obj.scale, where, "s_init")
@@ -373,7 +376,8 @@ def _build_task(
     task_hold = spec.get("hold", {})
     if not isinstance(task_hold, Mapping):
         raise where.error("hold", f"must map joint names to values, got {type(task_hold).__name__}")
-    robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
+    own_robot = parse_string(spec.get("robot", defaults.get("robot", DEFAULT_ROBOT)), where, "robot")
+    placing = own_robot if robot is None else robot
     hold = _parse_hold(obj, task_hold, joint.name, where)
     if obj.placed:
         from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, ground_lift
@@ -387,8 +391,11 @@ def _build_task(
         if lift > 0:
             obj = dataclasses.replace(obj, pose=(*obj.pose[:2], obj.pose[2] + lift, *obj.pose[3:]))
     robot_pose, placement_line = _resolve_robot_pose(
-        spec, defaults, obj, joint.name, s_init, s_target, hold, where, remedies, robot=robot
+        spec, defaults, obj, joint.name, s_init, s_target, hold, where, remedies, robot=placing
     )
+    # A base placed for the robot makes it the task's; a given base keeps the task's own robot
+    # (and the fingerprints of runs made on it with another --robot).
+    robot = placing if placement_line else own_robot
     description = parse_string(spec.get("description", ""), where, "description", allow_empty=True)
     task = ActivationTask(
         name=name,
@@ -620,7 +627,8 @@ class TaskSuite:
     def names(self) -> list[str]:
         return [parse_task_name(name, self.where) for name in self.task_specs]
 
-    def task(self, name: str) -> ActivationTask:
+    def task(self, name: str, robot: str | None = None) -> ActivationTask:
+        """The task ``name``, for ``robot`` when given (else its own ``robot:``)."""
         where = Where(self.path.name, name)
         spec = check_keys(self.task_specs[name], _TASK_KEYS, where, None)
         if "object" in spec:
@@ -639,11 +647,16 @@ class TaskSuite:
             defaults=self.defaults,
             where=where,
             remedies=self.remedies,
+            robot=robot,
         )
 
 
 def load_suite(
-    path_or_name: str | os.PathLike, *, partnet_dir: str | os.PathLike | None = None, remedies: bool = True
+    path_or_name: str | os.PathLike,
+    *,
+    partnet_dir: str | os.PathLike | None = None,
+    remedies: bool = True,
+    robot: str | None = None,
 ) -> dict[str, ActivationTask]:
     """Loads and validates every task of a YAML suite.
 
@@ -654,6 +667,8 @@ def load_suite(
             suite's ``defaults.partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
         remedies: the loader chooses what a task leaves to it (the placement, the collision
             decomposition); ``False``: the fixed base and hulls (``--remedies off``).
+        robot: the runs' robot (``--robot``): ``robot_pose: auto`` places this robot's base,
+            with its reach (as :func:`load_task`'s).
 
     Returns:
         The tasks by name, in file order.
@@ -665,11 +680,11 @@ def load_suite(
         URDFError: an object's URDF, PartNet folder or mesh is missing or malformed.
     """
     suite = TaskSuite(path_or_name, partnet_dir, remedies=remedies)
-    return {name: suite.task(name) for name in suite.names()}
+    return {name: suite.task(name, robot) for name in suite.names()}
 
 
 def _inline_task(
-    spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None, remedies: bool = True
+    spec: Mapping[str, Any], partnet_dir: str | os.PathLike | None, remedies: bool = True, robot: str | None = None
 ) -> ActivationTask:
     name = spec.get("name", "inline")
     where = Where(INLINE_SOURCE, name if isinstance(name, str) else None)
@@ -682,7 +697,15 @@ def _inline_task(
     obj = _resolve_object(obj_spec, names, Path.cwd(), settings, where)
     task_spec = {key: spec[key] for key in _TASK_KEYS if key in spec}
     return _build_task(
-        task_spec, name=name, suite="inline", source=INLINE_SOURCE, obj=obj, defaults={}, where=where, remedies=remedies
+        task_spec,
+        name=name,
+        suite="inline",
+        source=INLINE_SOURCE,
+        obj=obj,
+        defaults={},
+        where=where,
+        remedies=remedies,
+        robot=robot,
     )
 
 
@@ -691,6 +714,7 @@ def load_task(
     *,
     partnet_dir: str | os.PathLike | None = None,
     remedies: bool = True,
+    robot: str | None = None,
 ) -> ActivationTask:
     """Resolves a task reference.
 
@@ -708,6 +732,10 @@ def load_task(
         partnet_dir: the PartNet-Mobility dataset folder for a ``partnet`` object; overrides
             the suite's or the inline dict's ``partnet_dir`` and ``QDTRAJ_PARTNET_DIR``.
         remedies: as :func:`load_suite`'s (a built task or a task dict keeps its own).
+        robot: the run's robot (``--robot``): a base the loader places (``robot_pose: auto``) is
+            placed for this robot's reach, and the task's ``robot`` is this one; a task with a
+            given base keeps it and its own ``robot``. A built task or a task dict whose base
+            was placed for another robot is built again from its suite file for this one.
 
     Returns:
         The task.
@@ -718,9 +746,11 @@ def load_task(
         URDFError: the object's URDF, PartNet folder or mesh is missing or malformed.
     """
     if isinstance(ref, ActivationTask):
-        return ref
+        return _placed_for(ref, robot, partnet_dir)
     if isinstance(ref, Mapping):
-        return ActivationTask.from_dict(ref) if "urdf_path" in ref else _inline_task(ref, partnet_dir, remedies)
+        if "urdf_path" in ref:
+            return _placed_for(ActivationTask.from_dict(ref), robot, partnet_dir)
+        return _inline_task(ref, partnet_dir, remedies, robot)
     if not isinstance(ref, str):
         raise TaskError(
             f"a task reference must be an ActivationTask, a dict or a 'suite:task' string, got {type(ref).__name__}"
@@ -734,4 +764,15 @@ def load_task(
     names = suite.names()
     if name not in names:
         raise TaskError(f"{suite.path.name}: unknown task '{name}'; tasks in this suite: {names}")
-    return suite.task(name)
+    return suite.task(name, robot)
+
+
+def _placed_for(task: ActivationTask, robot: str | None, partnet_dir: str | os.PathLike | None) -> ActivationTask:
+    """``task`` for ``robot``: itself unless its base was placed from the geometry (``robot_pose:
+    auto``) for another robot; then built again from its suite file, where the placement reads
+    ``robot``'s reach. An inline task's base stays (its spec is not kept)."""
+    if robot is None or robot == task.robot or "robot_pose" not in dict(task.remedies):
+        return task
+    if task.source == INLINE_SOURCE or not Path(task.source).is_file():
+        return task
+    return TaskSuite(task.source, partnet_dir, remedies=True).task(task.name, robot)

@@ -30,6 +30,7 @@ from support.run_checks import (
     copy_box_suite,
     fake_cli,
     finished_real_task_run,
+    hears_ctrl_c,
     one_error_line,
     real_task_factory,
     tree,
@@ -398,7 +399,8 @@ def test_workers_stay_quiet_on_ctrl_c_and_when_their_parent_is_killed(tmp_path, 
             "--sampler", "uniform", "--out", str(out), "--no-progress"]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     process = subprocess.Popen([sys.executable, "-c", WORKER_RUN, *argv], cwd=REPO, env=env, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+                               stderr=subprocess.PIPE, text=True, start_new_session=True,
+                               preexec_fn=hears_ctrl_c)  # fmt: skip
     try:
         wait_for(lambda: (out / "checkpoint.pt").exists(), process, "checkpoint", timeout_s=600)
         if how == "sigint":

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -31,11 +32,19 @@ def one_error_line(capsys, command: str) -> str:
     return error
 
 
+def hears_ctrl_c() -> None:
+    """A child's ``preexec_fn``: Ctrl-C's default action, so that Python raises KeyboardInterrupt on
+    SIGINT although the test runner may have been started in the background of a shell, which
+    starts it (and so every child) with SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def fake_cli(args: list[str], *, delay_s: float = 0.0, **popen) -> subprocess.Popen:
     """``qdtraj`` with the fake evaluator in its own process (``support/fake_cli.py``)."""
     env = {**os.environ, "FAKE_EVALUATOR_DELAY_S": str(delay_s), "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     return subprocess.Popen([sys.executable, str(REPO / "tests" / "support" / "fake_cli.py"), *args], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)  # fmt: skip
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=hears_ctrl_c,
+                            **popen)  # fmt: skip
 
 
 def wait_for(condition, process: subprocess.Popen, what: str, timeout_s: float = 300.0) -> None:

@@ -276,8 +276,6 @@ def grasp_candidates(
         ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz) in the shapes' frame, ``G = count``
         (kept candidates repeated as needed), or ``G = 0`` when no candidate is collision-free.
     """
-    from scipy.spatial.transform import Rotation
-
     rng = np.random.default_rng(seed)
     probe_points, probe_groups, max_pinch = (
         (GRIPPER_PROBES, PROBE_GROUPS, MAX_PINCH)
@@ -304,26 +302,15 @@ def grasp_candidates(
             side = np.cross(closing[pending], approach)  # x = y cross z
             frames = np.stack([side, closing[pending], approach], axis=2)  # columns x, y, z
             probes = tcp[pending, None, :] + probe_points @ frames.transpose(0, 2, 1)
-            hits = np.zeros(len(pending), dtype=bool)
-            for group in probe_groups:  # a candidate leaves at its first probe inside the object
-                open_rows = np.flatnonzero(~hits)
-                if len(open_rows) == 0:
-                    break
-                inside = solids.inside(probes[open_rows][:, group].reshape(-1, 3), GRIPPER_CLEARANCE)
-                hits[open_rows] = inside.reshape(len(open_rows), -1).any(axis=1)
+            hits = _probes_inside(solids, probes, [(group, GRIPPER_CLEARANCE) for group in probe_groups])
             free = ~hits
             if free.any():
-                quaternion = Rotation.from_matrix(frames[free]).as_quat()[:, [3, 0, 1, 2]]
-                quaternion *= np.where(quaternion[:, :1] < 0, -1.0, 1.0)
-                kept.append(np.concatenate([tcp[pending[free]], quaternion], axis=1))
+                kept.append(_frame_poses(tcp[pending[free]], frames[free]))
                 total += int(free.sum())
             pending = pending[hits]
         if total >= count:
             break
-    if total == 0:
-        return np.zeros((0, 7), dtype=np.float32)
-    poses = rng.permutation(np.concatenate(kept))  # not the easy first tries first
-    return poses[np.arange(count) % len(poses)].astype(np.float32)
+    return _count_of(kept, count, rng)
 
 
 PRESS_GAP = (0.002, 0.006)
@@ -384,8 +371,6 @@ def press_candidates(
         ``[G, 7]`` float32 poses (x, y, z, qw, qx, qy, qz), ``G = count`` (kept candidates
         repeated as needed), or ``G = 0`` when the part shows no free face against the push.
     """
-    from scipy.spatial.transform import Rotation
-
     from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 
     push = np.asarray(push, dtype=np.float64)
@@ -427,13 +412,7 @@ def press_candidates(
                 lead = (probe_points[tips] @ frames.transpose(0, 2, 1) @ push).max(axis=1)
                 tcp[pending] = points[facing[pending]] - (gap[pending] + lead)[:, None] * push
             probes = tcp[pending, None, :] + probe_points @ frames.transpose(0, 2, 1)
-            hits = np.zeros(len(pending), dtype=bool)
-            for group, depth in probe_groups:
-                open_rows = np.flatnonzero(~hits)
-                if len(open_rows) == 0:
-                    break
-                inside = solids.inside(probes[open_rows][:, group].reshape(-1, 3), depth)
-                hits[open_rows] = inside.reshape(len(open_rows), -1).any(axis=1)
+            hits = _probes_inside(solids, probes, probe_groups)
             open_rows = np.flatnonzero(~hits)
             if rims is not None and len(open_rows):
                 depth = gap[pending[open_rows]] + SUCCESS_THRESHOLD * abs(stroke)
@@ -441,14 +420,41 @@ def press_candidates(
                 hits[open_rows] = rims.inside(swept.reshape(-1, 3)).reshape(len(open_rows), -1).any(axis=1)
             free = ~hits
             if free.any():
-                quaternion = Rotation.from_matrix(frames[free]).as_quat()[:, [3, 0, 1, 2]]
-                quaternion *= np.where(quaternion[:, :1] < 0, -1.0, 1.0)
-                kept.append(np.concatenate([tcp[pending[free]], quaternion], axis=1))
+                kept.append(_frame_poses(tcp[pending[free]], frames[free]))
                 total += int(free.sum())
             pending = pending[hits]
         if total >= count:
             break
-    if total == 0:
+    return _count_of(kept, count, rng)
+
+
+def _probes_inside(solids: ConvexSet, probes: np.ndarray, probe_groups) -> np.ndarray:
+    """``[N]`` whether candidate ``n``'s probe points ``probes[n]`` enter ``solids``: the
+    ``(probe indices, depth)`` groups are tried in order, and a candidate leaves at its first
+    group inside (the groups that reject most come first)."""
+    hits = np.zeros(len(probes), dtype=bool)
+    for group, depth in probe_groups:
+        open_rows = np.flatnonzero(~hits)
+        if len(open_rows) == 0:
+            break
+        inside = solids.inside(probes[open_rows][:, group].reshape(-1, 3), depth)
+        hits[open_rows] = inside.reshape(len(open_rows), -1).any(axis=1)
+    return hits
+
+
+def _frame_poses(tcp: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """``[N, 7]`` poses (x, y, z, qw, qx, qy, qz) of TCP positions and ``[N, 3, 3]`` frames, qw >= 0."""
+    from scipy.spatial.transform import Rotation
+
+    quaternion = Rotation.from_matrix(frames).as_quat()[:, [3, 0, 1, 2]]
+    quaternion *= np.where(quaternion[:, :1] < 0, -1.0, 1.0)
+    return np.concatenate([tcp, quaternion], axis=1)
+
+
+def _count_of(kept: list[np.ndarray], count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` float32 poses from the kept ones, shuffled (not the easy first tries first) and
+    repeated as needed; ``[0, 7]`` when none was kept."""
+    if not kept:
         return np.zeros((0, 7), dtype=np.float32)
     poses = rng.permutation(np.concatenate(kept))
     return poses[np.arange(count) % len(poses)].astype(np.float32)

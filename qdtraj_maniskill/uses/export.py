@@ -74,6 +74,21 @@ SOURCE_TYPE = "qdtraj"
 """``source_type`` of exported datasets (ManiSkill's own say "motionplanning", "rl", "human")."""
 
 
+def dataset_recorder(env, folder: str | os.PathLike, source_desc: str | None = None) -> RecordEpisode:
+    """ManiSkill's ``RecordEpisode`` around ``env`` as an export records: ``folder/trajectory.h5`` and
+    ``.json``, the rewards, no video, each episode written when flushed (not at the next reset)."""
+    return RecordEpisode(
+        env,
+        str(folder),
+        trajectory_name=TRAJECTORY_NAME,
+        save_video=False,
+        save_on_reset=False,
+        record_reward=True,
+        source_type=SOURCE_TYPE,
+        source_desc=source_desc,
+    )
+
+
 @dataclass(frozen=True)
 class ExportReport:
     """What :func:`export_run` wrote.
@@ -166,14 +181,9 @@ def export_run(
     try:
         staging.mkdir()
         env = gym.make(ENV_ID, **replay_env_kwargs(run, control_mode, obs_mode))
-        recorder = RecordEpisode(
+        recorder = dataset_recorder(
             env,
-            str(staging),
-            trajectory_name=TRAJECTORY_NAME,
-            save_video=False,
-            save_on_reset=False,
-            record_reward=True,
-            source_type=SOURCE_TYPE,
+            staging,
             source_desc=(
                 f"QDTraj archive elites of {run.config.task} ({run.config.robot}, {run.config.interaction} evaluation, "
                 f"seed {run.config.seed}), each replayed robot-driven with the object joint passive: the stiff robot "

@@ -20,10 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
-from mani_skill.utils.wrappers import RecordEpisode
 
 from qdtraj_maniskill.runs.layout import load_run
-from qdtraj_maniskill.uses.export import SOURCE_TYPE, TRAJECTORY_NAME
+from qdtraj_maniskill.uses.export import dataset_recorder
 from qdtraj_maniskill.uses.replay import ENV_ID, replay_env_kwargs, replay_episode, successful_recordings
 
 OUTCOME_FILE = "outcome.json"
@@ -115,15 +114,7 @@ def replay_into_parts(job: ReplayJob) -> list[tuple[int, dict]]:
             part = part_path(task_dir, index)
             staging = part.with_name(part.name + STAGING_SUFFIX)
             shutil.rmtree(staging, ignore_errors=True)
-            recorder = RecordEpisode(
-                KeepOpen(env),
-                str(staging),
-                trajectory_name=TRAJECTORY_NAME,
-                save_video=False,
-                save_on_reset=False,
-                record_reward=True,
-                source_type=SOURCE_TYPE,
-            )
+            recorder = dataset_recorder(KeepOpen(env), staging)
             outcome = replay_episode(recorder, recordings, index, seed=run.config.seed)
             recorder.flush_trajectory()
             recorder.close()

@@ -659,6 +659,7 @@ def _build_algorithm(config: RunConfig, evaluator: EvaluatorLike) -> MapElites:
         ),
         batch_size=config.batch_size,
         seed=config.seed,
+        open_cell_retries=config.open_cell_retries,
     )
 
 

@@ -226,8 +226,16 @@ class StudyConfig(BatchConfigMixin):
     def run_config(self, task: str, selection: str, interaction: str, seed: int) -> RunConfig:
         """The :class:`RunConfig` of one run of the study, in its folder under ``out``."""
         out = Path(self.out) / task_folder_name(task) / f"{selection}-{interaction}" / f"seed{seed}"
+        # The paper's mutation: a study compares with its Table I.
         return batch_run_config(
-            self, task=task, selection=selection, robot=self.robot, seed=seed, out=str(out), interaction=interaction
+            self,
+            task=task,
+            selection=selection,
+            robot=self.robot,
+            seed=seed,
+            out=str(out),
+            interaction=interaction,
+            open_cell_retries=0,
         )
 
 

@@ -204,6 +204,16 @@ class GridArchive:
         ids, in_bounds = self._cell_ids(self._check_measures(measures, None))
         return self._unravel(ids), in_bounds
 
+    def cell_ids(self, measures: torch.Tensor) -> torch.Tensor:
+        """``[N]`` int64 flat cell id (``Elites.cell_id``'s numbering) of each ``[N, 3]`` measure
+        vector, clamped into the grid as :meth:`cell_index`'s indices are.
+
+        Raises:
+            QDInputError: wrong shape, dtype or non-finite values.
+        """
+        ids, _ = self._cell_ids(self._check_measures(measures, None))
+        return ids
+
     def _check_measures(self, measures: object, n: int | None) -> torch.Tensor:
         return check_tensor(
             _as_tensor(measures, "measures"), name="measures", shape=(n, 3), kind="float", device=self._device

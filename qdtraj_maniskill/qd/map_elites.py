@@ -16,6 +16,7 @@ from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.qd.metrics import GenerationMetrics, generation_metrics
 from qdtraj_maniskill.qd.mutation import Mutation
 from qdtraj_maniskill.qd.selection import SelectionStrategy
+from qdtraj_maniskill.qd.settings import DEFAULT_OPEN_CELL_RETRIES
 
 DEFAULT_EXTRA_FIELDS = ("detach_step", "joint_pos", "qpos")
 """``EvaluationResult`` fields kept with each elite besides its trajectory (what replay needs)."""
@@ -113,6 +114,10 @@ class MapElites:
         batch_size: genotypes per generation, ``>= 1``.
         seed: seeds a new CPU generator; give exactly one of ``seed`` and ``generator``.
         generator: an existing generator, used (and advanced) in place.
+        open_cell_retries: how often a child that lands in a solved cell (one whose elite is a
+            success) or in a cell an earlier child of the same generation took is drawn again
+            from its parent, the ``k``-th time with ``k + 1`` times the position step; 0 gives
+            the paper's mutation (:data:`~qdtraj_maniskill.qd.settings.DEFAULT_OPEN_CELL_RETRIES`).
 
     What each elite keeps of its evaluation is what ``archive`` declares: the ``trajectory``
     when it has a ``trajectory_shape``, and the ``EvaluationResult`` fields named by its
@@ -133,8 +138,10 @@ class MapElites:
         batch_size: int,
         seed: int | None = None,
         generator: torch.Generator | None = None,
+        open_cell_retries: int = DEFAULT_OPEN_CELL_RETRIES,
     ) -> None:
         check_int(batch_size, name="batch_size", minimum=1)
+        check_int(open_cell_retries, name="open_cell_retries", minimum=0)
         if (seed is None) == (generator is None):
             raise QDInputError("give exactly one of seed and generator")
         if generator is None:
@@ -147,6 +154,7 @@ class MapElites:
         self.selection = selection
         self.mutation = mutation
         self.batch_size = batch_size
+        self.open_cell_retries = open_cell_retries
         self.generator = generator
         self.generation = 0
         """Generations done so far (the index of the next one)."""
@@ -164,9 +172,27 @@ class MapElites:
         genotypes = selection.genotypes.clone()
         if selection.num_parents:
             # Parents are the archive's elites, checked when they were added.
-            parents = genotypes[selection.is_parent]
-            genotypes[selection.is_parent] = self.mutation.mutate(parents, generator=self.generator, checked=True)
+            genotypes[selection.is_parent] = self._children(genotypes[selection.is_parent])
         return genotypes, selection.num_parents
+
+    def _children(self, parents: torch.Tensor) -> torch.Tensor:
+        """One mutated child per parent, drawn again where it lands in a closed cell
+        (``open_cell_retries``). The archive keeps one elite per cell and counts successes per
+        cell, so a child in a solved cell can at best raise a fitness, and two children in one
+        cell leave one elite: drawn again a step wider, a child tries a cell without a success,
+        which is where the search's count grows."""
+        children = self.mutation.mutate(parents, generator=self.generator, checked=True)
+        if not self.open_cell_retries:
+            return children
+        elites = self.archive.elites
+        solved = elites.cell_id[elites.success]
+        for retry in range(1, self.open_cell_retries + 1):
+            closed = _closed_cells(self.archive.cell_ids(children[:, :3]), solved).to(children.device)
+            if not closed.any():
+                break
+            wider = self.mutation.widened(retry + 1)
+            children[closed] = wider.mutate(parents[closed], generator=self.generator, checked=True)
+        return children
 
     def tell(self, genotypes: torch.Tensor, result: EvaluationResult) -> torch.Tensor:
         """Adds an evaluated population to the archive as generation :attr:`generation`.
@@ -281,6 +307,15 @@ class MapElites:
         self.generation = int(state["generation"])
         self.evaluations = int(state["evaluations"])
         self.history = [GenerationMetrics.from_dict(row, num_cells=archive.num_cells) for row in state["history"]]
+
+
+def _closed_cells(cell_ids: torch.Tensor, solved: torch.Tensor) -> torch.Tensor:
+    """``[N]`` bool: the cell is in ``solved``, or an earlier row of ``cell_ids`` has it."""
+    order = torch.sort(cell_ids, stable=True).indices
+    ordered = cell_ids[order]
+    repeated = torch.zeros_like(cell_ids, dtype=torch.bool)
+    repeated[order[1:]] = ordered[1:] == ordered[:-1]
+    return torch.isin(cell_ids, solved) | repeated
 
 
 def _check_result(result: EvaluationResult, genotypes: torch.Tensor) -> None:

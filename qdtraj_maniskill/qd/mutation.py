@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -55,6 +56,11 @@ class Mutation:
         object.__setattr__(self, "position_step", check_number(self.position_step, name="position_step", minimum=0.0))
         max_rotation = check_number(self.max_rotation_deg, name="max_rotation_deg", minimum=0.0, maximum=180.0)
         object.__setattr__(self, "max_rotation_deg", max_rotation)
+
+    def widened(self, factor: float) -> Mutation:
+        """The same mutation with ``factor`` times the position step (``factor >= 1``)."""
+        factor = check_number(factor, name="factor", minimum=1.0)
+        return dataclasses.replace(self, position_step=self.position_step * factor)
 
     def mutate(self, parents: torch.Tensor, *, generator: torch.Generator, checked: bool = False) -> torch.Tensor:
         """One child per parent.

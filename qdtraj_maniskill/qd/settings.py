@@ -27,6 +27,13 @@ times the successful trajectories of the paper's ``uniform`` in the same evaluat
 box's door (Gamma_1) and on the PartNet suites (docs/results/design_measurements.md). ``qdtraj
 study`` keeps ``uniform`` to compare with the paper's Table I."""
 
+DEFAULT_OPEN_CELL_RETRIES = 3
+"""How often a mutated child that lands in a solved cell (one holding a successful elite) or in a
+cell a sibling took is drawn again, each time with a step one cell wider (``MapElites``). The
+archive keeps one elite per cell, so such a child can at best raise a fitness; drawn again, it
+tries a cell without a success. ``qdtraj run``/``suite`` use it; ``qdtraj study``, the paper's
+algorithm, and a run made before this setting existed, use 0 (docs/results/search.md)."""
+
 DEFAULT_POSITION_STEP = 0.01
 """Metres; half-width of the per-axis uniform position noise (one 1 cm cell)."""
 DEFAULT_MAX_ROTATION_DEG = 15.0

@@ -17,6 +17,7 @@ from qdtraj_maniskill.core.safe_load import CorruptFileError, load_yaml_file, pa
 from qdtraj_maniskill.core.validation import QDInputError, check_choice, check_int, check_number, check_text
 from qdtraj_maniskill.qd.settings import (
     DEFAULT_MAX_ROTATION_DEG,
+    DEFAULT_OPEN_CELL_RETRIES,
     DEFAULT_PARENT_FRACTION,
     DEFAULT_POSITION_STEP,
     DEFAULT_SAMPLER,
@@ -34,6 +35,8 @@ about a thousand successful trajectories in minutes on a few CPU cores
 DEFAULT_CHECKPOINT_EVERY = 5
 LEGACY_SAMPLER = "uniform"
 """The sampler of every run whose stored config predates the ``sampler`` setting."""
+LEGACY_OPEN_CELL_RETRIES = 0
+"""The ``open_cell_retries`` of every run whose stored config predates that setting."""
 DEFAULT_OUT = "runs/qdtraj"
 
 SIM_BACKENDS = ("physx_cpu", "physx_cuda")
@@ -75,6 +78,8 @@ class RunConfig:
             link's collision surface; ``qd.surface_sampling``). A run folder made before this
             setting existed counts as ``uniform``.
         parent_fraction: share of each population taken from the archive (paper: half).
+        open_cell_retries: how often a mutated child that lands in a solved cell, or in one a
+            sibling took, is drawn again a step wider (``MapElites``; paper: 0).
         cell_size: metres, side of an archive cell (paper: 1 cm).
         num_workers: evaluator worker processes, ``None`` for its default (one per core), ``0``
             to evaluate in this process.
@@ -109,6 +114,7 @@ class RunConfig:
     orientation: str = "uniform"
     sampler: str = DEFAULT_SAMPLER
     parent_fraction: float = DEFAULT_PARENT_FRACTION
+    open_cell_retries: int = DEFAULT_OPEN_CELL_RETRIES
     cell_size: float = 0.01
     num_workers: int | None = None
     sim_backend: str = "physx_cpu"
@@ -120,7 +126,13 @@ class RunConfig:
         try:
             for name in ("task", "robot", "out", "sim_backend", "interaction"):
                 check_text(getattr(self, name), name=name)
-            for name, minimum in (("generations", 1), ("batch_size", 1), ("seed", 0), ("checkpoint_every", 1)):
+            for name, minimum in (
+                ("generations", 1),
+                ("batch_size", 1),
+                ("seed", 0),
+                ("checkpoint_every", 1),
+                ("open_cell_retries", 0),
+            ):
                 check_int(getattr(self, name), name=name, minimum=minimum)
             if self.num_workers is not None:
                 check_int(self.num_workers, name="num_workers", minimum=0)
@@ -181,12 +193,13 @@ class RunConfig:
     def from_stored(cls, values: Mapping) -> RunConfig:
         """The config a run folder recorded (its checkpoint's or ``summary.json``'s): a setting
         added since the run was made takes the value such runs had (``sampler``:
-        :data:`LEGACY_SAMPLER`), not today's default, so an old run is never taken for a new one.
+        :data:`LEGACY_SAMPLER`, ``open_cell_retries``: :data:`LEGACY_OPEN_CELL_RETRIES`), not
+        today's default, so an old run is never taken for a new one.
 
         Raises:
             ConfigError: unknown keys or invalid values.
         """
-        return cls.from_dict({"sampler": LEGACY_SAMPLER, **values})
+        return cls.from_dict({"sampler": LEGACY_SAMPLER, "open_cell_retries": LEGACY_OPEN_CELL_RETRIES, **values})
 
     def replace(self, **changes: object) -> RunConfig:
         """A copy with ``changes`` applied (validated)."""

@@ -38,7 +38,9 @@ OUTPUT_FILES = (
 )
 
 
-def make_algorithm(selection: str = "explore", seed: int = 0, batch_size: int = 32, evaluator=None) -> MapElites:
+def make_algorithm(
+    selection: str = "explore", seed: int = 0, batch_size: int = 32, evaluator=None, open_cell_retries: int = 3
+) -> MapElites:
     evaluator = evaluator or FakeEvaluator()
     low, high = evaluator.search_region()
     return MapElites(
@@ -48,6 +50,7 @@ def make_algorithm(selection: str = "explore", seed: int = 0, batch_size: int = 
         mutation=Mutation(low=low, high=high),
         batch_size=batch_size,
         seed=seed,
+        open_cell_retries=open_cell_retries,
     )
 
 
@@ -88,6 +91,45 @@ def test_explore_beats_random_on_the_fake_task():
     random.run(15)
     assert explore.history[-1].archive.num_successes > random.history[-1].archive.num_successes
     assert random.history[-1].batch_parents == 0
+
+
+def closed_children(algorithm: MapElites) -> tuple[int, int]:
+    """``(children in a solved cell, children sharing a cell with an earlier child)`` of one ``ask``."""
+    elites = algorithm.archive.elites
+    genotypes, num_parents = algorithm.ask()
+    cells = algorithm.archive.cell_ids(genotypes[:num_parents, :3])
+    return int(torch.isin(cells, elites.cell_id[elites.success]).sum()), num_parents - cells.unique().numel()
+
+
+def test_children_are_drawn_again_out_of_solved_and_shared_cells():
+    grown = make_algorithm(batch_size=64)
+    grown.run(6)
+    state = grown.state_dict()
+    paper, aimed = make_algorithm(batch_size=64, open_cell_retries=0), make_algorithm(batch_size=64)
+    paper.load_state_dict(state)
+    aimed.load_state_dict(state)
+    in_solved, shared = closed_children(paper)
+    assert in_solved > 10 and shared > 0, "the fake task's archive should crowd the paper's children"
+    aimed_in_solved, aimed_shared = closed_children(aimed)
+    assert aimed_in_solved < in_solved / 3 and aimed_shared < shared
+
+
+def test_without_retries_a_child_is_the_papers_mutation_of_its_parent():
+    algorithm = make_algorithm(open_cell_retries=0)
+    algorithm.run(3)
+    generator_state = algorithm.generator.get_state()
+    genotypes, num_parents = algorithm.ask()
+    algorithm.generator.set_state(generator_state)
+    selection = algorithm.selection.select(algorithm.archive, algorithm.batch_size, generator=algorithm.generator)
+    children = algorithm.mutation.mutate(selection.genotypes[selection.is_parent], generator=algorithm.generator)
+    assert num_parents and torch.equal(genotypes[:num_parents], children)
+
+
+def test_children_aimed_at_open_cells_find_more_successes():
+    paper, aimed = make_algorithm(open_cell_retries=0), make_algorithm()
+    paper.run(12)
+    aimed.run(12)
+    assert aimed.history[-1].archive.num_successes > paper.history[-1].archive.num_successes
 
 
 def test_state_dict_round_trip_continues_exactly():

@@ -171,6 +171,36 @@ class ConvexSet:
             inside[near] = True
         return inside
 
+    def any_inside(self, groups: np.ndarray, tolerance: float = INSIDE_TOLERANCE) -> np.ndarray:
+        """``[N]`` bool: any of the ``[N, P, 3]`` points of group ``n`` is inside a shape as
+        :meth:`inside` tests it (the same answer, point for point). A group whose points' box
+        misses a shape's box skips that shape, and a group leaves at its first point inside: the
+        probes of one candidate pose form a group, and most candidates touch a shape early."""
+        count, per_group = groups.shape[:2]
+        hit = np.zeros(count, dtype=bool)
+        if count == 0 or per_group == 0:
+            return hit
+        grow = max(0.0, -tolerance)
+        group_low, group_high = groups.min(axis=1), groups.max(axis=1)
+        for planes, low, high in zip(self.planes, self.low, self.high):
+            if grow:
+                low, high = low - grow, high + grow
+            rows = np.flatnonzero(~hit & (group_high > low).all(axis=1) & (group_low < high).all(axis=1))
+            if len(rows) == 0:
+                continue
+            p = groups[rows].reshape(-1, 3)
+            in_box = (p > low).all(axis=1) & (p < high).all(axis=1)
+            near = np.repeat(rows, per_group)[in_box]
+            x, y, z = p[in_box, 0, None], p[in_box, 1, None], p[in_box, 2, None]
+            for first in range(0, len(planes), PLANES_PER_BATCH):  # as in inside()
+                if len(near) == 0:
+                    break
+                batch = planes[first : first + PLANES_PER_BATCH]
+                kept = ((x * batch[:, 0] + y * batch[:, 1] + z * batch[:, 2] + batch[:, 3]) <= -tolerance).all(axis=1)
+                near, x, y, z = near[kept], x[kept], y[kept], z[kept]
+            hit[near] = True
+        return hit
+
 
 PANDA_OPENING = 0.08
 """Metres between the panda's open fingers (its description's ``opening``)."""
@@ -417,7 +447,7 @@ def press_candidates(
             if rims is not None and len(open_rows):
                 depth = gap[pending[open_rows]] + SUCCESS_THRESHOLD * abs(stroke)
                 swept = probes[open_rows][:, tips] + depth[:, None, None] * push
-                hits[open_rows] = rims.inside(swept.reshape(-1, 3)).reshape(len(open_rows), -1).any(axis=1)
+                hits[open_rows] = rims.any_inside(swept)
             free = ~hits
             if free.any():
                 kept.append(_frame_poses(tcp[pending[free]], frames[free]))
@@ -437,8 +467,7 @@ def _probes_inside(solids: ConvexSet, probes: np.ndarray, probe_groups) -> np.nd
         open_rows = np.flatnonzero(~hits)
         if len(open_rows) == 0:
             break
-        inside = solids.inside(probes[open_rows][:, group].reshape(-1, 3), depth)
-        hits[open_rows] = inside.reshape(len(open_rows), -1).any(axis=1)
+        hits[open_rows] = solids.any_inside(probes[open_rows][:, group], depth)
     return hits
 
 

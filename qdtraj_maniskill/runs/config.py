@@ -29,9 +29,9 @@ from qdtraj_maniskill.tasks import DEFAULT_TASK
 
 DEFAULT_GENERATIONS = 100
 DEFAULT_BATCH_SIZE = 64
-"""100 x 64 = 6,400 evaluations: on hinge_close (panda, explore, the default ``surface`` sampler)
-about a thousand successful trajectories in minutes on a few CPU cores
-(docs/results/design_measurements.md)."""
+"""100 x 64 = 6,400 evaluations: on hinge_close (panda, explore, the default ``surface`` sampler
+and open-cell retries) about 1,700 successful trajectories in minutes on a few CPU cores
+(docs/results/search.md)."""
 DEFAULT_CHECKPOINT_EVERY = 5
 LEGACY_SAMPLER = "uniform"
 """The sampler of every run whose stored config predates the ``sampler`` setting."""

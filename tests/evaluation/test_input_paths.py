@@ -100,6 +100,7 @@ def test_evaluator_takes_numpy_and_lists_and_names_bad_input():
         evaluator.close()
 
 
+@pytest.mark.slow  # CI: test_reliability's workers_stay_quiet[sigint] asserts a run with workers prints one line
 def test_sapien_vulkan_warning_is_not_printed_by_the_package_or_its_workers():
     code = (
         "from qdtraj_maniskill.evaluation.evaluator import Evaluator\n"

@@ -135,6 +135,7 @@ def test_tiny_study_writes_tables_figure_and_results(tmp_path):
     assert image.ndim == 3 and image.shape[1] > image.shape[0] > 100  # two subplots side by side
 
 
+@pytest.mark.slow  # CI: the batch's resume (experiments/batch.py) in test_suite_resumes_skips_and_retries_a_failed_run
 def test_study_resumes_an_interrupted_run_and_starts_a_missing_one(tmp_path):
     out = tmp_path / "study"
     config = tiny_config(out, tasks=("fake:hinge",), selections=("explore",), generations=3, checkpoint_every=1)
@@ -301,6 +302,7 @@ def test_study_config_validation():
         parse_seeds("3-1")
 
 
+@pytest.mark.slow  # CI: the study's tables in test_tiny_study, its command line's checks in tests/cli
 def test_cli_study(tmp_path, capsys):
     out = tmp_path / "study"
     argv = ["study", "--tasks", "fake:hinge", "--selections", "explore,success",

@@ -124,7 +124,7 @@ FETCH_REACH = ReachMap(
 )
 
 FETCH = RobotDescription(
-    urdf=None,  # the viewer's joint order (depth first) is not SAPIEN's for Fetch's tree: it draws the TCP alone
+    urdf="robots/fetch/fetch.urdf",
     name="fetch",
     kind="arm",
     summary="Fetch: mobile base (held), torso lift, 7-DOF arm, two-finger parallel gripper (10 cm open)",

@@ -655,7 +655,7 @@ def test_the_page_renders_in_a_browser_and_plays_a_trajectory(gripper_run, tmp_p
 FLOAT32_POSE_TOLERANCE = 1e-4  # metres / matrix entries: PhysX link poses are float32
 
 
-@pytest.mark.parametrize("uid", ["so100", "koch-v1.1"])
+@pytest.mark.parametrize("uid", ["so100", "koch-v1.1", "fetch"])
 def test_the_viewer_draws_the_other_arms_with_the_envs_joints_and_tcp(uid):
     import gymnasium as gym
     import torch
@@ -668,6 +668,10 @@ def test_the_viewer_draws_the_other_arms_with_the_envs_joints_and_tcp(uid):
     try:
         model = load_robot_model(uid)
         assert model.joint_names == [joint.name for joint in env.agent.robot.get_active_joints()]
+        # Every link with a visual is drawn, each mesh as the GLB the browser loads (Fetch's COLLADA
+        # visuals by their collision meshes, SO-100's STL converted).
+        assert {v.link for v in model.visuals} == {v.link for v in model.description.visuals}
+        assert all(visual.glb_bytes()[:4] == b"glTF" for visual in model.visuals)
         # The viewer's TCP (its carrying link times the TCP frame) is where the env's TCP link is.
         qpos = env.robot_setup.rest_qpos
         env.agent.robot.set_qpos(torch.as_tensor(qpos, dtype=torch.float32)[None])

@@ -7,12 +7,13 @@ path puts every link at ``tcp_world @ inv(tcp(qpos)) @ link(qpos)``: the forward
 the recorded joint positions, anchored at the recorded TCP pose, so the gripper follows the TCP
 path exactly and, for an arm, its base stays where the task put it (up to the recording's float
 precision). Joint positions are in SAPIEN's order, the order of ``robot.get_qpos()``: a
-depth-first walk of the link tree from the root, children in file order.
+breadth-first walk of the link tree from the root, children in file order.
 """
 
 from __future__ import annotations
 
 import importlib.util
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,13 +30,20 @@ def maniskill_asset_dir() -> Path:
     return Path(next(iter(spec.submodule_search_locations))) / "assets"
 
 
+READABLE_MESHES = (".glb", ".stl", ".ply", ".obj")
+"""Mesh formats the viewer draws: GLB as it is, the others converted to GLB (trimesh reads them
+without extra packages). A link whose visual mesh is in another format (Fetch's COLLADA ``.dae``)
+is drawn with its collision meshes."""
+
+
 @dataclass(frozen=True)
 class RobotVisual:
-    """One ``<visual>`` mesh of a robot link.
+    """One mesh the viewer draws for a robot link: its ``<visual>`` mesh, or its ``<collision>``
+    mesh where the visual's format is not in :data:`READABLE_MESHES`.
 
     Attributes:
         link: the link.
-        path: the mesh file (a GLB for the panda), drawn as it is.
+        path: the mesh file.
         local: 4x4 pose of the mesh in the link's frame.
         scale: the mesh's scale per axis.
     """
@@ -44,6 +52,17 @@ class RobotVisual:
     path: Path
     local: np.ndarray
     scale: tuple[float, float, float]
+
+    def glb_bytes(self) -> bytes:
+        """The mesh as a GLB file, what the browser loads: the file itself, or its triangles converted."""
+        if self.path.suffix.lower() == ".glb":
+            return self.path.read_bytes()
+        import trimesh
+
+        from qdtraj_maniskill.uses.view.meshes import mesh_file_triangles
+
+        triangles = mesh_file_triangles(self.path)
+        return trimesh.Trimesh(triangles.vertices, triangles.faces, process=False).export(file_type="glb")
 
 
 class RobotModel:
@@ -66,8 +85,7 @@ class RobotModel:
         self.joint_names = active_joint_order(description)
         self.visuals = tuple(
             RobotVisual(v.link, v.mesh, urdf_transform(v.xyz, v.rpy, 1.0), tuple(v.size))
-            for v in description.visuals
-            if v.kind == "mesh"
+            for v in _drawn_meshes(description)
         )
         parent = {joint.child: joint.parent for joint in description.joints.values()}
         hand = parent.get(tcp_link, tcp_link) if tcp_offset is None else tcp_link
@@ -102,20 +120,39 @@ class RobotModel:
 
 
 def active_joint_order(description: ObjectDescription) -> list[str]:
-    """The movable joints in SAPIEN's order: depth first from the root, children in file order."""
+    """The movable joints in SAPIEN's order: breadth first from the root, children in file order
+    (PhysX's link order; on a chain, as on every arm but Fetch, the same as depth first)."""
     children: dict[str, list] = {}
     for joint in description.joints.values():
         children.setdefault(joint.parent, []).append(joint)
-    parent_joint = {joint.child: joint for joint in description.joints.values()}
     movable = description.movable_joints
-    order, stack = [], [description.root_link]
-    while stack:
-        link = stack.pop()
-        joint = parent_joint.get(link)
-        if joint is not None and joint.name in movable:
-            order.append(joint.name)
-        stack.extend(child.child for child in reversed(children.get(link, [])))
+    order, queue = [], deque([description.root_link])
+    while queue:
+        for joint in children.get(queue.popleft(), []):
+            if joint.name in movable:
+                order.append(joint.name)
+            queue.append(joint.child)
     return order
+
+
+def _drawn_meshes(description: ObjectDescription) -> list:
+    """Each link's visual mesh elements, or its collision mesh elements where a visual mesh's
+    format is not in :data:`READABLE_MESHES`."""
+
+    def meshes(elements, link):
+        return [e for e in elements if e.link == link and e.kind == "mesh"]
+
+    def readable(elements):
+        return all(e.mesh.suffix.lower() in READABLE_MESHES for e in elements)
+
+    drawn = []
+    for link in dict.fromkeys(e.link for e in (*description.visuals, *description.geometry)):
+        visual = meshes(description.visuals, link)
+        if visual and readable(visual):
+            drawn += visual
+        elif visual:
+            drawn += [e for e in meshes(description.geometry, link) if readable([e])]
+    return drawn
 
 
 def _descends(link: str, ancestor: str, parent: dict[str, str]) -> bool:

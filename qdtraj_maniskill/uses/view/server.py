@@ -168,7 +168,7 @@ class RunPage:
                         f"/robot/{visual.link}", show_axes=False, visible=False
                     )
                 if visual.path not in files:
-                    files[visual.path] = visual.path.read_bytes()
+                    files[visual.path] = visual.glb_bytes()
                 data = files[visual.path]
                 wxyz, position = wxyz_position(visual.local)
                 server.scene.add_glb(

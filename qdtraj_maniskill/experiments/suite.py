@@ -104,6 +104,7 @@ SUITE_RESULT_COLUMNS = (
     "moving_link_label",
     "robot",
     "sampler_used",
+    "interaction",
     "status",
     "generations",
     "evaluations",
@@ -126,7 +127,9 @@ summed generation time and ``run_dir`` its folder relative to ``out``. ``num_fam
 its grasp families (``summary.json``'s ``grasp_families``, :mod:`qdtraj_maniskill.uses.view.families`;
 empty for a run made before they were written). ``sampler_used`` is the
 sampler the run drew fresh genotypes with (its ``summary.json``'s; ``uniform`` where the suite's
-``surface`` found no grasp candidate on the moving link, or for a run made before the setting). ``verdict`` is the
+``surface`` found no grasp candidate on the moving link, or for a run made before the setting). ``interaction``
+is the one the run evaluated with: the task's own (``press`` for a part too shallow to pinch, the
+loader's remedy) or else the run's (``adaptive``). ``verdict`` is the
 ``qdtraj inspect`` verdict line (:mod:`qdtraj_maniskill.uses.diagnosis`) of a run that ended without a
 successful trajectory (its ``summary.json`` ``verdict``), empty otherwise."""
 
@@ -423,13 +426,14 @@ def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], 
             error="",
             verdict=summary.get("verdict", ""),
             sampler_used=summary.get("sampler_used", LEGACY_SAMPLER),
+            interaction=summary["task_info"].get("interaction") or summary.get("config", {}).get("interaction", ""),
         )
         rows.append(row)
     frame = pd.DataFrame(rows, columns=list(SUITE_RESULT_COLUMNS))
     # Text columns of error rows are "" rather than NaN, so the CSV and the table show them empty.
     counts = ("generations", "evaluations", "num_grasps", "num_successes", "num_families")
     text = [c for c in SUITE_RESULT_COLUMNS if c not in (*counts, "coverage_percent", "qd_score", "wall_time_s")]
-    frame[text] = frame[text].fillna("")
+    frame[text] = frame[text].astype(object).fillna("")
     # Counts stay integers where known (pandas would make the column float once one is missing).
     for column in counts:
         frame[column] = frame[column].astype("Int64")
@@ -473,8 +477,8 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
     # Only surface falls back (to uniform, on a moving link with no grasp candidate).
     fallback_note = f" (uniform on {', '.join(fallback)}: no grasp candidate on the moving link)" if fallback else ""
     header = [
-        "task", "object", "category", "joint", "moving link", "traj", "families", "grasps", "evaluations",
-        "wall time (s)", "error", "verdict",
+        "task", "object", "category", "joint", "moving link", "interaction", "traj", "families", "grasps",
+        "evaluations", "wall time (s)", "error", "verdict",
     ]  # fmt: skip
     lines = [
         f"# QDTraj on the task suite `{suite_name}`",
@@ -490,7 +494,7 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         *(f"**{line}**" for line in summary_lines(results)),
         "",
         "| " + " | ".join(header) + " |",
-        "|" + "|".join([":---"] * 5 + ["---:"] * 5 + [":---"] * 2) + "|",
+        "|" + "|".join([":---"] * 6 + ["---:"] * 5 + [":---"] * 2) + "|",
     ]
     for row in results.itertuples(index=False):
         joint = f"{row.joint} ({row.joint_type})" if row.joint else ""
@@ -505,7 +509,18 @@ def markdown_table(results: pd.DataFrame, config: SuiteConfig, suite_name: str) 
         lines.append(
             "| "
             + " | ".join(
-                cell(v) for v in [row.task, row.object, row.category, joint, link, *numbers, error, row.verdict]
+                cell(v)
+                for v in [
+                    row.task,
+                    row.object,
+                    row.category,
+                    joint,
+                    link,
+                    row.interaction,
+                    *numbers,
+                    error,
+                    row.verdict,
+                ]
             )
             + " |"
         )

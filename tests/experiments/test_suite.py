@@ -248,10 +248,21 @@ def test_a_suite_reuses_runs_of_other_package_versions_only_when_asked(tmp_path,
     assert "1 tasks (0 run now)" in capsys.readouterr().out
 
 
-def test_the_table_names_the_sampler_and_the_tasks_that_fell_back_to_uniform(tmp_path):
-    from support.fake_evaluator import FakeEvaluator
+def test_the_table_names_the_sampler_and_the_interaction_each_task_ran_with(tmp_path):
+    from support.fake_evaluator import FakeEvaluator, FakeTask
+
+    class PressedTask(FakeTask):
+        def to_dict(self) -> dict:
+            return {**super().to_dict(), "interaction": "press"}
 
     class NoCandidatesOnTheSlider(FakeEvaluator):
+        """The slider: no grasp candidate, and pressed (a task whose loader chose the press)."""
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            if "slider" in self.task.ref:
+                self.task = PressedTask(ref=self.task.ref)
+
         def grasp_candidates(self):
             return super().grasp_candidates()[:0] if "slider" in self.task.ref else super().grasp_candidates()
 
@@ -264,7 +275,9 @@ def test_the_table_names_the_sampler_and_the_tasks_that_fell_back_to_uniform(tmp
     )
     results = pd.read_csv(out / SUITE_RESULTS_FILE).set_index("task")
     assert list(results.sampler_used) == ["surface", "uniform", "surface"]
+    assert list(results.interaction) == ["adaptive", "press", "adaptive"]
     text = (out / SUITE_TABLE_FILE).read_text()
+    assert "| box_a_slider_open |" in text and "| press |" in text and "| adaptive |" in text
     assert "seed 0, sampler surface (uniform on box_a_slider_open: no grasp candidate on the moving link)" in text
     assert yaml.safe_load((out / SUITE_CONFIG_FILE).read_text())["sampler"] == "surface"
     with pytest.raises(SuiteError, match="sampler"):

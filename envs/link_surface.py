@@ -157,18 +157,7 @@ class ConvexSet:
                 continue
             p = points[slab]  # low < x < high already
             in_box = (p[:, 1] > low[1]) & (p[:, 1] < high[1]) & (p[:, 2] > low[2]) & (p[:, 2] < high[2])
-            near, x, y, z = slab[in_box], p[in_box, 0, None], p[in_box, 1, None], p[in_box, 2, None]
-            # Planes a few at a time, each batch on the points still inside all earlier ones: most
-            # points in a shape's box leave through its first planes. A point's depth below a
-            # plane is the same sum of products whichever points share the batch (no BLAS call,
-            # whose kernel, and so its rounding, depends on the matrix size).
-            for first in range(0, len(planes), PLANES_PER_BATCH):
-                if len(near) == 0:
-                    break
-                batch = planes[first : first + PLANES_PER_BATCH]
-                kept = ((x * batch[:, 0] + y * batch[:, 1] + z * batch[:, 2] + batch[:, 3]) <= -tolerance).all(axis=1)
-                near, x, y, z = near[kept], x[kept], y[kept], z[kept]
-            inside[near] = True
+            inside[_below_planes(slab[in_box], p[in_box], planes, tolerance)] = True
         return inside
 
     def any_inside(self, groups: np.ndarray, tolerance: float = INSIDE_TOLERANCE) -> np.ndarray:
@@ -190,16 +179,27 @@ class ConvexSet:
                 continue
             p = groups[rows].reshape(-1, 3)
             in_box = (p > low).all(axis=1) & (p < high).all(axis=1)
-            near = np.repeat(rows, per_group)[in_box]
-            x, y, z = p[in_box, 0, None], p[in_box, 1, None], p[in_box, 2, None]
-            for first in range(0, len(planes), PLANES_PER_BATCH):  # as in inside()
-                if len(near) == 0:
-                    break
-                batch = planes[first : first + PLANES_PER_BATCH]
-                kept = ((x * batch[:, 0] + y * batch[:, 1] + z * batch[:, 2] + batch[:, 3]) <= -tolerance).all(axis=1)
-                near, x, y, z = near[kept], x[kept], y[kept], z[kept]
-            hit[near] = True
+            hit[_below_planes(np.repeat(rows, per_group)[in_box], p[in_box], planes, tolerance)] = True
         return hit
+
+
+def _below_planes(labels: np.ndarray, points: np.ndarray, planes: np.ndarray, tolerance: float) -> np.ndarray:
+    """The ``labels`` of the ``[N, 3]`` points at least ``tolerance`` below every one of a shape's
+    ``[F, 4]`` facet planes.
+
+    Planes go a few at a time, each batch on the points still inside all earlier ones: most points
+    in a shape's box leave through its first planes. A point's depth below a plane is the same sum
+    of products whichever points share the batch (no BLAS call, whose kernel, and so its rounding,
+    depends on the matrix size).
+    """
+    x, y, z = points[:, 0, None], points[:, 1, None], points[:, 2, None]
+    for first in range(0, len(planes), PLANES_PER_BATCH):
+        if len(labels) == 0:
+            break
+        batch = planes[first : first + PLANES_PER_BATCH]
+        kept = ((x * batch[:, 0] + y * batch[:, 1] + z * batch[:, 2] + batch[:, 3]) <= -tolerance).all(axis=1)
+        labels, x, y, z = labels[kept], x[kept], y[kept], z[kept]
+    return labels
 
 
 PANDA_OPENING = 0.08

@@ -75,6 +75,7 @@ from qdtraj_maniskill.experiments.run import (
 from qdtraj_maniskill.experiments.settings import DEFAULT_SUITE_BATCH_SIZE, DEFAULT_SUITE_GENERATIONS
 from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.runs.config import REMEDY_MODES
+from qdtraj_maniskill.runs.fingerprint import evaluated_interaction
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, TaskSuite, URDFError
 from qdtraj_maniskill.uses.view.families import MIN_FAMILY_CELLS
 from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY
@@ -128,8 +129,9 @@ its grasp families (``summary.json``'s ``grasp_families``, :mod:`qdtraj_maniskil
 empty for a run made before they were written). ``sampler_used`` is the
 sampler the run drew fresh genotypes with (its ``summary.json``'s; ``uniform`` where the suite's
 ``surface`` found no grasp candidate on the moving link, or for a run made before the setting). ``interaction``
-is the one the run evaluated with: the task's own (``press`` for a part too shallow to pinch, the
-loader's remedy) or else the run's (``adaptive``). ``verdict`` is the
+is the one the run evaluates the task with (``runs.fingerprint.evaluated_interaction``): the task's
+own in place of ``adaptive`` (``press`` for a part too shallow to pinch, the loader's remedy), else
+the run's. ``verdict`` is the
 ``qdtraj inspect`` verdict line (:mod:`qdtraj_maniskill.uses.diagnosis`) of a run that ended without a
 successful trajectory (its ``summary.json`` ``verdict``), empty otherwise."""
 
@@ -403,6 +405,7 @@ def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], 
             moving_link=task.moving_link,
             moving_link_label=task.moving_link_label,
             robot=run.config.robot,
+            interaction=evaluated_interaction(task, run.config.interaction),
             run_dir=run.run_dir.relative_to(out).as_posix(),
         )
         if entry.name in run_errors:
@@ -426,7 +429,6 @@ def _collect_results(entries: Sequence[SuiteEntry], run_errors: dict[str, str], 
             error="",
             verdict=summary.get("verdict", ""),
             sampler_used=summary.get("sampler_used", LEGACY_SAMPLER),
-            interaction=summary["task_info"].get("interaction") or summary.get("config", {}).get("interaction", ""),
         )
         rows.append(row)
     frame = pd.DataFrame(rows, columns=list(SUITE_RESULT_COLUMNS))

@@ -249,24 +249,16 @@ def test_a_suite_reuses_runs_of_other_package_versions_only_when_asked(tmp_path,
 
 
 def test_the_table_names_the_sampler_and_the_interaction_each_task_ran_with(tmp_path):
-    from support.fake_evaluator import FakeEvaluator, FakeTask
-
-    class PressedTask(FakeTask):
-        def to_dict(self) -> dict:
-            return {**super().to_dict(), "interaction": "press"}
+    from support.fake_evaluator import FakeEvaluator
 
     class NoCandidatesOnTheSlider(FakeEvaluator):
-        """The slider: no grasp candidate, and pressed (a task whose loader chose the press)."""
-
-        def __init__(self, **kwargs):
-            super().__init__(**kwargs)
-            if "slider" in self.task.ref:
-                self.task = PressedTask(ref=self.task.ref)
-
         def grasp_candidates(self):
             return super().grasp_candidates()[:0] if "slider" in self.task.ref else super().grasp_candidates()
 
     config = tiny_config(tmp_path, sampler="surface", generations=1, tasks=RAN)
+    suite_file = yaml.safe_load(Path(config.suite).read_text())
+    suite_file["tasks"]["box_a_slider_open"]["interaction"] = "press"  # the task's own, in place of adaptive
+    Path(config.suite).write_text(yaml.safe_dump(suite_file, sort_keys=False))
     out = Path(config.out)
     run_suite(
         config,

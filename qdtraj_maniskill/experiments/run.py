@@ -73,7 +73,7 @@ from qdtraj_maniskill.runs.lock import (
     mark_run_folder,
     remove_unstarted_run_folder,
 )
-from qdtraj_maniskill.tasks import ActivationTask, load_task
+from qdtraj_maniskill.tasks import ActivationTask
 from qdtraj_maniskill.uses.view.families import SUMMARY_KEY as FAMILIES_KEY
 from qdtraj_maniskill.uses.view.families import task_families
 
@@ -112,9 +112,7 @@ def make_evaluator(config: RunConfig, *, backend: str = "local", ray_address: st
             (``tasks.load_task``).
     """
     check_evaluator_settings(config)
-    task = load_task(
-        config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot
-    )
+    task = config.load_task()
     return Evaluator(
         task,
         robot=config.robot,
@@ -141,9 +139,7 @@ def config_fingerprint(config: RunConfig, task: ActivationTask | None = None) ->
             here (``tasks.load_task`` with ``config.partnet_dir``).
     """
     if task is None:
-        task = load_task(
-            config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot
-        )
+        task = config.load_task()
     interaction = evaluated_interaction(task, config.interaction)
     return task_fingerprint(task, robot=config.robot, interaction=interaction, sim_backend=config.sim_backend)
 
@@ -159,9 +155,7 @@ def _check_task_moves(config: RunConfig) -> None:
     from qdtraj_maniskill.uses.diagnosis import check_joint_moves
 
     check_evaluator_settings(config)  # the settings first: the check builds an env with the robot
-    task = load_task(
-        config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot
-    )
+    task = config.load_task()
     if evaluated_interaction(task, config.interaction) == "press" and task.joint_type != "prismatic":
         raise ConfigError(
             f"interaction: press pushes a sliding part; task {config.task}'s joint '{task.joint}' is {task.joint_type}"

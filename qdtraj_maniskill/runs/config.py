@@ -25,7 +25,7 @@ from qdtraj_maniskill.qd.settings import (
     check_orientation,
     check_sampler,
 )
-from qdtraj_maniskill.tasks import DEFAULT_TASK
+from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 DEFAULT_GENERATIONS = 100
 DEFAULT_BATCH_SIZE = 64
@@ -200,6 +200,15 @@ class RunConfig:
             ConfigError: unknown keys or invalid values.
         """
         return cls.from_dict({"sampler": LEGACY_SAMPLER, "open_cell_retries": LEGACY_OPEN_CELL_RETRIES, **values})
+
+    def load_task(self) -> ActivationTask:
+        """The task this run evaluates: ``task`` resolved (``tasks.load_task``) with the run's
+        ``partnet_dir``, ``remedies`` and ``robot``.
+
+        Raises:
+            TaskError, URDFError: as ``tasks.load_task``.
+        """
+        return load_task(self.task, partnet_dir=self.partnet_dir, remedies=self.remedies == "auto", robot=self.robot)
 
     def replace(self, **changes: object) -> RunConfig:
         """A copy with ``changes`` applied (validated)."""

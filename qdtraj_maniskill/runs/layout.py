@@ -23,7 +23,7 @@ from qdtraj_maniskill.core.safe_load import CorruptFileError
 from qdtraj_maniskill.qd.archive import GridArchive
 from qdtraj_maniskill.runs.config import ConfigError, RunConfig
 from qdtraj_maniskill.runs.fingerprint import check_run_record, evaluated_interaction, task_fingerprint
-from qdtraj_maniskill.tasks import ActivationTask, load_task
+from qdtraj_maniskill.tasks import ActivationTask
 
 CONFIG_FILE = "config.yaml"
 CHECKPOINT_FILE = "checkpoint.pt"
@@ -101,9 +101,7 @@ def load_run(run_dir: str | os.PathLike, *, accept_version_change: bool = False,
             listed = ", ".join(f"{name} ({before!r} -> {after!r})" for name, before, after in differences)
             differs = f"its {CONFIG_FILE} differs from the settings the run was made with"
             raise ConfigError(f"cannot {action} {path}: {differs}: {listed}")
-    task = load_task(
-        config.task, partnet_dir=config.partnet_dir, remedies=config.remedies == "auto", robot=config.robot
-    )
+    task = config.load_task()
     interaction = evaluated_interaction(task, config.interaction)
     current = task_fingerprint(task, robot=config.robot, interaction=interaction, sim_backend=config.sim_backend)
     # Loaded before its digest is compared: a damaged file is named for what is wrong with it.

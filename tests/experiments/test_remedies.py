@@ -44,9 +44,12 @@ def test_a_run_says_and_records_its_remedies(tmp_path, capsys):
 
 def test_remedies_reach_the_task_the_run_evaluates(monkeypatch):
     from qdtraj_maniskill.experiments import run
+    from qdtraj_maniskill.runs import config as run_config
 
     seen = []
-    monkeypatch.setattr(run, "load_task", lambda ref, **kwargs: seen.append(kwargs) or load_task(PLACED_DOOR, **kwargs))
+    monkeypatch.setattr(
+        run_config, "load_task", lambda ref, **kwargs: seen.append(kwargs) or load_task(PLACED_DOOR, **kwargs)
+    )
     assert "remedy.robot_pose" in run.config_fingerprint(RunConfig())["fields"]
     assert "remedy.robot_pose" not in run.config_fingerprint(RunConfig(remedies="off"))["fields"]
     assert [k["remedies"] for k in seen] == [True, False]
@@ -68,6 +71,7 @@ def test_bad_remedies_values_are_named(tmp_path):
 
 def test_a_press_remedy_is_said_recorded_and_evaluated_with(tmp_path, capsys, monkeypatch):
     from qdtraj_maniskill.experiments import run
+    from qdtraj_maniskill.runs import config as run_config
     from support.procedural_button import PANEL_ROBOT_POSE, button_task, panel_with_button
 
     task = load_task(button_task(panel_with_button(tmp_path, proud=0.002, wall=False), robot_pose=PANEL_ROBOT_POSE))
@@ -88,7 +92,7 @@ def test_a_press_remedy_is_said_recorded_and_evaluated_with(tmp_path, capsys, mo
     fields = result.summary["fingerprint"]["fields"]
     assert fields["remedy.interaction"] is True and fields["interaction"] == "press"
     made = []
-    monkeypatch.setattr(run, "load_task", lambda ref, **kwargs: task)
+    monkeypatch.setattr(run_config, "load_task", lambda ref, **kwargs: task)
     monkeypatch.setattr(run, "Evaluator", lambda task, **kwargs: made.append(kwargs) or kwargs)
     make_evaluator(RunConfig(task="panel.yaml:button"))
     make_evaluator(RunConfig(task="panel.yaml:button", interaction="where2act"))

@@ -497,13 +497,13 @@ def _resolve_robot_pose(
             )
             raise where.error(height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} ({reason})")
         return parse_pose(raw, where, field), ""
-    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, PlacementError, place_robot
+    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, PlacementError, place_robot, reach_of
 
     try:
         placement = place_robot(
             ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)),
             base_height=height,
-            reach=_reach_of(robot),
+            reach=reach_of(robot),
         )
     except PlacementError as e:
         raise where.urdf_error(field, e) from e
@@ -513,18 +513,6 @@ def _resolve_robot_pose(
         # Left to the loader, a part it cannot read the geometry of keeps the fixed base.
         return DEFAULT_ROBOT_POSE, ""
     return placement.pose, placement.how
-
-
-def _reach_of(robot: str):
-    """The reach map ``robot_pose: auto`` places ``robot`` with: its description's; the panda's for
-    a robot without an arm (a floating gripper's root goes to each start pose; its base pose only
-    says where it would stand) or an unknown one (which the task's own check refuses)."""
-    from qdtraj_maniskill.robots import ROBOTS
-
-    description = ROBOTS.get(robot)
-    if description is None or description.reach is None:
-        return ROBOTS["panda"].reach
-    return description.reach
 
 
 class _UniqueKeyLoader(BoundedSafeLoader):

@@ -307,6 +307,16 @@ DEFAULT_REACH = ROBOTS["panda"].reach
 """The reach a placement uses when it is not given one: the panda's."""
 
 
+def reach_of(robot: str) -> ReachMap:
+    """The reach map ``robot_pose: auto`` places ``robot`` with: its description's; the panda's for
+    a robot without an arm (a floating gripper's root goes to each start pose; its base pose only
+    says where it would stand) or an unknown one (which the task's own check refuses)."""
+    description = ROBOTS.get(robot)
+    if description is None or description.reach is None:
+        return DEFAULT_REACH
+    return description.reach
+
+
 def reach_share(
     azimuth: np.ndarray, distance: np.ndarray, height: np.ndarray, reach: ReachMap = DEFAULT_REACH
 ) -> np.ndarray:

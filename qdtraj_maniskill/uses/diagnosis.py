@@ -560,8 +560,7 @@ def _assess_placement(task, robot: str):
     """The placement model's view of the task's base for ``robot``'s reach
     (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`); None where it cannot read the geometry."""
     from qdtraj_maniskill.partnet import URDFError, describe_object
-    from qdtraj_maniskill.robots import ROBOTS
-    from qdtraj_maniskill.tasks.robot_placement import DEFAULT_REACH, ObjectMotion, assess_base
+    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, assess_base, reach_of
 
     motion = ObjectMotion(
         describe_object(task.urdf_path),
@@ -573,9 +572,7 @@ def _assess_placement(task, robot: str):
         dict(task.hold),
     )
     try:
-        description = ROBOTS.get(robot)
-        reach = description.reach if description is not None and description.reach is not None else DEFAULT_REACH
-        return assess_base(motion, task.robot_pose, reach)
+        return assess_base(motion, task.robot_pose, reach_of(robot))
     except (URDFError, ValueError):
         return None
 

@@ -13,14 +13,13 @@ import numpy as np
 
 from qdtraj_maniskill.core.atomic import atomic_write_bytes
 from qdtraj_maniskill.core.rotations import quaternion_matrix
-from qdtraj_maniskill.robots import ROBOTS
+from qdtraj_maniskill.tasks.robot_placement import reach_of
 
 
 def _reach_circle(robot: str) -> tuple[float, float]:
     """``(radius, shoulder height)`` of the grey reach circle: the arm's reach from its shoulder
     (its reach map's); the panda's for a robot without an arm."""
-    description = ROBOTS.get(robot)
-    reach = (description.reach if description is not None else None) or ROBOTS["panda"].reach
+    reach = reach_of(robot)
     return (reach.shoulder_reach or reach.radius), reach.shoulder_height
 
 

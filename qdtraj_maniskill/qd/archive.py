@@ -182,6 +182,14 @@ class GridArchive:
         return self._unravel(self._storage.sorted_ids)
 
     @property
+    def solved_cell_ids(self) -> torch.Tensor:
+        """``[k]`` int64 flat ids, ascending, of the cells whose elite is a success (the
+        ``success`` rows of :attr:`elites`' ``cell_id``, read without gathering the elites)."""
+        slots = self._storage.sorted_slots
+        fitness, grasp = self._storage.column("fitness")[slots], self._storage.column("grasp")[slots]
+        return self._storage.sorted_ids[grasp & (fitness >= SUCCESS_THRESHOLD)]
+
+    @property
     def elites(self) -> Elites:
         """All elites (fresh tensors), rows by ascending cell id."""
         return self._gather(self._storage.sorted_slots)

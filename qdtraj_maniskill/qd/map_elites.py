@@ -184,8 +184,7 @@ class MapElites:
         children = self.mutation.mutate(parents, generator=self.generator, checked=True)
         if not self.open_cell_retries:
             return children
-        elites = self.archive.elites
-        solved = elites.cell_id[elites.success]
+        solved = self.archive.solved_cell_ids
         for retry in range(1, self.open_cell_retries + 1):
             closed = _closed_cells(self.archive.cell_ids(children[:, :3]), solved).to(children.device)
             if not closed.any():

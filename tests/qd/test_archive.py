@@ -222,6 +222,22 @@ def test_stats_count_grasping_elites_only():
     assert stats.obj_max == pytest.approx(0.9) and stats.obj_mean == pytest.approx(1.85 / 4)
 
 
+def test_solved_cell_ids_are_the_successful_elites_cells_and_the_cell_ids_of_measures():
+    archive = small_archive()
+    assert archive.solved_cell_ids.numel() == 0
+    # Added out of cell order; a success without a grasp is not one (fitness 0.9 at the fifth).
+    positions = [(0.075, 0.005, 0.005), (0.005, 0.035, 0.005), (0.045, 0.005, 0.095), (0.005, 0.005, 0.005),
+                 (0.015, 0.005, 0.005)]  # fmt: skip
+    fitness = torch.tensor([0.7, 0.65, 0.64, 1.0, 0.9])
+    grasp = torch.tensor([True, True, True, True, False])
+    add(archive, genotypes_at(*positions), fitness, grasp)
+    elites = archive.elites
+    assert torch.equal(archive.solved_cell_ids, elites.cell_id[elites.success])
+    assert archive.solved_cell_ids.tolist() == sorted(
+        archive.cell_ids(genotypes_at(*positions)[[0, 1, 3], :3]).tolist()
+    )
+
+
 def test_stats_of_an_archive_without_grasps():
     archive = small_archive()
     add(archive, genotypes_at((0.05, 0.05, 0.05)), torch.tensor([0.0]), torch.tensor([False]))

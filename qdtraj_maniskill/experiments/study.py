@@ -116,6 +116,7 @@ from qdtraj_maniskill.experiments.study_tables import aggregate_cells, latex_tab
 from qdtraj_maniskill.partnet import URDFError
 from qdtraj_maniskill.qd.initialisation import check_sampler
 from qdtraj_maniskill.qd.selection import SELECTIONS
+from qdtraj_maniskill.qd.settings import PAPER_PARENT_FRACTION
 from qdtraj_maniskill.tasks import ActivationTask, TaskError, load_task
 
 STUDY_FILE = "study.yaml"
@@ -226,7 +227,7 @@ class StudyConfig(BatchConfigMixin):
     def run_config(self, task: str, selection: str, interaction: str, seed: int) -> RunConfig:
         """The :class:`RunConfig` of one run of the study, in its folder under ``out``."""
         out = Path(self.out) / task_folder_name(task) / f"{selection}-{interaction}" / f"seed{seed}"
-        # The paper's mutation: a study compares with its Table I.
+        # The paper's mutation and share of parents: a study compares with its Table I.
         return batch_run_config(
             self,
             task=task,
@@ -236,6 +237,7 @@ class StudyConfig(BatchConfigMixin):
             out=str(out),
             interaction=interaction,
             open_cell_retries=0,
+            parent_fraction=PAPER_PARENT_FRACTION,
         )
 
 

@@ -28,7 +28,8 @@ The paper (Sec. III-B step 3, Sec. IV-B) and how each strategy here reads it:
 * ``random`` ("Random Search": "individuals are randomly sampled at each generation, without
   selection or mutation"): the whole population is random; the archive is not read.
 
-``n_parents = floor(batch_size * parent_fraction)`` (half by default). Elites of equal fitness
+``n_parents = floor(batch_size * parent_fraction)`` (three quarters by default, the paper's half in
+``qdtraj study``). Elites of equal fitness
 (many successes reach 1.0) are ranked in a random order drawn from the generator, so that ties
 do not always favour the same region of the grid. An empty archive, or one with no eligible
 elite (grasping for ``explore``, successful for ``success``, grasping but not successful for

@@ -9,8 +9,13 @@ from qdtraj_maniskill.core.validation import check_choice
 
 SELECTIONS = ("explore", "success", "success_unsolved", "random")
 """The grasp strategies (:mod:`qdtraj_maniskill.qd.selection`)."""
-DEFAULT_PARENT_FRACTION = 0.5
-"""Share of each population taken from the archive (the paper's half)."""
+DEFAULT_PARENT_FRACTION = 0.75
+"""Share of each population taken from the archive: three quarters. With the open-cell retries the
+children of more parents spread over more of the grasping region (the box's main job: 1,698 ->
+1,927 successful trajectories; docs/results/search.md). ``qdtraj study``, the paper's algorithm,
+keeps :data:`PAPER_PARENT_FRACTION`; a run folder stores its own."""
+PAPER_PARENT_FRACTION = 0.5
+"""The paper's share of parents: half of each population."""
 
 ORIENTATIONS = ("uniform", "box")
 """``uniform``: uniform on SO(3). ``box``: the paper's genotype, uniform in [-1, 1]^4 then normalised

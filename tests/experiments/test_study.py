@@ -30,6 +30,7 @@ from qdtraj_maniskill.experiments.study import (
     task_folder_name,
 )
 from qdtraj_maniskill.experiments.study_tables import filling_curve_lines
+from qdtraj_maniskill.runs.config import RunConfig
 from support.fake_evaluator import fake_factory
 
 TASKS = ("fake:hinge", "fake:slider")
@@ -329,3 +330,13 @@ def test_study_with_the_simulator_in_parallel_processes(tmp_path):
     for name in STUDY_FILES:
         assert (out / name).is_file(), name
     assert (result.results.evaluations == 4).all() and len(result.results) == 2
+
+
+def test_a_study_runs_the_papers_search_and_a_plain_run_the_default_one(tmp_path):
+    from qdtraj_maniskill.qd.settings import DEFAULT_OPEN_CELL_RETRIES, DEFAULT_PARENT_FRACTION, PAPER_PARENT_FRACTION
+
+    paper = tiny_config(tmp_path).run_config(TASKS[0], SELECTIONS[0], INTERACTIONS[0], SEEDS[0])
+    assert (paper.parent_fraction, paper.open_cell_retries) == (PAPER_PARENT_FRACTION, 0) == (0.5, 0)
+    plain = RunConfig(task=TASKS[0])
+    assert (plain.parent_fraction, plain.open_cell_retries) == (DEFAULT_PARENT_FRACTION, DEFAULT_OPEN_CELL_RETRIES)
+    assert plain.parent_fraction != paper.parent_fraction

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -24,6 +25,7 @@ from qdtraj_maniskill.qd.map_elites import EvaluatorContractError, MapElites, ar
 from qdtraj_maniskill.qd.metrics import HISTORY_COLUMNS, HistoryCsv, history_dataframe
 from qdtraj_maniskill.qd.mutation import Mutation
 from qdtraj_maniskill.qd.selection import make_selection
+from qdtraj_maniskill.qd.settings import DEFAULT_PARENT_FRACTION
 from support.fake_evaluator import NUM_STEPS, FakeEvaluator, fake_factory
 from support.paths import REPO
 
@@ -78,7 +80,8 @@ def test_step_runs_one_generation():
     assert first.batch_new_cells == algorithm.archive.num_elites
     second = algorithm.step()
     assert (second.generation, second.evaluations) == (1, 64)
-    assert second.batch_parents == (16 if first.archive.num_grasps else 0)
+    parents = math.floor(32 * DEFAULT_PARENT_FRACTION)  # three quarters of the batch of 32
+    assert second.batch_parents == (parents if first.archive.num_grasps else 0)
     assert second.wall_time_s >= first.wall_time_s
     elites = algorithm.archive.elites
     assert elites.trajectory.shape[1:] == (NUM_STEPS + 1, 7)

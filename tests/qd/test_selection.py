@@ -18,8 +18,11 @@ from qdtraj_maniskill.qd.selection import (
     SuccessUnsolvedSelection,
     make_selection,
 )
+from qdtraj_maniskill.qd.settings import PAPER_PARENT_FRACTION
 
 LOW, HIGH = torch.zeros(3), torch.full((3,), 0.1)
+PAPER = dict(low=LOW, high=HIGH, parent_fraction=PAPER_PARENT_FRACTION)
+"""The paper's selection settings: half of each population from the archive."""
 
 
 def archive_with(fitness: list[float], grasp: list[bool]) -> GridArchive:
@@ -56,7 +59,7 @@ def test_explore_clones_few_elites_to_fill_half_the_population():
     # cells 0..4: a success, two grasps, two non-grasps.
     archive = archive_with([0.9, 0.3, 0.1, 0.0, 0.0], [True, True, True, False, False])
     ids = archive.elites.cell_id.tolist()
-    selection = ExploreSelection(low=LOW, high=HIGH).select(archive, 16, generator=torch.Generator().manual_seed(0))
+    selection = ExploreSelection(**PAPER).select(archive, 16, generator=torch.Generator().manual_seed(0))
     assert selection.num_parents == 8 and selection.is_parent[:8].all()
     # Ranked best first, cycled: success, grasp 0.3, grasp 0.1, success, ...
     assert cells(selection) == [ids[0], ids[1], ids[2]] * 2 + [ids[0], ids[1]]
@@ -71,7 +74,7 @@ def test_explore_clones_few_elites_to_fill_half_the_population():
 def test_explore_takes_the_best_grasping_elites_without_cloning_when_there_are_enough():
     fitness = [0.1 * i for i in range(10)]
     archive = archive_with(fitness, [True] * 10)
-    selection = ExploreSelection(low=LOW, high=HIGH).select(archive, 8, generator=torch.Generator().manual_seed(0))
+    selection = ExploreSelection(**PAPER).select(archive, 8, generator=torch.Generator().manual_seed(0))
     assert selection.num_parents == 4
     ids = archive.elites.cell_id.tolist()
     assert cells(selection) == [ids[9], ids[8], ids[7], ids[6]]
@@ -79,7 +82,7 @@ def test_explore_takes_the_best_grasping_elites_without_cloning_when_there_are_e
 
 def test_explore_breaks_fitness_ties_at_random_but_reproducibly():
     archive = archive_with([1.0] * 10, [True] * 10)
-    explore = ExploreSelection(low=LOW, high=HIGH)
+    explore = ExploreSelection(**PAPER)
     first = [cells(explore.select(archive, 8, generator=torch.Generator().manual_seed(s))) for s in range(6)]
     assert all(len(set(c)) == 4 for c in first)
     assert len({tuple(c) for c in first}) > 1
@@ -89,7 +92,7 @@ def test_explore_breaks_fitness_ties_at_random_but_reproducibly():
 def test_success_selects_each_successful_elite_once_and_fills_randomly():
     archive = archive_with([0.9, 0.7, 0.5, 0.3, 0.0], [True, True, True, True, False])
     ids = archive.elites.cell_id.tolist()
-    selection = SuccessSelection(low=LOW, high=HIGH).select(archive, 16, generator=torch.Generator().manual_seed(0))
+    selection = SuccessSelection(**PAPER).select(archive, 16, generator=torch.Generator().manual_seed(0))
     assert selection.num_parents == 2
     assert cells(selection) == [ids[0], ids[1]]  # 0.5 and 0.3 grasped but are not successes
     check_fresh_rows(selection)
@@ -98,7 +101,7 @@ def test_success_selects_each_successful_elite_once_and_fills_randomly():
 def test_success_with_more_successes_than_half_takes_the_best_once_each():
     fitness = [0.65 + 0.03 * i for i in range(10)]
     archive = archive_with(fitness, [True] * 10)
-    selection = SuccessSelection(low=LOW, high=HIGH).select(archive, 8, generator=torch.Generator().manual_seed(0))
+    selection = SuccessSelection(**PAPER).select(archive, 8, generator=torch.Generator().manual_seed(0))
     ids = archive.elites.cell_id.tolist()
     assert cells(selection) == [ids[9], ids[8], ids[7], ids[6]]
 
@@ -107,9 +110,7 @@ def test_success_unsolved_clones_the_best_grasps_that_are_not_successes():
     # cells 0..5: two successes, three grasps below the threshold, one non-grasp.
     archive = archive_with([1.0, 0.8, 0.6, 0.4, 0.2, 0.0], [True, True, True, True, True, False])
     ids = archive.elites.cell_id.tolist()
-    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(
-        archive, 16, generator=torch.Generator().manual_seed(0)
-    )
+    selection = SuccessUnsolvedSelection(**PAPER).select(archive, 16, generator=torch.Generator().manual_seed(0))
     assert selection.num_parents == 8 and selection.is_parent[:8].all()
     # Ranked best first and cycled as explore's, but the two successes are never parents.
     assert cells(selection) == [ids[2], ids[3], ids[4]] * 2 + [ids[2], ids[3]]
@@ -124,17 +125,13 @@ def test_success_unsolved_with_enough_unsolved_grasps_takes_the_best_once_each()
     fitness = [0.05 * i for i in range(10)] + [0.9, 0.95]  # 0.0 .. 0.45, then two successes
     archive = archive_with(fitness, [True] * 12)
     ids = archive.elites.cell_id.tolist()
-    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(
-        archive, 8, generator=torch.Generator().manual_seed(0)
-    )
+    selection = SuccessUnsolvedSelection(**PAPER).select(archive, 8, generator=torch.Generator().manual_seed(0))
     assert cells(selection) == [ids[9], ids[8], ids[7], ids[6]]
 
 
 def test_success_unsolved_with_only_successes_is_random():
     archive = archive_with([0.7, 0.8, 1.0], [True, True, True])
-    selection = SuccessUnsolvedSelection(low=LOW, high=HIGH).select(
-        archive, 16, generator=torch.Generator().manual_seed(3)
-    )
+    selection = SuccessUnsolvedSelection(**PAPER).select(archive, 16, generator=torch.Generator().manual_seed(3))
     assert selection.num_parents == 0
     check_fresh_rows(selection)
 
@@ -147,9 +144,7 @@ def test_the_two_success_readings_take_disjoint_parents():
     )
     ids = archive.elites.cell_id.tolist()
     assert success == set(ids[:3]) and unsolved == set(ids[3:6])
-    explore = set(
-        cells(ExploreSelection(low=LOW, high=HIGH).select(archive, 32, generator=torch.Generator().manual_seed(1)))
-    )
+    explore = set(cells(ExploreSelection(**PAPER).select(archive, 32, generator=torch.Generator().manual_seed(1))))
     assert explore == success | unsolved
 
 
@@ -164,7 +159,7 @@ def test_random_ignores_the_archive():
 
 def test_parent_fraction_and_odd_batch_sizes():
     archive = archive_with([0.9] * 10, [True] * 10)
-    assert ExploreSelection(low=LOW, high=HIGH).select(archive, 7, generator=torch.Generator()).num_parents == 3
+    assert ExploreSelection(**PAPER).select(archive, 7, generator=torch.Generator()).num_parents == 3
     assert (
         ExploreSelection(low=LOW, high=HIGH, parent_fraction=0.75)
         .select(archive, 8, generator=torch.Generator())
@@ -200,4 +195,4 @@ def test_make_selection_and_invalid_settings():
     with pytest.raises(QDInputError, match="parent_fraction"):
         ExploreSelection(low=LOW, high=HIGH, parent_fraction=1.5)
     with pytest.raises(QDInputError, match="batch_size"):
-        ExploreSelection(low=LOW, high=HIGH).select(GridArchive(low=LOW, high=HIGH), 0, generator=torch.Generator())
+        ExploreSelection(**PAPER).select(GridArchive(low=LOW, high=HIGH), 0, generator=torch.Generator())

@@ -38,6 +38,7 @@ from qdtraj_maniskill.robots import ROBOT_NAMES, RobotDescription, robot_descrip
 from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 
 from . import pose_arrays
+from .candidate_cache import cached_candidates
 from .cpu_io import CpuSimulationIO
 from .evaluation_state import EvaluationState
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
@@ -50,7 +51,7 @@ from .interactions import (
     make_interaction,
 )
 from .link_geometry import carried_links, link_bounds, link_shape_points
-from .link_surface import ConvexSet, covered_face_share, grasp_candidates, press_candidates, surface_shape_points
+from .link_surface import ConvexSet, covered_face_share, grasp_candidates, press_start_candidates, surface_shape_points
 from .object_loading import load_task_object, object_hold_qpos
 from .one_scene_fast_path import OneSceneEvaluationState
 from .placement import IKSolutions
@@ -65,9 +66,6 @@ HELD_DRIVE = (1e5, 1e3, 1e5)
 """(stiffness, damping, force limit) of a robot's held joints (a mobile base's, a torso's): stiff at their rest."""
 MAX_IK_CANDIDATES = 4
 """Distinct IK solutions tried per start pose before declaring a start collision."""
-PRESS_TILT_DEG = 30.0
-"""Degrees a press candidate's approach may lean from the push where none along it leaves room for
-the hand and the wrist (``link_surface.press_candidates``' ``tilt_deg``)."""
 PUSHER_GRID = 0.015
 """Metres between the points a press candidate's collision test samples inside the hand's shapes."""
 MAX_DENSE_REWARD = 5.0
@@ -341,17 +339,21 @@ class ArticulationActivationEnv(BaseEnv):
         if self._grasp_candidates is None:
             shapes, links, obstacles = self._surface_geometry
             if self.interaction.presses:
-                press = dict(others=self._press_obstacles, stroke=self.task.travel, links=links)
-                pusher = self._pusher_points()
-                poses = press_candidates(shapes, obstacles, self.push_direction(), pusher, **press)
-                if len(poses) == 0:  # no room along the axis (the body overhangs the part): lean the approach
-                    poses = press_candidates(
-                        shapes, obstacles, self.push_direction(), pusher, tilt_deg=PRESS_TILT_DEG, **press
-                    )
+                poses = cached_candidates(
+                    press_start_candidates,
+                    shapes=shapes,
+                    obstacles=obstacles,
+                    push=self.push_direction(),
+                    gripper_points=self._pusher_points(),
+                    others=self._press_obstacles,
+                    stroke=self.task.travel,
+                    links=links,
+                )
             else:
-                poses = grasp_candidates(
-                    shapes,
-                    obstacles,
+                poses = cached_candidates(
+                    grasp_candidates,
+                    shapes=shapes,
+                    obstacles=obstacles,
                     links=links,
                     opening=self.robot_description.opening,
                     finger_depth=self.robot_description.finger_depth,

@@ -458,6 +458,20 @@ def press_candidates(
     return _count_of(kept, count, rng)
 
 
+PRESS_TILT_DEG = 30.0
+"""Degrees a press candidate's approach may lean from the push where none along it leaves room for
+the hand and the wrist (:func:`press_candidates`' ``tilt_deg``)."""
+
+
+def press_start_candidates(shapes, obstacles, push, gripper_points, **options) -> np.ndarray:
+    """:func:`press_candidates` along the push, else, where the body overhangs the part and none
+    leaves room for the hand, leaning up to :data:`PRESS_TILT_DEG` from it (the env's press starts)."""
+    poses = press_candidates(shapes, obstacles, push, gripper_points, **options)
+    if len(poses) == 0:
+        poses = press_candidates(shapes, obstacles, push, gripper_points, tilt_deg=PRESS_TILT_DEG, **options)
+    return poses
+
+
 def _probes_inside(solids: ConvexSet, probes: np.ndarray, probe_groups) -> np.ndarray:
     """``[N]`` whether candidate ``n``'s probe points ``probes[n]`` enter ``solids``: the
     ``(probe indices, depth)`` groups are tried in order, and a candidate leaves at its first

@@ -468,7 +468,7 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     from qdtraj_maniskill.uses.settings import (
         DEFAULT_INSPECT_ENOUGH_SUCCESSES,
         DEFAULT_INSPECT_EVALUATIONS,
-        INSPECT_EVALUATION_ROUND,
+        INSPECT_FIRST_ROUND,
     )
 
     parser = _subparser(subparsers, "inspect")
@@ -483,7 +483,7 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--enough-successes", type=int, default=DEFAULT_INSPECT_ENOUGH_SUCCESSES, metavar="K",
-        help=f"stop after the round of {INSPECT_EVALUATION_ROUND} evaluations in which K have succeeded; "
+        help=f"after the first {INSPECT_FIRST_ROUND} evaluations, stop at the one that brings the successes to K; "
         "0: run them all (default: %(default)s)",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")

@@ -178,7 +178,7 @@ Builds the task once and measures:
   reach        the share of random start poses the arm reaches, and of those the share that
                start touching the object;
   outcomes     of random evaluations (unreachable, start collision, no grasp, partial,
-               success), in rounds until --enough-successes have succeeded;
+               success), at least 64, until --enough-successes have succeeded;
   release      with partial grasps only: what the robot pressed on before it let go.
 It ends with one verdict line, the most likely cause and its remedy, and draws the part at
 s_init and s_target with the search region and the robot base (--picture).

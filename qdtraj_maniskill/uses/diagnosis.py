@@ -13,10 +13,10 @@
   ``surface``: the surface sampler's varied grasp candidates), split into unreachable, start
   collision, no grasp, grasp with fitness 0, partial and success, with the detach-step
   histogram of the grasps; **reach** is the share of them the arm's IK places, and of those the
-  share that start touching the object. They run in rounds of ``EVALUATION_ROUND`` and stop
-  after the round in which ``enough_successes`` have succeeded: the verdict is then "ok", and
-  successful evaluations, which run the whole schedule, are what made a diagnosis of an easy
-  task slow;
+  share that start touching the object. The first ``FIRST_ROUND`` always run; after them the
+  diagnosis stops at the evaluation that brings the successes to ``enough_successes``: the
+  verdict is then "ok", and successful evaluations, which run the whole schedule, are what made
+  a diagnosis of an easy task slow;
 * **placement**: the base pose and how it was chosen (given, or placed from the geometry), and
   the placement model's view of it (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`): the
   reach it holds over the part's motion, and whether it stands inside the part's sweep;
@@ -64,11 +64,11 @@ from qdtraj_maniskill.uses.diagnosis_picture import plot_diagnosis
 from qdtraj_maniskill.uses.settings import (
     DEFAULT_INSPECT_ENOUGH_SUCCESSES,
     DEFAULT_INSPECT_EVALUATIONS,
-    INSPECT_EVALUATION_ROUND,
+    INSPECT_FIRST_ROUND,
 )
 
 DEFAULT_EVALUATIONS = DEFAULT_INSPECT_EVALUATIONS
-EVALUATION_ROUND = INSPECT_EVALUATION_ROUND
+FIRST_ROUND = INSPECT_FIRST_ROUND
 BLOCKED_FRACTION = 0.05
 """Free motion below this share of the travel: the drive cannot move the joint at all."""
 SWALLOWED_FRACTION = 0.3
@@ -622,8 +622,8 @@ def diagnose_task(
             ``uniform`` in the search region with orientations uniform on SO(3), or ``surface``
             (:class:`~qdtraj_maniskill.qd.surface_sampling.SurfaceSampler` on the env's
             ``grasp_candidates()``, ``uniform`` when there are none).
-        enough_successes: stop after the round of ``EVALUATION_ROUND`` evaluations in which
-            this many have succeeded (the first evaluations are the same either way);
+        enough_successes: after the first ``FIRST_ROUND`` evaluations, stop at the one that brings
+            the successes to this many (the first evaluations are the same either way);
             ``None`` or ``0``: run all ``evaluations``.
         remedies: the task loads with the loader's own choices (``RunConfig.remedies``).
         search: a run's final counts (``evaluations``, ``grasps``, ``successes``): the verdict
@@ -684,11 +684,10 @@ def diagnose_task(
         else:
             genotypes = genotype_sampler(env, int(evaluations), generator)
         results, successes = [], 0
-        for first in range(0, len(genotypes), EVALUATION_ROUND):
-            for i in range(first, min(first + EVALUATION_ROUND, len(genotypes))):
-                results.append(env.evaluate_genotypes(genotypes[i : i + 1], seed=seed))
-                successes += bool(results[-1].success[0])
-            if enough_successes and successes >= enough_successes:
+        for i in range(len(genotypes)):
+            results.append(env.evaluate_genotypes(genotypes[i : i + 1], seed=seed))
+            successes += bool(results[-1].success[0])
+            if enough_successes and successes >= enough_successes and i + 1 >= FIRST_ROUND:
                 break
         names = sum((classify(r) for r in results), [])
         partial = [i for i, name in enumerate(names) if name == "partial"]

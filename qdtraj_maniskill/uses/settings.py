@@ -8,10 +8,12 @@ from qdtraj_maniskill.robots import ARM_NAMES
 # --- qdtraj inspect -----------------------------------------------------------------------------
 DEFAULT_INSPECT_EVALUATIONS = 256
 """Random evaluations of ``qdtraj inspect`` (:func:`qdtraj_maniskill.uses.diagnosis.diagnose_task`), at most."""
-DEFAULT_INSPECT_ENOUGH_SUCCESSES = 16
-"""``qdtraj inspect`` stops after the round of evaluations in which this many have succeeded."""
-INSPECT_EVALUATION_ROUND = 64
-"""Random evaluations of ``qdtraj inspect`` between two looks at the successes so far."""
+DEFAULT_INSPECT_ENOUGH_SUCCESSES = 8
+"""``qdtraj inspect`` stops at the evaluation that brings the successes to this many (after its
+first round): the verdict is then "ok", and every further success runs the whole schedule."""
+INSPECT_FIRST_ROUND = 64
+"""Random evaluations ``qdtraj inspect`` always runs before it may stop: the shares it reports
+(reach, start collisions, outcomes) rest on them."""
 
 # --- qdtraj replay / export ---------------------------------------------------------------------
 REPLAY_VARIANTS = {"joint": "pd_joint_pos", "ee": "pd_ee_delta_pose"}

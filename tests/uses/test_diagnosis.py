@@ -414,21 +414,31 @@ def test_inspect_draws_with_the_surface_sampler_and_a_run_diagnoses_with_its_own
 
 
 def test_inspect_stops_once_enough_evaluations_succeed(monkeypatch):
-    monkeypatch.setattr(diagnosis, "EVALUATION_ROUND", 8)
+    monkeypatch.setattr(diagnosis, "FIRST_ROUND", 8)
     classify = diagnosis.classify
     rows: list[tuple[str, float]] = []
     monkeypatch.setattr(
         diagnosis, "classify", lambda r: rows.append((classify(r)[0], float(r.fitness[0]))) or classify(r)
     )
     kwargs = dict(evaluations=24, sampler="surface", seed=0, picture=None)
+    full = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=0, **kwargs)
+    assert full.evaluations == full.evaluations_asked == 24 and "stopped" not in full.report()
+    full_rows, rows[:] = list(rows), []
+    successes = [i for i, (name, _) in enumerate(full_rows) if name == "success"]
+    assert len(successes) >= 2, "the box's door: the surface sampler's start poses succeed often"
+    # Enough successes within the first round: the whole first round still runs.
     stopped = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=1, **kwargs)
     assert stopped.outcomes["success"] >= 1 and stopped.evaluations == 8 and stopped.evaluations_asked == 24
     assert "stopped after 8 of 24" in stopped.report() and stopped.cause == "ok"
     # The evaluations it ran are the first ones of the diagnosis that runs them all.
-    stopped_rows, rows[:] = list(rows), []
-    full = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=0, **kwargs)
-    assert full.evaluations == full.evaluations_asked == 24 and "stopped" not in full.report()
-    assert rows[:8] == stopped_rows
+    assert rows == full_rows[:8]
+    # After the first round it stops at the evaluation that brings the successes to K.
+    rows[:] = []
+    monkeypatch.setattr(diagnosis, "FIRST_ROUND", 1)
+    enough = len(successes)
+    exact = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=enough, **kwargs)
+    assert exact.evaluations == max(successes) + 1 and exact.outcomes["success"] == enough
+    assert rows == full_rows[: max(successes) + 1]
     with pytest.raises(ValueError, match="enough_successes"):
         diagnosis.diagnose_task("experimental_box:hinge_close", evaluations=8, enough_successes=-1)
 

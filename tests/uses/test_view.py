@@ -557,6 +557,23 @@ def test_a_run_whose_objects_moved_names_the_path_and_opens_with_partnet_dir(pan
         app.stop()
 
 
+def test_a_run_without_its_task_record_reloads_the_task_with_its_own_settings(panda_run, tmp_path, monkeypatch):
+    """No ``task_info`` in summary.json: the task is resolved from the run's config, its remedies
+    setting included (a ``remedies: off`` run is not placed again), only ``--partnet-dir`` overridden."""
+    from qdtraj_maniskill.runs.config import RunConfig
+
+    run = tmp_path / "run"
+    shutil.copytree(panda_run, run)
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    (run / "config.yaml").write_text(yaml.safe_dump({**config, "remedies": "off"}))
+    (run / "summary.json").write_text(json.dumps({"final": {}}))
+    loaded, real = [], RunConfig.load_task
+    monkeypatch.setattr(RunConfig, "load_task", lambda self: loaded.append(self) or real(self))
+    assert load_view_run(run).task == load_task(config["task"], remedies=False)
+    load_view_run(run, partnet_dir=tmp_path)
+    assert [(c.remedies, c.partnet_dir) for c in loaded] == [("off", None), ("off", str(tmp_path))]
+
+
 # ---------------------------------------------------------------------- a real browser
 
 BROWSER_ARGS = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]

@@ -22,7 +22,7 @@ from qdtraj_maniskill.core.safe_load import CorruptFileError
 from qdtraj_maniskill.partnet import PARTNET_URDF, describe_object, partnet_urdf
 from qdtraj_maniskill.runs.config import RunConfig
 from qdtraj_maniskill.runs.fingerprint import file_sha256
-from qdtraj_maniskill.tasks import ActivationTask, TaskError, URDFError, load_task
+from qdtraj_maniskill.tasks import ActivationTask, TaskError, URDFError
 from qdtraj_maniskill.uses.settings import REPLAY_VARIANTS
 
 from .archive_arrays import ArchiveArrays, read_archive_arrays
@@ -168,11 +168,8 @@ def _run_task(path: Path, config: RunConfig, summary: dict, partnet_dir: str | o
         except URDFError as error:
             missing = error
     try:
-        return load_task(
-            config.task,
-            partnet_dir=partnet_dir if partnet_dir is not None else config.partnet_dir,
-            robot=config.robot,
-        )
+        # The run's own settings (its remedies included), only the object folder overridden.
+        return (config if partnet_dir is None else config.replace(partnet_dir=str(partnet_dir))).load_task()
     except (URDFError, TaskError) as error:
         reason = missing if missing is not None else error
         raise ViewInputError(

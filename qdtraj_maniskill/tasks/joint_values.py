@@ -41,7 +41,8 @@ def task_joint_and_limits(
     if joint.type == "continuous":
         raise where.error(
             "joint",
-            f"'{raw}' is a continuous joint (no range); a task needs a revolute or prismatic joint with finite limits",
+            f"'{raw}' is a continuous joint (no range); a task needs a revolute or prismatic joint with finite limits "
+            "(knobs and dials are not supported yet)",
         )
     if joint.type not in TASK_JOINT_TYPES:
         raise where.error("joint", f"'{raw}' is a {joint.type} joint, not movable by a task; movable joints: {movable}")

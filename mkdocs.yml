@@ -65,6 +65,7 @@ nav:
           - Study at batch 1,000, table: results/study_b1000/table.md
           - Sample suite, today's defaults: results/sample_suite.md
           - Sample suite, reference (uniform, hulls): results/suite_table.md
+          - Development suite, 0.5.0 (three quarters of parents): results/dev_suite_parents.md
           - Development suite, 0.4.0 (open-cell retries): results/dev_suite_open_cells.md
           - Development suite, the defaults alone, 0.3.0: results/dev_suite_defaults.md
           - Development suite: results/dev_suite.md

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import scipy
 
+from qdtraj_maniskill.core import result
 from qdtraj_maniskill.core.atomic import atomic_write_with
 
 from . import link_surface
@@ -65,9 +66,11 @@ def cached_candidates(compute: Callable[..., np.ndarray], **inputs) -> np.ndarra
 
 def candidates_key(compute: Callable[..., np.ndarray], inputs: dict) -> str:
     """The hex digest naming ``compute(**inputs)``'s cache file: the inputs, the source of
-    ``compute``'s module and of :mod:`.link_surface`, numpy's and scipy's versions."""
+    ``compute``'s module, of :mod:`.link_surface` and of the success threshold's module, numpy's
+    and scipy's versions."""
     digest = hashlib.sha256()
-    sources = {inspect.getsourcefile(compute), inspect.getsourcefile(link_surface)}
+    # The candidates' code: compute's module, link_surface and what it reads from core.result (SUCCESS_THRESHOLD).
+    sources = {inspect.getsourcefile(module) for module in (link_surface, result)} | {inspect.getsourcefile(compute)}
     for source in sorted(sources):
         digest.update(Path(source).read_bytes())
     digest.update(f"{compute.__module__}.{compute.__qualname__}|{np.__version__}|{scipy.__version__}".encode())

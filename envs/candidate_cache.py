@@ -23,7 +23,7 @@ import numpy as np
 import scipy
 
 from qdtraj_maniskill.core import result
-from qdtraj_maniskill.core.atomic import atomic_write_with
+from qdtraj_maniskill.core.atomic import atomic_write_bytes
 
 from . import link_surface
 from .object_loading import decomposition_cache_dir
@@ -58,7 +58,7 @@ def cached_candidates(compute: Callable[..., np.ndarray], **inputs) -> np.ndarra
     np.save(buffer, poses, allow_pickle=False)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_with(path, lambda handle: handle.write(buffer.getvalue()))
+        atomic_write_bytes(path, buffer.getvalue())
     except OSError as error:
         _log.debug("start candidates not cached (%s)", error)
     return poses

@@ -491,6 +491,10 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
         "--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
         help="what draws the random evaluations, as a run's --sampler (default: %(default)s)",
     )  # fmt: skip
+    parser.add_argument(
+        "--num-workers", type=int, default=None, metavar="N",
+        help="worker processes of the random evaluations; 0: in this process (default: one per core)",
+    )  # fmt: skip
     add_remedies(parser)
     parser.add_argument(
         "--picture", default=None, help="PNG to write (default: runs/inspect/<task>.png; 'none' for no picture)"
@@ -521,7 +525,7 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
         result = diagnose_task(
             args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed,
             picture=picture, sampler=args.sampler, enough_successes=args.enough_successes,
-            remedies=args.remedies == "auto",
+            remedies=args.remedies == "auto", num_workers=args.num_workers,
         )  # fmt: skip
     except ValueError as error:
         # The env's own argument checks raise plain ValueErrors; QDTrajErrors reach main().

@@ -126,6 +126,9 @@ class Evaluator:
         ray_address: the Ray cluster of ``backend="ray"``: ``None`` starts Ray on this machine
             (or joins ``$RAY_ADDRESS``), ``"auto"`` joins the one ``ray start`` runs here,
             ``"host:port"`` joins that head node. Unused when this process is already connected.
+        background_start: CPU workers only: return once the worker processes are started; they
+            build their envs meanwhile, and the first call that needs them waits for them (and
+            raises a worker's build error there).
 
     Raises:
         EvaluatorSettingsError: an unknown ``backend``, or ``ray_address`` without it.
@@ -148,6 +151,7 @@ class Evaluator:
         env_kwargs: dict[str, Any] | None = None,
         backend: str = "local",
         ray_address: str | None = None,
+        background_start: bool = False,
     ):
         if backend not in BACKENDS:
             raise EvaluatorSettingsError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -165,6 +169,8 @@ class Evaluator:
             **(env_kwargs or {}),
         }
         self._workers: list[tuple[Any, Any]] = []
+        self._building = False
+        """The workers are started and have not all said that their envs are built."""
         self._closed = False
         self._env = None
         self._candidates: torch.Tensor | None = None
@@ -182,6 +188,8 @@ class Evaluator:
                 self._region, self._layout = describe_env(self._env)
             else:
                 self._start_workers(num_workers, task_dict)
+                if not background_start:
+                    self._wait_for_workers()
         elif sim_backend in ("physx_cuda", "cuda", "gpu"):
             self._env = make_env(task_dict, self.robot, "physx_cuda", num_envs, self._env_kwargs)
             self.device = self._env.device
@@ -202,10 +210,21 @@ class Evaluator:
                     # is an EOF on ``parent``, not a wait that never ends.
                     child.close()
                     self._workers.append((parent, process))
+        except BaseException:
+            self.close()
+            raise
+        self._building = True
+
+    def _wait_for_workers(self) -> None:
+        """Waits until every started worker has built its env (once)."""
+        if not self._building:
+            return
+        try:
             descriptions = [self._receive(parent) for parent, _ in self._workers]
         except BaseException:
             self.close()  # a worker that failed to start its env: none is left running
             raise
+        self._building = False
         (low, high), self._layout = descriptions[0]
         self._region = (torch.from_numpy(low), torch.from_numpy(high))
 
@@ -266,9 +285,11 @@ class Evaluator:
     def _check_open(self) -> None:
         if self._closed:
             raise ClosedError("the Evaluator is closed (close() was called): make a new one")
+        self._wait_for_workers()
 
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(low, high)``: the task's moving part's bounding box in the object frame, plus the env's margin."""
+        self._wait_for_workers()
         return self._region[0].clone(), self._region[1].clone()
 
     def grasp_candidates(self) -> torch.Tensor:
@@ -292,6 +313,7 @@ class Evaluator:
     @property
     def result_layout(self) -> FieldLayout:
         """Per-row shape and dtype of each field of :meth:`evaluate`'s result (``EvaluationResult.layout``)."""
+        self._wait_for_workers()
         return dict(self._layout)
 
     @property
@@ -372,10 +394,14 @@ class Evaluator:
             self._ray_pool.close()
             self._ray_pool = None
         for parent, process in self._workers:
+            if self._building:  # still building its env: nothing of it to keep
+                process.kill()
+                continue
             try:
                 parent.send(("close", None))
             except (BrokenPipeError, OSError):
                 pass
+        self._building = False
         for _, process in self._workers:
             process.join(timeout=10)
             if process.is_alive():

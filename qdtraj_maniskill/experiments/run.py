@@ -172,6 +172,7 @@ def _diagnose_run(config: RunConfig, search: dict | None = None) -> str:
     return diagnose_task(
         config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS,
         seed=config.seed, sampler=config.sampler, remedies=config.remedies == "auto", search=search,
+        num_workers=config.num_workers,
     ).verdict  # fmt: skip
 
 

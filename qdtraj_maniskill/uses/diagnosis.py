@@ -16,7 +16,9 @@
   share that start touching the object. The first ``FIRST_ROUND`` always run; after them the
   diagnosis stops at the evaluation that brings the successes to ``enough_successes``: the
   verdict is then "ok", and successful evaluations, which run the whole schedule, are what made
-  a diagnosis of an easy task slow;
+  a diagnosis of an easy task slow. They run in worker processes, one per core (the
+  :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` of a run, started while this process
+  builds its own env), with the results of the same evaluations in this process;
 * **placement**: the base pose and how it was chosen (given, or placed from the geometry), and
   the placement model's view of it (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`): the
   reach it holds over the part's motion, and whether it stands inside the part's sweep;
@@ -48,6 +50,7 @@ the robot base and its reach (matplotlib Agg, no render device).
 from __future__ import annotations
 
 import collections
+import os
 import re
 import time
 from dataclasses import asdict, dataclass, field
@@ -605,6 +608,7 @@ def diagnose_task(
     enough_successes: int | None = DEFAULT_INSPECT_ENOUGH_SUCCESSES,
     remedies: bool = True,
     search: dict | None = None,
+    num_workers: int | None = None,
 ) -> Diagnosis:
     """Diagnoses one task (module docstring); no search.
 
@@ -628,15 +632,18 @@ def diagnose_task(
         remedies: the task loads with the loader's own choices (``RunConfig.remedies``).
         search: a run's final counts (``evaluations``, ``grasps``, ``successes``): the verdict
             then speaks of what the search found.
+        num_workers: worker processes of the random evaluations; ``None``: one per core (none on
+            a single core); ``0``: in this process. The diagnosis is the same either way.
 
     Returns:
         The :class:`Diagnosis`.
 
     Raises:
         TaskError, URDFError: the task does not load (the errors ``qdtraj run`` gives).
-        ValueError: ``evaluations < 1`` or ``enough_successes < 0``.
+        ValueError: ``evaluations < 1``, ``enough_successes < 0`` or ``num_workers < 0``.
         QDInputError: an unknown ``sampler``.
     """
+    from qdtraj_maniskill.core.genotypes import as_genotype_tensor, validate_genotypes
     from qdtraj_maniskill.envs.link_geometry import link_shape_points
     from qdtraj_maniskill.envs.probes import (
         free_motion,
@@ -655,12 +662,19 @@ def diagnose_task(
         raise ValueError(f"evaluations must be >= 1, got {evaluations}")
     if enough_successes is not None and int(enough_successes) < 0:
         raise ValueError(f"enough_successes must be >= 0, got {enough_successes}")
+    if num_workers is not None and int(num_workers) < 0:
+        raise ValueError(f"num_workers must be >= 0, got {num_workers}")
     check_sampler(sampler)
     started = time.perf_counter()
     task = load_task(task, partnet_dir=partnet_dir, remedies=remedies, robot=robot)
-    placement = _assess_placement(task, robot or task.robot)
-    relief = part_relief(task)
-    env = _make_env(task, robot)
+    workers = _start_workers(task, robot, seed, num_workers)
+    try:
+        placement = _assess_placement(task, robot or task.robot)
+        relief = part_relief(task)
+        env = _make_env(task, robot)
+    except BaseException:
+        _close_workers(workers)
+        raise
     interaction = env.interaction.name
     covered = env.press_face_covered() if env.interaction.presses else None
     pressable = len(torch.unique(env.grasp_candidates(), dim=0)) if env.interaction.presses else None
@@ -683,32 +697,32 @@ def diagnose_task(
             genotypes = initial_population(int(evaluations), low=low, high=high, generator=generator)
         else:
             genotypes = genotype_sampler(env, int(evaluations), generator)
-        results, successes = [], 0
-        for i in range(len(genotypes)):
-            results.append(env.evaluate_genotypes(genotypes[i : i + 1], seed=seed))
-            successes += bool(results[-1].success[0])
-            if enough_successes and successes >= enough_successes and i + 1 >= FIRST_ROUND:
-                break
+        # The evaluations' own genotypes, as a run's Evaluator hands them to its env; the probes
+        # below evaluate again what they say (an env normalises the quaternions it is handed once
+        # more: a unit quaternion may move by an ulp, core.genotypes.unit_quaternions).
+        checked = validate_genotypes(as_genotype_tensor(genotypes, name="genotypes"))
+        results = _random_evaluations(env, workers, genotypes, checked, seed, enough_successes)
+        successes = sum(bool(r.success[0]) for r in results)
         names = sum((classify(r) for r in results), [])
         partial = [i for i, name in enumerate(names) if name == "partial"]
         release, lost_at = None, None
         if partial and successes == 0:
             best = max(partial, key=lambda i: float(results[i].fitness[0]))
-            release = grasp_release(env, genotypes[best], seed=seed)
+            release = grasp_release(env, checked[best], seed=seed)
             if hasattr(env.robot_setup, "ik_solver"):
-                lost = reach_along_motion(env, genotypes[best : best + 1], count=REACH_POSITIONS).lost_at()[0]
+                lost = reach_along_motion(env, checked[best : best + 1], count=REACH_POSITIONS).lost_at()[0]
                 lost_at = None if np.isnan(lost) else float(lost)
         collided = [i for i, name in enumerate(names) if name == "start_collision"][:START_PROBES]
         contact_counts, kind_counts = collections.Counter(), collections.Counter()
         for i in collided:
-            pairs = set(start_contacts(env, genotypes[i], seed=seed))
+            pairs = set(start_contacts(env, checked[i], seed=seed))
             contact_counts.update(pairs)
             kind_counts.update(contact_kinds(pairs, tuple(moving_part)))
         arm_shapes = None
         if picture is not None:
             reached = [i for i, name in enumerate(names) if name not in ("unreachable",)]
             if reached:  # the arm at a sample start: the first reachable one, as the reset placed it
-                env.reset(seed=seed, options={"genotypes": genotypes[reached[0] : reached[0] + 1]})
+                env.reset(seed=seed, options={"genotypes": checked[reached[0] : reached[0] + 1]})
                 arm_shapes = link_shape_points(env.agent.robot.get_links(), _identity_pose())
             sweep_shapes = [object_shapes(env, float(v)) for v in np.linspace(task.s_init, task.s_target, 5)[1:-1]]
         shapes_target = object_shapes(env, task.s_target) if picture is not None else None
@@ -716,6 +730,7 @@ def diagnose_task(
         close_steps = env.schedule.close_steps
     finally:
         env.close()
+        _close_workers(workers)
     outcomes = {name: names.count(name) for name in OUTCOMES}
     detach = collections.Counter(
         int(r.detach_step[0]) for r, n in zip(results, names) if n in ("grasp_fitness_0", "partial", "success")
@@ -781,6 +796,53 @@ def diagnose_task(
             )
         )
     return _replace(diagnosis, cause=cause, verdict=line, seconds=time.perf_counter() - started, picture=figure_path)
+
+
+def _start_workers(task, robot: str | None, seed: int, num_workers: int | None):
+    """The :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` of the random evaluations,
+    its workers building their envs while this process builds its own; None evaluates in this
+    process."""
+    from qdtraj_maniskill.evaluation.evaluator import Evaluator
+    from qdtraj_maniskill.runs.fingerprint import evaluated_interaction
+
+    if num_workers is None:
+        cores = os.cpu_count() or 1
+        num_workers = cores if cores > 1 else 0
+    if int(num_workers) == 0:
+        return None
+    interaction = evaluated_interaction(task, "adaptive")  # what this process's env evaluates with
+    return Evaluator(
+        task, robot=robot, num_workers=int(num_workers), seed=seed, interaction=interaction, background_start=True
+    )
+
+
+def _close_workers(workers) -> None:
+    if workers is not None:
+        workers.close()
+
+
+def _random_evaluations(env, workers, genotypes, checked, seed: int, enough_successes: int | None) -> list:
+    """One result per evaluation of ``genotypes``, in order: the first ``FIRST_ROUND``, then up to
+    the one that brings the successes to ``enough_successes``. Workers evaluate a few rows per
+    worker at a time and the rows past the stop are dropped, so the list is the one this
+    process's env gives row by row for ``checked``, ``genotypes`` validated (what the
+    Evaluator hands its envs)."""
+    from qdtraj_maniskill.evaluation.one_env import evaluate_rows
+
+    results, successes, start = [], 0, 0
+    while start < len(genotypes):
+        if workers is None:
+            size, chunk = 1, evaluate_rows(env, checked[start : start + 1], seed)
+        else:
+            size = max(FIRST_ROUND - start, 4 * workers.num_workers)
+            chunk = workers.evaluate(genotypes[start : start + size])
+        for row in range(chunk.fitness.shape[0]):
+            results.append(chunk.index(slice(row, row + 1)))
+            successes += bool(results[-1].success[0])
+            if enough_successes and successes >= enough_successes and len(results) >= FIRST_ROUND:
+                return results
+        start += size
+    return results
 
 
 def _identity_pose():

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from qdtraj_maniskill.assets.box_handles import handle_genotype
+from qdtraj_maniskill.core.errors import ClosedError
 from qdtraj_maniskill.core.genotypes import GenotypeError, random_genotypes
 from qdtraj_maniskill.evaluation.evaluator import Evaluator
 
@@ -25,7 +26,11 @@ def test_workers_match_in_process_and_order():
         expected = local.evaluate(genotypes)
         low, high = local.search_region()
         layout = local.result_layout
-    with Evaluator("experimental_box:slider_open", robot="floating_panda_gripper", num_workers=2) as pool:
+    # Started in the background: the first call that needs the workers waits for their envs.
+    pool = Evaluator(
+        "experimental_box:slider_open", robot="floating_panda_gripper", num_workers=2, background_start=True
+    )
+    with pool:
         assert pool.num_workers == 2
         got = pool.evaluate(genotypes)
         assert all(torch.equal(a, b) for a, b in zip(pool.search_region(), (low, high)))
@@ -36,6 +41,15 @@ def test_workers_match_in_process_and_order():
     assert torch.equal(single.fitness, expected.fitness[-1:])
     got.check_layout(layout)
     assert bool(got.success[0:5].any()) and not bool(got.grasp_success[-1])
+
+
+def test_closed_while_its_workers_build_it_leaves_none_running():
+    pool = Evaluator("experimental_box:slider_open", num_workers=2, background_start=True)
+    processes = [process for _, process in pool._workers]
+    pool.close()
+    assert processes and not any(process.is_alive() for process in processes)
+    with pytest.raises(ClosedError):
+        pool.evaluate(_batch())
 
 
 def test_evaluator_rejects_bad_batches():

@@ -420,7 +420,7 @@ def test_inspect_stops_once_enough_evaluations_succeed(monkeypatch):
     monkeypatch.setattr(
         diagnosis, "classify", lambda r: rows.append((classify(r)[0], float(r.fitness[0]))) or classify(r)
     )
-    kwargs = dict(evaluations=24, sampler="surface", seed=0, picture=None)
+    kwargs = dict(evaluations=24, sampler="surface", seed=0, picture=None, num_workers=0)
     full = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=0, **kwargs)
     assert full.evaluations == full.evaluations_asked == 24 and "stopped" not in full.report()
     full_rows, rows[:] = list(rows), []
@@ -439,6 +439,18 @@ def test_inspect_stops_once_enough_evaluations_succeed(monkeypatch):
     exact = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=enough, **kwargs)
     assert exact.evaluations == max(successes) + 1 and exact.outcomes["success"] == enough
     assert rows == full_rows[: max(successes) + 1]
+    # Two workers evaluate four rows each at a time; the rows past the stop are dropped, and the
+    # diagnosis is the one of this process.
+    rows[:] = []
+    parallel = diagnosis.diagnose_task(
+        "experimental_box:hinge_close", enough_successes=enough, **{**kwargs, "num_workers": 2}
+    )
+    assert rows == full_rows[: max(successes) + 1]
+    assert (parallel.evaluations, parallel.outcomes, parallel.detach_steps, parallel.best_fitness) == (
+        exact.evaluations, exact.outcomes, exact.detach_steps, exact.best_fitness,
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="num_workers"):
+        diagnosis.diagnose_task("experimental_box:hinge_close", evaluations=8, num_workers=-1)
     with pytest.raises(ValueError, match="enough_successes"):
         diagnosis.diagnose_task("experimental_box:hinge_close", evaluations=8, enough_successes=-1)
 

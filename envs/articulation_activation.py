@@ -478,11 +478,12 @@ class ArticulationActivationEnv(BaseEnv):
             super()._load_agent(options, self._robot_base_pose())
 
     def _robot_base_pose(self) -> sapien.Pose:
-        """The robot root's world pose: the task's ``robot_pose`` times the robot's ``base_mount``."""
+        """The robot root's world pose: the task's ``robot_pose`` times the robot's ``base_mount``,
+        on the ground where the pose's height lowers the arm's lift (``RobotDescription.root_and_lift``)."""
         mount = self.robot_description.base_mount
-        return sapien.Pose(p=self.task.robot_pose[:3], q=self.task.robot_pose[3:]) * sapien.Pose(
-            p=mount[:3], q=mount[3:]
-        )
+        x, y, z = self.task.robot_pose[:3]
+        root_height, _ = self.robot_description.root_and_lift(z)
+        return sapien.Pose(p=(x, y, root_height), q=self.task.robot_pose[3:]) * sapien.Pose(p=mount[:3], q=mount[3:])
 
     def _load_scene(self, options: dict):
         self.object: Articulation = load_task_object(self.scene, self.task)
@@ -505,8 +506,14 @@ class ArticulationActivationEnv(BaseEnv):
         """The link placed at the genotype pose (``RobotDescription.tcp_link``)."""
         if self.robot_setup is None:
             base = self._robot_base_pose()
+            _, lift = description.root_and_lift(self.task.robot_pose[2])
             self.robot_setup = make_robot_setup(
-                self.agent, description, self.tcp_link, _batched_pose((*base.p, *base.q), self.device), self._ik_starts
+                self.agent,
+                description,
+                self.tcp_link,
+                _batched_pose((*base.p, *base.q), self.device),
+                self._ik_starts,
+                lift,
             )
         self.robot_setup.after_reconfigure(self.agent)
         self.task_joint_index = self.object.get_active_joints().index(self.task_joint)

@@ -16,9 +16,10 @@ from . import pose_arrays
 from .placement import ArmIKSolver, FloatingRootPlacer, IKSolutions
 
 
-def rest_configuration(agent, robot: RobotDescription) -> np.ndarray:
+def rest_configuration(agent, robot: RobotDescription, lift: float = 0.0) -> np.ndarray:
     """``[dof]`` float64: the robot's rest (``robot.rest_qpos``, else ManiSkill's ``rest``
-    keyframe, else zeros) with the gripper joints open."""
+    keyframe, else zeros) with the gripper joints open and the lift joint ``lift`` metres from
+    its rest position (``RobotDescription.root_and_lift``)."""
     articulation = agent.robot
     active = articulation.get_active_joints()
     if robot.rest_qpos is not None:
@@ -30,6 +31,8 @@ def rest_configuration(agent, robot: RobotDescription) -> np.ndarray:
     rest = np.asarray(rest, dtype=np.float64)
     for name, value in zip(robot.gripper_joints, robot.gripper_open):
         rest[active.index(articulation.joints_map[name])] = value
+    if lift:
+        rest[active.index(articulation.joints_map[robot.lift_joint])] += lift
     return rest
 
 
@@ -64,9 +67,9 @@ class RobotSetup(ABC):
 class ArmSetup(RobotSetup):
     """An arm at its nominal base pose, placed by multi-start IK (``ArmIKSolver``)."""
 
-    def __init__(self, agent, robot: RobotDescription, tcp: Link, base_pose: Pose, num_starts: int):
+    def __init__(self, agent, robot: RobotDescription, tcp: Link, base_pose: Pose, num_starts: int, lift: float = 0.0):
         self.drive_joint_names = list(robot.drive_joints)
-        self.rest_qpos = rest_configuration(agent, robot)
+        self.rest_qpos = rest_configuration(agent, robot, lift)
         self.base_pose = base_pose
         self._base_from_world = pose_arrays.inverse(base_pose.raw_pose.cpu().numpy())
         ik = robot.ik
@@ -111,8 +114,10 @@ class FloatingGripperSetup(RobotSetup):
         ]
 
 
-def make_robot_setup(agent, robot: RobotDescription, tcp: Link, base_pose: Pose, ik_starts: int) -> RobotSetup:
-    """The setup of ``robot`` (its description's ``kind``)."""
+def make_robot_setup(
+    agent, robot: RobotDescription, tcp: Link, base_pose: Pose, ik_starts: int, lift: float = 0.0
+) -> RobotSetup:
+    """The setup of ``robot`` (its description's ``kind``); ``lift``: the arm's lift offset (an arm's)."""
     if robot.is_arm:
-        return ArmSetup(agent, robot, tcp, base_pose, ik_starts)
+        return ArmSetup(agent, robot, tcp, base_pose, ik_starts, lift)
     return FloatingGripperSetup(agent, robot, tcp)

@@ -153,6 +153,12 @@ class RobotDescription:
             (the floating gripper: zeros, gripper open).
         held_joints: joints neither IK nor the evaluation moves (a mobile base's, a torso's, a
             head's), held stiffly at their rest positions.
+        lift_joint: a held vertical prismatic joint that carries the whole arm (a torso lift),
+            raised at rest; ``None``: none. A base height below the ground (a task's
+            ``robot_pose`` z, down to ``-lift_travel``) lowers the arm on it by that much and
+            leaves the base on the ground (:meth:`root_and_lift`): ``robot_pose: auto`` chooses
+            it as it chooses a pedestal.
+        lift_travel: metres the lift lowers the arm from its rest position at most.
         base_mount: the robot root's pose in the frame of the task's ``robot_pose`` (whose x axis
             faces the object): a robot whose arm points along its base's y axis is turned.
         ik: :class:`IKSettings`.
@@ -177,6 +183,8 @@ class RobotDescription:
     tcp_frame: TCPFrame | None = None
     rest_qpos: tuple[float, ...] | None = None
     held_joints: tuple[str, ...] = ()
+    lift_joint: str | None = None
+    lift_travel: float = 0.0
     base_mount: tuple[float, ...] = IDENTITY_POSE
     ik: IKSettings = field(default_factory=IKSettings)
     reach: ReachMap | None = None
@@ -193,6 +201,23 @@ class RobotDescription:
             raise ValueError(f"robot {self.name}: a TCP frame is added as the link {ADDED_TCP_LINK}")
         if self.kind == "arm" and self.reach is None:
             raise ValueError(f"robot {self.name}: an arm needs its reach map")
+        if (self.lift_joint is None) != (self.lift_travel == 0.0) or self.lift_travel < 0:
+            raise ValueError(f"robot {self.name}: a lift joint needs its travel (> 0 m), and only it")
+        if self.lift_joint is not None and self.lift_joint not in self.held_joints:
+            raise ValueError(f"robot {self.name}: the lift joint {self.lift_joint} must be a held joint")
+
+    @property
+    def lowest_base_height(self) -> float:
+        """Metres: the lowest base height a task may give (``-lift_travel``; 0 without a lift)."""
+        return -self.lift_travel
+
+    def root_and_lift(self, height: float) -> tuple[float, float]:
+        """``(root height, lift offset)`` of a base at ``height``: below the ground the lift lowers
+        the arm by ``-height`` from its rest position (offset ``height``) and the root stays on
+        the ground; otherwise the root stands at ``height`` (on a pedestal) and the lift at rest."""
+        if self.lift_joint is None or height >= 0.0:
+            return float(height), 0.0
+        return 0.0, float(height)
 
     @property
     def is_arm(self) -> bool:

@@ -2,11 +2,14 @@
 base, a torso lift, a head, a 7-DOF arm and a two-finger parallel gripper (10 cm open).
 
 The base's three joints, the torso and the head are held at ManiSkill's rest keyframe (torso
-raised): the arm alone reaches, as the panda's does. The mobile base is 56 cm across, so
-it stands 25 cm behind a task's ``robot_pose`` (:attr:`~RobotDescription.base_mount`), where a
-panda's 20 cm footprint stands: a door opening towards the robot sweeps past it. Fetch's ``gripper_link`` has its x axis
-along the fingers and closes along y; the TCP (:data:`ADDED_TCP_LINK`) turns it to the genotype's
-convention and sits 2 cm behind the fingertips, between the finger pads.
+raised): the arm alone reaches, as the panda's does. The torso is the arm's lift
+(:attr:`~RobotDescription.lift_joint`): ``robot_pose: auto`` lowers it, by up to its 38.6 cm, for
+a part near the floor (a bottom drawer, a low door) that the raised shoulder (1.11 m) cannot
+reach. The mobile base is 56 cm across, so it stands 25 cm behind a task's ``robot_pose``
+(:attr:`~RobotDescription.base_mount`), where a panda's 20 cm footprint stands: a door opening
+towards the robot sweeps past it. Fetch's ``gripper_link`` has its x axis along the fingers and
+closes along y; the TCP (:data:`ADDED_TCP_LINK`) turns it to the genotype's convention and sits
+2 cm behind the fingertips, between the finger pads.
 """
 
 from __future__ import annotations
@@ -152,6 +155,8 @@ FETCH = RobotDescription(
         "head_pan_joint",
         "head_tilt_joint",
     ),
+    lift_joint="torso_lift_joint",
+    lift_travel=0.386,
     base_mount=(-0.25, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
     ik=IKSettings(position_tolerance=2e-3, rotation_tolerance=2e-2),
     reach=FETCH_REACH,

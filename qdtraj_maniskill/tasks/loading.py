@@ -474,6 +474,8 @@ def _resolve_robot_pose(
     :data:`DEFAULT_ROBOT_POSE` without ``remedies``) and, when placed from the geometry
     (:func:`qdtraj_maniskill.tasks.robot_placement.place_robot`, on a pedestal of ``robot_base_height``
     metres when given), the line that says how; ``""`` for a given pose."""
+    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, PlacementError, lowest_of, place_robot, reach_of
+
     given = "robot_pose" in spec or "robot_pose" in defaults
     raw = spec.get("robot_pose", defaults.get("robot_pose", AUTO_ROBOT_POSE if remedies else DEFAULT_ROBOT_POSE))
     field = (
@@ -496,14 +498,19 @@ def _resolve_robot_pose(
                 else "--remedies off places the base at the fixed pose"
             )
             raise where.error(height_field, f"needs robot_pose: {AUTO_ROBOT_POSE} ({reason})")
-        return parse_pose(raw, where, field), ""
-    from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, PlacementError, place_robot, reach_of
+        pose = parse_pose(raw, where, field)
+        lowest = lowest_of(robot)
+        if pose[2] < lowest - 1e-9:
+            reach = f"its lift lowers the arm by {-lowest:g} m at most" if lowest else "it has no lift to lower"
+            raise where.error(field, f"z = {pose[2]:g} m puts {robot}'s base below the ground ({reach})")
+        return pose, ""
 
     try:
         placement = place_robot(
             ObjectMotion(obj.description, obj.scale, obj.pose, joint, s_init, s_target, dict(hold)),
             base_height=height,
             reach=reach_of(robot),
+            lowest=lowest_of(robot),
         )
     except PlacementError as e:
         raise where.urdf_error(field, e) from e

@@ -307,6 +307,13 @@ DEFAULT_REACH = ROBOTS["panda"].reach
 """The reach a placement uses when it is not given one: the panda's."""
 
 
+def lowest_of(robot: str) -> float:
+    """Metres: the lowest base height ``robot_pose: auto`` tries for ``robot`` (below 0 where its
+    arm has a lift, ``RobotDescription.lowest_base_height``; 0 otherwise)."""
+    description = ROBOTS.get(robot)
+    return 0.0 if description is None else description.lowest_base_height
+
+
 def reach_of(robot: str) -> ReachMap:
     """The reach map ``robot_pose: auto`` places ``robot`` with: its description's; the panda's for
     a robot without an arm (a floating gripper's root goes to each start pose; its base pose only
@@ -440,7 +447,8 @@ class _PlacementModel:
         free = np.ones(len(bases), dtype=bool)
         for height in np.unique(bases[:, 2]):
             rows = bases[:, 2] == height
-            band = (points[:, 2] >= height - 0.05) & (points[:, 2] <= height + BASE_COLUMN_HEIGHT * self.size)
+            floor = max(float(height), 0.0)  # a lowered lift keeps the base itself on the ground
+            band = (points[:, 2] >= floor - 0.05) & (points[:, 2] <= floor + BASE_COLUMN_HEIGHT * self.size)
             if band.any():
                 distance, _ = cKDTree(points[band, :2]).query(bases[rows, :2])
                 free[rows] = distance >= BASE_CLEARANCE * self.size
@@ -521,27 +529,31 @@ class _PlacementModel:
             return None, -np.inf
         # The worst of three positions is no lower than the worst of all: an upper bound too.
         ends = [0, len(self.points) // 2, len(self.points) - 1]
-        bound = self.reach(bases, ends).min(axis=1).mean(axis=1) - HEIGHT_PENALTY * bases[:, 2]
+        bound = self.reach(bases, ends).min(axis=1).mean(axis=1) - HEIGHT_PENALTY * np.maximum(bases[:, 2], 0.0)
         order = np.argsort(-bound, kind="stable")
         best, best_value = None, -np.inf
         for first in range(0, len(order), 32):
             chunk = order[first : first + 32]
             if bound[chunk[0]] <= best_value:
                 break
-            values = self.held(bases[chunk]).mean(axis=1) - HEIGHT_PENALTY * bases[chunk, 2]
+            values = self.held(bases[chunk]).mean(axis=1) - HEIGHT_PENALTY * np.maximum(bases[chunk, 2], 0.0)
             k = int(np.argmax(values))
             if values[k] > best_value:
                 best, best_value = bases[chunk[k]], float(values[k])
         return best, best_value
 
 
-def place_robot(motion: ObjectMotion, base_height: float | None = None, reach: ReachMap = DEFAULT_REACH) -> Placement:
+def place_robot(
+    motion: ObjectMotion, base_height: float | None = None, reach: ReachMap = DEFAULT_REACH, lowest: float = 0.0
+) -> Placement:
     """The robot base for a task (module docstring).
 
     Args:
         motion: the object and its task joint's motion.
         base_height: metres, the pedestal under the robot; None: chosen with the base.
         reach: the arm's reach map (its robot description's ``reach``).
+        lowest: metres, the lowest base height to try with ``base_height`` None: below 0, the
+            arm's lift lowered (``RobotDescription.lowest_base_height``, :func:`lowest_of`).
 
     Returns:
         The :class:`Placement`.
@@ -554,10 +566,10 @@ def place_robot(motion: ObjectMotion, base_height: float | None = None, reach: R
     path = Path(motion.description.urdf_path)
     key = (
         str(path), path.stat().st_mtime_ns, motion.scale, tuple(motion.object_pose), motion.joint, motion.s_init,
-        motion.s_target, tuple(sorted(motion.hold.items())), base_height, reach,
+        motion.s_target, tuple(sorted(motion.hold.items())), base_height, reach, lowest,
     )  # fmt: skip
     if key not in _PLACEMENTS:
-        _PLACEMENTS[key] = _place_robot(motion, base_height, reach)
+        _PLACEMENTS[key] = _place_robot(motion, base_height, reach, lowest)
     return _PLACEMENTS[key]
 
 
@@ -566,13 +578,15 @@ _PLACEMENTS: dict[tuple, Placement] = {}
 preflight, its evaluator, its fingerprint), a suite once more to plan."""
 
 
-def _place_robot(motion: ObjectMotion, base_height: float | None, reach_map: ReachMap) -> Placement:
+def _place_robot(motion: ObjectMotion, base_height: float | None, reach_map: ReachMap, lowest: float) -> Placement:
     model = _PlacementModel(motion, reach_map)
     if base_height is not None:
         heights = [float(base_height)]
     else:
         top = float(model.points[..., 2].max())
-        heights = [
+        lowered = [-float(h) for h in np.arange(HEIGHT_STEP, -lowest - 1e-9, HEIGHT_STEP)]
+        lowered += [lowest] if lowest else []
+        heights = lowered + [
             float(h)
             for h in np.arange(0.0, min(MAX_BASE_HEIGHT, max(0.0, top - reach_map.shoulder_height)) + 1e-9, HEIGHT_STEP)
         ]
@@ -593,7 +607,7 @@ def _place_robot(motion: ObjectMotion, base_height: float | None, reach_map: Rea
     # The refinement in the object frame around the coarse best.
     centre = model._local(coarse[None])[0]
     offsets = np.arange(-GRID_STEP * model.size, GRID_STEP * model.size + 1e-9, FINE_STEP * model.size)
-    fine_heights = [h for h in (coarse[2] - HEIGHT_STEP / 2, coarse[2], coarse[2] + HEIGHT_STEP / 2) if h >= 0]
+    fine_heights = [h for h in (coarse[2] - HEIGHT_STEP / 2, coarse[2], coarse[2] + HEIGHT_STEP / 2) if h >= lowest]
     fine = model.bases(centre[0] + offsets, centre[1] + offsets, fine_heights if base_height is None else heights)
     base, _ = model.best(np.concatenate([fine, coarse[None]]))
     placement = model.placement(base)

@@ -110,7 +110,9 @@ _ROBOT_POSE = TaskField(
     "The robot base in the world, x y z qw qx qy qz (the object's front faces -x). auto (also a task without one) "
     "places the base from the geometry for the part's whole motion: in front of the object, facing its front, clear "
     "of everything the part sweeps, where the arm's reach holds from s_init to s_target, on a pedestal only where "
-    f"that holds clearly more; --remedies off gives a task without one the fixed base {_pose(DEFAULT_ROBOT_POSE)}.",
+    "that holds clearly more, or, for a robot whose arm rides a lift (Fetch's torso), with the lift lowered (a z "
+    "below 0: the arm that much lower, the base on the ground); --remedies off gives a task without one the fixed "
+    f"base {_pose(DEFAULT_ROBOT_POSE)}.",
 )  # fmt: skip
 _ROBOT_BASE_HEIGHT = TaskField(
     "robot_base_height", False, "metres (>= 0)", "chosen with the base",

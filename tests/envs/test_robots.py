@@ -153,3 +153,25 @@ def test_position_first_ik_reaches_poses_turned_off_the_arms_subset(robot):
 def test_an_unknown_robot_is_refused_naming_the_known_ones():
     with pytest.raises(QDInputError, match="known robots are"):
         gym.make("ArticulationActivation-v0", robot_uids="no_such_robot", render_backend="none")
+
+
+def test_a_lowered_fetch_holds_its_torso_down_with_its_base_on_the_ground():
+    from qdtraj_maniskill.tasks import load_task
+
+    task = load_task(CASES["fetch"], robot="fetch").to_dict()
+    task["robot_pose"] = [*task["robot_pose"][:2], -0.2, *task["robot_pose"][3:]]  # the torso 20 cm down
+    env = gym.make(
+        "ArticulationActivation-v0", task=task, robot_uids="fetch", sim_backend="physx_cpu",
+        render_backend="none", ik_starts=IK_STARTS,
+    ).unwrapped  # fmt: skip
+    try:
+        robot = env.agent.robot
+        torso = [joint.name for joint in robot.get_active_joints()].index(ROBOTS["fetch"].lift_joint)
+        lowered = float(env.agent.keyframes["rest"].qpos[torso]) - 0.2
+        assert float(robot.pose.p[0, 2]) == pytest.approx(0.0, abs=1e-6)
+        assert env.robot_setup.rest_qpos[torso] == pytest.approx(lowered)
+        env.evaluate_genotypes(_reachable_genotype(env))
+        path = env.result().qpos[0, :, torso]
+        assert torch.allclose(path, torch.full_like(path, lowered), atol=1e-2)
+    finally:
+        env.close()

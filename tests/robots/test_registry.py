@@ -74,3 +74,18 @@ def test_frame_quaternion_puts_the_approach_on_z_and_the_closing_axis_on_y():
     with pytest.raises(ValueError, match="orthogonal"):
         frame_quaternion((1, 0, 0), (1, 1, 0))
     assert np.allclose(yaw_pose(90.0)[3:], (2**-0.5, 0, 0, 2**-0.5), atol=ORTHONORMAL_TOLERANCE)
+
+
+def test_a_lift_lowers_the_arm_below_its_rest_and_keeps_the_base_on_the_ground():
+    import dataclasses
+
+    fetch = ROBOTS["fetch"]
+    assert fetch.lift_joint in fetch.held_joints and fetch.lowest_base_height == -fetch.lift_travel < 0
+    assert fetch.root_and_lift(-0.2) == (0.0, -0.2)  # the base on the ground, the torso 20 cm down
+    assert fetch.root_and_lift(0.3) == (0.3, 0.0)  # a pedestal: the torso at rest
+    panda = ROBOTS["panda"]
+    assert panda.lift_joint is None and panda.lowest_base_height == 0 and panda.root_and_lift(-0.2) == (-0.2, 0.0)
+    with pytest.raises(ValueError, match="held joint"):
+        dataclasses.replace(fetch, held_joints=tuple(j for j in fetch.held_joints if j != fetch.lift_joint))
+    with pytest.raises(ValueError, match="travel"):
+        dataclasses.replace(fetch, lift_travel=0.0)

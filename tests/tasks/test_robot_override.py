@@ -3,11 +3,13 @@ that arm's reach, not kept from the task's own robot; a given base stays."""
 
 from __future__ import annotations
 
+import pytest
+
 from qdtraj_maniskill.experiments.run import RunConfig, config_fingerprint
 from qdtraj_maniskill.partnet import describe_object
 from qdtraj_maniskill.robots import ROBOTS
-from qdtraj_maniskill.tasks import load_suite, load_task
-from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, place_robot
+from qdtraj_maniskill.tasks import TaskError, load_suite, load_task
+from qdtraj_maniskill.tasks.robot_placement import ObjectMotion, PlacementError, place_robot
 
 SMALL_ARM = "koch-v1.1"
 
@@ -72,3 +74,66 @@ def test_a_given_base_stays_with_another_robot():
     other = load_task("experimental_box_small:hinge_close", robot=SMALL_ARM)
     assert other.robot_pose == own.robot_pose and other.robot == own.robot  # its runs' fingerprints stay
     assert load_task(own, robot=SMALL_ARM) is own
+
+
+_LOW_DRAWER = """suite: low_drawer
+object:
+  urdf: {urdf}
+tasks:
+  open:
+    joint: j
+    s_init: 0%
+    s_target: 100%
+"""
+
+
+def _low_drawer(tmp_path) -> str:
+    """A 0.6 m wide, 0.4 m deep body 0.3 m high, a drawer front near the floor (its centre 12 cm up)."""
+    box = '<collision><origin xyz="{} {} {}"/><geometry><box size="{} {} {}"/></geometry></collision>'
+    body = box.format(0, 0, 0.15, 0.4, 0.6, 0.3)
+    drawer = box.format(-0.01, 0, 0.0, 0.02, 0.4, 0.12) + box.format(-0.05, 0, 0.0, 0.02, 0.15, 0.02)
+    urdf = tmp_path / "low.urdf"
+    urdf.write_text(
+        f'<robot name="low"><link name="body">{body}</link><link name="drawer">{drawer}</link>'
+        '<joint name="j" type="prismatic"><parent link="body"/><child link="drawer"/><origin xyz="-0.2 0 0.12"/>'
+        '<axis xyz="-1 0 0"/><limit lower="0" upper="0.2" effort="1" velocity="1"/></joint></robot>'
+    )
+    suite = tmp_path / "low_drawer.yaml"
+    suite.write_text(_LOW_DRAWER.format(urdf=urdf))
+    return f"{suite}:open"
+
+
+def test_fetch_lowers_its_torso_for_a_drawer_near_the_floor(tmp_path):
+    fetch = ROBOTS["fetch"]
+    task = load_task(_low_drawer(tmp_path), robot="fetch")
+    assert fetch.lowest_base_height <= task.robot_pose[2] < 0, task.robot_pose
+    # Without its lift (the torso held raised) the same drawer is out of Fetch's reach, or reached less.
+    motion = ObjectMotion(
+        describe_object(task.urdf_path), task.scale, task.object_pose, task.joint, task.s_init, task.s_target, {}
+    )
+    lowered = place_robot(motion, reach=fetch.reach, lowest=fetch.lowest_base_height)
+    assert lowered.pose == task.robot_pose
+    try:
+        raised = place_robot(motion, reach=fetch.reach).held_reach
+    except PlacementError:
+        raised = 0.0
+    assert lowered.held_reach > raised
+    # The panda has no lift: its base stays on the ground or a pedestal.
+    assert load_task(_low_drawer(tmp_path), robot="panda").robot_pose[2] >= 0
+
+
+def test_a_given_base_below_the_ground_needs_a_lift(tmp_path):
+    ref = _low_drawer(tmp_path)
+    suite = ref.rpartition(":")[0]
+    text = (
+        open(suite)
+        .read()
+        .replace("    s_target: 100%\n", "    s_target: 100%\n    robot_pose: [-0.8, 0, -0.2, 1, 0, 0, 0]\n")
+    )
+    open(suite, "w").write(text)
+    assert load_task(ref, robot="fetch").robot_pose[2] == -0.2
+    with pytest.raises(TaskError, match=r"robot_pose.*below the ground.*no lift"):
+        load_task(ref, robot="panda")
+    open(suite, "w").write(text.replace("-0.2, 1", "-0.5, 1"))
+    with pytest.raises(TaskError, match=r"lowers the arm by 0.386 m at most"):
+        load_task(ref, robot="fetch")

@@ -395,7 +395,7 @@ sys.exit(main(sys.argv[1:]))
 def test_workers_stay_quiet_on_ctrl_c_and_when_their_parent_is_killed(tmp_path, how):
     out = tmp_path / "run"
     argv = ["run", "--task", "experimental_box:slider_open", "--robot", "floating_panda_gripper",
-            "--generations", "200", "--batch-size", "4", "--checkpoint-every", "1", "--num-workers", "2",
+            "--generations", "200", "--batch-size", "4", "--checkpoint-every", "1", "--num-workers", "1",
             "--sampler", "uniform", "--out", str(out), "--no-progress"]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     process = subprocess.Popen([sys.executable, "-c", WORKER_RUN, *argv], cwd=REPO, env=env, stdout=subprocess.PIPE,

@@ -394,6 +394,8 @@ def test_inspect_draws_with_the_surface_sampler_and_a_run_diagnoses_with_its_own
         "none",
         "--json",
         str(report),
+        "--num-workers",
+        "0",
     ]
     assert main([*argv, "--sampler", "surface"]) == 0
     assert "of 16 surface samples reachable" in capsys.readouterr().out

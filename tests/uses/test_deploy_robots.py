@@ -54,3 +54,16 @@ def test_a_path_beyond_a_small_arms_reach_says_so_with_the_distance(panda_run, t
 def test_an_unknown_deploy_robot_is_refused(panda_run, tmp_path):
     with pytest.raises(DeployError, match="cannot deploy to robot"):
         deploy_run(panda_run, robot="anymal_c", out=tmp_path / "out")
+
+
+def test_a_base_with_a_lowered_lift_deploys_on_the_ground_for_an_arm_without_one():
+    import sapien
+
+    from qdtraj_maniskill.robots import ROBOTS
+    from qdtraj_maniskill.uses.deploy.query import target_base
+
+    lowered = sapien.Pose([-0.8, 0.1, -0.3], [1, 0, 0, 0])  # where a Fetch stood, its torso 30 cm down
+    assert target_base(lowered, "fetch")[:3] == pytest.approx([-0.8, 0.1, -0.3])
+    assert target_base(lowered, "panda")[:3] == pytest.approx([-0.8, 0.1, 0.0])
+    deepest = sapien.Pose([-0.8, 0.1, -1.0], [1, 0, 0, 0])
+    assert target_base(deepest, "fetch")[2] == pytest.approx(ROBOTS["fetch"].lowest_base_height)

@@ -39,6 +39,7 @@ from mani_skill.utils.structs.pose import Pose
 from tqdm import tqdm
 
 from qdtraj_maniskill.core.errors import excerpt
+from qdtraj_maniskill.robots import ROBOTS
 from qdtraj_maniskill.runs.lock import make_output_parent
 from qdtraj_maniskill.uses.replay import (
     ENV_ID,
@@ -107,6 +108,15 @@ def default_base_pose(task) -> tuple[float, ...]:
     robot_pose = sapien.Pose(task.robot_pose[:3], task.robot_pose[3:])
     base = object_pose.inv() * robot_pose
     return tuple(float(v) for v in (*base.p, *base.q))
+
+
+def target_base(base_world: sapien.Pose, robot: str) -> list[float]:
+    """The deployment's ``robot_pose`` for ``robot``: ``base_world``, no lower than ``robot``'s lift
+    lowers its arm (a base on the ground for an arm without a lift, where a run's robot stood with
+    its lift lowered: ``RobotDescription.root_and_lift``)."""
+    p = base_world.p.tolist()
+    p[2] = max(p[2], ROBOTS[robot].lowest_base_height)
+    return [*p, *base_world.q.tolist()]
 
 
 def deploy_run(
@@ -182,7 +192,7 @@ def deploy_run(
     base_in_object = sapien.Pose(base_pose[:3], base_pose[3:])
     object_pose = sapien.Pose(run.task.object_pose[:3], run.task.object_pose[3:])
     base_world = object_pose * base_in_object
-    task = {**run.task.to_dict(), "robot": robot, "robot_pose": [*base_world.p.tolist(), *base_world.q.tolist()]}
+    task = {**run.task.to_dict(), "robot": robot, "robot_pose": target_base(base_world, robot)}
     # The replays read only the env's evaluation: no observations or rewards to compute each step.
     env = gym.make(
         ENV_ID,

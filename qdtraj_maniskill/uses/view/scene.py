@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qdtraj_maniskill.partnet import describe_object
+from qdtraj_maniskill.robots import ROBOTS
 
 from .families import task_families
 from .meshes import Triangles, element_triangles
@@ -169,7 +170,10 @@ class ViewScene:
         self.archive = archive
         self.object = ObjectModel(run.task)
         self.robot: RobotModel | None = load_robot_model(run.config.robot)
-        self.robot_base = pose_matrices(run.task.robot_pose)
+        x, y, z = run.task.robot_pose[:3]
+        description = ROBOTS.get(run.config.robot)
+        root_z = description.root_and_lift(z)[0] if description is not None else z  # a lowered lift: on the ground
+        self.robot_base = pose_matrices((x, y, root_z, *run.task.robot_pose[3:]))
         positions = archive.genotype[:, :3].astype(np.float64)
         root = self.object.root
         self.starts = positions @ root[:3, :3].T + root[:3, 3]

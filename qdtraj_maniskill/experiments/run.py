@@ -170,9 +170,8 @@ def _diagnose_run(config: RunConfig, search: dict | None = None) -> str:
     from qdtraj_maniskill.uses.diagnosis import diagnose_task
 
     return diagnose_task(
-        config.task, robot=config.robot, partnet_dir=config.partnet_dir, evaluations=DIAGNOSIS_EVALUATIONS,
-        seed=config.seed, sampler=config.sampler, remedies=config.remedies == "auto", search=search,
-        num_workers=config.num_workers,
+        config.load_task(), robot=config.robot, evaluations=DIAGNOSIS_EVALUATIONS, seed=config.seed,
+        sampler=config.sampler, search=search, num_workers=config.num_workers,
     ).verdict  # fmt: skip
 
 

@@ -318,13 +318,16 @@ def start_contacts(env, genotype: torch.Tensor, seed: int | None = None) -> dict
 
     Returns:
         ``"robot link <-> object link"`` (or ``<-> ground``, or between two robot links) ->
-        the contact force (N), strongest first; pairs under the env's start-collision force left out.
+        the contact force (N), strongest first; pairs under the env's start-collision force left out,
+        and the ground under the links no drive joint moves (a mobile base's wheels standing on it).
     """
     from .articulation_activation import START_COLLISION_FORCE
 
     env = _first_env(env)
     env.reset(seed=seed, options={"genotypes": genotype.reshape(1, 7)})
     robot_bodies = {link._bodies[0].entity.name for link in env.agent.robot.get_links()}
+    standing = _links_no_drive_joint_moves(env)
+    ground = {entity.name for entity in env._ground._objs}
     dt = env.scene.px.timestep
     env.scene.px.step()
     forces: dict[str, float] = {}
@@ -333,11 +336,29 @@ def start_contacts(env, genotype: torch.Tensor, seed: int | None = None) -> dict
         if a not in robot_bodies and b not in robot_bodies:
             continue
         robot_link, other = (a, b) if a in robot_bodies else (b, a)
+        if other in ground and robot_link in standing:
+            continue
         force = float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
         if force >= START_COLLISION_FORCE:
             pair = f"{robot_link} <-> {other}"
             forces[pair] = max(forces.get(pair, 0.0), force)
     return dict(sorted(forces.items(), key=lambda kv: -kv[1]))
+
+
+def _links_no_drive_joint_moves(env) -> set[str]:
+    """The robot's body names that no drive joint carries: its base (and a held mobile base's wheels)."""
+    drive = {joint.name for joint in env.robot_setup.drive_joints(env.agent)}
+    still = set()
+    for link in env.agent.robot.get_links():
+        joint, moved = link.joint, False
+        while joint is not None and joint.parent_link is not None:
+            if joint.name in drive:
+                moved = True
+                break
+            joint = joint.parent_link.joint
+        if not moved:
+            still.add(link._bodies[0].entity.name)
+    return still
 
 
 @dataclass(frozen=True)

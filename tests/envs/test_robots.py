@@ -175,3 +175,11 @@ def test_a_lowered_fetch_holds_its_torso_down_with_its_base_on_the_ground():
         assert torch.allclose(path, torch.full_like(path, lowered), atol=1e-2)
     finally:
         env.close()
+
+
+def test_the_ground_under_fetch_s_wheels_is_no_start_contact():
+    from qdtraj_maniskill.envs.probes import start_contacts
+
+    env = make_env("fetch")
+    contacts = start_contacts(env, _reachable_genotype(env)[0])
+    assert not any("wheel" in pair for pair in contacts), contacts

@@ -171,7 +171,7 @@ def _diagnose_run(config: RunConfig, search: dict | None = None) -> str:
 
     return diagnose_task(
         config.load_task(), robot=config.robot, evaluations=DIAGNOSIS_EVALUATIONS, seed=config.seed,
-        sampler=config.sampler, search=search, num_workers=config.num_workers,
+        sampler=config.sampler, search=search,
     ).verdict  # fmt: skip
 
 

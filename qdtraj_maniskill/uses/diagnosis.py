@@ -16,7 +16,7 @@
   share that start touching the object. The first ``FIRST_ROUND`` always run; after them the
   diagnosis stops at the evaluation that brings the successes to ``enough_successes``: the
   verdict is then "ok", and successful evaluations, which run the whole schedule, are what made
-  a diagnosis of an easy task slow. They run in worker processes, one per core (the
+  a diagnosis of an easy task slow. With ``num_workers`` they run in worker processes (the
   :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` of a run, started while this process
   builds its own env), with the results of the same evaluations in this process;
 * **placement**: the base pose and how it was chosen (given, or placed from the geometry), and
@@ -608,7 +608,7 @@ def diagnose_task(
     enough_successes: int | None = DEFAULT_INSPECT_ENOUGH_SUCCESSES,
     remedies: bool = True,
     search: dict | None = None,
-    num_workers: int | None = None,
+    num_workers: int | None = 0,
 ) -> Diagnosis:
     """Diagnoses one task (module docstring); no search.
 
@@ -632,8 +632,9 @@ def diagnose_task(
         remedies: the task loads with the loader's own choices (``RunConfig.remedies``).
         search: a run's final counts (``evaluations``, ``grasps``, ``successes``): the verdict
             then speaks of what the search found.
-        num_workers: worker processes of the random evaluations; ``None``: one per core (none on
-            a single core); ``0``: in this process. The diagnosis is the same either way.
+        num_workers: worker processes of the random evaluations; ``0``: in this process (the
+            default: on two cores the workers' own env builds cost more than they save);
+            ``None``: one per core. The diagnosis is the same either way.
 
     Returns:
         The :class:`Diagnosis`.

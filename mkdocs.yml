@@ -66,6 +66,7 @@ nav:
           - Sample suite, today's defaults: results/sample_suite.md
           - Sample suite, reference (uniform, hulls): results/suite_table.md
           - Development suite, 0.5.0 (three quarters of parents): results/dev_suite_parents.md
+          - Development suite with Fetch: results/fetch_dev_suite.md
           - Development suite, 0.4.0 (open-cell retries): results/dev_suite_open_cells.md
           - Development suite, the defaults alone, 0.3.0: results/dev_suite_defaults.md
           - Development suite: results/dev_suite.md

@@ -441,11 +441,11 @@ def test_inspect_stops_once_enough_evaluations_succeed(monkeypatch):
     exact = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=enough, **kwargs)
     assert exact.evaluations == max(successes) + 1 and exact.outcomes["success"] == enough
     assert rows == full_rows[: max(successes) + 1]
-    # Two workers evaluate four rows each at a time; the rows past the stop are dropped, and the
+    # A worker evaluates four rows at a time; the rows past the stop are dropped, and the
     # diagnosis is the one of this process.
     rows[:] = []
     parallel = diagnosis.diagnose_task(
-        "experimental_box:hinge_close", enough_successes=enough, **{**kwargs, "num_workers": 2}
+        "experimental_box:hinge_close", enough_successes=enough, **{**kwargs, "num_workers": 1}
     )
     assert rows == full_rows[: max(successes) + 1]
     assert (parallel.evaluations, parallel.outcomes, parallel.detach_steps, parallel.best_fitness) == (

@@ -481,9 +481,8 @@ class ArticulationActivationEnv(BaseEnv):
         """The robot root's world pose: the task's ``robot_pose`` times the robot's ``base_mount``,
         on the ground where the pose's height lowers the arm's lift (``RobotDescription.root_and_lift``)."""
         mount = self.robot_description.base_mount
-        x, y, z = self.task.robot_pose[:3]
-        root_height, _ = self.robot_description.root_and_lift(z)
-        return sapien.Pose(p=(x, y, root_height), q=self.task.robot_pose[3:]) * sapien.Pose(p=mount[:3], q=mount[3:])
+        standing = self.robot_description.standing_pose(self.task.robot_pose)
+        return sapien.Pose(p=standing[:3], q=standing[3:]) * sapien.Pose(p=mount[:3], q=mount[3:])
 
     def _load_scene(self, options: dict):
         self.object: Articulation = load_task_object(self.scene, self.task)

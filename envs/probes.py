@@ -171,9 +171,8 @@ def free_motion(env) -> FreeMotion:
     env = _first_env(env)
     task = env.task
     robot = env.agent.robot
-    x, y, z = env.task.robot_pose[:3]
-    root = (x, y, env.robot_description.root_and_lift(z)[0])  # a lowered lift keeps the base on the ground
-    away = sapien.Pose(p=np.asarray(root) + np.asarray(ROBOT_AWAY_OFFSET), q=env.task.robot_pose[3:])
+    standing = env.robot_description.standing_pose(env.task.robot_pose)
+    away = sapien.Pose(p=np.asarray(standing[:3]) + np.asarray(ROBOT_AWAY_OFFSET), q=standing[3:])
     robot.set_root_pose(away)
     robot.set_qpos(env._rest_qpos[None])
     robot.set_qvel(torch.zeros_like(env._rest_qpos)[None])

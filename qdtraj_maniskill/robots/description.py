@@ -219,6 +219,12 @@ class RobotDescription:
             return float(height), 0.0
         return 0.0, float(height)
 
+    def standing_pose(self, robot_pose) -> tuple[float, ...]:
+        """A task's ``robot_pose`` (seven numbers) with the height the base itself stands at
+        (:meth:`root_and_lift`: on the ground where the height lowers the lift)."""
+        x, y, z, *quaternion = robot_pose
+        return (x, y, self.root_and_lift(z)[0], *quaternion)
+
     @property
     def is_arm(self) -> bool:
         return self.kind == "arm"

@@ -83,6 +83,7 @@ def test_a_lift_lowers_the_arm_below_its_rest_and_keeps_the_base_on_the_ground()
     assert fetch.lift_joint in fetch.held_joints and fetch.lowest_base_height == -fetch.lift_travel < 0
     assert fetch.root_and_lift(-0.2) == (0.0, -0.2)  # the base on the ground, the torso 20 cm down
     assert fetch.root_and_lift(0.3) == (0.3, 0.0)  # a pedestal: the torso at rest
+    assert fetch.standing_pose((-0.8, 0.1, -0.2, 1, 0, 0, 0)) == (-0.8, 0.1, 0.0, 1, 0, 0, 0)
     panda = ROBOTS["panda"]
     assert panda.lift_joint is None and panda.lowest_base_height == 0 and panda.root_and_lift(-0.2) == (-0.2, 0.0)
     with pytest.raises(ValueError, match="held joint"):

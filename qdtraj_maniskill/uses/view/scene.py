@@ -170,10 +170,9 @@ class ViewScene:
         self.archive = archive
         self.object = ObjectModel(run.task)
         self.robot: RobotModel | None = load_robot_model(run.config.robot)
-        x, y, z = run.task.robot_pose[:3]
         description = ROBOTS.get(run.config.robot)
-        root_z = description.root_and_lift(z)[0] if description is not None else z  # a lowered lift: on the ground
-        self.robot_base = pose_matrices((x, y, root_z, *run.task.robot_pose[3:]))
+        base = run.task.robot_pose if description is None else description.standing_pose(run.task.robot_pose)
+        self.robot_base = pose_matrices(base)
         positions = archive.genotype[:, :3].astype(np.float64)
         root = self.object.root
         self.starts = positions @ root[:3, :3].T + root[:3, 3]

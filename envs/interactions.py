@@ -104,7 +104,8 @@ class RobotDrivenInteraction(Interaction):
 
     ``path_targets`` gives, per sub-scene, ``move_steps`` world TCP targets; every control step
     of the move phase one IK solve (warm-started at the current joints) turns the step's target
-    into the drive joints' targets.
+    into the drive joints' targets. The targets are turned into the robot's base frame once per
+    episode, at its first move step (the base does not move within an episode).
     """
 
     draws_from_episode_seed = True
@@ -114,6 +115,10 @@ class RobotDrivenInteraction(Interaction):
         self.tracker: ArmIKSolver | None = None
         self.paths: torch.Tensor | None = None
         """``[num_envs, move_steps, 7]`` world TCP targets of the current episodes."""
+        self.base_paths: torch.Tensor | None = None
+        """``paths`` in each sub-scene's robot base frame, valid where ``in_base_frame``."""
+        self.in_base_frame: torch.Tensor | None = None
+        """``[num_envs]`` bool: ``base_paths`` holds the current episode's targets."""
 
     def path_targets(
         self, genotypes: torch.Tensor, start_world: torch.Tensor, seed: int, steps: int, options: dict
@@ -128,10 +133,13 @@ class RobotDrivenInteraction(Interaction):
             rest = env.robot_setup.rest_qpos.astype(np.float32)
             self.tracker = ArmIKSolver(env.agent.robot, env.tcp_link, names, rest, num_starts=1, max_iterations=100)
         self.paths = torch.zeros(env.num_envs, env.schedule.move_steps, 7, device=env.device)
+        self.base_paths = torch.zeros_like(self.paths)
+        self.in_base_frame = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
 
     def start_episode(self, env, env_idx, genotypes, start_world, options) -> None:
         seed = int(env._episode_seed[0]) if env._episode_seed is not None else 0
         self.paths[env_idx] = self.path_targets(genotypes, start_world.raw_pose, seed, env.schedule.move_steps, options)
+        self.in_base_frame[env_idx] = False
 
     def before_control_step(self, env: BaseEnv) -> None:
         """Joint targets that put the TCP on this control step's path target."""
@@ -141,11 +149,16 @@ class RobotDrivenInteraction(Interaction):
             return
         rows = torch.from_numpy(moving.nonzero()[0]).to(env.device)
         step = torch.from_numpy(np.minimum(k[moving], env.schedule.move_steps - 1)).to(env.device)
-        targets = Pose.create(self.paths[rows, step])
         robot = env.agent.robot
-        base = Pose.create(robot.pose.raw_pose[rows])
+        fresh = rows[~self.in_base_frame[rows]]
+        if len(fresh):  # the episode's first move step: its whole path into the base frame
+            steps = self.paths.shape[1]
+            base = Pose.create(robot.pose.raw_pose[fresh].repeat_interleave(steps, dim=0))
+            path = Pose.create(self.paths[fresh].reshape(-1, 7))
+            self.base_paths[fresh] = (base.inv() * path).raw_pose.reshape(len(fresh), steps, 7)
+            self.in_base_frame[fresh] = True
         qpos = robot.get_qpos()[rows]
-        solved = self.tracker.track(base.inv() * targets, qpos)
+        solved = self.tracker.track(Pose.create(self.base_paths[rows, step]), qpos)
         commands = robot.get_qpos().clone()
         commands[rows] = solved
         env.drive_targets.write(commands[:, env.drive_qpos_index])

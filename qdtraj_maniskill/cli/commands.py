@@ -492,9 +492,9 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
         help="what draws the random evaluations, as a run's --sampler (default: %(default)s)",
     )  # fmt: skip
     parser.add_argument(
-        "--num-workers", type=int, default=0, metavar="N",
-        help="worker processes of the random evaluations, for a machine with many cores; 0: in this process "
-        "(default: %(default)s)",
+        "--num-workers", type=int, default=None, metavar="N",
+        help="worker processes that take the last random evaluations while this process evaluates the first ones; "
+        "0: this process alone (default: one fewer than the cores)",
     )  # fmt: skip
     add_remedies(parser)
     parser.add_argument(

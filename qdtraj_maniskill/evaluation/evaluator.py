@@ -128,7 +128,8 @@ class Evaluator:
             ``"host:port"`` joins that head node. Unused when this process is already connected.
         background_start: CPU workers only: return once the worker processes are started; they
             build their envs meanwhile, and the first call that needs them waits for them (and
-            raises a worker's build error there).
+            raises a worker's build error there). :meth:`submit` does not wait: its batch waits
+            in the workers' pipes until their envs are built.
 
     Raises:
         EvaluatorSettingsError: an unknown ``backend``, or ``ray_address`` without it.
@@ -171,6 +172,12 @@ class Evaluator:
         self._workers: list[tuple[Any, Any]] = []
         self._building = False
         """The workers are started and have not all said that their envs are built."""
+        self._descriptions: dict[int, Any] = {}
+        """What each worker said once its env was built, by worker index (while ``_building``)."""
+        self._pending: list[torch.Tensor] | None = None
+        """The rows of the submitted batch each worker evaluates (:meth:`submit`), until collected."""
+        self._parts: dict[int, EvaluationResult] = {}
+        """The shards of the submitted batch received so far, by worker index."""
         self._closed = False
         self._env = None
         self._candidates: torch.Tensor | None = None
@@ -215,17 +222,22 @@ class Evaluator:
             raise
         self._building = True
 
-    def _wait_for_workers(self) -> None:
-        """Waits until every started worker has built its env (once)."""
+    def _wait_for_workers(self, wait: bool = True) -> None:
+        """Reads what every started worker says once its env is built (once); ``wait=False``
+        reads only what has arrived."""
         if not self._building:
             return
         try:
-            descriptions = [self._receive(parent) for parent, _ in self._workers]
+            for i, (parent, _) in enumerate(self._workers):
+                if i not in self._descriptions and (wait or parent.poll()):
+                    self._descriptions[i] = self._receive(parent)
         except BaseException:
             self.close()  # a worker that failed to start its env: none is left running
             raise
+        if len(self._descriptions) < len(self._workers):
+            return
         self._building = False
-        (low, high), self._layout = descriptions[0]
+        (low, high), self._layout = self._descriptions[0]
         self._region = (torch.from_numpy(low), torch.from_numpy(high))
 
     def _start_ray_pool(self, task_dict: dict, num_workers: int | None, num_envs: int, address: str | None):
@@ -282,10 +294,13 @@ class Evaluator:
             + "; -9 is a kill, often the system running out of memory)"
         )
 
-    def _check_open(self) -> None:
+    def _check_open(self, wait: bool = True) -> None:
         if self._closed:
             raise ClosedError("the Evaluator is closed (close() was called): make a new one")
-        self._wait_for_workers()
+        if self._pending is not None:
+            raise EvaluatorSettingsError("a submitted batch is not collected yet: call collect() first")
+        if wait:
+            self._wait_for_workers()
 
     def search_region(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(low, high)``: the task's moving part's bounding box in the object frame, plus the env's margin."""
@@ -350,28 +365,80 @@ class Evaluator:
             ClosedError: the evaluator is closed.
         """
         self._check_open()
-        on_cpu = self._env is None or self.device.type == "cpu"
-        genotypes = as_genotype_tensor(genotypes, name="Evaluator.evaluate genotypes")
-        genotypes = validate_genotypes(
-            genotypes.detach().cpu() if on_cpu else genotypes, name="Evaluator.evaluate genotypes"
-        )
-        if genotypes.shape[0] == 0:
-            raise GenotypeError("Evaluator.evaluate genotypes has 0 rows: nothing to evaluate")
+        genotypes = self._checked(genotypes, "Evaluator.evaluate genotypes")
         if self._ray_pool is not None:
             return self._ray_pool.evaluate(genotypes)
         if self._workers:
-            # Round-robin shards: selection puts cloned elites (long, grasping evaluations) first,
-            # so contiguous shards would load one worker with all the expensive rows.
-            n, w = genotypes.shape[0], min(len(self._workers), genotypes.shape[0])
-            rows = [torch.arange(i, n, w) for i in range(w)]
-            for (parent, _), index in zip(self._workers, rows):
-                self._send(parent, ("evaluate", genotypes[index].numpy()))
-            parts = [
-                EvaluationResult.from_numpy_dict(self._receive(parent)) for (parent, _), _ in zip(self._workers, rows)
-            ]
-            order = torch.argsort(torch.cat(rows))
-            return EvaluationResult.concatenate(parts).index(order)
+            self._deal(genotypes)
+            return self.collect()
         return evaluate_in_env(self._env, genotypes.to(self.device), self.seed)
+
+    def submit(self, genotypes: torch.Tensor | np.ndarray | Sequence) -> None:
+        """Deals ``genotypes`` to the CPU workers as :meth:`evaluate` does and returns at once;
+        :meth:`collect` returns their results, :meth:`collected_ready` says whether it would
+        wait. One batch at a time; the caller goes on with its own work meanwhile (``qdtraj
+        inspect`` evaluates in its own env while the workers take the last rows).
+
+        Raises:
+            EvaluatorSettingsError: no local worker processes (``num_workers=0``, Ray, GPU), or
+                a batch not collected yet.
+            GenotypeError, ClosedError: as :meth:`evaluate`.
+        """
+        self._check_open(wait=False)
+        if not self._workers:
+            raise EvaluatorSettingsError("Evaluator.submit needs local worker processes (num_workers >= 1)")
+        self._deal(self._checked(genotypes, "Evaluator.submit genotypes"))
+
+    def workers_ready(self) -> bool:
+        """Every CPU worker has built its env (reads what they said, without waiting)."""
+        if self._closed:
+            raise ClosedError("the Evaluator is closed (close() was called): make a new one")
+        self._wait_for_workers(wait=False)
+        return not self._building
+
+    def collected_ready(self) -> bool:
+        """Every shard of the submitted batch has come back: :meth:`collect` returns without waiting."""
+        if self._pending is None:
+            raise EvaluatorSettingsError("Evaluator.collected_ready: no batch was submitted")
+        self._receive_parts(wait=False)
+        return len(self._parts) == len(self._pending)
+
+    def collect(self) -> EvaluationResult:
+        """The results of the submitted batch in its order, waiting for the workers."""
+        if self._pending is None:
+            raise EvaluatorSettingsError("Evaluator.collect: no batch was submitted")
+        self._receive_parts(wait=True)
+        rows, parts = self._pending, [self._parts[i] for i in range(len(self._pending))]
+        self._pending, self._parts = None, {}
+        return EvaluationResult.concatenate(parts).index(torch.argsort(torch.cat(rows)))
+
+    def _checked(self, genotypes, name: str) -> torch.Tensor:
+        genotypes = as_genotype_tensor(genotypes, name=name)
+        if self._env is None or self.device.type == "cpu":
+            genotypes = genotypes.detach().cpu()
+        genotypes = validate_genotypes(genotypes, name=name)
+        if genotypes.shape[0] == 0:
+            raise GenotypeError(f"{name} has 0 rows: nothing to evaluate")
+        return genotypes
+
+    def _deal(self, genotypes: torch.Tensor) -> None:
+        """Sends the workers their round-robin shards: selection puts cloned elites (long,
+        grasping evaluations) first, so contiguous shards would load one worker with all the
+        expensive rows."""
+        n, w = genotypes.shape[0], min(len(self._workers), genotypes.shape[0])
+        rows = [torch.arange(i, n, w) for i in range(w)]
+        for (parent, _), index in zip(self._workers, rows):
+            self._send(parent, ("evaluate", genotypes[index].numpy()))
+        self._pending, self._parts = rows, {}
+
+    def _receive_parts(self, wait: bool) -> None:
+        """Reads the submitted batch's shards that have come back (all of them with ``wait``),
+        after each worker's word that its env is built."""
+        self._wait_for_workers(wait=wait)
+        for i, (parent, _) in enumerate(self._workers[: len(self._pending)]):
+            built = not self._building or i in self._descriptions
+            if i not in self._parts and built and (wait or parent.poll()):
+                self._parts[i] = EvaluationResult.from_numpy_dict(self._receive(parent))
 
     def timing(self) -> dict[str, float]:
         """Seconds spent evaluating (``busy_s``), inside PhysX steps (``physics_s``) and in the
@@ -394,14 +461,14 @@ class Evaluator:
             self._ray_pool.close()
             self._ray_pool = None
         for parent, process in self._workers:
-            if self._building:  # still building its env: nothing of it to keep
+            if self._building or self._pending is not None:  # building, or evaluating rows no one will read
                 process.kill()
                 continue
             try:
                 parent.send(("close", None))
             except (BrokenPipeError, OSError):
                 pass
-        self._building = False
+        self._building, self._pending = False, None
         for _, process in self._workers:
             process.join(timeout=10)
             if process.is_alive():

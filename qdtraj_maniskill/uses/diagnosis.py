@@ -16,9 +16,11 @@
   share that start touching the object. The first ``FIRST_ROUND`` always run; after them the
   diagnosis stops at the evaluation that brings the successes to ``enough_successes``: the
   verdict is then "ok", and successful evaluations, which run the whole schedule, are what made
-  a diagnosis of an easy task slow. With ``num_workers`` they run in worker processes (the
+  a diagnosis of an easy task slow. With ``num_workers`` (``qdtraj inspect``'s default: one
+  fewer than the cores), worker processes (the
   :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` of a run, started while this process
-  builds its own env), with the results of the same evaluations in this process;
+  builds its own env) take the last rows while this process evaluates the first ones, with the
+  results this process alone gives;
 * **placement**: the base pose and how it was chosen (given, or placed from the geometry), and
   the placement model's view of it (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`): the
   reach it holds over the part's motion, and whether it stands inside the part's sweep;
@@ -72,6 +74,8 @@ from qdtraj_maniskill.uses.settings import (
 
 DEFAULT_EVALUATIONS = DEFAULT_INSPECT_EVALUATIONS
 FIRST_ROUND = INSPECT_FIRST_ROUND
+WORKER_CHUNK = 4
+"""Rows a worker of the random evaluations takes at a time (from the last rows backwards)."""
 BLOCKED_FRACTION = 0.05
 """Free motion below this share of the travel: the drive cannot move the joint at all."""
 SWALLOWED_FRACTION = 0.3
@@ -632,9 +636,10 @@ def diagnose_task(
         remedies: the task loads with the loader's own choices (``RunConfig.remedies``).
         search: a run's final counts (``evaluations``, ``grasps``, ``successes``): the verdict
             then speaks of what the search found.
-        num_workers: worker processes of the random evaluations; ``0``: in this process (the
-            default: on two cores the workers' own env builds cost more than they save);
-            ``None``: one per core. The diagnosis is the same either way.
+        num_workers: worker processes that take the last random evaluations while this process
+            evaluates the first ones (:func:`_random_evaluations`); ``0``: this process alone (the
+            default here, for callers that run diagnoses side by side; ``qdtraj inspect`` takes
+            ``None``); ``None``: one fewer than the cores. The diagnosis is the same either way.
 
     Returns:
         The :class:`Diagnosis`.
@@ -645,15 +650,6 @@ def diagnose_task(
         QDInputError: an unknown ``sampler``.
     """
     from qdtraj_maniskill.core.genotypes import as_genotype_tensor, validate_genotypes
-    from qdtraj_maniskill.envs.link_geometry import link_shape_points
-    from qdtraj_maniskill.envs.probes import (
-        free_motion,
-        grasp_release,
-        hull_overlap,
-        object_shapes,
-        reach_along_motion,
-        start_contacts,
-    )
     from qdtraj_maniskill.qd.initialisation import check_sampler, initial_population
     from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
     from qdtraj_maniskill.tasks import load_task
@@ -670,6 +666,17 @@ def diagnose_task(
     task = load_task(task, partnet_dir=partnet_dir, remedies=remedies, robot=robot)
     workers = _start_workers(task, robot, seed, num_workers)
     try:
+        # The simulator's modules (seconds to import) load once the workers are on their way.
+        from qdtraj_maniskill.envs.link_geometry import link_shape_points
+        from qdtraj_maniskill.envs.probes import (
+            free_motion,
+            grasp_release,
+            hull_overlap,
+            object_shapes,
+            reach_along_motion,
+            start_contacts,
+        )
+
         placement = _assess_placement(task, robot or task.robot)
         relief = part_relief(task)
         env = _make_env(task, robot)
@@ -800,15 +807,14 @@ def diagnose_task(
 
 
 def _start_workers(task, robot: str | None, seed: int, num_workers: int | None):
-    """The :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` of the random evaluations,
-    its workers building their envs while this process builds its own; None evaluates in this
-    process."""
+    """The :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` whose workers take the last
+    random evaluations, building their envs while this process builds its own; None: this
+    process evaluates them all."""
     from qdtraj_maniskill.evaluation.evaluator import Evaluator
     from qdtraj_maniskill.runs.fingerprint import evaluated_interaction
 
     if num_workers is None:
-        cores = os.cpu_count() or 1
-        num_workers = cores if cores > 1 else 0
+        num_workers = (os.cpu_count() or 1) - 1  # this process evaluates too
     if int(num_workers) == 0:
         return None
     interaction = evaluated_interaction(task, "adaptive")  # what this process's env evaluates with
@@ -824,25 +830,53 @@ def _close_workers(workers) -> None:
 
 def _random_evaluations(env, workers, genotypes, checked, seed: int, enough_successes: int | None) -> list:
     """One result per evaluation of ``genotypes``, in order: the first ``FIRST_ROUND``, then up to
-    the one that brings the successes to ``enough_successes``. Workers evaluate a few rows per
-    worker at a time and the rows past the stop are dropped, so the list is the one this
-    process's env gives row by row for ``checked``, ``genotypes`` validated (what the
-    Evaluator hands its envs)."""
+    the one that brings the successes to ``enough_successes``.
+
+    This process evaluates ``checked`` (``genotypes`` validated, what the Evaluator hands its
+    envs) from the first row on, one at a time. Once ``workers``' envs are built, they take
+    ``WORKER_CHUNK`` rows per worker at a time (at most half of the rows left) from the last
+    rows backwards, while this process goes on; it stops where it meets their rows, or at the
+    row that brings enough successes (their rows are then dropped). Every evaluation starts in a
+    fresh PhysX system, so the list is the one this process's env alone gives.
+    """
     from qdtraj_maniskill.evaluation.one_env import evaluate_rows
 
-    results, successes, start = [], 0, 0
-    while start < len(genotypes):
-        if workers is None:
-            size, chunk = 1, evaluate_rows(env, checked[start : start + 1], seed)
-        else:
-            size = max(FIRST_ROUND - start, 4 * workers.num_workers)
-            chunk = workers.evaluate(genotypes[start : start + size])
-        for row in range(chunk.fitness.shape[0]):
-            results.append(chunk.index(slice(row, row + 1)))
-            successes += bool(results[-1].success[0])
-            if enough_successes and successes >= enough_successes and len(results) >= FIRST_ROUND:
-                return results
-        start += size
+    results: list = [None] * len(genotypes)
+    front, back, successes = 0, len(genotypes), 0  # this process takes row `front`, the workers took rows >= back
+    handed = None  # the rows the workers evaluate now; False once none are left to hand them
+    while front < back:
+        if workers is not None and handed is not False:
+            if workers.collected_ready() if handed else workers.workers_ready():
+                if handed:
+                    results[handed] = _rows_of(workers.collect())
+                # At most half of the rows left: near the end this process does not wait long for theirs.
+                size = min(WORKER_CHUNK * workers.num_workers, (back - front) // 2)
+                handed = slice(back - size, back) if size > 0 else False
+                if handed:
+                    workers.submit(genotypes[handed])
+                    back = handed.start
+        results[front] = evaluate_rows(env, checked[front : front + 1], seed)
+        successes += bool(results[front].success[0])
+        front += 1
+        if enough_successes and successes >= enough_successes and front >= FIRST_ROUND:
+            return results[:front]
+    if handed:
+        results[handed] = _rows_of(workers.collect())
+    return _until_enough(results, enough_successes)
+
+
+def _rows_of(result) -> list:
+    return [result.index(slice(row, row + 1)) for row in range(result.fitness.shape[0])]
+
+
+def _until_enough(results: list, enough_successes: int | None) -> list:
+    """``results`` up to the one that brings the successes to ``enough_successes``, past the
+    first ``FIRST_ROUND``; all of them when that never happens."""
+    successes = 0
+    for count, result in enumerate(results, start=1):
+        successes += bool(result.success[0])
+        if enough_successes and successes >= enough_successes and count >= FIRST_ROUND:
+            return results[:count]
     return results
 
 

@@ -8,7 +8,7 @@ import torch
 from qdtraj_maniskill.assets.box_handles import handle_genotype
 from qdtraj_maniskill.core.errors import ClosedError
 from qdtraj_maniskill.core.genotypes import GenotypeError, random_genotypes
-from qdtraj_maniskill.evaluation.evaluator import Evaluator
+from qdtraj_maniskill.evaluation.evaluator import Evaluator, EvaluatorSettingsError
 
 
 def _batch() -> torch.Tensor:
@@ -32,13 +32,27 @@ def test_workers_match_in_process_and_order():
     )
     with pool:
         assert pool.num_workers == 2
+        # Submitted while the workers build: the batch waits in their pipes, the caller does not.
+        pool.submit(genotypes[:3])
+        assert not pool.collected_ready() and not pool.workers_ready()
+        with pytest.raises(EvaluatorSettingsError, match="not collected"):
+            pool.evaluate(genotypes)
+        submitted = pool.collect()
+        assert pool.workers_ready()
         got = pool.evaluate(genotypes)
         assert all(torch.equal(a, b) for a, b in zip(pool.search_region(), (low, high)))
         assert pool.result_layout == layout
         single = pool.evaluate(genotypes[-1:])  # fewer rows than workers
+        pool.submit(genotypes)  # a batch no one collects: close() kills the workers evaluating it
+        processes = [process for _, process in pool._workers]
+    assert not any(process.is_alive() for process in processes)
     assert torch.equal(got.fitness, expected.fitness)
     assert torch.equal(got.trajectory, expected.trajectory)
     assert torch.equal(single.fitness, expected.fitness[-1:])
+    assert torch.equal(submitted.trajectory, expected.trajectory[:3])
+    with Evaluator("experimental_box:slider_open", num_workers=0) as local:
+        with pytest.raises(EvaluatorSettingsError, match="worker processes"):
+            local.submit(genotypes)
     got.check_layout(layout)
     assert bool(got.success[0:5].any()) and not bool(got.grasp_success[-1])
 

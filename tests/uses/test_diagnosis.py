@@ -4,6 +4,7 @@ and an end-to-end diagnosis of the box's door."""
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import pytest
 from qdtraj_maniskill.cli.commands import main
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.envs.probes import FreeMotion, hull_overlap
+from qdtraj_maniskill.evaluation import one_env
 from qdtraj_maniskill.tasks import TaskError, load_suite, load_task
 from qdtraj_maniskill.uses import diagnosis
 from qdtraj_maniskill.uses.diagnosis import Diagnosis, JointBlockedError, verdict
@@ -441,16 +443,31 @@ def test_inspect_stops_once_enough_evaluations_succeed(monkeypatch):
     exact = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=enough, **kwargs)
     assert exact.evaluations == max(successes) + 1 and exact.outcomes["success"] == enough
     assert rows == full_rows[: max(successes) + 1]
-    # A worker evaluates four rows at a time; the rows past the stop are dropped, and the
-    # diagnosis is the one of this process.
-    rows[:] = []
-    parallel = diagnosis.diagnose_task(
-        "experimental_box:hinge_close", enough_successes=enough, **{**kwargs, "num_workers": 1}
-    )
-    assert rows == full_rows[: max(successes) + 1]
-    assert (parallel.evaluations, parallel.outcomes, parallel.detach_steps, parallel.best_fitness) == (
-        exact.evaluations, exact.outcomes, exact.detach_steps, exact.best_fitness,
-    )  # fmt: skip
+    # A worker takes four rows at a time from the last ones backwards while this process
+    # evaluates from the first: the rows past the stop are dropped, and the diagnosis is the one
+    # of this process alone, whether the stop falls in this process's rows or the worker's.
+    start_workers = diagnosis._start_workers
+
+    def built_before_the_first_row(*args):  # so that the worker takes some rows
+        workers = start_workers(*args)
+        while not workers.workers_ready():
+            time.sleep(0.05)
+        return workers
+
+    monkeypatch.setattr(diagnosis, "_start_workers", built_before_the_first_row)
+    evaluate_rows, in_process = one_env.evaluate_rows, []
+    monkeypatch.setattr(one_env, "evaluate_rows", lambda *a: in_process.append(1) or evaluate_rows(*a))
+    for k, expected, reference in ((0, full_rows, full), (enough, full_rows[: max(successes) + 1], exact)):
+        rows[:], in_process[:] = [], []
+        parallel = diagnosis.diagnose_task(
+            "experimental_box:hinge_close", enough_successes=k, **{**kwargs, "num_workers": 1}
+        )
+        assert rows == expected
+        assert (parallel.evaluations, parallel.outcomes, parallel.detach_steps, parallel.best_fitness) == (
+            reference.evaluations, reference.outcomes, reference.detach_steps, reference.best_fitness,
+        )  # fmt: skip
+        if k == 0:
+            assert 0 < len(in_process) < len(expected), "this process and the worker each evaluate some rows"
     with pytest.raises(ValueError, match="num_workers"):
         diagnosis.diagnose_task("experimental_box:hinge_close", evaluations=8, num_workers=-1)
     with pytest.raises(ValueError, match="enough_successes"):

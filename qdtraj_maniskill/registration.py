@@ -16,14 +16,19 @@ MAX_EPISODE_STEPS = 48
 ENV_MODULE = "qdtraj_maniskill.envs.articulation_activation"
 
 
-def _make(**kwargs):
-    """The lazy entry point: loads the env module, which registers it with ManiSkill, then builds it."""
+def load_env_module() -> None:
+    """Imports the env module (and ManiSkill, SAPIEN and PhysX), which registers the env with ManiSkill."""
     import importlib
 
     # The module's @register_env also registers with gymnasium: this lazy entry goes first, so
     # that it is replaced instead of overridden with a warning (envs/__init__.py drops it).
     drop_lazy_entry()
     importlib.import_module(ENV_MODULE)
+
+
+def _make(**kwargs):
+    """The lazy entry point: loads the env module, which registers it with ManiSkill, then builds it."""
+    load_env_module()
     from mani_skill.utils.registration import make
 
     return make(ENV_ID, **kwargs)

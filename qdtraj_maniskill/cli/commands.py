@@ -507,9 +507,8 @@ def _add_inspect_command(subparsers: argparse._SubParsersAction) -> None:
 def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     import json
 
-    from qdtraj_maniskill.core.atomic import atomic_write_text
     from qdtraj_maniskill.core.errors import PathExistsError, PathNotFoundError
-    from qdtraj_maniskill.uses.diagnosis import diagnose_task
+    from qdtraj_maniskill.evaluation.warm_workers import start_warm_workers, workers_beside_this_process
 
     picture = args.picture
     if picture is None:
@@ -522,11 +521,18 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
             raise PathExistsError(f"{flag} {path} is a folder or a link: name the file to write")
     if args.json is not None and not Path(args.json).parent.is_dir():
         raise PathNotFoundError(f"--json {args.json}: its folder {Path(args.json).parent} does not exist")
+    if args.num_workers is not None and args.num_workers < 0:
+        print(f"qdtraj inspect: error: --num-workers must be >= 0, got {args.num_workers}", file=sys.stderr)
+        return 2
+    # The workers start before this process imports torch and the simulator, and import them meanwhile.
+    warm_workers = start_warm_workers(workers_beside_this_process(args.num_workers))
+    from qdtraj_maniskill.uses.diagnosis import diagnose_task
+
     try:
         result = diagnose_task(
             args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed,
             picture=picture, sampler=args.sampler, enough_successes=args.enough_successes,
-            remedies=args.remedies == "auto", num_workers=args.num_workers,
+            remedies=args.remedies == "auto", warm_workers=warm_workers,
         )  # fmt: skip
     except ValueError as error:
         # The env's own argument checks raise plain ValueErrors; QDTrajErrors reach main().
@@ -535,6 +541,8 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
     print(result.report())
     print(f"({result.seconds:.1f} s)")
     if args.json:
+        from qdtraj_maniskill.core.atomic import atomic_write_text
+
         atomic_write_text(args.json, json.dumps(result.to_dict(), indent=2))
     return 0
 

@@ -2,14 +2,9 @@
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing as mp
 import os
-import signal
-import threading
-import time
-import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -19,68 +14,12 @@ from qdtraj_maniskill.core.errors import ClosedError, QDTrajError
 from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, validate_genotypes
 from qdtraj_maniskill.core.result import EvaluationResult, FieldLayout
 from qdtraj_maniskill.core.validation import QDInputError, check_int
-from qdtraj_maniskill.evaluation.one_env import describe_env, evaluate_in_env, evaluate_rows, make_env
+from qdtraj_maniskill.evaluation.one_env import describe_env, evaluate_in_env, make_env
+from qdtraj_maniskill.evaluation.warm_workers import sigint_ignored
+from qdtraj_maniskill.evaluation.worker import SERVE, worker_main
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 
 BACKENDS = ("local", "ray")
-
-
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """SIGINT ignored while processes start (they inherit it); the main thread only, where Python
-    handles signals (elsewhere the disposition is left as it is)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-def _worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, seed: int):
-    # Started with SIGINT ignored (_start_workers): a Ctrl-C reaches the whole process group, and
-    # the parent, which stops the run and closes the workers, is the one to answer it.
-    torch.set_num_threads(1)
-    try:
-        _serve(connection, task, robot, env_kwargs, seed)
-    except (EOFError, BrokenPipeError, ConnectionResetError):
-        pass  # the parent is gone (killed): nothing to answer, nothing to say
-
-
-def _serve(connection, task: dict, robot: str | None, env_kwargs: dict, seed: int):
-    try:
-        env = make_env(task, robot, "physx_cpu", 1, env_kwargs)
-        (low, high), layout = describe_env(env)
-        connection.send(("ready", ((low.numpy(), high.numpy()), layout)))
-    except QDTrajError as error:  # a bad task or mesh: the parent raises the same error, without a traceback
-        connection.send(("input_error", error))
-        return
-    except Exception:  # noqa: BLE001  (reported to the parent, which raises it)
-        connection.send(("error", traceback.format_exc()))
-        return
-    busy_seconds = 0.0
-    while True:
-        message, payload = connection.recv()
-        if message == "close":
-            env.close()
-            return
-        if message == "timing":
-            connection.send(
-                ("timing", {"busy_s": busy_seconds, "physics_s": env.physics_seconds, "ik_s": env.ik_seconds})
-            )
-            continue
-        if message == "grasp_candidates":
-            connection.send(("grasp_candidates", env.grasp_candidates().numpy()))
-            continue
-        try:
-            started = time.perf_counter()
-            result = evaluate_rows(env, torch.from_numpy(payload), seed)
-            busy_seconds += time.perf_counter() - started
-            connection.send(("result", result.as_numpy_dict()))
-        except Exception:  # noqa: BLE001
-            connection.send(("error", traceback.format_exc()))
 
 
 class EvaluatorError(QDTrajError, RuntimeError):
@@ -130,6 +69,10 @@ class Evaluator:
             build their envs meanwhile, and the first call that needs them waits for them (and
             raises a worker's build error there). :meth:`submit` does not wait: its batch waits
             in the workers' pipes until their envs are built.
+        warm_workers: CPU worker processes started before the task was known
+            (:func:`~qdtraj_maniskill.evaluation.warm_workers.start_warm_workers`, importing the
+            simulator meanwhile): they become this Evaluator's workers, ``num_workers`` being
+            their number, and are handed the task.
 
     Raises:
         EvaluatorSettingsError: an unknown ``backend``, or ``ray_address`` without it.
@@ -153,7 +96,10 @@ class Evaluator:
         backend: str = "local",
         ray_address: str | None = None,
         background_start: bool = False,
+        warm_workers: list | None = None,
     ):
+        if warm_workers and (backend != "local" or sim_backend not in ("physx_cpu", "cpu")):
+            raise EvaluatorSettingsError("warm_workers are CPU worker processes of the local backend")
         if backend not in BACKENDS:
             raise EvaluatorSettingsError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if ray_address is not None and backend != "ray":
@@ -190,11 +136,13 @@ class Evaluator:
             num_workers = (
                 os.cpu_count() or 1 if num_workers is None else check_int(num_workers, name="num_workers", minimum=0)
             )
+            if warm_workers:
+                num_workers = len(warm_workers)
             if num_workers == 0:
                 self._env = make_env(task_dict, self.robot, "physx_cpu", 1, self._env_kwargs)
                 self._region, self._layout = describe_env(self._env)
             else:
-                self._start_workers(num_workers, task_dict)
+                self._start_workers(num_workers, task_dict, warm_workers)
                 if not background_start:
                     self._wait_for_workers()
         elif sim_backend in ("physx_cuda", "cuda", "gpu"):
@@ -204,14 +152,20 @@ class Evaluator:
         else:
             raise QDInputError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {sim_backend!r}")
 
-    def _start_workers(self, num_workers: int, task_dict: dict):
+    def _start_workers(self, num_workers: int, task_dict: dict, warm_workers: list | None = None):
+        if warm_workers:  # started already, importing the simulator: they are handed the task
+            self._workers = list(warm_workers)
+            for parent, _ in self._workers:
+                self._send(parent, (SERVE, (task_dict, self.robot, self._env_kwargs, self.seed)))
+            self._building = True
+            return
         context = mp.get_context("spawn")  # fork after torch/PhysX initialisation is unsafe
         try:
-            with _sigint_ignored():  # inherited through exec: the workers ignore Ctrl-C from their first instruction
+            with sigint_ignored():  # inherited through exec: the workers ignore Ctrl-C from their first instruction
                 for _ in range(num_workers):
                     parent, child = context.Pipe()
                     arguments = (child, task_dict, self.robot, self._env_kwargs, self.seed)
-                    process = context.Process(target=_worker_main, args=arguments, daemon=True)
+                    process = context.Process(target=worker_main, args=arguments, daemon=True)
                     process.start()
                     # The worker holds the only other end now: its death (killed, out of memory)
                     # is an EOF on ``parent``, not a wait that never ends.
@@ -455,13 +409,15 @@ class Evaluator:
                 totals[key] += value
         return totals
 
-    def close(self):
+    def close(self, wait: bool = True):
+        """Ends the workers (and the env): asks each to close its env and waits for it; with
+        ``wait=False``, or while they build or evaluate rows no one will read, kills them."""
         self._closed = True
         if self._ray_pool is not None:
             self._ray_pool.close()
             self._ray_pool = None
         for parent, process in self._workers:
-            if self._building or self._pending is not None:  # building, or evaluating rows no one will read
+            if not wait or self._building or self._pending is not None:
                 process.kill()
                 continue
             try:

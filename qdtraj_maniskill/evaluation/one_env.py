@@ -19,6 +19,15 @@ def make_env(task: dict, robot: str | None, sim_backend: str, num_envs: int, env
     return env.unwrapped
 
 
+def import_env() -> None:
+    """Imports the activation env's module, and with it the simulator (seconds, once per
+    process), without building an env."""
+    import qdtraj_maniskill  # noqa: F401  (registers the env in a fresh worker process)
+    from qdtraj_maniskill.registration import load_env_module
+
+    load_env_module()
+
+
 def evaluate_rows(env, genotypes: torch.Tensor, seed: int) -> EvaluationResult:
     """Evaluates rows one by one in a single-sub-scene env (the CPU backend)."""
     parts = [env.evaluate_genotypes(genotypes[i : i + 1], seed=seed, checked=True) for i in range(genotypes.shape[0])]

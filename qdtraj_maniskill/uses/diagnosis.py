@@ -18,9 +18,9 @@
   verdict is then "ok", and successful evaluations, which run the whole schedule, are what made
   a diagnosis of an easy task slow. With ``num_workers`` (``qdtraj inspect``'s default: one
   fewer than the cores), worker processes (the
-  :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` of a run, started while this process
-  builds its own env) take the last rows while this process evaluates the first ones, with the
-  results this process alone gives;
+  :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` of a run, started first: they import
+  the simulator while this process loads the task and builds its own env) take the last rows
+  while this process evaluates the first ones, with the results this process alone gives;
 * **placement**: the base pose and how it was chosen (given, or placed from the geometry), and
   the placement model's view of it (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`): the
   reach it holds over the part's motion, and whether it stands inside the part's sweep;
@@ -52,7 +52,6 @@ the robot base and its reach (matplotlib Agg, no render device).
 from __future__ import annotations
 
 import collections
-import os
 import re
 import time
 from dataclasses import asdict, dataclass, field
@@ -74,7 +73,7 @@ from qdtraj_maniskill.uses.settings import (
 
 DEFAULT_EVALUATIONS = DEFAULT_INSPECT_EVALUATIONS
 FIRST_ROUND = INSPECT_FIRST_ROUND
-WORKER_CHUNK = 4
+WORKER_CHUNK = 8
 """Rows a worker of the random evaluations takes at a time (from the last rows backwards)."""
 BLOCKED_FRACTION = 0.05
 """Free motion below this share of the travel: the drive cannot move the joint at all."""
@@ -613,6 +612,7 @@ def diagnose_task(
     remedies: bool = True,
     search: dict | None = None,
     num_workers: int | None = 0,
+    warm_workers: list | None = None,
 ) -> Diagnosis:
     """Diagnoses one task (module docstring); no search.
 
@@ -640,6 +640,9 @@ def diagnose_task(
             evaluates the first ones (:func:`_random_evaluations`); ``0``: this process alone (the
             default here, for callers that run diagnoses side by side; ``qdtraj inspect`` takes
             ``None``); ``None``: one fewer than the cores. The diagnosis is the same either way.
+        warm_workers: those workers, started by the caller before it imported the simulator
+            (:func:`~qdtraj_maniskill.evaluation.warm_workers.start_warm_workers`, as ``qdtraj
+            inspect`` does); they replace ``num_workers``, and the diagnosis ends them.
 
     Returns:
         The :class:`Diagnosis`.
@@ -650,21 +653,32 @@ def diagnose_task(
         QDInputError: an unknown ``sampler``.
     """
     from qdtraj_maniskill.core.genotypes import as_genotype_tensor, validate_genotypes
+    from qdtraj_maniskill.evaluation.warm_workers import (
+        start_warm_workers,
+        stop_warm_workers,
+        workers_beside_this_process,
+    )
     from qdtraj_maniskill.qd.initialisation import check_sampler, initial_population
     from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
     from qdtraj_maniskill.tasks import load_task
     from qdtraj_maniskill.tasks.part_relief import part_relief
 
-    if int(evaluations) < 1:
-        raise ValueError(f"evaluations must be >= 1, got {evaluations}")
-    if enough_successes is not None and int(enough_successes) < 0:
-        raise ValueError(f"enough_successes must be >= 0, got {enough_successes}")
-    if num_workers is not None and int(num_workers) < 0:
-        raise ValueError(f"num_workers must be >= 0, got {num_workers}")
-    check_sampler(sampler)
     started = time.perf_counter()
-    task = load_task(task, partnet_dir=partnet_dir, remedies=remedies, robot=robot)
-    workers = _start_workers(task, robot, seed, num_workers)
+    try:
+        if int(evaluations) < 1:
+            raise ValueError(f"evaluations must be >= 1, got {evaluations}")
+        if enough_successes is not None and int(enough_successes) < 0:
+            raise ValueError(f"enough_successes must be >= 0, got {enough_successes}")
+        if num_workers is not None and int(num_workers) < 0:
+            raise ValueError(f"num_workers must be >= 0, got {num_workers}")
+        check_sampler(sampler)
+        if warm_workers is None:  # they import the simulator while this process loads the task
+            warm_workers = start_warm_workers(workers_beside_this_process(num_workers))
+        task = load_task(task, partnet_dir=partnet_dir, remedies=remedies, robot=robot)
+        workers = _start_workers(task, robot, seed, warm_workers)
+    except BaseException:
+        stop_warm_workers(warm_workers or [])
+        raise
     try:
         # The simulator's modules (seconds to import) load once the workers are on their way.
         from qdtraj_maniskill.envs.link_geometry import link_shape_points
@@ -806,26 +820,24 @@ def diagnose_task(
     return _replace(diagnosis, cause=cause, verdict=line, seconds=time.perf_counter() - started, picture=figure_path)
 
 
-def _start_workers(task, robot: str | None, seed: int, num_workers: int | None):
-    """The :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` whose workers take the last
-    random evaluations, building their envs while this process builds its own; None: this
-    process evaluates them all."""
+def _start_workers(task, robot: str | None, seed: int, warm_workers: list):
+    """The :class:`~qdtraj_maniskill.evaluation.evaluator.Evaluator` whose workers (``warm_workers``,
+    handed the task) take the last random evaluations, building their envs while this process
+    builds its own; None without workers: this process evaluates them all."""
     from qdtraj_maniskill.evaluation.evaluator import Evaluator
     from qdtraj_maniskill.runs.fingerprint import evaluated_interaction
 
-    if num_workers is None:
-        num_workers = (os.cpu_count() or 1) - 1  # this process evaluates too
-    if int(num_workers) == 0:
+    if not warm_workers:
         return None
     interaction = evaluated_interaction(task, "adaptive")  # what this process's env evaluates with
     return Evaluator(
-        task, robot=robot, num_workers=int(num_workers), seed=seed, interaction=interaction, background_start=True
+        task, robot=robot, seed=seed, interaction=interaction, background_start=True, warm_workers=warm_workers
     )
 
 
 def _close_workers(workers) -> None:
     if workers is not None:
-        workers.close()
+        workers.close(wait=False)  # their envs hold nothing the diagnosis needs
 
 
 def _random_evaluations(env, workers, genotypes, checked, seed: int, enough_successes: int | None) -> list:

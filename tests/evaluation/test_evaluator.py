@@ -9,6 +9,7 @@ from qdtraj_maniskill.assets.box_handles import handle_genotype
 from qdtraj_maniskill.core.errors import ClosedError
 from qdtraj_maniskill.core.genotypes import GenotypeError, random_genotypes
 from qdtraj_maniskill.evaluation.evaluator import Evaluator, EvaluatorSettingsError
+from qdtraj_maniskill.evaluation.warm_workers import start_warm_workers, stop_warm_workers
 
 
 def _batch() -> torch.Tensor:
@@ -55,6 +56,23 @@ def test_workers_match_in_process_and_order():
             local.submit(genotypes)
     got.check_layout(layout)
     assert bool(got.success[0:5].any()) and not bool(got.grasp_success[-1])
+
+
+def test_warm_workers_started_before_the_task_evaluate_as_any_worker():
+    warm = start_warm_workers(1)  # importing the simulator while this process goes on
+    idle = start_warm_workers(1)
+    stop_warm_workers(idle)  # never handed a task: ended
+    assert not idle[0][1].is_alive()
+    genotypes = _batch()[:4]
+    with Evaluator("experimental_box:slider_open", robot="floating_panda_gripper", warm_workers=warm) as pool:
+        assert pool.num_workers == 1
+        got = pool.evaluate(genotypes)
+    assert not warm[0][1].is_alive()
+    with Evaluator("experimental_box:slider_open", robot="floating_panda_gripper", num_workers=0) as local:
+        expected = local.evaluate(genotypes)
+    assert torch.equal(got.trajectory, expected.trajectory) and torch.equal(got.fitness, expected.fitness)
+    with pytest.raises(EvaluatorSettingsError, match="local backend"):
+        Evaluator("experimental_box:slider_open", backend="ray", warm_workers=[object()])
 
 
 def test_closed_while_its_workers_build_it_leaves_none_running():

@@ -443,7 +443,7 @@ def test_inspect_stops_once_enough_evaluations_succeed(monkeypatch):
     exact = diagnosis.diagnose_task("experimental_box:hinge_close", enough_successes=enough, **kwargs)
     assert exact.evaluations == max(successes) + 1 and exact.outcomes["success"] == enough
     assert rows == full_rows[: max(successes) + 1]
-    # A worker takes four rows at a time from the last ones backwards while this process
+    # A worker takes a few rows at a time from the last ones backwards while this process
     # evaluates from the first: the rows past the stop are dropped, and the diagnosis is the one
     # of this process alone, whether the stop falls in this process's rows or the worker's.
     start_workers = diagnosis._start_workers

@@ -64,6 +64,7 @@ from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.core.result import SUCCESS_THRESHOLD
 from qdtraj_maniskill.qd.settings import DEFAULT_SAMPLER
 from qdtraj_maniskill.tasks.part_relief import PINCH_RELIEF
+from qdtraj_maniskill.tasks.robot_placement import BASE_CLEARANCE
 from qdtraj_maniskill.uses.diagnosis_picture import plot_diagnosis
 from qdtraj_maniskill.uses.settings import (
     DEFAULT_INSPECT_ENOUGH_SUCCESSES,
@@ -147,7 +148,8 @@ class Diagnosis:
         placement_note: how it was chosen (the loader's line for ``robot_pose: auto``, else
             that the task gives it).
         held_reach: the placement model's reach held over the motion from this base (0 to 1).
-        base_in_sweep: the base stands inside the volume the moving part sweeps.
+        base_in_sweep: the volume the moving part sweeps passes within ``BASE_CLEARANCE`` of the
+            base's vertical axis (the placement model's keep-out column).
         start_contacts: ``"robot link <-> object link"`` (or ``<-> ground``) -> the number of the
             probed start-collision outcomes (``start_contacts_probed``) where it touches.
         start_contact_kinds: :func:`contact_kinds` -> the number of probed starts with one.
@@ -249,7 +251,7 @@ class Diagnosis:
             if self.held_reach is not None
             else ""
         )
-        sweep = ", inside the part's sweep" if self.base_in_sweep else ""
+        sweep = f", the part's sweep passes within {100 * BASE_CLEARANCE:.0f} cm of it" if self.base_in_sweep else ""
         lines = [
             f"task {self.task} ({self.robot}); region {cm(self.region_size)}, moving link {cm(self.moving_link_size)}",
             f"robot base: ({base}) m, heading {yaw:.0f} deg{sweep}: {self._placement_how()}{held}",
@@ -443,7 +445,8 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
         )
     if d.base_in_sweep:
         return "base_in_sweep", (
-            f"placement: the robot base stands inside the volume the moving part sweeps from s_init to s_target "
+            f"placement: the robot base stands within {100 * BASE_CLEARANCE:.0f} cm of the volume the moving part "
+            "sweeps from s_init to s_target "
             f"({100 * d.start_collision_share:.0f}% of the reachable starts touch the object); "
             f"remedy: {_placement_remedy(d)}"
         )

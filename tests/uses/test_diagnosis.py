@@ -208,7 +208,8 @@ def test_a_base_in_the_part_s_sweep_is_named_before_collisions():
     line = verdict(_diagnosis(base_in_sweep=True, start_collision_share=1.0, outcomes={"start_collision": 60}))
     assert line[0] == "base_in_sweep" and "leave robot_pose out" in line[1]
     report = _diagnosis(base_in_sweep=True, robot_pose=(-0.8, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0), held_reach=0.12).report()
-    assert "robot base: (-0.80, 0.00, 0.00) m, heading 0 deg, inside the part's sweep: given in the task" in report
+    base = "robot base: (-0.80, 0.00, 0.00) m, heading 0 deg, the part's sweep passes within 25 cm of it"
+    assert f"{base}: given in the task" in report
     assert "reach held over the motion 12%" in report
 
 

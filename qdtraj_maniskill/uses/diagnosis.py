@@ -23,7 +23,8 @@
   while this process evaluates the first ones, with the results this process alone gives;
 * **placement**: the base pose and how it was chosen (given, or placed from the geometry), and
   the placement model's view of it (:func:`~qdtraj_maniskill.tasks.robot_placement.assess_base`): the
-  reach it holds over the part's motion, and whether it stands inside the part's sweep;
+  reach it holds over the part's motion, and whether the part's sweep passes within
+  ``BASE_CLEARANCE`` of it;
 * **relief**: for a press (a part that slides into the body by less than its smallest side: a
   push button, a key), how far it stands proud of the body's surface around it, at ``s_init``
   and at the share of its stroke a success needs

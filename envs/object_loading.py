@@ -244,23 +244,22 @@ def _decompose_files(paths: list[Path], links: list[str]) -> dict[Path, list[Pat
     terminal) follows the pieces."""
     unique = list(dict.fromkeys(paths))
     missing = [path for path in unique if not _cached(path)]
-    if missing:
-        cap = coacd_time_cap()
-        estimate = sum(min(max(COACD_SECONDS_PER_KILOFACE * _face_count(path) / 1000, 5.0), cap) for path in missing)
-        print(
-            f"qdtraj: CoACD decomposes {len(missing)} collision mesh piece(s) of {unique[0].parent.parent.name} "
-            f"(links {', '.join(links)}) on first use: about {_duration(estimate)} on one core, at "
-            f"most {cap:.0f} s a piece "
-            f"(${COACD_TIME_CAP_ENV}); cached in {decomposition_cache_dir()}",
-            file=sys.stderr,
-            flush=True,
-        )
+    if not missing:  # no bar: even a disabled one makes a process-shared lock, which a killed worker leaks
+        return {path: convex_parts(path) for path in unique}
+    cap = coacd_time_cap()
+    estimate = sum(min(max(COACD_SECONDS_PER_KILOFACE * _face_count(path) / 1000, 5.0), cap) for path in missing)
+    print(
+        f"qdtraj: CoACD decomposes {len(missing)} collision mesh piece(s) of {unique[0].parent.parent.name} "
+        f"(links {', '.join(links)}) on first use: about {_duration(estimate)} on one core, at "
+        f"most {cap:.0f} s a piece "
+        f"(${COACD_TIME_CAP_ENV}); cached in {decomposition_cache_dir()}",
+        file=sys.stderr,
+        flush=True,
+    )
     from tqdm import tqdm
 
     parts = {}
-    with tqdm(
-        total=len(missing), desc="CoACD", unit="piece", disable=not missing or not sys.stderr.isatty(), file=sys.stderr
-    ) as bar:
+    with tqdm(total=len(missing), desc="CoACD", unit="piece", disable=not sys.stderr.isatty(), file=sys.stderr) as bar:
         for path in unique:
             cached = path not in missing
             parts[path] = convex_parts(path)

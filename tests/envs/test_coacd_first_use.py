@@ -4,6 +4,7 @@ and a piece past the CPU-time cap keeps its hull with a warning, the same on a b
 from __future__ import annotations
 
 import logging
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -57,8 +58,10 @@ def test_first_use_is_announced_and_parts_equal_an_in_process_run(tmp_path, caps
         reference = tmp_path / f"reference_{k}.obj"
         trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False).export(reference)
         assert part.read_bytes() == reference.read_bytes()
-    # Cached: silent, the same files.
-    assert object_loading._decompose_files([mesh], links=["link_0"])[mesh] == parts
+    # Cached: silent, the same files, and no progress bar at all: even a disabled tqdm makes a
+    # process-shared lock, which a worker that is killed (inspect's, once done) leaves leaked.
+    with mock.patch("tqdm.tqdm", side_effect=AssertionError("a bar for cached parts")):
+        assert object_loading._decompose_files([mesh], links=["link_0"])[mesh] == parts
     assert capsys.readouterr().err == ""
 
 

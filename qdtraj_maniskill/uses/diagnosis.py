@@ -662,8 +662,7 @@ def diagnose_task(
         stop_warm_workers,
         workers_beside_this_process,
     )
-    from qdtraj_maniskill.qd.initialisation import check_sampler, initial_population
-    from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
+    from qdtraj_maniskill.qd.initialisation import check_sampler
     from qdtraj_maniskill.tasks import load_task
     from qdtraj_maniskill.tasks.part_relief import part_relief
 
@@ -697,6 +696,7 @@ def diagnose_task(
 
         placement = _assess_placement(task, robot or task.robot)
         relief = part_relief(task)
+        early = _hand_the_last_rows(workers, evaluations, seed, sampler) if genotype_sampler is None else None
         env = _make_env(task, robot)
     except BaseException:
         _close_workers(workers)
@@ -712,22 +712,19 @@ def diagnose_task(
         overlap = hull_overlap(shapes_init, moving_part)
         low, high = env.search_region()
         moving = np.concatenate([points for link in moving_part for points in shapes_init.get(link, [])])
-        generator = torch.Generator().manual_seed(seed)
-        candidates = env.grasp_candidates() if genotype_sampler is None and sampler == "surface" else None
-        if candidates is not None and len(candidates):
-            genotypes = SurfaceSampler(candidates=candidates, low=low, high=high).sample(
-                int(evaluations), generator=generator
-            )
+        handed = None
+        if early is not None:
+            genotypes, sampler, handed = early
         elif genotype_sampler is None:
-            sampler = "uniform"
-            genotypes = initial_population(int(evaluations), low=low, high=high, generator=generator)
+            candidates = env.grasp_candidates() if sampler == "surface" else None
+            genotypes, sampler = _draw_genotypes(low, high, candidates, evaluations, seed)
         else:
-            genotypes = genotype_sampler(env, int(evaluations), generator)
+            genotypes = genotype_sampler(env, int(evaluations), torch.Generator().manual_seed(seed))
         # The evaluations' own genotypes, as a run's Evaluator hands them to its env; the probes
         # below evaluate again what they say (an env normalises the quaternions it is handed once
         # more: a unit quaternion may move by an ulp, core.genotypes.unit_quaternions).
         checked = validate_genotypes(as_genotype_tensor(genotypes, name="genotypes"))
-        results = _random_evaluations(env, workers, genotypes, checked, seed, enough_successes)
+        results = _random_evaluations(env, workers, genotypes, checked, seed, enough_successes, handed)
         successes = sum(bool(r.success[0]) for r in results)
         names = sum((classify(r) for r in results), [])
         partial = [i for i, name in enumerate(names) if name == "partial"]
@@ -844,22 +841,56 @@ def _close_workers(workers) -> None:
         workers.close(wait=False)  # their envs hold nothing the diagnosis needs
 
 
-def _random_evaluations(env, workers, genotypes, checked, seed: int, enough_successes: int | None) -> list:
+def _draw_genotypes(low, high, candidates, evaluations: int, seed: int) -> tuple[torch.Tensor, str]:
+    """The random evaluations' start poses, drawn as a search's random half, and the sampler that
+    drew them: the surface sampler on ``candidates``, uniform where there are none."""
+    from qdtraj_maniskill.qd.initialisation import initial_population
+    from qdtraj_maniskill.qd.surface_sampling import SurfaceSampler
+
+    generator = torch.Generator().manual_seed(seed)
+    if candidates is not None and len(candidates):
+        surface = SurfaceSampler(candidates=candidates, low=low, high=high)
+        return surface.sample(int(evaluations), generator=generator), "surface"
+    return initial_population(int(evaluations), low=low, high=high, generator=generator), "uniform"
+
+
+def _hand_the_last_rows(workers, evaluations: int, seed: int, sampler: str):
+    """``(genotypes, sampler, handed)``: the start poses drawn from the workers' env (its region
+    and candidates are this process's env's), and the last rows handed to the workers at once,
+    so that they evaluate while this process builds its own env; None without workers."""
+    if workers is None:
+        return None
+    low, high = workers.search_region()
+    candidates = workers.grasp_candidates() if sampler == "surface" else None
+    genotypes, sampler = _draw_genotypes(low, high, candidates, evaluations, seed)
+    size = min(WORKER_CHUNK * workers.num_workers, len(genotypes) // 2)
+    if size == 0:
+        return genotypes, sampler, None
+    handed = slice(len(genotypes) - size, len(genotypes))
+    workers.submit(genotypes[handed])
+    return genotypes, sampler, handed
+
+
+def _random_evaluations(
+    env, workers, genotypes, checked, seed: int, enough_successes: int | None, handed: slice | None = None
+) -> list:
     """One result per evaluation of ``genotypes``, in order: the first ``FIRST_ROUND``, then up to
     the one that brings the successes to ``enough_successes``.
 
     This process evaluates ``checked`` (``genotypes`` validated, what the Evaluator hands its
-    envs) from the first row on, one at a time. Once ``workers``' envs are built, they take
-    ``WORKER_CHUNK`` rows per worker at a time (at most half of the rows left) from the last
-    rows backwards, while this process goes on; it stops where it meets their rows, or at the
+    envs) from the first row on, one at a time. The workers, once their envs are built (or
+    ``handed`` their first rows already), take ``WORKER_CHUNK`` rows per worker at a time (at
+    most half of the rows left) from the last rows backwards, while this process goes on; it
+    stops where it meets their rows, or at the
     row that brings enough successes (their rows are then dropped). Every evaluation starts in a
     fresh PhysX system, so the list is the one this process's env alone gives.
     """
     from qdtraj_maniskill.evaluation.one_env import evaluate_rows
 
     results: list = [None] * len(genotypes)
-    front, back, successes = 0, len(genotypes), 0  # this process takes row `front`, the workers took rows >= back
-    handed = None  # the rows the workers evaluate now; False once none are left to hand them
+    # This process takes row `front`, the workers took rows >= back; `handed`: the rows they
+    # evaluate now (given already, or None), False once none are left to hand them.
+    front, back, successes = 0, handed.start if handed else len(genotypes), 0
     while front < back:
         if workers is not None and handed is not False:
             if workers.collected_ready() if handed else workers.workers_ready():

@@ -8,10 +8,12 @@
 
 from __future__ import annotations
 
+import threading
 import time
 import traceback
 
 import torch
+from tqdm import tqdm
 
 from qdtraj_maniskill.core.errors import QDTrajError
 from qdtraj_maniskill.evaluation.one_env import describe_env, evaluate_rows, import_env, make_env
@@ -34,6 +36,10 @@ def worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, see
     # Started with SIGINT ignored (_start_workers): a Ctrl-C reaches the whole process group, and
     # the parent, which stops the run and closes the workers, is the one to answer it.
     torch.set_num_threads(1)
+    # Progress bars (a first use's CoACD) lock within this process: tqdm's default lock is a
+    # process-shared semaphore, which a worker killed by its parent leaves to the resource
+    # tracker's "leaked semaphore" warning.
+    tqdm.set_lock(threading.RLock())
     try:
         _serve(connection, task, robot, env_kwargs, seed)
     except (EOFError, BrokenPipeError, ConnectionResetError):

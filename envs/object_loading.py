@@ -244,7 +244,7 @@ def _decompose_files(paths: list[Path], links: list[str]) -> dict[Path, list[Pat
     terminal) follows the pieces."""
     unique = list(dict.fromkeys(paths))
     missing = [path for path in unique if not _cached(path)]
-    if not missing:  # no bar: even a disabled one makes a process-shared lock, which a killed worker leaks
+    if not missing:  # all cached: nothing to announce or follow
         return {path: convex_parts(path) for path in unique}
     cap = coacd_time_cap()
     estimate = sum(min(max(COACD_SECONDS_PER_KILOFACE * _face_count(path) / 1000, 5.0), cap) for path in missing)

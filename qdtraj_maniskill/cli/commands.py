@@ -521,14 +521,11 @@ def _inspect_command(args: argparse.Namespace, context: CommandContext) -> int:
             raise PathExistsError(f"{flag} {path} is a folder or a link: name the file to write")
     if args.json is not None and not Path(args.json).parent.is_dir():
         raise PathNotFoundError(f"--json {args.json}: its folder {Path(args.json).parent} does not exist")
-    if args.num_workers is not None and args.num_workers < 0:
-        print(f"qdtraj inspect: error: --num-workers must be >= 0, got {args.num_workers}", file=sys.stderr)
-        return 2
-    # The workers start before this process imports torch and the simulator, and import them meanwhile.
-    warm_workers = start_warm_workers(workers_beside_this_process(args.num_workers))
-    from qdtraj_maniskill.uses.diagnosis import diagnose_task
-
     try:
+        # The workers start before this process imports torch and the simulator, and import them meanwhile.
+        warm_workers = start_warm_workers(workers_beside_this_process(args.num_workers))
+        from qdtraj_maniskill.uses.diagnosis import diagnose_task
+
         result = diagnose_task(
             args.task, robot=args.robot, partnet_dir=args.partnet_dir, evaluations=args.evaluations, seed=args.seed,
             picture=picture, sampler=args.sampler, enough_successes=args.enough_successes,

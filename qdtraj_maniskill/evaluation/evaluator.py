@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -15,7 +14,7 @@ from qdtraj_maniskill.core.genotypes import GenotypeError, as_genotype_tensor, v
 from qdtraj_maniskill.core.result import EvaluationResult, FieldLayout
 from qdtraj_maniskill.core.validation import QDInputError, check_int
 from qdtraj_maniskill.evaluation.one_env import describe_env, evaluate_in_env, make_env
-from qdtraj_maniskill.evaluation.warm_workers import sigint_ignored
+from qdtraj_maniskill.evaluation.warm_workers import start_worker_processes
 from qdtraj_maniskill.evaluation.worker import SERVE, worker_main
 from qdtraj_maniskill.tasks import ActivationTask, load_task
 
@@ -119,7 +118,7 @@ class Evaluator:
         self._building = False
         """The workers are started and have not all said that their envs are built."""
         self._descriptions: dict[int, Any] = {}
-        """What each worker said once its env was built, by worker index (while ``_building``)."""
+        """What each worker said once its env was built, by worker index."""
         self._pending: list[torch.Tensor] | None = None
         """The rows of the submitted batch each worker evaluates (:meth:`submit`), until collected."""
         self._parts: dict[int, EvaluationResult] = {}
@@ -153,27 +152,13 @@ class Evaluator:
             raise QDInputError(f"sim_backend must be 'physx_cpu' or 'physx_cuda', got {sim_backend!r}")
 
     def _start_workers(self, num_workers: int, task_dict: dict, warm_workers: list | None = None):
+        arguments = (task_dict, self.robot, self._env_kwargs, self.seed)
         if warm_workers:  # started already, importing the simulator: they are handed the task
             self._workers = list(warm_workers)
             for parent, _ in self._workers:
-                self._send(parent, (SERVE, (task_dict, self.robot, self._env_kwargs, self.seed)))
-            self._building = True
-            return
-        context = mp.get_context("spawn")  # fork after torch/PhysX initialisation is unsafe
-        try:
-            with sigint_ignored():  # inherited through exec: the workers ignore Ctrl-C from their first instruction
-                for _ in range(num_workers):
-                    parent, child = context.Pipe()
-                    arguments = (child, task_dict, self.robot, self._env_kwargs, self.seed)
-                    process = context.Process(target=worker_main, args=arguments, daemon=True)
-                    process.start()
-                    # The worker holds the only other end now: its death (killed, out of memory)
-                    # is an EOF on ``parent``, not a wait that never ends.
-                    child.close()
-                    self._workers.append((parent, process))
-        except BaseException:
-            self.close()
-            raise
+                self._send(parent, (SERVE, arguments))
+        else:
+            self._workers = start_worker_processes(worker_main, num_workers, arguments)
         self._building = True
 
     def _wait_for_workers(self, wait: bool = True) -> None:

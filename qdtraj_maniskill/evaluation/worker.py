@@ -33,8 +33,7 @@ def warm_worker_main(connection) -> None:
 
 
 def worker_main(connection, task: dict, robot: str | None, env_kwargs: dict, seed: int):
-    # Started with SIGINT ignored (_start_workers): a Ctrl-C reaches the whole process group, and
-    # the parent, which stops the run and closes the workers, is the one to answer it.
+    # Started with SIGINT ignored (warm_workers.start_worker_processes): the parent answers a Ctrl-C.
     torch.set_num_threads(1)
     # Progress bars (a first use's CoACD) lock within this process: tqdm's default lock is a
     # process-shared semaphore, which a worker killed by its parent leaves to the resource

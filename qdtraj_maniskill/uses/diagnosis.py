@@ -672,8 +672,6 @@ def diagnose_task(
             raise ValueError(f"evaluations must be >= 1, got {evaluations}")
         if enough_successes is not None and int(enough_successes) < 0:
             raise ValueError(f"enough_successes must be >= 0, got {enough_successes}")
-        if num_workers is not None and int(num_workers) < 0:
-            raise ValueError(f"num_workers must be >= 0, got {num_workers}")
         check_sampler(sampler)
         if warm_workers is None:  # they import the simulator while this process loads the task
             warm_workers = start_warm_workers(workers_beside_this_process(num_workers))
@@ -863,12 +861,18 @@ def _hand_the_last_rows(workers, evaluations: int, seed: int, sampler: str):
     low, high = workers.search_region()
     candidates = workers.grasp_candidates() if sampler == "surface" else None
     genotypes, sampler = _draw_genotypes(low, high, candidates, evaluations, seed)
-    size = min(WORKER_CHUNK * workers.num_workers, len(genotypes) // 2)
-    if size == 0:
-        return genotypes, sampler, None
-    handed = slice(len(genotypes) - size, len(genotypes))
-    workers.submit(genotypes[handed])
-    return genotypes, sampler, handed
+    handed = _rows_for_workers(workers, 0, len(genotypes))
+    if handed:
+        workers.submit(genotypes[handed])
+    return genotypes, sampler, handed or None
+
+
+def _rows_for_workers(workers, front: int, back: int) -> slice | bool:
+    """The workers' next rows, the last ones before ``back``: ``WORKER_CHUNK`` per worker, at
+    most half of the rows from ``front`` on (near the end this process does not wait long for
+    theirs); False when none are left to hand them."""
+    size = min(WORKER_CHUNK * workers.num_workers, (back - front) // 2)
+    return slice(back - size, back) if size > 0 else False
 
 
 def _random_evaluations(
@@ -879,11 +883,10 @@ def _random_evaluations(
 
     This process evaluates ``checked`` (``genotypes`` validated, what the Evaluator hands its
     envs) from the first row on, one at a time. The workers, once their envs are built (or
-    ``handed`` their first rows already), take ``WORKER_CHUNK`` rows per worker at a time (at
-    most half of the rows left) from the last rows backwards, while this process goes on; it
-    stops where it meets their rows, or at the
-    row that brings enough successes (their rows are then dropped). Every evaluation starts in a
-    fresh PhysX system, so the list is the one this process's env alone gives.
+    ``handed`` their first rows already), take rows from the last ones backwards
+    (:func:`_rows_for_workers`) while this process goes on; it stops where it meets their rows,
+    or at the row that brings enough successes (their rows are then dropped). Every evaluation
+    starts in a fresh PhysX system, so the list is the one this process's env alone gives.
     """
     from qdtraj_maniskill.evaluation.one_env import evaluate_rows
 
@@ -896,20 +899,23 @@ def _random_evaluations(
             if workers.collected_ready() if handed else workers.workers_ready():
                 if handed:
                     results[handed] = _rows_of(workers.collect())
-                # At most half of the rows left: near the end this process does not wait long for theirs.
-                size = min(WORKER_CHUNK * workers.num_workers, (back - front) // 2)
-                handed = slice(back - size, back) if size > 0 else False
+                handed = _rows_for_workers(workers, front, back)
                 if handed:
                     workers.submit(genotypes[handed])
                     back = handed.start
         results[front] = evaluate_rows(env, checked[front : front + 1], seed)
         successes += bool(results[front].success[0])
         front += 1
-        if enough_successes and successes >= enough_successes and front >= FIRST_ROUND:
+        if _enough(successes, front, enough_successes):
             return results[:front]
     if handed:
         results[handed] = _rows_of(workers.collect())
     return _until_enough(results, enough_successes)
+
+
+def _enough(successes: int, evaluations: int, enough_successes: int | None) -> bool:
+    """The diagnosis may stop: past the first ``FIRST_ROUND`` with ``enough_successes``."""
+    return bool(enough_successes) and successes >= enough_successes and evaluations >= FIRST_ROUND
 
 
 def _rows_of(result) -> list:
@@ -922,7 +928,7 @@ def _until_enough(results: list, enough_successes: int | None) -> list:
     successes = 0
     for count, result in enumerate(results, start=1):
         successes += bool(result.success[0])
-        if enough_successes and successes >= enough_successes and count >= FIRST_ROUND:
+        if _enough(successes, count, enough_successes):
             return results[:count]
     return results
 

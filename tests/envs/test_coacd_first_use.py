@@ -58,8 +58,8 @@ def test_first_use_is_announced_and_parts_equal_an_in_process_run(tmp_path, caps
         reference = tmp_path / f"reference_{k}.obj"
         trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False).export(reference)
         assert part.read_bytes() == reference.read_bytes()
-    # Cached: silent, the same files, and no progress bar at all: even a disabled tqdm makes a
-    # process-shared lock, which a worker that is killed (inspect's, once done) leaves leaked.
+    # Cached: silent, the same files, and no progress bar at all (even a disabled tqdm makes a
+    # process-shared lock).
     with mock.patch("tqdm.tqdm", side_effect=AssertionError("a bar for cached parts")):
         assert object_loading._decompose_files([mesh], links=["link_0"])[mesh] == parts
     assert capsys.readouterr().err == ""

@@ -40,7 +40,7 @@ from qdtraj_maniskill.tasks import DEFAULT_TASK, ActivationTask, load_task
 from . import pose_arrays
 from .candidate_cache import cached_candidates
 from .cpu_io import CpuSimulationIO
-from .evaluation_state import EvaluationState
+from .evaluation_state import ROBOT_OBJECT_PAIR, EvaluationState
 from .fresh_physx import can_move_to_fresh_physx_system, move_to_fresh_physx_system
 from .gpu_io import GpuSimulationIO
 from .interactions import (
@@ -56,7 +56,7 @@ from .object_loading import load_task_object, object_hold_qpos
 from .one_scene_fast_path import OneSceneEvaluationState
 from .placement import IKSolutions
 from .robot_loading import robot_loader_hooks
-from .robot_setup import make_robot_setup
+from .robot_setup import arm_links, make_robot_setup
 from .schedule import EvaluationSchedule
 
 DEFAULT_SCHEDULE = EvaluationSchedule()
@@ -142,8 +142,9 @@ class ArticulationActivationEnv(BaseEnv):
 
     **Success Conditions:**
     - The fitness (fraction of the joint travel done while a finger still touched the moving
-      link) reaches 0.65 when the evaluation ends; unreachable, colliding and blown-up starts
-      score 0. In replay: the joint itself has travelled 0.65 of the way.
+      link and no arm link pushed on it) reaches 0.65 when the evaluation ends; unreachable,
+      colliding and blown-up starts score 0. In replay: the joint itself has travelled 0.65 of
+      the way.
     """
 
     SUPPORTED_ROBOTS = list(ROBOT_NAMES)
@@ -546,11 +547,17 @@ class ArticulationActivationEnv(BaseEnv):
             self.tcp_link,
             self.object,
             self.task_joint_index,
-            [([fingers[0]], self.moving_part), ([fingers[1]], self.moving_part), (robot_links, object_links)],
-            read_pairs=2,
+            [
+                ([fingers[0]], self.moving_part),
+                ([fingers[1]], self.moving_part),
+                (arm_links(robot_links, fingers), self.moving_part),
+                (robot_links, object_links),
+            ],
+            read_pairs=3,
         )
-        """The backend's ``SimulationIO``; contact pairs: finger 1 / finger 2 on the moving part (read
-        after every control step), robot on object (the reset's collision probe)."""
+        """The backend's ``SimulationIO``; contact pairs (``evaluation_state``'s columns): finger 1 /
+        finger 2 / the arm's links on the moving part (read after every control step), robot on
+        object (the reset's collision probe)."""
         self.interaction.configure_drives(self)
         gripper_drive = description.gripper_drive or (
             self.agent.gripper_stiffness,
@@ -745,7 +752,7 @@ class ArticulationActivationEnv(BaseEnv):
             started = time.perf_counter()
             self.sim_io.step_and_sync()
             self.physics_seconds += time.perf_counter() - started
-            touching = self.sim_io.contact_forces()[rows, 2] >= START_COLLISION_FORCE
+            touching = self.sim_io.contact_forces()[rows, ROBOT_OBJECT_PAIR] >= START_COLLISION_FORCE
             free = has & ~touching
             free_rows = torch.from_numpy(free.nonzero()[0])
             chosen[free_rows] = trial[free_rows]

@@ -20,6 +20,12 @@ UNSTABLE_SPEED = 50.0
 """rad/s or m/s: a robot or object joint faster than this means the simulation blew up."""
 FINGER_PAIRS = (0, 1)
 """The contact pairs (``SimulationIO``'s columns) of the two fingers with the moving link."""
+ARM_PAIR = 2
+"""The contact pair of the robot's links outside its gripper (``robot_setup.arm_links``) with the moving link."""
+ROBOT_OBJECT_PAIR = 3
+"""The contact pair of every robot link with every object link (the reset's start-collision probe)."""
+ARM_CONTACT_FORCE = FINGER_CONTACT_FORCE
+"""Newtons: an arm link pushes on the part when their contact force reaches this."""
 PRESS_CONTACT_FORCE = 1e-3
 """Newtons: a finger touches the part in a press when their contact force reaches this. A closed
 gripper that pushes a passive part meets only its damping and friction (millinewtons at a press's
@@ -43,9 +49,12 @@ def apply_rules(values, readings, ops) -> object:
     """The evaluation's rules for one control step, in place on ``values``.
 
     Control step ``k`` (1-based) of a sub-scene: at ``k == close_steps`` the grasp is judged
-    (both fingers touching the moving link); after it, every step with a finger on the link
-    records ``k`` as the last contact and the joint's travel fraction as the fitness; contact
-    is lost ``detach_patience`` steps after the last one. A sub-scene is done when it did not
+    (both fingers touching the moving link); after it, every step with a finger on the link and
+    none of the arm's links (``ARM_PAIR``, from ``ARM_CONTACT_FORCE``) records ``k`` as the last
+    contact and the joint's travel fraction as the fitness; contact is lost ``detach_patience``
+    steps after the last one. So the travel counted is the part carried by the grasp: a part
+    that the compliant arm's body is pushed along by (a door closing into the arm) stops
+    counting, as a stiff robot replaying the path would block it there. A sub-scene is done when it did not
     grasp, lost contact, blew up (non-finite state or a joint faster than ``UNSTABLE_SPEED``)
     or finished the schedule; its detach step is then its last contact (0 if it did not grasp
     or blew up), and a sub-scene that did not grasp or blew up scores 0.
@@ -97,6 +106,8 @@ def apply_rules(values, readings, ops) -> object:
     if ops.any(moving):
         force = PRESS_CONTACT_FORCE if values.press_window else FINGER_CONTACT_FORCE
         in_contact = moving & _a_finger_touches(readings, moving, ops, force)
+        if ops.any(in_contact):
+            in_contact = in_contact & ops.logical_not(readings.contact_force(ARM_PAIR) >= ARM_CONTACT_FORCE)
         if ops.any(in_contact):
             values.last_contact_step = ops.where(in_contact, k, values.last_contact_step)
             fraction = progress(readings.joint_pos, values.s_init, values.travel, ops)

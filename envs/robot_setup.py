@@ -36,6 +36,28 @@ def rest_configuration(agent, robot: RobotDescription, lift: float = 0.0) -> np.
     return rest
 
 
+def _chain_to_root(link: Link) -> list[str]:
+    """The names of ``link`` and its ancestors, from ``link`` up to the articulation's root."""
+    names = [link.name]
+    while link.joint is not None and link.joint.parent_link is not None:
+        link = link.joint.parent_link
+        names.append(link.name)
+    return names
+
+
+def arm_links(links: list[Link], fingers: list[Link]) -> list[Link]:
+    """The links of ``links`` outside the gripper: the gripper is the hand that carries the
+    ``fingers`` (their nearest common ancestor) and every link below it. A floating gripper has
+    none outside it; an arm's links, body and base are the rest.
+
+    The evaluation counts a control step as held only while no such link touches the part
+    (``evaluation_state.apply_rules``): a part pushed along by the robot's arm is not carried
+    by its grasp, and a stiff robot replaying the path would block it there."""
+    first, second = (_chain_to_root(finger) for finger in fingers)
+    hand = next(name for name in first if name in second)
+    return [link for link in links if hand not in _chain_to_root(link)]
+
+
 class RobotSetup(ABC):
     """The start configuration of one robot.
 

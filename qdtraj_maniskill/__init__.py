@@ -19,4 +19,4 @@ if _importlib_util.find_spec(f"{__name__}.envs") is None:
 
 register_lazily()
 
-__version__ = "0.5.0"
+__version__ = "0.6.0"

@@ -29,7 +29,8 @@ class EvaluationResult:
         start_collision: ``[N]`` bool, the robot touched the object before the gripper closed.
         grasp_success: ``[N]`` bool, both fingers touched the task's moving link after closing.
         fitness: ``[N]`` float in [0, 1], fraction of the joint travel s_init -> s_target done
-            while the gripper was still in contact with the moving link.
+            while the gripper was still in contact with the moving link and no link of the arm
+            outside the gripper pushed on it.
         success: ``[N]`` bool, ``fitness >= SUCCESS_THRESHOLD``.
         detach_step: ``[N]`` int64, control step at which contact was lost (``T`` if never,
             ``0`` if there was no grasp).

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from qdtraj_maniskill.envs.evaluation_state import EvaluationState
+from qdtraj_maniskill.envs.evaluation_state import ARM_PAIR, EvaluationState
 from qdtraj_maniskill.envs.interactions import (
     ALL_INTERACTIONS,
     COMPLIANT_DRIVE,
@@ -178,7 +178,7 @@ def _state(**schedule):
 
 def test_grasp_then_detachment_keeps_the_fitness_at_the_last_contact():
     state = _state(close_steps=2, move_steps=6, hold_steps=0, detach_patience=2)
-    touching, free = [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]
+    touching, free = [1.0, 1.0, 0.0], [0.0, 0.0, 0.0]
     for step, (forces, joint) in enumerate(
         [(touching, 0.0), (touching, 0.0), (touching, 0.1), (touching, 0.2), (free, 0.3), (free, 0.4)], 1
     ):
@@ -192,26 +192,26 @@ def test_grasp_then_detachment_keeps_the_fitness_at_the_last_contact():
 
 def test_no_grasp_ends_at_the_close_step_with_zero_fitness():
     state = _state(close_steps=2)
-    state.update(_readings([1.0, 0.0, 1.0]))
-    state.update(_readings([1.0, 0.0, 1.0]))
+    state.update(_readings([1.0, 0.0, 0.0]))
+    state.update(_readings([1.0, 0.0, 0.0]))
     assert state.done[0] and not state.grasp_success[0] and state.fitness[0] == 0 and state.detach_step[0] == 0
 
 
 @pytest.mark.parametrize("bad", [dict(speed=60.0), dict(joint_pos=float("nan"))])
 def test_a_blown_up_step_scores_zero(bad):
     state = _state(close_steps=1)
-    state.update(_readings([1.0, 1.0, 1.0]))
-    state.update(_readings([1.0, 1.0, 1.0], **{"joint_pos": 0.5, **bad}))
+    state.update(_readings([1.0, 1.0, 0.0]))
+    state.update(_readings([1.0, 1.0, 0.0], **{"joint_pos": 0.5, **bad}))
     assert state.physics_unstable[0] and state.done[0] and state.fitness[0] == 0 and state.detach_step[0] == 0
 
 
 def test_contact_regained_within_the_patience_keeps_the_evaluation_going():
     state = _state(close_steps=1, move_steps=5, hold_steps=0, detach_patience=2)
-    touching, free = [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]
+    touching, free = [1.0, 1.0, 0.0], [0.0, 0.0, 0.0]
     for forces, joint in [
         (touching, 0.0),
         (free, 0.1),
-        ([0.0, 1.0, 1.0], 0.2),
+        ([0.0, 1.0, 0.0], 0.2),
         (free, 0.3),
         (touching, 0.45),
         (touching, 0.5),
@@ -221,9 +221,24 @@ def test_contact_regained_within_the_patience_keeps_the_evaluation_going():
     assert state.detach_step[0] == 6 and state.fitness[0] == 1.0, "the schedule's end keeps the last contact's fitness"
 
 
+def test_an_arm_link_on_the_part_ends_the_carry_at_the_last_step_without_it():
+    """A door closing into the compliant arm's body while a finger still touches it: the steps
+    with an arm link on the part do not count, so the fitness is the travel carried by the grasp."""
+    state = _state(close_steps=1, move_steps=6, hold_steps=0, detach_patience=2)
+    held, pushed = [1.0, 1.0, 0.0], [1.0, 1.0, 0.6]
+    for forces, joint in [(held, 0.0), (held, 0.1), (held, 0.2), (pushed, 0.3), (pushed, 0.4), (pushed, 0.5)]:
+        state.update(_readings(forces, joint_pos=joint))
+    assert state.done[0] and state.grasp_success[0]
+    assert state.detach_step[0] == 3 and state.fitness[0] == pytest.approx(0.4)
+    grazed = _state(close_steps=1, move_steps=4, hold_steps=0, detach_patience=2)
+    for forces, joint in [(held, 0.0), (held, 0.1), ([1.0, 1.0, 0.4], 0.2), (held, 0.3), (held, 0.5)]:
+        grazed.update(_readings(forces, joint_pos=joint))
+    assert grazed.fitness[0] == 1.0, "a touch under ARM_CONTACT_FORCE is no push"
+
+
 def test_a_nan_contact_force_is_no_touch():
     state = _state(close_steps=1)
-    state.update(_readings([1.0, float("nan"), 1.0]))
+    state.update(_readings([1.0, float("nan"), 0.0]))
     assert state.done[0] and not state.grasp_success[0]
 
 
@@ -248,6 +263,7 @@ def test_each_sub_scene_follows_the_rules_on_its_own():
         speed = np.where(rng.random(n) < 0.02, 60.0, rng.uniform(0, 5, n)).astype(np.float32)
         speed[rng.random(n) < 0.01] = np.nan
         forces = (rng.random((n, 3)) < 0.85).astype(np.float32) * rng.uniform(0.4, 2.0, (n, 3)).astype(np.float32)
+        forces[:, ARM_PAIR] *= rng.random(n) < 0.1  # an arm link on the part now and then
         forces[rng.random((n, 3)) < 0.01] = np.nan
         batched.update(StepReadings(state=state, max_speed=speed, contacts=ContactForces(forces)))
         for i, single in enumerate(singles):
@@ -310,10 +326,11 @@ class _CountingContacts(ContactForces):
 
 def test_the_rules_read_only_the_finger_contacts_they_need():
     """No pair while the gripper closes, both at the grasp check, then the second finger only
-    when the first is off the part (the CPU I/O sums a pair's contacts when first asked)."""
+    when the first is off the part, and the arm's pair only when a finger is on it (the CPU I/O
+    sums a pair's contacts when first asked)."""
     state = _state(close_steps=2, move_steps=6, hold_steps=0, detach_patience=2)
     asked_per_step = []
-    for forces in ([1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]):
+    for forces in ([1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]):
         asked = []
         state.update(
             StepReadings(
@@ -323,5 +340,5 @@ def test_the_rules_read_only_the_finger_contacts_they_need():
             )
         )
         asked_per_step.append(asked)
-    assert asked_per_step == [[], [0, 1], [0], [0, 1], [0, 1]]
+    assert asked_per_step == [[], [0, 1], [0, ARM_PAIR], [0, 1, ARM_PAIR], [0, 1]]
     assert state.grasp_success[0] and state.last_contact_step[0] == 4

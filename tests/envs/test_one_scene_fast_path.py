@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from qdtraj_maniskill.envs.evaluation_state import EvaluationState
+from qdtraj_maniskill.envs.evaluation_state import ARM_PAIR, EvaluationState
 from qdtraj_maniskill.envs.one_scene_fast_path import (
     CpuContactForces,
     CpuStepReadings,
@@ -61,8 +61,9 @@ def test_the_fast_path_runs_the_rules_of_the_array_state(press_window):
         state[rng.random((n, 7 + dof + 1)) < 0.003] = np.inf
         speed = np.where(rng.random(n) < 0.02, 60.0, rng.uniform(0, 5, n)).astype(np.float32)
         speed[rng.random(n) < 0.01] = np.nan
-        forces = (rng.random((n, 2)) < 0.85).astype(np.float32) * rng.uniform(0.4, 2.0, (n, 2)).astype(np.float32)
-        forces[rng.random((n, 2)) < 0.01] = np.nan
+        forces = (rng.random((n, 3)) < 0.85).astype(np.float32) * rng.uniform(0.4, 2.0, (n, 3)).astype(np.float32)
+        forces[:, ARM_PAIR] *= rng.random(n) < 0.1  # an arm link on the part now and then
+        forces[rng.random((n, 3)) < 0.01] = np.nan
         assert arrays.running == any(one.running for one in scalars)
         arrays.update(StepReadings(state=state, max_speed=speed, contacts=ContactForces(forces)))
         for i, one in enumerate(scalars):

@@ -14,6 +14,7 @@ import qdtraj_maniskill  # noqa: F401  (registers the env)
 from qdtraj_maniskill.core.validation import QDInputError
 from qdtraj_maniskill.envs import pose_arrays
 from qdtraj_maniskill.envs.placement import ArmIKSolver
+from qdtraj_maniskill.envs.robot_setup import arm_links
 from qdtraj_maniskill.robots import ADDED_TCP_LINK, ROBOTS
 
 CASES = {
@@ -70,6 +71,17 @@ def test_the_robot_loads_with_its_description(robot):
     assert all(name in links for name in description.contact_links)
     joints = {joint.name for joint in env.agent.robot.get_active_joints()}
     assert set(description.drive_joints) | set(description.gripper_joints) | set(description.held_joints) <= joints
+
+
+@pytest.mark.parametrize("robot", list(CASES))
+def test_the_arm_links_are_the_robot_outside_the_hand_that_carries_the_jaws(robot):
+    env = make_env(robot)
+    robot_links = [link for link in env.agent.robot.get_links() if link._bodies[0].get_collision_shapes()]
+    fingers = [env.agent.robot.links_map[name] for name in ROBOTS[robot].contact_links]
+    arm = {link.name for link in arm_links(robot_links, fingers)}
+    assert arm and not arm & set(ROBOTS[robot].contact_links)
+    hand = {link.name for link in robot_links} - arm
+    assert set(ROBOTS[robot].contact_links) <= hand and len(hand) <= 3, "the hand: the jaws and the link carrying them"
 
 
 @pytest.mark.parametrize("robot", list(CASES))

@@ -12,7 +12,9 @@ import torch
 import qdtraj_maniskill  # noqa: F401  (registers the env)
 from qdtraj_maniskill.assets.box_handles import handle_genotype
 from qdtraj_maniskill.envs.cpu_io import CpuSimulationIO
+from qdtraj_maniskill.envs.evaluation_state import ARM_PAIR, ROBOT_OBJECT_PAIR
 from qdtraj_maniskill.envs.gpu_io import GpuSimulationIO
+from qdtraj_maniskill.envs.robot_setup import arm_links
 
 
 @pytest.fixture(scope="module")
@@ -47,20 +49,45 @@ def test_cpu_reads_equal_maniskill_getters(grasping_env):
 def test_cpu_contact_forces_equal_maniskill_pairwise_forces(grasping_env):
     env = grasping_env
     forces = env.sim_io.contact_forces()
-    assert forces.shape == (1, 3)
+    assert forces.shape == (1, 4)
     for column, finger in enumerate([env.agent.finger1_link, env.agent.finger2_link]):
         expected = torch.linalg.norm(env.scene.get_pairwise_contact_forces(finger, env.moving_link), dim=1)
         assert forces[0, column] == pytest.approx(float(expected[0]), rel=1e-5, abs=1e-6)
         assert forces[0, column] >= 0.5, "the handle grasp touches with both fingers"
-    assert forces[0, 2] >= forces[0, :2].max(), "the robot-object pair includes the fingers"
+    assert forces[0, ARM_PAIR] == 0, "the arm's links (outside the hand) do not touch the handle"
+    assert forces[0, ROBOT_OBJECT_PAIR] >= forces[0, :2].max(), "the robot-object pair includes the fingers"
+
+
+def _colliding(links):
+    """The links with collision shapes, as the env passes them to ``arm_links``."""
+    return [link for link in links if link._bodies[0].get_collision_shapes()]
+
+
+def test_the_arm_pair_holds_the_pandas_arm_and_the_floating_gripper_has_no_arm(grasping_env):
+    robot = grasping_env.agent.robot
+    fingers = [grasping_env.agent.finger1_link, grasping_env.agent.finger2_link]
+    assert [link.name for link in arm_links(_colliding(robot.get_links()), fingers)] == [
+        f"panda_link{i}" for i in range(8)
+    ]
+    everything = {link.name for link in arm_links(robot.get_links(), fingers)}
+    assert everything.isdisjoint({"panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_hand_tcp"})
+    floating = gym.make(
+        "ArticulationActivation-v0", robot_uids="floating_panda_gripper", obs_mode="none", render_backend="none"
+    ).unwrapped
+    try:
+        hand = floating.agent.robot
+        fingers = [hand.links_map[name] for name in floating.robot_description.contact_links]
+        assert arm_links(_colliding(hand.get_links()), fingers) == [], "the floating root's links have no shapes"
+    finally:
+        floating.close()
 
 
 def test_cpu_read_reports_the_finger_pairs_only(grasping_env):
     io = grasping_env.sim_io
     readings = io.read()
-    assert io.read_pairs == 2 and readings.contact_forces.shape == (1, 2)
-    assert readings.contact_forces.tobytes() == io.contact_forces()[:, :2].tobytes()
-    assert io.contact_forces(2).tobytes() == readings.contact_forces.tobytes()
+    assert io.read_pairs == 3 and readings.contact_forces.shape == (1, 3)
+    assert readings.contact_forces.tobytes() == io.contact_forces()[:, :3].tobytes()
+    assert io.contact_forces(3).tobytes() == readings.contact_forces.tobytes()
     # A pair summed on its own, the second one first: the same float32 values as all pairs at once.
     alone = io.read().contacts
     second, first = alone.column(1), alone.column(0)

@@ -53,8 +53,8 @@ def apply_rules(values, readings, ops) -> object:
     none of the arm's links (``ARM_PAIR``, from ``ARM_CONTACT_FORCE``) records ``k`` as the last
     contact and the joint's travel fraction as the fitness; contact is lost ``detach_patience``
     steps after the last one. So the travel counted is the part carried by the grasp: a part
-    that the compliant arm's body is pushed along by (a door closing into the arm) stops
-    counting, as a stiff robot replaying the path would block it there. A sub-scene is done when it did not
+    that pushes the compliant arm's body along (a door closing into the arm) stops counting, as
+    a stiff robot replaying the path would block it there. A sub-scene is done when it did not
     grasp, lost contact, blew up (non-finite state or a joint faster than ``UNSTABLE_SPEED``)
     or finished the schedule; its detach step is then its last contact (0 if it did not grasp
     or blew up), and a sub-scene that did not grasp or blew up scores 0.

@@ -30,7 +30,9 @@ import sapien
 import torch
 from scipy.spatial import ConvexHull, QhullError
 
+from .evaluation_state import ARM_CONTACT_FORCE
 from .link_geometry import shape_points
+from .robot_setup import arm_links
 
 ROBOT_AWAY_OFFSET = (0.0, 100.0, 0.0)
 """Metres: where :func:`free_motion` parks the robot, relative to its base, so nothing of it touches the object."""
@@ -229,6 +231,11 @@ class GraspRelease:
             robot's own links over the same steps (the arm folding onto itself).
         joint_limits: the arm joints within :data:`JOINT_LIMIT_MARGIN` of a limit at ``detach_step``
             (from the recorded joint path), ``"name (lower)"`` or ``"name (upper)"``.
+        arm_pushes: ``"arm link <-> moving link"`` -> largest force (N), from
+            ``evaluation_state.ARM_CONTACT_FORCE``, between a link of the arm outside the hand
+            (``robot_setup.arm_links``) and the moving part over the control steps from the end
+            of the grasp to the end of the evaluation: the part pushing the arm's body, which
+            ends the carry (``evaluation_state.apply_rules``); strongest first.
     """
 
     fitness: float
@@ -236,10 +243,13 @@ class GraspRelease:
     contacts: dict[str, float]
     self_contacts: dict[str, float] = None  # type: ignore[assignment]
     joint_limits: tuple[str, ...] = ()
+    arm_pushes: dict[str, float] = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         if self.self_contacts is None:
             object.__setattr__(self, "self_contacts", {})
+        if self.arm_pushes is None:
+            object.__setattr__(self, "arm_pushes", {})
 
 
 def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> GraspRelease:
@@ -252,15 +262,19 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
         seed: the reset's seed, as ``evaluate_genotypes``'.
     """
     env = _first_env(env)
-    robot_bodies = {link._bodies[0].entity.name for link in env.agent.robot.get_links()}
+    robot = env.agent.robot
+    robot_bodies = {link._bodies[0].entity.name for link in robot.get_links()}
+    fingers = [robot.links_map[name] for name in env.robot_description.contact_links]
+    arm = {link._bodies[0].entity.name for link in arm_links(robot.get_links(), fingers)}
     moving = {link._bodies[0].entity.name for link in env.moving_part}
     others = {link._bodies[0].entity.name for link in env.object.get_links()} - moving
     dt = env.scene.px.timestep
-    per_step: list[tuple[dict[str, float], dict[str, float]]] = []
+    per_step: list[tuple[dict[str, float], dict[str, float], dict[str, float]]] = []
 
     def read_contacts() -> None:
         forces: dict[str, float] = {}
         own: dict[str, float] = {}
+        pushes: dict[str, float] = {}
         for contact in env.scene.px.get_contacts():
             a, b = (body.entity.name for body in contact.bodies)
             force = (
@@ -271,27 +285,35 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
                 own[pair] = max(own.get(pair, 0.0), force)
                 continue
             robot_link, object_link = (a, b) if a in robot_bodies else (b, a)
-            if robot_link not in robot_bodies or object_link not in others:
+            if robot_link not in robot_bodies:
                 continue
-            pair = f"{robot_link} <-> {object_link}"
-            forces[pair] = max(forces.get(pair, 0.0), force)
-        per_step.append((forces, own))
+            into = forces if object_link in others else pushes if robot_link in arm and object_link in moving else None
+            if into is not None:
+                pair = f"{robot_link} <-> {object_link}"
+                into[pair] = max(into.get(pair, 0.0), force)
+        per_step.append((forces, own, pushes))
 
     result = env.evaluate_genotypes(genotype.reshape(1, 7), seed=seed, on_control_step=read_contacts)
     detach = int(result.detach_step[0])
     contacts: dict[str, float] = {}
     self_contacts: dict[str, float] = {}
-    for forces, own in per_step[env.schedule.close_steps : detach]:  # control steps close_steps + 1 .. detach
+    arm_pushes: dict[str, float] = {}
+    for forces, own, _ in per_step[env.schedule.close_steps : detach]:  # control steps close_steps + 1 .. detach
         for found, into in ((forces, contacts), (own, self_contacts)):
             for pair, force in found.items():
                 if force > 0:
                     into[pair] = max(into.get(pair, 0.0), force)
+    for _, _, pushes in per_step[env.schedule.close_steps :]:  # a push ends the carry: read past detach_step too
+        for pair, force in pushes.items():
+            if force >= ARM_CONTACT_FORCE:
+                arm_pushes[pair] = max(arm_pushes.get(pair, 0.0), force)
     return GraspRelease(
         float(result.fitness[0]),
         detach,
         dict(sorted(contacts.items(), key=lambda kv: -kv[1])),
         dict(sorted(self_contacts.items(), key=lambda kv: -kv[1])),
         joints_at_limits(env, result.qpos[0, min(detach, result.qpos.shape[1] - 1)].cpu().numpy()),
+        dict(sorted(arm_pushes.items(), key=lambda kv: -kv[1])),
     )
 
 

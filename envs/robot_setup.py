@@ -47,11 +47,12 @@ def _chain_to_root(link: Link) -> list[str]:
 
 def arm_links(links: list[Link], fingers: list[Link]) -> list[Link]:
     """The links of ``links`` outside the gripper: the gripper is the hand that carries the
-    ``fingers`` (their nearest common ancestor) and every link below it. A floating gripper has
-    none outside it; an arm's links, body and base are the rest.
+    ``fingers`` (their nearest common ancestor, which may be a finger itself, as the Koch's fixed
+    jaw) and every link below it. For an arm the rest is its links, body and base; a floating
+    gripper's only links outside its hand are its root's, which have no collision shapes.
 
-    The evaluation counts a control step as held only while no such link touches the part
-    (``evaluation_state.apply_rules``): a part pushed along by the robot's arm is not carried
+    The evaluation counts a control step as held only while no such link pushes on the part
+    (``evaluation_state.apply_rules``): a part that pushes the robot's arm along is not carried
     by its grasp, and a stiff robot replaying the path would block it there."""
     first, second = (_chain_to_root(finger) for finger in fingers)
     hand = next(name for name in first if name in second)

@@ -158,6 +158,9 @@ class Diagnosis:
             the robot's own links, and the arm joints at a limit when it let go.
         release_reach_lost_at: the travel fraction at which the arm's IK loses that grasp's pose
             carried along the motion; None when it never does.
+        release_arm_pushes: ``"arm link <-> moving link"`` -> largest force (N) with which the
+            moving part pushed a link of the arm outside the hand while the best partial grasp
+            carried it (``probes.GraspRelease.arm_pushes``): what ends the carry.
         search: the run's final counts (``evaluations``, ``grasps``, ``successes``), when a run
             asks after its search.
         relief: for a press (:func:`is_press`), :class:`~qdtraj_maniskill.tasks.part_relief.PartRelief`'s
@@ -204,6 +207,7 @@ class Diagnosis:
     release_self_contacts: dict[str, float] = field(default_factory=dict)
     release_joint_limits: tuple[str, ...] = ()
     release_reach_lost_at: float | None = None
+    release_arm_pushes: dict[str, float] = field(default_factory=dict)
     search: dict | None = None
     relief: dict | None = None
     interaction: str = "adaptive"
@@ -287,6 +291,9 @@ class Diagnosis:
         if self.release_contacts:
             pressed = "; ".join(f"{pair} {force:.0f} N" for pair, force in list(self.release_contacts.items())[:3])
             lines.append(f"release: the best partial grasp pressed on other links before letting go: {pressed}")
+        if self.release_arm_pushes:
+            pushed = "; ".join(f"{pair} {force:.0f} N" for pair, force in list(self.release_arm_pushes.items())[:3])
+            lines.append(f"release: the part pushed the arm's own links, which ends the carry: {pushed}")
         if self.release_joint_limits or self.release_self_contacts or self.release_reach_lost_at is not None:
             parts = []
             if self.release_joint_limits:
@@ -490,6 +497,13 @@ def verdict(d: Diagnosis, *, close_steps: int = 4) -> tuple[str, str]:
     if grasps > 0:
         head = f"{o['partial']} partial grasps (best fitness {d.best_fitness:.2f}), no success yet"
         held = f"it held the part for {100 * d.best_fitness:.0f}% of the travel"
+        if d.release_arm_pushes:
+            return "partial_arm_push", (
+                f"{head}; the best one stops counting where the part pushes the arm's own links "
+                f"({', '.join(list(d.release_arm_pushes)[:2])}): the motion swings the part into the arm, and "
+                f"only the travel the grasp carries counts ({held}); remedy: a robot_pose on the side the part "
+                "moves away from (for a door: beside its hinge, on the side its outer face turns to)"
+            )
         if d.release_joint_limits:
             return "partial_joint_limit", (
                 f"{head}; the best one lets go with an arm joint at its limit "
@@ -789,6 +803,7 @@ def diagnose_task(
         release_self_contacts=release.self_contacts if release is not None else {},
         release_joint_limits=release.joint_limits if release is not None else (),
         release_reach_lost_at=lost_at,
+        release_arm_pushes=release.arm_pushes if release is not None else {},
         search=dict(search) if search is not None else None,
         relief=(
             {"protrusion": relief.protrusion, "inward_stroke": relief.inward_stroke, "footprint": relief.footprint}

@@ -229,6 +229,10 @@ def test_what_ended_a_partial_grasp_is_named():
     assert verdict(_diagnosis(**partial, release_reach_lost_at=0.9))[0] == "partial_only"  # lost well after it let go
     folded = verdict(_diagnosis(**partial, release_self_contacts={"panda_link2 <-> panda_link6": 30.0}))
     assert folded[0] == "partial_self_collision" and "panda_link2 <-> panda_link6" in folded[1]
+    pushes = {"link_1 <-> door": 12.0}
+    pushed = _diagnosis(**partial, release_arm_pushes=pushes, release_joint_limits=("joint_3 (lower)",))
+    assert verdict(pushed)[0] == "partial_arm_push" and "link_1 <-> door" in verdict(pushed)[1], "named first"
+    assert "release: the part pushed the arm's own links, which ends the carry: link_1 <-> door 12 N" in pushed.report()
 
 
 def test_a_search_that_found_nothing_is_never_ok():

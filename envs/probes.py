@@ -262,12 +262,14 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
         seed: the reset's seed, as ``evaluate_genotypes``'.
     """
     env = _first_env(env)
+    # Bodies, not names, tell the robot's links from the object's: a Koch's link_1 and a
+    # PartNet object's link_1 share a name. Names are for the report.
     robot = env.agent.robot
-    robot_bodies = {link._bodies[0].entity.name for link in robot.get_links()}
+    robot_bodies = {link._bodies[0] for link in robot.get_links()}
     fingers = [robot.links_map[name] for name in env.robot_description.contact_links]
-    arm = {link._bodies[0].entity.name for link in arm_links(robot.get_links(), fingers)}
-    moving = {link._bodies[0].entity.name for link in env.moving_part}
-    others = {link._bodies[0].entity.name for link in env.object.get_links()} - moving
+    arm = {link._bodies[0] for link in arm_links(robot.get_links(), fingers)}
+    moving = {link._bodies[0] for link in env.moving_part}
+    others = {link._bodies[0] for link in env.object.get_links()} - moving
     dt = env.scene.px.timestep
     per_step: list[tuple[dict[str, float], dict[str, float], dict[str, float]]] = []
 
@@ -276,12 +278,12 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
         own: dict[str, float] = {}
         pushes: dict[str, float] = {}
         for contact in env.scene.px.get_contacts():
-            a, b = (body.entity.name for body in contact.bodies)
+            a, b = contact.bodies
             force = (
                 float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
             )
             if a in robot_bodies and b in robot_bodies:
-                pair = " <-> ".join(sorted((a, b)))
+                pair = " <-> ".join(sorted((a.entity.name, b.entity.name)))
                 own[pair] = max(own.get(pair, 0.0), force)
                 continue
             robot_link, object_link = (a, b) if a in robot_bodies else (b, a)
@@ -289,7 +291,7 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
                 continue
             into = forces if object_link in others else pushes if robot_link in arm and object_link in moving else None
             if into is not None:
-                pair = f"{robot_link} <-> {object_link}"
+                pair = f"{robot_link.entity.name} <-> {object_link.entity.name}"
                 into[pair] = max(into.get(pair, 0.0), force)
         per_step.append((forces, own, pushes))
 
@@ -346,28 +348,29 @@ def start_contacts(env, genotype: torch.Tensor, seed: int | None = None) -> dict
 
     env = _first_env(env)
     env.reset(seed=seed, options={"genotypes": genotype.reshape(1, 7)})
-    robot_bodies = {link._bodies[0].entity.name for link in env.agent.robot.get_links()}
+    # Bodies, not names, tell the robot's links from the object's (their names may be the same).
+    robot_bodies = {link._bodies[0] for link in env.agent.robot.get_links()}
     standing = _links_no_drive_joint_moves(env)
     ground = {entity.name for entity in env._ground._objs}
     dt = env.scene.px.timestep
     env.scene.px.step()
     forces: dict[str, float] = {}
     for contact in env.scene.px.get_contacts():
-        a, b = (body.entity.name for body in contact.bodies)
+        a, b = contact.bodies
         if a not in robot_bodies and b not in robot_bodies:
             continue
         robot_link, other = (a, b) if a in robot_bodies else (b, a)
-        if other in ground and robot_link in standing:
+        if other.entity.name in ground and robot_link in standing:
             continue
         force = float(np.linalg.norm(sum(point.impulse for point in contact.points))) / dt if contact.points else 0.0
         if force >= START_COLLISION_FORCE:
-            pair = f"{robot_link} <-> {other}"
+            pair = f"{robot_link.entity.name} <-> {other.entity.name}"
             forces[pair] = max(forces.get(pair, 0.0), force)
     return dict(sorted(forces.items(), key=lambda kv: -kv[1]))
 
 
-def _links_no_drive_joint_moves(env) -> set[str]:
-    """The robot's body names that no drive joint carries: its base (and a held mobile base's wheels)."""
+def _links_no_drive_joint_moves(env) -> set:
+    """The robot's bodies that no drive joint carries: its base (and a held mobile base's wheels)."""
     drive = {joint.name for joint in env.robot_setup.drive_joints(env.agent)}
     still = set()
     for link in env.agent.robot.get_links():
@@ -378,7 +381,7 @@ def _links_no_drive_joint_moves(env) -> set[str]:
                 break
             joint = joint.parent_link.joint
         if not moved:
-            still.add(link._bodies[0].entity.name)
+            still.add(link._bodies[0])
     return still
 
 

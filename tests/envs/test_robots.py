@@ -14,6 +14,7 @@ import qdtraj_maniskill  # noqa: F401  (registers the env)
 from qdtraj_maniskill.core.validation import QDInputError
 from qdtraj_maniskill.envs import pose_arrays
 from qdtraj_maniskill.envs.placement import ArmIKSolver
+from qdtraj_maniskill.envs.probes import start_contacts
 from qdtraj_maniskill.envs.robot_setup import arm_links
 from qdtraj_maniskill.robots import ADDED_TCP_LINK, ROBOTS
 
@@ -195,3 +196,27 @@ def test_the_ground_under_fetch_s_wheels_is_no_start_contact():
     env = make_env("fetch")
     contacts = start_contacts(env, _reachable_genotype(env)[0])
     assert not any("wheel" in pair for pair in contacts), contacts
+
+
+def test_start_contacts_tell_the_robot_from_an_object_link_of_the_same_name():
+    """A PartNet object's links are called link_0, link_1...; so are the Koch's. The probe tells
+    them apart by their bodies: with the box's door renamed link_1, a jaw in the door reads
+    "<the Koch's link> <-> link_1", never the door as the robot's side."""
+    env = make_env("koch-v1.1")
+    door = env.moving_link._bodies[0].entity
+    collided = []
+    for genotype in env.grasp_candidates()[:128]:
+        if bool(env.evaluate_genotypes(genotype[None], seed=0).start_collision[0]):
+            collided.append(genotype)
+            if len(collided) == 3:
+                break
+    assert collided, "some of the door's grasp candidates start in the door"
+    name = door.name
+    door.name = "link_1"
+    try:
+        pairs = [pair.split(" <-> ") for genotype in collided for pair in start_contacts(env, genotype, seed=0)]
+    finally:
+        door.name = name
+    robot_names = {link.name for link in env.agent.robot.get_links()}
+    assert ["link_1"] in [[other] for _, other in pairs], "the renamed door is on the object's side"
+    assert all(robot in robot_names and other in ("link_1", "cabinet", "drawer", "ground") for robot, other in pairs)

@@ -540,6 +540,9 @@ class ArticulationActivationEnv(BaseEnv):
         fingers = [robot.links_map[name] for name in description.contact_links]
         robot_links = [link for link in robot.get_links() if len(link._bodies[0].get_collision_shapes()) > 0]
         object_links = [link for link in self.object.get_links() if len(link._bodies[0].get_collision_shapes()) > 0]
+        self.arm_links: list[Link] = arm_links(robot_links, fingers)
+        """The robot's links with collision shapes outside its hand (``robot_setup.arm_links``):
+        the evaluation stops counting the travel while one of them pushes on the moving part."""
         simulation_io = GpuSimulationIO if self.scene.gpu_sim_enabled else CpuSimulationIO
         self.sim_io = simulation_io(
             self.scene,
@@ -550,7 +553,7 @@ class ArticulationActivationEnv(BaseEnv):
             [
                 ([fingers[0]], self.moving_part),
                 ([fingers[1]], self.moving_part),
-                (arm_links(robot_links, fingers), self.moving_part),
+                (self.arm_links, self.moving_part),
                 (robot_links, object_links),
             ],
             read_pairs=3,

@@ -23,7 +23,7 @@ they live next to the env; each leaves the scene for the next ``reset`` to resto
 from __future__ import annotations
 
 from collections.abc import Collection
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import sapien
@@ -32,7 +32,6 @@ from scipy.spatial import ConvexHull, QhullError
 
 from .evaluation_state import ARM_CONTACT_FORCE
 from .link_geometry import shape_points
-from .robot_setup import arm_links
 
 ROBOT_AWAY_OFFSET = (0.0, 100.0, 0.0)
 """Metres: where :func:`free_motion` parks the robot, relative to its base, so nothing of it touches the object."""
@@ -233,7 +232,7 @@ class GraspRelease:
             (from the recorded joint path), ``"name (lower)"`` or ``"name (upper)"``.
         arm_pushes: ``"arm link <-> moving link"`` -> largest force (N), from
             ``evaluation_state.ARM_CONTACT_FORCE``, between a link of the arm outside the hand
-            (``robot_setup.arm_links``) and the moving part over the control steps from the end
+            (the env's ``arm_links``) and the moving part over the control steps from the end
             of the grasp to the end of the evaluation: the part pushing the arm's body, which
             ends the carry (``evaluation_state.apply_rules``); strongest first.
     """
@@ -241,15 +240,9 @@ class GraspRelease:
     fitness: float
     detach_step: int
     contacts: dict[str, float]
-    self_contacts: dict[str, float] = None  # type: ignore[assignment]
+    self_contacts: dict[str, float] = field(default_factory=dict)
     joint_limits: tuple[str, ...] = ()
-    arm_pushes: dict[str, float] = None  # type: ignore[assignment]
-
-    def __post_init__(self) -> None:
-        if self.self_contacts is None:
-            object.__setattr__(self, "self_contacts", {})
-        if self.arm_pushes is None:
-            object.__setattr__(self, "arm_pushes", {})
+    arm_pushes: dict[str, float] = field(default_factory=dict)
 
 
 def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> GraspRelease:
@@ -264,10 +257,8 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
     env = _first_env(env)
     # Bodies, not names, tell the robot's links from the object's: a Koch's link_1 and a
     # PartNet object's link_1 share a name. Names are for the report.
-    robot = env.agent.robot
-    robot_bodies = {link._bodies[0] for link in robot.get_links()}
-    fingers = [robot.links_map[name] for name in env.robot_description.contact_links]
-    arm = {link._bodies[0] for link in arm_links(robot.get_links(), fingers)}
+    robot_bodies = {link._bodies[0] for link in env.agent.robot.get_links()}
+    arm = {link._bodies[0] for link in env.arm_links}
     moving = {link._bodies[0] for link in env.moving_part}
     others = {link._bodies[0] for link in env.object.get_links()} - moving
     dt = env.scene.px.timestep
@@ -289,10 +280,14 @@ def grasp_release(env, genotype: torch.Tensor, seed: int | None = None) -> Grasp
             robot_link, object_link = (a, b) if a in robot_bodies else (b, a)
             if robot_link not in robot_bodies:
                 continue
-            into = forces if object_link in others else pushes if robot_link in arm and object_link in moving else None
-            if into is not None:
-                pair = f"{robot_link.entity.name} <-> {object_link.entity.name}"
-                into[pair] = max(into.get(pair, 0.0), force)
+            if object_link in others:
+                into = forces
+            elif object_link in moving and robot_link in arm:
+                into = pushes
+            else:
+                continue
+            pair = f"{robot_link.entity.name} <-> {object_link.entity.name}"
+            into[pair] = max(into.get(pair, 0.0), force)
         per_step.append((forces, own, pushes))
 
     result = env.evaluate_genotypes(genotype.reshape(1, 7), seed=seed, on_control_step=read_contacts)
